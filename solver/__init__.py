@@ -1,0 +1,13 @@
+"""DFSPH in Warp: pure simulation (warp, numpy, pydantic). `Simulation(spec).step()`."""
+
+import warp as _wp
+
+_wp.config.quiet = True  # no banner on stdout: the CLI prints JSON there
+
+from . import scenes  # noqa: E402
+from .config import JobSpec, Numerics, SolverParams
+from .errors import ConfigError, DeviceMemoryError, SimulationFailed, SolverError
+from .simulation import Simulation, estimate_memory
+
+__all__ = ["JobSpec", "Numerics", "SolverParams", "Simulation", "scenes", "estimate_memory",
+           "ConfigError", "DeviceMemoryError", "SimulationFailed", "SolverError"]

@@ -1,0 +1,173 @@
+"""Every setting of a run, as pydantic models: the single source of truth.
+
+The CLI (`--set a.b=v`), the REST API and the viewer's GUI are all generated from, or validated
+by, these models. Units are SI; Y is up. Thresholds are *fractions* of the rest density: the
+paper's "0.01 %" is ``1e-4`` here.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal, Union
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+Vec3 = tuple[float, float, float]
+
+
+class _Strict(BaseModel):
+    # Unknown fields are errors, not silently dropped: a typo in `--set` or a JSON body must fail.
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+
+class SolverParams(_Strict):
+    """Live parameters: they may change between any two steps of a running simulation."""
+
+    dt: float = Field(0.003, gt=0.0, le=0.1, description="time step Δt [s] (the initial one when adaptive_dt is on)")
+    density_threshold: float = Field(
+        1e-4, gt=0.0, lt=1.0, description="η: mean compression the density solver accepts, fraction of ρ0 (1e-4 = the paper's 0.01 %)"
+    )
+    divergence_threshold: float = Field(
+        1e-3, gt=0.0, lt=1.0, description="η^v: mean density change rate × Δt the divergence solver accepts, fraction of ρ0 (1e-3 = 0.1 %)"
+    )
+    min_density_iterations: int = Field(2, ge=0, le=10000, description="density solver: minimum iterations")
+    max_density_iterations: int = Field(100, ge=1, le=10000, description="density solver: maximum iterations")
+    min_divergence_iterations: int = Field(1, ge=0, le=10000, description="divergence solver: minimum iterations")
+    max_divergence_iterations: int = Field(100, ge=1, le=10000, description="divergence solver: maximum iterations")
+    warm_start: Literal["off", "splishsplash"] = Field(
+        "splishsplash", description="initial κ of both solvers: off (zero) or the SPlisHSPlasH 2.x form (half the clamped previous κ)"
+    )
+    viscosity: float = Field(
+        0.01, ge=0.0, le=1.0, description="XSPH viscosity coefficient c (dimensionless): each step blends c of the neighbour-averaged velocity"
+    )
+    divergence_solver: bool = Field(True, description="run the divergence-free solver each step")
+    adaptive_dt: bool = Field(False, description="CFL-adaptive Δt (off in every paper experiment)")
+    cfl: float = Field(0.4, gt=0.0, le=1.0, description="CFL number for adaptive Δt: Δt ≤ cfl·r/|v|max")
+    dt_min: float = Field(1e-5, gt=0.0, description="lower bound of adaptive Δt [s]")
+
+    @model_validator(mode="after")
+    def _min_below_max(self) -> SolverParams:
+        if self.min_density_iterations > self.max_density_iterations:
+            raise ValueError("min_density_iterations must not exceed max_density_iterations")
+        if self.min_divergence_iterations > self.max_divergence_iterations:
+            raise ValueError("min_divergence_iterations must not exceed max_divergence_iterations")
+        return self
+
+
+LIVE_PARAMS = tuple(SolverParams.model_fields)
+
+
+class Numerics(_Strict):
+    """Fixed when a simulation is built: precision, data layout and neighbour machinery."""
+
+    precision: Literal["fp32", "fp64"] = Field("fp32", description="floating-point precision of particle data and kernels")
+    curve: Literal["xyz"] = Field("xyz", description="cell index curve particles are sorted along")
+    max_fluid_neighbors: int = Field(64, ge=8, le=256, description="capacity of each fluid particle's fluid-neighbour list")
+    max_boundary_neighbors: int = Field(48, ge=4, le=256, description="capacity of each fluid particle's boundary-neighbour list")
+    rest_density: float = Field(1000.0, gt=0.0, description="ρ0 [kg/m³]")
+    gravity: Vec3 = Field((0.0, -9.81, 0.0), description="gravitational acceleration [m/s²]")
+    max_speed: float = Field(
+        100.0, gt=0.0, description="a particle faster than this [m/s] means the run has exploded: it stops as failed"
+    )
+
+
+class Box(_Strict):
+    lo: Vec3
+    hi: Vec3
+
+
+class DamBreak(_Strict):
+    """The paper's dam break: a fluid block in the corner of a closed box at the origin."""
+
+    kind: Literal["dam_break"] = "dam_break"
+    box: Vec3 = Field((16.0, 8.0, 4.0), description="container size [m], its corner at the origin")
+    fluid: Vec3 = Field((6.0, 6.0, 4.0), description="fluid block size [m], in the corner at the origin")
+    spacing: float = Field(0.05, gt=0.0, description="particle spacing d = 2r [m]")
+
+    @model_validator(mode="after")
+    def _fits(self) -> DamBreak:
+        if any(f > b for f, b in zip(self.fluid, self.box)):
+            raise ValueError("fluid block must fit inside the box")
+        if any(f < self.spacing for f in self.fluid):
+            raise ValueError("fluid block must be at least one spacing thick")
+        return self
+
+
+class ImmersedSphere(_Strict):
+    """A static sphere fully immersed in fluid at rest; the force on it should be the buoyancy."""
+
+    kind: Literal["immersed_sphere"] = "immersed_sphere"
+    box: Vec3 = Field((2.5, 3.0, 2.5), description="container size [m], filled with fluid up to fluid_height")
+    fluid_height: float = Field(2.5, gt=0.0, description="fluid depth [m]")
+    radius: float = Field(0.5, gt=0.0, description="sphere radius [m]")
+    center: Vec3 | None = Field(None, description="sphere centre [m]; default: centred in x, z, half depth")
+    spacing: float = Field(0.05, gt=0.0, description="particle spacing d = 2r [m]")
+    settle_time: float = Field(
+        0.5, ge=0.0, description="settling phase [s]: velocities are damped so the fluid comes to rest; force statistics start after it"
+    )
+
+    @model_validator(mode="after")
+    def _fits(self) -> ImmersedSphere:
+        c = self.center or (self.box[0] / 2, self.fluid_height / 2, self.box[2] / 2)
+        lo = [c[k] - self.radius for k in range(3)]
+        hi = [c[k] + self.radius for k in range(3)]
+        top = (self.box[0], self.fluid_height, self.box[2])
+        if any(v < 0 for v in lo) or any(hi[k] > top[k] for k in range(3)):
+            raise ValueError("sphere must lie fully inside the fluid")
+        if self.fluid_height > self.box[1]:
+            raise ValueError("fluid_height must not exceed the box height")
+        return self
+
+
+class Hydrostatic(_Strict):
+    """A column of fluid at rest filling the floor of a box."""
+
+    kind: Literal["hydrostatic"] = "hydrostatic"
+    box: Vec3 = Field((1.0, 2.0, 1.0), description="container size [m]")
+    fluid_height: float = Field(1.0, gt=0.0, description="column height [m]")
+    spacing: float = Field(0.05, gt=0.0, description="particle spacing d = 2r [m]")
+    settle_time: float = Field(
+        0.3, ge=0.0, description="settling phase [s]: velocities are damped while the lattice's free surface compacts"
+    )
+
+    @model_validator(mode="after")
+    def _fits(self) -> Hydrostatic:
+        if self.fluid_height > self.box[1]:
+            raise ValueError("fluid_height must not exceed the box height")
+        return self
+
+
+SceneSpec = Annotated[Union[DamBreak, ImmersedSphere, Hydrostatic], Field(discriminator="kind")]
+SCENE_MODELS = {m.model_fields["kind"].default: m for m in (DamBreak, ImmersedSphere, Hydrostatic)}
+
+# Named variants of the scenes: the paper's two dam-break sizes and a coarse one for quick runs.
+PRESETS: dict[str, dict] = {
+    "dam_break": {"kind": "dam_break"},
+    "dam_break_288k": {"kind": "dam_break", "spacing": 0.0794},
+    "dam_break_small": {"kind": "dam_break", "box": (1.6, 0.8, 0.4), "fluid": (0.6, 0.6, 0.4), "spacing": 0.04},
+    "immersed_sphere": {"kind": "immersed_sphere"},
+    "hydrostatic": {"kind": "hydrostatic"},
+}
+
+
+class JobSpec(_Strict):
+    """One run: a scene, its live parameters, its fixed numerics, and its length."""
+
+    scene: SceneSpec
+    params: SolverParams = Field(default_factory=SolverParams)
+    numerics: Numerics = Field(default_factory=Numerics)
+    steps: int | None = Field(None, ge=1, le=10_000_000, description="number of steps")
+    time: float | None = Field(None, gt=0.0, description="simulated time [s] (used when steps is not given)")
+
+    @model_validator(mode="after")
+    def _length(self) -> JobSpec:
+        if self.steps is None and self.time is None:
+            self.steps = 100
+        return self
+
+    def n_steps(self) -> int | None:
+        """Number of steps for a fixed Δt, None when the length is a time under adaptive Δt."""
+        if self.steps is not None:
+            return self.steps
+        if self.params.adaptive_dt:
+            return None
+        return max(1, round(self.time / self.params.dt))

@@ -1,0 +1,388 @@
+"""Warp kernels of one DFSPH step, generated per (precision, scene features).
+
+A scene without boundary particles, without a probed solid or without viscosity gets kernels
+with that code compiled out (``wp.static``), so it pays nothing for it. Notation as in
+``shared/DFSPH.md``: ``a_i = α_i/ρ_i = 1/(|Σ m∇W_ij + Σ Ψ_b∇W_ib|² + Σ|m∇W_ij|²)`` and the
+solvers carry ``kr_i = κ_i/ρ_i``; the velocity update of both solvers is
+``v_i −= Δt [Σ_j m (kr_i + kr_j) ∇W_ij + Σ_b Ψ_b kr_i ∇W_ib]``.
+"""
+
+
+import warp as wp
+
+from .kernels import make_kernel_funcs
+
+# SPlisHSPlasH's free-surface rule for the divergence solver: fewer neighbours, no correction.
+MIN_DIVERGENCE_NEIGHBORS = 20
+
+_CACHE: dict = {}
+
+
+def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool):
+    key = (dtype, has_boundary, probe, viscous)
+    if key in _CACHE:
+        return _CACHE[key]
+    vec3 = wp.types.vector(3, dtype)
+    W, gradW = make_kernel_funcs(dtype)
+    zero = dtype(0.0)
+
+    @wp.kernel(module="unique")
+    def density_alpha(
+        # Model:
+        mass: dtype,
+        h: dtype,
+        bx: wp.array(dtype=vec3),
+        bpsi: wp.array(dtype=dtype),
+        # Data in:
+        x: wp.array(dtype=vec3),
+        n_active: wp.array(dtype=wp.int32),
+        capacity: int,
+        nbr: wp.array(dtype=wp.int32),
+        nbr_count: wp.array(dtype=wp.int32),
+        bnbr: wp.array(dtype=wp.int32),
+        bnbr_count: wp.array(dtype=wp.int32),
+        # Data out:
+        rho: wp.array(dtype=dtype),
+        a: wp.array(dtype=dtype),
+    ):
+        i = wp.tid()
+        if i >= n_active[0]:
+            return
+        p = x[i]
+        r = mass * W(zero, h)
+        g = vec3()
+        g2 = zero
+        for k in range(nbr_count[i]):
+            j = nbr[k * capacity + i]
+            d = p - x[j]
+            gw = gradW(d, wp.length(d), h) * mass
+            r += mass * W(wp.length(d), h)
+            g += gw
+            g2 += wp.dot(gw, gw)
+        if wp.static(has_boundary):
+            for k in range(bnbr_count[i]):
+                b = bnbr[k * capacity + i]
+                d = p - bx[b]
+                l = wp.length(d)
+                r += bpsi[b] * W(l, h)
+                g += gradW(d, l, h) * bpsi[b]
+        den = wp.dot(g, g) + g2
+        rho[i] = r
+        # guard: an isolated particle has no gradient to act on
+        scale = mass * dtype(8.0 / 3.141592653589793) / (h * h * h * h)
+        if den > dtype(1.0e-6) * scale * scale:
+            a[i] = dtype(1.0) / den
+        else:
+            a[i] = zero
+
+    @wp.func
+    def velocity_divergence(
+        i: int,
+        mass: dtype,
+        h: dtype,
+        bx: wp.array(dtype=vec3),
+        bpsi: wp.array(dtype=dtype),
+        x: wp.array(dtype=vec3),
+        v: wp.array(dtype=vec3),
+        capacity: int,
+        nbr: wp.array(dtype=wp.int32),
+        nbr_count: wp.array(dtype=wp.int32),
+        bnbr: wp.array(dtype=wp.int32),
+        bnbr_count: wp.array(dtype=wp.int32),
+    ):
+        # Dρ_i/Dt = Σ_j m (v_i − v_j)·∇W_ij + Σ_b Ψ_b (v_i − 0)·∇W_ib (static solids)
+        p = x[i]
+        vi = v[i]
+        s = zero
+        for k in range(nbr_count[i]):
+            j = nbr[k * capacity + i]
+            d = p - x[j]
+            s += mass * wp.dot(vi - v[j], gradW(d, wp.length(d), h))
+        if wp.static(has_boundary):
+            for k in range(bnbr_count[i]):
+                b = bnbr[k * capacity + i]
+                d = p - bx[b]
+                s += bpsi[b] * wp.dot(vi, gradW(d, wp.length(d), h))
+        return s
+
+    @wp.kernel(module="unique")
+    def divergence_source(
+        mass: dtype,
+        h: dtype,
+        bx: wp.array(dtype=vec3),
+        bpsi: wp.array(dtype=dtype),
+        x: wp.array(dtype=vec3),
+        v: wp.array(dtype=vec3),
+        a: wp.array(dtype=dtype),
+        n_active: wp.array(dtype=wp.int32),
+        capacity: int,
+        nbr: wp.array(dtype=wp.int32),
+        nbr_count: wp.array(dtype=wp.int32),
+        bnbr: wp.array(dtype=wp.int32),
+        bnbr_count: wp.array(dtype=wp.int32),
+        dt: dtype,
+        # Data out:
+        src: wp.array(dtype=dtype),
+        kr: wp.array(dtype=dtype),
+        err_sum: wp.array(dtype=wp.float64),
+    ):
+        i = wp.tid()
+        if i >= n_active[0]:
+            return
+        s = zero
+        n = nbr_count[i]
+        if wp.static(has_boundary):
+            n += bnbr_count[i]
+        if n >= MIN_DIVERGENCE_NEIGHBORS:
+            s = wp.max(velocity_divergence(i, mass, h, bx, bpsi, x, v, capacity, nbr, nbr_count, bnbr, bnbr_count), zero)
+        src[i] = s
+        kr[i] = s / dt * a[i]
+        if s > zero:
+            wp.atomic_add(err_sum, 0, wp.float64(s))
+
+    @wp.kernel(module="unique")
+    def density_source(
+        mass: dtype,
+        h: dtype,
+        rho0: dtype,
+        bx: wp.array(dtype=vec3),
+        bpsi: wp.array(dtype=dtype),
+        x: wp.array(dtype=vec3),
+        v: wp.array(dtype=vec3),
+        rho: wp.array(dtype=dtype),
+        a: wp.array(dtype=dtype),
+        n_active: wp.array(dtype=wp.int32),
+        capacity: int,
+        nbr: wp.array(dtype=wp.int32),
+        nbr_count: wp.array(dtype=wp.int32),
+        bnbr: wp.array(dtype=wp.int32),
+        bnbr_count: wp.array(dtype=wp.int32),
+        dt: dtype,
+        # Data out:
+        src: wp.array(dtype=dtype),
+        kr: wp.array(dtype=dtype),
+        err_sum: wp.array(dtype=wp.float64),
+    ):
+        i = wp.tid()
+        if i >= n_active[0]:
+            return
+        # predicted density; only compression is corrected
+        rs = rho[i] + dt * velocity_divergence(i, mass, h, bx, bpsi, x, v, capacity, nbr, nbr_count, bnbr, bnbr_count)
+        e = wp.max(rs - rho0, zero)
+        src[i] = e
+        kr[i] = e / (dt * dt) * a[i]
+        if e > zero:
+            wp.atomic_add(err_sum, 0, wp.float64(e))
+
+    @wp.kernel(module="unique")
+    def apply_pressure(
+        mass: dtype,
+        h: dtype,
+        bx: wp.array(dtype=vec3),
+        bpsi: wp.array(dtype=dtype),
+        bsolid: wp.array(dtype=wp.int32),
+        x: wp.array(dtype=vec3),
+        kr: wp.array(dtype=dtype),
+        n_active: wp.array(dtype=wp.int32),
+        capacity: int,
+        nbr: wp.array(dtype=wp.int32),
+        nbr_count: wp.array(dtype=wp.int32),
+        bnbr: wp.array(dtype=wp.int32),
+        bnbr_count: wp.array(dtype=wp.int32),
+        dt: dtype,
+        # Data out:
+        v: wp.array(dtype=vec3),
+        kappa: wp.array(dtype=dtype),  # Σ kr over the solve: the warm-start store
+        force: wp.array(dtype=wp.vec3d),  # per solid; only probed solids have index ≥ 0
+    ):
+        i = wp.tid()
+        if i >= n_active[0]:
+            return
+        ki = kr[i]
+        p = x[i]
+        dv = vec3()
+        for k in range(nbr_count[i]):
+            j = nbr[k * capacity + i]
+            kj = kr[j]
+            if ki != zero or kj != zero:
+                d = p - x[j]
+                dv += gradW(d, wp.length(d), h) * (mass * (ki + kj))
+        if wp.static(has_boundary):
+            if ki != zero:
+                fb = vec3()
+                sid = -1
+                for k in range(bnbr_count[i]):
+                    b = bnbr[k * capacity + i]
+                    d = p - bx[b]
+                    gb = gradW(d, wp.length(d), h) * (bpsi[b] * ki)
+                    dv += gb
+                    if wp.static(probe):
+                        s = bsolid[b]
+                        if s >= 0:
+                            if s != sid and sid >= 0:
+                                wp.atomic_add(force, sid, wp.vec3d(fb * mass))
+                                fb = vec3()
+                            sid = s
+                            fb += gb
+                if wp.static(probe):
+                    if sid >= 0:
+                        # reaction on the solid: the opposite of the fluid's momentum change / Δt
+                        wp.atomic_add(force, sid, wp.vec3d(fb * mass))
+        v[i] = v[i] - dv * dt
+        kappa[i] = kappa[i] + ki
+
+    @wp.kernel(module="unique")
+    def warm_start_kr(
+        src: wp.array(dtype=dtype),
+        store: wp.array(dtype=dtype),
+        n_active: wp.array(dtype=wp.int32),
+        clamp: dtype,
+        scale: dtype,
+        # Data out:
+        kr: wp.array(dtype=dtype),
+        kappa: wp.array(dtype=dtype),
+    ):
+        # SPlisHSPlasH 2.x: start from half the clamped stored value where the particle is
+        # compressed (resp. diverging), else from zero. `store` is Δt-independent; `scale` brings
+        # it back to kr units for the current Δt.
+        i = wp.tid()
+        if i >= n_active[0]:
+            return
+        k = zero
+        if src[i] > zero:
+            k = dtype(0.5) * wp.min(store[i], clamp) * scale
+        kr[i] = k
+        kappa[i] = zero
+
+    @wp.kernel(module="unique")
+    def zero_kappa(n_active: wp.array(dtype=wp.int32), kappa: wp.array(dtype=dtype)):
+        i = wp.tid()
+        if i < n_active[0]:
+            kappa[i] = zero
+
+    @wp.kernel(module="unique")
+    def store_kappa(n_active: wp.array(dtype=wp.int32), kappa: wp.array(dtype=dtype), scale: dtype, store: wp.array(dtype=dtype)):
+        i = wp.tid()
+        if i < n_active[0]:
+            store[i] = kappa[i] * scale
+
+    @wp.kernel(module="unique")
+    def non_pressure(
+        mass: dtype,
+        h: dtype,
+        x: wp.array(dtype=vec3),
+        v: wp.array(dtype=vec3),
+        rho: wp.array(dtype=dtype),
+        n_active: wp.array(dtype=wp.int32),
+        capacity: int,
+        nbr: wp.array(dtype=wp.int32),
+        nbr_count: wp.array(dtype=wp.int32),
+        gravity: vec3,
+        visc: dtype,
+        dt: dtype,
+        damping: dtype,
+        # Data out:
+        v_out: wp.array(dtype=vec3),
+    ):
+        # gravity, and XSPH viscosity: v_i += c Σ_j (m/ρ_j)(v_j − v_i) W_ij (c dimensionless);
+        # `damping` (settling phase only) removes that fraction of the velocity first.
+        i = wp.tid()
+        if i >= n_active[0]:
+            return
+        vi = v[i] * (dtype(1.0) - damping)
+        dvis = vec3()
+        if wp.static(viscous):
+            p = x[i]
+            for k in range(nbr_count[i]):
+                j = nbr[k * capacity + i]
+                d = p - x[j]
+                dvis += (v[j] * (dtype(1.0) - damping) - vi) * (mass / rho[j] * W(wp.length(d), h))
+        v_out[i] = vi + gravity * dt + dvis * visc
+
+    @wp.kernel(module="unique")
+    def integrate(
+        v: wp.array(dtype=vec3),
+        n_active: wp.array(dtype=wp.int32),
+        dt: dtype,
+        x: wp.array(dtype=vec3),
+        speed_front: wp.array(dtype=wp.float32),  # [0]: max |v|, [1]: max x (surge front)
+        flags: wp.array(dtype=wp.int32),  # [1]: non-finite velocity
+    ):
+        i = wp.tid()
+        if i >= n_active[0]:
+            return
+        vi = v[i]
+        if not wp.isfinite(vi):
+            flags[1] = 1
+            return
+        p = x[i] + vi * dt
+        x[i] = p
+        wp.atomic_max(speed_front, 0, wp.float32(wp.length(vi)))
+        wp.atomic_max(speed_front, 1, wp.float32(p[0]))
+
+    @wp.kernel(module="unique")
+    def solver_condition(
+        err_sum: wp.array(dtype=wp.float64),
+        n_active: wp.array(dtype=wp.int32),
+        scale: wp.float64,  # converts the mean source into the threshold's units
+        threshold: wp.float64,
+        min_iter: int,
+        max_iter: int,
+        advance: int,
+        # Data out:
+        it: wp.array(dtype=wp.int32),
+        cond: wp.array(dtype=wp.int32),
+        err: wp.array(dtype=wp.float64),
+    ):
+        # One thread: decides whether the solver loop runs another iteration, on the device, so
+        # the loop needs no host round trip (and can live in a graph's conditional node).
+        n = it[0] + advance
+        it[0] = n
+        e = wp.float64(0.0)
+        if n_active[0] > 0:
+            e = err_sum[0] / wp.float64(n_active[0]) * scale
+        err[0] = e
+        go = 0
+        if n < max_iter and (n < min_iter or e > threshold):
+            go = 1
+        cond[0] = go
+        err_sum[0] = wp.float64(0.0)
+
+    @wp.kernel(module="unique")
+    def reorder(
+        dest: wp.array(dtype=wp.int32),
+        x: wp.array(dtype=vec3),
+        v: wp.array(dtype=vec3),
+        ks: wp.array(dtype=dtype),
+        kvs: wp.array(dtype=dtype),
+        pid: wp.array(dtype=wp.int32),
+        # Data out:
+        x2: wp.array(dtype=vec3),
+        v2: wp.array(dtype=vec3),
+        ks2: wp.array(dtype=dtype),
+        kvs2: wp.array(dtype=dtype),
+        pid2: wp.array(dtype=wp.int32),
+    ):
+        i = wp.tid()
+        k = dest[i]
+        x2[k] = x[i]
+        v2[k] = v[i]
+        ks2[k] = ks[i]
+        kvs2[k] = kvs[i]
+        pid2[k] = pid[i]
+
+    kernels = dict(
+        reorder=reorder,
+        density_alpha=density_alpha,
+        divergence_source=divergence_source,
+        density_source=density_source,
+        apply_pressure=apply_pressure,
+        warm_start_kr=warm_start_kr,
+        zero_kappa=zero_kappa,
+        store_kappa=store_kappa,
+        non_pressure=non_pressure,
+        integrate=integrate,
+        solver_condition=solver_condition,
+    )
+    _CACHE[key] = kernels
+    return kernels

@@ -1,0 +1,79 @@
+"""Per-step record and the run summary computed from a list of them."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+PHASES = ("neighbors", "density", "divergence", "forces", "pressure", "integrate")
+
+
+@dataclass
+class StepRecord:
+    step: int
+    time: float  # simulated time at the end of the step [s]
+    dt: float
+    ms_total: float
+    ms_phase: dict[str, float]
+    density_iterations: int
+    divergence_iterations: int
+    density_error: float  # mean compression left by the density solver, fraction of ρ0
+    divergence_error: float  # mean density change rate × Δt left by the divergence solver, fraction of ρ0
+    fluid: int
+    lost: int
+    max_speed: float
+    front_x: float | None
+    forces: dict[str, tuple[float, float, float]] = field(default_factory=dict)
+    settling: bool = False
+
+    def to_row(self) -> dict:
+        """Flat dict of scalars (one CSV row / one series entry)."""
+        row = {k: v for k, v in asdict(self).items() if k not in ("ms_phase", "forces")}
+        for k in PHASES:
+            row[f"ms_{k}"] = self.ms_phase.get(k, 0.0)
+        for name, f in self.forces.items():
+            for axis, value in zip("xyz", f):
+                row[f"force_{name}_{axis}"] = value
+        row["settling"] = int(self.settling)
+        if row["front_x"] is None:
+            row["front_x"] = math.nan
+        return row
+
+
+def summarize(records: list[StepRecord], solids: list[dict]) -> dict:
+    """Means over the run; force statistics over the steps after settling."""
+    if not records:
+        return {"steps": 0}
+    after = [r for r in records if not r.settling] or records
+    ms = np.array([r.ms_total for r in records])
+    out = {
+        "steps": len(records),
+        "time": records[-1].time,
+        "ms_per_step_median": float(np.median(ms)),
+        "ms_per_phase_median": {k: float(np.median([r.ms_phase.get(k, 0.0) for r in records])) for k in PHASES},
+        "iterations": {
+            "density_mean": float(np.mean([r.density_iterations for r in records])),
+            "divergence_mean": float(np.mean([r.divergence_iterations for r in records])),
+            "density_max": int(max(r.density_iterations for r in records)),
+            "divergence_max": int(max(r.divergence_iterations for r in records)),
+        },
+        "density_error_mean": float(np.mean([r.density_error for r in records])),
+        "divergence_error_mean": float(np.mean([r.divergence_error for r in records])),
+        "max_speed": float(max(r.max_speed for r in records)),
+        "settling_steps": sum(r.settling for r in records),
+        "solids": [],
+    }
+    for s in solids:
+        f = np.array([r.forces[s["name"]] for r in after if s["name"] in r.forces])
+        if len(f) == 0:
+            continue
+        entry = dict(s)
+        entry["force_mean"] = [float(v) for v in f.mean(0)]
+        entry["force_std"] = [float(v) for v in f.std(0)]
+        if s.get("buoyancy"):
+            entry["force_y_over_buoyancy"] = float(f[:, 1].mean() / s["buoyancy"])
+            entry["force_y_std_over_buoyancy"] = float(f[:, 1].std() / s["buoyancy"])
+        out["solids"].append(entry)
+    return out

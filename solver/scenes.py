@@ -1,0 +1,93 @@
+"""The scenes: initial fluid particles and solids for each `SceneSpec`.
+
+Fluid starts on a regular grid of spacing d with particles at (i + ½)d from the container's
+walls (so the first layer is one spacing from the wall particles, which sit d/2 behind the wall).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import config
+from .boundary import Solid, sample_box_container, sample_sphere
+
+
+@dataclass
+class Setup:
+    fluid: np.ndarray  # (n, 3) float64 positions
+    solids: list[Solid]
+    box_lo: tuple[float, float, float]
+    box_hi: tuple[float, float, float]
+    spacing: float
+    settle_time: float = 0.0
+    track_front: bool = False
+    info: dict = field(default_factory=dict)
+
+
+def lattice(lo, hi, spacing: float) -> np.ndarray:
+    """Points (i + ½)·d inside the block [lo, hi]."""
+    lo = np.asarray(lo, dtype=np.float64)
+    n = np.floor((np.asarray(hi, dtype=np.float64) - lo) / spacing + 1e-9).astype(int)
+    axes = [lo[k] + (np.arange(n[k]) + 0.5) * spacing for k in range(3)]
+    X, Y, Z = np.meshgrid(*axes, indexing="ij")
+    return np.stack([X.ravel(), Y.ravel(), Z.ravel()], axis=1)
+
+
+def lattice_count(lo, hi, spacing: float) -> int:
+    n = np.floor((np.asarray(hi, dtype=np.float64) - np.asarray(lo, dtype=np.float64)) / spacing + 1e-9)
+    return int(np.prod(np.maximum(n, 0)))
+
+
+def container(box, spacing) -> Solid:
+    return Solid("container", "box", sample_box_container((0, 0, 0), box, spacing), probed=False)
+
+
+def build(scene) -> Setup:
+    d = scene.spacing
+    if isinstance(scene, config.DamBreak):
+        fluid = lattice((0, 0, 0), scene.fluid, d)
+        return Setup(fluid, [container(scene.box, d)], (0, 0, 0), tuple(scene.box), d, track_front=True)
+    if isinstance(scene, config.Hydrostatic):
+        fluid = lattice((0, 0, 0), (scene.box[0], scene.fluid_height, scene.box[2]), d)
+        return Setup(fluid, [container(scene.box, d)], (0, 0, 0), tuple(scene.box), d, settle_time=scene.settle_time)
+    if isinstance(scene, config.ImmersedSphere):
+        c = np.asarray(scene.center or (scene.box[0] / 2, scene.fluid_height / 2, scene.box[2] / 2))
+        fluid = lattice((0, 0, 0), (scene.box[0], scene.fluid_height, scene.box[2]), d)
+        # keep fluid at least half a spacing off the sphere's surface (one spacing from its particles)
+        fluid = fluid[np.linalg.norm(fluid - c, axis=1) >= scene.radius + 0.5 * d]
+        sphere = Solid("sphere", "sphere", sample_sphere(c, scene.radius, d), probed=True, center=tuple(c), radius=scene.radius)
+        return Setup(fluid, [container(scene.box, d), sphere], (0, 0, 0), tuple(scene.box), d, settle_time=scene.settle_time)
+    raise TypeError(f"unknown scene {type(scene).__name__}")
+
+
+def estimate_counts(scene) -> tuple[int, int]:
+    """(fluid, boundary) particle counts without building the scene, for the memory check."""
+    d = scene.spacing
+    box = np.asarray(scene.box, dtype=np.float64)
+    n = np.round((box + d) / d) + 1
+    boundary = int(np.prod(n) - np.prod(np.maximum(n - 2, 0)))
+    if isinstance(scene, config.DamBreak):
+        return lattice_count((0, 0, 0), scene.fluid, d), boundary
+    top = (box[0], scene.fluid_height, box[2])
+    fluid = lattice_count((0, 0, 0), top, d)
+    if isinstance(scene, config.ImmersedSphere):
+        fluid -= int(4 / 3 * np.pi * (scene.radius + 0.5 * d) ** 3 / d**3)
+        boundary += int(4 * np.pi * scene.radius**2 / d**2)
+    return fluid, boundary
+
+
+def describe() -> dict:
+    """Every scene kind and preset with its parameters, defaults and descriptions."""
+    out = {}
+    for kind, model in config.SCENE_MODELS.items():
+        out[kind] = {
+            "doc": (model.__doc__ or "").strip(),
+            "fields": {
+                name: {"default": f.default, "description": f.description or ""}
+                for name, f in model.model_fields.items()
+                if name != "kind"
+            },
+        }
+    return {"kinds": out, "presets": config.PRESETS}

@@ -1,0 +1,460 @@
+"""`Simulation`: a scene's particles on a Warp device and the DFSPH time step over them.
+
+Static *model* (boundary particles, their volumes, the grid) is built once; the dynamic *state*
+(positions, velocities, densities, κ stores) is reordered along the cell curve at every sort; the
+step launches the kernels of `dfsph_kernels` and reads back one small stats array per step.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time as _time
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from . import scenes
+from .boundary import boundary_volumes
+from .config import JobSpec, SolverParams
+from .dfsph_kernels import make_dfsph_kernels
+from .errors import ConfigError, DeviceMemoryError, SimulationFailed
+from .metrics import PHASES, StepRecord, summarize
+from .neighbors import Grid, make_neighbor_kernels, static_cells
+
+wp.config.quiet = True
+
+# Warm-start clamps of SPlisHSPlasH 2.x, in its units (κ·ρ0·Δt² resp. κ·ρ0·Δt, see DFSPH.md)
+WARM_CLAMP_DENSITY = 0.00025
+WARM_CLAMP_DIVERGENCE = 0.5
+SETTLE_DAMPING = 0.2  # fraction of velocity removed per step during a settling phase
+DEFAULT_MAX_PARTICLES = 50_000_000
+
+
+def resolve_device(device: str | None) -> str:
+    if device in (None, "", "auto"):
+        return "cuda:0" if wp.get_cuda_device_count() > 0 else "cpu"
+    if device.startswith("cuda") and wp.get_cuda_device_count() == 0:
+        raise ConfigError(f"device {device!r} requested but no CUDA device is available")
+    if device != "cpu" and not device.startswith("cuda"):
+        raise ConfigError(f"unknown device {device!r}: use cpu, cuda or cuda:N")
+    return "cuda:0" if device == "cuda" else device
+
+
+def bytes_per_particle(spec: JobSpec) -> tuple[int, int]:
+    """(bytes per fluid particle, bytes per boundary particle) of device memory."""
+    s = 4 if spec.numerics.precision == "fp32" else 8
+    n = spec.numerics
+    fluid = 4 * 3 * s + 9 * s + 7 * 4 + (n.max_fluid_neighbors + n.max_boundary_neighbors) * 4
+    boundary = 3 * s + s + 4
+    return fluid, boundary
+
+
+def estimate_memory(spec: JobSpec) -> dict:
+    fluid, boundary = scenes.estimate_counts(spec.scene)
+    bf, bb = bytes_per_particle(spec)
+    grid = Grid.around((0, 0, 0), spec.scene.box, 2 * spec.scene.spacing)
+    total = fluid * bf + boundary * bb + 8 * grid.n_keys + (1 << 20)
+    return {"fluid": fluid, "boundary": boundary, "bytes": int(total), "cells": grid.n_keys}
+
+
+def free_memory(device: str) -> int:
+    if device.startswith("cuda"):
+        return int(wp.get_device(device).free_memory)
+    return int(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+
+
+@dataclass
+class SolidInfo:
+    name: str
+    kind: str
+    index: int  # force slot, -1 if not probed
+    center: tuple | None
+    radius: float | None
+    buoyancy: float | None  # ρ0 g V for an immersed solid [N]
+
+    def as_dict(self) -> dict:
+        return {"name": self.name, "kind": self.kind, "buoyancy": self.buoyancy, "center": self.center, "radius": self.radius}
+
+
+class _PhaseTimer:
+    """GPU events on CUDA (read after the step's one sync), host clock on the CPU."""
+
+    def __init__(self, device: str):
+        self.cuda = device.startswith("cuda")
+        self.device = device
+        if self.cuda:
+            self.events = [wp.Event(device, enable_timing=True) for _ in range(len(PHASES) + 1)]
+
+    def start(self):
+        if self.cuda:
+            wp.record_event(self.events[0])
+        else:
+            self.t = [_time.perf_counter()]
+
+    def mark(self, k: int):
+        if self.cuda:
+            wp.record_event(self.events[k + 1])
+        else:
+            self.t.append(_time.perf_counter())
+
+    def read(self) -> dict[str, float]:
+        if self.cuda:
+            return {p: wp.get_event_elapsed_time(self.events[k], self.events[k + 1]) for k, p in enumerate(PHASES)}
+        return {p: 1000.0 * (self.t[k + 1] - self.t[k]) for k, p in enumerate(PHASES)}
+
+
+class Simulation:
+    """One scene on one device. `step()` advances one time step and returns its `StepRecord`."""
+
+    def __init__(self, spec: JobSpec | dict, device: str | None = None, checkpoint: dict | None = None,
+                 max_particles: int = DEFAULT_MAX_PARTICLES):
+        self.spec = JobSpec.model_validate(spec)
+        self.device = resolve_device(device)
+        est = estimate_memory(self.spec)
+        if est["fluid"] <= 0:
+            raise ConfigError("the scene holds no fluid particle")
+        if est["fluid"] > max_particles:
+            raise ConfigError(f"scene has {est['fluid']:,} fluid particles, more than the limit of {max_particles:,}")
+        free = free_memory(self.device)
+        if est["bytes"] > 0.9 * free:
+            raise DeviceMemoryError(
+                f"scene needs about {est['bytes'] / 2**30:.2f} GiB on {self.device} "
+                f"({est['fluid']:,} fluid particles) but only {free / 2**30:.2f} GiB is free"
+            )
+        num = self.spec.numerics
+        self.dtype = wp.float32 if num.precision == "fp32" else wp.float64
+        self.vec3 = wp.types.vector(3, self.dtype)
+        self.setup = scenes.build(self.spec.scene)
+        d = self.setup.spacing
+        self.radius = 0.5 * d
+        self.h = 2.0 * d
+        self.rho0 = num.rest_density
+        # the regular lattice sums to 1/d³ (within 3e-5 for h = 2d), so m = ρ0 d³ starts it at rest
+        self.mass = self.rho0 * d**3
+        self._params = self.spec.params.model_copy()
+        self._pending: dict = {}
+        self.step_index = 0
+        self.time = 0.0
+        self.initial_fluid = len(self.setup.fluid)
+        self._build_model()
+        self._build_state(checkpoint)
+        self._timer = _PhaseTimer(self.device)
+        self._last_max_speed = 0.0
+
+    # ---------------------------------------------------------------- set-up
+    def _build_model(self):
+        dev, s = self.device, self.setup
+        self.grid = Grid.around(s.box_lo, s.box_hi, self.h, self.spec.numerics.curve)
+        pts, sid, self.solids = [], [], []
+        slot = 0
+        for k, solid in enumerate(s.solids):
+            pts.append(solid.points)
+            index = -1
+            if solid.probed:
+                index, slot = slot, slot + 1
+            sid.append(np.full(len(solid.points), index, dtype=np.int32))
+            vol = solid.displaced_volume()
+            g = float(np.linalg.norm(self.spec.numerics.gravity))
+            self.solids.append(SolidInfo(solid.name, solid.kind, index, solid.center, solid.radius,
+                                         self.rho0 * g * vol if vol else None))
+        self.n_probed = slot
+        self.has_boundary = bool(pts)
+        if self.has_boundary:
+            bpts = np.concatenate(pts)
+            bpsi = self.rho0 * boundary_volumes(s.solids, self.h, dev)
+            bsid = np.concatenate(sid)
+            order, start, count = static_cells(self.grid, bpts)
+            bpts, bpsi, bsid = bpts[order], bpsi[order], bsid[order]
+        else:
+            bpts = np.zeros((1, 3))
+            bpsi = np.zeros(1)
+            bsid = np.full(1, -1, dtype=np.int32)
+            start = np.zeros(self.grid.n_keys, dtype=np.int32)
+            count = np.zeros(self.grid.n_keys, dtype=np.int32)
+        self.n_boundary = len(bpts) if self.has_boundary else 0
+        self.bx = wp.array(bpts, dtype=self.vec3, device=dev)
+        self.bpsi = wp.array(bpsi, dtype=self.dtype, device=dev)
+        self.bsolid = wp.array(bsid, dtype=wp.int32, device=dev)
+        self.b_start = wp.array(start, dtype=wp.int32, device=dev)
+        self.b_count = wp.array(count, dtype=wp.int32, device=dev)
+        self.boundary_points = bpts if self.has_boundary else np.zeros((0, 3))
+        self.force = wp.zeros(max(1, self.n_probed), dtype=wp.vec3d, device=dev)
+
+    def _build_state(self, checkpoint):
+        dev, dt, v3 = self.device, self.dtype, self.vec3
+        if checkpoint is not None:
+            x0 = np.asarray(checkpoint["x"], dtype=np.float64)
+            v0 = np.asarray(checkpoint["v"], dtype=np.float64)
+            ks0 = np.asarray(checkpoint["ks"])
+            kvs0 = np.asarray(checkpoint["kvs"])
+            pid0 = np.asarray(checkpoint["pid"], dtype=np.int32)
+            self.step_index = int(checkpoint["step"])
+            self.time = float(checkpoint["time"])
+            self._params = SolverParams.model_validate(checkpoint["params"])
+            self.initial_fluid = int(checkpoint["initial_fluid"])
+        else:
+            x0 = self.setup.fluid
+            v0 = np.zeros_like(x0)
+            ks0 = np.zeros(len(x0))
+            kvs0 = np.zeros(len(x0))
+            pid0 = np.arange(len(x0), dtype=np.int32)
+        n = self.capacity = len(x0)
+        self.x = wp.array(x0, dtype=v3, device=dev)
+        self.v = wp.array(v0, dtype=v3, device=dev)
+        self.ks = wp.array(ks0, dtype=dt, device=dev)
+        self.kvs = wp.array(kvs0, dtype=dt, device=dev)
+        self.pid = wp.array(pid0, dtype=wp.int32, device=dev)
+        self.x2 = wp.empty_like(self.x)
+        self.v2 = wp.empty_like(self.v)
+        self.ks2 = wp.empty_like(self.ks)
+        self.kvs2 = wp.empty_like(self.kvs)
+        self.pid2 = wp.empty_like(self.pid)
+        for name in ("rho", "a", "src", "kr", "kappa"):
+            setattr(self, name, wp.zeros(n, dtype=dt, device=dev))
+        for name in ("keys", "rank", "dest"):
+            setattr(self, name, wp.zeros(n, dtype=wp.int32, device=dev))
+        num = self.spec.numerics
+        self.nbr = wp.zeros(n * num.max_fluid_neighbors, dtype=wp.int32, device=dev)
+        self.nbr_count = wp.zeros(n, dtype=wp.int32, device=dev)
+        self.bnbr = wp.zeros(n * num.max_boundary_neighbors, dtype=wp.int32, device=dev)
+        self.bnbr_count = wp.zeros(n, dtype=wp.int32, device=dev)
+        self.cell_count = wp.zeros(self.grid.n_keys + 1, dtype=wp.int32, device=dev)
+        self.cell_start = wp.zeros(self.grid.n_keys + 1, dtype=wp.int32, device=dev)
+        self.n_active = wp.array([n], dtype=wp.int32, device=dev)
+        self.flags = wp.zeros(4, dtype=wp.int32, device=dev)  # non-finite x, non-finite v, fluid overflow, boundary overflow
+        self.speed_front = wp.zeros(2, dtype=wp.float32, device=dev)
+        self.err_sum = wp.zeros(1, dtype=wp.float64, device=dev)
+        self.solver_it = {k: wp.zeros(1, dtype=wp.int32, device=dev) for k in ("density", "divergence")}
+        self.solver_cond = {k: wp.zeros(1, dtype=wp.int32, device=dev) for k in ("density", "divergence")}
+        self.solver_err = {k: wp.zeros(1, dtype=wp.float64, device=dev) for k in ("density", "divergence")}
+        self.overflow = wp.zeros(2, dtype=wp.int32, device=dev)
+        self.nk = make_neighbor_kernels(self.dtype, num.curve)
+
+    def _kernels(self, viscous: bool):
+        return make_dfsph_kernels(self.dtype, self.has_boundary, self.n_probed > 0, viscous)
+
+    # ---------------------------------------------------------------- live parameters
+    @property
+    def params(self) -> SolverParams:
+        """The parameters in effect (a copy); changes go through `set_params`."""
+        merged = self._params.model_dump() | self._pending
+        return SolverParams.model_validate(merged) if self._pending else self._params.model_copy()
+
+    def set_params(self, changes: dict | None = None, **kw) -> SolverParams:
+        """Validate a partial change; it takes effect at the start of the next step."""
+        changes = dict(changes or {}) | kw
+        unknown = set(changes) - set(SolverParams.model_fields)
+        if unknown:
+            raise ConfigError(f"unknown parameter(s): {', '.join(sorted(unknown))}")
+        merged = SolverParams.model_validate(self._params.model_dump() | self._pending | changes)
+        self._pending |= changes
+        return merged
+
+    # ---------------------------------------------------------------- the step
+    def _sort_and_lists(self):
+        g, nk, dev, n = self.grid, self.nk, self.device, self.capacity
+        origin = self.vec3(*g.origin)
+        inv = self.dtype(1.0 / g.cell)
+        nx, ny, nz = g.dims
+        self.cell_count.zero_()
+        wp.launch(nk["assign_cells"], n, inputs=[self.x, self.n_active, origin, inv, nx, ny, nz, g.n_keys],
+                  outputs=[self.keys, self.rank, self.cell_count, self.flags], device=dev)
+        wp.utils.array_scan(self.cell_count, self.cell_start, inclusive=False)
+        wp.launch(nk["scatter_index"], n, inputs=[self.keys, self.rank, self.cell_start, g.n_keys],
+                  outputs=[self.dest, self.n_active], device=dev)
+        wp.launch(self._kernels(False)["reorder"], n,
+                  inputs=[self.dest, self.x, self.v, self.ks, self.kvs, self.pid],
+                  outputs=[self.x2, self.v2, self.ks2, self.kvs2, self.pid2], device=dev)
+        self.x, self.x2 = self.x2, self.x
+        self.v, self.v2 = self.v2, self.v
+        self.ks, self.ks2 = self.ks2, self.ks
+        self.kvs, self.kvs2 = self.kvs2, self.kvs
+        self.pid, self.pid2 = self.pid2, self.pid
+        h2 = self.dtype(self.h * self.h)
+        num = self.spec.numerics
+        wp.launch(nk["build_lists"], n,
+                  inputs=[self.x, self.n_active, n, self.x, self.cell_start, self.cell_count, origin, inv,
+                          nx, ny, nz, h2, 1, num.max_fluid_neighbors],
+                  outputs=[self.nbr, self.nbr_count, self.overflow[0:1]], device=dev)
+        if self.has_boundary:
+            wp.launch(nk["build_lists"], n,
+                      inputs=[self.x, self.n_active, n, self.bx, self.b_start, self.b_count, origin, inv,
+                              nx, ny, nz, h2, 0, num.max_boundary_neighbors],
+                      outputs=[self.bnbr, self.bnbr_count, self.overflow[1:2]], device=dev)
+
+    def _lists(self):
+        return [self.n_active, self.capacity, self.nbr, self.nbr_count, self.bnbr, self.bnbr_count]
+
+    def _solve(self, which: str, dt: float, p: SolverParams):
+        K, dev, n = self._kernels(False), self.device, self.capacity
+        T = self.dtype
+        model = [T(self.mass), T(self.h)]
+        b = [self.bx, self.bpsi]
+        if which == "density":
+            src_kernel = K["density_source"]
+            src_inputs = [T(self.mass), T(self.h), T(self.rho0), *b, self.x, self.v, self.rho, self.a, *self._lists(), T(dt)]
+            store, clamp, scale = self.ks, WARM_CLAMP_DENSITY, self.rho0 * dt * dt
+            conv = 1.0 / self.rho0
+            thr, lo, hi = p.density_threshold, p.min_density_iterations, p.max_density_iterations
+        else:
+            src_kernel = K["divergence_source"]
+            src_inputs = [*model, *b, self.x, self.v, self.a, *self._lists(), T(dt)]
+            store, clamp, scale = self.kvs, WARM_CLAMP_DIVERGENCE, self.rho0 * dt
+            conv = dt / self.rho0
+            thr, lo, hi = p.divergence_threshold, p.min_divergence_iterations, p.max_divergence_iterations
+        it, cond, err = self.solver_it[which], self.solver_cond[which], self.solver_err[which]
+
+        def source():
+            wp.launch(src_kernel, n, inputs=src_inputs, outputs=[self.src, self.kr, self.err_sum], device=dev)
+
+        def pressure():
+            wp.launch(K["apply_pressure"], n,
+                      inputs=[*model, *b, self.bsolid, self.x, self.kr, *self._lists(), T(dt)],
+                      outputs=[self.v, self.kappa, self.force], device=dev)
+
+        def condition(advance: int):
+            wp.launch(K["solver_condition"], 1,
+                      inputs=[self.err_sum, self.n_active, float(conv), float(thr), int(lo), int(hi), advance],
+                      outputs=[it, cond, err], device=dev)
+
+        self.err_sum.zero_()
+        source()
+        if p.warm_start == "splishsplash":
+            wp.launch(K["warm_start_kr"], n, inputs=[self.src, store, self.n_active, T(clamp), T(1.0 / scale)],
+                      outputs=[self.kr, self.kappa], device=dev)
+            pressure()
+            self.err_sum.zero_()
+            source()
+        else:
+            wp.launch(K["zero_kappa"], n, inputs=[self.n_active, self.kappa], device=dev)
+        it.zero_()
+        condition(0)
+
+        def body():
+            pressure()
+            source()
+            condition(1)
+
+        wp.capture_while(cond, body)
+        wp.launch(K["store_kappa"], n, inputs=[self.n_active, self.kappa, T(scale), store], device=dev)
+
+    def step(self) -> StepRecord:
+        if self._pending:
+            self._params = SolverParams.model_validate(self._params.model_dump() | self._pending)
+            self._pending = {}
+        p = self._params
+        dt = p.dt
+        if p.adaptive_dt and self._last_max_speed > 0:
+            dt = min(p.dt, max(p.dt_min, p.cfl * self.radius / self._last_max_speed))
+        settling = self.time < self.setup.settle_time
+        dev, n, T = self.device, self.capacity, self.dtype
+        viscous = p.viscosity > 0.0
+        K = self._kernels(viscous)
+        timer = self._timer
+        self.force.zero_()
+        self.speed_front.zero_()
+        timer.start()
+        self._sort_and_lists()
+        timer.mark(0)
+        wp.launch(K["density_alpha"], n, inputs=[T(self.mass), T(self.h), self.bx, self.bpsi, self.x, *self._lists()],
+                  outputs=[self.rho, self.a], device=dev)
+        timer.mark(1)
+        if p.divergence_solver:
+            self._solve("divergence", dt, p)
+        else:
+            self.solver_it["divergence"].zero_()
+            self.solver_err["divergence"].zero_()
+        timer.mark(2)
+        g = self.vec3(*self.spec.numerics.gravity)
+        wp.launch(K["non_pressure"], n,
+                  inputs=[T(self.mass), T(self.h), self.x, self.v, self.rho, self.n_active, n, self.nbr, self.nbr_count,
+                          g, T(p.viscosity), T(dt), T(SETTLE_DAMPING if settling else 0.0)],
+                  outputs=[self.v2], device=dev)
+        self.v, self.v2 = self.v2, self.v
+        timer.mark(3)
+        self._solve("density", dt, p)
+        timer.mark(4)
+        wp.launch(K["integrate"], n, inputs=[self.v, self.n_active, T(dt)], outputs=[self.x, self.speed_front, self.flags],
+                  device=dev)
+        timer.mark(5)
+        # the step's one host round trip: a few scalars
+        n_active = int(self.n_active.numpy()[0])
+        flags = self.flags.numpy()
+        overflow = self.overflow.numpy()
+        sf = self.speed_front.numpy()
+        forces = self.force.numpy()
+        it = {k: int(a.numpy()[0]) for k, a in self.solver_it.items()}
+        err = {k: float(a.numpy()[0]) for k, a in self.solver_err.items()}
+        phases = timer.read()
+        self.step_index += 1
+        self.time += dt
+        self._last_max_speed = float(sf[0])
+        rec = StepRecord(
+            step=self.step_index, time=self.time, dt=dt, ms_total=float(sum(phases.values())), ms_phase=phases,
+            density_iterations=it["density"], divergence_iterations=it["divergence"],
+            density_error=err["density"], divergence_error=err["divergence"],
+            fluid=n_active, lost=self.initial_fluid - n_active, max_speed=float(sf[0]),
+            front_x=float(sf[1]) if self.setup.track_front else None,
+            forces={s.name: tuple(float(c) for c in forces[s.index]) for s in self.solids if s.index >= 0},
+            settling=settling,
+        )
+        self._check(rec, flags, overflow)
+        return rec
+
+    def _check(self, rec: StepRecord, flags, overflow):
+        num = self.spec.numerics
+        if flags[0] or flags[1] or not math.isfinite(rec.max_speed) or not all(
+            math.isfinite(c) for f in rec.forces.values() for c in f
+        ):
+            raise SimulationFailed("non-finite position, velocity or force", rec.step)
+        if rec.max_speed > num.max_speed:
+            raise SimulationFailed(f"exploded: a particle reached {rec.max_speed:.3g} m/s (limit {num.max_speed:g})", rec.step)
+        if overflow[0] > 0:
+            raise SimulationFailed(f"{overflow[0]} fluid neighbours exceed max_fluid_neighbors={num.max_fluid_neighbors}", rec.step)
+        if overflow[1] > 0:
+            raise SimulationFailed(
+                f"{overflow[1]} boundary neighbours exceed max_boundary_neighbors={num.max_boundary_neighbors}", rec.step)
+        if rec.fluid == 0:
+            raise SimulationFailed("every fluid particle left the domain", rec.step)
+
+    # ---------------------------------------------------------------- reading the state
+    def snapshot(self) -> dict[str, np.ndarray]:
+        """Host copy of the fluid's state, ordered by particle id (lost particles omitted)."""
+        n = int(self.n_active.numpy()[0])
+        pid = self.pid.numpy()[:n]
+        order = np.argsort(pid)
+        return {
+            "id": pid[order],
+            "x": self.x.numpy()[:n][order].astype(np.float32),
+            "v": self.v.numpy()[:n][order].astype(np.float32),
+            "rho": self.rho.numpy()[:n][order].astype(np.float32),
+        }
+
+    def checkpoint(self) -> dict:
+        """Everything needed to continue the run exactly: pass it back as `checkpoint=`."""
+        n = int(self.n_active.numpy()[0])
+        return {
+            "x": self.x.numpy()[:n].astype(np.float64), "v": self.v.numpy()[:n].astype(np.float64),
+            "ks": self.ks.numpy()[:n], "kvs": self.kvs.numpy()[:n], "pid": self.pid.numpy()[:n],
+            "step": self.step_index, "time": self.time, "params": self.params.model_dump(),
+            "initial_fluid": self.initial_fluid,
+        }
+
+    def solids_info(self) -> list[dict]:
+        return [s.as_dict() for s in self.solids]
+
+    def summary(self, records: list[StepRecord]) -> dict:
+        s = summarize(records, [x.as_dict() for x in self.solids if x.index >= 0])
+        last = records[-1] if records else None
+        s.update({
+            "scene": self.spec.scene.model_dump(),
+            "device": self.device,
+            "precision": self.spec.numerics.precision,
+            "dt": self._params.dt,
+            "params": self._params.model_dump(),
+            "particles": {"fluid": last.fluid if last else self.capacity, "boundary": self.n_boundary,
+                          "lost": last.lost if last else 0},
+        })
+        return s

@@ -210,7 +210,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool):
         if wp.static(has_boundary):
             if ki != zero:
                 fb = vec3()
-                sid = -1
+                sid = int(-1)
                 for k in range(bnbr_count[i]):
                     b = bnbr[k * capacity + i]
                     d = p - bx[b]
@@ -342,7 +342,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool):
         if n_active[0] > 0:
             e = err_sum[0] / wp.float64(n_active[0]) * scale
         err[0] = e
-        go = 0
+        go = int(0)
         if n < max_iter and (n < min_iter or e > threshold):
             go = 1
         cond[0] = go

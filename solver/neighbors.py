@@ -149,7 +149,7 @@ def make_neighbor_kernels(dtype, curve: str):
             return
         p = x[i]
         c = cell_coords(p, origin, inv_cell)
-        n = 0
+        n = int(0)
         for dz in range(-1, 2):
             z = c[2] + dz
             if z >= 0 and z < nz:

@@ -1,0 +1,77 @@
+"""Grid, sort and neighbour lists equal brute force; particles outside the domain are removed and counted."""
+
+import numpy as np
+import warp as wp
+
+from solver import JobSpec, Simulation
+from solver.boundary import WALL_GAMMA, Solid, boundary_volumes, sample_box_container
+
+from .conftest import tiny_hydrostatic
+
+
+def _sim():
+    return Simulation(JobSpec(scene=tiny_hydrostatic(), steps=1), device="cpu")
+
+
+def _brute(q, pts, h, exclude_self):
+    d = np.linalg.norm(q[:, None, :] - pts[None, :, :], axis=2)
+    m = d < h
+    if exclude_self:
+        np.fill_diagonal(m, False)
+    return m
+
+
+def test_lists_equal_brute_force_on_awkward_points():
+    sim = _sim()
+    n = sim.capacity
+    rng = np.random.default_rng(3)
+    lo, hi = np.array(sim.grid.origin), np.array(sim.grid.origin) + sim.h * np.array(sim.grid.dims)
+    pts = rng.uniform(lo, hi, (n, 3))
+    pts[:50] = pts[50:100]  # exact duplicates
+    k = np.arange(100, 200)
+    pts[k, 0] = lo[0] + sim.h * rng.integers(1, sim.grid.dims[0], len(k))  # on cell borders
+    pts[200:230] = hi + rng.uniform(0.01, 1.0, (30, 3))  # outside the grid: lost
+    pts[230:240] = lo - rng.uniform(0.01, 1.0, (10, 3))
+    sim.x.assign(wp.array(pts, dtype=sim.vec3, device="cpu"))
+    sim._sort_and_lists()
+    n_active = int(sim.n_active.numpy()[0])
+    assert n_active == n - 40
+    x = sim.x.numpy()[:n_active].astype(np.float64)
+    inside = np.all((pts >= lo) & (pts < hi), axis=1)
+    assert set(sim.pid.numpy()[:n_active]) == set(np.nonzero(inside)[0])
+    # the particle ids travel with the particles
+    assert np.allclose(pts[sim.pid.numpy()[:n_active]], x, atol=1e-6)
+    counts, nbr = sim.nbr_count.numpy(), sim.nbr.numpy()
+    want = _brute(x, x, sim.h, exclude_self=True)
+    for i in range(n_active):
+        got = set(nbr[k * n + i] for k in range(counts[i]))
+        assert got == set(np.nonzero(want[i])[0]), i
+    bcounts, bnbr = sim.bnbr_count.numpy(), sim.bnbr.numpy()
+    bwant = _brute(x, sim.bx.numpy().astype(np.float64), sim.h, exclude_self=False)
+    for i in range(0, n_active, 7):
+        assert set(bnbr[k * n + i] for k in range(bcounts[i])) == set(np.nonzero(bwant[i])[0])
+    # data are reordered along the cell curve: keys ascend (computed in the kernel's float32 arithmetic)
+    c = np.floor((sim.x.numpy()[:n_active] - np.float32(sim.grid.origin)) * np.float32(1.0 / sim.grid.cell)).astype(int)
+    nx, ny, _ = sim.grid.dims
+    keys = c[:, 0] + nx * (c[:, 1] + ny * c[:, 2])
+    assert np.all(np.diff(keys) >= 0)
+
+
+def test_lost_particles_are_counted_not_kept():
+    sim = _sim()
+    x = sim.x.numpy()
+    x[:5] += np.array([0.0, 10.0, 0.0])  # five particles far above the box
+    sim.x.assign(x)
+    rec = sim.step()
+    assert rec.lost == 5 and rec.fluid == sim.capacity - 5
+    assert np.all(np.isfinite(sim.snapshot()["x"]))
+
+
+def test_wall_volume_puts_first_layer_at_rest_density():
+    d, h = 0.05, 0.1
+    pts = sample_box_container((0, 0, 0), (1, 1, 1), d)
+    assert len(np.unique(np.round(pts / d, 6), axis=0)) == len(pts)  # no duplicate boundary particle
+    v = boundary_volumes([Solid("box", "box", pts, False)], h, "cpu")
+    face = np.argmin(np.linalg.norm(pts - np.array([0.525, -0.025, 0.525]), axis=1))
+    # γ-corrected Akinci volume of a flat wall particle: one lattice cell
+    assert abs(v[face] / d**3 - 1.0) < 1e-3 and 0.6 < WALL_GAMMA < 0.8

@@ -1,0 +1,73 @@
+"""Physical checks on small CPU scenes: rest density, mass, precision, warm start."""
+
+import numpy as np
+import pytest
+
+from solver import JobSpec, Simulation
+from solver.errors import SimulationFailed
+
+from .conftest import tiny_hydrostatic
+
+
+def _run(spec, steps):
+    sim = Simulation(spec, device="cpu")
+    return sim, [sim.step() for _ in range(steps)]
+
+
+def test_hydrostatic_column_keeps_density_error_under_threshold_and_every_particle():
+    spec = JobSpec(scene=tiny_hydrostatic(settle_time=0.06), params={"warm_start": "off"})
+    sim, recs = _run(spec, 60)
+    eta = spec.params.density_threshold
+    for r in recs:
+        if r.density_iterations < spec.params.max_density_iterations:
+            assert r.density_error <= eta
+        assert r.lost == 0 and r.fluid == sim.capacity
+    snap = sim.snapshot()
+    assert len(snap["id"]) == sim.capacity == len(np.unique(snap["id"]))  # mass m·N is conserved
+    # the bulk sits at rest density: median density within the threshold band of ρ0
+    interior = snap["x"][:, 1] < 0.3
+    assert abs(np.median(snap["rho"][interior]) / 1000.0 - 1.0) < 2e-3
+    # and the column stays in its box
+    assert snap["x"][:, 1].max() < 0.6 and snap["x"].min() > -0.01
+
+
+def test_fp32_and_fp64_agree():
+    base = {"scene": {"kind": "dam_break", "box": [1.2, 0.8, 0.4], "fluid": [0.4, 0.4, 0.4], "spacing": 0.05}}
+    out = {}
+    for prec in ("fp32", "fp64"):
+        sim, recs = _run(JobSpec.model_validate(base | {"numerics": {"precision": prec}}), 15)
+        out[prec] = (sim.snapshot(), recs)
+    (s32, r32), (s64, r64) = out["fp32"], out["fp64"]
+    assert np.array_equal(s32["id"], s64["id"])
+    dx = np.abs(s32["x"] - s64["x"]).max()
+    assert dx < 0.01 * 0.05, dx  # positions agree to 1 % of a spacing after 15 steps of a dam break
+    assert abs(np.mean([r.density_iterations for r in r32]) - np.mean([r.density_iterations for r in r64])) <= 1.0
+    assert abs(r32[-1].front_x - r64[-1].front_x) < 1e-3
+
+
+def test_warm_start_changes_iterations_not_the_physics():
+    res = {}
+    for ws in ("off", "splishsplash"):
+        spec = JobSpec(scene={"kind": "dam_break", "box": [1.2, 0.8, 0.4], "fluid": [0.4, 0.4, 0.4], "spacing": 0.05},
+                       params={"warm_start": ws})
+        sim, recs = _run(spec, 40)
+        res[ws] = (sim.snapshot(), recs)
+    (s_off, r_off), (s_on, r_on) = res["off"], res["splishsplash"]
+    it_off = sum(r.density_iterations for r in r_off)
+    it_on = sum(r.density_iterations for r in r_on)
+    assert it_on < 0.9 * it_off, (it_on, it_off)  # warm start saves iterations
+    # same flow: the surge front and the particle cloud agree to a fraction of a spacing
+    assert abs(r_off[-1].front_x - r_on[-1].front_x) < 0.5 * 0.05
+    rms = np.sqrt(np.mean(np.sum((s_off["x"] - s_on["x"]) ** 2, axis=1)))
+    assert rms < 0.2 * 0.05, rms
+    for recs in (r_off, r_on):
+        assert all(r.density_error <= 1e-4 or r.density_iterations == 100 for r in recs)
+
+
+def test_explosion_is_reported_as_a_failure_not_garbage():
+    spec = JobSpec(scene=tiny_hydrostatic(settle_time=0.0), numerics={"max_speed": 0.05})
+    sim = Simulation(spec, device="cpu")
+    with pytest.raises(SimulationFailed) as e:
+        for _ in range(50):
+            sim.step()
+    assert "m/s" in e.value.reason and e.value.step >= 1

@@ -48,6 +48,7 @@ class Solid:
     probed: bool  # force on it is measured
     center: tuple[float, float, float] | None = None
     radius: float | None = None
+    volumes: np.ndarray | None = None  # known per-particle volumes (lattice walls); else Akinci's
 
     def displaced_volume(self) -> float | None:
         return 4.0 / 3.0 * math.pi * self.radius**3 if self.kind == "sphere" else None
@@ -73,6 +74,13 @@ def sample_box_container(lo, hi, spacing: float) -> np.ndarray:
             p[:, b] = B.ravel()
             pts.append(p)
     return np.concatenate(pts)
+
+
+def box_cell_volume(lo, hi, spacing: float) -> float:
+    """Volume of one cell of the container's surface lattice (the spacing adjusted to fit the box)."""
+    size = np.asarray(hi, dtype=np.float64) - np.asarray(lo, dtype=np.float64) + spacing
+    n = np.maximum(1, np.round(size / spacing))
+    return float(np.prod(size / n))
 
 
 def sample_sphere(center, radius: float, spacing: float) -> np.ndarray:
@@ -122,5 +130,6 @@ def kernel_sums(points: np.ndarray, h: float, device) -> np.ndarray:
 
 
 def boundary_volumes(solids: list[Solid], h: float, device) -> np.ndarray:
-    """Per-point V_b (γ-corrected Akinci volume), concatenated in the order of `solids`."""
-    return np.concatenate([WALL_GAMMA / kernel_sums(s.points, h, device) for s in solids])
+    """Per-point V_b, concatenated in the order of `solids`: the solid's own volumes where known,
+    else the γ-corrected Akinci volume."""
+    return np.concatenate([s.volumes if s.volumes is not None else WALL_GAMMA / kernel_sums(s.points, h, device) for s in solids])

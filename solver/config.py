@@ -102,7 +102,10 @@ class ImmersedSphere(_Strict):
     center: Vec3 | None = Field(None, description="sphere centre [m]; default: centred in x, z, half depth")
     spacing: float = Field(0.05, gt=0.0, description="particle spacing d = 2r [m]")
     settle_time: float = Field(
-        0.5, ge=0.0, description="settling phase [s]: velocities are damped so the fluid comes to rest; force statistics start after it"
+        2.0, ge=0.0, description="settling phase [s]: the lattice relaxes into a packing at rest before force statistics start"
+    )
+    settle_damping: float = Field(
+        0.0, ge=0.0, lt=1.0, description="fraction of the velocity removed each step of the settling phase (0: free settling)"
     )
 
     @model_validator(mode="after")
@@ -127,6 +130,9 @@ class Hydrostatic(_Strict):
     spacing: float = Field(0.05, gt=0.0, description="particle spacing d = 2r [m]")
     settle_time: float = Field(
         0.3, ge=0.0, description="settling phase [s]: velocities are damped while the lattice's free surface compacts"
+    )
+    settle_damping: float = Field(
+        0.0, ge=0.0, lt=1.0, description="fraction of the velocity removed each step of the settling phase (0: free settling)"
     )
 
     @model_validator(mode="after")

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import config
-from .boundary import Solid, sample_box_container, sample_sphere
+from .boundary import Solid, box_cell_volume, sample_box_container, sample_sphere
 
 
 @dataclass
@@ -22,6 +22,7 @@ class Setup:
     box_hi: tuple[float, float, float]
     spacing: float
     settle_time: float = 0.0
+    settle_damping: float = 0.0
     track_front: bool = False
     info: dict = field(default_factory=dict)
 
@@ -41,7 +42,12 @@ def lattice_count(lo, hi, spacing: float) -> int:
 
 
 def container(box, spacing) -> Solid:
-    return Solid("container", "box", sample_box_container((0, 0, 0), box, spacing), probed=False)
+    # The walls continue the fluid's lattice half a spacing outside the box, so each wall particle
+    # stands for one lattice cell: with that volume, fluid on the lattice is at exactly the interior
+    # density next to faces, edges and corners alike (Akinci's 1/ΣW under-weights the particles
+    # next to an edge, leaving edge fluid 0.6 % and corner fluid 1.4 % under-dense).
+    pts = sample_box_container((0, 0, 0), box, spacing)
+    return Solid("container", "box", pts, probed=False, volumes=np.full(len(pts), box_cell_volume((0, 0, 0), box, spacing)))
 
 
 def build(scene) -> Setup:
@@ -51,14 +57,14 @@ def build(scene) -> Setup:
         return Setup(fluid, [container(scene.box, d)], (0, 0, 0), tuple(scene.box), d, track_front=True)
     if isinstance(scene, config.Hydrostatic):
         fluid = lattice((0, 0, 0), (scene.box[0], scene.fluid_height, scene.box[2]), d)
-        return Setup(fluid, [container(scene.box, d)], (0, 0, 0), tuple(scene.box), d, settle_time=scene.settle_time)
+        return Setup(fluid, [container(scene.box, d)], (0, 0, 0), tuple(scene.box), d, settle_time=scene.settle_time, settle_damping=scene.settle_damping)
     if isinstance(scene, config.ImmersedSphere):
         c = np.asarray(scene.center or (scene.box[0] / 2, scene.fluid_height / 2, scene.box[2] / 2))
         fluid = lattice((0, 0, 0), (scene.box[0], scene.fluid_height, scene.box[2]), d)
         # keep fluid at least half a spacing off the sphere's surface (one spacing from its particles)
         fluid = fluid[np.linalg.norm(fluid - c, axis=1) >= scene.radius + 0.5 * d]
         sphere = Solid("sphere", "sphere", sample_sphere(c, scene.radius, d), probed=True, center=tuple(c), radius=scene.radius)
-        return Setup(fluid, [container(scene.box, d), sphere], (0, 0, 0), tuple(scene.box), d, settle_time=scene.settle_time)
+        return Setup(fluid, [container(scene.box, d), sphere], (0, 0, 0), tuple(scene.box), d, settle_time=scene.settle_time, settle_damping=scene.settle_damping)
     raise TypeError(f"unknown scene {type(scene).__name__}")
 
 

@@ -28,7 +28,6 @@ wp.config.quiet = True
 # Warm-start clamps of SPlisHSPlasH 2.x, in its units (κ·ρ0·Δt² resp. κ·ρ0·Δt, see DFSPH.md)
 WARM_CLAMP_DENSITY = 0.00025
 WARM_CLAMP_DIVERGENCE = 0.5
-SETTLE_DAMPING = 0.2  # fraction of velocity removed per step during a settling phase
 DEFAULT_MAX_PARTICLES = 50_000_000
 
 
@@ -370,7 +369,7 @@ class Simulation:
         g = self.vec3(*self.spec.numerics.gravity)
         wp.launch(K["non_pressure"], n,
                   inputs=[T(self.mass), T(self.h), self.x, self.v, self.rho, self.n_active, n, self.nbr, self.nbr_count,
-                          g, T(p.viscosity), T(dt), T(SETTLE_DAMPING if settling else 0.0)],
+                          g, T(p.viscosity), T(dt), T(self.setup.settle_damping if settling else 0.0)],
                   outputs=[self.v2], device=dev)
         self.v, self.v2 = self.v2, self.v
         timer.mark(3)

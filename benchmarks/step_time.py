@@ -1,0 +1,92 @@
+"""GPU benchmark: time per step of the paper's dam breaks (1.1 M and 288 k fluid particles), fp32.
+
+Normalised the clean way: the solvers are pinned to exactly 12 density and 2 divergence iterations
+(min = max), so the measured step *is* the paper's normalised step. A second, free run (the
+paper's thresholds) reports the natural iteration counts. Phase times come from CUDA events.
+
+    python benchmarks/step_time.py [--steps 40] [--warmup 10] [--out benchmarks/results/step_time.md]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from solver import JobSpec, Simulation  # noqa: E402
+from solver.metrics import PHASES  # noqa: E402
+
+PINNED = {"min_density_iterations": 12, "max_density_iterations": 12, "min_divergence_iterations": 2, "max_divergence_iterations": 2}
+SCENES = {"dam_break (1.1 M)": {"kind": "dam_break"}, "dam_break_288k": {"kind": "dam_break", "spacing": 0.0794}}
+
+
+def card() -> str:
+    try:
+        return subprocess.run(["nvidia-smi", "--query-gpu=name", "--format=csv,noheader"], capture_output=True, text=True).stdout.strip()
+    except OSError:
+        return platform.processor() or "cpu"
+
+
+def measure(scene: dict, params: dict, steps: int, warmup: int, device: str) -> dict:
+    sim = Simulation(JobSpec(scene=scene, params=params), device=device)
+    t0 = time.perf_counter()
+    for _ in range(warmup):
+        sim.step()
+    recs = []
+    wall0 = time.perf_counter()
+    for _ in range(steps):
+        recs.append(sim.step())
+    wall = (time.perf_counter() - wall0) / steps * 1000
+    return {
+        "fluid": sim.capacity, "boundary": sim.n_boundary, "setup_and_warmup_s": wall0 - t0,
+        "ms_step_median": statistics.median(r.ms_total for r in recs), "ms_wall_per_step": wall,
+        "phases": {p: statistics.median(r.ms_phase[p] for r in recs) for p in PHASES},
+        "density_iterations": statistics.mean(r.density_iterations for r in recs),
+        "divergence_iterations": statistics.mean(r.divergence_iterations for r in recs),
+        "density_error": statistics.mean(r.density_error for r in recs),
+    }
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--steps", type=int, default=40)
+    ap.add_argument("--warmup", type=int, default=10)
+    ap.add_argument("--device", default="cuda:0")
+    ap.add_argument("--out", default="benchmarks/results/step_time.md")
+    ap.add_argument("--json", default=None)
+    a = ap.parse_args()
+    rows = {}
+    for name, scene in SCENES.items():
+        rows[name] = {"pinned": measure(scene, PINNED, a.steps, a.warmup, a.device),
+                      "free": measure(scene, {}, a.steps, a.warmup, a.device)}
+        print(name, json.dumps(rows[name]), flush=True)
+    gpu = card()
+    lines = [f"# Step time, dam break, fp32 — {gpu}", "",
+             f"Command: `python benchmarks/step_time.py --steps {a.steps} --warmup {a.warmup}` (steps {a.warmup + 1}–{a.warmup + a.steps} of the dam break).",
+             "Pinned: exactly 12 density + 2 divergence iterations per step (the paper's normalisation). Free: the paper's thresholds (η = 0.01 %, η^v = 0.1 %), "
+             "warm start `splishsplash`. Times are medians of CUDA-event phase times; 'wall' is host wall clock per step.", "",
+             "| scene | fluid | boundary | run | ms/step | wall ms/step | " + " | ".join(PHASES) + " | density it | divergence it |",
+             "|---|---|---|---|---|---|" + "---|" * len(PHASES) + "---|---|"]
+    for name, r in rows.items():
+        for kind in ("pinned", "free"):
+            m = r[kind]
+            lines.append(f"| {name} | {m['fluid']:,} | {m['boundary']:,} | {kind} | {m['ms_step_median']:.2f} | {m['ms_wall_per_step']:.2f} | "
+                         + " | ".join(f"{m['phases'][p]:.2f}" for p in PHASES)
+                         + f" | {m['density_iterations']:.1f} | {m['divergence_iterations']:.1f} |")
+    lines += ["", "Paper (Carensac et al. 2021, GTX 1070, fp32, 1.1 M): about 295–318 ms per normalised step."]
+    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(a.out).write_text("\n".join(lines) + "\n")
+    if a.json:
+        Path(a.json).write_text(json.dumps({"card": gpu, "rows": rows}, indent=2))
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()

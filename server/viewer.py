@@ -1,0 +1,297 @@
+"""The 3D viewer: a viser server that shows the running job, as a listener of the JobManager.
+
+Threads: the manager's worker thread calls `job_started` / `step_done` / `job_ended`; it alone
+touches the simulation's Warp arrays, so frames are gathered there (between steps), and only
+when a client is connected and the frame-rate cap allows. Everything that talks to viser at a
+rate (point cloud, plots, parameter display) runs on the viewer's own publisher thread, so a
+slow browser never slows the solver. GUI callbacks run on viser's thread pool and go through
+the manager (`change_params`, `pause`, `resume`) — the same path as the REST routes.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import threading
+import time
+
+import numpy as np
+import viser
+import warp as wp
+
+from .viewer_colors import ColorScale
+from .viewer_controls import add_param_controls, show_params
+from .viewer_frames import COLOR_MODES, Frame, FrameGatherer
+from .viewer_plots import JobPlots
+
+log = logging.getLogger(__name__)
+
+FULL = 1 << 62  # "every particle" for a gatherer
+
+
+class Viewer:
+    def __init__(self, manager=None, host: str = "127.0.0.1", port: int = 8080, max_points: int = 250_000,
+                 rate_hz: float = 10.0, plot_hz: float = 5.0, plot_points: int = 2000, idle_s: float = 0.5,
+                 label: str = "DFSPH lab"):
+        self.manager = manager
+        self.max_points = int(max_points)
+        self.frame_interval = 1.0 / rate_hz
+        self.plot_interval = 1.0 / plot_hz
+        self.plot_points = plot_points
+        self.idle_s = idle_s  # no step for this long: the job is paused (or done), send every particle
+        # viser binds 0.0.0.0 by default and has no authentication: loopback unless told otherwise
+        self.server = viser.ViserServer(host=host, port=port, label=label, verbose=False)
+        self.host = host
+        self.server.scene.set_up_direction("+y")
+        self._clients = 0  # kept by callbacks: step_done reads one int, never viser's lock
+        self.server.on_client_connect(self._on_connect)
+        self.server.on_client_disconnect(self._on_disconnect)
+
+        self._lock = threading.RLock()  # job state, swapped by job_started / job_ended
+        self._gather_lock = threading.Lock()  # a gatherer's device buffers serve one frame at a time
+        self._job = None
+        self._sim = None
+        self._gatherer: FrameGatherer | None = None
+        self._full_gatherer: FrameGatherer | None = None
+        self._last_gather = 0.0
+        self._last_step_time = 0.0
+        self._last_dt: float | None = None
+        self._sent: tuple[int, bool] | None = None  # (step, full) of the frame shown
+        self._pending: Frame | None = None  # newest frame not yet handed to viser (older ones are dropped)
+        self._wake = threading.Event()
+        self._stop = threading.Event()
+        self.frames_sent = 0
+        self._gui: dict = {}
+        self._ended = None
+        self._cloud = None
+        self._publisher = threading.Thread(target=self._publish_loop, name="viewer-publisher", daemon=True)
+        self._publisher.start()
+
+    # ------------------------------------------------------------------ server
+    @property
+    def port(self) -> int:
+        return self.server.get_port()
+
+    @property
+    def url(self) -> str:
+        return f"http://{self.host}:{self.port}/"
+
+    @property
+    def n_clients(self) -> int:
+        return self._clients
+
+    def attach(self, manager) -> Viewer:
+        self.manager = manager
+        manager.add_listener(self)
+        return self
+
+    def close(self) -> None:
+        self._stop.set()
+        self._wake.set()
+        self._publisher.join(timeout=2)
+        self.server.stop()
+
+    def _on_connect(self, client) -> None:
+        self._clients += 1
+        self._wake.set()
+
+    def _on_disconnect(self, client) -> None:
+        self._clients = max(0, self._clients - 1)
+
+    # ------------------------------------------------------------------ listener (worker thread)
+    def job_started(self, job_id, sim) -> None:
+        with self._lock:
+            self._job, self._sim = job_id, sim
+            self._gatherer = FrameGatherer(sim, self.max_points)
+            self._full_gatherer = None
+            self._sent, self._pending, self._last_dt = None, None, None
+            self._last_step_time = time.monotonic()
+            self._build_scene(sim)
+            self._build_gui(job_id, sim)
+        self._wake.set()
+
+    def step_done(self, job_id, sim, record) -> None:
+        if job_id != self._job:
+            return
+        row = record.to_row() if hasattr(record, "to_row") else dict(record)
+        self._last_dt = row.get("dt")
+        self._last_step_time = time.monotonic()
+        plots = self._gui.get("plots")
+        if plots is not None:
+            plots.record(row)
+        if self._clients == 0:
+            return  # nobody watching: no gather, no host copy
+        now = time.monotonic()
+        if now - self._last_gather < self.frame_interval:
+            return
+        self._last_gather = now
+        with self._gather_lock:
+            frame = self._gatherer.gather(self._gui["color"].value, self._last_dt)
+        self._pending = frame
+        self._wake.set()
+
+    def job_ended(self, job_id, status) -> None:
+        if job_id != self._job:
+            return
+        with self._lock:
+            if self._clients and self._sim is not None:
+                # last state at full resolution, while the worker still owns the arrays
+                self._pending = self._gather_full()
+            self._status(f"**{status}**")
+            # drop the simulation: its device memory must be free for the next job
+            self._sim, self._gatherer, self._full_gatherer = None, None, None
+            self._ended = status
+        self._wake.set()
+
+    # ------------------------------------------------------------------ scene and GUI
+    def _build_scene(self, sim) -> None:
+        scene = self.server.scene
+        scene.reset()
+        lo = np.asarray(sim.setup.box_lo, dtype=float)
+        hi = np.asarray(sim.setup.box_hi, dtype=float)
+        center, size = (lo + hi) / 2, hi - lo
+        scene.add_box("/container", color=(90, 90, 90), dimensions=tuple(size), wireframe=True, position=tuple(center))
+        for s in sim.solids_info():
+            if s["kind"] == "sphere" and s.get("center") is not None:
+                scene.add_icosphere(f"/solids/{s['name']}", radius=float(s["radius"]), color=(220, 120, 60),
+                                    subdivisions=3, position=tuple(s["center"]))
+        spacing = float(sim.setup.spacing)
+        n = self._gatherer.n
+        # a decimated cloud draws bigger points so it still looks like a filled volume
+        self._point_size = spacing * max(1.0, (sim.capacity / max(n, 1)) ** (1 / 3))
+        self._full_point_size = spacing
+        self._cloud = scene.add_point_cloud("/fluid", points=np.zeros((1, 3), np.float16) + center.astype(np.float16),
+                                            colors=(40, 120, 220), point_size=self._point_size, precision="float16",
+                                            point_shape="circle")
+        L = float(size.max())
+        cam_pos = center + np.array([0.15 * L, 0.45 * L, 1.1 * L])
+        self.server.initial_camera.position = tuple(cam_pos)
+        self.server.initial_camera.look_at = tuple(center)
+        for client in self.server.get_clients().values():
+            # the initial camera moves only the "reset view" of connected clients: frame them too
+            client.camera.position = tuple(cam_pos)
+            client.camera.look_at = tuple(center)
+
+    def _build_gui(self, job_id, sim) -> None:
+        gui = self.server.gui
+        gui.reset()
+        self._ended = None
+        g: dict = {}
+        g["status"] = gui.add_markdown(f"**job {job_id}** · running")
+        g["color"] = gui.add_dropdown("colour by", options=tuple(COLOR_MODES), initial_value="speed")
+        g["legend"] = gui.add_markdown("")
+        g["scale"] = {m: ColorScale(m) for m in COLOR_MODES}
+        g["color"].on_update(lambda e: self._restyle())
+        with gui.add_folder("Run"):
+            pause = gui.add_button("pause")
+            resume = gui.add_button("resume")
+            pause.on_click(lambda e: self._command("pause"))
+            resume.on_click(lambda e: self._command("resume"))
+            g["message"] = gui.add_markdown("")
+        with gui.add_folder("Solver parameters"):
+            g["params"] = add_param_controls(gui, sim.params, self._change_params)
+        g["plots"] = JobPlots(gui, sim.solids_info(), self.plot_points)
+        self._gui = g
+
+    def _status(self, text: str) -> None:
+        if "status" in self._gui:
+            self._gui["status"].content = f"**job {self._job}** · {text}"
+
+    def _restyle(self) -> None:
+        # a new colour mode shows on the next frame; while paused, make one now
+        self._sent = None
+        self._wake.set()
+
+    # ------------------------------------------------------------------ controls (viser thread pool)
+    def _command(self, what: str) -> None:
+        job = self._job
+        if self.manager is None or job is None:
+            return
+        try:
+            getattr(self.manager, what)(job)
+            self._gui["message"].content = f"{what} requested"
+        except Exception as exc:  # the manager says why (finished job, unknown id): show it, don't crash the GUI
+            self._gui["message"].content = f"{what} refused: {exc}"
+
+    def _change_params(self, changes: dict) -> None:
+        job, sim = self._job, self._sim
+        if self.manager is None or job is None:
+            return
+        try:
+            step = self.manager.change_params(job, changes)
+            self._gui["message"].content = f"{', '.join(f'{k} = {v}' for k, v in changes.items())} from step {step}"
+        except Exception as exc:
+            self._gui["message"].content = f"rejected: {_message(exc)}"
+            if sim is not None:
+                show_params(self._gui["params"], sim.params)
+
+    # ------------------------------------------------------------------ publisher thread
+    def _gather_full(self) -> Frame:
+        sim = self._sim
+        with self._gather_lock:
+            if self._full_gatherer is None:
+                self._full_gatherer = FrameGatherer(sim, FULL)
+            with wp.ScopedDevice(sim.device):
+                return self._full_gatherer.gather(self._gui["color"].value, self._last_dt)
+
+    def _publish_loop(self) -> None:
+        last_plot = 0.0
+        while not self._stop.is_set():
+            self._wake.wait(timeout=min(self.plot_interval, self.idle_s) / 2)
+            self._wake.clear()
+            try:
+                frame, self._pending = self._pending, None
+                if frame is None:
+                    frame = self._idle_frame()
+                if frame is not None:
+                    self._show(frame)
+                now = time.monotonic()
+                if now - last_plot >= self.plot_interval and self._clients and "plots" in self._gui:
+                    last_plot = now
+                    self._gui["plots"].publish()
+                    sim = self._sim
+                    if sim is not None:
+                        show_params(self._gui["params"], sim.params)  # changes made over REST show here too
+            except Exception:  # keep publishing whatever one update did
+                log.exception("viewer publisher")
+
+    def _idle_frame(self) -> Frame | None:
+        """While no step comes (paused), send every particle once; also re-send after a colour change."""
+        with self._lock:
+            sim = self._sim
+            if sim is None or not self._clients or time.monotonic() - self._last_step_time < self.idle_s:
+                return None  # running (the next step brings a frame), or nothing to show
+            if self._sent == (sim.step_index, True):
+                return None
+            # the worker is idle (paused): reading its arrays from here is safe, a resume mid-gather
+            # at worst shows one mixed frame
+            return self._gather_full()
+
+    def _show(self, frame: Frame) -> None:
+        mode = self._gui["color"].value
+        colors = self._gui["scale"][mode].colors(frame.scalar)
+        cloud = self._cloud
+        cloud.points = frame.points
+        cloud.colors = colors
+        cloud.point_size = self._full_point_size if frame.full else self._point_size
+        self._sent = (frame.step, frame.full)
+        self.frames_sent += 1
+        sc = self._gui["scale"][mode]
+        self._gui["legend"].content = (f"{mode}: {sc.lo:.3g} … {sc.hi:.3g} {_UNITS[mode]} · "
+                                       f"{len(frame.points):,} points{' (all)' if frame.full else ''} · step {frame.step}")
+        if self._ended is None:
+            self._status("paused" if time.monotonic() - self._last_step_time >= self.idle_s else "running")
+
+
+_UNITS = {"speed": "m/s", "density error": "(ρ/ρ0 − 1)", "pressure": "Pa"}
+
+
+def _message(exc: Exception) -> str:
+    with contextlib.suppress(Exception):
+        from pydantic import ValidationError
+
+        from .specs import validation_message
+        if isinstance(exc, ValidationError):
+            return validation_message(exc)
+    detail = getattr(exc, "detail", None)  # an HTTPException-like error from the manager
+    return str(detail or exc)

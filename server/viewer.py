@@ -150,21 +150,25 @@ class Viewer:
         lo = np.asarray(sim.setup.box_lo, dtype=float)
         hi = np.asarray(sim.setup.box_hi, dtype=float)
         center, size = (lo + hi) / 2, hi - lo
-        scene.add_box("/container", color=(90, 90, 90), dimensions=tuple(size), wireframe=True, position=tuple(center))
+        # the 12 edges, not a triangulated wireframe box (whose face diagonals read as clutter)
+        edges = _box_edges(lo, hi)
+        scene.add_line_segments("/container", points=edges, colors=np.full(edges.shape, 90, np.uint8),
+                                thickness=2.0, thickness_units="screen")
         for s in sim.solids_info():
             if s["kind"] == "sphere" and s.get("center") is not None:
                 scene.add_icosphere(f"/solids/{s['name']}", radius=float(s["radius"]), color=(220, 120, 60),
                                     subdivisions=3, position=tuple(s["center"]))
-        spacing = float(sim.setup.spacing)
-        n = self._gatherer.n
-        # a decimated cloud draws bigger points so it still looks like a filled volume
-        self._point_size = spacing * max(1.0, (sim.capacity / max(n, 1)) ** (1 / 3))
-        self._full_point_size = spacing
+        # viser's point_size is about half the drawn diameter (its shader leaves out the frustum's
+        # factor 2): 0.5·spacing draws particles touching; a decimated cloud draws bigger points so
+        # it still looks like a filled volume
+        radius = 0.5 * float(sim.setup.spacing)
+        self._full_point_size = radius
+        self._point_size = radius * max(1.0, (sim.capacity / max(self._gatherer.n, 1)) ** (1 / 3))
         self._cloud = scene.add_point_cloud("/fluid", points=np.zeros((1, 3), np.float16) + center.astype(np.float16),
                                             colors=(40, 120, 220), point_size=self._point_size, precision="float16",
                                             point_shape="circle")
         L = float(size.max())
-        cam_pos = center + np.array([0.15 * L, 0.45 * L, 1.1 * L])
+        cam_pos = center + np.array([0.25 * L, 0.5 * L, 1.3 * L])
         self.server.initial_camera.position = tuple(cam_pos)
         self.server.initial_camera.look_at = tuple(center)
         for client in self.server.get_clients().values():
@@ -281,6 +285,12 @@ class Viewer:
                                        f"{len(frame.points):,} points{' (all)' if frame.full else ''} · step {frame.step}")
         if self._ended is None:
             self._status("paused" if time.monotonic() - self._last_step_time >= self.idle_s else "running")
+
+
+def _box_edges(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    corners = np.array([[(hi if (k >> a) & 1 else lo)[a] for a in range(3)] for k in range(8)])
+    pairs = [(i, i | (1 << a)) for i in range(8) for a in range(3) if not (i >> a) & 1]
+    return np.stack([corners[[i, j]] for i, j in pairs]).astype(np.float32)  # (12, 2, 3)
 
 
 _UNITS = {"speed": "m/s", "density error": "(ρ/ρ0 − 1)", "pressure": "Pa"}

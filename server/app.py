@@ -1,0 +1,209 @@
+"""The REST API: FastAPI routes over the job manager and the store. OpenAPI at /docs.
+
+Every error is a 4xx with a one-line `detail`: bad input 422, unknown id 404, a command that does
+not fit the job's state 409, too large 413, missing token 401. Routes never touch Warp: they
+talk to `JobManager` (commands) and `Store` (reads).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from contextlib import asynccontextmanager
+from pathlib import Path
+from typing import Annotated, Literal
+
+from fastapi import Depends, FastAPI, Query, Request
+from fastapi import Path as PathParam
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse, PlainTextResponse, Response
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from solver.config import SCENE_MODELS
+from solver.errors import SolverError
+from solver.simulation import DEFAULT_MAX_PARTICLES
+
+from . import __version__, experiments, export
+from .api_models import ExperimentRequest, JobCreated, JobRequest, ParamsAccepted, ParamsPatch
+from .jobs import JobError, JobManager
+from .security import DEFAULT_MAX_BODY_BYTES, BodySizeLimit, token_checker
+from .store import STATUSES, Store
+
+log = logging.getLogger("dfsph.app")
+
+JobId = Annotated[int, PathParam(ge=1, le=2**62, description="job id")]
+ExpId = Annotated[int, PathParam(ge=1, le=2**62, description="experiment id")]
+Step = Annotated[int, Query(ge=0, le=2**62)]
+
+
+def _validation_detail(errors) -> str:
+    parts = []
+    for e in errors:
+        # "body" and the scene's discriminator tag ("hydrostatic") say nothing the user needs
+        loc = ".".join(str(p) for p in e.get("loc", ()) if p != "body" and p not in SCENE_MODELS)
+        parts.append(f"{loc}: {e.get('msg')}" if loc else str(e.get("msg")))
+    return "; ".join(parts) or "invalid request"
+
+
+def _job_view(manager: JobManager, job: dict) -> dict:
+    view = {k: job[k] for k in ("id", "status", "created", "started", "ended", "step", "total_steps", "progress",
+                                "snapshot_interval", "checkpoint_interval", "checkpoint_step", "experiment_id")}
+    view |= {"params": job["params"], "pending_params": None, "pending_from_step": None, "eta_s": None, "ms_per_step": None,
+             "failure": {"reason": job["failure_reason"], "step": job["failure_step"]} if job["failure_reason"] else None,
+             "summary": job["summary"], "spec": job["spec"]}
+    live = manager.live(job["id"])
+    if live:
+        view |= live
+        if view["total_steps"]:
+            view["progress"] = min(1.0, live["step"] / view["total_steps"])
+    return view
+
+
+def create_app(data_dir: str | Path = "data", device: str | None = None, token: str | None = None,
+               max_particles: int = DEFAULT_MAX_PARTICLES, max_steps: int | None = None,
+               max_body_bytes: int = DEFAULT_MAX_BODY_BYTES, max_sweep_jobs: int = experiments.DEFAULT_MAX_SWEEP_JOBS,
+               max_series_rows: int = 100_000, start_worker: bool = True) -> FastAPI:
+    """The app with its own store (in `data_dir`) and worker; the worker runs from start-up to shut-down."""
+    store = Store(data_dir)
+    manager = JobManager(store, device=device, max_particles=max_particles, max_steps=max_steps)
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        if start_worker:
+            manager.start()
+        try:
+            yield
+        finally:
+            manager.stop()
+            store.close()
+
+    app = FastAPI(title="DFSPH lab", version=__version__, lifespan=lifespan,
+                  description="Queue DFSPH simulations, steer their parameters live, run parameter sweeps and export results.")
+    app.state.store = store
+    app.state.manager = manager
+    app.state.viewer_url = None  # the viewer sets this when it serves (see server/viewer.py)
+    app.add_middleware(BodySizeLimit, max_bytes=max_body_bytes)
+    mutating = [Depends(token_checker(token))]
+
+    # ------------------------------------------------------------------ errors: always 4xx with a message
+    @app.exception_handler(JobError)
+    async def _job_error(request: Request, exc: JobError):
+        return JSONResponse({"detail": exc.message}, status_code=exc.status_code)
+
+    @app.exception_handler(SolverError)
+    async def _solver_error(request: Request, exc: SolverError):
+        return JSONResponse({"detail": str(exc)}, status_code=422)
+
+    @app.exception_handler(export.NoSnapshot)
+    async def _no_snapshot(request: Request, exc: export.NoSnapshot):
+        return JSONResponse({"detail": str(exc)}, status_code=404)
+
+    @app.exception_handler(RequestValidationError)
+    async def _invalid(request: Request, exc: RequestValidationError):
+        return JSONResponse({"detail": _validation_detail(exc.errors())}, status_code=422)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http(request: Request, exc: StarletteHTTPException):
+        return JSONResponse({"detail": exc.detail}, status_code=exc.status_code, headers=getattr(exc, "headers", None))
+
+    def job_or_404(job_id: int) -> dict:
+        job = store.get_job(job_id)
+        if job is None:
+            raise StarletteHTTPException(404, f"no job {job_id}")
+        return job
+
+    # ------------------------------------------------------------------ jobs
+    @app.post("/jobs", status_code=201, response_model=JobCreated, dependencies=mutating,
+              summary="queue a job (a JobSpec plus snapshot and checkpoint intervals)")
+    def submit_job(body: JobRequest):
+        job_id = manager.submit(body.spec(), body.snapshot_interval, body.checkpoint_interval)
+        return {"id": job_id, "status": "queued"}
+
+    @app.get("/jobs", summary="list jobs, optionally of one status")
+    def list_jobs(status: Literal[STATUSES] | None = None, limit: Annotated[int, Query(ge=1, le=1000)] = 100,
+                  offset: Annotated[int, Query(ge=0, le=2**62)] = 0):
+        return [_job_view(manager, j) for j in store.list_jobs(status, limit, offset)]
+
+    @app.get("/jobs/{job_id}", summary="status, progress, ETA, step, parameters in effect, summary")
+    def get_job(job_id: JobId):
+        return _job_view(manager, job_or_404(job_id))
+
+    @app.delete("/jobs/{job_id}", dependencies=mutating, summary="cancel (a running job stops within one step)")
+    def cancel_job(job_id: JobId):
+        return {"id": job_id, "status": manager.cancel(job_id)}
+
+    @app.post("/jobs/{job_id}/pause", dependencies=mutating)
+    def pause_job(job_id: JobId):
+        return {"id": job_id, "status": manager.pause(job_id)}
+
+    @app.post("/jobs/{job_id}/resume", dependencies=mutating,
+              summary="resume a paused job, or re-queue an interrupted one from its last checkpoint")
+    def resume_job(job_id: JobId):
+        return {"id": job_id, "status": manager.resume(job_id)}
+
+    @app.patch("/jobs/{job_id}/params", response_model=ParamsAccepted, dependencies=mutating,
+               summary="change live parameters; answers the step at which they take effect")
+    def change_params(job_id: JobId, body: ParamsPatch):
+        changes = body.model_dump(exclude_none=True)
+        step = manager.change_params(job_id, changes)
+        return {"id": job_id, "step": step, "changes": changes}
+
+    @app.get("/jobs/{job_id}/series", summary="every metric per step (from_step for polling)")
+    def get_series(job_id: JobId, format: Literal["json", "csv"] = "json", from_step: Step = 0,
+                   limit: Annotated[int, Query(ge=1, le=max_series_rows)] = max_series_rows):
+        job_or_404(job_id)
+        rows = store.series(job_id, from_step, limit)
+        if format == "csv":
+            return Response(export.series_csv(rows), media_type="text/csv")
+        return Response(json.dumps(rows, default=float), media_type="application/json")
+
+    @app.get("/jobs/{job_id}/params/changes", summary="the recorded parameter changes with their steps")
+    def get_param_changes(job_id: JobId):
+        job_or_404(job_id)
+        return store.param_changes(job_id)
+
+    @app.get("/jobs/{job_id}/export", summary="series, summary and particle snapshots as a file",
+             responses={200: {"content": {t: {} for t in set(export.MEDIA_TYPES.values())}}})
+    def export_job(job_id: JobId, format: Literal[export.FORMATS] = "json", step: Annotated[int | None, Query(ge=0, le=2**62)] = None):
+        job = job_or_404(job_id)
+        job_dir = store.job_dir(job_id)
+        if format == "json":
+            data = export.job_json(store, job)
+        elif format == "csv":
+            data = export.series_csv(store.series(job_id))
+        elif format == "npz":
+            data = export.snapshot_npz(job_dir, step)
+        elif format in ("vtk", "ply"):
+            data = export.snapshot_mesh_bytes(store, job_dir, step, format)
+        else:
+            data = export.job_zip(store, job)
+        name = f"job{job_id}.{'csv' if format == 'csv' else format}"
+        return Response(data, media_type=export.MEDIA_TYPES[format], headers={"Content-Disposition": f'attachment; filename="{name}"'})
+
+    # ------------------------------------------------------------------ experiments
+    @app.post("/experiments", status_code=201, dependencies=mutating, summary="expand a sweep into queued jobs")
+    def create_experiment(body: ExperimentRequest):
+        return experiments.create(manager, body.base, body.sweep, body.repeats, body.snapshot_interval,
+                                  body.checkpoint_interval, max_jobs=max_sweep_jobs)
+
+    @app.get("/experiments/{exp_id}", summary="a row per configuration: parameters, ms/step, iterations, density error, forces")
+    def get_experiment(exp_id: ExpId, format: Literal["json", "csv", "md"] = "json"):
+        exp = store.get_experiment(exp_id)
+        if exp is None:
+            raise StarletteHTTPException(404, f"no experiment {exp_id}")
+        rows = experiments.table(store, exp)
+        if format == "csv":
+            return PlainTextResponse(experiments.table_csv(rows), media_type="text/csv")
+        if format == "md":
+            return PlainTextResponse(experiments.table_md(rows), media_type="text/markdown")
+        statuses = [store.get_job(i)["status"] for i in exp["job_ids"]]
+        return {"id": exp_id, "sweep": exp["sweep"], "repeats": exp["repeats"], "jobs": exp["job_ids"],
+                "done": all(s in ("done", "failed", "cancelled") for s in statuses), "rows": rows}
+
+    # ------------------------------------------------------------------ health
+    @app.get("/health")
+    def health(request: Request):
+        return {"status": "ok", "version": __version__, "device": manager.device, "queue_length": manager.queue_length(),
+                "running_job": manager.running_job(), "viewer": getattr(request.app.state, "viewer_url", None)}
+
+    return app

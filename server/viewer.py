@@ -305,3 +305,13 @@ def _message(exc: Exception) -> str:
             return validation_message(exc)
     detail = getattr(exc, "detail", None)  # an HTTPException-like error from the manager
     return str(detail or exc)
+
+
+def start_viewer(app, host: str = "127.0.0.1", port: int = 8080, **options) -> Viewer:
+    """Serve the viewer beside a `create_app` app: listens to its manager, reports its URL in /health.
+
+    Call `viewer.close()` at shut-down (after the manager stopped)."""
+    viewer = Viewer(host=host, port=port, **options).attach(app.state.manager)
+    app.state.viewer = viewer
+    app.state.viewer_url = viewer.url
+    return viewer

@@ -1,0 +1,102 @@
+"""The dashboard in headless Chromium against the real app: jobs table, launch form, series plots."""
+
+from __future__ import annotations
+
+import shutil
+
+import pytest
+from browser_support import TINY_SCENE, LiveServer, launch_browser, playwright_or_skip, screenshot, wait_for
+
+pytestmark = pytest.mark.browser
+
+
+@pytest.fixture(scope="module")
+def live():
+    s = LiveServer(max_points=100)
+    yield s
+    s.close()
+
+
+@pytest.fixture(scope="module")
+def page(live):
+    sync_playwright = playwright_or_skip()
+    with sync_playwright() as p:
+        context, user_dir = launch_browser(p)
+        page = context.new_page()
+        page.goto(live.url + "/")
+        yield page
+        context.close()
+        shutil.rmtree(user_dir, ignore_errors=True)
+
+
+def _job(live, job_id):
+    with live.client() as c:
+        return c.get(f"/jobs/{job_id}").json()
+
+
+def test_dashboard_lists_jobs(live, page):
+    with live.client() as c:
+        r = c.post("/jobs", json={"scene": TINY_SCENE, "steps": 5})
+        assert r.status_code == 201, r.text
+        job_id = r.json()["id"]
+    row = page.locator(f"#jobs tbody tr[data-id='{job_id}']")
+    row.wait_for(timeout=15000)
+    wait_for(lambda: _job(live, job_id)["status"] == "done", 60, what="the REST job to finish")
+    page.wait_for_function(f"() => document.querySelector(\"#jobs tr[data-id='{job_id}'] .status\").textContent === 'done'",
+                           timeout=15000)
+    assert row.locator("td").nth(1).inner_text() == "hydrostatic"
+    assert "100%" in row.inner_text()
+    screenshot(page, "dashboard_jobs")
+
+
+def test_launch_form_runs_a_job(live, page):
+    page.locator("input[name=mode][value=job]").check()
+    page.select_option("select[name='scene.kind']", "hydrostatic")
+    for name, value in [("scene.spacing", "0.1"), ("scene.box.0", "0.5"), ("scene.box.1", "1"), ("scene.box.2", "0.5"),
+                        ("scene.fluid_height", "0.5"), ("scene.settle_time", "0"), ("steps", "40"),
+                        ("params.density_threshold", "0.0005")]:
+        page.fill(f"[name='{name}']", value)
+    page.click("#launch-submit")
+    page.wait_for_function("() => /job \\d+ queued/.test(document.querySelector('#launch-result').textContent)", timeout=15000)
+    job_id = int(page.inner_text("#launch-result").split()[1])
+    job = wait_for(lambda: (j := _job(live, job_id))["status"] in ("done", "failed") and j, 90, what="the launched job")
+    assert job["status"] == "done", job
+    assert job["step"] == 40
+    # what the form sent is what ran: the threshold typed in, the scene chosen
+    assert job["params"]["density_threshold"] == pytest.approx(5e-4)
+    assert job["spec"]["scene"]["kind"] == "hydrostatic" and job["spec"]["scene"]["box"] == [0.5, 1.0, 0.5]
+    screenshot(page, "dashboard_launched")
+
+
+def test_form_errors_are_shown(live, page):
+    page.fill("[name='scene.spacing']", "-1")
+    page.click("#launch-submit")
+    page.wait_for_function("() => document.querySelector('#launch-result').className === 'error'", timeout=10000)
+    assert "spacing" in page.inner_text("#launch-result")
+    page.fill("[name='scene.spacing']", "0.1")
+
+
+def test_series_plot_receives_data(live, page):
+    with live.client() as c:
+        job_id = c.post("/jobs", json={"scene": TINY_SCENE, "steps": 30}).json()["id"]
+    wait_for(lambda: _job(live, job_id)["status"] == "done", 60, what="the job to finish")
+    page.locator(f"#jobs tbody tr[data-id='{job_id}']").click()
+    # the rows the charts hold and the points uPlot draws, read from the page
+    page.wait_for_function("() => window.dashboard.charts && window.dashboard.charts.rows.length === 30", timeout=15000)
+    n_plots = page.evaluate("() => document.querySelectorAll('#plots .uplot').length")
+    drawn = page.evaluate("() => window.dashboard.charts.charts.map((c) => c.plot.data[0].length)")
+    iters = page.evaluate("() => window.dashboard.charts.charts[1].plot.data[1]")
+    assert n_plots >= 3
+    assert drawn == [30] * len(drawn)
+    with live.client() as c:
+        series = c.get(f"/jobs/{job_id}/series").json()
+    assert iters == [r["density_iterations"] for r in series]
+    page.locator("#plots").scroll_into_view_if_needed()
+    screenshot(page, "dashboard_series")
+
+
+def test_viewer_iframe_comes_from_health(live, page):
+    with live.client() as c:
+        url = c.get("/health").json()["viewer"]
+    assert url == live.viewer.url
+    page.wait_for_function(f"() => document.querySelector('#viewer').src === '{url}'", timeout=10000)

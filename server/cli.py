@@ -1,9 +1,10 @@
-"""`dfsph`: run a scene (`dfsph run`), list the scenes (`dfsph scenes`)."""
+"""`dfsph`: run a scene (`dfsph run`), list the scenes (`dfsph scenes`), serve the lab (`dfsph serve`)."""
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -31,6 +32,32 @@ def _cmd_scenes(args) -> int:
     return 0
 
 
+DEMO_JOB = {"scene": "dam_break_small", "steps": 400, "snapshot_interval": 20}
+
+
+def _cmd_serve(args) -> int:
+    import uvicorn
+
+    from .app import create_app
+    from .security import is_loopback
+    from .specs import build_spec
+
+    token = args.token or os.environ.get("DFSPH_TOKEN") or None
+    if not is_loopback(args.host) and not token:
+        print(f"dfsph: binding {args.host} (not loopback) needs a token: --token or DFSPH_TOKEN", file=sys.stderr)
+        return 2
+    kw = {} if args.max_particles is None else {"max_particles": args.max_particles}
+    app = create_app(args.data, device=args.device, token=token, max_steps=args.max_steps, **kw)
+    if args.demo:
+        spec = build_spec(DEMO_JOB["scene"], steps=DEMO_JOB["steps"])
+        job_id = app.state.manager.submit(spec, snapshot_interval=DEMO_JOB["snapshot_interval"])
+        print(f"dfsph: queued demo job {job_id} ({DEMO_JOB['scene']}, {DEMO_JOB['steps']} steps)", file=sys.stderr)
+    print(f"dfsph: serving on http://{args.host}:{args.port} (API docs at /docs), data in {os.path.abspath(args.data)}", file=sys.stderr)
+    # one process, no reload: the worker thread inside owns the device
+    uvicorn.run(app, host=args.host, port=args.port, workers=1, reload=False, log_level=args.log_level)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="dfsph", description="DFSPH fluid-simulation lab")
     sub = p.add_subparsers(dest="command", required=True)
@@ -46,6 +73,17 @@ def build_parser() -> argparse.ArgumentParser:
     r.set_defaults(func=_cmd_run)
     s = sub.add_parser("scenes", help="list the scenes, presets and their parameters")
     s.set_defaults(func=_cmd_scenes)
+    v = sub.add_parser("serve", help="serve the lab: REST API and the worker that runs queued jobs")
+    v.add_argument("--host", default="127.0.0.1", help="address to bind (not loopback: needs --token)")
+    v.add_argument("--port", type=int, default=8000)
+    v.add_argument("--data", default="data", help="data directory: SQLite store and result files (default ./data)")
+    v.add_argument("--device", default=None, help="cpu, cuda or cuda:N (default: the best present)")
+    v.add_argument("--token", default=None, help="bearer token for every mutating route (default: $DFSPH_TOKEN)")
+    v.add_argument("--demo", action="store_true", help="queue a small demo dam break at start")
+    v.add_argument("--max-particles", type=int, default=None, help="refuse jobs with more fluid particles than this")
+    v.add_argument("--max-steps", type=int, default=None, help="refuse jobs with more steps than this")
+    v.add_argument("--log-level", default="info", choices=["critical", "error", "warning", "info", "debug"])
+    v.set_defaults(func=_cmd_serve)
     return p
 
 

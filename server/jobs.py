@@ -380,7 +380,8 @@ class JobManager:
             nonlocal last_flush
             self.store.add_series(job_id, buffer)
             buffer.clear()
-            self.store.update_job(job_id, step=sim.step_index, progress=progress_of(sim), params=a.params, **(extra or {}))
+            # a.step, not sim.step_index: a failing step advances the index but leaves no row
+            self.store.update_job(job_id, step=a.step, progress=progress_of(a.step, sim), params=a.params, **(extra or {}))
             last_flush = time.monotonic()
 
         def finished() -> bool:
@@ -457,8 +458,8 @@ class JobManager:
     @staticmethod
     def _progress_fn(spec: JobSpec, total: int | None):
         if total is not None:
-            return lambda sim: min(1.0, sim.step_index / total)
-        return lambda sim: min(1.0, sim.time / spec.time)
+            return lambda step, sim: min(1.0, step / total)
+        return lambda step, sim: min(1.0, sim.time / spec.time)
 
     def _checkpoint(self, job_dir, sim: Simulation) -> int:
         results.save_checkpoint(job_dir, sim.checkpoint())

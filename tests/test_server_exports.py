@@ -1,0 +1,91 @@
+"""Every export format of a finished job reads back with the library that reads it (meshio for VTK/PLY)."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import zipfile
+
+import meshio
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from server.app import create_app
+from tests.server_util import tiny, wait_status
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    app = create_app(tmp_path_factory.mktemp("exports") / "data", device="cpu")
+    with TestClient(app) as c:
+        jid = c.post("/jobs", json=tiny(25, snapshot_interval=10)).json()["id"]
+        wait_status(c, jid, "done")
+        yield c, jid
+
+
+def test_json_and_csv(finished):
+    c, jid = finished
+    doc = json.loads(c.get(f"/jobs/{jid}/export", params={"format": "json"}).content)
+    assert doc["job"]["status"] == "done" and doc["job"]["summary"]["steps"] == 25
+    assert [r["step"] for r in doc["series"]] == list(range(1, 26))
+    rows = list(csv.DictReader(io.StringIO(c.get(f"/jobs/{jid}/export", params={"format": "csv"}).text)))
+    assert len(rows) == 25 and float(rows[-1]["time"]) == pytest.approx(25 * 0.003)
+
+
+def test_npz_snapshots(finished, tmp_path):
+    c, jid = finished
+    last = np.load(io.BytesIO(c.get(f"/jobs/{jid}/export", params={"format": "npz"}).content), allow_pickle=False)
+    assert json.loads(str(last["meta"]))["step"] == 25  # the final state is always kept
+    assert last["x"].shape == (125, 3) and last["v"].shape == (125, 3) and np.all(np.isfinite(last["x"]))
+    assert np.array_equal(last["id"], np.arange(125))
+    at10 = np.load(io.BytesIO(c.get(f"/jobs/{jid}/export", params={"format": "npz", "step": 10}).content))
+    assert json.loads(str(at10["meta"]))["step"] == 10
+    assert not np.array_equal(at10["x"], last["x"])
+    r = c.get(f"/jobs/{jid}/export", params={"format": "npz", "step": 11})
+    assert r.status_code == 404 and "step 11" in r.json()["detail"]
+
+
+@pytest.mark.parametrize("fmt", ["vtk", "ply"])
+def test_vtk_and_ply_read_back_with_meshio(finished, tmp_path, fmt):
+    c, jid = finished
+    r = c.get(f"/jobs/{jid}/export", params={"format": fmt, "step": 20})
+    assert r.status_code == 200, r.text
+    path = tmp_path / f"p.{fmt}"
+    path.write_bytes(r.content)
+    mesh = meshio.read(path)
+    snap = np.load(io.BytesIO(c.get(f"/jobs/{jid}/export", params={"format": "npz", "step": 20}).content))
+    np.testing.assert_allclose(mesh.points, snap["x"], rtol=1e-6)
+    np.testing.assert_allclose(np.ravel(mesh.point_data["rho"]), snap["rho"], rtol=1e-6)
+    if fmt == "vtk":
+        np.testing.assert_allclose(mesh.point_data["velocity"], snap["v"], rtol=1e-6)
+    else:
+        np.testing.assert_allclose(np.ravel(mesh.point_data["vy"]), snap["v"][:, 1], rtol=1e-6)
+
+
+def test_zip_holds_everything(finished, tmp_path):
+    c, jid = finished
+    z = zipfile.ZipFile(io.BytesIO(c.get(f"/jobs/{jid}/export", params={"format": "zip"}).content))
+    names = set(z.namelist())
+    assert {"series.csv", "job.json", "snapshots/step_000000010.npz", "snapshots/step_000000025.vtk"} <= names
+    z.extract("snapshots/step_000000020.vtk", tmp_path)
+    assert len(meshio.read(tmp_path / "snapshots/step_000000020.vtk").points) == 125
+    assert json.loads(z.read("job.json"))["job"]["id"] == jid
+
+
+def test_export_errors_are_4xx(finished):
+    c, jid = finished
+    assert c.get(f"/jobs/{jid}/export", params={"format": "exe"}).status_code == 422
+    assert c.get("/jobs/999/export").status_code == 404
+    assert c.get("/jobs/..%2F..%2Fetc/export").status_code in (404, 422)
+
+
+
+def test_a_job_without_snapshot_has_no_particle_export(tmp_path):
+    with TestClient(create_app(tmp_path / "d", device="cpu", start_worker=False)) as c:
+        queued = c.post("/jobs", json=tiny(5)).json()["id"]
+        for fmt in ("npz", "vtk", "ply"):
+            r = c.get(f"/jobs/{queued}/export", params={"format": fmt})
+            assert r.status_code == 404 and "snapshot" in r.json()["detail"]
+        assert c.get(f"/jobs/{queued}/export", params={"format": "zip"}).status_code == 200

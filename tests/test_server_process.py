@@ -1,0 +1,92 @@
+"""A real `dfsph serve` process on a loopback port: killed with SIGKILL mid-job, restarted on the same data.
+
+The store must come back intact, the running job `interrupted`, and resuming it must continue from
+its last checkpoint to the end with a complete series.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import httpx
+import pytest
+
+from tests.server_util import tiny, wait_for
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def start_server(data: Path, port: int, log: Path) -> subprocess.Popen:
+    env = os.environ | {"PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    out = open(log, "ab")
+    proc = subprocess.Popen([sys.executable, "-m", "server.cli", "serve", "--port", str(port), "--data", str(data),
+                             "--device", "cpu", "--log-level", "warning"], cwd=ROOT, env=env, stdout=out, stderr=out)
+    client = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=10)
+
+    def up():
+        if proc.poll() is not None:
+            raise AssertionError(f"server exited with {proc.returncode}: {log.read_text()[-2000:]}")
+        try:
+            return client.get("/health").status_code == 200
+        except httpx.TransportError:
+            return False
+
+    wait_for(up, bool, timeout=60, interval=0.1)
+    proc.client = client
+    return proc
+
+
+@pytest.fixture
+def servers():
+    procs = []
+    yield procs
+    for p in procs:
+        if p.poll() is None:
+            p.kill()
+        p.wait(10)
+
+
+def test_sigkill_mid_job_then_restart_and_resume(tmp_path, servers):
+    data, log = tmp_path / "data", tmp_path / "server.log"
+    port = free_port()
+    server = start_server(data, port, log)
+    servers.append(server)
+    c = server.client
+    total = 1500
+    jid = c.post("/jobs", json=tiny(total, checkpoint_interval=50, snapshot_interval=100)).json()["id"]
+    later = c.post("/jobs", json=tiny(10)).json()["id"]
+    before = wait_for(lambda: c.get(f"/jobs/{jid}").json(),
+                      lambda j: j["status"] == "running" and j["checkpoint_step"] >= 100 and j["step"] > j["checkpoint_step"] + 5)
+    server.send_signal(signal.SIGKILL)
+    server.wait(10)
+
+    server = start_server(data, port, log)
+    servers.append(server)
+    c = server.client
+    j = c.get(f"/jobs/{jid}").json()
+    assert j["status"] == "interrupted"
+    assert j["spec"] == before["spec"] and j["checkpoint_step"] >= before["checkpoint_step"]
+    rows = c.get(f"/jobs/{jid}/series").json()
+    assert [r["step"] for r in rows] == list(range(1, len(rows) + 1)) and len(rows) >= j["checkpoint_step"]
+    # the job queued behind it survived the crash too, and the restarted worker runs it
+    wait_for(lambda: c.get(f"/jobs/{later}").json()["status"], lambda s: s == "done")
+
+    r = c.post(f"/jobs/{jid}/resume")
+    assert r.status_code == 200 and r.json()["status"] == "queued"
+    done = wait_for(lambda: c.get(f"/jobs/{jid}").json(), lambda j: j["status"] in ("done", "failed"), timeout=120)
+    assert done["status"] == "done" and done["step"] == total and done["summary"]["steps"] == total
+    rows = c.get(f"/jobs/{jid}/series").json()
+    assert [r["step"] for r in rows] == list(range(1, total + 1))
+    assert rows[-1]["time"] == pytest.approx(total * 0.003, rel=1e-9)
+    assert c.get(f"/jobs/{jid}/export", params={"format": "npz", "step": 1500}).status_code == 200

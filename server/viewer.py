@@ -60,7 +60,8 @@ class Viewer:
         self._pending: Frame | None = None  # newest frame not yet handed to viser (older ones are dropped)
         self._wake = threading.Event()
         self._stop = threading.Event()
-        self.frames_sent = 0
+        self.frames_sent = 0  # frames handed to viser
+        self.frames_gathered = 0  # frames copied from the device (0 while nobody watches)
         self._gui: dict = {}
         self._ended = None
         self._cloud = None
@@ -127,6 +128,7 @@ class Viewer:
         self._last_gather = now
         with self._gather_lock:
             frame = self._gatherer.gather(self._gui["color"].value, self._last_dt)
+        self.frames_gathered += 1
         self._pending = frame
         self._wake.set()
 
@@ -236,7 +238,9 @@ class Viewer:
             if self._full_gatherer is None:
                 self._full_gatherer = FrameGatherer(sim, FULL)
             with wp.ScopedDevice(sim.device):
-                return self._full_gatherer.gather(self._gui["color"].value, self._last_dt)
+                frame = self._full_gatherer.gather(self._gui["color"].value, self._last_dt)
+            self.frames_gathered += 1
+            return frame
 
     def _publish_loop(self) -> None:
         last_plot = 0.0

@@ -128,15 +128,19 @@ async function showExperiments() {
 }
 
 async function main() {
-  state.openapi = await api.get("/openapi.json");
-  buildLaunchForm();
-  document.querySelectorAll("input[name=mode]").forEach((r) => r.addEventListener("change", buildLaunchForm));
-  $("#launch").addEventListener("submit", launch);
   $("#experiment-load").addEventListener("submit", (ev) => { ev.preventDefault(); rememberExperiment(Number($("#experiment-id").value)); });
   pollHealth(); pollJobs(); showExperiments();
   setInterval(pollJobs, 1000);
   setInterval(pollSeries, 1000);
   setInterval(pollHealth, 5000);
   setInterval(showExperiments, 5000);
+  // the form needs the schema; the rest of the page works without it
+  try { state.openapi = await api.get("/openapi.json"); } catch (e) {
+    $("#launch-fields").innerHTML = `<p class="error">no API schema: ${e.message}</p>`;
+    return;
+  }
+  buildLaunchForm();
+  document.querySelectorAll("input[name=mode]").forEach((r) => r.addEventListener("change", buildLaunchForm));
+  $("#launch").addEventListener("submit", launch);
 }
 main();

@@ -1,0 +1,101 @@
+"""The viser viewer in headless Chromium, fed by the real job manager: points, rate cap, live controls."""
+
+from __future__ import annotations
+
+import shutil
+import time
+
+import pytest
+from browser_support import POINT_COUNT_JS, TINY_SCENE, LiveServer, launch_browser, playwright_or_skip, screenshot, wait_for
+
+from solver import JobSpec, estimate_memory
+
+pytestmark = pytest.mark.browser
+
+MAX_POINTS = 100  # fewer than the scene's fluid particles, so running frames are decimated
+
+
+@pytest.fixture(scope="module")
+def live():
+    s = LiveServer(max_points=MAX_POINTS, rate_hz=10.0, idle_s=0.5)
+    with s.client() as c:
+        r = c.post("/jobs", json={"scene": TINY_SCENE, "steps": 1_000_000, "checkpoint_interval": 0})
+        assert r.status_code == 201, r.text
+        s.job_id = r.json()["id"]
+    wait_for(lambda: s.manager.running_job() == s.job_id and s.manager.live(s.job_id)["step"] > 2, 60, what="the job to run")
+    yield s
+    s.manager.cancel(s.job_id)
+    s.close()
+
+
+@pytest.fixture(scope="module")
+def page(live):
+    sync_playwright = playwright_or_skip()
+    with sync_playwright() as p:
+        context, user_dir = launch_browser(p)
+        page = context.new_page()
+        page.goto(live.viewer.url)
+        yield page
+        context.close()
+        shutil.rmtree(user_dir, ignore_errors=True)
+
+
+def _points(frame) -> int:
+    return frame.evaluate(POINT_COUNT_JS, "/fluid")
+
+
+def _job(live):
+    with live.client() as c:
+        return c.get(f"/jobs/{live.job_id}").json()
+
+
+def test_viewer_receives_the_decimated_then_the_full_cloud(live, page):
+    fluid = estimate_memory(JobSpec.model_validate({"scene": TINY_SCENE}))["fluid"]
+    assert fluid > MAX_POINTS
+    wait_for(lambda: _points(page) == MAX_POINTS, 30, what=f"{MAX_POINTS} points while running")
+    screenshot(page, "viewer_running")
+    with live.client() as c:
+        assert c.post(f"/jobs/{live.job_id}/pause").json()["status"] == "paused"
+    # paused: every particle, once the worker has been idle a moment
+    wait_for(lambda: _points(page) == fluid, 30, what=f"all {fluid} points while paused")
+    screenshot(page, "viewer_paused")
+    with live.client() as c:
+        assert c.post(f"/jobs/{live.job_id}/resume").json()["status"] == "running"
+    wait_for(lambda: _points(page) == MAX_POINTS, 30, what="the decimated cloud again")
+
+
+def test_frame_rate_is_capped_independently_of_steps(live, page):
+    wait_for(lambda: live.viewer.n_clients >= 1, 10, what="the browser to count as a client")
+    s0, f0, t0 = _job(live)["step"], live.viewer.frames_gathered, time.monotonic()
+    time.sleep(3.0)
+    s1, f1, t1 = _job(live)["step"], live.viewer.frames_gathered, time.monotonic()
+    frames, steps = f1 - f0, s1 - s0
+    assert frames >= 5, "frames should flow to a connected client"
+    assert frames <= 10.0 * (t1 - t0) + 2, f"{frames} frames in {t1 - t0:.1f}s exceeds the 10 Hz cap"
+    assert steps > 2 * frames, f"the solver ({steps} steps) must not wait for the viewer ({frames} frames)"
+
+
+def test_threshold_changed_in_viewer_gui_is_what_rest_reports(live, page):
+    box = page.get_by_label("density_threshold", exact=True)
+    box.fill("0.00005")
+    box.press("Enter")
+    job = wait_for(lambda: (j := _job(live))["params"]["density_threshold"] == pytest.approx(5e-5) and j, 20,
+                   what="GET /jobs/{id} to report the new threshold")
+    assert job["status"] == "running"
+    with live.client() as c:
+        changes = c.get(f"/jobs/{live.job_id}/params/changes").json()
+    # recorded with its step, like a PATCH /jobs/{id}/params
+    assert any(ch["changes"] == {"density_threshold": pytest.approx(5e-5)} for ch in changes), changes
+    screenshot(page, "viewer_threshold")
+
+
+def test_viewer_embedded_in_dashboard(live, page):
+    dash = page.context.new_page()
+    try:
+        dash.goto(live.url + "/")
+        dash.wait_for_function(f"() => document.querySelector('#viewer').src === '{live.viewer.url}'", timeout=15000)
+        frame = dash.query_selector("#viewer").content_frame()
+        wait_for(lambda: _points(frame) == MAX_POINTS, 30, what="points in the embedded viewer")
+        screenshot(dash, "dashboard_with_viewer")
+    finally:
+        dash.close()

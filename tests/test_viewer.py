@@ -1,0 +1,99 @@
+"""The viewer without a browser: device-side frames, bounded plot history, controls from the model,
+and no host copy while nobody watches (a real JobManager and Simulation on the CPU)."""
+
+from __future__ import annotations
+
+import tempfile
+
+import numpy as np
+import pytest
+from browser_support import TINY_SCENE, wait_for
+
+from server.jobs import JobManager
+from server.store import Store
+from server.viewer import Viewer
+from server.viewer_controls import FIELDS, add_param_controls
+from server.viewer_frames import FrameGatherer, choose_ids
+from server.viewer_plots import History
+from solver import JobSpec, Simulation, SolverParams
+
+
+@pytest.fixture(scope="module")
+def sim():
+    s = Simulation(JobSpec.model_validate({"scene": TINY_SCENE, "steps": 10}), device="cpu")
+    for _ in range(5):
+        s.step()
+    return s
+
+
+def test_frame_is_the_chosen_particles_by_id_in_float16(sim):
+    g = FrameGatherer(sim, 40)
+    snap = sim.snapshot()  # ordered by particle id, host copy: the reference
+    ids = choose_ids(sim.capacity, 40)
+    assert g.n == 40 and not g.full and len(set(ids)) == 40
+    f = g.gather("speed")
+    assert f.points.dtype == np.float16 and f.points.shape == (40, 3)
+    np.testing.assert_allclose(f.points.astype(np.float32), snap["x"][ids], atol=1e-3)
+    np.testing.assert_allclose(f.scalar, np.linalg.norm(snap["v"][ids], axis=1), rtol=1e-5, atol=1e-7)
+    f = g.gather("density error")
+    np.testing.assert_allclose(f.scalar, snap["rho"][ids] / sim.rho0 - 1.0, atol=1e-6)
+    assert np.all(np.isfinite(g.gather("pressure").scalar))
+    # the same particles every frame, whatever order the sort left the slots in
+    sim.step()
+    f2 = g.gather("speed")
+    np.testing.assert_allclose(f2.points.astype(np.float32), sim.snapshot()["x"][ids], atol=1e-3)
+
+
+def test_full_gatherer_has_every_particle(sim):
+    g = FrameGatherer(sim, 1 << 40)
+    assert g.full and g.gather().points.shape == (sim.capacity, 3)
+
+
+def test_history_stays_bounded_and_keeps_recent_steps_whole():
+    h = History(["step", "v"], max_points=200)
+    for k in range(1, 5001):
+        h.append({"step": k, "v": 2 * k})
+    step, v = h.arrays()
+    assert len(step) <= 200
+    assert step[0] == 1 and step[-1] == 5000  # the whole run is spanned
+    assert np.all(np.diff(step) > 0) and np.all(v == 2 * step)
+    assert np.all(np.diff(step[-50:]) == 1)  # the newest rows at full resolution
+
+
+def test_controls_are_generated_from_solver_params():
+    import viser
+
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        changes = []
+        handles = add_param_controls(server.gui, SolverParams(), changes.append)
+        assert list(handles) == list(SolverParams.model_fields) == list(FIELDS)
+        assert handles["density_threshold"].value == pytest.approx(1e-4)
+        assert handles["max_density_iterations"].min == 1 and handles["max_density_iterations"].max == 10000
+        assert set(handles["warm_start"].options) == {"off", "splishsplash"}
+        assert handles["divergence_solver"].value is True
+        handles["density_threshold"].value = 2e-4  # set by the server: must not loop back as a change
+        assert changes == []
+    finally:
+        server.stop()
+
+
+def test_nothing_is_copied_to_the_host_without_a_client():
+    store = Store(tempfile.mkdtemp(prefix="dfsph-viewer-"))
+    manager = JobManager(store, device="cpu")
+    viewer = Viewer(port=0).attach(manager)
+    manager.start()
+    try:
+        job = manager.submit(JobSpec.model_validate({"scene": TINY_SCENE, "steps": 60}), checkpoint_interval=0)
+        wait_for(lambda: store.get_job(job)["status"] == "done", 60, what="the job to finish")
+        assert viewer.n_clients == 0
+        assert viewer.frames_gathered == 0 and viewer.frames_sent == 0
+        # the plots still record every step, for a client that connects later
+        assert len(viewer._gui["plots"].history) == 60
+        # the scene was built for the job: container, fluid cloud
+        names = set(viewer.server.scene._handle_from_node_name)
+        assert {"/container", "/fluid"} <= names
+    finally:
+        manager.stop()
+        viewer.close()
+        store.close()

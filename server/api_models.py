@@ -15,8 +15,14 @@ MAX_INTERVAL = 10_000_000
 JOB_EXTRA_FIELDS = ("snapshot_interval", "checkpoint_interval")
 
 
+EXAMPLE_JOB = {"scene": {"kind": "hydrostatic", "spacing": 0.1, "box": [0.5, 1.0, 0.5], "fluid_height": 0.5},
+               "params": {"density_threshold": 1e-4}, "steps": 20, "snapshot_interval": 10}
+
+
 class JobRequest(JobSpec):
     """A `JobSpec` plus how often the worker keeps particle snapshots and checkpoints (0 = never)."""
+
+    model_config = ConfigDict(json_schema_extra={"examples": [EXAMPLE_JOB]})
 
     snapshot_interval: int = Field(0, ge=0, le=MAX_INTERVAL, description="write a particle snapshot every N steps (0: only the final state)")
     checkpoint_interval: int = Field(DEFAULT_CHECKPOINT_INTERVAL, ge=0, le=MAX_INTERVAL,
@@ -34,7 +40,7 @@ def _optional(f: FieldInfo) -> tuple:
 
 ParamsPatch = create_model(
     "ParamsPatch",
-    __config__=ConfigDict(extra="forbid"),
+    __config__=ConfigDict(extra="forbid", json_schema_extra={"examples": [{"density_threshold": 1e-5, "min_density_iterations": 3}]}),
     __doc__="Any subset of the live parameters (`SolverParams`); each is validated with its own bounds.",
     **{name: _optional(f) for name, f in SolverParams.model_fields.items()},
 )
@@ -43,7 +49,9 @@ SweepKey = Annotated[str, StringConstraints(pattern=r"^(params|numerics|scene)\.
 
 
 class ExperimentRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{
+        "base": {k: v for k, v in EXAMPLE_JOB.items() if k != "snapshot_interval"},
+        "sweep": {"params.density_threshold": [1e-3, 1e-4], "params.warm_start": ["off", "splishsplash"]}, "repeats": 1}]})
 
     base: JobSpec
     sweep: dict[SweepKey, Annotated[list[JsonValue], Field(min_length=1, max_length=64)]] = Field(

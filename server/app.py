@@ -5,7 +5,6 @@ not fit the job's state 409, too large 413, missing token 401. Routes never touc
 talk to `JobManager` (commands) and `Store` (reads).
 """
 
-from __future__ import annotations
 
 import json
 import logging
@@ -74,8 +73,8 @@ def create_app(data_dir: str | Path = "data", device: str | None = None, token: 
         try:
             yield
         finally:
+            # the store stays open: an app may see several lifespans (test clients), each restarting the worker
             manager.stop()
-            store.close()
 
     app = FastAPI(title="DFSPH lab", version=__version__, lifespan=lifespan,
                   description="Queue DFSPH simulations, steer their parameters live, run parameter sweeps and export results.")

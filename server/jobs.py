@@ -139,6 +139,8 @@ class JobManager:
     # ------------------------------------------------------------------ worker control
     def start(self) -> None:
         if self._thread is None:
+            with self._cv:
+                self._stop = False
             self._thread = threading.Thread(target=self._work, name="dfsph-worker", daemon=True)
             self._thread.start()
 

@@ -6,7 +6,6 @@ talk to `JobManager` (commands) and `Store` (reads).
 """
 
 
-import json
 import logging
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -151,10 +150,9 @@ def create_app(data_dir: str | Path = "data", device: str | None = None, token: 
     def get_series(job_id: JobId, format: Literal["json", "csv"] = "json", from_step: Step = 0,
                    limit: Annotated[int, Query(ge=1, le=max_series_rows)] = max_series_rows):
         job_or_404(job_id)
-        rows = store.series(job_id, from_step, limit)
         if format == "csv":
-            return Response(export.series_csv(rows), media_type="text/csv")
-        return Response(json.dumps(rows, default=float), media_type="application/json")
+            return Response(export.series_csv(store.series(job_id, from_step, limit)), media_type="text/csv")
+        return Response(store.series_json(job_id, from_step, limit), media_type="application/json")
 
     @app.get("/jobs/{job_id}/params/changes", summary="the recorded parameter changes with their steps")
     def get_param_changes(job_id: JobId):

@@ -13,6 +13,7 @@ short (the worker batches series rows), and WAL lets a crash lose at most the un
 from __future__ import annotations
 
 import json
+import math
 import sqlite3
 import threading
 import time
@@ -70,9 +71,20 @@ CREATE TABLE IF NOT EXISTS experiments (
 _JSON_COLUMNS = ("spec", "params", "summary")
 
 
+def finite(value):
+    """NaN and ±inf become None, recursively: strict JSON (browsers' JSON.parse) has no NaN."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [finite(v) for v in value]
+    return value
+
+
 def _dumps(value) -> str:
     # numpy scalars (np.float64 in solids' centres, …) become plain floats
-    return json.dumps(value, default=float, allow_nan=True)
+    return json.dumps(finite(value), default=float)
 
 
 class Store:
@@ -195,6 +207,12 @@ class Store:
         rows = self._exec("SELECT row FROM series WHERE job_id=? AND step>=? ORDER BY step LIMIT ?",
                           (job_id, from_step, -1 if limit is None else limit)).fetchall()
         return [json.loads(r[0]) for r in rows]
+
+    def series_json(self, job_id: int, from_step: int = 0, limit: int | None = None) -> bytes:
+        """The rows as one JSON array, joined from the stored text: polling costs no decode/encode."""
+        rows = self._exec("SELECT row FROM series WHERE job_id=? AND step>=? ORDER BY step LIMIT ?",
+                          (job_id, from_step, -1 if limit is None else limit)).fetchall()
+        return ("[" + ",".join(r[0] for r in rows) + "]").encode()
 
     def drop_series_after(self, job_id: int, step: int) -> None:
         """Before resuming from a checkpoint: the steps after it will be computed again."""

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import time
 
 import pytest
@@ -9,6 +10,10 @@ from fastapi.testclient import TestClient
 
 from server.app import create_app
 from tests.server_util import UNSTABLE, job, tiny, wait_for, wait_status
+
+
+def _no_constant(name):
+    raise AssertionError(f"{name} in JSON")
 
 
 @pytest.fixture
@@ -33,7 +38,7 @@ def test_lifecycle_queue_run_summary(client):
     listed = client.get("/jobs", params={"status": "done"}).json()
     assert [j["id"] for j in listed] == [first["id"], second]
     assert client.get("/jobs", params={"status": "queued"}).json() == []
-    rows = client.get(f"/jobs/{first['id']}/series").json()
+    rows = json.loads(client.get(f"/jobs/{first['id']}/series").content, parse_constant=_no_constant)  # strict JSON: no NaN
     assert [r["step"] for r in rows] == list(range(1, 31))
     assert client.get(f"/jobs/{first['id']}/series", params={"from_step": 25}).json()[0]["step"] == 25
     csv_text = client.get(f"/jobs/{first['id']}/series", params={"format": "csv"}).text

@@ -6,6 +6,7 @@ its last checkpoint to the end with a complete series.
 
 from __future__ import annotations
 
+import io
 import os
 import signal
 import socket
@@ -14,6 +15,7 @@ import sys
 from pathlib import Path
 
 import httpx
+import numpy as np
 import pytest
 
 from tests.server_util import tiny, wait_for
@@ -89,4 +91,11 @@ def test_sigkill_mid_job_then_restart_and_resume(tmp_path, servers):
     rows = c.get(f"/jobs/{jid}/series").json()
     assert [r["step"] for r in rows] == list(range(1, total + 1))
     assert rows[-1]["time"] == pytest.approx(total * 0.003, rel=1e-9)
-    assert c.get(f"/jobs/{jid}/export", params={"format": "npz", "step": 1500}).status_code == 200
+    # the resumed run ends where an uninterrupted one does
+    ref = c.post("/jobs", json=tiny(total, snapshot_interval=100)).json()["id"]
+    wait_for(lambda: c.get(f"/jobs/{ref}").json()["status"], lambda s: s in ("done", "failed"), timeout=120)
+    resumed, uninterrupted = (np.load(io.BytesIO(c.get(f"/jobs/{i}/export", params={"format": "npz", "step": total}).content))
+                              for i in (jid, ref))
+    np.testing.assert_allclose(resumed["x"], uninterrupted["x"], atol=1e-5)
+    ref_rows = c.get(f"/jobs/{ref}/series").json()
+    assert [r["density_iterations"] for r in rows] == [r["density_iterations"] for r in ref_rows]

@@ -5,9 +5,7 @@ not fit the job's state 409, too large 413, missing token 401. Routes never touc
 talk to `JobManager` (commands) and `Store` (reads).
 """
 
-from __future__ import annotations
 
-import json
 import logging
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -74,8 +72,8 @@ def create_app(data_dir: str | Path = "data", device: str | None = None, token: 
         try:
             yield
         finally:
+            # the store stays open: an app may see several lifespans (test clients), each restarting the worker
             manager.stop()
-            store.close()
 
     app = FastAPI(title="DFSPH lab", version=__version__, lifespan=lifespan,
                   description="Queue DFSPH simulations, steer their parameters live, run parameter sweeps and export results.")
@@ -152,10 +150,9 @@ def create_app(data_dir: str | Path = "data", device: str | None = None, token: 
     def get_series(job_id: JobId, format: Literal["json", "csv"] = "json", from_step: Step = 0,
                    limit: Annotated[int, Query(ge=1, le=max_series_rows)] = max_series_rows):
         job_or_404(job_id)
-        rows = store.series(job_id, from_step, limit)
         if format == "csv":
-            return Response(export.series_csv(rows), media_type="text/csv")
-        return Response(json.dumps(rows, default=float), media_type="application/json")
+            return Response(export.series_csv(store.series(job_id, from_step, limit)), media_type="text/csv")
+        return Response(store.series_json(job_id, from_step, limit), media_type="application/json")
 
     @app.get("/jobs/{job_id}/params/changes", summary="the recorded parameter changes with their steps")
     def get_param_changes(job_id: JobId):

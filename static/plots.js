@@ -9,7 +9,7 @@ const seriesPlots = (() => {
     const defs = [
       { title: "ms per step", cols: ["ms_total", "wall_ms"] },
       { title: "solver iterations per step", cols: ["density_iterations", "divergence_iterations"] },
-      { title: "density error (fraction of ρ0)", cols: ["density_error", "divergence_error"] },
+      { title: "density error (fraction of ρ0)", cols: ["density_error", "divergence_error"], exp: true },
     ];
     if (forces.length) defs.push({ title: "force F_y [N]", cols: forces });
     return defs.map((d) => ({ ...d, cols: d.cols.filter((c) => columns.includes(c)) })).filter((d) => d.cols.length);
@@ -38,6 +38,8 @@ const seriesPlots = (() => {
         this.container.append(div);
         const opts = {
           title: d.title, width, height: 170, scales: { x: { time: false } },
+          // small fractions (1e-4) need exponent ticks: uPlot's default ticks would all read "0"
+          axes: [{}, d.exp ? { size: 60, values: (u, ticks) => ticks.map((v) => v.toExponential(1)) } : {}],
           series: [{ label: "step" }, ...d.cols.map((c, k) => ({ label: c, stroke: COLORS[k % COLORS.length], width: 1.5 }))],
         };
         return { def: d, plot: new uPlot(opts, [[], ...d.cols.map(() => [])], div) };

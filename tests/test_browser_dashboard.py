@@ -100,3 +100,28 @@ def test_viewer_iframe_comes_from_health(live, page):
         url = c.get("/health").json()["viewer"]
     assert url == live.viewer.url
     page.wait_for_function(f"() => document.querySelector('#viewer').src === '{url}'", timeout=10000)
+
+
+def test_experiment_from_the_form_gives_its_table(live, page):
+    page.locator("input[name=mode][value=experiment]").check()
+    page.select_option("select[name='base.scene.kind']", "hydrostatic")
+    for name, value in [("base.scene.spacing", "0.1"), ("base.scene.box.0", "0.5"), ("base.scene.box.1", "1"),
+                        ("base.scene.box.2", "0.5"), ("base.scene.fluid_height", "0.5"), ("base.steps", "10")]:
+        page.fill(f"[name='{name}']", value)
+    page.fill("[name='sweep']", "params.density_threshold = 0.001, 0.0005")
+    page.click("#launch-submit")
+    page.wait_for_function("() => /experiment \\d+ queued \\(2 jobs\\)/.test(document.querySelector('#launch-result').textContent)",
+                           timeout=15000)
+    exp_id = int(page.inner_text("#launch-result").split()[1])
+    with live.client() as c:
+        wait_for(lambda: c.get(f"/experiments/{exp_id}").json()["done"], 90, what="the experiment's jobs")
+        rows = c.get(f"/experiments/{exp_id}?format=json").json()["rows"]
+    table = page.locator(f"table.experiment[data-id='{exp_id}']")
+    page.wait_for_function(f"() => /done/.test(document.querySelector(\"table.experiment[data-id='{exp_id}']\")"
+                           ".previousElementSibling.textContent)", timeout=15000)
+    assert table.locator("tbody tr").count() == len(rows) == 2
+    header = table.locator("thead").inner_text()
+    assert "density_threshold" in header
+    table.scroll_into_view_if_needed()
+    screenshot(page, "dashboard_experiment")
+    page.locator("input[name=mode][value=job]").check()

@@ -405,3 +405,7 @@ def test_server_cli_accepts_the_command_the_image_runs():
         pytest.skip("`dfsph serve` is not on this branch yet (issue 4)")
     args = parser.parse_args(cmd()[1:] + ["--device", "cpu"])
     assert (str(args.host), int(args.port), str(args.data), args.device) == ("0.0.0.0", 8000, "/data", "cpu")
+    # the viewer must be reachable through the published port too: it binds all interfaces of the
+    # container (either following --host or through its own option) on the port compose publishes
+    assert getattr(args, "viewer_host", None) in (None, "0.0.0.0"), "the viewer would bind the container's loopback only"
+    assert int(getattr(args, "viewer_port", None) or 8080) == 8080

@@ -266,7 +266,7 @@ def test_readme_serve_commands_start_the_lab(clone):
         if port_in_use(port):
             pytest.skip(f"port {port} is taken on this machine; `{line}` needs it")
         log = open(dst / f"serve-{port}.log", "w+")  # noqa: SIM115
-        proc = subprocess.Popen(["bash", "-c", line], cwd=dst, env={**env, "DFSPH_DEVICE": "cpu"}, stdout=log, stderr=subprocess.STDOUT,
+        proc = subprocess.Popen(["bash", "-c", line], cwd=dst, env=env, stdout=log, stderr=subprocess.STDOUT,
                                 start_new_session=True)
         try:
             health = wait_health(port, proc)

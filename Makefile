@@ -23,5 +23,8 @@ test: $(STAMP) lint
 demo: $(STAMP)
 	$(BIN)/dfsph run dam_break_small --time 0.5 --out runs/demo
 
+serve: $(STAMP)
+	$(BIN)/dfsph serve --demo
+
 clean:
 	rm -rf $(VENV) runs

@@ -39,4 +39,4 @@ HEALTHCHECK --interval=30s --timeout=5s --start-period=60s --retries=3 \
 # Picks --device cuda or cpu (with a log line when no GPU is visible), then execs the command.
 ENTRYPOINT ["dfsph-entrypoint"]
 # Binding 0.0.0.0 makes the server require a token: it reads DFSPH_TOKEN from the environment.
-CMD ["dfsph", "serve", "--host", "0.0.0.0", "--port", "8000", "--data", "/data"]
+CMD ["dfsph", "serve", "--host", "0.0.0.0", "--port", "8000", "--data", "/data", "--viewer-host", "0.0.0.0"]

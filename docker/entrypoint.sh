@@ -15,7 +15,7 @@ cuda_devices() {
 }
 
 if [ "$#" -eq 0 ]; then
-    set -- dfsph serve --host 0.0.0.0 --port 8000 --data /data
+    set -- dfsph serve --host 0.0.0.0 --port 8000 --data /data --viewer-host 0.0.0.0
 fi
 
 if [ "$1" = "dfsph" ] && [ "${2:-}" = "serve" ]; then

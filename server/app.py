@@ -25,6 +25,7 @@ from . import __version__, experiments, export
 from .api_models import ExperimentRequest, JobCreated, JobRequest, ParamsAccepted, ParamsPatch
 from .jobs import JobError, JobManager
 from .security import DEFAULT_MAX_BODY_BYTES, BodySizeLimit, token_checker
+from .static_files import mount_static
 from .store import STATUSES, Store
 
 log = logging.getLogger("dfsph.app")
@@ -79,6 +80,7 @@ def create_app(data_dir: str | Path = "data", device: str | None = None, token: 
                   description="Queue DFSPH simulations, steer their parameters live, run parameter sweeps and export results.")
     app.state.store = store
     app.state.manager = manager
+    mount_static(app)  # the dashboard at /
     app.state.viewer_url = None  # the viewer sets this when it serves (see server/viewer.py)
     app.add_middleware(BodySizeLimit, max_bytes=max_body_bytes)
     mutating = [Depends(token_checker(token))]

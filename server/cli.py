@@ -52,9 +52,23 @@ def _cmd_serve(args) -> int:
         spec = build_spec(DEMO_JOB["scene"], steps=DEMO_JOB["steps"])
         job_id = app.state.manager.submit(spec, snapshot_interval=DEMO_JOB["snapshot_interval"])
         print(f"dfsph: queued demo job {job_id} ({DEMO_JOB['scene']}, {DEMO_JOB['steps']} steps)", file=sys.stderr)
-    print(f"dfsph: serving on http://{args.host}:{args.port} (API docs at /docs), data in {os.path.abspath(args.data)}", file=sys.stderr)
-    # one process, no reload: the worker thread inside owns the device
-    uvicorn.run(app, host=args.host, port=args.port, workers=1, reload=False, log_level=args.log_level)
+    viewer = None
+    if not args.no_viewer:
+        from .viewer import start_viewer
+
+        if not is_loopback(args.viewer_host):
+            print(f"dfsph: the viewer binds {args.viewer_host}: it has no authentication, publish its port with care", file=sys.stderr)
+        # viser moves to the next free port silently when one is taken: /health reports the real one
+        viewer = start_viewer(app, host=args.viewer_host, port=args.viewer_port)
+        print(f"dfsph: 3D viewer on {viewer.url}", file=sys.stderr)
+    print(f"dfsph: serving on http://{args.host}:{args.port} (dashboard at /, API docs at /docs), data in {os.path.abspath(args.data)}",
+          file=sys.stderr)
+    try:
+        # one process, no reload: the worker thread inside owns the device
+        uvicorn.run(app, host=args.host, port=args.port, workers=1, reload=False, log_level=args.log_level)
+    finally:
+        if viewer is not None:
+            viewer.close()
     return 0
 
 
@@ -82,6 +96,9 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--demo", action="store_true", help="queue a small demo dam break at start")
     v.add_argument("--max-particles", type=int, default=None, help="refuse jobs with more fluid particles than this")
     v.add_argument("--max-steps", type=int, default=None, help="refuse jobs with more steps than this")
+    v.add_argument("--viewer-host", default="127.0.0.1", help="address of the 3D viewer (viser; no authentication: keep it on loopback)")
+    v.add_argument("--viewer-port", type=int, default=8080, help="port of the 3D viewer (the next free one if taken)")
+    v.add_argument("--no-viewer", action="store_true", help="do not start the 3D viewer")
     v.add_argument("--log-level", default="info", choices=["critical", "error", "warning", "info", "debug"])
     v.set_defaults(func=_cmd_serve)
     return p

@@ -6,6 +6,7 @@ walls (so the first layer is one spacing from the wall particles, which sit d/2 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -57,31 +58,36 @@ def build(scene) -> Setup:
         return Setup(fluid, [container(scene.box, d)], (0, 0, 0), tuple(scene.box), d, track_front=True)
     if isinstance(scene, config.Hydrostatic):
         fluid = lattice((0, 0, 0), (scene.box[0], scene.fluid_height, scene.box[2]), d)
-        return Setup(fluid, [container(scene.box, d)], (0, 0, 0), tuple(scene.box), d, settle_time=scene.settle_time, settle_damping=scene.settle_damping)
+        return Setup(fluid, [container(scene.box, d)], (0, 0, 0), tuple(scene.box), d,
+                     settle_time=scene.settle_time, settle_damping=scene.settle_damping)
     if isinstance(scene, config.ImmersedSphere):
         c = np.asarray(scene.center or (scene.box[0] / 2, scene.fluid_height / 2, scene.box[2] / 2))
         fluid = lattice((0, 0, 0), (scene.box[0], scene.fluid_height, scene.box[2]), d)
         # keep fluid at least half a spacing off the sphere's surface (one spacing from its particles)
         fluid = fluid[np.linalg.norm(fluid - c, axis=1) >= scene.radius + 0.5 * d]
         sphere = Solid("sphere", "sphere", sample_sphere(c, scene.radius, d), probed=True, center=tuple(c), radius=scene.radius)
-        return Setup(fluid, [container(scene.box, d), sphere], (0, 0, 0), tuple(scene.box), d, settle_time=scene.settle_time, settle_damping=scene.settle_damping)
+        return Setup(fluid, [container(scene.box, d), sphere], (0, 0, 0), tuple(scene.box), d,
+                     settle_time=scene.settle_time, settle_damping=scene.settle_damping)
     raise TypeError(f"unknown scene {type(scene).__name__}")
 
 
 def estimate_counts(scene) -> tuple[int, int]:
-    """(fluid, boundary) particle counts without building the scene, for the memory check."""
-    d = scene.spacing
-    box = np.asarray(scene.box, dtype=np.float64)
-    n = np.round((box + d) / d) + 1
-    boundary = int(np.prod(n) - np.prod(np.maximum(n - 2, 0)))
+    """(fluid, boundary) particle counts without building the scene, for the memory check.
+
+    Plain floats, so an absurd spacing gives an absurd (refusable) count, not an overflow."""
+    d = float(scene.spacing)
+    box = [float(v) for v in scene.box]
+    n = [round((b + d) / d) + 1.0 for b in box]
+    boundary = math.prod(n) - math.prod(max(k - 2.0, 0.0) for k in n)
     if isinstance(scene, config.DamBreak):
-        return lattice_count((0, 0, 0), scene.fluid, d), boundary
-    top = (box[0], scene.fluid_height, box[2])
-    fluid = lattice_count((0, 0, 0), top, d)
-    if isinstance(scene, config.ImmersedSphere):
-        fluid -= int(4 / 3 * np.pi * (scene.radius + 0.5 * d) ** 3 / d**3)
-        boundary += int(4 * np.pi * scene.radius**2 / d**2)
-    return fluid, boundary
+        fluid = math.prod(math.floor(f / d + 1e-9) for f in scene.fluid)
+    else:
+        fluid = math.floor(box[0] / d + 1e-9) * math.floor(scene.fluid_height / d + 1e-9) * math.floor(box[2] / d + 1e-9)
+        if isinstance(scene, config.ImmersedSphere):
+            fluid -= 4 / 3 * math.pi * (scene.radius + 0.5 * d) ** 3 / d**3
+            boundary += 4 * math.pi * scene.radius**2 / d**2
+    cap = 1e18
+    return int(min(max(fluid, 0), cap)), int(min(boundary, cap))
 
 
 def describe() -> dict:

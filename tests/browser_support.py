@@ -55,12 +55,10 @@ class LiveServer:
         import uvicorn
 
         from server.app import create_app
-        from server.static_files import mount_static
         from server.viewer import start_viewer
 
         self.dir = tempfile.mkdtemp(prefix="dfsph-browser-")
         self.app = create_app(self.dir, device="cpu")
-        mount_static(self.app)
         self.viewer = start_viewer(self.app, port=0, **viewer_options)
         self.port = _free_port()
         self.url = f"http://127.0.0.1:{self.port}"

@@ -2,11 +2,10 @@
 
 import numpy as np
 import warp as wp
+from small_scenes import tiny_hydrostatic
 
 from solver import JobSpec, Simulation
 from solver.boundary import WALL_GAMMA, Solid, boundary_volumes, sample_box_container
-
-from .conftest import tiny_hydrostatic
 
 
 def _sim():

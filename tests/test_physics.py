@@ -2,11 +2,10 @@
 
 import numpy as np
 import pytest
+from small_scenes import tiny_hydrostatic
 
 from solver import JobSpec, Simulation
 from solver.errors import SimulationFailed
-
-from .conftest import tiny_hydrostatic
 
 
 def _run(spec, steps):

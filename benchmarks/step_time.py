@@ -34,8 +34,37 @@ def card() -> str:
         return platform.processor() or "cpu"
 
 
-def measure(scene: dict, params: dict, steps: int, warmup: int, device: str) -> dict:
-    sim = Simulation(JobSpec(scene=scene, params=params), device=device)
+def copy_bandwidth(device: str, nbytes: int = 1 << 30) -> float:
+    """Device-to-device copy bandwidth [GB/s], counting bytes read plus bytes written."""
+    import warp as wp
+
+    a = wp.zeros(nbytes // 4, dtype=wp.float32, device=device)
+    b = wp.zeros_like(a)
+    wp.copy(b, a)
+    e0, e1 = wp.Event(device, enable_timing=True), wp.Event(device, enable_timing=True)
+    times = []
+    for _ in range(10):
+        wp.record_event(e0)
+        wp.copy(b, a)
+        wp.record_event(e1)
+        wp.synchronize_device(device)
+        times.append(wp.get_event_elapsed_time(e0, e1))
+    return 2 * nbytes / (statistics.median(times) * 1e-3) / 1e9
+
+
+def pass_floor_bytes(sim) -> float:
+    """Fewest bytes one solver iteration (predict + apply) must move per particle, each array once."""
+    s = 4 if sim.dtype.__name__ == "float32" else 8
+    nf = sim.nbr_count.numpy()[: sim.capacity].mean()
+    nb = sim.bnbr_count.numpy()[: sim.capacity].mean()
+    lists = 4 * (nf + nb) + 8  # indices + the two counts
+    predict = 3 * s + 3 * s + s + s + lists + 2 * s  # x, v, ρ, a, lists → src, kr
+    apply = 3 * s + s + lists + 2 * 3 * s + 2 * s  # x, kr, lists, v (r+w), κ (r+w)
+    return predict + apply, nf, nb
+
+
+def measure(scene: dict, params: dict, steps: int, warmup: int, device: str, graph: bool = True) -> dict:
+    sim = Simulation(JobSpec(scene=scene, params=params, numerics={"cuda_graph": graph}), device=device)
     t0 = time.perf_counter()
     for _ in range(warmup):
         sim.step()
@@ -44,10 +73,12 @@ def measure(scene: dict, params: dict, steps: int, warmup: int, device: str) -> 
     for _ in range(steps):
         recs.append(sim.step())
     wall = (time.perf_counter() - wall0) / steps * 1000
+    floor_b, nf, nb = pass_floor_bytes(sim)
     return {
+        "graph": graph, "floor_bytes_per_particle_iteration": floor_b, "mean_fluid_neighbors": float(nf), "mean_boundary_neighbors": float(nb),
         "fluid": sim.capacity, "boundary": sim.n_boundary, "setup_and_warmup_s": wall0 - t0,
         "ms_step_median": statistics.median(r.ms_total for r in recs), "ms_wall_per_step": wall,
-        "phases": {p: statistics.median(r.ms_phase[p] for r in recs) for p in PHASES},
+        "phases": {p: statistics.median(r.ms_phase[p] for r in recs) for p in PHASES} if recs[0].ms_phase else {},
         "density_iterations": statistics.mean(r.density_iterations for r in recs),
         "divergence_iterations": statistics.mean(r.divergence_iterations for r in recs),
         "density_error": statistics.mean(r.density_error for r in recs),
@@ -63,23 +94,34 @@ def main():
     ap.add_argument("--json", default=None)
     a = ap.parse_args()
     rows = {}
+    bw = copy_bandwidth(a.device)
+    print(f"copy bandwidth {bw:.0f} GB/s", flush=True)
     for name, scene in SCENES.items():
         rows[name] = {"pinned": measure(scene, PINNED, a.steps, a.warmup, a.device),
+                      "pinned, phases (no graph)": measure(scene, PINNED, a.steps, a.warmup, a.device, graph=False),
                       "free": measure(scene, {}, a.steps, a.warmup, a.device)}
         print(name, json.dumps(rows[name]), flush=True)
     gpu = card()
     lines = [f"# Step time, dam break, fp32 — {gpu}", "",
              f"Command: `python benchmarks/step_time.py --steps {a.steps} --warmup {a.warmup}` (steps {a.warmup + 1}–{a.warmup + a.steps} of the dam break).",
              "Pinned: exactly 12 density + 2 divergence iterations per step (the paper's normalisation). Free: the paper's thresholds (η = 0.01 %, η^v = 0.1 %), "
-             "warm start `splishsplash`. Times are medians of CUDA-event phase times; 'wall' is host wall clock per step.", "",
+             "warm start `splishsplash`. ms/step: median of CUDA events around the step (one captured graph per step, solver loops as conditional nodes); "
+             "the 'phases (no graph)' row launches kernel by kernel with events between phases; 'wall' is host wall clock per step.", "",
              "| scene | fluid | boundary | run | ms/step | wall ms/step | " + " | ".join(PHASES) + " | density it | divergence it |",
              "|---|---|---|---|---|---|" + "---|" * len(PHASES) + "---|---|"]
     for name, r in rows.items():
-        for kind in ("pinned", "free"):
-            m = r[kind]
+        for kind, m in r.items():
             lines.append(f"| {name} | {m['fluid']:,} | {m['boundary']:,} | {kind} | {m['ms_step_median']:.2f} | {m['ms_wall_per_step']:.2f} | "
-                         + " | ".join(f"{m['phases'][p]:.2f}" for p in PHASES)
+                         + " | ".join(f"{m['phases'][p]:.2f}" if m["phases"] else "–" for p in PHASES)
                          + f" | {m['density_iterations']:.1f} | {m['divergence_iterations']:.1f} |")
+    lines += ["", f"Measured copy bandwidth: {bw:.0f} GB/s (read + write)."]
+    for name, r in rows.items():
+        m = r["pinned, phases (no graph)"]
+        passes = 13  # 12 iterations + the warm-start pass, each a predict and an apply
+        per_iter = m["phases"]["pressure"] / passes
+        floor = m["floor_bytes_per_particle_iteration"] * m["fluid"] / (bw * 1e9) * 1e3
+        lines.append(f"- {name}: one density iteration (predict + apply) {per_iter:.3f} ms; floor {m['floor_bytes_per_particle_iteration']:.0f} B/particle "
+                     f"(mean {m['mean_fluid_neighbors']:.1f} fluid + {m['mean_boundary_neighbors']:.1f} boundary neighbours) → {floor:.3f} ms; ratio {per_iter / floor:.2f}×")
     lines += ["", "Paper (Carensac et al. 2021, GTX 1070, fp32, 1.1 M): about 295–318 ms per normalised step."]
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
     Path(a.out).write_text("\n".join(lines) + "\n")

@@ -65,6 +65,9 @@ class Numerics(_Strict):
     max_boundary_neighbors: int = Field(48, ge=4, le=256, description="capacity of each fluid particle's boundary-neighbour list")
     rest_density: float = Field(1000.0, gt=0.0, description="ρ0 [kg/m³]")
     gravity: Vec3 = Field((0.0, -9.81, 0.0), description="gravitational acceleration [m/s²]")
+    cuda_graph: bool = Field(
+        True, description="on CUDA, replay each step as one captured graph (solver loops as conditional nodes); phase times then not split"
+    )
     max_speed: float = Field(
         100.0, gt=0.0, description="a particle faster than this [m/s] means the run has exploded: it stops as failed"
     )

@@ -14,6 +14,9 @@ from .kernels import make_kernel_funcs
 
 # SPlisHSPlasH's free-surface rule for the divergence solver: fewer neighbours, no correction.
 MIN_DIVERGENCE_NEIGHBORS = 20
+# Sums and maxima over all particles go to PARTIALS slots (thread i → slot i % PARTIALS) instead of
+# one address: a million same-address atomics serialise (~1 ms a pass on an H100), spread ones don't.
+PARTIALS = 2048
 
 _CACHE: dict = {}
 
@@ -138,7 +141,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool):
         src[i] = s
         kr[i] = s / dt * a[i]
         if s > zero:
-            wp.atomic_add(err_sum, 0, wp.float64(s))
+            wp.atomic_add(err_sum, i % PARTIALS, wp.float64(s))
 
     @wp.kernel(module="unique")
     def density_source(
@@ -172,7 +175,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool):
         src[i] = e
         kr[i] = e / (dt * dt) * a[i]
         if e > zero:
-            wp.atomic_add(err_sum, 0, wp.float64(e))
+            wp.atomic_add(err_sum, i % PARTIALS, wp.float64(e))
 
     @wp.kernel(module="unique")
     def apply_pressure(
@@ -305,7 +308,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool):
         n_active: wp.array(dtype=wp.int32),
         dt: dtype,
         x: wp.array(dtype=vec3),
-        speed_front: wp.array(dtype=wp.float32),  # [0]: max |v|, [1]: max x (surge front)
+        speed_front: wp.array(dtype=wp.float32),  # partial maxima: [slot]: |v|, [PARTIALS + slot]: x (surge front)
         flags: wp.array(dtype=wp.int32),  # [1]: non-finite velocity
     ):
         i = wp.tid()
@@ -317,8 +320,9 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool):
             return
         p = x[i] + vi * dt
         x[i] = p
-        wp.atomic_max(speed_front, 0, wp.float32(wp.length(vi)))
-        wp.atomic_max(speed_front, 1, wp.float32(p[0]))
+        k = i % PARTIALS
+        wp.atomic_max(speed_front, k, wp.float32(wp.length(vi)))
+        wp.atomic_max(speed_front, PARTIALS + k, wp.float32(p[0]))
 
     @wp.kernel(module="unique")
     def solver_condition(
@@ -338,15 +342,18 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool):
         # the loop needs no host round trip (and can live in a graph's conditional node).
         n = it[0] + advance
         it[0] = n
+        total = wp.float64(0.0)
+        for k in range(PARTIALS):
+            total += err_sum[k]
+            err_sum[k] = wp.float64(0.0)
         e = wp.float64(0.0)
         if n_active[0] > 0:
-            e = err_sum[0] / wp.float64(n_active[0]) * scale
+            e = total / wp.float64(n_active[0]) * scale
         err[0] = e
         go = int(0)
         if n < max_iter and (n < min_iter or e > threshold):
             go = 1
         cond[0] = go
-        err_sum[0] = wp.float64(0.0)
 
     @wp.kernel(module="unique")
     def reorder(
@@ -371,7 +378,44 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool):
         kvs2[k] = kvs[i]
         pid2[k] = pid[i]
 
+    @wp.kernel(module="unique")
+    def gather_stats(
+        n_active: wp.array(dtype=wp.int32),
+        flags: wp.array(dtype=wp.int32),
+        overflow: wp.array(dtype=wp.int32),
+        speed_front: wp.array(dtype=wp.float32),
+        it_density: wp.array(dtype=wp.int32),
+        it_divergence: wp.array(dtype=wp.int32),
+        err_density: wp.array(dtype=wp.float64),
+        err_divergence: wp.array(dtype=wp.float64),
+        force: wp.array(dtype=wp.vec3d),
+        n_force: int,
+        # Data out: the step's one host read
+        stats: wp.array(dtype=wp.float64),
+    ):
+        vmax = float(0.0)
+        front = float(-1.0e30)
+        for k in range(PARTIALS):
+            vmax = wp.max(vmax, float(speed_front[k]))
+            front = wp.max(front, float(speed_front[PARTIALS + k]))
+        stats[0] = wp.float64(n_active[0])
+        stats[1] = wp.float64(flags[0] + flags[1])
+        stats[2] = wp.float64(overflow[0])
+        stats[3] = wp.float64(overflow[1])
+        stats[4] = wp.float64(vmax)
+        stats[5] = wp.float64(front)
+        stats[6] = wp.float64(it_density[0])
+        stats[7] = wp.float64(it_divergence[0])
+        stats[8] = err_density[0]
+        stats[9] = err_divergence[0]
+        for k in range(n_force):
+            f = force[k]
+            stats[10 + 3 * k] = f[0]
+            stats[11 + 3 * k] = f[1]
+            stats[12 + 3 * k] = f[2]
+
     kernels = dict(
+        gather_stats=gather_stats,
         reorder=reorder,
         density_alpha=density_alpha,
         divergence_source=divergence_source,

@@ -18,7 +18,7 @@ import warp as wp
 from . import scenes
 from .boundary import boundary_volumes
 from .config import JobSpec, SolverParams
-from .dfsph_kernels import make_dfsph_kernels
+from .dfsph_kernels import PARTIALS, make_dfsph_kernels
 from .errors import ConfigError, DeviceMemoryError, SimulationFailed
 from .metrics import PHASES, StepRecord, summarize
 from .neighbors import Grid, make_neighbor_kernels, static_cells
@@ -98,10 +98,29 @@ class _PhaseTimer:
         else:
             self.t.append(_time.perf_counter())
 
+    def mark_total(self):
+        if self.cuda:
+            wp.record_event(self.events[-1])
+        else:
+            self.t.append(_time.perf_counter())
+
+    def read_total(self) -> tuple[float, None]:
+        if self.cuda:
+            return wp.get_event_elapsed_time(self.events[0], self.events[-1]), None
+        return 1000.0 * (self.t[-1] - self.t[0]), None
+
     def read(self) -> dict[str, float]:
         if self.cuda:
             return {p: wp.get_event_elapsed_time(self.events[k], self.events[k + 1]) for k, p in enumerate(PHASES)}
         return {p: 1000.0 * (self.t[k + 1] - self.t[k]) for k, p in enumerate(PHASES)}
+
+
+class _NoTimer:
+    def start(self):
+        pass
+
+    def mark(self, k: int):
+        pass
 
 
 class Simulation:
@@ -223,12 +242,14 @@ class Simulation:
         self.cell_start = wp.zeros(self.grid.n_keys + 1, dtype=wp.int32, device=dev)
         self.n_active = wp.array([n], dtype=wp.int32, device=dev)
         self.flags = wp.zeros(4, dtype=wp.int32, device=dev)  # non-finite x, non-finite v, fluid overflow, boundary overflow
-        self.speed_front = wp.zeros(2, dtype=wp.float32, device=dev)
-        self.err_sum = wp.zeros(1, dtype=wp.float64, device=dev)
+        self.speed_front = wp.zeros(2 * PARTIALS, dtype=wp.float32, device=dev)
+        self.err_sum = wp.zeros(PARTIALS, dtype=wp.float64, device=dev)
         self.solver_it = {k: wp.zeros(1, dtype=wp.int32, device=dev) for k in ("density", "divergence")}
         self.solver_cond = {k: wp.zeros(1, dtype=wp.int32, device=dev) for k in ("density", "divergence")}
         self.solver_err = {k: wp.zeros(1, dtype=wp.float64, device=dev) for k in ("density", "divergence")}
         self.overflow = wp.zeros(2, dtype=wp.int32, device=dev)
+        self.stats = wp.zeros(10 + 3 * max(1, self.n_probed), dtype=wp.float64, device=dev)
+        self._graph, self._graph_key = None, None
         self.nk = make_neighbor_kernels(self.dtype, num.curve)
 
     def _kernels(self, viscous: bool):
@@ -266,11 +287,9 @@ class Simulation:
         wp.launch(self._kernels(False)["reorder"], n,
                   inputs=[self.dest, self.x, self.v, self.ks, self.kvs, self.pid],
                   outputs=[self.x2, self.v2, self.ks2, self.kvs2, self.pid2], device=dev)
-        self.x, self.x2 = self.x2, self.x
-        self.v, self.v2 = self.v2, self.v
-        self.ks, self.ks2 = self.ks2, self.ks
-        self.kvs, self.kvs2 = self.kvs2, self.kvs
-        self.pid, self.pid2 = self.pid2, self.pid
+        # copy back rather than swap: buffers keep their addresses, so a captured graph stays valid
+        for a, b in ((self.x, self.x2), (self.v, self.v2), (self.ks, self.ks2), (self.kvs, self.kvs2), (self.pid, self.pid2)):
+            wp.copy(a, b)
         h2 = self.dtype(self.h * self.h)
         num = self.spec.numerics
         wp.launch(nk["build_lists"], n,
@@ -339,19 +358,10 @@ class Simulation:
         wp.capture_while(cond, body)
         wp.launch(K["store_kappa"], n, inputs=[self.n_active, self.kappa, T(scale), store], device=dev)
 
-    def step(self) -> StepRecord:
-        if self._pending:
-            self._params = SolverParams.model_validate(self._params.model_dump() | self._pending)
-            self._pending = {}
-        p = self._params
-        dt = p.dt
-        if p.adaptive_dt and self._last_max_speed > 0:
-            dt = min(p.dt, max(p.dt_min, p.cfl * self.radius / self._last_max_speed))
-        settling = self.time < self.setup.settle_time
+    def _enqueue_step(self, p: SolverParams, dt: float, settling: bool, timer) -> None:
+        """Every launch of one step, in order, with no host read: what a CUDA graph captures."""
         dev, n, T = self.device, self.capacity, self.dtype
-        viscous = p.viscosity > 0.0
-        K = self._kernels(viscous)
-        timer = self._timer
+        K = self._kernels(p.viscosity > 0.0)
         self.force.zero_()
         self.speed_front.zero_()
         timer.start()
@@ -371,40 +381,72 @@ class Simulation:
                   inputs=[T(self.mass), T(self.h), self.x, self.v, self.rho, self.n_active, n, self.nbr, self.nbr_count,
                           g, T(p.viscosity), T(dt), T(self.setup.settle_damping if settling else 0.0)],
                   outputs=[self.v2], device=dev)
-        self.v, self.v2 = self.v2, self.v
+        wp.copy(self.v, self.v2)
         timer.mark(3)
         self._solve("density", dt, p)
         timer.mark(4)
         wp.launch(K["integrate"], n, inputs=[self.v, self.n_active, T(dt)], outputs=[self.x, self.speed_front, self.flags],
                   device=dev)
         timer.mark(5)
-        # the step's one host round trip: a few scalars
-        n_active = int(self.n_active.numpy()[0])
-        flags = self.flags.numpy()
-        overflow = self.overflow.numpy()
-        sf = self.speed_front.numpy()
-        forces = self.force.numpy()
-        it = {k: int(a.numpy()[0]) for k, a in self.solver_it.items()}
-        err = {k: float(a.numpy()[0]) for k, a in self.solver_err.items()}
-        phases = timer.read()
+        wp.launch(K["gather_stats"], 1,
+                  inputs=[self.n_active, self.flags, self.overflow, self.speed_front, self.solver_it["density"],
+                          self.solver_it["divergence"], self.solver_err["density"], self.solver_err["divergence"],
+                          self.force, self.n_probed],
+                  outputs=[self.stats], device=dev)
+
+    def _use_graph(self, p: SolverParams) -> bool:
+        return self.device.startswith("cuda") and self.spec.numerics.cuda_graph and not p.adaptive_dt
+
+    def step(self) -> StepRecord:
+        if self._pending:
+            self._params = SolverParams.model_validate(self._params.model_dump() | self._pending)
+            self._pending = {}
+        p = self._params
+        dt = p.dt
+        if p.adaptive_dt and self._last_max_speed > 0:
+            dt = min(p.dt, max(p.dt_min, p.cfl * self.radius / self._last_max_speed))
+        settling = self.time < self.setup.settle_time
+        if self._use_graph(p):
+            # the whole step, solver loops included (conditional nodes), replayed as one graph; it is
+            # captured again only when a live parameter or the settling phase changes
+            key = (p.model_dump_json(), dt, settling)
+            if self._graph_key != key:
+                with wp.ScopedCapture(device=self.device) as cap:
+                    self._enqueue_step(p, dt, settling, _NoTimer())
+                self._graph, self._graph_key = cap.graph, key
+            self._timer.start()
+            wp.capture_launch(self._graph)
+            self._timer.mark_total()
+            phases = None
+        else:
+            self._enqueue_step(p, dt, settling, self._timer)
+            phases = True
+        st = self.stats.numpy()  # the step's one host round trip: a few scalars
+        total, by_phase = self._timer.read_total() if phases is None else (None, self._timer.read())
+        if by_phase is not None:
+            total = float(sum(by_phase.values()))
+        else:
+            by_phase = {}
         self.step_index += 1
         self.time += dt
-        self._last_max_speed = float(sf[0])
+        vmax = float(st[4])
+        self._last_max_speed = vmax
+        n_active = int(st[0])
         rec = StepRecord(
-            step=self.step_index, time=self.time, dt=dt, ms_total=float(sum(phases.values())), ms_phase=phases,
-            density_iterations=it["density"], divergence_iterations=it["divergence"],
-            density_error=err["density"], divergence_error=err["divergence"],
-            fluid=n_active, lost=self.initial_fluid - n_active, max_speed=float(sf[0]),
-            front_x=float(sf[1]) if self.setup.track_front else None,
-            forces={s.name: tuple(float(c) for c in forces[s.index]) for s in self.solids if s.index >= 0},
+            step=self.step_index, time=self.time, dt=dt, ms_total=total, ms_phase=by_phase,
+            density_iterations=int(st[6]), divergence_iterations=int(st[7]),
+            density_error=float(st[8]), divergence_error=float(st[9]),
+            fluid=n_active, lost=self.initial_fluid - n_active, max_speed=vmax,
+            front_x=float(st[5]) if self.setup.track_front else None,
+            forces={s.name: tuple(float(c) for c in st[10 + 3 * s.index: 13 + 3 * s.index]) for s in self.solids if s.index >= 0},
             settling=settling,
         )
-        self._check(rec, flags, overflow)
+        self._check(rec, st[1], (int(st[2]), int(st[3])))
         return rec
 
-    def _check(self, rec: StepRecord, flags, overflow):
+    def _check(self, rec: StepRecord, nonfinite, overflow):
         num = self.spec.numerics
-        if flags[0] or flags[1] or not math.isfinite(rec.max_speed) or not all(
+        if nonfinite or not math.isfinite(rec.max_speed) or not all(
             math.isfinite(c) for f in rec.forces.values() for c in f
         ):
             raise SimulationFailed("non-finite position, velocity or force", rec.step)

@@ -33,13 +33,20 @@ class SolverParams(_Strict):
     max_density_iterations: int = Field(100, ge=1, le=10000, description="density solver: maximum iterations")
     min_divergence_iterations: int = Field(1, ge=0, le=10000, description="divergence solver: minimum iterations")
     max_divergence_iterations: int = Field(100, ge=1, le=10000, description="divergence solver: maximum iterations")
-    warm_start: Literal["off", "splishsplash"] = Field(
-        "splishsplash", description="initial κ of both solvers: off (zero) or the SPlisHSPlasH 2.x form (half the clamped previous κ)"
+    warm_start: Literal["off", "splishsplash", "projected"] = Field(
+        "splishsplash",
+        description="initial κ of both solvers: off (zero); splishsplash (SPlisHSPlasH 2.x: half the clamped previous κ where compressed); "
+        "projected (the whole previous κ, with a two-sided solve that also lowers pressure that has become too high, κ ≥ 0)",
     )
     viscosity: float = Field(
         0.01, ge=0.0, le=1.0, description="XSPH viscosity coefficient c (dimensionless): each step blends c of the neighbour-averaged velocity"
     )
     divergence_solver: bool = Field(True, description="run the divergence-free solver each step")
+    adaptive_thresholds: bool = Field(
+        False, description="scale both thresholds by clip(v_max / adaptive_speed, *adaptive_range): tighter when calm, looser when violent"
+    )
+    adaptive_speed: float = Field(1.0, gt=0.0, description="speed [m/s] at which the adaptive thresholds equal the set ones")
+    adaptive_range: tuple[float, float] = Field((0.1, 10.0), description="bounds of the adaptive threshold factor")
     adaptive_dt: bool = Field(False, description="CFL-adaptive Δt (off in every paper experiment)")
     cfl: float = Field(0.4, gt=0.0, le=1.0, description="CFL number for adaptive Δt: Δt ≤ cfl·r/|v|max")
     dt_min: float = Field(1e-5, gt=0.0, description="lower bound of adaptive Δt [s]")

@@ -17,6 +17,7 @@ MIN_DIVERGENCE_NEIGHBORS = 20
 # Sums and maxima over all particles go to PARTIALS slots (thread i → slot i % PARTIALS) instead of
 # one address: a million same-address atomics serialise (~1 ms a pass on an H100), spread ones don't.
 PARTIALS = 2048
+RELAX_NEGATIVE = float(__import__('os').environ.get('DFSPH_RELAX', '0.5'))
 
 _CACHE: dict = {}
 
@@ -108,6 +109,25 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool):
                 s += bpsi[b] * wp.dot(vi, gradW(d, wp.length(d), h))
         return s
 
+    @wp.func
+    def projected_correction(c: dtype, gain: dtype, kappa: dtype, two_sided: int):
+        # One Jacobi update of κ/ρ from the constraint value c (compression, or compression rate).
+        # One-sided (DFSPH): only c > 0 is corrected. Two-sided (the `projected` warm start): where
+        # the particle already carries pressure, c < 0 lowers it too, down to zero (κ ≥ 0 is the
+        # projection), so pressure carried over from the previous step that is now too high gets
+        # taken back instead of pushing the fluid apart. Returns (Δ(κ/ρ), residual ≥ 0).
+        k = zero
+        e = zero
+        if c > zero:
+            k = c * gain
+            e = c
+        elif two_sided != 0 and kappa > zero:
+            # under-relaxed: a full Jacobi step both ways overshoots and diverges (DFSPH's one-sided
+            # update is stable because an over-correction is never corrected back)
+            k = wp.max(c * gain * dtype(RELAX_NEGATIVE), -kappa)
+            e = k / gain * dtype(-1.0)
+        return k, e
+
     @wp.kernel(module="unique")
     def divergence_source(
         mass: dtype,
@@ -124,6 +144,8 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool):
         bnbr: wp.array(dtype=wp.int32),
         bnbr_count: wp.array(dtype=wp.int32),
         dt: dtype,
+        kappa: wp.array(dtype=dtype),
+        two_sided: int,
         # Data out:
         src: wp.array(dtype=dtype),
         kr: wp.array(dtype=dtype),
@@ -137,11 +159,12 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool):
         if wp.static(has_boundary):
             n += bnbr_count[i]
         if n >= MIN_DIVERGENCE_NEIGHBORS:
-            s = wp.max(velocity_divergence(i, mass, h, bx, bpsi, x, v, capacity, nbr, nbr_count, bnbr, bnbr_count), zero)
-        src[i] = s
-        kr[i] = s / dt * a[i]
-        if s > zero:
-            wp.atomic_add(err_sum, i % PARTIALS, wp.float64(s))
+            s = velocity_divergence(i, mass, h, bx, bpsi, x, v, capacity, nbr, nbr_count, bnbr, bnbr_count)
+        k, e = projected_correction(s, a[i] / dt, kappa[i], two_sided)
+        src[i] = wp.max(s, zero)
+        kr[i] = k
+        if e > zero:
+            wp.atomic_add(err_sum, i % PARTIALS, wp.float64(e))
 
     @wp.kernel(module="unique")
     def density_source(
@@ -161,6 +184,8 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool):
         bnbr: wp.array(dtype=wp.int32),
         bnbr_count: wp.array(dtype=wp.int32),
         dt: dtype,
+        kappa: wp.array(dtype=dtype),
+        two_sided: int,
         # Data out:
         src: wp.array(dtype=dtype),
         kr: wp.array(dtype=dtype),
@@ -169,11 +194,11 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool):
         i = wp.tid()
         if i >= n_active[0]:
             return
-        # predicted density; only compression is corrected
+        # predicted density
         rs = rho[i] + dt * velocity_divergence(i, mass, h, bx, bpsi, x, v, capacity, nbr, nbr_count, bnbr, bnbr_count)
-        e = wp.max(rs - rho0, zero)
-        src[i] = e
-        kr[i] = e / (dt * dt) * a[i]
+        k, e = projected_correction(rs - rho0, a[i] / (dt * dt), kappa[i], two_sided)
+        src[i] = wp.max(rs - rho0, zero)
+        kr[i] = k
         if e > zero:
             wp.atomic_add(err_sum, i % PARTIALS, wp.float64(e))
 
@@ -241,6 +266,8 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool):
         n_active: wp.array(dtype=wp.int32),
         clamp: dtype,
         scale: dtype,
+        factor: dtype,
+        only_compressed: int,
         # Data out:
         kr: wp.array(dtype=dtype),
         kappa: wp.array(dtype=dtype),
@@ -252,8 +279,8 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool):
         if i >= n_active[0]:
             return
         k = zero
-        if src[i] > zero:
-            k = dtype(0.5) * wp.min(store[i], clamp) * scale
+        if src[i] > zero or only_compressed == 0:
+            k = factor * wp.min(store[i], clamp) * scale
         kr[i] = k
         kappa[i] = zero
 
@@ -333,6 +360,10 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool):
         min_iter: int,
         max_iter: int,
         advance: int,
+        prev_stats: wp.array(dtype=wp.float64),  # [4]: the previous step's largest speed
+        adapt_speed: wp.float64,  # > 0: adaptive threshold, η · clip(v_max / adapt_speed, lo, hi)
+        adapt_lo: wp.float64,
+        adapt_hi: wp.float64,
         # Data out:
         it: wp.array(dtype=wp.int32),
         cond: wp.array(dtype=wp.int32),
@@ -350,8 +381,11 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool):
         if n_active[0] > 0:
             e = total / wp.float64(n_active[0]) * scale
         err[0] = e
+        thr = threshold
+        if adapt_speed > wp.float64(0.0):
+            thr = threshold * wp.clamp(prev_stats[4] / adapt_speed, adapt_lo, adapt_hi)
         go = int(0)
-        if n < max_iter and (n < min_iter or e > threshold):
+        if n < max_iter and (n < min_iter or e > thr):
             go = 1
         cond[0] = go
 

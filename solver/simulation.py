@@ -309,16 +309,17 @@ class Simulation:
         K, dev, n = self._kernels(False), self.device, self.capacity
         T = self.dtype
         model = [T(self.mass), T(self.h)]
+        two_sided = int(p.warm_start == "projected")
         b = [self.bx, self.bpsi]
         if which == "density":
             src_kernel = K["density_source"]
-            src_inputs = [T(self.mass), T(self.h), T(self.rho0), *b, self.x, self.v, self.rho, self.a, *self._lists(), T(dt)]
+            src_inputs = [T(self.mass), T(self.h), T(self.rho0), *b, self.x, self.v, self.rho, self.a, *self._lists(), T(dt), self.kappa, two_sided]
             store, clamp, scale = self.ks, WARM_CLAMP_DENSITY, self.rho0 * dt * dt
             conv = 1.0 / self.rho0
             thr, lo, hi = p.density_threshold, p.min_density_iterations, p.max_density_iterations
         else:
             src_kernel = K["divergence_source"]
-            src_inputs = [*model, *b, self.x, self.v, self.a, *self._lists(), T(dt)]
+            src_inputs = [*model, *b, self.x, self.v, self.a, *self._lists(), T(dt), self.kappa, two_sided]
             store, clamp, scale = self.kvs, WARM_CLAMP_DIVERGENCE, self.rho0 * dt
             conv = dt / self.rho0
             thr, lo, hi = p.divergence_threshold, p.min_divergence_iterations, p.max_divergence_iterations
@@ -334,13 +335,17 @@ class Simulation:
 
         def condition(advance: int):
             wp.launch(K["solver_condition"], 1,
-                      inputs=[self.err_sum, self.n_active, float(conv), float(thr), int(lo), int(hi), advance],
+                      inputs=[self.err_sum, self.n_active, float(conv), float(thr), int(lo), int(hi), advance, self.stats,
+                              float(p.adaptive_speed if p.adaptive_thresholds else 0.0), float(p.adaptive_range[0]), float(p.adaptive_range[1])],
                       outputs=[it, cond, err], device=dev)
 
         self.err_sum.zero_()
         source()
-        if p.warm_start == "splishsplash":
-            wp.launch(K["warm_start_kr"], n, inputs=[self.src, store, self.n_active, T(clamp), T(1.0 / scale)],
+        if p.warm_start != "off":
+            # splishsplash: half the clamped store where compressed; projected: the whole store, since
+            # the two-sided solve takes back what is too much
+            factor, cap, only_compressed = (0.5, clamp, 1) if p.warm_start == "splishsplash" else (1.0, 1e30, 0)
+            wp.launch(K["warm_start_kr"], n, inputs=[self.src, store, self.n_active, T(cap), T(1.0 / scale), T(factor), only_compressed],
                       outputs=[self.kr, self.kappa], device=dev)
             pressure()
             self.err_sum.zero_()
@@ -446,17 +451,17 @@ class Simulation:
 
     def _check(self, rec: StepRecord, nonfinite, overflow):
         num = self.spec.numerics
+        if overflow[0] > 0:
+            raise SimulationFailed(f"{overflow[0]} fluid neighbours exceed max_fluid_neighbors={num.max_fluid_neighbors}", rec.step)
+        if overflow[1] > 0:
+            raise SimulationFailed(
+                f"{overflow[1]} boundary neighbours exceed max_boundary_neighbors={num.max_boundary_neighbors}", rec.step)
         if nonfinite or not math.isfinite(rec.max_speed) or not all(
             math.isfinite(c) for f in rec.forces.values() for c in f
         ):
             raise SimulationFailed("non-finite position, velocity or force", rec.step)
         if rec.max_speed > num.max_speed:
             raise SimulationFailed(f"exploded: a particle reached {rec.max_speed:.3g} m/s (limit {num.max_speed:g})", rec.step)
-        if overflow[0] > 0:
-            raise SimulationFailed(f"{overflow[0]} fluid neighbours exceed max_fluid_neighbors={num.max_fluid_neighbors}", rec.step)
-        if overflow[1] > 0:
-            raise SimulationFailed(
-                f"{overflow[1]} boundary neighbours exceed max_boundary_neighbors={num.max_boundary_neighbors}", rec.step)
         if rec.fluid == 0:
             raise SimulationFailed("every fluid particle left the domain", rec.step)
 

@@ -1,0 +1,125 @@
+"""The paper's Tables 5–7 on the immersed sphere, our warm-start modes and adaptive thresholds.
+
+The sphere scene (R = 0.5 m, d = 0.05 m, the paper's resolution) is settled once (warm start off, free
+settling), checkpointed, and every configuration continues from that same state for `--steps` steps,
+so rows differ only in their solver settings. Per row: ms per step (CUDA events, whole step), mean
+iterations, and the mean and standard deviation of F_y against the buoyancy ρ0·g·V. For a few
+configurations the per-step series (F_y, iterations, mean stored κ) is kept for the mechanism plots.
+
+    python benchmarks/warmstart.py --device cuda:0 --steps 300 --out $OUT/warmstart
+(about 2–3 minutes on an H100)
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from solver import JobSpec, Simulation  # noqa: E402
+
+P = 0.01  # the paper's thresholds are percentages: "0.1" means 0.1 % = 1e-3
+
+
+def paper_configs():
+    rows = []
+    # Table 5 (and the warm-start row of Table 6 at η^v = 0.1 %)
+    rows += [("T5", {"warm_start": "off", "density_threshold": 0.1 * P, "divergence_threshold": 0.1 * P}),
+             ("T5", {"warm_start": "off", "density_threshold": 0.01 * P, "divergence_threshold": 0.1 * P})]
+    for dens in (0.1, 0.01, 0.001, 0.0001):
+        for div in (0.1, 0.01, 0.001, 0.0001):
+            rows.append(("T5/T6", {"warm_start": "splishsplash", "density_threshold": dens * P, "divergence_threshold": div * P}))
+    # Table 7: minimum divergence iterations
+    for ws, dens, mins in (("off", 0.1, (1, 2, 3)), ("splishsplash", 0.1, (1, 2, 3, 5)), ("splishsplash", 0.01, (1, 2, 3, 5))):
+        for m in mins:
+            rows.append(("T7", {"warm_start": ws, "density_threshold": dens * P, "divergence_threshold": 0.1 * P, "min_divergence_iterations": m}))
+    return rows
+
+
+def ours_configs():
+    base = {"density_threshold": 0.01 * P, "divergence_threshold": 0.1 * P}
+    return [("ours", base | {"warm_start": "projected"}),
+            ("ours", base | {"warm_start": "projected", "min_divergence_iterations": 2}),
+            ("ours", base | {"warm_start": "splishsplash", "adaptive_thresholds": True}),
+            ("ours", base | {"warm_start": "projected", "adaptive_thresholds": True}),
+            ("ours", base | {"warm_start": "off"})]
+
+
+SERIES = {"off", "splishsplash", "projected"}
+
+
+def run_config(spec: JobSpec, ckpt: dict, params: dict, steps: int, device: str, keep_series: bool):
+    sim = Simulation(spec.model_copy(update={"params": spec.params.model_copy(update=params)}), device=device, checkpoint=ckpt)
+    sim.set_params(params)
+    recs, series = [], []
+    for _ in range(steps):
+        r = sim.step()
+        recs.append(r)
+        if keep_series:
+            series.append({"step": r.step, "fy": r.forces["sphere"][1], "density_iterations": r.density_iterations,
+                           "divergence_iterations": r.divergence_iterations, "kappa_density_mean": float(sim.ks.numpy()[: sim.capacity].mean()),
+                           "kappa_divergence_mean": float(sim.kvs.numpy()[: sim.capacity].mean()), "density_error": r.density_error,
+                           "max_speed": r.max_speed})
+    fy = np.array([r.forces["sphere"][1] for r in recs])
+    buoy = sim.solids[1].buoyancy
+    return {"ms_per_step": statistics.median(r.ms_total for r in recs), "density_iterations": float(np.mean([r.density_iterations for r in recs])),
+            "divergence_iterations": float(np.mean([r.divergence_iterations for r in recs])),
+            "fy_mean": float(fy.mean()), "fy_std": float(fy.std()), "buoyancy": buoy,
+            "fy_mean_over_buoyancy": float(fy.mean() / buoy), "fy_std_over_buoyancy": float(fy.std() / buoy),
+            "density_error": float(np.mean([r.density_error for r in recs]))}, series
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--device", default="cuda:0")
+    ap.add_argument("--steps", type=int, default=300)
+    ap.add_argument("--settle", type=float, default=2.0)
+    ap.add_argument("--spacing", type=float, default=0.05)
+    ap.add_argument("--box", type=float, nargs=3, default=(2.5, 3.0, 2.5))
+    ap.add_argument("--height", type=float, default=2.5)
+    ap.add_argument("--radius", type=float, default=0.5)
+    ap.add_argument("--only", default="", help="comma-separated groups to run (T5,T7,ours); default all")
+    ap.add_argument("--out", default="benchmarks/results/warmstart")
+    a = ap.parse_args()
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    scene = {"kind": "immersed_sphere", "spacing": a.spacing, "box": a.box, "fluid_height": a.height, "radius": a.radius, "settle_time": a.settle}
+    spec = JobSpec(scene=scene, params={"warm_start": "off"})
+    t0 = time.perf_counter()
+    sim = Simulation(spec, device=a.device)
+    while sim.time < a.settle - 1e-9:
+        sim.step()
+    ckpt = sim.checkpoint()
+    print(f"settled {sim.capacity} fluid particles in {time.perf_counter() - t0:.1f} s", flush=True)
+    del sim
+    rows = []
+    groups = set(filter(None, a.only.split(",")))
+    seen_series = set()
+    for group, params in paper_configs() + ours_configs():
+        if groups and not any(group.startswith(g) for g in groups):
+            continue
+        tag = params["warm_start"]
+        keep = tag in SERIES and tag not in seen_series and len(params) == 3
+        res, series = run_config(spec, ckpt, params, a.steps, a.device, keep)
+        if keep:
+            seen_series.add(tag)
+            with open(out / f"series_{tag}.csv", "w", newline="") as f:
+                w = csv.DictWriter(f, fieldnames=list(series[0]))
+                w.writeheader()
+                w.writerows(series)
+        row = {"group": group, "params": params} | res
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    (out / "rows.json").write_text(json.dumps({"scene": scene, "steps": a.steps, "rows": rows}, indent=1))
+
+
+if __name__ == "__main__":
+    main()

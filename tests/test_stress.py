@@ -1,0 +1,82 @@
+"""Numerical stress on small CPU scenes: a failure is reported as such, never as garbage numbers."""
+
+import math
+
+import numpy as np
+import pytest
+from small_scenes import tiny_hydrostatic
+
+from solver import JobSpec, Simulation, SimulationFailed
+
+DAM = {"kind": "dam_break", "box": [1.2, 0.8, 0.4], "fluid": [0.4, 0.4, 0.4], "spacing": 0.05}
+
+
+def _outcome(spec, steps, prepare=None):
+    """(completed steps, failure or None, records): every record must hold finite numbers."""
+    sim = Simulation(spec, device="cpu")
+    if prepare:
+        prepare(sim)
+    recs = []
+    try:
+        for _ in range(steps):
+            recs.append(sim.step())
+    except SimulationFailed as e:
+        return len(recs), e, recs
+    for r in recs:
+        assert all(math.isfinite(v) for v in (r.max_speed, r.density_error, r.divergence_error, r.ms_total))
+    assert np.all(np.isfinite(sim.snapshot()["x"]))
+    return len(recs), None, recs
+
+
+def test_dt_sweep_finds_a_largest_stable_step_and_reports_the_rest_as_failures():
+    results = {}
+    for dt in (0.001, 0.003, 0.01, 0.03, 0.1):
+        done, failure, _ = _outcome(JobSpec(scene=DAM, params={"dt": dt, "warm_start": "off"}), 25)
+        results[dt] = failure
+        if failure is not None:
+            assert failure.step == done + 1 and failure.reason
+    assert results[0.001] is None and results[0.003] is None  # the paper's Δt is stable here
+    assert results[0.1] is not None  # 10 cm per step with h = 10 cm is not
+    stable = [dt for dt, f in results.items() if f is None]
+    assert max(stable) < 0.1
+
+
+def test_extreme_threshold_with_an_iteration_cap_is_honest_about_the_error():
+    spec = JobSpec(scene=DAM, params={"density_threshold": 1e-9, "max_density_iterations": 3, "min_density_iterations": 0})
+    done, failure, recs = _outcome(spec, 15)
+    assert failure is None and done == 15
+    assert all(r.density_iterations == 3 for r in recs[2:])
+    # the solver stops at its cap: the reported error is the error left, above the unreachable target
+    assert all(r.density_error > 1e-9 for r in recs[2:])
+
+
+@pytest.mark.parametrize("speed", [3.0, 30.0])
+def test_violent_initial_velocities_run_or_fail_cleanly(speed):
+    def kick(sim):
+        rng = np.random.default_rng(7)
+        v = rng.normal(0.0, speed, (sim.capacity, 3))
+        sim.v.assign(v.astype(sim.v.numpy().dtype))
+
+    spec = JobSpec(scene=tiny_hydrostatic(settle_time=0.0), params={"warm_start": "off"}, numerics={"max_speed": 60.0})
+    done, failure, recs = _outcome(spec, 20, kick)
+    if speed == 3.0:
+        assert failure is None
+        assert recs[-1].lost <= 0.05 * recs[-1].fluid + 1e-9 or recs[-1].lost == 0
+    else:
+        # 30 m/s ≈ 2 spacings per step: either the solver tames it or says it exploded
+        assert failure is None or "m/s" in failure.reason or "neighbours" in failure.reason or "non-finite" in failure.reason
+
+
+def test_fp32_drift_from_fp64_grows_slowly():
+    snaps = {}
+    for prec in ("fp32", "fp64"):
+        sim = Simulation(JobSpec(scene=DAM, numerics={"precision": prec}, params={"warm_start": "off"}), device="cpu")
+        out = []
+        for k in range(40):
+            sim.step()
+            if k in (9, 39):
+                out.append(sim.snapshot()["x"].astype(np.float64))
+        snaps[prec] = out
+    d10 = np.sqrt(np.mean(np.sum((snaps["fp32"][0] - snaps["fp64"][0]) ** 2, axis=1)))
+    d40 = np.sqrt(np.mean(np.sum((snaps["fp32"][1] - snaps["fp64"][1]) ** 2, axis=1)))
+    assert d10 < 1e-4 and d40 < 0.1 * 0.05, (d10, d40)

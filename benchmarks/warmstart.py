@@ -46,14 +46,15 @@ def paper_configs():
 
 def ours_configs():
     base = {"density_threshold": 0.01 * P, "divergence_threshold": 0.1 * P}
-    return [("ours", base | {"warm_start": "projected"}),
+    return [("ours", base | {"warm_start": "paper"}),
+            ("ours", base | {"warm_start": "projected"}),
             ("ours", base | {"warm_start": "projected", "min_divergence_iterations": 2}),
             ("ours", base | {"warm_start": "splishsplash", "adaptive_thresholds": True}),
             ("ours", base | {"warm_start": "projected", "adaptive_thresholds": True}),
             ("ours", base | {"warm_start": "off"})]
 
 
-SERIES = {"off", "splishsplash", "projected"}
+SERIES = {"off", "splishsplash", "paper", "projected"}
 
 
 def run_config(spec: JobSpec, ckpt: dict, params: dict, steps: int, device: str, keep_series: bool):

@@ -17,7 +17,8 @@ MIN_DIVERGENCE_NEIGHBORS = 20
 # Sums and maxima over all particles go to PARTIALS slots (thread i → slot i % PARTIALS) instead of
 # one address: a million same-address atomics serialise (~1 ms a pass on an H100), spread ones don't.
 PARTIALS = 2048
-RELAX_NEGATIVE = float(__import__('os').environ.get('DFSPH_RELAX', '0.5'))
+# Two-sided (projected) updates are under-relaxed both ways: a full Jacobi step both ways overshoots.
+RELAX_TWO_SIDED = 0.5
 
 _CACHE: dict = {}
 
@@ -120,11 +121,11 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool):
         e = zero
         if c > zero:
             k = c * gain
+            if two_sided != 0:
+                k = k * dtype(RELAX_TWO_SIDED)
             e = c
         elif two_sided != 0 and kappa > zero:
-            # under-relaxed: a full Jacobi step both ways overshoots and diverges (DFSPH's one-sided
-            # update is stable because an over-correction is never corrected back)
-            k = wp.max(c * gain * dtype(RELAX_NEGATIVE), -kappa)
+            k = wp.max(c * gain * dtype(RELAX_TWO_SIDED), -kappa)
             e = k / gain * dtype(-1.0)
         return k, e
 

@@ -28,17 +28,23 @@ class Setup:
     info: dict = field(default_factory=dict)
 
 
+# Fluid lattice points closer than this many spacings to the sphere surface are left out: at 0.5 (one
+# spacing from its particles) the lattice leaves gaps up to a spacing wide that the fluid falls into
+# at 1–2 m/s; at 0.25 the start is tighter and calmer.
+SPHERE_GAP = 0.25
+
+
 def lattice(lo, hi, spacing: float) -> np.ndarray:
     """Points (i + ½)·d inside the block [lo, hi]."""
     lo = np.asarray(lo, dtype=np.float64)
-    n = np.floor((np.asarray(hi, dtype=np.float64) - lo) / spacing + 1e-9).astype(int)
+    n = np.floor((np.asarray(hi, dtype=np.float64) - lo) / spacing + 1e-4).astype(int)
     axes = [lo[k] + (np.arange(n[k]) + 0.5) * spacing for k in range(3)]
     X, Y, Z = np.meshgrid(*axes, indexing="ij")
     return np.stack([X.ravel(), Y.ravel(), Z.ravel()], axis=1)
 
 
 def lattice_count(lo, hi, spacing: float) -> int:
-    n = np.floor((np.asarray(hi, dtype=np.float64) - np.asarray(lo, dtype=np.float64)) / spacing + 1e-9)
+    n = np.floor((np.asarray(hi, dtype=np.float64) - np.asarray(lo, dtype=np.float64)) / spacing + 1e-4)
     return int(np.prod(np.maximum(n, 0)))
 
 
@@ -63,8 +69,8 @@ def build(scene) -> Setup:
     if isinstance(scene, config.ImmersedSphere):
         c = np.asarray(scene.center or (scene.box[0] / 2, scene.fluid_height / 2, scene.box[2] / 2))
         fluid = lattice((0, 0, 0), (scene.box[0], scene.fluid_height, scene.box[2]), d)
-        # keep fluid at least half a spacing off the sphere's surface (one spacing from its particles)
-        fluid = fluid[np.linalg.norm(fluid - c, axis=1) >= scene.radius + 0.5 * d]
+        # lattice points inside the sphere, or within SPHERE_GAP spacings of its surface, are left out
+        fluid = fluid[np.linalg.norm(fluid - c, axis=1) >= scene.radius + SPHERE_GAP * d]
         sphere = Solid("sphere", "sphere", sample_sphere(c, scene.radius, d), probed=True, center=tuple(c), radius=scene.radius)
         return Setup(fluid, [container(scene.box, d), sphere], (0, 0, 0), tuple(scene.box), d,
                      settle_time=scene.settle_time, settle_damping=scene.settle_damping)
@@ -80,11 +86,11 @@ def estimate_counts(scene) -> tuple[int, int]:
     n = [round((b + d) / d) + 1.0 for b in box]
     boundary = math.prod(n) - math.prod(max(k - 2.0, 0.0) for k in n)
     if isinstance(scene, config.DamBreak):
-        fluid = math.prod(math.floor(f / d + 1e-9) for f in scene.fluid)
+        fluid = math.prod(math.floor(f / d + 1e-4) for f in scene.fluid)
     else:
-        fluid = math.floor(box[0] / d + 1e-9) * math.floor(scene.fluid_height / d + 1e-9) * math.floor(box[2] / d + 1e-9)
+        fluid = math.floor(box[0] / d + 1e-4) * math.floor(scene.fluid_height / d + 1e-4) * math.floor(box[2] / d + 1e-4)
         if isinstance(scene, config.ImmersedSphere):
-            fluid -= 4 / 3 * math.pi * (scene.radius + 0.5 * d) ** 3 / d**3
+            fluid -= 4 / 3 * math.pi * (scene.radius + SPHERE_GAP * d) ** 3 / d**3
             boundary += 4 * math.pi * scene.radius**2 / d**2
     cap = 1e18
     return int(min(max(fluid, 0), cap)), int(min(boundary, cap))

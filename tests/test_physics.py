@@ -74,7 +74,7 @@ def test_explosion_is_reported_as_a_failure_not_garbage():
 
 def test_immersed_sphere_mean_vertical_force_is_the_buoyancy():
     # coarse: R = 6 spacings (the paper's sphere is 10); free settling, then the mean over 0.4 s
-    scene = {"kind": "immersed_sphere", "box": [1.6, 1.4, 1.6], "fluid_height": 1.4, "radius": 0.4, "spacing": 0.0667, "settle_time": 1.2}
+    scene = {"kind": "immersed_sphere", "box": [1.6, 1.6, 1.6], "fluid_height": 1.4, "radius": 0.4, "spacing": 1.6 / 24, "settle_time": 1.2}
     spec = JobSpec(scene=scene, params={"dt": 0.004, "warm_start": "splishsplash"})
     sim = Simulation(spec, device="cpu")
     recs = []

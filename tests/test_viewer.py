@@ -4,6 +4,7 @@ and no host copy while nobody watches (a real JobManager and Simulation on the C
 from __future__ import annotations
 
 import tempfile
+import typing
 
 import numpy as np
 import pytest
@@ -70,7 +71,8 @@ def test_controls_are_generated_from_solver_params():
         assert list(handles) == list(SolverParams.model_fields) == list(FIELDS)
         assert handles["density_threshold"].value == pytest.approx(1e-4)
         assert handles["max_density_iterations"].min == 1 and handles["max_density_iterations"].max == 10000
-        assert set(handles["warm_start"].options) == {"off", "splishsplash"}
+        modes = set(typing.get_args(SolverParams.model_fields["warm_start"].annotation))
+        assert {"off", "splishsplash"} <= modes and set(handles["warm_start"].options) == modes
         assert handles["divergence_solver"].value is True
         handles["density_threshold"].value = 2e-4  # set by the server: must not loop back as a change
         assert changes == []

@@ -60,7 +60,27 @@ class Numerics(_Strict):
     """Fixed when a simulation is built: precision, data layout and neighbour machinery."""
 
     precision: Literal["fp32", "fp64"] = Field("fp32", description="floating-point precision of particle data and kernels")
-    curve: Literal["xyz"] = Field("xyz", description="cell index curve particles are sorted along")
+    curve: Literal["random", "xyz", "morton", "hilbert"] = Field(
+        "xyz", description="cell index curve particles are sorted along (random: the data order is shuffled every step)"
+    )
+    curve_table: bool = Field(
+        False, description="read each cell's key from a precomputed per-cell table (the paper's Hilbert-storage) instead of computing it"
+    )
+    neighbor_order: Literal["traversal", "sorted"] = Field(
+        "traversal", description="order of each stored neighbour list: raw 27-cell traversal, or sorted by neighbour index"
+    )
+    sort_every: int = Field(
+        1, ge=1, le=500, description="reorder the particle data along the curve every k steps; in between, the grid indexes a permutation"
+    )
+    kernel_eval: Literal["direct", "table", "table_const"] = Field(
+        "direct", description="W and ∇W: evaluated directly, or interpolated in a 1000-sample table (global memory / CUDA constant memory)"
+    )
+    layout: Literal["vec3", "vec4"] = Field(
+        "vec3", description="particle data layout: vec3, or vec4 padded with the mass in x.w and the density in v.w"
+    )
+    neighbor_storage: Literal["lists", "cells"] = Field(
+        "lists", description="stored interleaved neighbour lists, or no lists: every pass traverses the 27 cells on the fly"
+    )
     max_fluid_neighbors: int = Field(64, ge=8, le=256, description="capacity of each fluid particle's fluid-neighbour list")
     max_boundary_neighbors: int = Field(48, ge=4, le=256, description="capacity of each fluid particle's boundary-neighbour list")
     rest_density: float = Field(1000.0, gt=0.0, description="ρ0 [kg/m³]")

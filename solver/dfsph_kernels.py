@@ -1,16 +1,22 @@
-"""Warp kernels of one DFSPH step, generated per (precision, scene features).
+"""Warp kernels of one DFSPH step, generated per (precision, scene features, numerics switches).
 
 A scene without boundary particles, without a probed solid or without viscosity gets kernels
-with that code compiled out (``wp.static``), so it pays nothing for it. Notation as in
-``shared/DFSPH.md``: ``a_i = α_i/ρ_i = 1/(|Σ m∇W_ij + Σ Ψ_b∇W_ib|² + Σ|m∇W_ij|²)`` and the
-solvers carry ``kr_i = κ_i/ρ_i``; the velocity update of both solvers is
-``v_i −= Δt [Σ_j m (kr_i + kr_j) ∇W_ij + Σ_b Ψ_b kr_i ∇W_ib]``.
+with that code compiled out (``wp.static``), so it pays nothing for it. The `Numerics` switches
+are compile-time too (`Features`): the neighbour loops are written once over the access functions
+of `neighbors.make_nb_funcs` (stored lists or the 27 cells on the fly, through the permutation
+between sorts), positions and velocities are loaded through `neighbors.make_layout_funcs` (vec3,
+or vec4 with m in x.w and ρ in v.w), and W/∇W come from `kernels.make_kernel_eval` (direct, table,
+constant-memory table). Notation as in ``shared/DFSPH.md``: ``a_i = α_i/ρ_i =
+1/(|Σ m∇W_ij + Σ Ψ_b∇W_ib|² + Σ|m∇W_ij|²)`` and the solvers carry ``kr_i = κ_i/ρ_i``; the velocity
+update of both solvers is ``v_i −= Δt [Σ_j m (kr_i + kr_j) ∇W_ij + Σ_b Ψ_b kr_i ∇W_ib]``.
 """
 
+from dataclasses import dataclass
 
 import warp as wp
 
-from .kernels import make_kernel_funcs
+from .kernels import make_kernel_eval
+from .neighbors import make_layout_funcs, make_nb_funcs
 
 # SPlisHSPlasH's free-surface rule for the divergence solver: fewer neighbours, no correction.
 MIN_DIVERGENCE_NEIGHBORS = 20
@@ -18,15 +24,41 @@ MIN_DIVERGENCE_NEIGHBORS = 20
 # one address: a million same-address atomics serialise (~1 ms a pass on an H100), spread ones don't.
 PARTIALS = 2048
 
+
+@dataclass(frozen=True)
+class Features:
+    """The compile-time switches of `Numerics` the kernels depend on."""
+
+    curve: str = "xyz"
+    table: bool = False  # curve_table
+    perm: bool = False  # cell ranges index a permutation (random curve, or sort_every > 1)
+    cells: bool = False  # neighbor_storage == "cells"
+    layout: str = "vec3"
+    kernel_eval: str = "direct"
+
+    @staticmethod
+    def of(numerics) -> "Features":
+        return Features(numerics.curve, numerics.curve_table, numerics.curve == "random" or numerics.sort_every > 1,
+                        numerics.neighbor_storage == "cells", numerics.layout, numerics.kernel_eval)
+
+
 _CACHE: dict = {}
 
 
-def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool):
-    key = (dtype, has_boundary, probe, viscous)
+def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, features: Features = Features()):
+    key = (dtype, has_boundary, probe, viscous, features)
     if key in _CACHE:
         return _CACHE[key]
     vec3 = wp.types.vector(3, dtype)
-    W, gradW = make_kernel_funcs(dtype)
+    W, gradW = make_kernel_eval(dtype, features.kernel_eval)
+    xvec, vvec, L = make_layout_funcs(dtype, features.layout)
+    pos, mass_of, with_pos, vel, with_vel = L["pos"], L["mass_of"], L["with_pos"], L["vel"], L["with_vel"]
+    density_of, with_density = L["density_of"], L["with_density"]
+    vec4 = features.layout == "vec4"
+    N = make_nb_funcs(dtype, features.curve, features.table, features.perm, features.cells)
+    S, NR, query_cell, lost = N["S"], N["NR"], N["query_cell"], N["lost"]
+    fluid_range, fluid_index, fluid_ok = N["fluid_range"], N["fluid_index"], N["fluid_ok"]
+    boundary_range, boundary_index, boundary_ok = N["boundary_range"], N["boundary_index"], N["boundary_ok"]
     zero = dtype(0.0)
 
     @wp.kernel(module="unique")
@@ -37,40 +69,50 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool):
         bx: wp.array(dtype=vec3),
         bpsi: wp.array(dtype=dtype),
         # Data in:
-        x: wp.array(dtype=vec3),
+        x: wp.array(dtype=xvec),
         n_active: wp.array(dtype=wp.int32),
-        capacity: int,
-        nbr: wp.array(dtype=wp.int32),
-        nbr_count: wp.array(dtype=wp.int32),
-        bnbr: wp.array(dtype=wp.int32),
-        bnbr_count: wp.array(dtype=wp.int32),
+        nb: S,
         # Data out:
         rho: wp.array(dtype=dtype),
         a: wp.array(dtype=dtype),
+        v: wp.array(dtype=vvec),  # layout vec4: ρ goes to v.w too
     ):
         i = wp.tid()
         if i >= n_active[0]:
             return
-        p = x[i]
-        r = mass * W(zero, h)
+        xi = x[i]
+        p = pos(xi)
+        r = mass_of(xi, mass) * W(zero, h, nb.ktab)
         g = vec3()
         g2 = zero
-        for k in range(nbr_count[i]):
-            j = nbr[k * capacity + i]
-            d = p - x[j]
-            gw = gradW(d, wp.length(d), h) * mass
-            r += mass * W(wp.length(d), h)
-            g += gw
-            g2 += wp.dot(gw, gw)
+        ci = query_cell(p, nb)
+        for c in range(NR):
+            rg = fluid_range(nb, i, ci, c)
+            for k in range(rg[0], rg[1]):
+                j = fluid_index(nb, i, k)
+                xj = x[j]
+                d = p - pos(xj)
+                if fluid_ok(nb, i, j, wp.dot(d, d)):
+                    l = wp.length(d)
+                    mj = mass_of(xj, mass)
+                    gw = gradW(d, l, h, nb.ktab) * mj
+                    r += mj * W(l, h, nb.ktab)
+                    g += gw
+                    g2 += wp.dot(gw, gw)
         if wp.static(has_boundary):
-            for k in range(bnbr_count[i]):
-                b = bnbr[k * capacity + i]
-                d = p - bx[b]
-                l = wp.length(d)
-                r += bpsi[b] * W(l, h)
-                g += gradW(d, l, h) * bpsi[b]
+            for c in range(NR):
+                rg = boundary_range(nb, i, ci, c)
+                for k in range(rg[0], rg[1]):
+                    b = boundary_index(nb, i, k)
+                    d = p - bx[b]
+                    if boundary_ok(nb, wp.dot(d, d)):
+                        l = wp.length(d)
+                        r += bpsi[b] * W(l, h, nb.ktab)
+                        g += gradW(d, l, h, nb.ktab) * bpsi[b]
         den = wp.dot(g, g) + g2
         rho[i] = r
+        if wp.static(vec4):
+            v[i] = with_density(v[i], r)
         # guard: an isolated particle has no gradient to act on
         scale = mass * dtype(8.0 / 3.141592653589793) / (h * h * h * h)
         if den > dtype(1.0e-6) * scale * scale:
@@ -85,28 +127,36 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool):
         h: dtype,
         bx: wp.array(dtype=vec3),
         bpsi: wp.array(dtype=dtype),
-        x: wp.array(dtype=vec3),
-        v: wp.array(dtype=vec3),
-        capacity: int,
-        nbr: wp.array(dtype=wp.int32),
-        nbr_count: wp.array(dtype=wp.int32),
-        bnbr: wp.array(dtype=wp.int32),
-        bnbr_count: wp.array(dtype=wp.int32),
+        x: wp.array(dtype=xvec),
+        v: wp.array(dtype=vvec),
+        nb: S,
     ):
-        # Dρ_i/Dt = Σ_j m (v_i − v_j)·∇W_ij + Σ_b Ψ_b (v_i − 0)·∇W_ib (static solids)
-        p = x[i]
-        vi = v[i]
+        # Dρ_i/Dt = Σ_j m (v_i − v_j)·∇W_ij + Σ_b Ψ_b (v_i − 0)·∇W_ib (static solids), and the
+        # number of neighbours (fluid + boundary) it summed over
+        p = pos(x[i])
+        vi = vel(v[i])
         s = zero
-        for k in range(nbr_count[i]):
-            j = nbr[k * capacity + i]
-            d = p - x[j]
-            s += mass * wp.dot(vi - v[j], gradW(d, wp.length(d), h))
+        n = int(0)
+        ci = query_cell(p, nb)
+        for c in range(NR):
+            rg = fluid_range(nb, i, ci, c)
+            for k in range(rg[0], rg[1]):
+                j = fluid_index(nb, i, k)
+                xj = x[j]
+                d = p - pos(xj)
+                if fluid_ok(nb, i, j, wp.dot(d, d)):
+                    s += mass_of(xj, mass) * wp.dot(vi - vel(v[j]), gradW(d, wp.length(d), h, nb.ktab))
+                    n += 1
         if wp.static(has_boundary):
-            for k in range(bnbr_count[i]):
-                b = bnbr[k * capacity + i]
-                d = p - bx[b]
-                s += bpsi[b] * wp.dot(vi, gradW(d, wp.length(d), h))
-        return s
+            for c in range(NR):
+                rg = boundary_range(nb, i, ci, c)
+                for k in range(rg[0], rg[1]):
+                    b = boundary_index(nb, i, k)
+                    d = p - bx[b]
+                    if boundary_ok(nb, wp.dot(d, d)):
+                        s += bpsi[b] * wp.dot(vi, gradW(d, wp.length(d), h, nb.ktab))
+                        n += 1
+        return s, n
 
     @wp.kernel(module="unique")
     def divergence_source(
@@ -114,15 +164,11 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool):
         h: dtype,
         bx: wp.array(dtype=vec3),
         bpsi: wp.array(dtype=dtype),
-        x: wp.array(dtype=vec3),
-        v: wp.array(dtype=vec3),
+        x: wp.array(dtype=xvec),
+        v: wp.array(dtype=vvec),
         a: wp.array(dtype=dtype),
         n_active: wp.array(dtype=wp.int32),
-        capacity: int,
-        nbr: wp.array(dtype=wp.int32),
-        nbr_count: wp.array(dtype=wp.int32),
-        bnbr: wp.array(dtype=wp.int32),
-        bnbr_count: wp.array(dtype=wp.int32),
+        nb: S,
         dt: dtype,
         # Data out:
         src: wp.array(dtype=dtype),
@@ -133,11 +179,9 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool):
         if i >= n_active[0]:
             return
         s = zero
-        n = nbr_count[i]
-        if wp.static(has_boundary):
-            n += bnbr_count[i]
+        div, n = velocity_divergence(i, mass, h, bx, bpsi, x, v, nb)
         if n >= MIN_DIVERGENCE_NEIGHBORS:
-            s = wp.max(velocity_divergence(i, mass, h, bx, bpsi, x, v, capacity, nbr, nbr_count, bnbr, bnbr_count), zero)
+            s = wp.max(div, zero)
         src[i] = s
         kr[i] = s / dt * a[i]
         if s > zero:
@@ -150,16 +194,12 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool):
         rho0: dtype,
         bx: wp.array(dtype=vec3),
         bpsi: wp.array(dtype=dtype),
-        x: wp.array(dtype=vec3),
-        v: wp.array(dtype=vec3),
+        x: wp.array(dtype=xvec),
+        v: wp.array(dtype=vvec),
         rho: wp.array(dtype=dtype),
         a: wp.array(dtype=dtype),
         n_active: wp.array(dtype=wp.int32),
-        capacity: int,
-        nbr: wp.array(dtype=wp.int32),
-        nbr_count: wp.array(dtype=wp.int32),
-        bnbr: wp.array(dtype=wp.int32),
-        bnbr_count: wp.array(dtype=wp.int32),
+        nb: S,
         dt: dtype,
         # Data out:
         src: wp.array(dtype=dtype),
@@ -170,7 +210,8 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool):
         if i >= n_active[0]:
             return
         # predicted density; only compression is corrected
-        rs = rho[i] + dt * velocity_divergence(i, mass, h, bx, bpsi, x, v, capacity, nbr, nbr_count, bnbr, bnbr_count)
+        div, n = velocity_divergence(i, mass, h, bx, bpsi, x, v, nb)
+        rs = rho[i] + dt * div
         e = wp.max(rs - rho0, zero)
         src[i] = e
         kr[i] = e / (dt * dt) * a[i]
@@ -184,17 +225,13 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool):
         bx: wp.array(dtype=vec3),
         bpsi: wp.array(dtype=dtype),
         bsolid: wp.array(dtype=wp.int32),
-        x: wp.array(dtype=vec3),
+        x: wp.array(dtype=xvec),
         kr: wp.array(dtype=dtype),
         n_active: wp.array(dtype=wp.int32),
-        capacity: int,
-        nbr: wp.array(dtype=wp.int32),
-        nbr_count: wp.array(dtype=wp.int32),
-        bnbr: wp.array(dtype=wp.int32),
-        bnbr_count: wp.array(dtype=wp.int32),
+        nb: S,
         dt: dtype,
         # Data out:
-        v: wp.array(dtype=vec3),
+        v: wp.array(dtype=vvec),
         kappa: wp.array(dtype=dtype),  # Σ kr over the solve: the warm-start store
         force: wp.array(dtype=wp.vec3d),  # per solid; only probed solids have index ≥ 0
     ):
@@ -202,36 +239,47 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool):
         if i >= n_active[0]:
             return
         ki = kr[i]
-        p = x[i]
+        xi = x[i]
+        p = pos(xi)
         dv = vec3()
-        for k in range(nbr_count[i]):
-            j = nbr[k * capacity + i]
-            kj = kr[j]
-            if ki != zero or kj != zero:
-                d = p - x[j]
-                dv += gradW(d, wp.length(d), h) * (mass * (ki + kj))
+        ci = query_cell(p, nb)
+        for c in range(NR):
+            rg = fluid_range(nb, i, ci, c)
+            for k in range(rg[0], rg[1]):
+                j = fluid_index(nb, i, k)
+                kj = kr[j]
+                if ki != zero or kj != zero:
+                    xj = x[j]
+                    d = p - pos(xj)
+                    if fluid_ok(nb, i, j, wp.dot(d, d)):
+                        dv += gradW(d, wp.length(d), h, nb.ktab) * (mass_of(xj, mass) * (ki + kj))
         if wp.static(has_boundary):
             if ki != zero:
+                mi = mass_of(xi, mass)
                 fb = vec3()
                 sid = int(-1)
-                for k in range(bnbr_count[i]):
-                    b = bnbr[k * capacity + i]
-                    d = p - bx[b]
-                    gb = gradW(d, wp.length(d), h) * (bpsi[b] * ki)
-                    dv += gb
-                    if wp.static(probe):
-                        s = bsolid[b]
-                        if s >= 0:
-                            if s != sid and sid >= 0:
-                                wp.atomic_add(force, sid, wp.vec3d(fb * mass))
-                                fb = vec3()
-                            sid = s
-                            fb += gb
+                for c in range(NR):
+                    rg = boundary_range(nb, i, ci, c)
+                    for k in range(rg[0], rg[1]):
+                        b = boundary_index(nb, i, k)
+                        d = p - bx[b]
+                        if boundary_ok(nb, wp.dot(d, d)):
+                            gb = gradW(d, wp.length(d), h, nb.ktab) * (bpsi[b] * ki)
+                            dv += gb
+                            if wp.static(probe):
+                                s = bsolid[b]
+                                if s >= 0:
+                                    if s != sid and sid >= 0:
+                                        wp.atomic_add(force, sid, wp.vec3d(fb * mi))
+                                        fb = vec3()
+                                    sid = s
+                                    fb += gb
                 if wp.static(probe):
                     if sid >= 0:
                         # reaction on the solid: the opposite of the fluid's momentum change / Δt
-                        wp.atomic_add(force, sid, wp.vec3d(fb * mass))
-        v[i] = v[i] - dv * dt
+                        wp.atomic_add(force, sid, wp.vec3d(fb * mi))
+        vo = v[i]
+        v[i] = with_vel(vo, vel(vo) - dv * dt)
         kappa[i] = kappa[i] + ki
 
     @wp.kernel(module="unique")
@@ -273,53 +321,62 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool):
     def non_pressure(
         mass: dtype,
         h: dtype,
-        x: wp.array(dtype=vec3),
-        v: wp.array(dtype=vec3),
+        x: wp.array(dtype=xvec),
+        v: wp.array(dtype=vvec),
         rho: wp.array(dtype=dtype),
         n_active: wp.array(dtype=wp.int32),
-        capacity: int,
-        nbr: wp.array(dtype=wp.int32),
-        nbr_count: wp.array(dtype=wp.int32),
+        nb: S,
         gravity: vec3,
         visc: dtype,
         dt: dtype,
         damping: dtype,
         # Data out:
-        v_out: wp.array(dtype=vec3),
+        v_out: wp.array(dtype=vvec),
     ):
         # gravity, and XSPH viscosity: v_i += c Σ_j (m/ρ_j)(v_j − v_i) W_ij (c dimensionless);
         # `damping` (settling phase only) removes that fraction of the velocity first.
         i = wp.tid()
         if i >= n_active[0]:
             return
-        vi = v[i] * (dtype(1.0) - damping)
+        vo = v[i]
+        vi = vel(vo) * (dtype(1.0) - damping)
         dvis = vec3()
         if wp.static(viscous):
-            p = x[i]
-            for k in range(nbr_count[i]):
-                j = nbr[k * capacity + i]
-                d = p - x[j]
-                dvis += (v[j] * (dtype(1.0) - damping) - vi) * (mass / rho[j] * W(wp.length(d), h))
-        v_out[i] = vi + gravity * dt + dvis * visc
+            p = pos(x[i])
+            ci = query_cell(p, nb)
+            for c in range(NR):
+                rg = fluid_range(nb, i, ci, c)
+                for k in range(rg[0], rg[1]):
+                    j = fluid_index(nb, i, k)
+                    xj = x[j]
+                    d = p - pos(xj)
+                    if fluid_ok(nb, i, j, wp.dot(d, d)):
+                        dvis += (vel(v[j]) * (dtype(1.0) - damping) - vi) * (
+                            mass_of(xj, mass) / density_of(v, rho, j) * W(wp.length(d), h, nb.ktab))
+        v_out[i] = with_vel(vo, vi + gravity * dt + dvis * visc)
 
     @wp.kernel(module="unique")
     def integrate(
-        v: wp.array(dtype=vec3),
+        v: wp.array(dtype=vvec),
         n_active: wp.array(dtype=wp.int32),
+        nb: S,
         dt: dtype,
-        x: wp.array(dtype=vec3),
+        x: wp.array(dtype=xvec),
         speed_front: wp.array(dtype=wp.float32),  # partial maxima: [slot]: |v|, [PARTIALS + slot]: x (surge front)
         flags: wp.array(dtype=wp.int32),  # [1]: non-finite velocity
     ):
         i = wp.tid()
         if i >= n_active[0]:
             return
-        vi = v[i]
+        if lost(nb, i):
+            return  # left the domain since the last sort: frozen, not counted, compacted at the next sort
+        vi = vel(v[i])
         if not wp.isfinite(vi):
             flags[1] = 1
             return
-        p = x[i] + vi * dt
-        x[i] = p
+        xo = x[i]
+        p = pos(xo) + vi * dt
+        x[i] = with_pos(xo, p)
         k = i % PARTIALS
         wp.atomic_max(speed_front, k, wp.float32(wp.length(vi)))
         wp.atomic_max(speed_front, PARTIALS + k, wp.float32(p[0]))
@@ -327,7 +384,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool):
     @wp.kernel(module="unique")
     def solver_condition(
         err_sum: wp.array(dtype=wp.float64),
-        n_active: wp.array(dtype=wp.int32),
+        n_active: wp.array(dtype=wp.int32),  # [1]: particles inside the domain
         scale: wp.float64,  # converts the mean source into the threshold's units
         threshold: wp.float64,
         min_iter: int,
@@ -347,8 +404,8 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool):
             total += err_sum[k]
             err_sum[k] = wp.float64(0.0)
         e = wp.float64(0.0)
-        if n_active[0] > 0:
-            e = total / wp.float64(n_active[0]) * scale
+        if n_active[1] > 0:
+            e = total / wp.float64(n_active[1]) * scale
         err[0] = e
         go = int(0)
         if n < max_iter and (n < min_iter or e > threshold):
@@ -357,26 +414,37 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool):
 
     @wp.kernel(module="unique")
     def reorder(
-        dest: wp.array(dtype=wp.int32),
-        x: wp.array(dtype=vec3),
-        v: wp.array(dtype=vec3),
+        perm: wp.array(dtype=wp.int32),
+        cell_start: wp.array(dtype=wp.int32),
+        n_keys: int,
+        x: wp.array(dtype=xvec),
+        v: wp.array(dtype=vvec),
         ks: wp.array(dtype=dtype),
         kvs: wp.array(dtype=dtype),
         pid: wp.array(dtype=wp.int32),
+        keys: wp.array(dtype=wp.int32),
         # Data out:
-        x2: wp.array(dtype=vec3),
-        v2: wp.array(dtype=vec3),
+        x2: wp.array(dtype=xvec),
+        v2: wp.array(dtype=vvec),
         ks2: wp.array(dtype=dtype),
         kvs2: wp.array(dtype=dtype),
         pid2: wp.array(dtype=wp.int32),
+        keys2: wp.array(dtype=wp.int32),
+        n_active: wp.array(dtype=wp.int32),
     ):
-        i = wp.tid()
-        k = dest[i]
-        x2[k] = x[i]
-        v2[k] = v[i]
-        ks2[k] = ks[i]
-        kvs2[k] = kvs[i]
-        pid2[k] = pid[i]
+        # the sort: gather every slot along the index pass's permutation (cell by cell in key order,
+        # the lost particles last), which then becomes the identity
+        t = wp.tid()
+        j = perm[t]
+        x2[t] = x[j]
+        v2[t] = v[j]
+        ks2[t] = ks[j]
+        kvs2[t] = kvs[j]
+        pid2[t] = pid[j]
+        keys2[t] = keys[j]
+        perm[t] = t
+        if t == 0:
+            n_active[0] = cell_start[n_keys]
 
     @wp.kernel(module="unique")
     def gather_stats(
@@ -398,7 +466,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool):
         for k in range(PARTIALS):
             vmax = wp.max(vmax, float(speed_front[k]))
             front = wp.max(front, float(speed_front[PARTIALS + k]))
-        stats[0] = wp.float64(n_active[0])
+        stats[0] = wp.float64(n_active[1])  # inside the domain
         stats[1] = wp.float64(flags[0] + flags[1])
         stats[2] = wp.float64(overflow[0])
         stats[3] = wp.float64(overflow[1])

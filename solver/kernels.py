@@ -72,3 +72,143 @@ def make_kernel_funcs(dtype):
 
     _CACHE[dtype] = (kernel_w, kernel_grad_w)
     return _CACHE[dtype]
+
+
+# ---------------------------------------------------------------- lookup tables (Numerics.kernel_eval)
+TABLE_SAMPLES = 1000
+
+
+def reference_tables(n: int = TABLE_SAMPLES) -> np.ndarray:
+    """The h-independent tables, float64, (2n,): w(q) at q_k = k/(n−1), then g(q) = w'(q)/q.
+
+    ``W(r) = σ(h) w(r/h)`` and ``∇W(x) = x σ(h)/h² g(|x|/h)`` (σ = 8/(π h³)), so one table serves
+    every scene. g is finite at 0 (−12): the table needs no special case there, and ∇W(0) = 0·g = 0.
+    """
+    q = np.arange(n, dtype=np.float64) / (n - 1)
+    w = np.where(q <= 0.5, 6.0 * q**3 - 6.0 * q**2 + 1.0, 2.0 * (1.0 - q) ** 3)
+    safe = np.where(q > 0, q, 1.0)
+    g = np.where(q <= 0.5, 18.0 * q - 12.0, -6.0 * (1.0 - q) ** 2 / safe)
+    return np.concatenate([w, g])
+
+
+def table_error_bound(n: int = TABLE_SAMPLES) -> float:
+    """Bound of the linear-interpolation error relative to each table's largest value.
+
+    |f − f_lin| ≤ max|f''| Δ²/8, Δ = 1/(n−1). w: max|w''| = 12 (at q = 0), max|w| = 1; g = w'/q:
+    g'' = 0 on [0, ½], −12/q³ on (½, 1], so max|g''| = 96 (at q = ½⁺), max|g| = 12; w and g are C¹
+    at q = ½ (no kink). Both give ≈ 1e-6 (n = 1000): ~10× the fp32 rounding of one evaluation.
+    """
+    d = 1.0 / (n - 1)
+    return max(12.0 * d * d / 8.0 / 1.0, 96.0 * d * d / 8.0 / 12.0)
+
+
+_NATIVE_CACHE: dict = {}
+
+
+def _const_table_funcs(dtype):
+    """`table_const`: the table as a CUDA ``__constant__`` array (``static const`` on the CPU).
+
+    Warp has no constant-memory API. What it offers and what each compiles to (checked by generating
+    the CUDA source and compiling it to PTX with NVRTC for sm_90 on a machine without a GPU:
+    ``wp.compile_aot_module(kernel.module, arch=90, module_dir=..., use_ptx=True)``, then reading the
+    ``.cu`` and ``.ptx``; and the CPU ``.cpp`` under ``~/.cache/warp/<version>/``):
+
+    - a ``wp.constant`` vector of 1000 values (or a ``wp.static`` array literal) is emitted as a
+      *local* ``const wp::vec_t<1000, float>`` initialised in the kernel body: PTX
+      ``.local .b8 __local_depot[4000…16000]`` and 1000–2000 ``st.local`` per thread before any work,
+      each lookup an ``ld.local``. That is per-thread stack memory, the opposite of constant memory.
+    - a ``wp.func_native`` snippet holding ``static const float T[1000] = {…}`` becomes a ``.global``
+      array read with ``ld.global.nc`` (the read-only data cache), i.e. a global table again.
+    - what this function does: a native snippet that closes its own function and declares the table
+      at namespace scope, ``__constant__`` under ``__CUDA_ARCH__`` (``static const`` on the CPU), so the
+      PTX has ``.const .align 4 .b8 SPH_TAB_F32[8000] = {…}`` and every lookup is ``ld.const.f32``:
+      real constant memory (cached, broadcast when a warp reads one address, serialised when the
+      addresses differ, as they do here: each thread looks up its own distance).
+    """
+    if dtype in _NATIVE_CACHE:
+        return _NATIVE_CACHE[dtype]
+    ctype, name = ("float", "SPH_TAB_F32") if dtype == wp.float32 else ("double", "SPH_TAB_F64")
+    vals = ", ".join(repr(float(v)) for v in reference_tables())
+    decl = (
+        "return 0;\n}\n#if defined(__CUDA_ARCH__)\n__constant__\n#else\nstatic const\n#endif\n"
+        f"{ctype} {name}[{2 * TABLE_SAMPLES}] = {{{vals}}};\n"
+        f"static inline CUDA_CALLABLE int {name.lower()}_tail() {{\nreturn 0;"
+    )
+
+    @wp.func_native(decl)
+    def declare_table() -> int: ...
+
+    @wp.func_native(f"return {name}[k];")
+    def table_at(k: int) -> dtype: ...
+
+    _NATIVE_CACHE[dtype] = (declare_table, table_at)
+    return _NATIVE_CACHE[dtype]
+
+
+_EVAL_CACHE: dict = {}
+
+
+def make_kernel_eval(dtype, mode: str = "direct"):
+    """`W(r, h, tab)` and `grad_W(x, r, h, tab)` for a Numerics.kernel_eval mode.
+
+    ``tab`` is the global-memory table (`reference_tables` in the precision, a length-1 dummy unless
+    mode is ``table``). ``table``/``table_const`` interpolate linearly between the 1000 samples.
+    """
+    key = (dtype, mode)
+    if key in _EVAL_CACHE:
+        return _EVAL_CACHE[key]
+    if mode == "direct":
+        W0, G0 = make_kernel_funcs(dtype)
+        vec3 = wp.types.vector(3, dtype)
+
+        @wp.func
+        def kernel_w(r: dtype, h: dtype, tab: wp.array(dtype=dtype)):
+            return W0(r, h)
+
+        @wp.func
+        def kernel_grad_w(x: vec3, r: dtype, h: dtype, tab: wp.array(dtype=dtype)):
+            return G0(x, r, h)
+
+        _EVAL_CACHE[key] = (kernel_w, kernel_grad_w)
+        return _EVAL_CACHE[key]
+    if mode not in ("table", "table_const"):
+        raise ValueError(f"unknown kernel_eval {mode!r}")
+    vec3 = wp.types.vector(3, dtype)
+    inv_pi8 = dtype(8.0 / 3.141592653589793)
+    last = TABLE_SAMPLES - 1
+    scale = dtype(float(last))
+    if mode == "table":
+
+        @wp.func
+        def lookup(k: int, tab: wp.array(dtype=dtype)):
+            return tab[k]
+    else:
+        declare_table, table_at = _const_table_funcs(dtype)
+
+        @wp.func
+        def lookup(k: int, tab: wp.array(dtype=dtype)):
+            return table_at(k + declare_table())
+
+    @wp.func
+    def kernel_w(r: dtype, h: dtype, tab: wp.array(dtype=dtype)):
+        u = r / h * scale
+        w = dtype(0.0)
+        if u < scale:
+            k = int(u)
+            f = u - dtype(float(k))
+            w = (lookup(k, tab) * (dtype(1.0) - f) + lookup(k + 1, tab) * f) * (inv_pi8 / (h * h * h))
+        return w
+
+    @wp.func
+    def kernel_grad_w(x: vec3, r: dtype, h: dtype, tab: wp.array(dtype=dtype)):
+        u = r / h * scale
+        g = dtype(0.0)
+        if r > dtype(1.0e-9) and u < scale:
+            k = int(u)
+            f = u - dtype(float(k))
+            g = (lookup(TABLE_SAMPLES + k, tab) * (dtype(1.0) - f) + lookup(TABLE_SAMPLES + k + 1, tab) * f) * (
+                inv_pi8 / (h * h * h * h * h))
+        return x * g
+
+    _EVAL_CACHE[key] = (kernel_w, kernel_grad_w)
+    return _EVAL_CACHE[key]

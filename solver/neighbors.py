@@ -1,21 +1,35 @@
-"""Uniform grid by counting sort, particle reordering along the cell curve, neighbour lists.
+"""Uniform grid by counting sort, particle reordering along the cell curve, neighbour access.
 
 The grid's cell size is the support radius h, so every neighbour of a particle lies in the 27
-cells around its own. Lists are stored *interleaved*: the k-th neighbour of particle i is at
-``nbr[k * capacity + i]``, so that consecutive threads read consecutive words (the paper's layout).
-Particles that leave the grid get the sentinel key ``n_keys`` and are moved to the end of the
-arrays by the sort: ``n_active`` (a one-element device array) counts those still in the domain,
-and every kernel ignores the tail.
+cells around its own. Each step (`Simulation._sort_and_lists`):
+
+1. *index pass*: every particle gets its cell's key (`curves`; sentinel ``n_keys`` outside the
+   grid), a counting sort (atomic rank, scan) gives the cell ranges ``cell_start/cell_count`` over a
+   permutation ``perm``: cell k holds particles ``perm[start[k] : start[k] + count[k]]``;
+   ``n_active[1]`` is then the number of particles inside the domain.
+2. *sort* (every ``sort_every`` steps; every step for the ``random`` curve, whose keys are random
+   buckets): the data are gathered along ``perm``, which compacts the lost particles to the tail
+   (``n_active[0]``, the slots every kernel runs over, drops to ``n_active[1]``) and makes ``perm`` the
+   identity. Between sorts ``perm`` is a real permutation; a particle that left the domain is in no
+   cell (nobody finds it), has no neighbours itself, is skipped by the integration and is not
+   counted; it is compacted away at the next sort.
+3. neighbour access, ``Numerics.neighbor_storage``: ``lists`` stores them *interleaved* (the k-th
+   neighbour of particle i at ``nbr[k * capacity + i]``, consecutive threads read consecutive
+   words: the paper's layout), in traversal order or sorted by index; ``cells`` stores nothing and
+   every pass walks the 27 cells (no list memory at all).
+
+Everything a kernel needs to find neighbours travels in one `wp.struct` (`make_nb_struct`), and the
+access is a pair of Warp functions per kind (`make_nb_funcs`: ``*_range`` over ``NR`` ranges, 1 list
+or 27 cells, and ``*_index``), so the DFSPH kernels write each neighbour loop once for both storages.
 """
 
-
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import warp as wp
 
-from .curves import get_curve
+from .curves import KEY_FUNCS, curve_params, key_table, keys_numpy
 
 
 @dataclass(frozen=True)
@@ -25,28 +39,40 @@ class Grid:
     dims: tuple[int, int, int]
     n_keys: int
     curve: str
+    table: bool = False
+    cp: tuple[int, int, int, int] = field(default=(0, 0, 0, 0))
 
     @staticmethod
-    def around(lo, hi, h: float, curve: str = "xyz", margin: float | None = None) -> "Grid":
+    def around(lo, hi, h: float, curve: str = "xyz", margin: float | None = None, table: bool = False) -> "Grid":
         margin = h if margin is None else margin
         origin = tuple(float(v) - margin for v in lo)
         dims = tuple(int(math.ceil((float(b) - float(a) + 2 * margin) / h)) for a, b in zip(lo, hi))
-        _, count = get_curve(curve)
-        return Grid(origin, float(h), dims, count(*dims), curve)
+        cp, raw = curve_params(curve, dims)
+        n_keys = dims[0] * dims[1] * dims[2] if table else raw
+        return Grid(origin, float(h), dims, n_keys, curve, table, cp)
 
     def cell_of(self, x: np.ndarray) -> np.ndarray:
         c = np.floor((np.asarray(x, dtype=np.float64) - np.asarray(self.origin)) / self.cell).astype(np.int64)
         return c
 
+    def key_table(self) -> np.ndarray:
+        """The per-cell key table (cell ranks along the curve), or a length-1 dummy without curve_table."""
+        return key_table(self.curve, self.dims) if self.table else np.zeros(1, dtype=np.int32)
+
+    def cell_keys(self, c: np.ndarray) -> np.ndarray:
+        """Keys of integer cells inside the grid, as the device computes them (raw, or the table's rank)."""
+        if self.table:
+            nx, ny, _ = self.dims
+            return self.key_table()[c[:, 0] + nx * (c[:, 1] + ny * c[:, 2])].astype(np.int64)
+        return keys_numpy(self.curve, c, self.dims)
+
     def keys_numpy(self, x: np.ndarray) -> np.ndarray:
-        """Host version of the key assignment (used for the static boundary); XYZ curve only."""
-        if self.curve != "xyz":
-            raise NotImplementedError("host keys exist for the xyz curve only")
+        """Host version of the key assignment (used for the static boundary); every curve."""
         c = self.cell_of(x)
-        nx, ny, nz = self.dims
         inside = np.all((c >= 0) & (c < np.array(self.dims)), axis=1)
-        key = c[:, 0] + nx * (c[:, 1] + ny * c[:, 2])
-        return np.where(inside, key, self.n_keys)
+        key = np.full(len(c), self.n_keys, dtype=np.int64)
+        key[inside] = self.cell_keys(c[inside])
+        return key
 
 
 def static_cells(grid: Grid, x: np.ndarray):
@@ -61,119 +87,394 @@ def static_cells(grid: Grid, x: np.ndarray):
     return order, start, count
 
 
+_STRUCTS: dict = {}
+
+
+def make_nb_struct(dtype):
+    """The neighbourhood struct of one precision: lists, cell ranges, permutation, grid, kernel table."""
+    if dtype in _STRUCTS:
+        return _STRUCTS[dtype]
+    vec3 = wp.types.vector(3, dtype)
+
+    @wp.struct
+    class Neighborhood:
+        capacity: int  # list stride (the slots' capacity)
+        nbr: wp.array(dtype=wp.int32)  # fluid lists (interleaved); length 1 with neighbor_storage=cells
+        nbr_count: wp.array(dtype=wp.int32)
+        bnbr: wp.array(dtype=wp.int32)  # boundary lists
+        bnbr_count: wp.array(dtype=wp.int32)
+        cell_start: wp.array(dtype=wp.int32)  # fluid grid, by key (+ sentinel)
+        cell_count: wp.array(dtype=wp.int32)
+        perm: wp.array(dtype=wp.int32)  # cell ranges index this permutation of the slots
+        keys: wp.array(dtype=wp.int32)  # this step's key of each slot (n_keys: outside the domain)
+        b_start: wp.array(dtype=wp.int32)  # static boundary grid
+        b_count: wp.array(dtype=wp.int32)
+        key_table: wp.array(dtype=wp.int32)  # curve_table: key of each cell (xyz cell index)
+        origin: vec3
+        inv_cell: dtype
+        dims: wp.vec3i
+        cp: wp.vec4i  # curve parameters
+        n_keys: int
+        h2: dtype
+        ktab: wp.array(dtype=dtype)  # kernel_eval=table: the W / ∇W samples
+
+    _STRUCTS[dtype] = Neighborhood
+    return Neighborhood
+
+
+_LAYOUTS: dict = {}
+
+
+def make_layout_funcs(dtype, layout: str):
+    """Loads and stores of positions and velocities for Numerics.layout.
+
+    ``vec4``: x = (position, mass), v = (velocity, density), so one 16-byte load of x_j brings
+    m_j and one of v_j brings ρ_j (the paper's padding). Returns (xvec, vvec, funcs).
+    """
+    key = (dtype, layout)
+    if key in _LAYOUTS:
+        return _LAYOUTS[key]
+    vec3 = wp.types.vector(3, dtype)
+    if layout == "vec3":
+        xvec = vvec = vec3
+
+        @wp.func
+        def pos(e: xvec):
+            return e
+
+        @wp.func
+        def mass_of(e: xvec, mass: dtype):
+            return mass
+
+        @wp.func
+        def with_pos(old: xvec, p: vec3):
+            return p
+
+        @wp.func
+        def vel(e: vvec):
+            return e
+
+        @wp.func
+        def with_vel(old: vvec, nv: vec3):
+            return nv
+
+        @wp.func
+        def density_of(v: wp.array(dtype=vvec), rho: wp.array(dtype=dtype), j: int):
+            return rho[j]
+
+        @wp.func
+        def with_density(old: vvec, r: dtype):
+            return old
+
+    elif layout == "vec4":
+        xvec = vvec = wp.types.vector(4, dtype)
+
+        @wp.func
+        def pos(e: xvec):
+            return vec3(e[0], e[1], e[2])
+
+        @wp.func
+        def mass_of(e: xvec, mass: dtype):
+            return e[3]
+
+        @wp.func
+        def with_pos(old: xvec, p: vec3):
+            return xvec(p[0], p[1], p[2], old[3])
+
+        @wp.func
+        def vel(e: vvec):
+            return vec3(e[0], e[1], e[2])
+
+        @wp.func
+        def with_vel(old: vvec, nv: vec3):
+            return vvec(nv[0], nv[1], nv[2], old[3])
+
+        @wp.func
+        def density_of(v: wp.array(dtype=vvec), rho: wp.array(dtype=dtype), j: int):
+            return v[j][3]
+
+        @wp.func
+        def with_density(old: vvec, r: dtype):
+            return vvec(old[0], old[1], old[2], r)
+
+    else:
+        raise ValueError(f"unknown layout {layout!r}")
+    funcs = dict(pos=pos, mass_of=mass_of, with_pos=with_pos, vel=vel, with_vel=with_vel, density_of=density_of, with_density=with_density)
+    _LAYOUTS[key] = (xvec, vvec, funcs)
+    return _LAYOUTS[key]
+
+
+_FUNCS: dict = {}
+
+
+def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool):
+    """Neighbour access functions for one configuration (see the module docstring)."""
+    key = (dtype, curve, table, perm, cells)
+    if key in _FUNCS:
+        return _FUNCS[key]
+    vec3 = wp.types.vector(3, dtype)
+    S = make_nb_struct(dtype)
+    curve_key = KEY_FUNCS[curve]
+
+    @wp.func
+    def cell_coords(p: vec3, nb: S):
+        q = (p - nb.origin) * nb.inv_cell
+        return wp.vec3i(int(wp.floor(q[0])), int(wp.floor(q[1])), int(wp.floor(q[2])))
+
+    @wp.func
+    def in_grid(c: wp.vec3i, nb: S):
+        return c[0] >= 0 and c[0] < nb.dims[0] and c[1] >= 0 and c[1] < nb.dims[1] and c[2] >= 0 and c[2] < nb.dims[2]
+
+    if table:
+
+        @wp.func
+        def cell_key(c: wp.vec3i, nb: S):
+            return nb.key_table[c[0] + nb.dims[0] * (c[1] + nb.dims[1] * c[2])]
+    else:
+
+        @wp.func
+        def cell_key(c: wp.vec3i, nb: S):
+            return curve_key(c, nb.cp)
+
+    @wp.func
+    def cell_range(c: int, ci: wp.vec3i, start: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), nb: S):
+        # c = 0 … 26: dx fastest, then dy, then dz (the traversal order of the lists)
+        cc = wp.vec3i(ci[0] + c % 3 - 1, ci[1] + (c // 3) % 3 - 1, ci[2] + c // 9 - 1)
+        r = wp.vec2i(0, 0)
+        if in_grid(cc, nb):
+            k = cell_key(cc, nb)
+            s = start[k]
+            r = wp.vec2i(s, s + count[k])
+        return r
+
+    @wp.func
+    def lost(nb: S, i: int):
+        # between sorts a slot may hold a particle that left the domain
+        if wp.static(perm):
+            return nb.keys[i] >= nb.n_keys
+        return False
+
+    if cells:
+        NR = 27
+
+        @wp.func
+        def query_cell(p: vec3, nb: S):
+            return cell_coords(p, nb)
+
+        @wp.func
+        def fluid_range(nb: S, i: int, ci: wp.vec3i, c: int):
+            if lost(nb, i):
+                return wp.vec2i(0, 0)
+            return cell_range(c, ci, nb.cell_start, nb.cell_count, nb)
+
+        @wp.func
+        def fluid_index(nb: S, i: int, k: int):
+            if wp.static(perm):
+                return nb.perm[k]
+            return k
+
+        @wp.func
+        def fluid_ok(nb: S, i: int, j: int, l2: dtype):
+            return l2 < nb.h2 and j != i
+
+        @wp.func
+        def boundary_range(nb: S, i: int, ci: wp.vec3i, c: int):
+            if lost(nb, i):
+                return wp.vec2i(0, 0)
+            return cell_range(c, ci, nb.b_start, nb.b_count, nb)
+
+        @wp.func
+        def boundary_index(nb: S, i: int, k: int):
+            return k
+
+        @wp.func
+        def boundary_ok(nb: S, l2: dtype):
+            return l2 < nb.h2
+    else:
+        NR = 1
+
+        @wp.func
+        def query_cell(p: vec3, nb: S):
+            return wp.vec3i(0, 0, 0)
+
+        @wp.func
+        def fluid_range(nb: S, i: int, ci: wp.vec3i, c: int):
+            return wp.vec2i(0, nb.nbr_count[i])
+
+        @wp.func
+        def fluid_index(nb: S, i: int, k: int):
+            return nb.nbr[k * nb.capacity + i]
+
+        @wp.func
+        def fluid_ok(nb: S, i: int, j: int, l2: dtype):
+            return True
+
+        @wp.func
+        def boundary_range(nb: S, i: int, ci: wp.vec3i, c: int):
+            return wp.vec2i(0, nb.bnbr_count[i])
+
+        @wp.func
+        def boundary_index(nb: S, i: int, k: int):
+            return nb.bnbr[k * nb.capacity + i]
+
+        @wp.func
+        def boundary_ok(nb: S, l2: dtype):
+            return True
+
+    funcs = dict(S=S, NR=NR, cell_coords=cell_coords, in_grid=in_grid, cell_key=cell_key, cell_range=cell_range, lost=lost,
+                 query_cell=query_cell, fluid_range=fluid_range, fluid_index=fluid_index, fluid_ok=fluid_ok,
+                 boundary_range=boundary_range, boundary_index=boundary_index, boundary_ok=boundary_ok)
+    _FUNCS[key] = funcs
+    return funcs
+
+
 _CACHE: dict = {}
 
 
-def make_neighbor_kernels(dtype, curve: str):
-    key = (dtype, curve)
+def make_neighbor_kernels(dtype, curve: str, table: bool = False, perm: bool = False, layout: str = "vec3",
+                          sorted_lists: bool = False):
+    """Kernels of the index pass, the step counter of the sort schedule, and the list builders."""
+    key = (dtype, curve, table, perm, layout, sorted_lists)
     if key in _CACHE:
         return _CACHE[key]
     vec3 = wp.types.vector(3, dtype)
-    cell_key, _ = get_curve(curve)
-
-    @wp.func
-    def cell_coords(p: vec3, origin: vec3, inv_cell: dtype):
-        q = (p - origin) * inv_cell
-        return wp.vec3i(int(wp.floor(q[0])), int(wp.floor(q[1])), int(wp.floor(q[2])))
-
-    @wp.kernel(module="unique")
-    def assign_cells(
-        # Data in:
-        x: wp.array(dtype=vec3),
-        n_active: wp.array(dtype=wp.int32),
-        origin: vec3,
-        inv_cell: dtype,
-        nx: int,
-        ny: int,
-        nz: int,
-        n_keys: int,
-        # Data out:
-        keys: wp.array(dtype=wp.int32),
-        rank: wp.array(dtype=wp.int32),
-        cell_count: wp.array(dtype=wp.int32),
-        flags: wp.array(dtype=wp.int32),  # [0]: non-finite position seen
-    ):
-        i = wp.tid()
-        k = n_keys
-        if i < n_active[0]:
-            p = x[i]
-            if wp.isfinite(p):
-                c = cell_coords(p, origin, inv_cell)
-                if c[0] >= 0 and c[0] < nx and c[1] >= 0 and c[1] < ny and c[2] >= 0 and c[2] < nz:
-                    k = cell_key(c[0], c[1], c[2], nx, ny, nz)
-            else:
-                flags[0] = 1
-        keys[i] = k
-        rank[i] = wp.atomic_add(cell_count, k, 1)
+    xvec, _, L = make_layout_funcs(dtype, layout)
+    pos = L["pos"]
+    F = make_nb_funcs(dtype, curve, table, perm, cells=True)  # the cell walk, whatever the storage
+    S, cell_coords, in_grid, cell_key, cell_range = F["S"], F["cell_coords"], F["in_grid"], F["cell_key"], F["cell_range"]
+    lost = F["lost"]
 
     @wp.kernel(module="unique")
-    def scatter_index(
+    def sort_tick(every: int, state: wp.array(dtype=wp.int32), cond: wp.array(dtype=wp.int32)):
+        # state[0]: step counter (the random curve's seed); cond[0]: sort the data this step
+        s = state[0]
+        go = int(0)
+        if s % every == 0:
+            go = 1
+        cond[0] = go
+        state[0] = s + 1
+
+    def make_assign(shuffle: bool):
+        @wp.kernel(module="unique")
+        def assign_cells(
+            # Data in:
+            x: wp.array(dtype=xvec),
+            n_active: wp.array(dtype=wp.int32),
+            nb: S,
+            state: wp.array(dtype=wp.int32),
+            # Data out:
+            keys: wp.array(dtype=wp.int32),
+            rank: wp.array(dtype=wp.int32),
+            cell_count: wp.array(dtype=wp.int32),
+            flags: wp.array(dtype=wp.int32),  # [0]: non-finite position seen
+        ):
+            i = wp.tid()
+            k = nb.n_keys
+            if i < n_active[0]:
+                p = pos(x[i])
+                if wp.isfinite(p):
+                    c = cell_coords(p, nb)
+                    if in_grid(c, nb):
+                        if wp.static(shuffle):
+                            # the random curve: a random bucket, so the gather shuffles the data
+                            rs = wp.rand_init(state[0], i)
+                            k = wp.randi(rs, 0, nb.n_keys)
+                        else:
+                            k = cell_key(c, nb)
+                else:
+                    flags[0] = 1
+            keys[i] = k
+            rank[i] = wp.atomic_add(cell_count, k, 1)
+
+        return assign_cells
+
+    @wp.kernel(module="unique")
+    def scatter_perm(
         keys: wp.array(dtype=wp.int32),
         rank: wp.array(dtype=wp.int32),
         cell_start: wp.array(dtype=wp.int32),
         n_keys: int,
         # Data out:
-        dest: wp.array(dtype=wp.int32),
+        perm: wp.array(dtype=wp.int32),
         n_active: wp.array(dtype=wp.int32),
     ):
         i = wp.tid()
-        dest[i] = cell_start[keys[i]] + rank[i]
+        perm[cell_start[keys[i]] + rank[i]] = i
         if i == 0:
-            n_active[0] = cell_start[n_keys]
+            n_active[1] = cell_start[n_keys]  # particles inside the domain
 
-    @wp.kernel(module="unique")
-    def build_lists(
-        # Query points:
-        x: wp.array(dtype=vec3),
-        n_active: wp.array(dtype=wp.int32),
-        capacity: int,
-        # Points searched (sorted by cell: cell c holds src[start[c] : start[c] + count[c]]):
-        src: wp.array(dtype=vec3),
-        cell_start: wp.array(dtype=wp.int32),
-        cell_count: wp.array(dtype=wp.int32),
-        origin: vec3,
-        inv_cell: dtype,
-        nx: int,
-        ny: int,
-        nz: int,
-        h2: dtype,
-        exclude_self: int,
-        max_nbr: int,
-        # Data out:
-        nbr: wp.array(dtype=wp.int32),
-        nbr_count: wp.array(dtype=wp.int32),
-        overflow: wp.array(dtype=wp.int32),  # largest count seen beyond capacity
-    ):
-        i = wp.tid()
-        if i >= n_active[0]:
-            return
-        p = x[i]
-        c = cell_coords(p, origin, inv_cell)
-        n = int(0)
-        for dz in range(-1, 2):
-            z = c[2] + dz
-            if z >= 0 and z < nz:
-                for dy in range(-1, 2):
-                    y = c[1] + dy
-                    if y >= 0 and y < ny:
-                        for dx in range(-1, 2):
-                            xx = c[0] + dx
-                            if xx >= 0 and xx < nx:
-                                k = cell_key(xx, y, z, nx, ny, nz)
-                                s = cell_start[k]
-                                e = s + cell_count[k]
-                                for j in range(s, e):
-                                    if exclude_self == 0 or j != i:
-                                        d = p - src[j]
-                                        if wp.dot(d, d) < h2:
-                                            if n < max_nbr:
-                                                nbr[n * capacity + i] = j
-                                            n += 1
-        if n > max_nbr:
-            wp.atomic_max(overflow, 0, n)
-            n = max_nbr
-        nbr_count[i] = n
+    def make_build(fluid: bool):
+        src_t = xvec if fluid else vec3
+        use_perm = perm and fluid
 
-    kernels = dict(assign_cells=assign_cells, scatter_index=scatter_index, build_lists=build_lists)
+        @wp.func
+        def src_pos(e: src_t):
+            if wp.static(fluid):
+                return pos(e)
+            return e
+
+        @wp.kernel(module="unique")
+        def build_lists(
+            # Query points:
+            x: wp.array(dtype=xvec),
+            n_active: wp.array(dtype=wp.int32),
+            nb: S,
+            # Points searched (cell c holds src[(perm)[start[c] : start[c] + count[c]]]):
+            src: wp.array(dtype=src_t),
+            cell_start: wp.array(dtype=wp.int32),
+            cell_count: wp.array(dtype=wp.int32),
+            exclude_self: int,
+            max_nbr: int,
+            # Data out:
+            nbr: wp.array(dtype=wp.int32),
+            nbr_count: wp.array(dtype=wp.int32),
+            overflow: wp.array(dtype=wp.int32),  # largest count seen beyond capacity
+        ):
+            i = wp.tid()
+            if i >= n_active[0]:
+                return
+            capacity = nb.capacity
+            n = int(0)
+            if not lost(nb, i):
+                p = pos(x[i])
+                ci = cell_coords(p, nb)
+                for c in range(27):
+                    r = cell_range(c, ci, cell_start, cell_count, nb)
+                    for k in range(r[0], r[1]):
+                        j = k
+                        if wp.static(use_perm):
+                            j = nb.perm[k]
+                        if exclude_self == 0 or j != i:
+                            d = p - src_pos(src[j])
+                            if wp.dot(d, d) < nb.h2:
+                                if n < max_nbr:
+                                    nbr[n * capacity + i] = j
+                                n += 1
+            if n > max_nbr:
+                wp.atomic_max(overflow, 0, n)
+                n = max_nbr
+            if wp.static(sorted_lists):
+                # insertion sort by neighbour index (lists are short: ~30–60 entries)
+                for a in range(1, n):
+                    val = nbr[a * capacity + i]
+                    b = int(a - 1)
+                    moving = int(1)
+                    while moving == 1:
+                        if b < 0:
+                            moving = 0
+                        else:
+                            u = nbr[b * capacity + i]
+                            if u > val:
+                                nbr[(b + 1) * capacity + i] = u
+                                b -= 1
+                            else:
+                                moving = 0
+                    nbr[(b + 1) * capacity + i] = val
+            nbr_count[i] = n
+
+        return build_lists
+
+    kernels = dict(sort_tick=sort_tick, assign_cells=make_assign(False), assign_random=make_assign(True),
+                   scatter_perm=scatter_perm, build_fluid=make_build(True), build_boundary=make_build(False))
     _CACHE[key] = kernels
     return kernels

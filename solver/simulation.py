@@ -18,10 +18,11 @@ import warp as wp
 from . import scenes
 from .boundary import boundary_volumes
 from .config import JobSpec, SolverParams
-from .dfsph_kernels import PARTIALS, make_dfsph_kernels
+from .dfsph_kernels import PARTIALS, Features, make_dfsph_kernels
 from .errors import ConfigError, DeviceMemoryError, SimulationFailed
+from .kernels import reference_tables
 from .metrics import PHASES, StepRecord, summarize
-from .neighbors import Grid, make_neighbor_kernels, static_cells
+from .neighbors import Grid, make_nb_struct, make_neighbor_kernels, static_cells
 
 wp.config.quiet = True
 
@@ -45,7 +46,10 @@ def bytes_per_particle(spec: JobSpec) -> tuple[int, int]:
     """(bytes per fluid particle, bytes per boundary particle) of device memory."""
     s = 4 if spec.numerics.precision == "fp32" else 8
     n = spec.numerics
-    fluid = 4 * 3 * s + 9 * s + 7 * 4 + (n.max_fluid_neighbors + n.max_boundary_neighbors) * 4
+    comps = 4 if n.layout == "vec4" else 3
+    lists = 0 if n.neighbor_storage == "cells" else (n.max_fluid_neighbors + n.max_boundary_neighbors + 2) * 4
+    # x, v (and their sort buffers), rho, a, src, kr, kappa, ks, kvs (+2 buffers); pid ×2, keys, rank, perm
+    fluid = 4 * comps * s + 9 * s + 5 * 4 + lists
     boundary = 3 * s + s + 4
     return fluid, boundary
 
@@ -53,8 +57,14 @@ def bytes_per_particle(spec: JobSpec) -> tuple[int, int]:
 def estimate_memory(spec: JobSpec) -> dict:
     fluid, boundary = scenes.estimate_counts(spec.scene)
     bf, bb = bytes_per_particle(spec)
-    grid = Grid.around((0, 0, 0), spec.scene.box, 2 * spec.scene.spacing)
-    total = fluid * bf + boundary * bb + 8 * grid.n_keys + (1 << 20)
+    num = spec.numerics
+    try:
+        grid = Grid.around((0, 0, 0), spec.scene.box, 2 * spec.scene.spacing, num.curve, table=num.curve_table)
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+    # fluid and boundary cell ranges by key (4 arrays), and the key table
+    cells = grid.dims[0] * grid.dims[1] * grid.dims[2]
+    total = fluid * bf + boundary * bb + 16 * grid.n_keys + (4 * cells if num.curve_table else 0) + (1 << 20)
     return {"fluid": fluid, "boundary": boundary, "bytes": int(total), "cells": grid.n_keys}
 
 
@@ -164,7 +174,12 @@ class Simulation:
     # ---------------------------------------------------------------- set-up
     def _build_model(self):
         dev, s = self.device, self.setup
-        self.grid = Grid.around(s.box_lo, s.box_hi, self.h, self.spec.numerics.curve)
+        num = self.spec.numerics
+        self.grid = Grid.around(s.box_lo, s.box_hi, self.h, num.curve, table=num.curve_table)
+        self.features = Features.of(num)
+        self.key_table = wp.array(self.grid.key_table(), dtype=wp.int32, device=dev)
+        ktab = reference_tables() if num.kernel_eval == "table" else np.zeros(1)
+        self.ktab = wp.array(ktab, dtype=self.dtype, device=dev)
         pts, sid, self.solids = [], [], []
         slot = 0
         for k, solid in enumerate(s.solids):
@@ -219,8 +234,15 @@ class Simulation:
             kvs0 = np.zeros(len(x0))
             pid0 = np.arange(len(x0), dtype=np.int32)
         n = self.capacity = len(x0)
-        self.x = wp.array(x0, dtype=v3, device=dev)
-        self.v = wp.array(v0, dtype=v3, device=dev)
+        num = self.spec.numerics
+        if num.layout == "vec4":  # mass in x.w; v.w holds the density, written by density_alpha
+            self.xvec = self.vvec = wp.types.vector(4, dt)
+            x0 = np.concatenate([x0, np.full((n, 1), self.mass)], axis=1)
+            v0 = np.concatenate([v0, np.zeros((n, 1))], axis=1)
+        else:
+            self.xvec = self.vvec = v3
+        self.x = wp.array(x0, dtype=self.xvec, device=dev)
+        self.v = wp.array(v0, dtype=self.vvec, device=dev)
         self.ks = wp.array(ks0, dtype=dt, device=dev)
         self.kvs = wp.array(kvs0, dtype=dt, device=dev)
         self.pid = wp.array(pid0, dtype=wp.int32, device=dev)
@@ -231,16 +253,20 @@ class Simulation:
         self.pid2 = wp.empty_like(self.pid)
         for name in ("rho", "a", "src", "kr", "kappa"):
             setattr(self, name, wp.zeros(n, dtype=dt, device=dev))
-        for name in ("keys", "rank", "dest"):
+        for name in ("keys", "rank", "perm"):
             setattr(self, name, wp.zeros(n, dtype=wp.int32, device=dev))
-        num = self.spec.numerics
-        self.nbr = wp.zeros(n * num.max_fluid_neighbors, dtype=wp.int32, device=dev)
-        self.nbr_count = wp.zeros(n, dtype=wp.int32, device=dev)
-        self.bnbr = wp.zeros(n * num.max_boundary_neighbors, dtype=wp.int32, device=dev)
-        self.bnbr_count = wp.zeros(n, dtype=wp.int32, device=dev)
+        # neighbor_storage=cells: no lists at all (length-1 placeholders keep the kernels' signature)
+        lists = num.neighbor_storage == "lists"
+        self.nbr = wp.zeros(n * num.max_fluid_neighbors if lists else 1, dtype=wp.int32, device=dev)
+        self.nbr_count = wp.zeros(n if lists else 1, dtype=wp.int32, device=dev)
+        self.bnbr = wp.zeros(n * num.max_boundary_neighbors if lists else 1, dtype=wp.int32, device=dev)
+        self.bnbr_count = wp.zeros(n if lists else 1, dtype=wp.int32, device=dev)
         self.cell_count = wp.zeros(self.grid.n_keys + 1, dtype=wp.int32, device=dev)
         self.cell_start = wp.zeros(self.grid.n_keys + 1, dtype=wp.int32, device=dev)
-        self.n_active = wp.array([n], dtype=wp.int32, device=dev)
+        # [0]: slots the kernels run over; [1]: particles inside the domain (they differ between sorts)
+        self.n_active = wp.array([n, n], dtype=wp.int32, device=dev)
+        self.sort_state = wp.array([self.step_index], dtype=wp.int32, device=dev)  # step counter of the sort schedule
+        self.sort_cond = wp.zeros(1, dtype=wp.int32, device=dev)
         self.flags = wp.zeros(4, dtype=wp.int32, device=dev)  # non-finite x, non-finite v, fluid overflow, boundary overflow
         self.speed_front = wp.zeros(2 * PARTIALS, dtype=wp.float32, device=dev)
         self.err_sum = wp.zeros(PARTIALS, dtype=wp.float64, device=dev)
@@ -250,10 +276,23 @@ class Simulation:
         self.overflow = wp.zeros(2, dtype=wp.int32, device=dev)
         self.stats = wp.zeros(10 + 3 * max(1, self.n_probed), dtype=wp.float64, device=dev)
         self._graph, self._graph_key = None, None
-        self.nk = make_neighbor_kernels(self.dtype, num.curve)
+        f = self.features
+        self.nk = make_neighbor_kernels(self.dtype, num.curve, f.table, f.perm, num.layout, num.neighbor_order == "sorted")
+        g = self.grid
+        nb = self.nb = make_nb_struct(self.dtype)()
+        nb.capacity = n
+        nb.nbr, nb.nbr_count, nb.bnbr, nb.bnbr_count = self.nbr, self.nbr_count, self.bnbr, self.bnbr_count
+        nb.cell_start, nb.cell_count, nb.perm, nb.keys = self.cell_start, self.cell_count, self.perm, self.keys
+        nb.b_start, nb.b_count, nb.key_table, nb.ktab = self.b_start, self.b_count, self.key_table, self.ktab
+        nb.origin = v3(*g.origin)
+        nb.inv_cell = dt(1.0 / g.cell)
+        nb.dims = wp.vec3i(*g.dims)
+        nb.cp = wp.vec4i(*g.cp)
+        nb.n_keys = g.n_keys
+        nb.h2 = dt(self.h * self.h)
 
     def _kernels(self, viscous: bool):
-        return make_dfsph_kernels(self.dtype, self.has_boundary, self.n_probed > 0, viscous)
+        return make_dfsph_kernels(self.dtype, self.has_boundary, self.n_probed > 0, viscous, self.features)
 
     # ---------------------------------------------------------------- live parameters
     @property
@@ -274,36 +313,53 @@ class Simulation:
 
     # ---------------------------------------------------------------- the step
     def _sort_and_lists(self):
-        g, nk, dev, n = self.grid, self.nk, self.device, self.capacity
-        origin = self.vec3(*g.origin)
-        inv = self.dtype(1.0 / g.cell)
-        nx, ny, nz = g.dims
-        self.cell_count.zero_()
-        wp.launch(nk["assign_cells"], n, inputs=[self.x, self.n_active, origin, inv, nx, ny, nz, g.n_keys],
-                  outputs=[self.keys, self.rank, self.cell_count, self.flags], device=dev)
-        wp.utils.array_scan(self.cell_count, self.cell_start, inclusive=False)
-        wp.launch(nk["scatter_index"], n, inputs=[self.keys, self.rank, self.cell_start, g.n_keys],
-                  outputs=[self.dest, self.n_active], device=dev)
-        wp.launch(self._kernels(False)["reorder"], n,
-                  inputs=[self.dest, self.x, self.v, self.ks, self.kvs, self.pid],
-                  outputs=[self.x2, self.v2, self.ks2, self.kvs2, self.pid2], device=dev)
-        # copy back rather than swap: buffers keep their addresses, so a captured graph stays valid
-        for a, b in ((self.x, self.x2), (self.v, self.v2), (self.ks, self.ks2), (self.kvs, self.kvs2), (self.pid, self.pid2)):
-            wp.copy(a, b)
-        h2 = self.dtype(self.h * self.h)
+        """Index pass, sort (every `sort_every` steps, or a shuffle for the random curve), then the lists."""
+        g, nk, dev, n, nb = self.grid, self.nk, self.device, self.capacity, self.nb
         num = self.spec.numerics
-        wp.launch(nk["build_lists"], n,
-                  inputs=[self.x, self.n_active, n, self.x, self.cell_start, self.cell_count, origin, inv,
-                          nx, ny, nz, h2, 1, num.max_fluid_neighbors],
-                  outputs=[self.nbr, self.nbr_count, self.overflow[0:1]], device=dev)
-        if self.has_boundary:
-            wp.launch(nk["build_lists"], n,
-                      inputs=[self.x, self.n_active, n, self.bx, self.b_start, self.b_count, origin, inv,
-                              nx, ny, nz, h2, 0, num.max_boundary_neighbors],
-                      outputs=[self.bnbr, self.bnbr_count, self.overflow[1:2]], device=dev)
+        random = num.curve == "random"
+        if random or num.sort_every > 1:
+            wp.launch(nk["sort_tick"], 1, inputs=[num.sort_every], outputs=[self.sort_state, self.sort_cond], device=dev)
+
+        def index_pass(kernel):
+            self.cell_count.zero_()
+            wp.launch(nk[kernel], n, inputs=[self.x, self.n_active, nb, self.sort_state],
+                      outputs=[self.keys, self.rank, self.cell_count, self.flags], device=dev)
+            wp.utils.array_scan(self.cell_count, self.cell_start, inclusive=False)
+            wp.launch(nk["scatter_perm"], n, inputs=[self.keys, self.rank, self.cell_start, g.n_keys],
+                      outputs=[self.perm, self.n_active], device=dev)
+
+        def gather():
+            wp.launch(self._kernels(False)["reorder"], n,
+                      inputs=[self.perm, self.cell_start, g.n_keys, self.x, self.v, self.ks, self.kvs, self.pid, self.keys],
+                      outputs=[self.x2, self.v2, self.ks2, self.kvs2, self.pid2, self.rank, self.n_active], device=dev)
+            # copy back rather than swap: buffers keep their addresses, so a captured graph stays valid
+            for a, b in ((self.x, self.x2), (self.v, self.v2), (self.ks, self.ks2), (self.kvs, self.kvs2), (self.pid, self.pid2),
+                         (self.keys, self.rank)):
+                wp.copy(a, b)
+
+        if random:
+            index_pass("assign_random")  # random buckets: the gather shuffles the data (and compacts the lost)
+            gather()
+            index_pass("assign_cells")  # the grid over the shuffled slots, through the permutation
+        elif num.sort_every == 1:
+            index_pass("assign_cells")
+            gather()
+        else:
+            index_pass("assign_cells")
+            # no scan or allocation inside: a conditional node of the step's graph on CUDA
+            wp.capture_if(self.sort_cond, on_true=gather)
+        if num.neighbor_storage == "lists":
+            wp.launch(nk["build_fluid"], n,
+                      inputs=[self.x, self.n_active, nb, self.x, self.cell_start, self.cell_count, 1, num.max_fluid_neighbors],
+                      outputs=[self.nbr, self.nbr_count, self.overflow[0:1]], device=dev)
+            if self.has_boundary:
+                wp.launch(nk["build_boundary"], n,
+                          inputs=[self.x, self.n_active, nb, self.bx, self.b_start, self.b_count, 0, num.max_boundary_neighbors],
+                          outputs=[self.bnbr, self.bnbr_count, self.overflow[1:2]], device=dev)
 
     def _lists(self):
-        return [self.n_active, self.capacity, self.nbr, self.nbr_count, self.bnbr, self.bnbr_count]
+        # what every neighbour kernel takes: the slot count and the neighbourhood struct (lists or cells)
+        return [self.n_active, self.nb]
 
     def _solve(self, which: str, dt: float, p: SolverParams):
         K, dev, n = self._kernels(False), self.device, self.capacity
@@ -368,7 +424,7 @@ class Simulation:
         self._sort_and_lists()
         timer.mark(0)
         wp.launch(K["density_alpha"], n, inputs=[T(self.mass), T(self.h), self.bx, self.bpsi, self.x, *self._lists()],
-                  outputs=[self.rho, self.a], device=dev)
+                  outputs=[self.rho, self.a, self.v], device=dev)
         timer.mark(1)
         if p.divergence_solver:
             self._solve("divergence", dt, p)
@@ -378,14 +434,14 @@ class Simulation:
         timer.mark(2)
         g = self.vec3(*self.spec.numerics.gravity)
         wp.launch(K["non_pressure"], n,
-                  inputs=[T(self.mass), T(self.h), self.x, self.v, self.rho, self.n_active, n, self.nbr, self.nbr_count,
+                  inputs=[T(self.mass), T(self.h), self.x, self.v, self.rho, *self._lists(),
                           g, T(p.viscosity), T(dt), T(self.setup.settle_damping if settling else 0.0)],
                   outputs=[self.v2], device=dev)
         wp.copy(self.v, self.v2)
         timer.mark(3)
         self._solve("density", dt, p)
         timer.mark(4)
-        wp.launch(K["integrate"], n, inputs=[self.v, self.n_active, T(dt)], outputs=[self.x, self.speed_front, self.flags],
+        wp.launch(K["integrate"], n, inputs=[self.v, *self._lists(), T(dt)], outputs=[self.x, self.speed_front, self.flags],
                   device=dev)
         timer.mark(5)
         wp.launch(K["gather_stats"], 1,
@@ -461,24 +517,37 @@ class Simulation:
             raise SimulationFailed("every fluid particle left the domain", rec.step)
 
     # ---------------------------------------------------------------- reading the state
-    def snapshot(self) -> dict[str, np.ndarray]:
-        """Host copy of the fluid's state, ordered by particle id (lost particles omitted)."""
+    def _inside(self, x: np.ndarray) -> np.ndarray:
+        """Which positions the next index pass keeps (the device's arithmetic, in the precision)."""
+        g, T = self.grid, (np.float32 if self.dtype == wp.float32 else np.float64)
+        q = np.floor((x.astype(T) - np.asarray(g.origin, dtype=T)) * T(1.0 / g.cell))
+        return np.all((q >= 0) & (q < np.asarray(g.dims)), axis=1) & np.all(np.isfinite(x), axis=1)
+
+    def _slots(self):
+        """(x, v, mask of the slots in use that lie inside the domain) on the host."""
         n = int(self.n_active.numpy()[0])
-        pid = self.pid.numpy()[:n]
+        x, v = self.x.numpy()[:n, :3], self.v.numpy()[:n, :3]
+        return x, v, self._inside(x)
+
+    def snapshot(self) -> dict[str, np.ndarray]:
+        """Host copy of the fluid's state, ordered by particle id (particles outside the domain omitted)."""
+        x, v, keep = self._slots()
+        pid = self.pid.numpy()[: len(keep)][keep]
         order = np.argsort(pid)
         return {
             "id": pid[order],
-            "x": self.x.numpy()[:n][order].astype(np.float32),
-            "v": self.v.numpy()[:n][order].astype(np.float32),
-            "rho": self.rho.numpy()[:n][order].astype(np.float32),
+            "x": x[keep][order].astype(np.float32),
+            "v": v[keep][order].astype(np.float32),
+            "rho": self.rho.numpy()[: len(keep)][keep][order].astype(np.float32),
         }
 
     def checkpoint(self) -> dict:
         """Everything needed to continue the run exactly: pass it back as `checkpoint=`."""
-        n = int(self.n_active.numpy()[0])
+        x, v, keep = self._slots()
+        n = len(keep)
         return {
-            "x": self.x.numpy()[:n].astype(np.float64), "v": self.v.numpy()[:n].astype(np.float64),
-            "ks": self.ks.numpy()[:n], "kvs": self.kvs.numpy()[:n], "pid": self.pid.numpy()[:n],
+            "x": x[keep].astype(np.float64), "v": v[keep].astype(np.float64),
+            "ks": self.ks.numpy()[:n][keep], "kvs": self.kvs.numpy()[:n][keep], "pid": self.pid.numpy()[:n][keep],
             "step": self.step_index, "time": self.time, "params": self.params.model_dump(),
             "initial_fluid": self.initial_fluid,
         }

@@ -407,11 +407,13 @@ def make_neighbor_kernels(dtype, curve: str, table: bool = False, perm: bool = F
         src_t = xvec if fluid else vec3
         use_perm = perm and fluid
 
-        @wp.func
-        def src_pos(e: src_t):
-            if wp.static(fluid):
-                return pos(e)
-            return e
+        if fluid:
+            src_pos = pos
+        else:
+
+            @wp.func
+            def src_pos(e: src_t):
+                return e
 
         @wp.kernel(module="unique")
         def build_lists(

@@ -1,0 +1,203 @@
+"""The Numerics switches change speed, never physics; the curves are bijections with local neighbours.
+
+Every switch value is exercised on a small dam break (1.2 × 0.8 × 0.4 m box, 0.4³ m of fluid at
+spacing 0.05: 512 particles, 4 × 4 × ... cells) against the default numerics of the same precision,
+comparing per particle id (`Simulation.snapshot`), and a tiny immersed sphere compares the force.
+
+Tolerances. Different neighbour orders only reorder floating-point sums: fp32 rounding (~1e-7
+relative per sum) amplified over a few solver iterations and steps; measured ≤ 2e-6 relative in ρ,
+asserted at 2e-5 (fp32) and 1e-9 (fp64). The kernel tables differ from the direct kernel by the
+linear-interpolation error, ≤ `kernels.table_error_bound()` ≈ 1.5e-6 of each table's largest value
+(w'' ≤ 12, g'' ≤ 96 over Δ = 1/999); ρ sums up to ~60 such terms of m·σ = ρ0/π each and the
+interpolation error has one sign (w is convex on most of its support), so |Δρ|/ρ0 ≤ 60·1.5e-6/π
+≈ 3e-5 from ρ alone: asserted at 1e-4 for both precisions (the table error dominates fp64).
+"""
+
+import numpy as np
+import pytest
+import warp as wp
+
+from solver import JobSpec, Simulation
+from solver.curves import CURVE_NAMES, curve_params, hilbert_key, key_table, keys_numpy, morton_key, xyz_key
+from solver.kernels import table_error_bound
+from solver.neighbors import Grid
+
+DAM = {"kind": "dam_break", "box": [1.2, 0.8, 0.4], "fluid": [0.4, 0.4, 0.4], "spacing": 0.05}
+SPHERE = {"kind": "immersed_sphere", "box": [0.6, 0.6, 0.6], "fluid_height": 0.5, "radius": 0.12, "spacing": 0.05,
+          "settle_time": 0.0}
+STEPS = 6
+
+# 16 combinations: every value of every switch, all four curves, each with and without the key table
+COMBOS = [
+    {"curve": "random"},
+    {"curve": "random", "neighbor_storage": "cells", "layout": "vec4"},
+    {"curve": "xyz", "curve_table": True, "neighbor_order": "sorted"},
+    {"curve": "morton"},
+    {"curve": "morton", "curve_table": True, "sort_every": 4, "neighbor_storage": "cells"},
+    {"curve": "hilbert"},
+    {"curve": "hilbert", "curve_table": True, "neighbor_order": "sorted", "layout": "vec4"},
+    {"curve": "hilbert", "sort_every": 3, "kernel_eval": "table"},
+    {"sort_every": 500, "neighbor_order": "sorted"},
+    {"kernel_eval": "table_const", "layout": "vec4"},
+    {"neighbor_storage": "cells"},
+    {"precision": "fp64", "curve": "hilbert", "neighbor_storage": "cells", "sort_every": 2},
+    {"precision": "fp64", "curve": "random", "layout": "vec4", "kernel_eval": "table"},
+    {"precision": "fp64", "curve": "morton", "neighbor_order": "sorted", "kernel_eval": "table_const"},
+    {"precision": "fp64", "layout": "vec4", "curve_table": True},
+    {"precision": "fp64"},
+]
+SPHERE_COMBOS = [COMBOS[k] for k in (1, 4, 7, 9, 11)]
+
+
+def _run(scene, numerics, steps=STEPS):
+    sim = Simulation(JobSpec(scene=scene, numerics=numerics, steps=steps), device="cpu")
+    recs = [sim.step() for _ in range(steps)]
+    return sim, recs
+
+
+_BASE: dict = {}
+
+
+def _baseline(scene_name, scene, precision):
+    key = (scene_name, precision)
+    if key not in _BASE:
+        sim, recs = _run(scene, {"precision": precision})
+        _BASE[key] = (sim.snapshot(), recs)
+    return _BASE[key]
+
+
+def _tolerance(num):
+    if num.get("kernel_eval", "direct") != "direct":
+        return 1e-4
+    return 2e-5 if num.get("precision", "fp32") == "fp32" else 1e-9
+
+
+def _compare(base, got, num):
+    (s0, r0), (s1, r1) = base, got
+    tol = _tolerance(num)
+    assert np.array_equal(s0["id"], s1["id"])
+    drho = np.max(np.abs(s1["rho"].astype(np.float64) - s0["rho"])) / 1000.0
+    dx = np.max(np.abs(s1["x"].astype(np.float64) - s0["x"]))
+    dv = np.max(np.abs(s1["v"].astype(np.float64) - s0["v"]))
+    assert drho <= tol, (num, drho)
+    assert dx <= max(tol, 1e-6) * 0.05, (num, dx)  # positions: relative to the spacing
+    assert dv <= max(tol, 1e-6) * 10.0, (num, dv)  # velocities: relative to ~1 m/s · a few steps
+    for a, b in zip(r0, r1):
+        assert abs(a.density_iterations - b.density_iterations) <= 1
+        assert abs(a.divergence_iterations - b.divergence_iterations) <= 1
+        assert a.fluid == b.fluid and a.lost == b.lost
+    return drho, dx
+
+
+@pytest.mark.parametrize("num", COMBOS, ids=lambda c: ",".join(f"{k}={v}" for k, v in c.items()))
+def test_switches_give_the_default_physics(num):
+    base = _baseline("dam", DAM, num.get("precision", "fp32"))
+    sim, recs = _run(DAM, num)
+    assert recs[-1].max_speed > 0.05  # the dam is moving: the comparison is not of a fluid at rest
+    _compare(base, (sim.snapshot(), recs), num)
+    if num.get("neighbor_storage") == "cells":
+        assert sim.nbr.shape[0] == 1 and sim.bnbr.shape[0] == 1  # no list memory
+
+
+@pytest.mark.parametrize("num", SPHERE_COMBOS, ids=lambda c: ",".join(f"{k}={v}" for k, v in c.items()))
+def test_switches_give_the_default_force(num):
+    base = _baseline("sphere", SPHERE, num.get("precision", "fp32"))
+    sim, recs = _run(SPHERE, num)
+    _compare(base, (sim.snapshot(), recs), num)
+    f0 = np.array([r.forces["sphere"] for r in base[1]])
+    f1 = np.array([r.forces["sphere"] for r in recs])
+    scale = np.abs(f0[:, 1]).max()
+    assert scale > 1.0  # the fluid pushes on the sphere
+    assert np.max(np.abs(f1 - f0)) <= max(10 * _tolerance(num), 1e-4) * scale, (num, np.max(np.abs(f1 - f0)) / scale)
+
+
+@pytest.mark.parametrize("num", [{"sort_every": 5}, {"sort_every": 5, "neighbor_storage": "cells", "curve": "hilbert"},
+                                 {"curve": "random"}])
+def test_particles_lost_between_sorts_are_excluded(num):
+    """Particles pushed out of the domain on a non-sort step vanish from counts and neighbours at once."""
+    runs = []
+    for n in ({}, num):
+        sim = Simulation(JobSpec(scene=DAM, numerics=n, steps=8), device="cpu")
+        recs = [sim.step() for _ in range(2)]
+        x = sim.x.numpy()
+        pid = sim.pid.numpy()
+        out = np.isin(pid, np.arange(0, 512, 37))  # 14 particles, spread through the block
+        x[out, 1] += 10.0  # far above the box
+        sim.x.assign(x)
+        recs += [sim.step() for _ in range(3)]  # steps 3–5: no sort for sort_every = 5
+        runs.append((sim, recs))
+    (s0, r0), (s1, r1) = runs
+    assert [r.lost for r in r1] == [r.lost for r in r0] == [0, 0, 14, 14, 14]
+    assert [r.fluid for r in r1] == [512 - r.lost for r in r0]
+    if num.get("sort_every", 1) > 1:
+        assert int(s1.n_active.numpy()[0]) == 512  # still in their slots: not yet compacted
+    _compare((s0.snapshot(), r0), (s1.snapshot(), r1), num)
+    assert len(s1.snapshot()["id"]) == 512 - 14
+
+
+def _grid_cells(dims):
+    z, y, x = np.meshgrid(*(np.arange(d) for d in dims[::-1]), indexing="ij")
+    return np.stack([x.ravel(), y.ravel(), z.ravel()], axis=1)
+
+
+@wp.kernel
+def _device_keys(cells: wp.array(dtype=wp.vec3i), cp: wp.vec4i, which: int, out: wp.array(dtype=wp.int32)):
+    i = wp.tid()
+    if which == 0:
+        out[i] = xyz_key(cells[i], cp)
+    elif which == 1:
+        out[i] = morton_key(cells[i], cp)
+    else:
+        out[i] = hilbert_key(cells[i], cp)
+
+
+@pytest.mark.parametrize("dims", [(5, 7, 3), (8, 8, 8), (13, 4, 9), (1, 6, 2)])
+def test_curves_are_bijections_and_device_matches_host(dims):
+    cells = _grid_cells(dims)
+    n = len(cells)
+    for curve in CURVE_NAMES:
+        cp, n_keys = curve_params(curve, dims)
+        k = keys_numpy(curve, cells, dims)
+        assert len(np.unique(k)) == n and k.min() >= 0 and k.max() < n_keys, curve
+        if curve != "random":
+            dev = wp.zeros(n, dtype=wp.int32, device="cpu")
+            wp.launch(_device_keys, n, inputs=[wp.array(cells, dtype=wp.vec3i, device="cpu"), wp.vec4i(*cp),
+                                               ("xyz", "morton", "hilbert").index(curve)], outputs=[dev], device="cpu")
+            assert np.array_equal(dev.numpy(), k), curve
+        table = key_table(curve, dims)  # compact ranks along the curve: a permutation of the cells
+        assert np.array_equal(np.sort(table), np.arange(n))
+        assert np.array_equal(np.argsort(table), np.argsort(k, kind="stable"))
+        g = Grid((0.0, 0.0, 0.0), 1.0, dims, n, curve, True, cp)
+        assert np.array_equal(g.keys_numpy(cells + 0.5), table)
+
+
+@pytest.mark.parametrize("b", [1, 2, 3, 4])
+def test_hilbert_consecutive_keys_are_adjacent_cells(b):
+    dims = (2**b,) * 3
+    cells = _grid_cells(dims)
+    order = cells[np.argsort(keys_numpy("hilbert", cells, dims))]
+    steps = np.abs(np.diff(order, axis=0)).sum(axis=1)
+    assert np.all(steps == 1)
+    assert np.array_equal(order[0], [0, 0, 0])
+
+
+def test_morton_blocks_are_local():
+    dims = (8, 8, 8)
+    cells = _grid_cells(dims)
+    order = cells[np.argsort(keys_numpy("morton", cells, dims))]
+    for level in (1, 2):  # every aligned run of 8^level keys is a cube of side 2^level
+        run = order.reshape(-1, 8**level, 3)
+        assert np.all(run.max(axis=1) - run.min(axis=1) == 2**level - 1)
+    # on a flat, non-cubic grid (keys padded, resp. compacted by the table): runs of 64 consecutive
+    # cells are compact for Morton and Hilbert, a 16 × 4 slab for XYZ
+    dims = (16, 16, 4)
+    cells = _grid_cells(dims)
+    extent = {}
+    for c in ("xyz", "morton", "hilbert"):
+        run = cells[np.argsort(key_table(c, dims))].reshape(-1, 64, 3)
+        extent[c] = (run.max(axis=1) - run.min(axis=1)).sum(axis=1).mean()
+    assert extent["morton"] == 9 and extent["hilbert"] <= 10 and extent["xyz"] == 18, extent
+
+
+def test_table_error_bound_is_small():
+    assert table_error_bound() < 2e-6

@@ -38,8 +38,11 @@ class Features:
 
     @staticmethod
     def of(numerics) -> "Features":
-        return Features(numerics.curve, numerics.curve_table, numerics.curve == "random" or numerics.sort_every > 1,
-                        numerics.neighbor_storage == "cells", numerics.layout, numerics.kernel_eval)
+        cells = numerics.neighbor_storage == "cells"
+        # with stored lists the DFSPH kernels never compute a cell key: one build serves every curve
+        curve, table = (numerics.curve, numerics.curve_table) if cells else ("xyz", False)
+        return Features(curve, table, numerics.curve == "random" or numerics.sort_every > 1, cells, numerics.layout,
+                        numerics.kernel_eval)
 
 
 _CACHE: dict = {}

@@ -277,7 +277,7 @@ class Simulation:
         self.stats = wp.zeros(10 + 3 * max(1, self.n_probed), dtype=wp.float64, device=dev)
         self._graph, self._graph_key = None, None
         f = self.features
-        self.nk = make_neighbor_kernels(self.dtype, num.curve, f.table, f.perm, num.layout, num.neighbor_order == "sorted")
+        self.nk = make_neighbor_kernels(self.dtype, num.curve, num.curve_table, f.perm, num.layout, num.neighbor_order == "sorted")
         g = self.grid
         nb = self.nb = make_nb_struct(self.dtype)()
         nb.capacity = n

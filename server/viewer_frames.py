@@ -19,11 +19,12 @@ COLOR_MODES = {"speed": 0, "density error": 1, "pressure": 2}
 _CACHE: dict = {}
 
 
-def _gather_kernel(dtype):
-    """One kernel per precision of the simulation (fp32 / fp64 particle data)."""
-    if dtype in _CACHE:
-        return _CACHE[dtype]
-    vec3 = wp.types.vector(3, dtype)
+def _gather_kernel(dtype, xvec=None):
+    """One kernel per precision and layout of the simulation (fp32 / fp64, vec3 / padded vec4 particle data)."""
+    xvec = xvec or wp.types.vector(3, dtype)
+    if (dtype, xvec) in _CACHE:
+        return _CACHE[(dtype, xvec)]
+    vec3 = xvec  # the first three components are position resp. velocity (vec4: mass / density in w)
 
     @wp.kernel(module="unique")
     def gather(
@@ -54,7 +55,8 @@ def _gather_kernel(dtype):
         out_x[k] = wp.vec3h(wp.float16(float(p[0])), wp.float16(float(p[1])), wp.float16(float(p[2])))
         s = float(0.0)  # noqa: UP018 (Warp: a dynamic variable, assigned in the branches)
         if mode == 0:
-            s = float(wp.length(v[i]))
+            vi = v[i]
+            s = float(wp.sqrt(vi[0] * vi[0] + vi[1] * vi[1] + vi[2] * vi[2]))
         elif mode == 1:
             s = float(rho[i]) / rho0 - 1.0
         else:
@@ -65,7 +67,7 @@ def _gather_kernel(dtype):
         out_s[k] = s
         out_alive[k] = wp.uint8(1)
 
-    _CACHE[dtype] = gather
+    _CACHE[(dtype, xvec)] = gather
     return gather
 
 
@@ -105,7 +107,7 @@ class FrameGatherer:
         self.out_x = wp.zeros(self.n, dtype=wp.vec3h, device=dev)
         self.out_s = wp.zeros(self.n, dtype=wp.float32, device=dev)
         self.out_alive = wp.zeros(self.n, dtype=wp.uint8, device=dev)
-        self.kernel = _gather_kernel(sim.dtype)
+        self.kernel = _gather_kernel(sim.dtype, getattr(sim, "xvec", None))
 
     def gather(self, mode: str = "speed", dt: float | None = None) -> Frame:
         sim = self.sim

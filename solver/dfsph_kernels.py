@@ -450,6 +450,32 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
             n_active[0] = cell_start[n_keys]
 
     @wp.kernel(module="unique")
+    def reorder_back(
+        x2: wp.array(dtype=xvec),
+        v2: wp.array(dtype=vvec),
+        ks2: wp.array(dtype=dtype),
+        kvs2: wp.array(dtype=dtype),
+        pid2: wp.array(dtype=wp.int32),
+        keys2: wp.array(dtype=wp.int32),
+        # Data out:
+        x: wp.array(dtype=xvec),
+        v: wp.array(dtype=vvec),
+        ks: wp.array(dtype=dtype),
+        kvs: wp.array(dtype=dtype),
+        pid: wp.array(dtype=wp.int32),
+        keys: wp.array(dtype=wp.int32),
+    ):
+        # copy back rather than swap, so buffers keep their addresses (a captured graph stays valid);
+        # one kernel rather than six memcpys: fewer graph nodes, and legal inside a conditional node
+        t = wp.tid()
+        x[t] = x2[t]
+        v[t] = v2[t]
+        ks[t] = ks2[t]
+        kvs[t] = kvs2[t]
+        pid[t] = pid2[t]
+        keys[t] = keys2[t]
+
+    @wp.kernel(module="unique")
     def gather_stats(
         n_active: wp.array(dtype=wp.int32),
         flags: wp.array(dtype=wp.int32),
@@ -488,6 +514,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
     kernels = dict(
         gather_stats=gather_stats,
         reorder=reorder,
+        reorder_back=reorder_back,
         density_alpha=density_alpha,
         divergence_source=divergence_source,
         density_source=density_source,

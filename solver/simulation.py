@@ -332,10 +332,8 @@ class Simulation:
             wp.launch(self._kernels(False)["reorder"], n,
                       inputs=[self.perm, self.cell_start, g.n_keys, self.x, self.v, self.ks, self.kvs, self.pid, self.keys],
                       outputs=[self.x2, self.v2, self.ks2, self.kvs2, self.pid2, self.rank, self.n_active], device=dev)
-            # copy back rather than swap: buffers keep their addresses, so a captured graph stays valid
-            for a, b in ((self.x, self.x2), (self.v, self.v2), (self.ks, self.ks2), (self.kvs, self.kvs2), (self.pid, self.pid2),
-                         (self.keys, self.rank)):
-                wp.copy(a, b)
+            wp.launch(self._kernels(False)["reorder_back"], n, inputs=[self.x2, self.v2, self.ks2, self.kvs2, self.pid2, self.rank],
+                      outputs=[self.x, self.v, self.ks, self.kvs, self.pid, self.keys], device=dev)
 
         if random:
             index_pass("assign_random")  # random buckets: the gather shuffles the data (and compacts the lost)

@@ -231,3 +231,14 @@ def test_morton_blocks_are_local():
 
 def test_table_error_bound_is_small():
     assert table_error_bound() < 2e-6
+
+
+def test_viewer_frames_read_the_padded_layout():
+    from server.viewer_frames import FrameGatherer
+
+    frames = []
+    for layout in ("vec3", "vec4"):
+        sim, _ = _run(DAM, {"layout": layout}, steps=2)
+        frames.append(FrameGatherer(sim, 1 << 20).gather("speed"))
+    assert np.array_equal(frames[0].points, frames[1].points)
+    assert np.allclose(frames[0].scalar, frames[1].scalar, rtol=1e-4, atol=1e-6) and frames[1].scalar.max() > 0

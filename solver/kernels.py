@@ -124,7 +124,9 @@ def _const_table_funcs(dtype):
       at namespace scope, ``__constant__`` under ``__CUDA_ARCH__`` (``static const`` on the CPU), so the
       PTX has ``.const .align 4 .b8 SPH_TAB_F32[8000] = {…}`` and every lookup is ``ld.const.f32``:
       real constant memory (cached, broadcast when a warp reads one address, serialised when the
-      addresses differ, as they do here: each thread looks up its own distance).
+      addresses differ, as they do here: each thread looks up its own distance). Checked on the
+      solver's own kernels: every DFSPH kernel of a ``table_const`` build compiles for sm_90 and its
+      PTX reads the table with ``ld.const`` (6–32 sites a kernel) and has no ``ld.local``.
     """
     if dtype in _NATIVE_CACHE:
         return _NATIVE_CACHE[dtype]

@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# The GPU machine's benchmark session, in stages that each fit one device call (10 min).
+#   stage solver: GPU/CPU check, step time, the warm-start tables (needs warp in /tmp/site)
+#   stage lab:    the paper's Tables 1–4, server polling, viewer clients (needs the .whl wheels too)
+# Results are packed into $OUT/<stage>.tgz (the device returns at most 8 files).
+set -uo pipefail
+stage=$1
+export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
+res=/tmp/res-$stage
+mkdir -p "$res"
+nvidia-smi --query-gpu=name,driver_version --format=csv,noheader | tee "$res/card.txt"
+quiet() { grep -v -E "^Module |took .* ms"; }
+case $stage in
+  solver)
+    python3 benchmarks/gpu_check.py 2>&1 | quiet | tee "$res/gpu_check.txt"
+    timeout 200 python3 benchmarks/step_time.py --steps 40 --warmup 10 --json "$res/step_time.json" --out "$res/step_time.md" 2>&1 | quiet | tail -22
+    timeout 300 python3 benchmarks/warmstart.py --steps 300 --out "$res/warmstart" 2>&1 | quiet | cut -c1-400 | tail -45
+    ;;
+  lab)
+    python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target /tmp/site .whl/*.whl 2>&1 | tail -2
+    timeout 330 python3 benchmarks/paper_tables.py --out "$res/paper_tables" 2>&1 | quiet | tail -30
+    timeout 120 python3 benchmarks/server_polling.py --device cuda --preset dam_break_288k --steps 800 --warmup 100 --out "$res/server_polling" 2>&1 | quiet | tail -12
+    timeout 120 python3 benchmarks/viewer_clients.py --device cuda:0 --steps 200 --out "$res/viewer_clients" 2>&1 | quiet | tail -12
+    ;;
+esac
+tar czf "$OUT/$stage.tgz" -C "$res" .
+ls -la "$res"

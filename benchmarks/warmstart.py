@@ -24,7 +24,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from solver import JobSpec, Simulation  # noqa: E402
+from solver import JobSpec, Simulation, SimulationFailed  # noqa: E402
 
 P = 0.01  # the paper's thresholds are percentages: "0.1" means 0.1 % = 1e-3
 
@@ -46,7 +46,8 @@ def paper_configs():
 
 def ours_configs():
     base = {"density_threshold": 0.01 * P, "divergence_threshold": 0.1 * P}
-    return [("ours", base | {"warm_start": "paper"}),
+    return [("ours", base | {"warm_start": "splishsplash"}),
+            ("ours", base | {"warm_start": "paper"}),
             ("ours", base | {"warm_start": "projected"}),
             ("ours", base | {"warm_start": "projected", "min_divergence_iterations": 2}),
             ("ours", base | {"warm_start": "splishsplash", "adaptive_thresholds": True}),
@@ -60,9 +61,13 @@ SERIES = {"off", "splishsplash", "paper", "projected"}
 def run_config(spec: JobSpec, ckpt: dict, params: dict, steps: int, device: str, keep_series: bool):
     sim = Simulation(spec.model_copy(update={"params": spec.params.model_copy(update=params)}), device=device, checkpoint=ckpt)
     sim.set_params(params)
-    recs, series = [], []
+    recs, series, failure = [], [], None
     for _ in range(steps):
-        r = sim.step()
+        try:
+            r = sim.step()
+        except SimulationFailed as e:  # a configuration that blows up is a result, not a crash
+            failure = {"reason": e.reason, "steps_done": len(recs)}
+            break
         recs.append(r)
         if keep_series:
             series.append({"step": r.step, "fy": r.forces["sphere"][1], "density_iterations": r.density_iterations,
@@ -71,7 +76,7 @@ def run_config(spec: JobSpec, ckpt: dict, params: dict, steps: int, device: str,
                            "max_speed": r.max_speed})
     fy = np.array([r.forces["sphere"][1] for r in recs])
     buoy = sim.solids[1].buoyancy
-    return {"ms_per_step": statistics.median(r.ms_total for r in recs), "density_iterations": float(np.mean([r.density_iterations for r in recs])),
+    return {"failure": failure,"ms_per_step": statistics.median(r.ms_total for r in recs), "density_iterations": float(np.mean([r.density_iterations for r in recs])),
             "divergence_iterations": float(np.mean([r.divergence_iterations for r in recs])),
             "fy_mean": float(fy.mean()), "fy_std": float(fy.std()), "buoyancy": buoy,
             "fy_mean_over_buoyancy": float(fy.mean() / buoy), "fy_std_over_buoyancy": float(fy.std() / buoy),

@@ -51,6 +51,8 @@ def table(rows, title):
         extra = ", ".join(f"{n}={v}" for n, v in p.items() if n not in ("warm_start", "density_threshold", "divergence_threshold",
                                                                            "min_divergence_iterations")) or ""
         pap = PAPER.get(k) if not extra else None
+        if r.get("failure"):
+            extra = (extra + "; " if extra else "") + f"**failed after {r['failure']['steps_done']} steps: {r['failure']['reason']}**"
         out.append(f"| {k[0]} | {k[1]:g} | {k[2]:g} | {k[3]} | {extra} | {r['ms_per_step']:.2f} | {r['fy_std']:.1f} | {100 * r['fy_std_over_buoyancy']:.2f} % | "
                    f"{r['fy_mean_over_buoyancy']:.4f} | {r['density_iterations']:.1f} / {r['divergence_iterations']:.2f} | "
                    + (f"{pap[0]} | {pap[1]} | {pap[2]:.2f} / {pap[3]:.2f} |" if pap else "– | – | – |"))

@@ -46,16 +46,17 @@ def paper_configs():
 
 def ours_configs():
     base = {"density_threshold": 0.01 * P, "divergence_threshold": 0.1 * P}
-    return [("ours", base | {"warm_start": "splishsplash"}),
+    return [("ours", base | {"warm_start": "off"}),
+            ("ours", base | {"warm_start": "splishsplash"}),
             ("ours", base | {"warm_start": "paper"}),
             ("ours", base | {"warm_start": "projected"}),
-            ("ours", base | {"warm_start": "projected", "min_divergence_iterations": 2}),
-            ("ours", base | {"warm_start": "splishsplash", "adaptive_thresholds": True}),
-            ("ours", base | {"warm_start": "projected", "adaptive_thresholds": True}),
-            ("ours", base | {"warm_start": "off"})]
+            ("ours", base | {"warm_start": "filtered"}),
+            ("ours", base | {"warm_start": "filtered", "min_divergence_iterations": 2}),
+            ("ours", base | {"warm_start": "filtered", "adaptive_thresholds": True}),
+            ("ours", base | {"warm_start": "splishsplash", "adaptive_thresholds": True})]
 
 
-SERIES = {"off", "splishsplash", "paper", "projected"}
+SERIES = {"off", "splishsplash", "paper", "projected", "filtered"}
 
 
 def run_config(spec: JobSpec, ckpt: dict, params: dict, steps: int, device: str, keep_series: bool):

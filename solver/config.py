@@ -33,11 +33,12 @@ class SolverParams(_Strict):
     max_density_iterations: int = Field(100, ge=1, le=10000, description="density solver: maximum iterations")
     min_divergence_iterations: int = Field(1, ge=0, le=10000, description="divergence solver: minimum iterations")
     max_divergence_iterations: int = Field(100, ge=1, le=10000, description="divergence solver: maximum iterations")
-    warm_start: Literal["off", "splishsplash", "paper", "projected"] = Field(
+    warm_start: Literal["off", "splishsplash", "paper", "projected", "filtered"] = Field(
         "splishsplash",
         description="initial κ of both solvers: off (zero); splishsplash (SPlisHSPlasH 2.x: half the clamped previous κ where compressed); "
         "paper (the seed paper's CUDA code: the whole previous κ everywhere); projected (the whole previous κ, with an under-relaxed "
-        "two-sided solve that also lowers pressure that has become too high, κ ≥ 0; experimental, see benchmarks/results/warmstart.md)",
+        "two-sided solve that also lowers pressure that has become too high, κ ≥ 0; experimental); filtered (0.9 of an exponential average "
+        "of κ over steps: the steady pressure without its ringing; see benchmarks/results/warmstart.md)",
     )
     viscosity: float = Field(
         0.01, ge=0.0, le=1.0, description="XSPH viscosity coefficient c (dimensionless): each step blends c of the neighbour-averaged velocity"

@@ -343,10 +343,12 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
             kappa[i] = zero
 
     @wp.kernel(module="unique")
-    def store_kappa(n_active: wp.array(dtype=wp.int32), kappa: wp.array(dtype=dtype), scale: dtype, store: wp.array(dtype=dtype)):
+    def store_kappa(n_active: wp.array(dtype=wp.int32), kappa: wp.array(dtype=dtype), scale: dtype, blend: dtype,
+                    store: wp.array(dtype=dtype)):
+        # blend = 1: keep this step's κ; < 1: an exponential average over steps (the `filtered` warm start)
         i = wp.tid()
         if i < n_active[0]:
-            store[i] = kappa[i] * scale
+            store[i] = store[i] * (dtype(1.0) - blend) + kappa[i] * scale * blend
 
     @wp.kernel(module="unique")
     def non_pressure(

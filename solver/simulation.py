@@ -29,6 +29,13 @@ wp.config.quiet = True
 # Warm-start clamps of SPlisHSPlasH 2.x, in its units (κ·ρ0·Δt² resp. κ·ρ0·Δt, see DFSPH.md)
 WARM_CLAMP_DENSITY = 0.00025
 WARM_CLAMP_DIVERGENCE = 0.5
+# The `filtered` warm start: the store is an exponential average of κ over steps (weight FILTER_BLEND
+# for the newest) and the solve starts from FILTER_BETA of it. Warm start gives the pressure field a
+# memory that, with few iterations a step, rings like a sound wave (period ≈ 4H/(n·d) steps, see
+# benchmarks/results/warmstart.md); the average passes the steady pressure and not the ringing, and
+# β < 1 leaves the one-sided solver a deficit to fill, so excess pressure cannot ratchet up.
+FILTER_BLEND = 0.1
+FILTER_BETA = 0.9
 DEFAULT_MAX_PARTICLES = 50_000_000
 
 
@@ -399,7 +406,7 @@ class Simulation:
             # splishsplash: half the clamped store where compressed; paper and projected: the whole store
             # everywhere (the paper's code also clamps κ below at -0.5: ours is never negative, so that
             # clamp never acts); projected's two-sided solve can take back what is too much
-            factor, cap, only_compressed = (0.5, clamp, 1) if p.warm_start == "splishsplash" else (1.0, 1e30, 0)
+            factor, cap, only_compressed = {"splishsplash": (0.5, clamp, 1), "filtered": (FILTER_BETA, 1e30, 0)}.get(p.warm_start, (1.0, 1e30, 0))
             wp.launch(K["warm_start_kr"], n, inputs=[self.src, store, self.n_active, T(cap), T(1.0 / scale), T(factor), only_compressed],
                       outputs=[self.kr, self.kappa], device=dev)
             pressure()
@@ -416,7 +423,8 @@ class Simulation:
             condition(1)
 
         wp.capture_while(cond, body)
-        wp.launch(K["store_kappa"], n, inputs=[self.n_active, self.kappa, T(scale), store], device=dev)
+        blend = FILTER_BLEND if p.warm_start == "filtered" else 1.0
+        wp.launch(K["store_kappa"], n, inputs=[self.n_active, self.kappa, T(scale), T(blend), store], device=dev)
 
     def _enqueue_step(self, p: SolverParams, dt: float, settling: bool, timer) -> None:
         """Every launch of one step, in order, with no host read: what a CUDA graph captures."""

@@ -44,14 +44,15 @@ def test_fp32_and_fp64_agree():
     assert abs(r32[-1].front_x - r64[-1].front_x) < 1e-3
 
 
-def test_warm_start_changes_iterations_not_the_physics():
+@pytest.mark.parametrize("mode", ["splishsplash", "filtered", "projected"])
+def test_warm_start_changes_iterations_not_the_physics(mode):
     res = {}
-    for ws in ("off", "splishsplash"):
+    for ws in ("off", mode):
         spec = JobSpec(scene={"kind": "dam_break", "box": [1.2, 0.8, 0.4], "fluid": [0.4, 0.4, 0.4], "spacing": 0.05},
                        params={"warm_start": ws})
         sim, recs = _run(spec, 40)
         res[ws] = (sim.snapshot(), recs)
-    (s_off, r_off), (s_on, r_on) = res["off"], res["splishsplash"]
+    (s_off, r_off), (s_on, r_on) = res["off"], res[mode]
     it_off = sum(r.density_iterations for r in r_off)
     it_on = sum(r.density_iterations for r in r_on)
     assert it_on < 0.9 * it_off, (it_on, it_off)  # warm start saves iterations

@@ -103,10 +103,13 @@ def main():
     ap.add_argument("--clients", choices=["ws", "browser"], default="ws")
     ap.add_argument("--counts", default="0,1,5")
     ap.add_argument("--repeats", type=int, default=2, help="alternate the configurations this many times (drift shows)")
+    ap.add_argument("--pinned", action="store_true", help="12 density + 2 divergence iterations every step")
     ap.add_argument("--out", default=str(OUT))
     a = ap.parse_args()
 
-    spec = JobSpec.model_validate({"scene": PRESETS[a.scene], "steps": 10_000_000})
+    params = {"min_density_iterations": 12, "max_density_iterations": 12, "min_divergence_iterations": 2, "max_divergence_iterations": 2}
+    # pinned iterations: every step costs the same, so configurations measured at different times compare
+    spec = JobSpec.model_validate({"scene": PRESETS[a.scene], "steps": 10_000_000, "params": params if a.pinned else {}})
     sim = Simulation(spec, device=a.device)
     viewer = Viewer(port=0)  # streaming defaults: 250 k points, 10 Hz
     viewer.job_started(1, sim)

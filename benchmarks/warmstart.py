@@ -59,7 +59,7 @@ def ours_configs():
 SERIES = {"off", "splishsplash", "paper", "projected", "filtered"}
 
 
-def run_config(spec: JobSpec, ckpt: dict, params: dict, steps: int, device: str, keep_series: bool):
+def run_config(spec: JobSpec, ckpt: dict, params: dict, steps: int, device: str, keep_series: bool, discard: int = 0):
     sim = Simulation(spec.model_copy(update={"params": spec.params.model_copy(update=params)}), device=device, checkpoint=ckpt)
     sim.set_params(params)
     recs, series, failure = [], [], None
@@ -75,6 +75,7 @@ def run_config(spec: JobSpec, ckpt: dict, params: dict, steps: int, device: str,
                            "divergence_iterations": r.divergence_iterations, "kappa_density_mean": float(sim.ks.numpy()[: sim.capacity].mean()),
                            "kappa_divergence_mean": float(sim.kvs.numpy()[: sim.capacity].mean()), "density_error": r.density_error,
                            "max_speed": r.max_speed})
+    recs = recs[discard:] if len(recs) > discard else recs  # the fluid re-settles to new thresholds first
     fy = np.array([r.forces["sphere"][1] for r in recs])
     buoy = sim.solids[1].buoyancy
     return {"failure": failure,"ms_per_step": statistics.median(r.ms_total for r in recs), "density_iterations": float(np.mean([r.density_iterations for r in recs])),
@@ -93,6 +94,7 @@ def main():
     ap.add_argument("--box", type=float, nargs=3, default=(2.5, 3.0, 2.5))
     ap.add_argument("--height", type=float, default=2.5)
     ap.add_argument("--radius", type=float, default=0.5)
+    ap.add_argument("--discard", type=int, default=50, help="steps after the switch left out of the statistics")
     ap.add_argument("--only", default="", help="comma-separated groups to run (T5,T7,ours); default all")
     ap.add_argument("--out", default="benchmarks/results/warmstart")
     a = ap.parse_args()
@@ -115,7 +117,7 @@ def main():
             continue
         tag = params["warm_start"]
         keep = tag in SERIES and tag not in seen_series and len(params) == 3
-        res, series = run_config(spec, ckpt, params, a.steps, a.device, keep)
+        res, series = run_config(spec, ckpt, params, a.steps, a.device, keep, a.discard)
         if keep:
             seen_series.add(tag)
             with open(out / f"series_{tag}.csv", "w", newline="") as f:
@@ -125,7 +127,7 @@ def main():
         row = {"group": group, "params": params} | res
         rows.append(row)
         print(json.dumps(row), flush=True)
-    (out / "rows.json").write_text(json.dumps({"scene": scene, "steps": a.steps, "rows": rows}, indent=1))
+    (out / "rows.json").write_text(json.dumps({"scene": scene, "steps": a.steps, "discard": a.discard, "rows": rows}, indent=1))
 
 
 if __name__ == "__main__":

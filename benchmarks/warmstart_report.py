@@ -95,7 +95,8 @@ def main():
     data = json.loads((d / "rows.json").read_text())
     rows = data["rows"]
     lines = [f"# Warm start on the immersed sphere — {a.card}", "",
-             f"Scene: {json.dumps(data['scene'])}; {data['steps']} steps per configuration after the shared settled state.",
+             f"Scene: {json.dumps(data['scene'])}; {data['steps']} steps per configuration after the shared settled state"
+             f" (statistics over the last {data['steps'] - data.get('discard', 0)}).",
              f"Command: `{a.command}`.", ""]
     for group, title in (("T5", "Table 5 / 6: thresholds, warm start off and on"), ("T7", "Table 7: minimum divergence iterations"),
                          ("ours", "Our warm start and adaptive thresholds")):

@@ -87,3 +87,28 @@ def test_immersed_sphere_mean_vertical_force_is_the_buoyancy():
     # sideways the force averages out
     assert abs(sphere["force_mean"][0]) < 0.03 * sphere["buoyancy"] and abs(sphere["force_mean"][2]) < 0.03 * sphere["buoyancy"]
     assert all(r.lost == 0 for r in recs)
+
+
+def test_adaptive_thresholds_tighten_when_calm_and_loosen_when_violent():
+    def mean_iterations(scene, adaptive, steps):
+        sim = Simulation(JobSpec(scene=scene, params={"warm_start": "off", "adaptive_thresholds": adaptive}), device="cpu")
+        recs = [sim.step() for _ in range(steps)]
+        return np.mean([r.density_iterations for r in recs[5:]]), recs
+
+    calm = tiny_hydrostatic(settle_time=0.0)
+    it_fixed, _ = mean_iterations(calm, False, 25)
+    it_adapt, recs = mean_iterations(calm, True, 25)
+    assert max(r.max_speed for r in recs) < 1.0  # calm: v_max below the 1 m/s reference → tighter η
+    assert it_adapt > it_fixed
+    violent = {"kind": "dam_break", "box": [1.2, 0.8, 0.4], "fluid": [0.4, 0.6, 0.4], "spacing": 0.05}
+    sim = Simulation(JobSpec(scene=violent, params={"warm_start": "off"}), device="cpu")
+    for _ in range(60):  # let the column collapse until it is fast
+        r = sim.step()
+    assert r.max_speed > 2.0
+    ckpt = sim.checkpoint()
+    its = {}
+    for adaptive in (False, True):
+        s = Simulation(JobSpec(scene=violent), device="cpu", checkpoint=ckpt)
+        s.set_params({"warm_start": "off", "adaptive_thresholds": adaptive})
+        its[adaptive] = np.mean([s.step().density_iterations for _ in range(10)])
+    assert its[True] < its[False]  # violent: looser η, fewer iterations

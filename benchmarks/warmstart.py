@@ -56,6 +56,11 @@ def ours_configs():
             ("ours", base | {"warm_start": "splishsplash", "adaptive_thresholds": True})]
 
 
+def filtered_min_configs():
+    base = {"density_threshold": 0.01 * P, "divergence_threshold": 0.1 * P, "warm_start": "filtered"}
+    return [("filt", base | {"min_density_iterations": m}) for m in (4, 6, 8)]
+
+
 SERIES = {"off", "splishsplash", "paper", "projected", "filtered"}
 
 
@@ -112,7 +117,7 @@ def main():
     rows = []
     groups = set(filter(None, a.only.split(",")))
     seen_series = set()
-    for group, params in paper_configs() + ours_configs():
+    for group, params in paper_configs() + ours_configs() + filtered_min_configs():
         if groups and not any(group.startswith(g) for g in groups):
             continue
         tag = params["warm_start"]

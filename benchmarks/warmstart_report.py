@@ -99,7 +99,7 @@ def main():
              f" (statistics over the last {data['steps'] - data.get('discard', 0)}).",
              f"Command: `{a.command}`.", ""]
     for group, title in (("T5", "Table 5 / 6: thresholds, warm start off and on"), ("T7", "Table 7: minimum divergence iterations"),
-                         ("ours", "Our warm start and adaptive thresholds")):
+                         ("ours", "Our warm start and adaptive thresholds"), ("filt", "filtered with a minimum of density iterations")):
         sel = [r for r in rows if r["group"].startswith(group)]
         if sel:
             lines += table(sel, title)

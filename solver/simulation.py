@@ -24,8 +24,6 @@ from .kernels import reference_tables
 from .metrics import PHASES, StepRecord, summarize
 from .neighbors import Grid, make_nb_struct, make_neighbor_kernels, static_cells
 
-wp.config.quiet = True
-
 # Warm-start clamps of SPlisHSPlasH 2.x, in its units (κ·ρ0·Δt² resp. κ·ρ0·Δt, see DFSPH.md)
 WARM_CLAMP_DENSITY = 0.00025
 WARM_CLAMP_DIVERGENCE = 0.5
@@ -121,10 +119,10 @@ class _PhaseTimer:
         else:
             self.t.append(_time.perf_counter())
 
-    def read_total(self) -> tuple[float, None]:
+    def read_total(self) -> float:
         if self.cuda:
-            return wp.get_event_elapsed_time(self.events[0], self.events[-1]), None
-        return 1000.0 * (self.t[-1] - self.t[0]), None
+            return wp.get_event_elapsed_time(self.events[0], self.events[-1])
+        return 1000.0 * (self.t[-1] - self.t[0])
 
     def read(self) -> dict[str, float]:
         if self.cuda:
@@ -487,16 +485,14 @@ class Simulation:
             self._timer.start()
             wp.capture_launch(self._graph)
             self._timer.mark_total()
-            phases = None
         else:
             self._enqueue_step(p, dt, settling, self._timer)
-            phases = True
-        st = self.stats.numpy()  # the step's one host round trip: a few scalars
-        total, by_phase = self._timer.read_total() if phases is None else (None, self._timer.read())
-        if by_phase is not None:
-            total = float(sum(by_phase.values()))
+        st = self.stats.numpy()  # the step's one host round trip: a few scalars (events are read after it)
+        if self._use_graph(p):
+            by_phase, total = {}, self._timer.read_total()  # a graph is timed whole
         else:
-            by_phase = {}
+            by_phase = self._timer.read()
+            total = float(sum(by_phase.values()))
         self.step_index += 1
         self.time += dt
         vmax = float(st[4])

@@ -3,6 +3,7 @@ loopback, and headless Debian Chromium driven by playwright."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import socket
@@ -110,3 +111,18 @@ def playwright_or_skip():
     except ImportError:
         pytest.skip("playwright is not installed (pip install playwright)")
     return sync_playwright
+
+
+@contextlib.contextmanager
+def browser_page(url: str):
+    """A headless Chromium page at `url`, closed with its profile afterwards (skips without a browser)."""
+    sync_playwright = playwright_or_skip()
+    with sync_playwright() as p:
+        context, user_dir = launch_browser(p)
+        try:
+            page = context.new_page()
+            page.goto(url)
+            yield page
+        finally:
+            context.close()
+            shutil.rmtree(user_dir, ignore_errors=True)

@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-import shutil
-
 import pytest
-from browser_support import TINY_SCENE, LiveServer, launch_browser, playwright_or_skip, screenshot, wait_for
+from browser_support import TINY_SCENE, LiveServer, browser_page, screenshot, wait_for
 
 pytestmark = pytest.mark.browser
 
@@ -19,14 +17,8 @@ def live():
 
 @pytest.fixture(scope="module")
 def page(live):
-    sync_playwright = playwright_or_skip()
-    with sync_playwright() as p:
-        context, user_dir = launch_browser(p)
-        page = context.new_page()
-        page.goto(live.url + "/")
+    with browser_page(live.url + "/") as page:
         yield page
-        context.close()
-        shutil.rmtree(user_dir, ignore_errors=True)
 
 
 def _job(live, job_id):

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import shutil
 import time
 
 import pytest
-from browser_support import POINT_COUNT_JS, TINY_SCENE, LiveServer, launch_browser, playwright_or_skip, screenshot, wait_for
+from browser_support import POINT_COUNT_JS, TINY_SCENE, LiveServer, browser_page, screenshot, wait_for
 
 from solver import JobSpec, estimate_memory
 
@@ -30,14 +29,8 @@ def live():
 
 @pytest.fixture(scope="module")
 def page(live):
-    sync_playwright = playwright_or_skip()
-    with sync_playwright() as p:
-        context, user_dir = launch_browser(p)
-        page = context.new_page()
-        page.goto(live.viewer.url)
+    with browser_page(live.viewer.url) as page:
         yield page
-        context.close()
-        shutil.rmtree(user_dir, ignore_errors=True)
 
 
 def _points(frame) -> int:

@@ -2,6 +2,8 @@
 # The GPU machine's benchmark session, in stages that each fit one device call (10 min).
 #   stage solver: GPU/CPU check, step time, the warm-start tables (needs warp in /tmp/site)
 #   stage lab:    the paper's Tables 1–4, server polling, viewer clients (needs the .whl wheels too)
+#   stage perf:   step time, the paper's Tables 1–4 + scaling, the 288 k × 5 s runs, feature cost (warp only)
+#   stage stability: Table 7 and filtered min-iteration rows, the 20 s 288 k run, a kernel profile (warp only)
 # Results are packed into $OUT/<stage>.tgz (the device returns at most 8 files).
 set -uo pipefail
 stage=$1
@@ -21,6 +23,18 @@ case $stage in
     timeout 330 python3 benchmarks/paper_tables.py --out "$res/paper_tables" 2>&1 | quiet | tail -30
     timeout 120 python3 benchmarks/server_polling.py --device cuda --preset dam_break_288k --steps 800 --warmup 100 --out "$res/server_polling" 2>&1 | quiet | tail -12
     timeout 120 python3 benchmarks/viewer_clients.py --device cuda:0 --steps 200 --out "$res/viewer_clients" 2>&1 | quiet | tail -12
+    ;;
+  perf)
+    timeout 120 python3 benchmarks/step_time.py --steps 40 --warmup 10 --json "$res/step_time.json" --out "$res/step_time.md" 2>&1 | quiet | tail -12
+    timeout 120 python3 benchmarks/whole_run.py --modes splishsplash,filtered --json "$res/run_288k_5s.json" 2>&1 | quiet | cut -c1-700
+    timeout 60 python3 benchmarks/feature_cost.py --json "$res/feature_cost.json" 2>&1 | quiet | tail -5
+    timeout 330 python3 benchmarks/paper_tables.py --out "$res/paper_tables" 2>&1 | quiet | tail -40
+    ;;
+  stability)
+    timeout 200 python3 benchmarks/warmstart.py --steps 300 --discard 50 --only T7,filt --out "$res/warmstart" 2>&1 | quiet | cut -c1-330 | tail -20
+    timeout 120 python3 benchmarks/whole_run.py --time 20 --modes splishsplash --energy-every 100 --json "$res/run_288k_20s.json" 2>&1 | quiet | cut -c1-700
+    timeout 150 python3 benchmarks/whole_run.py --time 20 --modes splishsplash --params '{"adaptive_dt": true}' --energy-every 100 --json "$res/run_288k_20s_adaptive.json" 2>&1 | quiet | cut -c1-700
+    timeout 60 python3 benchmarks/kernel_profile.py --scene 1m --variants default --json "$res/profile.json" 2>&1 | quiet | tail -20
     ;;
 esac
 tar czf "$OUT/$stage.tgz" -C "$res" .

@@ -102,10 +102,20 @@ def precompile(configs: list[dict], device: str):
     return len(modules), time.perf_counter() - t
 
 
+def del_sim_memory(device: str):
+    import gc
+
+    gc.collect()
+    if device.startswith("cuda"):
+        wp.synchronize_device(device)
+
+
 def measure(scene: dict, numerics: dict, steps: int, warmup: int, phase_steps: int, device: str) -> dict:
     t0 = time.perf_counter()
     spec = JobSpec(scene=scene, params=PINNED, numerics={**numerics, "cuda_graph": True})
+    used0 = wp.get_mempool_used_mem_current(device) if device.startswith("cuda") else 0
     sim = Simulation(spec, device=device)
+    used = (wp.get_mempool_used_mem_current(device) - used0) if device.startswith("cuda") else 0
     setup = time.perf_counter() - t0
     for _ in range(warmup):
         sim.step()
@@ -120,7 +130,7 @@ def measure(scene: dict, numerics: dict, steps: int, warmup: int, phase_steps: i
         "phases": {p: statistics.median(r.ms_phase[p] for r in precs) for p in PHASES} if precs else {},
         "density_iterations": statistics.mean(r.density_iterations for r in recs),
         "divergence_iterations": statistics.mean(r.divergence_iterations for r in recs),
-        "bytes_per_fluid_particle": bf, "lost": recs[-1].lost,
+        "bytes_per_fluid_particle": bf, "device_bytes_per_fluid_particle": used / sim.capacity, "lost": recs[-1].lost,
     }
     print(json.dumps({k: v for k, v in row.items() if k != "ms_series"}), flush=True)
     return row
@@ -135,7 +145,10 @@ def main():
     ap.add_argument("--fig3-steps", type=int, default=500, help="steps of each Fig. 3 run (from t = 0)")
     ap.add_argument("--device", default="cuda:0")
     ap.add_argument("--out", default="benchmarks/results")
+    ap.add_argument("--replot", default=None, help="only redraw the plots (and the markdown) from a paper_tables.json")
     a = ap.parse_args()
+    if a.replot:
+        return replot(Path(a.replot))
     t_start = time.perf_counter()
     big, small = dam(SPACING_1M * a.scale), dam(SPACING_288K * a.scale)
     M = lambda scene, num, steps=a.steps: measure(scene, num, steps, a.warmup, a.phase_steps, a.device)  # noqa: E731
@@ -146,7 +159,8 @@ def main():
     f3_k = [1, 2, 5, 20, 100, 500]
     f3_curves = ("xyz", "morton", "hilbert")
     t4 = [(ke, prec) for prec in ("fp32", "fp64") for ke in ("direct", "table", "table_const")]
-    sizes = [2.0, 1.5, 1.0, 0.8]
+    sizes = [2.2, 1.5, 1.0, 0.7, 0.48]  # 0.11 M … 10.4 M fluid particles (lists); cells up to 1.1 M
+    cell_sizes = [s for s in sizes if s >= 1.0]
     configs = ([{"layout": lay, "precision": p} for lay, p in t1] + [{"curve": c, "neighbor_order": o} for c, o in t2]
                + [{"curve": c, "curve_table": tab, "neighbor_order": "sorted"} for c, tab in t3]
                + [{"curve": c, "sort_every": k} for c in f3_curves for k in f3_k]
@@ -167,8 +181,9 @@ def main():
     for ke, p in t4:
         res["t4"][f"{ke},{p}"] = res["t2"]["xyz,traversal"] if (ke, p) == ("direct", "fp32") else M(big, {"kernel_eval": ke, "precision": p})
     for s in sizes:
-        for st in ("lists", "cells"):
-            res["storage"][f"{s},{st}"] = M(dam(SPACING_1M * a.scale * s), {"neighbor_storage": st})
+        for st in ("lists", "cells") if s in cell_sizes else ("lists",):
+            res["storage"][f"{s},{st}"] = M(dam(SPACING_1M * a.scale * s), {"neighbor_storage": st}, min(a.steps, 10) if s < 1.0 else a.steps)
+        del_sim_memory(a.device)
 
     gpu = card(a.device)
     out = Path(a.out)
@@ -177,9 +192,13 @@ def main():
     total = time.perf_counter() - t_start
     lines = write_markdown(res, gpu, cmd, a, total, n_mod, t_comp)
     (out / "paper_tables.md").write_text("\n".join(lines) + "\n")
-    (out / "paper_tables.json").write_text(json.dumps({"card": gpu, "command": cmd, "args": vars(a), "total_s": total, "results": res}, indent=1))
-    plots(res, out, gpu, f3_k, f3_curves, sizes)
+    (out / "paper_tables.json").write_text(json.dumps({"card": gpu, "command": cmd, "args": vars(a), "total_s": total, "n_modules": n_mod, "compile_s": t_comp,
+                                                           "results": res}, indent=1))
     print("\n".join(lines))
+    try:
+        plots(res, out, gpu, f3_k, f3_curves, sizes)
+    except ImportError:  # the GPU machine may lack matplotlib: `--replot paper_tables.json` draws them afterwards
+        print("matplotlib missing: no plots written")
 
 
 def _f(v, fmt="{:.2f}"):
@@ -236,14 +255,30 @@ def write_markdown(res, gpu, cmd, a, total, n_mod, t_comp):
         L.append(f"| paper {name} | " + " | ".join(f"{v:.1f}" for v in vals) + " |")
     # storage
     L += ["", "## Beyond the paper: neighbour storage, stored lists vs cells on the fly", "",
-          "| fluid particles | lists ms/step | cells ms/step | cells / lists | lists: neighbour phase [ms] | bytes/particle lists | bytes/particle cells |",
-          "|---|---|---|---|---|---|---|"]
+          "Also the scaling check: ns per fluid particle per step (lists) should stay flat from 0.1 M to 10 M (within 20 %). "
+          "Bytes per particle: the estimate of `bytes_per_particle`, and what the device's memory pool grew by when the "
+          "simulation was built, divided by the fluid count (boundary particles and cell ranges included).", "",
+          "| fluid particles | lists ms/step | ns/particle/step | cells ms/step | cells / lists | lists: neighbour phase [ms] | "
+          "bytes/particle lists (est. / device) | bytes/particle cells (est. / device) |",
+          "|---|---|---|---|---|---|---|---|"]
     for s in sorted({float(k.split(",")[0]) for k in res["storage"]}, reverse=True):
-        rl, rc = res["storage"][f"{s},lists"], res["storage"][f"{s},cells"]
-        L.append(f"| {rl['fluid']:,} | {rl['ms']:.2f} | {rc['ms']:.2f} | {rc['ms'] / rl['ms']:.2f} | {rl['phases'].get('neighbors', 0):.2f} | "
-                 f"{rl['bytes_per_fluid_particle']} | {rc['bytes_per_fluid_particle']} |")
+        rl, rc = res["storage"][f"{s},lists"], res["storage"].get(f"{s},cells")
+        cells = (f"{rc['ms']:.2f} | {rc['ms'] / rl['ms']:.2f}" if rc else "– | –")
+        cb = f"{rc['bytes_per_fluid_particle']} / {rc.get('device_bytes_per_fluid_particle', 0):.0f}" if rc else "–"
+        L.append(f"| {rl['fluid']:,} | {rl['ms']:.2f} | {rl['ms'] * 1e6 / rl['fluid']:.2f} | {cells} | {rl['phases'].get('neighbors', 0):.2f} | "
+                 f"{rl['bytes_per_fluid_particle']} / {rl.get('device_bytes_per_fluid_particle', 0):.0f} | {cb} |")
     L += ["", "![lists vs cells](paper_storage.png)", "", "Raw numbers: `paper_tables.json`."]
     return L
+
+
+def replot(path: Path):
+    d = json.loads(path.read_text())
+    res, args = d["results"], argparse.Namespace(**d["args"])
+    ks = sorted({int(k.split(",")[1]) for k in res["f3"]})
+    sizes = sorted({float(k.split(",")[0]) for k in res["storage"]}, reverse=True)
+    lines = write_markdown(res, d["card"], d["command"], args, d["total_s"], d.get("n_modules", 0), d.get("compile_s", 0.0))
+    (path.parent / "paper_tables.md").write_text("\n".join(lines) + "\n")
+    plots(res, path.parent, d["card"], ks, ("xyz", "morton", "hilbert"), sizes)
 
 
 def plots(res, out: Path, gpu: str, ks, curves, sizes):
@@ -266,7 +301,7 @@ def plots(res, out: Path, gpu: str, ks, curves, sizes):
 
     fig, ax = plt.subplots(figsize=(6, 4))
     for st in ("lists", "cells"):
-        rows = [res["storage"][f"{s},{st}"] for s in sizes]
+        rows = [res["storage"][f"{s},{st}"] for s in sizes if f"{s},{st}" in res["storage"]]
         ax.plot([r["fluid"] for r in rows], [r["ms"] for r in rows], "o-", label=st)
     ax.set_xscale("log")
     ax.set_yscale("log")

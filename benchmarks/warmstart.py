@@ -58,7 +58,7 @@ def ours_configs():
 
 def filtered_min_configs():
     base = {"density_threshold": 0.01 * P, "divergence_threshold": 0.1 * P, "warm_start": "filtered"}
-    return [("filt", base | {"min_density_iterations": m}) for m in (4, 6, 8)]
+    return [("filt", base | {"min_density_iterations": m}) for m in (4, 6, 8, 12, 20, 30)]
 
 
 SERIES = {"off", "splishsplash", "paper", "projected", "filtered"}

@@ -85,7 +85,7 @@ class Numerics(_Strict):
         "direct", description="W and ∇W: evaluated directly, or interpolated in a 1000-sample table (global memory / CUDA constant memory)"
     )
     layout: Literal["vec3", "vec4"] = Field(
-        "vec3", description="particle data layout: vec3, or vec4 padded with the mass in x.w and the density in v.w"
+        "vec4", description="particle data layout: vec3, or vec4 padded with the mass in x.w and the density in v.w"
     )
     neighbor_storage: Literal["lists", "cells"] = Field(
         "lists", description="stored interleaved neighbour lists, or no lists: every pass traverses the 27 cells on the fly"

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import warp as wp
 
+from . import codegen
 from .kernels import make_kernel_eval
 from .neighbors import make_layout_funcs, make_nb_funcs
 
@@ -50,15 +51,16 @@ class Features:
 _CACHE: dict = {}
 
 
-def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, features: Features = Features()):
-    key = (dtype, has_boundary, probe, viscous, features)
+def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, features: Features = Features(), cg: codegen.CodeGen | None = None):
+    cg = cg or codegen.current()
+    key = (dtype, has_boundary, probe, viscous, features, cg)
     if key in _CACHE:
         return _CACHE[key]
     vec3 = wp.types.vector(3, dtype)
     W, gradW = make_kernel_eval(dtype, features.kernel_eval)
     xvec, vvec, L = make_layout_funcs(dtype, features.layout)
     pos, mass_of, with_pos, vel, with_vel = L["pos"], L["mass_of"], L["with_pos"], L["vel"], L["with_vel"]
-    density_of, with_density = L["density_of"], L["with_density"]
+    density_of, with_density, load = L["density_of"], L["with_density"], L["load"]
     vec4 = features.layout == "vec4"
     N = make_nb_funcs(dtype, features.curve, features.table, features.perm, features.cells)
     S, NR, query_cell, lost = N["S"], N["NR"], N["query_cell"], N["lost"]
@@ -66,7 +68,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
     boundary_range, boundary_index, boundary_ok = N["boundary_range"], N["boundary_index"], N["boundary_ok"]
     zero = dtype(0.0)
 
-    @wp.kernel(module="unique")
+    @cg.kernel
     def density_alpha(
         # Model:
         mass: dtype,
@@ -95,7 +97,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
             rg = fluid_range(nb, i, ci, c)
             for k in range(rg[0], rg[1]):
                 j = fluid_index(nb, i, k)
-                xj = x[j]
+                xj = load(x, j)
                 d = p - pos(xj)
                 if fluid_ok(nb, i, j, wp.dot(d, d)):
                     l = wp.length(d)
@@ -147,10 +149,10 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
             rg = fluid_range(nb, i, ci, c)
             for k in range(rg[0], rg[1]):
                 j = fluid_index(nb, i, k)
-                xj = x[j]
+                xj = load(x, j)
                 d = p - pos(xj)
                 if fluid_ok(nb, i, j, wp.dot(d, d)):
-                    s += mass_of(xj, mass) * wp.dot(vi - vel(v[j]), gradW(d, wp.length(d), h, nb.ktab))
+                    s += mass_of(xj, mass) * wp.dot(vi - vel(load(v, j)), gradW(d, wp.length(d), h, nb.ktab))
                     n += 1
         if wp.static(has_boundary):
             for c in range(NR):
@@ -182,7 +184,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
             e = k / gain * dtype(-1.0)
         return k, e
 
-    @wp.kernel(module="unique")
+    @cg.kernel
     def divergence_source(
         mass: dtype,
         h: dtype,
@@ -214,7 +216,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
         if e > zero:
             wp.atomic_add(err_sum, i % PARTIALS, wp.float64(e))
 
-    @wp.kernel(module="unique")
+    @cg.kernel
     def density_source(
         mass: dtype,
         h: dtype,
@@ -247,7 +249,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
         if e > zero:
             wp.atomic_add(err_sum, i % PARTIALS, wp.float64(e))
 
-    @wp.kernel(module="unique")
+    @cg.kernel
     def apply_pressure(
         mass: dtype,
         h: dtype,
@@ -277,8 +279,14 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
             for k in range(rg[0], rg[1]):
                 j = fluid_index(nb, i, k)
                 kj = kr[j]
-                if ki != zero or kj != zero:
-                    xj = x[j]
+                if wp.static(cg.apply_skip_zero):
+                    if ki != zero or kj != zero:
+                        xj = load(x, j)
+                        d = p - pos(xj)
+                        if fluid_ok(nb, i, j, wp.dot(d, d)):
+                            dv += gradW(d, wp.length(d), h, nb.ktab) * (mass_of(xj, mass) * (ki + kj))
+                else:
+                    xj = load(x, j)
                     d = p - pos(xj)
                     if fluid_ok(nb, i, j, wp.dot(d, d)):
                         dv += gradW(d, wp.length(d), h, nb.ktab) * (mass_of(xj, mass) * (ki + kj))
@@ -311,7 +319,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
         v[i] = with_vel(vo, vel(vo) - dv * dt)
         kappa[i] = kappa[i] + ki
 
-    @wp.kernel(module="unique")
+    @cg.kernel
     def warm_start_kr(
         src: wp.array(dtype=dtype),
         store: wp.array(dtype=dtype),
@@ -336,13 +344,13 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
         kr[i] = k
         kappa[i] = zero
 
-    @wp.kernel(module="unique")
+    @cg.kernel
     def zero_kappa(n_active: wp.array(dtype=wp.int32), kappa: wp.array(dtype=dtype)):
         i = wp.tid()
         if i < n_active[0]:
             kappa[i] = zero
 
-    @wp.kernel(module="unique")
+    @cg.kernel
     def store_kappa(n_active: wp.array(dtype=wp.int32), kappa: wp.array(dtype=dtype), scale: dtype, blend: dtype,
                     store: wp.array(dtype=dtype)):
         # blend = 1: keep this step's κ; < 1: an exponential average over steps (the `filtered` warm start)
@@ -350,7 +358,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
         if i < n_active[0]:
             store[i] = store[i] * (dtype(1.0) - blend) + kappa[i] * scale * blend
 
-    @wp.kernel(module="unique")
+    @cg.kernel
     def non_pressure(
         mass: dtype,
         h: dtype,
@@ -381,14 +389,15 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
                 rg = fluid_range(nb, i, ci, c)
                 for k in range(rg[0], rg[1]):
                     j = fluid_index(nb, i, k)
-                    xj = x[j]
+                    xj = load(x, j)
                     d = p - pos(xj)
                     if fluid_ok(nb, i, j, wp.dot(d, d)):
-                        dvis += (vel(v[j]) * (dtype(1.0) - damping) - vi) * (
-                            mass_of(xj, mass) / density_of(v, rho, j) * W(wp.length(d), h, nb.ktab))
+                        vj = load(v, j)
+                        dvis += (vel(vj) * (dtype(1.0) - damping) - vi) * (
+                            mass_of(xj, mass) / density_of(vj, rho, j) * W(wp.length(d), h, nb.ktab))
         v_out[i] = with_vel(vo, vi + gravity * dt + dvis * visc)
 
-    @wp.kernel(module="unique")
+    @cg.kernel
     def integrate(
         v: wp.array(dtype=vvec),
         n_active: wp.array(dtype=wp.int32),
@@ -414,7 +423,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
         wp.atomic_max(speed_front, k, wp.float32(wp.length(vi)))
         wp.atomic_max(speed_front, PARTIALS + k, wp.float32(p[0]))
 
-    @wp.kernel(module="unique")
+    @cg.kernel
     def solver_condition(
         err_sum: wp.array(dtype=wp.float64),
         n_active: wp.array(dtype=wp.int32),  # [1]: particles inside the domain
@@ -432,27 +441,31 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
         cond: wp.array(dtype=wp.int32),
         err: wp.array(dtype=wp.float64),
     ):
-        # One thread: decides whether the solver loop runs another iteration, on the device, so
-        # the loop needs no host round trip (and can live in a graph's conditional node).
-        n = it[0] + advance
-        it[0] = n
-        total = wp.float64(0.0)
-        for k in range(PARTIALS):
-            total += err_sum[k]
+        # One block (`wp.launch_tiled`, dim 1): decides whether the solver loop runs another
+        # iteration, on the device, so the loop needs no host round trip (and can live in a graph's
+        # conditional node). The block sums the partial slots together: one thread summing 2048
+        # doubles took 94 µs, 1.5 ms of an 11.9 ms step (H100, benchmarks/NOTES.md).
+        _blk, lane = wp.tid()
+        total = wp.tile_sum(wp.tile_load(err_sum, shape=PARTIALS))[0]
+        # every load is done once the sum is known: the slots can be cleared for the next pass
+        for k in range(lane, PARTIALS, wp.block_dim()):
             err_sum[k] = wp.float64(0.0)
-        e = wp.float64(0.0)
-        if n_active[1] > 0:
-            e = total / wp.float64(n_active[1]) * scale
-        err[0] = e
-        thr = threshold
-        if adapt_speed > wp.float64(0.0):
-            thr = threshold * wp.clamp(prev_stats[4] / adapt_speed, adapt_lo, adapt_hi)
-        go = int(0)
-        if n < max_iter and (n < min_iter or e > thr):
-            go = 1
-        cond[0] = go
+        if lane == 0:
+            n = it[0] + advance
+            it[0] = n
+            e = wp.float64(0.0)
+            if n_active[1] > 0:
+                e = total / wp.float64(n_active[1]) * scale
+            err[0] = e
+            thr = threshold
+            if adapt_speed > wp.float64(0.0):
+                thr = threshold * wp.clamp(prev_stats[4] / adapt_speed, adapt_lo, adapt_hi)
+            go = int(0)
+            if n < max_iter and (n < min_iter or e > thr):
+                go = 1
+            cond[0] = go
 
-    @wp.kernel(module="unique")
+    @cg.kernel
     def reorder(
         perm: wp.array(dtype=wp.int32),
         cell_start: wp.array(dtype=wp.int32),
@@ -486,7 +499,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
         if t == 0:
             n_active[0] = cell_start[n_keys]
 
-    @wp.kernel(module="unique")
+    @cg.kernel
     def reorder_back(
         x2: wp.array(dtype=xvec),
         v2: wp.array(dtype=vvec),
@@ -512,7 +525,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
         pid[t] = pid2[t]
         keys[t] = keys2[t]
 
-    @wp.kernel(module="unique")
+    @cg.kernel
     def gather_stats(
         n_active: wp.array(dtype=wp.int32),
         flags: wp.array(dtype=wp.int32),
@@ -527,26 +540,26 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
         # Data out: the step's one host read
         stats: wp.array(dtype=wp.float64),
     ):
-        vmax = float(0.0)
-        front = float(-1.0e30)
-        for k in range(PARTIALS):
-            vmax = wp.max(vmax, float(speed_front[k]))
-            front = wp.max(front, float(speed_front[PARTIALS + k]))
-        stats[0] = wp.float64(n_active[1])  # inside the domain
-        stats[1] = wp.float64(flags[0] + flags[1])
-        stats[2] = wp.float64(overflow[0])
-        stats[3] = wp.float64(overflow[1])
-        stats[4] = wp.float64(vmax)
-        stats[5] = wp.float64(front)
-        stats[6] = wp.float64(it_density[0])
-        stats[7] = wp.float64(it_divergence[0])
-        stats[8] = err_density[0]
-        stats[9] = err_divergence[0]
-        for k in range(n_force):
-            f = force[k]
-            stats[10 + 3 * k] = f[0]
-            stats[11 + 3 * k] = f[1]
-            stats[12 + 3 * k] = f[2]
+        # one block (`wp.launch_tiled`, dim 1), the maxima reduced by the block
+        _blk, lane = wp.tid()
+        vmax = wp.tile_max(wp.tile_load(speed_front, shape=PARTIALS))[0]
+        front = wp.tile_max(wp.tile_load(speed_front, shape=PARTIALS, offset=PARTIALS))[0]
+        if lane == 0:
+            stats[0] = wp.float64(n_active[1])  # inside the domain
+            stats[1] = wp.float64(flags[0] + flags[1])
+            stats[2] = wp.float64(overflow[0])
+            stats[3] = wp.float64(overflow[1])
+            stats[4] = wp.float64(vmax)
+            stats[5] = wp.float64(front)
+            stats[6] = wp.float64(it_density[0])
+            stats[7] = wp.float64(it_divergence[0])
+            stats[8] = err_density[0]
+            stats[9] = err_divergence[0]
+            for k in range(n_force):
+                f = force[k]
+                stats[10 + 3 * k] = f[0]
+                stats[11 + 3 * k] = f[1]
+                stats[12 + 3 * k] = f[2]
 
     kernels = dict(
         gather_stats=gather_stats,

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import warp as wp
 
+from . import codegen
 from .curves import KEY_FUNCS, curve_params, key_table, keys_numpy
 
 
@@ -159,7 +160,7 @@ def make_layout_funcs(dtype, layout: str):
             return nv
 
         @wp.func
-        def density_of(v: wp.array(dtype=vvec), rho: wp.array(dtype=dtype), j: int):
+        def density_of(vj: vvec, rho: wp.array(dtype=dtype), j: int):
             return rho[j]
 
         @wp.func
@@ -190,8 +191,8 @@ def make_layout_funcs(dtype, layout: str):
             return vvec(nv[0], nv[1], nv[2], old[3])
 
         @wp.func
-        def density_of(v: wp.array(dtype=vvec), rho: wp.array(dtype=dtype), j: int):
-            return v[j][3]
+        def density_of(vj: vvec, rho: wp.array(dtype=dtype), j: int):
+            return vj[3]
 
         @wp.func
         def with_density(old: vvec, r: dtype):
@@ -199,7 +200,28 @@ def make_layout_funcs(dtype, layout: str):
 
     else:
         raise ValueError(f"unknown layout {layout!r}")
-    funcs = dict(pos=pos, mass_of=mass_of, with_pos=with_pos, vel=vel, with_vel=with_vel, density_of=density_of, with_density=with_density)
+    if layout == "vec4":
+        # Warp's vec4 has the scalar's alignment, so `a[j]` compiles to four 4-byte loads; the
+        # allocations are 256-byte aligned, so on the GPU one 16-byte load (two for fp64) is legal:
+        # the gather the padded layout exists for (benchmarks/NOTES.md).
+        if dtype == wp.float32:
+            snippet = ("#if defined(__CUDA_ARCH__)\nconst float4 t = reinterpret_cast<const float4*>(a.data)[j];\n"
+                       "return wp::vec_t<4, wp::float32>(t.x, t.y, t.z, t.w);\n#else\nreturn a.data[j];\n#endif\n")
+        else:
+            snippet = ("#if defined(__CUDA_ARCH__)\nconst double2* p = reinterpret_cast<const double2*>(a.data) + 2 * j;\n"
+                       "const double2 t0 = p[0];\nconst double2 t1 = p[1];\n"
+                       "return wp::vec_t<4, wp::float64>(t0.x, t0.y, t1.x, t1.y);\n#else\nreturn a.data[j];\n#endif\n")
+
+        @wp.func_native(snippet)
+        def load(a: wp.array(dtype=xvec), j: int) -> xvec: ...
+    else:
+
+        @wp.func
+        def load(a: wp.array(dtype=xvec), j: int):
+            return a[j]
+
+    funcs = dict(pos=pos, mass_of=mass_of, with_pos=with_pos, vel=vel, with_vel=with_vel, density_of=density_of, with_density=with_density,
+                 load=load)
     _LAYOUTS[key] = (xvec, vvec, funcs)
     return _LAYOUTS[key]
 
@@ -332,19 +354,20 @@ _CACHE: dict = {}
 
 
 def make_neighbor_kernels(dtype, curve: str, table: bool = False, perm: bool = False, layout: str = "vec3",
-                          sorted_lists: bool = False):
+                          sorted_lists: bool = False, cg: codegen.CodeGen | None = None):
     """Kernels of the index pass, the step counter of the sort schedule, and the list builders."""
-    key = (dtype, curve, table, perm, layout, sorted_lists)
+    cg = cg or codegen.current()
+    key = (dtype, curve, table, perm, layout, sorted_lists, cg)
     if key in _CACHE:
         return _CACHE[key]
     vec3 = wp.types.vector(3, dtype)
     xvec, _, L = make_layout_funcs(dtype, layout)
-    pos = L["pos"]
+    pos, load = L["pos"], L["load"]
     F = make_nb_funcs(dtype, curve, table, perm, cells=True)  # the cell walk, whatever the storage
     S, cell_coords, in_grid, cell_key, cell_range = F["S"], F["cell_coords"], F["in_grid"], F["cell_key"], F["cell_range"]
     lost = F["lost"]
 
-    @wp.kernel(module="unique")
+    @cg.kernel
     def sort_tick(every: int, state: wp.array(dtype=wp.int32), cond: wp.array(dtype=wp.int32)):
         # state[0]: step counter (the random curve's seed); cond[0]: sort the data this step
         s = state[0]
@@ -355,7 +378,7 @@ def make_neighbor_kernels(dtype, curve: str, table: bool = False, perm: bool = F
         state[0] = s + 1
 
     def make_assign(shuffle: bool):
-        @wp.kernel(module="unique")
+        @cg.kernel
         def assign_cells(
             # Data in:
             x: wp.array(dtype=xvec),
@@ -388,7 +411,7 @@ def make_neighbor_kernels(dtype, curve: str, table: bool = False, perm: bool = F
 
         return assign_cells
 
-    @wp.kernel(module="unique")
+    @cg.kernel
     def scatter_perm(
         keys: wp.array(dtype=wp.int32),
         rank: wp.array(dtype=wp.int32),
@@ -408,14 +431,17 @@ def make_neighbor_kernels(dtype, curve: str, table: bool = False, perm: bool = F
         use_perm = perm and fluid
 
         if fluid:
-            src_pos = pos
+
+            @wp.func
+            def src_at(a: wp.array(dtype=src_t), j: int):
+                return pos(load(a, j))
         else:
 
             @wp.func
-            def src_pos(e: src_t):
-                return e
+            def src_at(a: wp.array(dtype=src_t), j: int):
+                return a[j]
 
-        @wp.kernel(module="unique")
+        @cg.kernel
         def build_lists(
             # Query points:
             x: wp.array(dtype=xvec),
@@ -447,7 +473,7 @@ def make_neighbor_kernels(dtype, curve: str, table: bool = False, perm: bool = F
                         if wp.static(use_perm):
                             j = nb.perm[k]
                         if exclude_self == 0 or j != i:
-                            d = p - src_pos(src[j])
+                            d = p - src_at(src, j)
                             if wp.dot(d, d) < nb.h2:
                                 if n < max_nbr:
                                     nbr[n * capacity + i] = j

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from . import scenes
+from . import codegen, scenes
 from .boundary import boundary_volumes
 from .config import JobSpec, SolverParams
 from .dfsph_kernels import PARTIALS, Features, make_dfsph_kernels
@@ -35,6 +35,8 @@ WARM_CLAMP_DIVERGENCE = 0.5
 FILTER_BLEND = 0.1
 FILTER_BETA = 0.9
 DEFAULT_MAX_PARTICLES = 50_000_000
+# threads of the one-block reductions (the solver's stop test, the step's stats)
+REDUCE_BLOCK = 256
 
 
 def resolve_device(device: str | None) -> str:
@@ -157,6 +159,8 @@ class Simulation:
                 f"({est['fluid']:,} fluid particles) but only {free / 2**30:.2f} GiB is free"
             )
         num = self.spec.numerics
+        self.codegen = codegen.current()  # the compile options of this simulation's kernels
+        self.bd = self.codegen.block_dim
         self.dtype = wp.float32 if num.precision == "fp32" else wp.float64
         self.vec3 = wp.types.vector(3, self.dtype)
         self.setup = scenes.build(self.spec.scene)
@@ -282,7 +286,7 @@ class Simulation:
         self.stats = wp.zeros(10 + 3 * max(1, self.n_probed), dtype=wp.float64, device=dev)
         self._graph, self._graph_key = None, None
         f = self.features
-        self.nk = make_neighbor_kernels(self.dtype, num.curve, num.curve_table, f.perm, num.layout, num.neighbor_order == "sorted")
+        self.nk = make_neighbor_kernels(self.dtype, num.curve, num.curve_table, f.perm, num.layout, num.neighbor_order == "sorted", self.codegen)
         g = self.grid
         nb = self.nb = make_nb_struct(self.dtype)()
         nb.capacity = n
@@ -297,7 +301,7 @@ class Simulation:
         nb.h2 = dt(self.h * self.h)
 
     def _kernels(self, viscous: bool):
-        return make_dfsph_kernels(self.dtype, self.has_boundary, self.n_probed > 0, viscous, self.features)
+        return make_dfsph_kernels(self.dtype, self.has_boundary, self.n_probed > 0, viscous, self.features, self.codegen)
 
     # ---------------------------------------------------------------- live parameters
     @property
@@ -327,17 +331,18 @@ class Simulation:
 
         def index_pass(kernel):
             self.cell_count.zero_()
-            wp.launch(nk[kernel], n, inputs=[self.x, self.n_active, nb, self.sort_state],
+            wp.launch(nk[kernel], n, block_dim=self.bd, inputs=[self.x, self.n_active, nb, self.sort_state],
                       outputs=[self.keys, self.rank, self.cell_count, self.flags], device=dev)
             wp.utils.array_scan(self.cell_count, self.cell_start, inclusive=False)
-            wp.launch(nk["scatter_perm"], n, inputs=[self.keys, self.rank, self.cell_start, g.n_keys],
+            wp.launch(nk["scatter_perm"], n, block_dim=self.bd, inputs=[self.keys, self.rank, self.cell_start, g.n_keys],
                       outputs=[self.perm, self.n_active], device=dev)
 
         def gather():
-            wp.launch(self._kernels(False)["reorder"], n,
+            wp.launch(self._kernels(False)["reorder"], n, block_dim=self.bd,
                       inputs=[self.perm, self.cell_start, g.n_keys, self.x, self.v, self.ks, self.kvs, self.pid, self.keys],
                       outputs=[self.x2, self.v2, self.ks2, self.kvs2, self.pid2, self.rank, self.n_active], device=dev)
-            wp.launch(self._kernels(False)["reorder_back"], n, inputs=[self.x2, self.v2, self.ks2, self.kvs2, self.pid2, self.rank],
+            wp.launch(self._kernels(False)["reorder_back"], n, block_dim=self.bd,
+                      inputs=[self.x2, self.v2, self.ks2, self.kvs2, self.pid2, self.rank],
                       outputs=[self.x, self.v, self.ks, self.kvs, self.pid, self.keys], device=dev)
 
         if random:
@@ -352,11 +357,11 @@ class Simulation:
             # no scan or allocation inside: a conditional node of the step's graph on CUDA
             wp.capture_if(self.sort_cond, on_true=gather)
         if num.neighbor_storage == "lists":
-            wp.launch(nk["build_fluid"], n,
+            wp.launch(nk["build_fluid"], n, block_dim=self.bd,
                       inputs=[self.x, self.n_active, nb, self.x, self.cell_start, self.cell_count, 1, num.max_fluid_neighbors],
                       outputs=[self.nbr, self.nbr_count, self.overflow[0:1]], device=dev)
             if self.has_boundary:
-                wp.launch(nk["build_boundary"], n,
+                wp.launch(nk["build_boundary"], n, block_dim=self.bd,
                           inputs=[self.x, self.n_active, nb, self.bx, self.b_start, self.b_count, 0, num.max_boundary_neighbors],
                           outputs=[self.bnbr, self.bnbr_count, self.overflow[1:2]], device=dev)
 
@@ -385,15 +390,15 @@ class Simulation:
         it, cond, err = self.solver_it[which], self.solver_cond[which], self.solver_err[which]
 
         def source():
-            wp.launch(src_kernel, n, inputs=src_inputs, outputs=[self.src, self.kr, self.err_sum], device=dev)
+            wp.launch(src_kernel, n, block_dim=self.bd, inputs=src_inputs, outputs=[self.src, self.kr, self.err_sum], device=dev)
 
         def pressure():
-            wp.launch(K["apply_pressure"], n,
+            wp.launch(K["apply_pressure"], n, block_dim=self.bd,
                       inputs=[*model, *b, self.bsolid, self.x, self.kr, *self._lists(), T(dt)],
                       outputs=[self.v, self.kappa, self.force], device=dev)
 
         def condition(advance: int):
-            wp.launch(K["solver_condition"], 1,
+            wp.launch_tiled(K["solver_condition"], dim=[1], block_dim=REDUCE_BLOCK,
                       inputs=[self.err_sum, self.n_active, float(conv), float(thr), int(lo), int(hi), advance, self.stats,
                               float(p.adaptive_speed if p.adaptive_thresholds else 0.0), float(p.adaptive_range[0]), float(p.adaptive_range[1])],
                       outputs=[it, cond, err], device=dev)
@@ -407,13 +412,14 @@ class Simulation:
             # take back what is too much
             modes = {"splishsplash": (0.5, clamp, 1), "filtered": (FILTER_BETA, 1e30, 0)}
             factor, cap, only_compressed = modes.get(p.warm_start, (1.0, 1e30, 0))
-            wp.launch(K["warm_start_kr"], n, inputs=[self.src, store, self.n_active, T(cap), T(1.0 / scale), T(factor), only_compressed],
+            wp.launch(K["warm_start_kr"], n, block_dim=self.bd,
+                      inputs=[self.src, store, self.n_active, T(cap), T(1.0 / scale), T(factor), only_compressed],
                       outputs=[self.kr, self.kappa], device=dev)
             pressure()
             self.err_sum.zero_()
             source()
         else:
-            wp.launch(K["zero_kappa"], n, inputs=[self.n_active, self.kappa], device=dev)
+            wp.launch(K["zero_kappa"], n, block_dim=self.bd, inputs=[self.n_active, self.kappa], device=dev)
         it.zero_()
         condition(0)
 
@@ -424,7 +430,7 @@ class Simulation:
 
         wp.capture_while(cond, body)
         blend = FILTER_BLEND if p.warm_start == "filtered" else 1.0
-        wp.launch(K["store_kappa"], n, inputs=[self.n_active, self.kappa, T(scale), T(blend), store], device=dev)
+        wp.launch(K["store_kappa"], n, block_dim=self.bd, inputs=[self.n_active, self.kappa, T(scale), T(blend), store], device=dev)
 
     def _enqueue_step(self, p: SolverParams, dt: float, settling: bool, timer) -> None:
         """Every launch of one step, in order, with no host read: what a CUDA graph captures."""
@@ -435,7 +441,7 @@ class Simulation:
         timer.start()
         self._sort_and_lists()
         timer.mark(0)
-        wp.launch(K["density_alpha"], n, inputs=[T(self.mass), T(self.h), self.bx, self.bpsi, self.x, *self._lists()],
+        wp.launch(K["density_alpha"], n, block_dim=self.bd, inputs=[T(self.mass), T(self.h), self.bx, self.bpsi, self.x, *self._lists()],
                   outputs=[self.rho, self.a, self.v], device=dev)
         timer.mark(1)
         if p.divergence_solver:
@@ -445,7 +451,7 @@ class Simulation:
             self.solver_err["divergence"].zero_()
         timer.mark(2)
         g = self.vec3(*self.spec.numerics.gravity)
-        wp.launch(K["non_pressure"], n,
+        wp.launch(K["non_pressure"], n, block_dim=self.bd,
                   inputs=[T(self.mass), T(self.h), self.x, self.v, self.rho, *self._lists(),
                           g, T(p.viscosity), T(dt), T(self.setup.settle_damping if settling else 0.0)],
                   outputs=[self.v2], device=dev)
@@ -453,10 +459,10 @@ class Simulation:
         timer.mark(3)
         self._solve("density", dt, p)
         timer.mark(4)
-        wp.launch(K["integrate"], n, inputs=[self.v, *self._lists(), T(dt)], outputs=[self.x, self.speed_front, self.flags],
+        wp.launch(K["integrate"], n, block_dim=self.bd, inputs=[self.v, *self._lists(), T(dt)], outputs=[self.x, self.speed_front, self.flags],
                   device=dev)
         timer.mark(5)
-        wp.launch(K["gather_stats"], 1,
+        wp.launch_tiled(K["gather_stats"], dim=[1], block_dim=REDUCE_BLOCK,
                   inputs=[self.n_active, self.flags, self.overflow, self.speed_front, self.solver_it["density"],
                           self.solver_it["divergence"], self.solver_err["density"], self.solver_err["divergence"],
                           self.force, self.n_probed],

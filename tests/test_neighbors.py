@@ -1,7 +1,6 @@
 """Grid, sort and neighbour lists equal brute force; particles outside the domain are removed and counted."""
 
 import numpy as np
-import warp as wp
 from small_scenes import tiny_hydrostatic
 
 from solver import JobSpec, Simulation
@@ -31,11 +30,13 @@ def test_lists_equal_brute_force_on_awkward_points():
     pts[k, 0] = lo[0] + sim.h * rng.integers(1, sim.grid.dims[0], len(k))  # on cell borders
     pts[200:230] = hi + rng.uniform(0.01, 1.0, (30, 3))  # outside the grid: lost
     pts[230:240] = lo - rng.uniform(0.01, 1.0, (10, 3))
-    sim.x.assign(wp.array(pts, dtype=sim.vec3, device="cpu"))
+    x = sim.x.numpy()  # (n, 3), or (n, 4) with the mass in the 4th column (layout vec4)
+    x[:, :3] = pts
+    sim.x.assign(x)
     sim._sort_and_lists()
     n_active = int(sim.n_active.numpy()[0])
     assert n_active == n - 40
-    x = sim.x.numpy()[:n_active].astype(np.float64)
+    x = sim.x.numpy()[:n_active, :3].astype(np.float64)
     inside = np.all((pts >= lo) & (pts < hi), axis=1)
     assert set(sim.pid.numpy()[:n_active]) == set(np.nonzero(inside)[0])
     # the particle ids travel with the particles
@@ -50,7 +51,7 @@ def test_lists_equal_brute_force_on_awkward_points():
     for i in range(0, n_active, 7):
         assert set(bnbr[k * n + i] for k in range(bcounts[i])) == set(np.nonzero(bwant[i])[0])
     # data are reordered along the cell curve: keys ascend (computed in the kernel's float32 arithmetic)
-    c = np.floor((sim.x.numpy()[:n_active] - np.float32(sim.grid.origin)) * np.float32(1.0 / sim.grid.cell)).astype(int)
+    c = np.floor((sim.x.numpy()[:n_active, :3] - np.float32(sim.grid.origin)) * np.float32(1.0 / sim.grid.cell)).astype(int)
     nx, ny, _ = sim.grid.dims
     keys = c[:, 0] + nx * (c[:, 1] + ny * c[:, 2])
     assert np.all(np.diff(keys) >= 0)
@@ -59,7 +60,7 @@ def test_lists_equal_brute_force_on_awkward_points():
 def test_lost_particles_are_counted_not_kept():
     sim = _sim()
     x = sim.x.numpy()
-    x[:5] += np.array([0.0, 10.0, 0.0])  # five particles far above the box
+    x[:5, 1] += 10.0  # five particles far above the box
     sim.x.assign(x)
     rec = sim.step()
     assert rec.lost == 5 and rec.fluid == sim.capacity - 5

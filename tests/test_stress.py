@@ -54,8 +54,9 @@ def test_extreme_threshold_with_an_iteration_cap_is_honest_about_the_error():
 def test_violent_initial_velocities_run_or_fail_cleanly(speed):
     def kick(sim):
         rng = np.random.default_rng(7)
-        v = rng.normal(0.0, speed, (sim.capacity, 3))
-        sim.v.assign(v.astype(sim.v.numpy().dtype))
+        v = sim.v.numpy()  # (n, 3), or (n, 4) with the density in the 4th column (layout vec4)
+        v[:, :3] = rng.normal(0.0, speed, (sim.capacity, 3))
+        sim.v.assign(v)
 
     spec = JobSpec(scene=tiny_hydrostatic(settle_time=0.0), params={"warm_start": "off"}, numerics={"max_speed": 60.0})
     done, failure, recs = _outcome(spec, 20, kick)

@@ -41,20 +41,20 @@ FORCE_TOL = 5e-3  # of the largest |F_y|: measured ≤ 4e-4 (direct, any switch)
 # 16 combinations: every value of every switch, all four curves, each with and without the key table
 COMBOS = [
     {"curve": "random"},
-    {"curve": "random", "neighbor_storage": "cells", "layout": "vec4"},
+    {"curve": "random", "neighbor_storage": "cells", "layout": "vec3"},
     {"curve": "xyz", "curve_table": True, "neighbor_order": "sorted"},
     {"curve": "morton"},
     {"curve": "morton", "curve_table": True, "sort_every": 4, "neighbor_storage": "cells"},
     {"curve": "hilbert"},
-    {"curve": "hilbert", "curve_table": True, "neighbor_order": "sorted", "layout": "vec4"},
+    {"curve": "hilbert", "curve_table": True, "neighbor_order": "sorted", "layout": "vec3"},
     {"curve": "hilbert", "sort_every": 3, "kernel_eval": "table"},
     {"sort_every": 500, "neighbor_order": "sorted"},
-    {"kernel_eval": "table_const", "layout": "vec4"},
+    {"kernel_eval": "table_const", "layout": "vec3"},
     {"neighbor_storage": "cells"},
     {"precision": "fp64", "curve": "hilbert", "neighbor_storage": "cells", "sort_every": 2},
-    {"precision": "fp64", "curve": "random", "layout": "vec4", "kernel_eval": "table"},
+    {"precision": "fp64", "curve": "random", "layout": "vec3", "kernel_eval": "table"},
     {"precision": "fp64", "curve": "morton", "neighbor_order": "sorted", "kernel_eval": "table_const"},
-    {"precision": "fp64", "layout": "vec4", "curve_table": True},
+    {"precision": "fp64", "layout": "vec3", "curve_table": True},
     {"precision": "fp64"},
 ]
 SPHERE_COMBOS = [COMBOS[k] for k in (1, 4, 7, 9, 11)]

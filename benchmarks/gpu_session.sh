@@ -3,6 +3,7 @@
 #   stage solver: GPU/CPU check, step time, the warm-start tables (needs warp in /tmp/site)
 #   stage lab:    the paper's Tables 1–4, server polling, viewer clients (needs the .whl wheels too)
 #   stage perf:   step time, the paper's Tables 1–4 + scaling, the 288 k × 5 s runs, feature cost (warp only)
+#   stage check:  row-merged cell walk against cell by cell, step time, the 288 k × 5 s pinned and free, kernel profile
 #   stage stability: Table 7 and filtered min-iteration rows, the 20 s 288 k run, a kernel profile (warp only)
 # Results are packed into $OUT/<stage>.tgz (the device returns at most 8 files).
 set -uo pipefail
@@ -29,6 +30,14 @@ case $stage in
     timeout 120 python3 benchmarks/whole_run.py --modes splishsplash,filtered --json "$res/run_288k_5s.json" 2>&1 | quiet | cut -c1-700
     timeout 60 python3 benchmarks/feature_cost.py --json "$res/feature_cost.json" 2>&1 | quiet | tail -5
     timeout 330 python3 benchmarks/paper_tables.py --out "$res/paper_tables" 2>&1 | quiet | tail -40
+    ;;
+  check)
+    timeout 200 python3 benchmarks/pass_micro.py --layouts vec4 --variants current,cellwise --steps vec4:current,vec4:cellwise,vec4:bd64,vec4:current:xyz:cells,vec4:cellwise:xyz:cells,vec4:current --json "$res/micro_rows.json" 2>&1 | quiet | tail -9
+    timeout 120 python3 benchmarks/step_time.py --steps 40 --warmup 10 --json "$res/step_time.json" --out "$res/step_time.md" 2>&1 | quiet | tail -12
+    pinned='{"min_density_iterations": 12, "max_density_iterations": 12, "min_divergence_iterations": 2, "max_divergence_iterations": 2}'
+    timeout 60 python3 benchmarks/whole_run.py --modes splishsplash --params "$pinned" --json "$res/run_288k_5s_pinned.json" 2>&1 | quiet | cut -c1-700
+    timeout 60 python3 benchmarks/whole_run.py --modes splishsplash --json "$res/run_288k_5s_free.json" 2>&1 | quiet | cut -c1-700
+    timeout 60 python3 benchmarks/kernel_profile.py --scene 1m --variants default,cells --json "$res/profile.json" 2>&1 | quiet | tail -44
     ;;
   stability)
     timeout 200 python3 benchmarks/warmstart.py --steps 300 --discard 50 --only T7,filt --out "$res/warmstart" 2>&1 | quiet | cut -c1-330 | tail -20

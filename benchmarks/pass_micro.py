@@ -28,6 +28,7 @@ PINNED = {"min_density_iterations": 12, "max_density_iterations": 12, "min_diver
 VARIANTS = {
     "current": CodeGen(),
     "bd64": CodeGen(block_dim=64),
+    "cellwise": CodeGen(row_ranges=False),
     "default": CodeGen(fast_math=False, grid_stride=True, block_dim=256, apply_skip_zero=True),  # Warp's defaults, the old kernels
     "fast_math": CodeGen(fast_math=True, grid_stride=True, block_dim=256, apply_skip_zero=True),
     "no_grid_stride": CodeGen(fast_math=False, block_dim=256, apply_skip_zero=True),
@@ -83,9 +84,9 @@ def pass_launchers(sim: Simulation, K: dict, block_dim: int):
     return {"density_source": source, "apply_pressure": apply, "density_alpha": alpha, "solver_condition": condition}
 
 
-def step_ms(spacing: float, device: str, layout: str = "vec3", curve: str = "xyz", steps: int = 20) -> float:
-    sim = Simulation(JobSpec(scene={"kind": "dam_break", "spacing": spacing}, params=PINNED, numerics={"layout": layout, "curve": curve}),
-                     device=device)
+def step_ms(spacing: float, device: str, layout: str = "vec3", curve: str = "xyz", storage: str = "lists", steps: int = 20) -> float:
+    num = {"layout": layout, "curve": curve, "neighbor_storage": storage}
+    sim = Simulation(JobSpec(scene={"kind": "dam_break", "spacing": spacing}, params=PINNED, numerics=num), device=device)
     for _ in range(8):
         sim.step()
     return statistics.median(sim.step().ms_total for _ in range(steps))
@@ -99,7 +100,7 @@ def main():
     ap.add_argument("--json", default=None)
     ap.add_argument("--layouts", default="vec3,vec4")
     ap.add_argument("--variants", default="default,current")
-    ap.add_argument("--steps", default="vec3:default,vec4:current", help="layout:variant[:curve] timed as whole graph steps")
+    ap.add_argument("--steps", default="vec3:default,vec4:current", help="layout:variant[:curve[:storage]] timed as whole graph steps")
     a = ap.parse_args()
     rows, steps = {}, {}
     for layout in a.layouts.split(","):

@@ -19,6 +19,8 @@ class CodeGen:
     # True: the pressure apply skips pairs where both κ/ρ are zero; the test puts the load of κ_j/ρ_j
     # before that of x_j (one more dependent load per neighbour) and measured slower
     apply_skip_zero: bool = False
+    # xyz curve: walk the 27 neighbour cells as 9 contiguous rows of three (False: cell by cell)
+    row_ranges: bool = True
 
     def kernel(self, f):
         """`@wp.kernel` with these options, in a module of its own (module options need one)."""

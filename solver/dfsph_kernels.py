@@ -62,7 +62,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
     pos, mass_of, with_pos, vel, with_vel = L["pos"], L["mass_of"], L["with_pos"], L["vel"], L["with_vel"]
     density_of, with_density, load = L["density_of"], L["with_density"], L["load"]
     vec4 = features.layout == "vec4"
-    N = make_nb_funcs(dtype, features.curve, features.table, features.perm, features.cells)
+    N = make_nb_funcs(dtype, features.curve, features.table, features.perm, features.cells, cg.row_ranges)
     S, NR, query_cell, lost = N["S"], N["NR"], N["query_cell"], N["lost"]
     fluid_range, fluid_index, fluid_ok = N["fluid_range"], N["fluid_index"], N["fluid_ok"]
     boundary_range, boundary_index, boundary_ok = N["boundary_range"], N["boundary_index"], N["boundary_ok"]

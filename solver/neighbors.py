@@ -229,9 +229,9 @@ def make_layout_funcs(dtype, layout: str):
 _FUNCS: dict = {}
 
 
-def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool):
+def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool, rows: bool = True):
     """Neighbour access functions for one configuration (see the module docstring)."""
-    key = (dtype, curve, table, perm, cells)
+    key = (dtype, curve, table, perm, cells, rows)
     if key in _FUNCS:
         return _FUNCS[key]
     vec3 = wp.types.vector(3, dtype)
@@ -269,6 +269,30 @@ def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool):
             r = wp.vec2i(s, s + count[k])
         return r
 
+    if curve == "xyz" and rows:
+        # keys run along x first, so the three cells (cx−1 … cx+1, cy, cz) hold one contiguous run
+        # of slots: 9 row ranges instead of 27 cell ranges, in the same traversal order
+        NC = 9
+
+        @wp.func
+        def cell_span(r: int, ci: wp.vec3i, start: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), nb: S):
+            cy = ci[1] + r % 3 - 1
+            cz = ci[2] + r // 3 - 1
+            out = wp.vec2i(0, 0)
+            if cy >= 0 and cy < nb.dims[1] and cz >= 0 and cz < nb.dims[2]:
+                x0 = wp.max(ci[0] - 1, 0)
+                x1 = wp.min(ci[0] + 1, nb.dims[0] - 1)
+                if x0 <= x1:
+                    k1 = cell_key(wp.vec3i(x1, cy, cz), nb)
+                    out = wp.vec2i(start[cell_key(wp.vec3i(x0, cy, cz), nb)], start[k1] + count[k1])
+            return out
+    else:
+        NC = 27
+
+        @wp.func
+        def cell_span(r: int, ci: wp.vec3i, start: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), nb: S):
+            return cell_range(r, ci, start, count, nb)
+
     @wp.func
     def lost(nb: S, i: int):
         # between sorts a slot may hold a particle that left the domain
@@ -277,7 +301,7 @@ def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool):
         return False
 
     if cells:
-        NR = 27
+        NR = NC
 
         @wp.func
         def query_cell(p: vec3, nb: S):
@@ -287,7 +311,7 @@ def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool):
         def fluid_range(nb: S, i: int, ci: wp.vec3i, c: int):
             if lost(nb, i):
                 return wp.vec2i(0, 0)
-            return cell_range(c, ci, nb.cell_start, nb.cell_count, nb)
+            return cell_span(c, ci, nb.cell_start, nb.cell_count, nb)
 
         @wp.func
         def fluid_index(nb: S, i: int, k: int):
@@ -303,7 +327,7 @@ def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool):
         def boundary_range(nb: S, i: int, ci: wp.vec3i, c: int):
             if lost(nb, i):
                 return wp.vec2i(0, 0)
-            return cell_range(c, ci, nb.b_start, nb.b_count, nb)
+            return cell_span(c, ci, nb.b_start, nb.b_count, nb)
 
         @wp.func
         def boundary_index(nb: S, i: int, k: int):
@@ -343,7 +367,8 @@ def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool):
         def boundary_ok(nb: S, l2: dtype):
             return True
 
-    funcs = dict(S=S, NR=NR, cell_coords=cell_coords, in_grid=in_grid, cell_key=cell_key, cell_range=cell_range, lost=lost,
+    funcs = dict(S=S, NR=NR, NC=NC, cell_span=cell_span, cell_coords=cell_coords, in_grid=in_grid, cell_key=cell_key, cell_range=cell_range,
+                 lost=lost,
                  query_cell=query_cell, fluid_range=fluid_range, fluid_index=fluid_index, fluid_ok=fluid_ok,
                  boundary_range=boundary_range, boundary_index=boundary_index, boundary_ok=boundary_ok)
     _FUNCS[key] = funcs
@@ -363,9 +388,9 @@ def make_neighbor_kernels(dtype, curve: str, table: bool = False, perm: bool = F
     vec3 = wp.types.vector(3, dtype)
     xvec, _, L = make_layout_funcs(dtype, layout)
     pos, load = L["pos"], L["load"]
-    F = make_nb_funcs(dtype, curve, table, perm, cells=True)  # the cell walk, whatever the storage
-    S, cell_coords, in_grid, cell_key, cell_range = F["S"], F["cell_coords"], F["in_grid"], F["cell_key"], F["cell_range"]
-    lost = F["lost"]
+    F = make_nb_funcs(dtype, curve, table, perm, cells=True, rows=cg.row_ranges)  # the cell walk, whatever the storage
+    S, cell_coords, in_grid, cell_key = F["S"], F["cell_coords"], F["in_grid"], F["cell_key"]
+    lost, NC, cell_span = F["lost"], F["NC"], F["cell_span"]
 
     @cg.kernel
     def sort_tick(every: int, state: wp.array(dtype=wp.int32), cond: wp.array(dtype=wp.int32)):
@@ -466,8 +491,8 @@ def make_neighbor_kernels(dtype, curve: str, table: bool = False, perm: bool = F
             if not lost(nb, i):
                 p = pos(x[i])
                 ci = cell_coords(p, nb)
-                for c in range(27):
-                    r = cell_range(c, ci, cell_start, cell_count, nb)
+                for c in range(NC):
+                    r = cell_span(c, ci, cell_start, cell_count, nb)
                     for k in range(r[0], r[1]):
                         j = k
                         if wp.static(use_perm):

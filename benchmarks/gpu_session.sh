@@ -4,6 +4,7 @@
 #   stage lab:    the paper's Tables 1–4, server polling, viewer clients (needs the .whl wheels too)
 #   stage perf:   step time, the paper's Tables 1–4 + scaling, the 288 k × 5 s runs, feature cost (warp only)
 #   stage check:  row-merged cell walk against cell by cell, step time, the 288 k × 5 s pinned and free, kernel profile
+#   stage final:  advance() against step(), the 288 k × 5 s runs with and without the pipelined stats
 #   stage stability: Table 7 and filtered min-iteration rows, the 20 s 288 k run, a kernel profile (warp only)
 # Results are packed into $OUT/<stage>.tgz (the device returns at most 8 files).
 set -uo pipefail
@@ -38,6 +39,14 @@ case $stage in
     timeout 60 python3 benchmarks/whole_run.py --modes splishsplash --params "$pinned" --json "$res/run_288k_5s_pinned.json" 2>&1 | quiet | cut -c1-700
     timeout 60 python3 benchmarks/whole_run.py --modes splishsplash --json "$res/run_288k_5s_free.json" 2>&1 | quiet | cut -c1-700
     timeout 60 python3 benchmarks/kernel_profile.py --scene 1m --variants default,cells --json "$res/profile.json" 2>&1 | quiet | tail -44
+    ;;
+  final)
+    timeout 120 python3 benchmarks/advance_check.py 2>&1 | quiet | tail -3
+    pinned='{"min_density_iterations": 12, "max_density_iterations": 12, "min_divergence_iterations": 2, "max_divergence_iterations": 2}'
+    for b in 1 50; do
+      timeout 60 python3 benchmarks/whole_run.py --modes splishsplash --params "$pinned" --batch $b --json "$res/run_288k_5s_pinned_b$b.json" 2>&1 | quiet | cut -c1-600
+    done
+    timeout 60 python3 benchmarks/whole_run.py --modes splishsplash,filtered --batch 50 --json "$res/run_288k_5s_free_b50.json" 2>&1 | quiet | cut -c1-600
     ;;
   stability)
     timeout 200 python3 benchmarks/warmstart.py --steps 300 --discard 50 --only T7,filt --out "$res/warmstart" 2>&1 | quiet | cut -c1-330 | tail -20

@@ -267,7 +267,8 @@ def write_markdown(res, gpu, cmd, a, total, n_mod, t_comp):
         cb = f"{rc['bytes_per_fluid_particle']} / {rc.get('device_bytes_per_fluid_particle', 0):.0f}" if rc else "–"
         L.append(f"| {rl['fluid']:,} | {rl['ms']:.2f} | {rl['ms'] * 1e6 / rl['fluid']:.2f} | {cells} | {rl['phases'].get('neighbors', 0):.2f} | "
                  f"{rl['bytes_per_fluid_particle']} / {rl.get('device_bytes_per_fluid_particle', 0):.0f} | {cb} |")
-    L += ["", "![lists vs cells](paper_storage.png)", "", "Raw numbers: `paper_tables.json`."]
+    L += ["", "![lists vs cells](paper_storage.png)", "",
+          "Raw numbers: `paper_tables.json`. Where and why our results differ from the paper's conclusions: `discussion.md`."]
     return L
 
 

@@ -29,6 +29,11 @@ VARIANTS = {
     "current": CodeGen(),
     "bd64": CodeGen(block_dim=64),
     "cellwise": CodeGen(row_ranges=False),
+    "bd96": CodeGen(block_dim=96),
+    "reg48": CodeGen(max_registers=48),
+    "reg56": CodeGen(max_registers=56),
+    "reg64": CodeGen(max_registers=64),
+    "reg80": CodeGen(max_registers=80),
     "default": CodeGen(fast_math=False, grid_stride=True, block_dim=256, apply_skip_zero=True),  # Warp's defaults, the old kernels
     "fast_math": CodeGen(fast_math=True, grid_stride=True, block_dim=256, apply_skip_zero=True),
     "no_grid_stride": CodeGen(fast_math=False, block_dim=256, apply_skip_zero=True),

@@ -27,7 +27,7 @@ from solver.config import PRESETS  # noqa: E402
 from solver.errors import SimulationFailed  # noqa: E402
 
 
-def run(preset: str, sim_time: float, params: dict, numerics: dict, device: str, energy_every: int = 0) -> dict:
+def run(preset: str, sim_time: float, params: dict, numerics: dict, device: str, energy_every: int = 0, batch: int = 1) -> dict:
     t0 = time.perf_counter()
     sim = Simulation(JobSpec(scene=PRESETS[preset], params=params, numerics=numerics), device=device)
     t1 = time.perf_counter()
@@ -44,7 +44,11 @@ def run(preset: str, sim_time: float, params: dict, numerics: dict, device: str,
     t_sample = 0.0
     try:
         while sim.time < sim_time - 1e-9:
-            recs.append(sim.step())
+            if batch > 1 and not sim.params.adaptive_dt:
+                left = max(1, round((sim_time - sim.time) / sim.params.dt))
+                recs += sim.advance(min(batch, left))  # stats read while the next step runs
+            else:
+                recs.append(sim.step())
             if energy_every and len(recs) % energy_every == 0:
                 ts = time.perf_counter()
                 sample()
@@ -53,7 +57,7 @@ def run(preset: str, sim_time: float, params: dict, numerics: dict, device: str,
         status = f"failed at step {e.step}: {e.reason}"
     t2 = time.perf_counter() - t_sample
     return {
-        "preset": preset, "params": params, "numerics": numerics, "status": status, "steps": len(recs), "simulated_s": sim.time,
+        "preset": preset, "params": params, "batch": batch, "numerics": numerics, "status": status, "steps": len(recs), "simulated_s": sim.time,
         "fluid": sim.initial_fluid, "wall_s_total": t2 - t0, "wall_s_steps": t2 - t1, "setup_s": t1 - t0,
         "ms_step_median": statistics.median(r.ms_total for r in recs) if recs else None,
         "density_iterations_mean": statistics.mean(r.density_iterations for r in recs) if recs else None,
@@ -75,12 +79,13 @@ def main():
     ap.add_argument("--params", default="{}", help="extra SolverParams as JSON")
     ap.add_argument("--numerics", default="{}", help="Numerics as JSON")
     ap.add_argument("--energy-every", type=int, default=0, help="sample the mechanical energy every k steps (0: start only)")
+    ap.add_argument("--batch", type=int, default=1, help="> 1: Simulation.advance(batch), the host reading each step's stats during the next")
     ap.add_argument("--device", default="cuda:0")
     ap.add_argument("--json", default=None)
     a = ap.parse_args()
     out = []
     for mode in a.modes.split(","):
-        r = run(a.preset, a.time, json.loads(a.params) | {"warm_start": mode}, json.loads(a.numerics), a.device, a.energy_every)
+        r = run(a.preset, a.time, json.loads(a.params) | {"warm_start": mode}, json.loads(a.numerics), a.device, a.energy_every, a.batch)
         out.append(r)
         print(json.dumps({k: v for k, v in r.items() if k != "energy_j_per_kg"}), flush=True)
     if a.json:

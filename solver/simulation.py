@@ -471,7 +471,7 @@ class Simulation:
     def _use_graph(self, p: SolverParams) -> bool:
         return self.device.startswith("cuda") and self.spec.numerics.cuda_graph and not p.adaptive_dt
 
-    def step(self) -> StepRecord:
+    def _next_step_settings(self):
         if self._pending:
             self._params = SolverParams.model_validate(self._params.model_dump() | self._pending)
             self._pending = {}
@@ -479,17 +479,24 @@ class Simulation:
         dt = p.dt
         if p.adaptive_dt and self._last_max_speed > 0:
             dt = min(p.dt, max(p.dt_min, p.cfl * self.radius / self._last_max_speed))
-        settling = self.time < self.setup.settle_time
+        return p, dt, self.time < self.setup.settle_time
+
+    def _graph_for(self, p: SolverParams, dt: float, settling: bool):
+        # the whole step, solver loops included (conditional nodes), replayed as one graph; it is
+        # captured again only when a live parameter or the settling phase changes
+        key = (p.model_dump_json(), dt, settling)
+        if self._graph_key != key:
+            with wp.ScopedCapture(device=self.device) as cap:
+                self._enqueue_step(p, dt, settling, _NoTimer())
+            self._graph, self._graph_key = cap.graph, key
+        return self._graph
+
+    def step(self) -> StepRecord:
+        p, dt, settling = self._next_step_settings()
         if self._use_graph(p):
-            # the whole step, solver loops included (conditional nodes), replayed as one graph; it is
-            # captured again only when a live parameter or the settling phase changes
-            key = (p.model_dump_json(), dt, settling)
-            if self._graph_key != key:
-                with wp.ScopedCapture(device=self.device) as cap:
-                    self._enqueue_step(p, dt, settling, _NoTimer())
-                self._graph, self._graph_key = cap.graph, key
+            graph = self._graph_for(p, dt, settling)
             self._timer.start()
-            wp.capture_launch(self._graph)
+            wp.capture_launch(graph)
             self._timer.mark_total()
         else:
             self._enqueue_step(p, dt, settling, self._timer)
@@ -499,6 +506,54 @@ class Simulation:
         else:
             by_phase = self._timer.read()
             total = float(sum(by_phase.values()))
+        return self._record(st, dt, settling, total, by_phase)
+
+    def advance(self, n: int) -> list[StepRecord]:
+        """`n` steps; with the CUDA graph, each step's stats are read while the next step runs.
+
+        `step()` waits for every step's few scalars before launching the next, which leaves the GPU
+        idle for the host's turn (~0.3 ms a step measured on the 288 k dam break, H100). Here the
+        stats of step k are copied to pinned host memory behind step k and read after step k + 1 is
+        launched. Records and failures are the same as `step()`'s, in order, except that a failure
+        of step k is raised with step k + 1 already run (its record is dropped). Live parameter
+        changes take effect at the next batch. Without the graph it is `n` calls of `step()`.
+        """
+        p, dt, settling = self._next_step_settings()
+        if not self._use_graph(p) or p.adaptive_dt or n < 2:
+            return [self.step() for _ in range(n)]
+        dev = self.device
+        host = self._host_stats = getattr(self, "_host_stats", None) or [
+            wp.empty(self.stats.shape, dtype=wp.float64, device="cpu", pinned=True) for _ in range(2)]
+        ev = self._pipe_events = getattr(self, "_pipe_events", None) or [
+            [wp.Event(dev, enable_timing=True) for _ in range(3)] for _ in range(2)]
+        recs, pending, t = [], None, self.time
+
+        def finish(launched):
+            buf, pdt, pset, e = launched
+            wp.synchronize_event(e[2])
+            recs.append(self._record(buf.numpy().copy(), pdt, pset, wp.get_event_elapsed_time(e[0], e[1]), {}))
+
+        for k in range(n):
+            settling = t < self.setup.settle_time
+            if pending is not None and self._graph_key != (p.model_dump_json(), dt, settling):
+                finish(pending)  # the settling phase ends inside the batch: drain before capturing
+                pending = None
+            graph = self._graph_for(p, dt, settling)
+            e, buf = ev[k % 2], host[k % 2]
+            wp.record_event(e[0])
+            wp.capture_launch(graph)
+            wp.record_event(e[1])
+            wp.copy(buf, self.stats)
+            wp.record_event(e[2])
+            if pending is not None:
+                finish(pending)
+            pending = (buf, dt, settling, e)
+            t += dt
+        if pending is not None:
+            finish(pending)
+        return recs
+
+    def _record(self, st, dt: float, settling: bool, total: float, by_phase: dict) -> StepRecord:
         self.step_index += 1
         self.time += dt
         vmax = float(st[4])

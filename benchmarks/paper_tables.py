@@ -164,7 +164,8 @@ def main():
     configs = ([{"layout": lay, "precision": p} for lay, p in t1] + [{"curve": c, "neighbor_order": o} for c, o in t2]
                + [{"curve": c, "curve_table": tab, "neighbor_order": "sorted"} for c, tab in t3]
                + [{"curve": c, "sort_every": k} for c in f3_curves for k in f3_k]
-               + [{"kernel_eval": ke, "precision": p} for ke, p in t4] + [{"neighbor_storage": s} for s in ("lists", "cells")])
+               + [{"kernel_eval": ke, "precision": p} for ke, p in t4] + [{"neighbor_storage": s} for s in ("lists", "cells")]
+               + [{"boundary_storage": "cells"}])
     n_mod, t_comp = precompile(configs, a.device)
     print(f"compiled {n_mod} modules in {t_comp:.1f} s", flush=True)
 
@@ -181,8 +182,9 @@ def main():
     for ke, p in t4:
         res["t4"][f"{ke},{p}"] = res["t2"]["xyz,traversal"] if (ke, p) == ("direct", "fp32") else M(big, {"kernel_eval": ke, "precision": p})
     for s in sizes:
-        for st in ("lists", "cells") if s in cell_sizes else ("lists",):
-            res["storage"][f"{s},{st}"] = M(dam(SPACING_1M * a.scale * s), {"neighbor_storage": st}, min(a.steps, 10) if s < 1.0 else a.steps)
+        for st in ("lists", "bcells", "cells") if s in cell_sizes else ("lists", "bcells"):
+            num = {"neighbor_storage": "lists", "boundary_storage": "cells"} if st == "bcells" else {"neighbor_storage": st}
+            res["storage"][f"{s},{st}"] = M(dam(SPACING_1M * a.scale * s), num, min(a.steps, 10) if s < 1.0 else a.steps)
         del_sim_memory(a.device)
 
     gpu = card(a.device)
@@ -258,15 +260,20 @@ def write_markdown(res, gpu, cmd, a, total, n_mod, t_comp):
           "Also the scaling check: ns per fluid particle per step (lists) should stay flat from 0.1 M to 10 M (within 20 %). "
           "Bytes per particle: the estimate of `bytes_per_particle`, and what the device's memory pool grew by when the "
           "simulation was built, divided by the fluid count (boundary particles and cell ranges included).", "",
-          "| fluid particles | lists ms/step | ns/particle/step | cells ms/step | cells / lists | lists: neighbour phase [ms] | "
-          "bytes/particle lists (est. / device) | bytes/particle cells (est. / device) |",
-          "|---|---|---|---|---|---|---|---|"]
+          "'boundary cells': fluid lists, boundary neighbours by walking the static boundary cells (`boundary_storage = cells`).", "",
+          "| fluid particles | lists ms/step | ns/particle/step | boundary cells ms/step | cells ms/step | cells / lists | "
+          "lists: neighbour phase [ms] | bytes/particle lists (est. / device) | boundary cells (est. / device) | cells (est. / device) |",
+          "|---|---|---|---|---|---|---|---|---|---|"]
+
+    def mem(r):
+        return f"{r['bytes_per_fluid_particle']} / {r.get('device_bytes_per_fluid_particle', 0):.0f}" if r else "–"
+
     for s in sorted({float(k.split(",")[0]) for k in res["storage"]}, reverse=True):
-        rl, rc = res["storage"][f"{s},lists"], res["storage"].get(f"{s},cells")
+        rl, rc, rb = (res["storage"].get(f"{s},{st}") for st in ("lists", "cells", "bcells"))
         cells = (f"{rc['ms']:.2f} | {rc['ms'] / rl['ms']:.2f}" if rc else "– | –")
-        cb = f"{rc['bytes_per_fluid_particle']} / {rc.get('device_bytes_per_fluid_particle', 0):.0f}" if rc else "–"
-        L.append(f"| {rl['fluid']:,} | {rl['ms']:.2f} | {rl['ms'] * 1e6 / rl['fluid']:.2f} | {cells} | {rl['phases'].get('neighbors', 0):.2f} | "
-                 f"{rl['bytes_per_fluid_particle']} / {rl.get('device_bytes_per_fluid_particle', 0):.0f} | {cb} |")
+        L.append(f"| {rl['fluid']:,} | {rl['ms']:.2f} | {rl['ms'] * 1e6 / rl['fluid']:.2f} | {rb['ms']:.2f} | {cells} | " if rb else
+                 f"| {rl['fluid']:,} | {rl['ms']:.2f} | {rl['ms'] * 1e6 / rl['fluid']:.2f} | – | {cells} | ")
+        L[-1] += f"{rl['phases'].get('neighbors', 0):.2f} | {mem(rl)} | {mem(rb)} | {mem(rc)} |"
     L += ["", "![lists vs cells](paper_storage.png)", "",
           "Raw numbers: `paper_tables.json`. Where and why our results differ from the paper's conclusions: `discussion.md`."]
     return L
@@ -301,8 +308,10 @@ def plots(res, out: Path, gpu: str, ks, curves, sizes):
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(6, 4))
-    for st in ("lists", "cells"):
+    for st in ("lists", "bcells", "cells"):
         rows = [res["storage"][f"{s},{st}"] for s in sizes if f"{s},{st}" in res["storage"]]
+        if not rows:
+            continue
         ax.plot([r["fluid"] for r in rows], [r["ms"] for r in rows], "o-", label=st)
     ax.set_xscale("log")
     ax.set_yscale("log")

@@ -38,14 +38,16 @@ class Features:
     cells: bool = False  # neighbor_storage == "cells"
     layout: str = "vec3"
     kernel_eval: str = "direct"
+    bcells: bool = False  # boundary neighbours by walking the boundary cells (boundary_storage == "cells")
 
     @staticmethod
     def of(numerics) -> "Features":
         cells = numerics.neighbor_storage == "cells"
-        # with stored lists the DFSPH kernels never compute a cell key: one build serves every curve
-        curve, table = (numerics.curve, numerics.curve_table) if cells else ("xyz", False)
+        bcells = cells or numerics.boundary_storage == "cells"
+        # with stored lists only the DFSPH kernels never compute a cell key: one build serves every curve
+        curve, table = (numerics.curve, numerics.curve_table) if bcells else ("xyz", False)
         return Features(curve, table, numerics.curve == "random" or numerics.sort_every > 1, cells, numerics.layout,
-                        numerics.kernel_eval)
+                        numerics.kernel_eval, bcells)
 
 
 _CACHE: dict = {}
@@ -62,8 +64,8 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
     pos, mass_of, with_pos, vel, with_vel = L["pos"], L["mass_of"], L["with_pos"], L["vel"], L["with_vel"]
     density_of, with_density, load = L["density_of"], L["with_density"], L["load"]
     vec4 = features.layout == "vec4"
-    N = make_nb_funcs(dtype, features.curve, features.table, features.perm, features.cells, cg.row_ranges)
-    S, NR, query_cell, lost = N["S"], N["NR"], N["query_cell"], N["lost"]
+    N = make_nb_funcs(dtype, features.curve, features.table, features.perm, features.cells, cg.row_ranges, features.bcells)
+    S, NR, NRB, query_cell, lost = N["S"], N["NR"], N["NRB"], N["query_cell"], N["lost"]
     fluid_range, fluid_index, fluid_ok = N["fluid_range"], N["fluid_index"], N["fluid_ok"]
     boundary_range, boundary_index, boundary_ok = N["boundary_range"], N["boundary_index"], N["boundary_ok"]
     zero = dtype(0.0)
@@ -107,7 +109,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
                     g += gw
                     g2 += wp.dot(gw, gw)
         if wp.static(has_boundary):
-            for c in range(NR):
+            for c in range(NRB):
                 rg = boundary_range(nb, i, ci, c)
                 for k in range(rg[0], rg[1]):
                     b = boundary_index(nb, i, k)
@@ -155,7 +157,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
                     s += mass_of(xj, mass) * wp.dot(vi - vel(load(v, j)), gradW(d, wp.length(d), h, nb.ktab))
                     n += 1
         if wp.static(has_boundary):
-            for c in range(NR):
+            for c in range(NRB):
                 rg = boundary_range(nb, i, ci, c)
                 for k in range(rg[0], rg[1]):
                     b = boundary_index(nb, i, k)
@@ -295,7 +297,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
                 mi = mass_of(xi, mass)
                 fb = vec3()
                 sid = int(-1)
-                for c in range(NR):
+                for c in range(NRB):
                     rg = boundary_range(nb, i, ci, c)
                     for k in range(rg[0], rg[1]):
                         b = boundary_index(nb, i, k)

@@ -229,9 +229,14 @@ def make_layout_funcs(dtype, layout: str):
 _FUNCS: dict = {}
 
 
-def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool, rows: bool = True):
-    """Neighbour access functions for one configuration (see the module docstring)."""
-    key = (dtype, curve, table, perm, cells, rows)
+def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool, rows: bool = True, bcells: bool = False):
+    """Neighbour access functions for one configuration (see the module docstring).
+
+    `cells`: no lists, fluid and boundary neighbours found by walking the cells; `bcells`: fluid
+    neighbours from lists, boundary neighbours by walking the (static) boundary cells.
+    """
+    bcells = bcells or cells
+    key = (dtype, curve, table, perm, cells, rows, bcells)
     if key in _FUNCS:
         return _FUNCS[key]
     vec3 = wp.types.vector(3, dtype)
@@ -300,12 +305,19 @@ def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool, rows:
             return nb.keys[i] >= nb.n_keys
         return False
 
-    if cells:
-        NR = NC
+    if cells or bcells:
 
         @wp.func
         def query_cell(p: vec3, nb: S):
             return cell_coords(p, nb)
+    else:
+
+        @wp.func
+        def query_cell(p: vec3, nb: S):
+            return wp.vec3i(0, 0, 0)
+
+    if cells:
+        NR = NC
 
         @wp.func
         def fluid_range(nb: S, i: int, ci: wp.vec3i, c: int):
@@ -322,6 +334,23 @@ def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool, rows:
         @wp.func
         def fluid_ok(nb: S, i: int, j: int, l2: dtype):
             return l2 < nb.h2 and j != i
+    else:
+        NR = 1
+
+        @wp.func
+        def fluid_range(nb: S, i: int, ci: wp.vec3i, c: int):
+            return wp.vec2i(0, nb.nbr_count[i])
+
+        @wp.func
+        def fluid_index(nb: S, i: int, k: int):
+            return nb.nbr[k * nb.capacity + i]
+
+        @wp.func
+        def fluid_ok(nb: S, i: int, j: int, l2: dtype):
+            return True
+
+    if bcells:
+        NRB = NC
 
         @wp.func
         def boundary_range(nb: S, i: int, ci: wp.vec3i, c: int):
@@ -337,23 +366,7 @@ def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool, rows:
         def boundary_ok(nb: S, l2: dtype):
             return l2 < nb.h2
     else:
-        NR = 1
-
-        @wp.func
-        def query_cell(p: vec3, nb: S):
-            return wp.vec3i(0, 0, 0)
-
-        @wp.func
-        def fluid_range(nb: S, i: int, ci: wp.vec3i, c: int):
-            return wp.vec2i(0, nb.nbr_count[i])
-
-        @wp.func
-        def fluid_index(nb: S, i: int, k: int):
-            return nb.nbr[k * nb.capacity + i]
-
-        @wp.func
-        def fluid_ok(nb: S, i: int, j: int, l2: dtype):
-            return True
+        NRB = 1
 
         @wp.func
         def boundary_range(nb: S, i: int, ci: wp.vec3i, c: int):
@@ -367,7 +380,7 @@ def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool, rows:
         def boundary_ok(nb: S, l2: dtype):
             return True
 
-    funcs = dict(S=S, NR=NR, NC=NC, cell_span=cell_span, cell_coords=cell_coords, in_grid=in_grid, cell_key=cell_key, cell_range=cell_range,
+    funcs = dict(S=S, NR=NR, NRB=NRB, NC=NC, cell_span=cell_span, cell_coords=cell_coords, in_grid=in_grid, cell_key=cell_key, cell_range=cell_range,
                  lost=lost,
                  query_cell=query_cell, fluid_range=fluid_range, fluid_index=fluid_index, fluid_ok=fluid_ok,
                  boundary_range=boundary_range, boundary_index=boundary_index, boundary_ok=boundary_ok)

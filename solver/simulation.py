@@ -54,7 +54,9 @@ def bytes_per_particle(spec: JobSpec) -> tuple[int, int]:
     s = 4 if spec.numerics.precision == "fp32" else 8
     n = spec.numerics
     comps = 4 if n.layout == "vec4" else 3
-    lists = 0 if n.neighbor_storage == "cells" else (n.max_fluid_neighbors + n.max_boundary_neighbors + 2) * 4
+    lists = 0
+    if n.neighbor_storage == "lists":
+        lists = (n.max_fluid_neighbors + 1) * 4 + ((n.max_boundary_neighbors + 1) * 4 if n.boundary_storage == "lists" else 0)
     # x, v (and their sort buffers), rho, a, src, kr, kappa, ks, kvs (+2 buffers); pid ×2, keys, rank, perm
     fluid = 4 * comps * s + 9 * s + 5 * 4 + lists
     boundary = 3 * s + s + 4
@@ -268,8 +270,9 @@ class Simulation:
         lists = num.neighbor_storage == "lists"
         self.nbr = wp.zeros(n * num.max_fluid_neighbors if lists else 1, dtype=wp.int32, device=dev)
         self.nbr_count = wp.zeros(n if lists else 1, dtype=wp.int32, device=dev)
-        self.bnbr = wp.zeros(n * num.max_boundary_neighbors if lists else 1, dtype=wp.int32, device=dev)
-        self.bnbr_count = wp.zeros(n if lists else 1, dtype=wp.int32, device=dev)
+        blists = lists and num.boundary_storage == "lists"
+        self.bnbr = wp.zeros(n * num.max_boundary_neighbors if blists else 1, dtype=wp.int32, device=dev)
+        self.bnbr_count = wp.zeros(n if blists else 1, dtype=wp.int32, device=dev)
         self.cell_count = wp.zeros(self.grid.n_keys + 1, dtype=wp.int32, device=dev)
         self.cell_start = wp.zeros(self.grid.n_keys + 1, dtype=wp.int32, device=dev)
         # [0]: slots the kernels run over; [1]: particles inside the domain (they differ between sorts)
@@ -360,7 +363,7 @@ class Simulation:
             wp.launch(nk["build_fluid"], n, block_dim=self.bd,
                       inputs=[self.x, self.n_active, nb, self.x, self.cell_start, self.cell_count, 1, num.max_fluid_neighbors],
                       outputs=[self.nbr, self.nbr_count, self.overflow[0:1]], device=dev)
-            if self.has_boundary:
+            if self.has_boundary and num.boundary_storage == "lists":
                 wp.launch(nk["build_boundary"], n, block_dim=self.bd,
                           inputs=[self.x, self.n_active, nb, self.bx, self.b_start, self.b_count, 0, num.max_boundary_neighbors],
                           outputs=[self.bnbr, self.bnbr_count, self.overflow[1:2]], device=dev)

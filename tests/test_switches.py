@@ -26,10 +26,11 @@ import numpy as np
 import pytest
 import warp as wp
 
-from solver import JobSpec, Simulation
+from solver import JobSpec, Numerics, Simulation
 from solver.curves import CURVE_NAMES, curve_params, hilbert_key, key_table, keys_numpy, morton_key, xyz_key
 from solver.kernels import table_error_bound
 from solver.neighbors import Grid
+from solver.simulation import bytes_per_particle
 
 DAM = {"kind": "dam_break", "box": [1.2, 0.8, 0.4], "fluid": [0.4, 0.4, 0.4], "spacing": 0.05}
 SPHERE = {"kind": "immersed_sphere", "box": [0.6, 0.6, 0.6], "fluid_height": 0.5, "radius": 0.12, "spacing": 0.05,
@@ -56,8 +57,10 @@ COMBOS = [
     {"precision": "fp64", "curve": "morton", "neighbor_order": "sorted", "kernel_eval": "table_const"},
     {"precision": "fp64", "layout": "vec3", "curve_table": True},
     {"precision": "fp64"},
+    {"boundary_storage": "cells"},
+    {"boundary_storage": "cells", "curve": "morton", "curve_table": True, "sort_every": 3},
 ]
-SPHERE_COMBOS = [COMBOS[k] for k in (1, 4, 7, 9, 11)]
+SPHERE_COMBOS = [COMBOS[k] for k in (1, 4, 7, 9, 11, 16)]
 
 
 def _run(scene, numerics, steps=STEPS):
@@ -116,6 +119,8 @@ def test_switches_give_the_default_physics(num):
     _compare(base, (sim.snapshot(), recs), num)
     if num.get("neighbor_storage") == "cells":
         assert sim.nbr.shape[0] == 1 and sim.bnbr.shape[0] == 1  # no list memory
+    if num.get("boundary_storage") == "cells":
+        assert sim.bnbr.shape[0] == 1 and sim.nbr.shape[0] == sim.capacity * sim.spec.numerics.max_fluid_neighbors
 
 
 @pytest.mark.parametrize("num", SPHERE_COMBOS, ids=lambda c: ",".join(f"{k}={v}" for k, v in c.items()))
@@ -242,3 +247,26 @@ def test_viewer_frames_read_the_padded_layout():
         frames.append(FrameGatherer(sim, 1 << 20).gather("speed"))
     assert np.array_equal(frames[0].points, frames[1].points)
     assert np.allclose(frames[0].scalar, frames[1].scalar, rtol=1e-4, atol=1e-6) and frames[1].scalar.max() > 0
+
+
+def _device_bytes(sim) -> int:
+    # every Warp array the simulation holds, as allocated
+    return sum(v.capacity for v in vars(sim).values() if isinstance(v, wp.array)) + sum(
+        v.capacity for v in (sim.solver_it | sim.solver_cond | sim.solver_err).values())
+
+
+def test_memory_per_particle_by_storage():
+    """Lists cost their slots; walking the boundary cells drops the boundary list (≤ 400 B/particle in fp32)."""
+    scene = DAM | {"box": [1.6, 0.8, 0.8], "fluid": [0.8, 0.6, 0.8]}
+    out = {}
+    for name, num in (("lists", {}), ("boundary cells", {"boundary_storage": "cells"}), ("cells", {"neighbor_storage": "cells"})):
+        sim = Simulation(JobSpec(scene=scene, numerics=num), device="cpu")
+        est, _ = bytes_per_particle(sim.spec)
+        measured = _device_bytes(sim) / sim.capacity
+        # the estimate counts the per-fluid-particle arrays; the rest (boundary, cells, stats) is a share on top
+        assert est <= measured <= est + 120, (name, est, measured)
+        out[name] = est
+    nf, nb = Numerics().max_fluid_neighbors, Numerics().max_boundary_neighbors
+    assert out["lists"] - out["boundary cells"] == 4 * (nb + 1)
+    assert out["boundary cells"] - out["cells"] == 4 * (nf + 1)
+    assert out["boundary cells"] <= 400 < out["lists"]

@@ -406,15 +406,18 @@ class Simulation:
                               float(p.adaptive_speed if p.adaptive_thresholds else 0.0), float(p.adaptive_range[0]), float(p.adaptive_range[1])],
                       outputs=[it, cond, err], device=dev)
 
+        # splishsplash: half the clamped store where compressed; filtered: FILTER_BETA of the averaged
+        # store; paper and projected: the whole store everywhere (the paper's code also clamps κ below
+        # at -0.5: ours is never negative, so that clamp never acts); projected's two-sided solve can
+        # take back what is too much
+        modes = {"splishsplash": (0.5, clamp, 1), "filtered": (FILTER_BETA, 1e30, 0)}
+        factor, cap, only_compressed = modes.get(p.warm_start, (1.0, 1e30, 0))
         self.err_sum.zero_()
-        source()
+        if p.warm_start == "off" or only_compressed:
+            # a pass over the particles that a warm start applied everywhere does not need: its source
+            # is recomputed after the warm start, and only the compressed-only mask reads this one
+            source()
         if p.warm_start != "off":
-            # splishsplash: half the clamped store where compressed; filtered: FILTER_BETA of the averaged
-            # store; paper and projected: the whole store everywhere (the paper's code also clamps κ below
-            # at -0.5: ours is never negative, so that clamp never acts); projected's two-sided solve can
-            # take back what is too much
-            modes = {"splishsplash": (0.5, clamp, 1), "filtered": (FILTER_BETA, 1e30, 0)}
-            factor, cap, only_compressed = modes.get(p.warm_start, (1.0, 1e30, 0))
             wp.launch(K["warm_start_kr"], n, block_dim=self.bd,
                       inputs=[self.src, store, self.n_active, T(cap), T(1.0 / scale), T(factor), only_compressed],
                       outputs=[self.kr, self.kappa], device=dev)

@@ -5,6 +5,7 @@
 #   stage perf:   step time, the paper's Tables 1–4 + scaling, the 288 k × 5 s runs, feature cost (warp only)
 #   stage check:  row-merged cell walk against cell by cell, step time, the 288 k × 5 s pinned and free, kernel profile
 #   stage final:  advance() against step(), the 288 k × 5 s runs with and without the pipelined stats
+#   stage next:   vec4_kappa and boundary_storage=cells against the default (prepared, not yet run)
 #   stage stability: Table 7 and filtered min-iteration rows, the 20 s 288 k run, a kernel profile (warp only)
 # Results are packed into $OUT/<stage>.tgz (the device returns at most 8 files).
 set -uo pipefail
@@ -47,6 +48,14 @@ case $stage in
       timeout 60 python3 benchmarks/whole_run.py --modes splishsplash --params "$pinned" --batch $b --json "$res/run_288k_5s_pinned_b$b.json" 2>&1 | quiet | cut -c1-600
     done
     timeout 60 python3 benchmarks/whole_run.py --modes splishsplash,filtered --batch 50 --json "$res/run_288k_5s_free_b50.json" 2>&1 | quiet | cut -c1-600
+    ;;
+  next)
+    # what the next session measures first: κ/ρ in x.w and the boundary cell walk against the default, in one call
+    timeout 200 python3 benchmarks/pass_micro.py --layouts vec4,vec4_kappa --variants current --steps vec4:current,vec4_kappa:current,vec4:current:xyz:bcells,vec4_kappa:current:xyz:bcells,vec4:current --json "$res/micro_next.json" 2>&1 | quiet | tail -8
+    timeout 90 python3 benchmarks/kernel_profile.py --scene 1m --variants default,vec4_kappa,bcells --json "$res/profile_next.json" 2>&1 | quiet | grep -E "^##|apply|density_source|build_lists"
+    pinned='{"min_density_iterations": 12, "max_density_iterations": 12, "min_divergence_iterations": 2, "max_divergence_iterations": 2}'
+    timeout 60 python3 benchmarks/whole_run.py --modes splishsplash --params "$pinned" --numerics '{"layout": "vec4_kappa"}' --batch 50 --json "$res/run_288k_5s_pinned_kappa.json" 2>&1 | quiet | cut -c1-500
+    timeout 60 python3 benchmarks/whole_run.py --modes splishsplash --params "$pinned" --batch 50 --json "$res/run_288k_5s_pinned.json" 2>&1 | quiet | cut -c1-500
     ;;
   stability)
     timeout 200 python3 benchmarks/warmstart.py --steps 300 --discard 50 --only T7,filt --out "$res/warmstart" 2>&1 | quiet | cut -c1-330 | tail -20

@@ -32,6 +32,8 @@ VARIANTS = {
     "cells_vec4": {"neighbor_storage": "cells", "layout": "vec4"},
     "table": {"kernel_eval": "table"},
     "hilbert": {"curve": "hilbert"},
+    "vec4_kappa": {"layout": "vec4_kappa"},
+    "bcells": {"boundary_storage": "cells"},
 }
 
 

@@ -91,6 +91,8 @@ def pass_launchers(sim: Simulation, K: dict, block_dim: int):
 
 def step_ms(spacing: float, device: str, layout: str = "vec3", curve: str = "xyz", storage: str = "lists", steps: int = 20) -> float:
     num = {"layout": layout, "curve": curve, "neighbor_storage": storage}
+    if storage == "bcells":  # fluid lists, boundary cells walked
+        num |= {"neighbor_storage": "lists", "boundary_storage": "cells"}
     sim = Simulation(JobSpec(scene={"kind": "dam_break", "spacing": spacing}, params=PINNED, numerics=num), device=device)
     for _ in range(8):
         sim.step()

@@ -84,8 +84,9 @@ class Numerics(_Strict):
     kernel_eval: Literal["direct", "table", "table_const"] = Field(
         "direct", description="W and ∇W: evaluated directly, or interpolated in a 1000-sample table (global memory / CUDA constant memory)"
     )
-    layout: Literal["vec3", "vec4"] = Field(
-        "vec4", description="particle data layout: vec3, or vec4 padded with the mass in x.w and the density in v.w"
+    layout: Literal["vec3", "vec4", "vec4_kappa"] = Field(
+        "vec4", description="particle data layout: vec3, or vec4 padded with the mass in x.w and the density in v.w (the paper's), "
+        "or vec4_kappa: κ/ρ of the pressure solve in x.w (the fluid's mass is uniform), so the pressure apply gets κ_j with x_j"
     )
     neighbor_storage: Literal["lists", "cells"] = Field(
         "lists", description="stored interleaved neighbour lists, or no lists: every pass traverses the 27 cells on the fly"

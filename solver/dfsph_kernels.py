@@ -63,7 +63,8 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
     xvec, vvec, L = make_layout_funcs(dtype, features.layout)
     pos, mass_of, with_pos, vel, with_vel = L["pos"], L["mass_of"], L["with_pos"], L["vel"], L["with_vel"]
     density_of, with_density, load = L["density_of"], L["with_density"], L["load"]
-    vec4 = features.layout == "vec4"
+    vec4 = features.layout != "vec3"  # ρ in v.w
+    kr_in_x = features.layout == "vec4_kappa"  # κ/ρ in x.w, written with kr
     N = make_nb_funcs(dtype, features.curve, features.table, features.perm, features.cells, cg.row_ranges, features.bcells)
     S, NR, NRB, query_cell, lost = N["S"], N["NR"], N["NRB"], N["query_cell"], N["lost"]
     fluid_range, fluid_index, fluid_ok = N["fluid_range"], N["fluid_index"], N["fluid_ok"]
@@ -215,6 +216,10 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
         k, e = projected_correction(s, a[i] / dt, kappa[i], two_sided)
         src[i] = wp.max(s, zero)
         kr[i] = k
+        if wp.static(kr_in_x):
+            # other threads read x[i] whole (16 bytes) in this pass but use only its position, never w
+            xo = x[i]
+            x[i] = xvec(xo[0], xo[1], xo[2], k)
         if e > zero:
             wp.atomic_add(err_sum, i % PARTIALS, wp.float64(e))
 
@@ -248,6 +253,9 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
         k, e = projected_correction(rs - rho0, a[i] / (dt * dt), kappa[i], two_sided)
         src[i] = wp.max(rs - rho0, zero)
         kr[i] = k
+        if wp.static(kr_in_x):
+            xo = x[i]
+            x[i] = xvec(xo[0], xo[1], xo[2], k)
         if e > zero:
             wp.atomic_add(err_sum, i % PARTIALS, wp.float64(e))
 
@@ -280,7 +288,9 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
             rg = fluid_range(nb, i, ci, c)
             for k in range(rg[0], rg[1]):
                 j = fluid_index(nb, i, k)
-                kj = kr[j]
+                kj = zero
+                if wp.static(cg.apply_skip_zero or not kr_in_x):
+                    kj = kr[j]
                 if wp.static(cg.apply_skip_zero):
                     if ki != zero or kj != zero:
                         xj = load(x, j)
@@ -289,6 +299,8 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
                             dv += gradW(d, wp.length(d), h, nb.ktab) * (mass_of(xj, mass) * (ki + kj))
                 else:
                     xj = load(x, j)
+                    if wp.static(kr_in_x):
+                        kj = xj[3]  # came with the position: no second gather
                     d = p - pos(xj)
                     if fluid_ok(nb, i, j, wp.dot(d, d)):
                         dv += gradW(d, wp.length(d), h, nb.ktab) * (mass_of(xj, mass) * (ki + kj))
@@ -333,6 +345,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
         # Data out:
         kr: wp.array(dtype=dtype),
         kappa: wp.array(dtype=dtype),
+        x: wp.array(dtype=xvec),  # layout vec4_kappa: κ/ρ goes to x.w too
     ):
         # SPlisHSPlasH 2.x: start from half the clamped stored value where the particle is
         # compressed (resp. diverging), else from zero. `store` is Δt-independent; `scale` brings
@@ -345,6 +358,9 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
             k = factor * wp.min(store[i], clamp) * scale
         kr[i] = k
         kappa[i] = zero
+        if wp.static(kr_in_x):
+            xo = x[i]
+            x[i] = xvec(xo[0], xo[1], xo[2], k)
 
     @cg.kernel
     def zero_kappa(n_active: wp.array(dtype=wp.int32), kappa: wp.array(dtype=dtype)):

@@ -167,16 +167,23 @@ def make_layout_funcs(dtype, layout: str):
         def with_density(old: vvec, r: dtype):
             return old
 
-    elif layout == "vec4":
+    elif layout in ("vec4", "vec4_kappa"):
         xvec = vvec = wp.types.vector(4, dtype)
 
         @wp.func
         def pos(e: xvec):
             return vec3(e[0], e[1], e[2])
 
-        @wp.func
-        def mass_of(e: xvec, mass: dtype):
-            return e[3]
+        if layout == "vec4":
+
+            @wp.func
+            def mass_of(e: xvec, mass: dtype):
+                return e[3]
+        else:  # x.w holds κ/ρ: the fluid's (uniform) mass is the constant
+
+            @wp.func
+            def mass_of(e: xvec, mass: dtype):
+                return mass
 
         @wp.func
         def with_pos(old: xvec, p: vec3):
@@ -200,7 +207,7 @@ def make_layout_funcs(dtype, layout: str):
 
     else:
         raise ValueError(f"unknown layout {layout!r}")
-    if layout == "vec4":
+    if layout != "vec3":
         # Warp's vec4 has the scalar's alignment, so `a[j]` compiles to four 4-byte loads; the
         # allocations are 256-byte aligned, so on the GPU one 16-byte load (two for fp64) is legal:
         # the gather the padded layout exists for (benchmarks/NOTES.md).

@@ -53,7 +53,7 @@ def bytes_per_particle(spec: JobSpec) -> tuple[int, int]:
     """(bytes per fluid particle, bytes per boundary particle) of device memory."""
     s = 4 if spec.numerics.precision == "fp32" else 8
     n = spec.numerics
-    comps = 4 if n.layout == "vec4" else 3
+    comps = 3 if n.layout == "vec3" else 4
     lists = 0
     if n.neighbor_storage == "lists":
         lists = (n.max_fluid_neighbors + 1) * 4 + ((n.max_boundary_neighbors + 1) * 4 if n.boundary_storage == "lists" else 0)
@@ -246,9 +246,9 @@ class Simulation:
             pid0 = np.arange(len(x0), dtype=np.int32)
         n = self.capacity = len(x0)
         num = self.spec.numerics
-        if num.layout == "vec4":  # mass in x.w; v.w holds the density, written by density_alpha
+        if num.layout != "vec3":  # x.w: the mass (vec4) or κ/ρ (vec4_kappa); v.w: the density, written by density_alpha
             self.xvec = self.vvec = wp.types.vector(4, dt)
-            x0 = np.concatenate([x0, np.full((n, 1), self.mass)], axis=1)
+            x0 = np.concatenate([x0, np.full((n, 1), self.mass if num.layout == "vec4" else 0.0)], axis=1)
             v0 = np.concatenate([v0, np.zeros((n, 1))], axis=1)
         else:
             self.xvec = self.vvec = v3
@@ -420,7 +420,7 @@ class Simulation:
         if p.warm_start != "off":
             wp.launch(K["warm_start_kr"], n, block_dim=self.bd,
                       inputs=[self.src, store, self.n_active, T(cap), T(1.0 / scale), T(factor), only_compressed],
-                      outputs=[self.kr, self.kappa], device=dev)
+                      outputs=[self.kr, self.kappa, self.x], device=dev)
             pressure()
             self.err_sum.zero_()
             source()

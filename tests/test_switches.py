@@ -59,8 +59,10 @@ COMBOS = [
     {"precision": "fp64"},
     {"boundary_storage": "cells"},
     {"boundary_storage": "cells", "curve": "morton", "curve_table": True, "sort_every": 3},
+    {"layout": "vec4_kappa"},
+    {"layout": "vec4_kappa", "precision": "fp64", "neighbor_storage": "cells", "curve": "hilbert"},
 ]
-SPHERE_COMBOS = [COMBOS[k] for k in (1, 4, 7, 9, 11, 16)]
+SPHERE_COMBOS = [COMBOS[k] for k in (1, 4, 7, 9, 11, 16, 18)]
 
 
 def _run(scene, numerics, steps=STEPS):
@@ -270,3 +272,15 @@ def test_memory_per_particle_by_storage():
     assert out["lists"] - out["boundary cells"] == 4 * (nb + 1)
     assert out["boundary cells"] - out["cells"] == 4 * (nf + 1)
     assert out["boundary cells"] <= 400 < out["lists"]
+
+
+@pytest.mark.parametrize("warm_start", ["off", "splishsplash", "filtered", "projected"])
+def test_kappa_in_x_w_is_the_padded_layout_bit_for_bit(warm_start):
+    """vec4_kappa only moves where κ/ρ is read from (x.w instead of its own array): same arithmetic."""
+    out = []
+    for layout in ("vec4", "vec4_kappa"):
+        sim = Simulation(JobSpec(scene=DAM, params={"warm_start": warm_start}, numerics={"layout": layout}), device="cpu")
+        recs = [sim.step() for _ in range(12)]
+        out.append((sim.snapshot()["x"], [(r.density_iterations, r.divergence_iterations) for r in recs]))
+    assert out[0][1] == out[1][1]
+    assert np.array_equal(out[0][0], out[1][0])

@@ -50,7 +50,8 @@ case $stage in
     timeout 60 python3 benchmarks/whole_run.py --modes splishsplash,filtered --batch 50 --json "$res/run_288k_5s_free_b50.json" 2>&1 | quiet | cut -c1-600
     ;;
   next)
-    # what the next session measures first: κ/ρ in x.w and the boundary cell walk against the default, in one call
+    # what the next session measures first: GPU = CPU, then κ/ρ in x.w and the boundary cell walk against the default
+    timeout 60 python3 benchmarks/gpu_check.py 2>&1 | quiet | tail -2
     timeout 200 python3 benchmarks/pass_micro.py --layouts vec4,vec4_kappa --variants current --steps vec4:current,vec4_kappa:current,vec4:current:xyz:bcells,vec4_kappa:current:xyz:bcells,vec4:current --json "$res/micro_next.json" 2>&1 | quiet | tail -8
     timeout 90 python3 benchmarks/kernel_profile.py --scene 1m --variants default,vec4_kappa,bcells --json "$res/profile_next.json" 2>&1 | quiet | grep -E "^##|apply|density_source|build_lists"
     pinned='{"min_density_iterations": 12, "max_density_iterations": 12, "min_divergence_iterations": 2, "max_divergence_iterations": 2}'

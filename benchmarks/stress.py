@@ -112,8 +112,14 @@ def precision_drift(scene, device, times):
             break
         common, ia, ib = np.intersect1d(a["id"], b["id"], return_indices=True)
         d = np.linalg.norm(a["x"][ia].astype(np.float64) - b["x"][ib].astype(np.float64), axis=1)
+
+        def energy(snap):  # mechanical energy per unit mass, ½|v|² + g·y, mean over the fluid [J/kg]
+            return float(np.mean(0.5 * (snap["v"].astype(np.float64) ** 2).sum(1) + 9.81 * snap["x"][:, 1]))
+
         rows.append({"t": t, "median_m": float(np.median(d)), "p99_m": float(np.percentile(d, 99)), "max_m": float(d.max()),
-                     "particles": int(len(common))})
+                     "particles": int(len(common)), "energy_fp32": energy(a), "energy_fp64": energy(b),
+                     "front_fp32": float(a["x"][:, 0].max()), "front_fp64": float(b["x"][:, 0].max()),
+                     "fluid_fp32": int(len(a["id"])), "fluid_fp64": int(len(b["id"]))})
         print(json.dumps(rows[-1]), flush=True)
     return rows
 
@@ -138,9 +144,13 @@ def report(res, out: Path, title: str, cmd: str):
         outcome = f"failed at step {r['failed']['step']}: {r['failed']['reason']}" if r["failed"] else "finished"
         speed = "–" if r["max_speed"] is None else f"{r['max_speed']:.1f}"
         L.append(f"| {r['sigma']:g} | {r['mode']} | {outcome} | {'–' if r['lost'] is None else r['lost']} | {speed} | {r['all_records_finite']} |")
-    L += ["", "## 4. fp32 against fp64 (warm start off)", "", "| t [s] | median |Δx| [m] | 99th percentile [m] | max [m] |", "|---|---|---|---|"]
+    L += ["", "## 4. fp32 against fp64 (warm start off)", "",
+          "Particle positions part (a chaotic, splashing flow amplifies rounding); the integral quantities are what to compare.", "",
+          "| t [s] | median |Δx| [m] | 99th percentile [m] | max [m] | energy fp32 / fp64 [J/kg] | front fp32 / fp64 [m] | fluid fp32 / fp64 |",
+          "|---|---|---|---|---|---|---|---|"]
     for r in res["drift"]:
-        L.append(f"| {r['t']:g} | {r['median_m']:.2e} | {r['p99_m']:.2e} | {r['max_m']:.2e} |")
+        L.append(f"| {r['t']:g} | {r['median_m']:.2e} | {r['p99_m']:.2e} | {r['max_m']:.2e} | {r['energy_fp32']:.4f} / {r['energy_fp64']:.4f} | "
+                 f"{r['front_fp32']:.3f} / {r['front_fp64']:.3f} | {r['fluid_fp32']} / {r['fluid_fp64']} |")
     (out / "stress.md").write_text("\n".join(L) + "\n")
     print("\n".join(L))
 

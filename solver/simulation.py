@@ -518,7 +518,7 @@ class Simulation:
         """`n` steps; with the CUDA graph, each step's stats are read while the next step runs.
 
         `step()` waits for every step's few scalars before launching the next, which leaves the GPU
-        idle for the host's turn (~0.3 ms a step measured on the 288 k dam break, H100). Here the
+        idle for the host's turn (~0.1 ms a step on the 288 k dam break, H100: this gains ~1 %). Here the
         stats of step k are copied to pinned host memory behind step k and read after step k + 1 is
         launched. Records and failures are the same as `step()`'s, in order, except that a failure
         of step k is raised with step k + 1 already run (its record is dropped). Live parameter

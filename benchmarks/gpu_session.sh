@@ -6,6 +6,7 @@
 #   stage check:  row-merged cell walk against cell by cell, step time, the 288 k × 5 s pinned and free, kernel profile
 #   stage final:  advance() against step(), the 288 k × 5 s runs with and without the pipelined stats
 #   stage next:   vec4_kappa and boundary_storage=cells against the default (prepared, not yet run)
+#   stage experiments: Tables 5–7 through the experiments API, every job from scratch (prepared, not yet run)
 #   stage stability: Table 7 and filtered min-iteration rows, the 20 s 288 k run, a kernel profile (warp only)
 # Results are packed into $OUT/<stage>.tgz (the device returns at most 8 files).
 set -uo pipefail
@@ -57,6 +58,11 @@ case $stage in
     pinned='{"min_density_iterations": 12, "max_density_iterations": 12, "min_divergence_iterations": 2, "max_divergence_iterations": 2}'
     timeout 60 python3 benchmarks/whole_run.py --modes splishsplash --params "$pinned" --numerics '{"layout": "vec4_kappa"}' --batch 50 --json "$res/run_288k_5s_pinned_kappa.json" 2>&1 | quiet | cut -c1-500
     timeout 60 python3 benchmarks/whole_run.py --modes splishsplash --params "$pinned" --batch 50 --json "$res/run_288k_5s_pinned.json" 2>&1 | quiet | cut -c1-500
+    ;;
+  experiments)
+    # the paper's Tables 5–7 through POST /experiments (fastapi and httpx from the .whl wheels)
+    python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target /tmp/site .whl/*.whl 2>&1 | tail -2
+    timeout 560 python3 benchmarks/paper_experiments.py --device cuda:0 --out "$res/paper_experiments" 2>&1 | quiet | tail -40
     ;;
   stability)
     timeout 200 python3 benchmarks/warmstart.py --steps 300 --discard 50 --only T7,filt --out "$res/warmstart" 2>&1 | quiet | cut -c1-330 | tail -20

@@ -13,16 +13,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import statistics
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from common import PINNED, median_step_ms  # noqa: E402
+
 from solver import JobSpec, Simulation  # noqa: E402
 from solver.dfsph_kernels import make_dfsph_kernels  # noqa: E402
-
-PINNED = {"min_density_iterations": 12, "max_density_iterations": 12, "min_divergence_iterations": 2, "max_divergence_iterations": 2}
 
 
 def time_steps(spacing: float, device: str, steps: int, probe: bool | None, viscous: bool | None) -> float:
@@ -34,9 +33,7 @@ def time_steps(spacing: float, device: str, steps: int, probe: bool | None, visc
             return make_dfsph_kernels(sim.dtype, sim.has_boundary, p, v if viscous is None else viscous, sim.features, sim.codegen)
 
         sim._kernels = general
-    for _ in range(8):
-        sim.step()
-    return statistics.median(sim.step().ms_total for _ in range(steps))
+    return median_step_ms(sim, steps)
 
 
 def main():

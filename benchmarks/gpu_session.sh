@@ -37,16 +37,14 @@ case $stage in
   check)
     timeout 200 python3 benchmarks/pass_micro.py --layouts vec4 --variants current,cellwise --steps vec4:current,vec4:cellwise,vec4:bd64,vec4:current:xyz:cells,vec4:cellwise:xyz:cells,vec4:current --json "$res/micro_rows.json" 2>&1 | quiet | tail -9
     timeout 120 python3 benchmarks/step_time.py --steps 40 --warmup 10 --json "$res/step_time.json" --out "$res/step_time.md" 2>&1 | quiet | tail -12
-    pinned='{"min_density_iterations": 12, "max_density_iterations": 12, "min_divergence_iterations": 2, "max_divergence_iterations": 2}'
-    timeout 60 python3 benchmarks/whole_run.py --modes splishsplash --params "$pinned" --json "$res/run_288k_5s_pinned.json" 2>&1 | quiet | cut -c1-700
+    timeout 60 python3 benchmarks/whole_run.py --modes splishsplash --pinned --json "$res/run_288k_5s_pinned.json" 2>&1 | quiet | cut -c1-700
     timeout 60 python3 benchmarks/whole_run.py --modes splishsplash --json "$res/run_288k_5s_free.json" 2>&1 | quiet | cut -c1-700
     timeout 60 python3 benchmarks/kernel_profile.py --scene 1m --variants default,cells --json "$res/profile.json" 2>&1 | quiet | tail -44
     ;;
   final)
     timeout 120 python3 benchmarks/advance_check.py 2>&1 | quiet | tail -3
-    pinned='{"min_density_iterations": 12, "max_density_iterations": 12, "min_divergence_iterations": 2, "max_divergence_iterations": 2}'
     for b in 1 50; do
-      timeout 60 python3 benchmarks/whole_run.py --modes splishsplash --params "$pinned" --batch $b --json "$res/run_288k_5s_pinned_b$b.json" 2>&1 | quiet | cut -c1-600
+      timeout 60 python3 benchmarks/whole_run.py --modes splishsplash --pinned --batch $b --json "$res/run_288k_5s_pinned_b$b.json" 2>&1 | quiet | cut -c1-600
     done
     timeout 60 python3 benchmarks/whole_run.py --modes splishsplash,filtered --batch 50 --json "$res/run_288k_5s_free_b50.json" 2>&1 | quiet | cut -c1-600
     ;;
@@ -55,9 +53,8 @@ case $stage in
     timeout 60 python3 benchmarks/gpu_check.py 2>&1 | quiet | tail -2
     timeout 200 python3 benchmarks/pass_micro.py --layouts vec4,vec4_kappa --variants current --steps vec4:current,vec4_kappa:current,vec4:current:xyz:bcells,vec4_kappa:current:xyz:bcells,vec4:current --json "$res/micro_next.json" 2>&1 | quiet | tail -8
     timeout 90 python3 benchmarks/kernel_profile.py --scene 1m --variants default,vec4_kappa,bcells --json "$res/profile_next.json" 2>&1 | quiet | grep -E "^##|apply|density_source|build_lists"
-    pinned='{"min_density_iterations": 12, "max_density_iterations": 12, "min_divergence_iterations": 2, "max_divergence_iterations": 2}'
-    timeout 60 python3 benchmarks/whole_run.py --modes splishsplash --params "$pinned" --numerics '{"layout": "vec4_kappa"}' --batch 50 --json "$res/run_288k_5s_pinned_kappa.json" 2>&1 | quiet | cut -c1-500
-    timeout 60 python3 benchmarks/whole_run.py --modes splishsplash --params "$pinned" --batch 50 --json "$res/run_288k_5s_pinned.json" 2>&1 | quiet | cut -c1-500
+    timeout 60 python3 benchmarks/whole_run.py --modes splishsplash --pinned --numerics '{"layout": "vec4_kappa"}' --batch 50 --json "$res/run_288k_5s_pinned_kappa.json" 2>&1 | quiet | cut -c1-500
+    timeout 60 python3 benchmarks/whole_run.py --modes splishsplash --pinned --batch 50 --json "$res/run_288k_5s_pinned.json" 2>&1 | quiet | cut -c1-500
     ;;
   experiments)
     # the paper's Tables 5–7 through POST /experiments (fastapi and httpx from the .whl wheels)

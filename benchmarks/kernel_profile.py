@@ -20,13 +20,14 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import warp as wp  # noqa: E402
+from common import PINNED  # noqa: E402
 
 from solver import JobSpec, Simulation  # noqa: E402
 
-PINNED = {"min_density_iterations": 12, "max_density_iterations": 12, "min_divergence_iterations": 2, "max_divergence_iterations": 2}
 SCENES = {"1m": {"kind": "dam_break"}, "288k": {"kind": "dam_break", "spacing": 0.0794}}
 VARIANTS = {
-    "default": {},
+    "default": {},  # vec4 since this session; the first profile's "default" was vec3
+    "vec3": {"layout": "vec3"},
     "vec4": {"layout": "vec4"},
     "cells": {"neighbor_storage": "cells"},
     "cells_vec4": {"neighbor_storage": "cells", "layout": "vec4"},

@@ -32,9 +32,7 @@ steps of the 288 k scene ≈ 30 s). CPU smoke test above: 15 s on 2 cores (cache
 import argparse
 import json
 import os
-import platform
 import statistics
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -42,6 +40,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import warp as wp  # noqa: E402
+from common import PINNED, card  # noqa: E402
 
 from solver import JobSpec, Numerics, Simulation  # noqa: E402
 from solver.dfsph_kernels import Features, make_dfsph_kernels  # noqa: E402
@@ -49,7 +48,6 @@ from solver.metrics import PHASES  # noqa: E402
 from solver.neighbors import make_neighbor_kernels  # noqa: E402
 from solver.simulation import bytes_per_particle  # noqa: E402
 
-PINNED = {"min_density_iterations": 12, "max_density_iterations": 12, "min_divergence_iterations": 2, "max_divergence_iterations": 2}
 SPACING_1M, SPACING_288K = 0.05, 0.0794
 STEPS_5S = round(5.0 / 0.003)
 
@@ -70,15 +68,6 @@ PAPER_F3_TEXT = ("Fig. 3's values are lost in the text extraction. The text: at 
 PAPER_T4 = {  # ms per step, 1.1 M: direct, global-memory table, constant-memory table
     "GeForce 32 bits": (317.7, 401.9, 317.1), "GeForce 64 bits": (824.8, 546.1, 555.1),
     "Quadro 32 bits": (2437.7, 2663.5, 2526.1), "Quadro 64 bits": (4407.1, 4290.3, 4039.6)}
-
-
-def card(device: str) -> str:
-    if not device.startswith("cuda"):
-        return platform.processor() or "cpu"
-    try:
-        return subprocess.run(["nvidia-smi", "--query-gpu=name", "--format=csv,noheader"], capture_output=True, text=True).stdout.strip()
-    except OSError:
-        return wp.get_device(device).name
 
 
 def dam(spacing: float) -> dict:

@@ -19,12 +19,12 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import warp as wp  # noqa: E402
+from common import PINNED, median_step_ms  # noqa: E402
 
 from solver import JobSpec, Simulation, codegen  # noqa: E402
 from solver.codegen import CodeGen  # noqa: E402
 from solver.dfsph_kernels import make_dfsph_kernels  # noqa: E402
 
-PINNED = {"min_density_iterations": 12, "max_density_iterations": 12, "min_divergence_iterations": 2, "max_divergence_iterations": 2}
 VARIANTS = {
     "current": CodeGen(),
     "bd64": CodeGen(block_dim=64),
@@ -93,10 +93,7 @@ def step_ms(spacing: float, device: str, layout: str = "vec3", curve: str = "xyz
     num = {"layout": layout, "curve": curve, "neighbor_storage": storage}
     if storage == "bcells":  # fluid lists, boundary cells walked
         num |= {"neighbor_storage": "lists", "boundary_storage": "cells"}
-    sim = Simulation(JobSpec(scene={"kind": "dam_break", "spacing": spacing}, params=PINNED, numerics=num), device=device)
-    for _ in range(8):
-        sim.step()
-    return statistics.median(sim.step().ms_total for _ in range(steps))
+    return median_step_ms(Simulation(JobSpec(scene={"kind": "dam_break", "spacing": spacing}, params=PINNED, numerics=num), device=device), steps)
 
 
 def main():

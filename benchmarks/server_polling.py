@@ -26,6 +26,7 @@ import time
 from pathlib import Path
 
 import httpx
+from common import card
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -114,7 +115,7 @@ def main(argv=None) -> int:
     quiet = statistics.mean([phases[0]["wall_ms_median"], phases[2]["wall_ms_median"]])
     busy = phases[1]["wall_ms_median"]
     result = {"command": " ".join([Path(sys.argv[0]).name, *(argv if argv is not None else sys.argv[1:])]),
-              "device": health["device"], "gpu": _gpu_name(), "preset": args.preset, "steps": args.steps, "hz": args.hz,
+              "device": health["device"], "gpu": card(args.device) if args.device.startswith("cuda") else None, "preset": args.preset, "steps": args.steps, "hz": args.hz,
               "phases": phases, "slowdown": busy / quiet - 1.0, "within_10_percent": busy <= 1.10 * quiet}
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -130,14 +131,6 @@ def main(argv=None) -> int:
     out.with_suffix(".md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     return 0 if result["within_10_percent"] else 1
-
-
-def _gpu_name() -> str | None:
-    try:
-        return subprocess.run(["nvidia-smi", "--query-gpu=name", "--format=csv,noheader"], capture_output=True, text=True,
-                              timeout=10).stdout.strip().splitlines()[0]
-    except (OSError, IndexError, subprocess.SubprocessError):
-        return None
 
 
 if __name__ == "__main__":

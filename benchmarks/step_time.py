@@ -11,27 +11,19 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import statistics
-import subprocess
 import sys
 import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from common import PINNED, card  # noqa: E402
+
 from solver import JobSpec, Simulation  # noqa: E402
 from solver.metrics import PHASES  # noqa: E402
 
-PINNED = {"min_density_iterations": 12, "max_density_iterations": 12, "min_divergence_iterations": 2, "max_divergence_iterations": 2}
 SCENES = {"dam_break (1.1 M)": {"kind": "dam_break"}, "dam_break_288k": {"kind": "dam_break", "spacing": 0.0794}}
-
-
-def card() -> str:
-    try:
-        return subprocess.run(["nvidia-smi", "--query-gpu=name", "--format=csv,noheader"], capture_output=True, text=True).stdout.strip()
-    except OSError:
-        return platform.processor() or "cpu"
 
 
 def copy_bandwidth(device: str, nbytes: int = 1 << 30) -> float:
@@ -101,7 +93,7 @@ def main():
                       "pinned, phases (no graph)": measure(scene, PINNED, a.steps, a.warmup, a.device, graph=False),
                       "free": measure(scene, {}, a.steps, a.warmup, a.device)}
         print(name, json.dumps(rows[name]), flush=True)
-    gpu = card()
+    gpu = card(a.device)
     lines = [f"# Step time, dam break, fp32 — {gpu}", "",
              f"Command: `python benchmarks/step_time.py --steps {a.steps} --warmup {a.warmup}` (steps {a.warmup + 1}–{a.warmup + a.steps} of the dam break).",
              "Pinned: exactly 12 density + 2 divergence iterations per step (the paper's normalisation). Free: the paper's thresholds (η = 0.01 %, η^v = 0.1 %), "

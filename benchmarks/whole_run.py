@@ -22,6 +22,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from common import PINNED  # noqa: E402
+
 from solver import JobSpec, Simulation  # noqa: E402
 from solver.config import PRESETS  # noqa: E402
 from solver.errors import SimulationFailed  # noqa: E402
@@ -77,6 +79,7 @@ def main():
     ap.add_argument("--time", type=float, default=5.0)
     ap.add_argument("--modes", default="splishsplash,filtered")
     ap.add_argument("--params", default="{}", help="extra SolverParams as JSON")
+    ap.add_argument("--pinned", action="store_true", help="12 density + 2 divergence iterations every step (the paper's normalisation)")
     ap.add_argument("--numerics", default="{}", help="Numerics as JSON")
     ap.add_argument("--energy-every", type=int, default=0, help="sample the mechanical energy every k steps (0: start only)")
     ap.add_argument("--batch", type=int, default=1, help="> 1: Simulation.advance(batch), the host reading each step's stats during the next")
@@ -85,7 +88,8 @@ def main():
     a = ap.parse_args()
     out = []
     for mode in a.modes.split(","):
-        r = run(a.preset, a.time, json.loads(a.params) | {"warm_start": mode}, json.loads(a.numerics), a.device, a.energy_every, a.batch)
+        params = (PINNED if a.pinned else {}) | json.loads(a.params) | {"warm_start": mode}
+        r = run(a.preset, a.time, params, json.loads(a.numerics), a.device, a.energy_every, a.batch)
         out.append(r)
         print(json.dumps({k: v for k, v in r.items() if k != "energy_j_per_kg"}), flush=True)
     if a.json:

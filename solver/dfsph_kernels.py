@@ -292,18 +292,14 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
                 if wp.static(cg.apply_skip_zero or not kr_in_x):
                     kj = kr[j]
                 if wp.static(cg.apply_skip_zero):
-                    if ki != zero or kj != zero:
-                        xj = load(x, j)
-                        d = p - pos(xj)
-                        if fluid_ok(nb, i, j, wp.dot(d, d)):
-                            dv += gradW(d, wp.length(d), h, nb.ktab) * (mass_of(xj, mass) * (ki + kj))
-                else:
-                    xj = load(x, j)
-                    if wp.static(kr_in_x):
-                        kj = xj[3]  # came with the position: no second gather
-                    d = p - pos(xj)
-                    if fluid_ok(nb, i, j, wp.dot(d, d)):
-                        dv += gradW(d, wp.length(d), h, nb.ktab) * (mass_of(xj, mass) * (ki + kj))
+                    if ki == zero and kj == zero:
+                        continue  # no pressure on either side: skip the gather of x_j
+                xj = load(x, j)
+                if wp.static(kr_in_x):
+                    kj = xj[3]  # came with the position: no second gather
+                d = p - pos(xj)
+                if fluid_ok(nb, i, j, wp.dot(d, d)):
+                    dv += gradW(d, wp.length(d), h, nb.ktab) * (mass_of(xj, mass) * (ki + kj))
         if wp.static(has_boundary):
             if ki != zero:
                 mi = mass_of(xi, mass)

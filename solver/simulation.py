@@ -479,7 +479,9 @@ class Simulation:
 
     def _next_step_settings(self):
         if self._pending:
-            self._params = SolverParams.model_validate(self._params.model_dump() | self._pending)
+            new = SolverParams.model_validate(self._params.model_dump() | self._pending)
+            if new != self._params:  # a change to the same values keeps the object, and so the graph
+                self._params = new
             self._pending = {}
         p = self._params
         dt = p.dt
@@ -487,14 +489,18 @@ class Simulation:
             dt = min(p.dt, max(p.dt_min, p.cfl * self.radius / self._last_max_speed))
         return p, dt, self.time < self.setup.settle_time
 
+    def _graph_is_for(self, p: SolverParams, dt: float, settling: bool) -> bool:
+        # `_params` is replaced, never mutated, when a live parameter changes: identity is the test
+        k = self._graph_key
+        return k is not None and k[0] is p and k[1:] == (dt, settling)
+
     def _graph_for(self, p: SolverParams, dt: float, settling: bool):
         # the whole step, solver loops included (conditional nodes), replayed as one graph; it is
         # captured again only when a live parameter or the settling phase changes
-        key = (p.model_dump_json(), dt, settling)
-        if self._graph_key != key:
+        if not self._graph_is_for(p, dt, settling):
             with wp.ScopedCapture(device=self.device) as cap:
                 self._enqueue_step(p, dt, settling, _NoTimer())
-            self._graph, self._graph_key = cap.graph, key
+            self._graph, self._graph_key = cap.graph, (p, dt, settling)
         return self._graph
 
     def step(self) -> StepRecord:
@@ -541,7 +547,7 @@ class Simulation:
 
         for k in range(n):
             settling = t < self.setup.settle_time
-            if pending is not None and self._graph_key != (p.model_dump_json(), dt, settling):
+            if pending is not None and not self._graph_is_for(p, dt, settling):
                 finish(pending)  # the settling phase ends inside the batch: drain before capturing
                 pending = None
             graph = self._graph_for(p, dt, settling)

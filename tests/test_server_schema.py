@@ -9,6 +9,11 @@ from __future__ import annotations
 import tempfile
 
 import schemathesis
+
+# Imported here, at a shallow stack: schemathesis loads it lazily deep inside test collection, where
+# pytest's assertion rewriting of the (plugin) module hit CPython 3.11's "AST constructor recursion
+# depth mismatch" on one of six fresh CI installs (the module is parsed only when no .pyc exists yet).
+import schemathesis.specs.openapi.coverage._operation  # noqa: F401
 from hypothesis import HealthCheck, settings
 
 from server.app import create_app

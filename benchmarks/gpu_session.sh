@@ -5,8 +5,9 @@
 #   stage perf:   step time, the paper's Tables 1–4 + scaling, the 288 k × 5 s runs, feature cost (warp only)
 #   stage check:  row-merged cell walk against cell by cell, step time, the 288 k × 5 s pinned and free, kernel profile
 #   stage final:  advance() against step(), the 288 k × 5 s runs with and without the pipelined stats
-#   stage next:   vec4_kappa and boundary_storage=cells against the default (prepared, not yet run)
-#   stage experiments: Tables 5–7 through the experiments API, every job from scratch (prepared, not yet run)
+#   stage next:   vec4_kappa and boundary_storage=cells against the default
+#   stage experiments: Tables 5–7 through the experiments API, every job from scratch
+#   stage shared: boundary_storage=shared against lists and cells (memory, step), minimum divergence iterations with filtered
 #   stage stability: Table 7 and filtered min-iteration rows, the 20 s 288 k run, a kernel profile (warp only)
 # Results are packed into $OUT/<stage>.tgz (the device returns at most 8 files).
 set -uo pipefail
@@ -55,6 +56,15 @@ case $stage in
     timeout 90 python3 benchmarks/kernel_profile.py --scene 1m --variants default,vec4_kappa,bcells --json "$res/profile_next.json" 2>&1 | quiet | grep -E "^##|apply|density_source|build_lists"
     timeout 60 python3 benchmarks/whole_run.py --modes splishsplash --pinned --numerics '{"layout": "vec4_kappa"}' --batch 50 --json "$res/run_288k_5s_pinned_kappa.json" 2>&1 | quiet | cut -c1-500
     timeout 60 python3 benchmarks/whole_run.py --modes splishsplash --pinned --batch 50 --json "$res/run_288k_5s_pinned.json" 2>&1 | quiet | cut -c1-500
+    ;;
+  shared)
+    timeout 240 python3 benchmarks/storage_compare.py --json "$res/storage_compare.json" 2>&1 | quiet | tail -12
+    timeout 90 python3 benchmarks/kernel_profile.py --scene 1m --variants default,bshared --json "$res/profile_shared.json" 2>&1 | quiet | grep -E "^##|apply|density_source|build_lists"
+    for st in lists shared; do
+      timeout 60 python3 benchmarks/whole_run.py --modes splishsplash --pinned --numerics "{\"boundary_storage\": \"$st\"}" --batch 50 --json "$res/run_288k_5s_pinned_$st.json" 2>&1 | quiet | cut -c1-400
+    done
+    timeout 90 python3 benchmarks/whole_run.py --modes splishsplash --numerics '{"boundary_storage": "shared"}' --json "$res/run_288k_5s_free_shared.json" 2>&1 | quiet | cut -c1-600
+    timeout 150 python3 benchmarks/warmstart.py --steps 300 --discard 50 --only div --out "$res/warmstart_div" 2>&1 | quiet | cut -c1-330 | tail -14
     ;;
   experiments)
     # the paper's Tables 5–7 through POST /experiments (fastapi and httpx from the .whl wheels)

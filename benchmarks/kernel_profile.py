@@ -35,6 +35,7 @@ VARIANTS = {
     "hilbert": {"curve": "hilbert"},
     "vec4_kappa": {"layout": "vec4_kappa"},
     "bcells": {"boundary_storage": "cells"},
+    "bshared": {"boundary_storage": "shared"},
 }
 
 

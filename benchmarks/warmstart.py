@@ -61,6 +61,19 @@ def filtered_min_configs():
     return [("filt", base | {"min_density_iterations": m}) for m in (4, 6, 8, 12, 20, 30)]
 
 
+def divergence_min_configs():
+    """Minimum divergence iterations on top of the converged density solves: without warm start, 5 took std F_y
+    from 0.68 % to 0.25 % through the experiments API (paper_experiments_h100); does the same hold for `filtered`?"""
+    base = {"density_threshold": 0.01 * P, "divergence_threshold": 0.1 * P}
+    rows = [("div", base | {"warm_start": "off", "min_divergence_iterations": 5}),
+            ("div", base | {"warm_start": "splishsplash"})]
+    for md in (12, 20):
+        for mv in (2, 3, 5, 8):
+            rows.append(("div", base | {"warm_start": "filtered", "min_density_iterations": md, "min_divergence_iterations": mv}))
+    rows.append(("div", base | {"warm_start": "filtered", "min_density_iterations": 12, "divergence_threshold": 0.01 * P}))
+    return rows
+
+
 SERIES = {"off", "splishsplash", "paper", "projected", "filtered"}
 
 
@@ -100,7 +113,7 @@ def main():
     ap.add_argument("--height", type=float, default=2.5)
     ap.add_argument("--radius", type=float, default=0.5)
     ap.add_argument("--discard", type=int, default=50, help="steps after the switch left out of the statistics")
-    ap.add_argument("--only", default="", help="comma-separated groups to run (T5,T7,ours); default all")
+    ap.add_argument("--only", default="", help="comma-separated groups to run (T5,T7,ours,filt,div); default all")
     ap.add_argument("--out", default="benchmarks/results/warmstart")
     a = ap.parse_args()
     out = Path(a.out)
@@ -117,7 +130,7 @@ def main():
     rows = []
     groups = set(filter(None, a.only.split(",")))
     seen_series = set()
-    for group, params in paper_configs() + ours_configs() + filtered_min_configs():
+    for group, params in paper_configs() + ours_configs() + filtered_min_configs() + divergence_min_configs():
         if groups and not any(group.startswith(g) for g in groups):
             continue
         tag = params["warm_start"]

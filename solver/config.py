@@ -91,9 +91,10 @@ class Numerics(_Strict):
     neighbor_storage: Literal["lists", "cells"] = Field(
         "lists", description="stored interleaved neighbour lists, or no lists: every pass traverses the 27 cells on the fly"
     )
-    boundary_storage: Literal["lists", "cells"] = Field(
-        "lists", description="with neighbour lists: boundary neighbours stored too, or found by walking the static boundary cells "
-        "(saves max_boundary_neighbors × 4 bytes per particle); cells storage always walks them"
+    boundary_storage: Literal["lists", "shared", "cells"] = Field(
+        "lists", description="with neighbour lists: boundary neighbours in a list of their own (max_boundary_neighbors slots), "
+        "shared: after the fluid neighbours in the fluid list (max_fluid_neighbors then bounds the sum; saves max_boundary_neighbors "
+        "× 4 bytes per particle), or cells: found by walking the static boundary cells; cells storage always walks them"
     )
     max_fluid_neighbors: int = Field(64, ge=8, le=256, description="capacity of each fluid particle's fluid-neighbour list")
     max_boundary_neighbors: int = Field(48, ge=4, le=256, description="capacity of each fluid particle's boundary-neighbour list")

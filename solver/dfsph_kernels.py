@@ -39,6 +39,7 @@ class Features:
     layout: str = "vec3"
     kernel_eval: str = "direct"
     bcells: bool = False  # boundary neighbours by walking the boundary cells (boundary_storage == "cells")
+    bshared: bool = False  # boundary neighbours after the fluid ones in the fluid list (boundary_storage == "shared")
 
     @staticmethod
     def of(numerics) -> "Features":
@@ -47,7 +48,7 @@ class Features:
         # with stored lists only the DFSPH kernels never compute a cell key: one build serves every curve
         curve, table = (numerics.curve, numerics.curve_table) if bcells else ("xyz", False)
         return Features(curve, table, numerics.curve == "random" or numerics.sort_every > 1, cells, numerics.layout,
-                        numerics.kernel_eval, bcells)
+                        numerics.kernel_eval, bcells, not bcells and numerics.boundary_storage == "shared")
 
 
 _CACHE: dict = {}
@@ -65,7 +66,8 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
     density_of, with_density, load = L["density_of"], L["with_density"], L["load"]
     vec4 = features.layout != "vec3"  # ρ in v.w
     kr_in_x = features.layout == "vec4_kappa"  # κ/ρ in x.w, written with kr
-    N = make_nb_funcs(dtype, features.curve, features.table, features.perm, features.cells, cg.row_ranges, features.bcells)
+    N = make_nb_funcs(dtype, features.curve, features.table, features.perm, features.cells, cg.row_ranges, features.bcells,
+                      features.bshared)
     S, NR, NRB, query_cell, lost = N["S"], N["NR"], N["NRB"], N["query_cell"], N["lost"]
     fluid_range, fluid_index, fluid_ok = N["fluid_range"], N["fluid_index"], N["fluid_ok"]
     boundary_range, boundary_index, boundary_ok = N["boundary_range"], N["boundary_index"], N["boundary_ok"]

@@ -236,14 +236,17 @@ def make_layout_funcs(dtype, layout: str):
 _FUNCS: dict = {}
 
 
-def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool, rows: bool = True, bcells: bool = False):
+def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool, rows: bool = True, bcells: bool = False,
+                  bshared: bool = False):
     """Neighbour access functions for one configuration (see the module docstring).
 
     `cells`: no lists, fluid and boundary neighbours found by walking the cells; `bcells`: fluid
-    neighbours from lists, boundary neighbours by walking the (static) boundary cells.
+    neighbours from lists, boundary neighbours by walking the (static) boundary cells; `bshared`:
+    boundary neighbours stored after the fluid ones in the fluid list (slots nf … nf + nb − 1).
     """
     bcells = bcells or cells
-    key = (dtype, curve, table, perm, cells, rows, bcells)
+    bshared = bshared and not bcells
+    key = (dtype, curve, table, perm, cells, rows, bcells, bshared)
     if key in _FUNCS:
         return _FUNCS[key]
     vec3 = wp.types.vector(3, dtype)
@@ -372,6 +375,21 @@ def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool, rows:
         @wp.func
         def boundary_ok(nb: S, l2: dtype):
             return l2 < nb.h2
+    elif bshared:
+        NRB = 1
+
+        @wp.func
+        def boundary_range(nb: S, i: int, ci: wp.vec3i, c: int):
+            nf = nb.nbr_count[i]
+            return wp.vec2i(nf, nf + nb.bnbr_count[i])
+
+        @wp.func
+        def boundary_index(nb: S, i: int, k: int):
+            return nb.nbr[k * nb.capacity + i]
+
+        @wp.func
+        def boundary_ok(nb: S, l2: dtype):
+            return True
     else:
         NRB = 1
 
@@ -497,7 +515,9 @@ def make_neighbor_kernels(dtype, curve: str, table: bool = False, perm: bool = F
             cell_start: wp.array(dtype=wp.int32),
             cell_count: wp.array(dtype=wp.int32),
             exclude_self: int,
-            max_nbr: int,
+            max_nbr: int,  # slots of the list (the fluid and boundary neighbours together when shared)
+            after: wp.array(dtype=wp.int32),  # shared: write after this many entries (the fluid count); else unused
+            shared: int,
             # Data out:
             nbr: wp.array(dtype=wp.int32),
             nbr_count: wp.array(dtype=wp.int32),
@@ -507,7 +527,10 @@ def make_neighbor_kernels(dtype, curve: str, table: bool = False, perm: bool = F
             if i >= n_active[0]:
                 return
             capacity = nb.capacity
-            n = int(0)
+            n0 = int(0)
+            if shared != 0:
+                n0 = after[i]
+            n = int(n0)
             if not lost(nb, i):
                 p = pos(x[i])
                 ci = cell_coords(p, nb)
@@ -528,12 +551,12 @@ def make_neighbor_kernels(dtype, curve: str, table: bool = False, perm: bool = F
                 n = max_nbr
             if wp.static(sorted_lists):
                 # insertion sort by neighbour index (lists are short: ~30–60 entries)
-                for a in range(1, n):
+                for a in range(n0 + 1, n):
                     val = nbr[a * capacity + i]
                     b = int(a - 1)
                     moving = int(1)
                     while moving == 1:
-                        if b < 0:
+                        if b < n0:
                             moving = 0
                         else:
                             u = nbr[b * capacity + i]
@@ -543,7 +566,7 @@ def make_neighbor_kernels(dtype, curve: str, table: bool = False, perm: bool = F
                             else:
                                 moving = 0
                     nbr[(b + 1) * capacity + i] = val
-            nbr_count[i] = n
+            nbr_count[i] = n - n0
 
         return build_lists
 

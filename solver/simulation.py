@@ -56,7 +56,7 @@ def bytes_per_particle(spec: JobSpec) -> tuple[int, int]:
     comps = 3 if n.layout == "vec3" else 4
     lists = 0
     if n.neighbor_storage == "lists":
-        lists = (n.max_fluid_neighbors + 1) * 4 + ((n.max_boundary_neighbors + 1) * 4 if n.boundary_storage == "lists" else 0)
+        lists = (n.max_fluid_neighbors + 1) * 4 + {"lists": (n.max_boundary_neighbors + 1) * 4, "shared": 4, "cells": 0}[n.boundary_storage]
     # x, v (and their sort buffers), rho, a, src, kr, kappa, ks, kvs (+2 buffers); pid ×2, keys, rank, perm
     fluid = 4 * comps * s + 9 * s + 5 * 4 + lists
     boundary = 3 * s + s + 4
@@ -270,9 +270,9 @@ class Simulation:
         lists = num.neighbor_storage == "lists"
         self.nbr = wp.zeros(n * num.max_fluid_neighbors if lists else 1, dtype=wp.int32, device=dev)
         self.nbr_count = wp.zeros(n if lists else 1, dtype=wp.int32, device=dev)
-        blists = lists and num.boundary_storage == "lists"
+        blists = lists and num.boundary_storage == "lists"  # "shared": the boundary entries follow the fluid ones in nbr
         self.bnbr = wp.zeros(n * num.max_boundary_neighbors if blists else 1, dtype=wp.int32, device=dev)
-        self.bnbr_count = wp.zeros(n if blists else 1, dtype=wp.int32, device=dev)
+        self.bnbr_count = wp.zeros(n if lists and num.boundary_storage != "cells" else 1, dtype=wp.int32, device=dev)
         self.cell_count = wp.zeros(self.grid.n_keys + 1, dtype=wp.int32, device=dev)
         self.cell_start = wp.zeros(self.grid.n_keys + 1, dtype=wp.int32, device=dev)
         # [0]: slots the kernels run over; [1]: particles inside the domain (they differ between sorts)
@@ -361,12 +361,14 @@ class Simulation:
             wp.capture_if(self.sort_cond, on_true=gather)
         if num.neighbor_storage == "lists":
             wp.launch(nk["build_fluid"], n, block_dim=self.bd,
-                      inputs=[self.x, self.n_active, nb, self.x, self.cell_start, self.cell_count, 1, num.max_fluid_neighbors],
+                      inputs=[self.x, self.n_active, nb, self.x, self.cell_start, self.cell_count, 1, num.max_fluid_neighbors, self.nbr_count, 0],
                       outputs=[self.nbr, self.nbr_count, self.overflow[0:1]], device=dev)
-            if self.has_boundary and num.boundary_storage == "lists":
+            if self.has_boundary and num.boundary_storage != "cells":
+                shared = num.boundary_storage == "shared"
                 wp.launch(nk["build_boundary"], n, block_dim=self.bd,
-                          inputs=[self.x, self.n_active, nb, self.bx, self.b_start, self.b_count, 0, num.max_boundary_neighbors],
-                          outputs=[self.bnbr, self.bnbr_count, self.overflow[1:2]], device=dev)
+                          inputs=[self.x, self.n_active, nb, self.bx, self.b_start, self.b_count, 0,
+                                  num.max_fluid_neighbors if shared else num.max_boundary_neighbors, self.nbr_count, int(shared)],
+                          outputs=[self.nbr if shared else self.bnbr, self.bnbr_count, self.overflow[1:2]], device=dev)
 
     def _lists(self):
         # what every neighbour kernel takes: the slot count and the neighbourhood struct (lists or cells)
@@ -587,6 +589,10 @@ class Simulation:
         num = self.spec.numerics
         if overflow[0] > 0:
             raise SimulationFailed(f"{overflow[0]} fluid neighbours exceed max_fluid_neighbors={num.max_fluid_neighbors}", rec.step)
+        if overflow[1] > 0 and num.boundary_storage == "shared":
+            raise SimulationFailed(
+                f"{overflow[1]} fluid and boundary neighbours together exceed max_fluid_neighbors={num.max_fluid_neighbors} "
+                "(boundary_storage=shared)", rec.step)
         if overflow[1] > 0:
             raise SimulationFailed(
                 f"{overflow[1]} boundary neighbours exceed max_boundary_neighbors={num.max_boundary_neighbors}", rec.step)

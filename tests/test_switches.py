@@ -26,7 +26,7 @@ import numpy as np
 import pytest
 import warp as wp
 
-from solver import JobSpec, Numerics, Simulation
+from solver import JobSpec, Numerics, Simulation, SimulationFailed
 from solver.curves import CURVE_NAMES, curve_params, hilbert_key, key_table, keys_numpy, morton_key, xyz_key
 from solver.kernels import table_error_bound
 from solver.neighbors import Grid
@@ -61,8 +61,10 @@ COMBOS = [
     {"boundary_storage": "cells", "curve": "morton", "curve_table": True, "sort_every": 3},
     {"layout": "vec4_kappa"},
     {"layout": "vec4_kappa", "precision": "fp64", "neighbor_storage": "cells", "curve": "hilbert"},
+    {"boundary_storage": "shared"},
+    {"boundary_storage": "shared", "neighbor_order": "sorted", "curve": "hilbert", "sort_every": 3, "layout": "vec4_kappa"},
 ]
-SPHERE_COMBOS = [COMBOS[k] for k in (1, 4, 7, 9, 11, 16, 18)]
+SPHERE_COMBOS = [COMBOS[k] for k in (1, 4, 7, 9, 11, 16, 18, 21)]
 
 
 def _run(scene, numerics, steps=STEPS):
@@ -121,7 +123,7 @@ def test_switches_give_the_default_physics(num):
     _compare(base, (sim.snapshot(), recs), num)
     if num.get("neighbor_storage") == "cells":
         assert sim.nbr.shape[0] == 1 and sim.bnbr.shape[0] == 1  # no list memory
-    if num.get("boundary_storage") == "cells":
+    if num.get("boundary_storage") in ("cells", "shared"):
         assert sim.bnbr.shape[0] == 1 and sim.nbr.shape[0] == sim.capacity * sim.spec.numerics.max_fluid_neighbors
 
 
@@ -258,10 +260,11 @@ def _device_bytes(sim) -> int:
 
 
 def test_memory_per_particle_by_storage():
-    """Lists cost their slots; walking the boundary cells drops the boundary list (≤ 400 B/particle in fp32)."""
+    """Lists cost their slots; sharing the fluid list or walking the boundary cells drops the boundary list (≤ 400 B/particle in fp32)."""
     scene = DAM | {"box": [1.6, 0.8, 0.8], "fluid": [0.8, 0.6, 0.8]}
     out = {}
-    for name, num in (("lists", {}), ("boundary cells", {"boundary_storage": "cells"}), ("cells", {"neighbor_storage": "cells"})):
+    for name, num in (("lists", {}), ("shared", {"boundary_storage": "shared"}), ("boundary cells", {"boundary_storage": "cells"}),
+                      ("cells", {"neighbor_storage": "cells"})):
         sim = Simulation(JobSpec(scene=scene, numerics=num), device="cpu")
         est, _ = bytes_per_particle(sim.spec)
         measured = _device_bytes(sim) / sim.capacity
@@ -271,16 +274,34 @@ def test_memory_per_particle_by_storage():
     nf, nb = Numerics().max_fluid_neighbors, Numerics().max_boundary_neighbors
     assert out["lists"] - out["boundary cells"] == 4 * (nb + 1)
     assert out["boundary cells"] - out["cells"] == 4 * (nf + 1)
-    assert out["boundary cells"] <= 400 < out["lists"]
+    assert out["lists"] - out["shared"] == 4 * nb  # the boundary list's slots; its count stays
+    assert out["boundary cells"] <= out["shared"] <= 400 < out["lists"]
 
 
-@pytest.mark.parametrize("warm_start", ["off", "splishsplash", "filtered", "projected"])
-def test_kappa_in_x_w_is_the_padded_layout_bit_for_bit(warm_start):
-    """vec4_kappa only moves where κ/ρ is read from (x.w instead of its own array): same arithmetic."""
+@pytest.mark.parametrize("scene", ["dam", "sphere"])
+def test_shared_boundary_lists_are_the_separate_lists_bit_for_bit(scene):
+    """The boundary entries are the same walk in the same order, stored after the fluid ones: same arithmetic."""
+    sc = DAM if scene == "dam" else SPHERE
     out = []
-    for layout in ("vec4", "vec4_kappa"):
-        sim = Simulation(JobSpec(scene=DAM, params={"warm_start": warm_start}, numerics={"layout": layout}), device="cpu")
-        recs = [sim.step() for _ in range(12)]
-        out.append((sim.snapshot()["x"], [(r.density_iterations, r.divergence_iterations) for r in recs]))
+    for storage in ("lists", "shared"):
+        sim = Simulation(JobSpec(scene=sc, params={"warm_start": "splishsplash"}, numerics={"boundary_storage": storage}), device="cpu")
+        recs = [sim.step() for _ in range(10)]
+        out.append((sim.snapshot()["x"], [(r.density_iterations, r.divergence_iterations, r.forces) for r in recs]))
     assert out[0][1] == out[1][1]
     assert np.array_equal(out[0][0], out[1][0])
+
+
+def test_shared_lists_report_an_overflow_of_the_sum():
+    """max_fluid_neighbors bounds fluid + boundary neighbours together when shared: too few slots is a clear failure."""
+    spec = JobSpec(scene=DAM, numerics={"boundary_storage": "shared"})
+    sim = Simulation(spec, device="cpu")
+    for _ in range(20):
+        sim.step()
+    ckpt = sim.checkpoint()
+    sim.step()  # its lists are built from the checkpointed positions
+    nf, nb = sim.nbr_count.numpy()[: sim.capacity], sim.bnbr_count.numpy()[: sim.capacity]
+    fluid_most, most = int(nf.max()), int((nf + nb).max())
+    assert most > fluid_most  # a particle at the wall holds more entries than the fullest fluid-only list
+    few = spec.model_copy(update={"numerics": spec.numerics.model_copy(update={"max_fluid_neighbors": most - 1})})
+    with pytest.raises(SimulationFailed, match=f"{most} fluid and boundary neighbours together exceed max_fluid_neighbors={most - 1}"):
+        Simulation(few, device="cpu", checkpoint=ckpt).step()

@@ -7,7 +7,8 @@
 #   stage final:  advance() against step(), the 288 k × 5 s runs with and without the pipelined stats
 #   stage next:   vec4_kappa and boundary_storage=cells against the default
 #   stage experiments: Tables 5–7 through the experiments API, every job from scratch
-#   stage shared: boundary_storage=shared against lists and cells (memory, step), minimum divergence iterations with filtered
+#   stage shared: boundary_storage=shared against lists and cells (memory, step, the 288 k runs)
+#   stage wsdiv:  the pinned step by warm start, filtered on the 288 k dam break with a minimum, minimum divergence iterations with filtered
 #   stage stability: Table 7 and filtered min-iteration rows, the 20 s 288 k run, a kernel profile (warp only)
 # Results are packed into $OUT/<stage>.tgz (the device returns at most 8 files).
 set -uo pipefail
@@ -64,7 +65,14 @@ case $stage in
       timeout 60 python3 benchmarks/whole_run.py --modes splishsplash --pinned --numerics "{\"boundary_storage\": \"$st\"}" --batch 50 --json "$res/run_288k_5s_pinned_$st.json" 2>&1 | quiet | cut -c1-400
     done
     timeout 90 python3 benchmarks/whole_run.py --modes splishsplash --numerics '{"boundary_storage": "shared"}' --json "$res/run_288k_5s_free_shared.json" 2>&1 | quiet | cut -c1-600
-    timeout 150 python3 benchmarks/warmstart.py --steps 300 --discard 50 --only div --out "$res/warmstart_div" 2>&1 | quiet | cut -c1-330 | tail -14
+    ;;
+  wsdiv)
+    timeout 100 python3 benchmarks/pinned_variants.py --spacing 0.05 --json "$res/pinned_variants.json" 'splishsplash={}' \
+      'off={"params": {"warm_start": "off"}}' 'filtered={"params": {"warm_start": "filtered"}}' \
+      'shared={"numerics": {"boundary_storage": "shared"}}' 'shared_off={"params": {"warm_start": "off"}, "numerics": {"boundary_storage": "shared"}}' 2>&1 | quiet | tail -8
+    timeout 150 python3 benchmarks/whole_run.py --modes filtered --params '{"min_density_iterations": 10}' --json "$res/run_288k_5s_free_filtered_min10.json" 2>&1 | quiet | cut -c1-500
+    timeout 60 python3 benchmarks/whole_run.py --modes filtered --json "$res/run_288k_5s_free_filtered.json" 2>&1 | quiet | cut -c1-500
+    timeout 150 python3 benchmarks/warmstart.py --steps 300 --discard 50 --only div --out "$res/warmstart_div" 2>&1 | quiet | cut -c1-330 | tail -16
     ;;
   experiments)
     # the paper's Tables 5–7 through POST /experiments (fastapi and httpx from the .whl wheels)

@@ -40,6 +40,10 @@ class SolverParams(_Strict):
         "two-sided solve that also lowers pressure that has become too high, κ ≥ 0; experimental); filtered (0.9 of an exponential average "
         "of κ over steps: the steady pressure without its ringing; see benchmarks/results/warmstart.md)",
     )
+    warm_start_min_density: float = Field(
+        0.0, ge=0.0, le=1.0, description="warm-start only particles whose density (this step's, before the solves) is at least this "
+        "fraction of ρ0: 0 everywhere; e.g. 0.95 leaves out the free surface and splashes, whose stored κ is from a past compression"
+    )
     viscosity: float = Field(
         0.01, ge=0.0, le=1.0, description="XSPH viscosity coefficient c (dimensionless): each step blends c of the neighbour-averaged velocity"
     )

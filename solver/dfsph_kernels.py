@@ -340,6 +340,8 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
         scale: dtype,
         factor: dtype,
         only_compressed: int,
+        rho: wp.array(dtype=dtype),
+        rho_min: dtype,  # no warm start below this density (the free surface, splashes); 0: everywhere
         # Data out:
         kr: wp.array(dtype=dtype),
         kappa: wp.array(dtype=dtype),
@@ -352,7 +354,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
         if i >= n_active[0]:
             return
         k = zero
-        if src[i] > zero or only_compressed == 0:
+        if (src[i] > zero or only_compressed == 0) and rho[i] >= rho_min:
             k = factor * wp.min(store[i], clamp) * scale
         kr[i] = k
         kappa[i] = zero

@@ -421,7 +421,8 @@ class Simulation:
             source()
         if p.warm_start != "off":
             wp.launch(K["warm_start_kr"], n, block_dim=self.bd,
-                      inputs=[self.src, store, self.n_active, T(cap), T(1.0 / scale), T(factor), only_compressed],
+                      inputs=[self.src, store, self.n_active, T(cap), T(1.0 / scale), T(factor), only_compressed, self.rho,
+                              T(p.warm_start_min_density * self.rho0)],
                       outputs=[self.kr, self.kappa, self.x], device=dev)
             pressure()
             self.err_sum.zero_()

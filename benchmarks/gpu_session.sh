@@ -72,8 +72,8 @@ case $stage in
       'shared={"numerics": {"boundary_storage": "shared"}}' 'shared_off={"params": {"warm_start": "off"}, "numerics": {"boundary_storage": "shared"}}' 2>&1 | quiet | tail -8
     timeout 150 python3 benchmarks/whole_run.py --modes filtered --params '{"min_density_iterations": 10}' --json "$res/run_288k_5s_free_filtered_min10.json" 2>&1 | quiet | cut -c1-500
     timeout 60 python3 benchmarks/whole_run.py --modes filtered --json "$res/run_288k_5s_free_filtered.json" 2>&1 | quiet | cut -c1-500
-    for r in 0.8 0.95; do
-      timeout 60 python3 benchmarks/whole_run.py --modes filtered --params "{\"warm_start_min_density\": $r}" --json "$res/run_288k_5s_free_filtered_rmin$r.json" 2>&1 | quiet | cut -c1-500
+    for extra in '"warm_start_min_density": 0.95' '"warm_start_clamp": 1.0' '"warm_start_clamp": 2.0' '"warm_start_clamp": 1.0, "min_density_iterations": 4'; do
+      timeout 60 python3 benchmarks/whole_run.py --modes filtered --params "{$extra}" --json "$res/run_288k_5s_free_filtered_$(echo $extra | tr -dc 'a-z0-9.').json" 2>&1 | quiet | cut -c1-500
     done
     timeout 150 python3 benchmarks/warmstart.py --steps 300 --discard 50 --only div --out "$res/warmstart_div" 2>&1 | quiet | cut -c1-330 | tail -16
     ;;

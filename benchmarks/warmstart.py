@@ -71,8 +71,8 @@ def divergence_min_configs():
         for mv in (2, 3, 5, 8):
             rows.append(("div", base | {"warm_start": "filtered", "min_density_iterations": md, "min_divergence_iterations": mv}))
     rows.append(("div", base | {"warm_start": "filtered", "min_density_iterations": 12, "divergence_threshold": 0.01 * P}))
-    for rmin in (0.8, 0.95):  # no warm start at the free surface (the dam break's splashes)
-        rows += [("div", base | {"warm_start": "filtered", "warm_start_min_density": rmin} | extra) for extra in ({}, {"min_density_iterations": 12})]
+    for extra in ({"warm_start_min_density": 0.95}, {"warm_start_clamp": 1.0}, {"warm_start_clamp": 2.0}):  # the dam break's splashes
+        rows += [("div", base | {"warm_start": "filtered"} | extra | more) for more in ({}, {"min_density_iterations": 12})]
     return rows
 
 

@@ -414,6 +414,8 @@ class Simulation:
         # take back what is too much
         modes = {"splishsplash": (0.5, clamp, 1), "filtered": (FILTER_BETA, 1e30, 0)}
         factor, cap, only_compressed = modes.get(p.warm_start, (1.0, 1e30, 0))
+        if p.warm_start_clamp > 0.0:
+            cap = p.warm_start_clamp * clamp
         self.err_sum.zero_()
         if p.warm_start == "off" or only_compressed:
             # a pass over the particles that a warm start applied everywhere does not need: its source

@@ -69,7 +69,8 @@ case $stage in
   wsdiv)
     timeout 100 python3 benchmarks/pinned_variants.py --spacing 0.05 --json "$res/pinned_variants.json" 'splishsplash={}' \
       'off={"params": {"warm_start": "off"}}' 'filtered={"params": {"warm_start": "filtered"}}' \
-      'shared={"numerics": {"boundary_storage": "shared"}}' 'shared_off={"params": {"warm_start": "off"}, "numerics": {"boundary_storage": "shared"}}' 2>&1 | quiet | tail -8
+      'shared={"numerics": {"boundary_storage": "shared"}}' 'shared_off={"params": {"warm_start": "off"}, "numerics": {"boundary_storage": "shared"}}' \
+      'd24={"params": {"min_density_iterations": 24, "max_density_iterations": 24}}' 'filtered_clamp={"params": {"warm_start": "filtered", "warm_start_clamp": 1.0}}' 2>&1 | quiet | tail -10
     timeout 150 python3 benchmarks/whole_run.py --modes filtered --params '{"min_density_iterations": 10}' --json "$res/run_288k_5s_free_filtered_min10.json" 2>&1 | quiet | cut -c1-500
     timeout 60 python3 benchmarks/whole_run.py --modes filtered --json "$res/run_288k_5s_free_filtered.json" 2>&1 | quiet | cut -c1-500
     for extra in '"warm_start_min_density": 0.95' '"warm_start_clamp": 1.0' '"warm_start_clamp": 2.0' '"warm_start_clamp": 1.0, "min_density_iterations": 4'; do

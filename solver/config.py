@@ -41,7 +41,7 @@ class SolverParams(_Strict):
         "of κ over steps: the steady pressure without its ringing; see benchmarks/results/warmstart.md)",
     )
     warm_start_min_density: float = Field(
-        0.0, ge=0.0, le=1.0, description="warm-start only particles whose density (this step's, before the solves) is at least this "
+        0.0, ge=0.0, le=10.0, description="warm-start only particles whose density (this step's, before the solves) is at least this "
         "fraction of ρ0: 0 everywhere; e.g. 0.95 leaves out the free surface and splashes, whose stored κ is from a past compression"
     )
     warm_start_clamp: float = Field(

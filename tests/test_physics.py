@@ -112,3 +112,34 @@ def test_adaptive_thresholds_tighten_when_calm_and_loosen_when_violent():
         s.set_params({"warm_start": "off", "adaptive_thresholds": adaptive})
         its[adaptive] = np.mean([s.step().density_iterations for _ in range(10)])
     assert its[True] < its[False]  # violent: looser η, fewer iterations
+
+
+def test_a_warm_start_masked_everywhere_is_no_warm_start_bit_for_bit():
+    """warm_start_min_density above every density: filtered starts each solve from zero, exactly like off."""
+    scene = {"kind": "dam_break", "box": [1.2, 0.8, 0.4], "fluid": [0.4, 0.4, 0.4], "spacing": 0.05}
+    out = {}
+    for name, params in (("off", {"warm_start": "off"}), ("masked", {"warm_start": "filtered", "warm_start_min_density": 2.0})):
+        sim, recs = _run(JobSpec(scene=scene, params=params), 10)
+        out[name] = (sim.snapshot()["x"], [(r.density_iterations, r.divergence_iterations) for r in recs], sim)
+    assert out["off"][1] == out["masked"][1]
+    assert np.array_equal(out["off"][0], out["masked"][0])
+    assert out["masked"][2].ks.numpy().max() > 0  # the store was kept all along, only not used
+
+
+def _violent_tank(params, steps):
+    tank = {"kind": "hydrostatic", "box": [0.8, 1.0, 0.8], "fluid_height": 0.5, "spacing": 0.04, "settle_time": 0.0}
+    sim = Simulation(JobSpec(scene=tank, params=params), device="cpu")
+    v = sim.v.numpy()
+    v[:, :3] = np.random.default_rng(7).normal(0.0, 10.0, (sim.capacity, 3))  # σ = 10 m/s, the stress test's violent kick
+    sim.v.assign(v)
+    for _ in range(steps):
+        sim.step()
+    return sim
+
+
+def test_clamping_the_filtered_store_survives_a_violent_kick():
+    """Unclamped, filtered carries impact pressure into torn-apart particles and explodes; SPlisHSPlasH's clamp prevents it."""
+    with pytest.raises(SimulationFailed, match="exploded"):
+        _violent_tank({"warm_start": "filtered"}, 30)
+    sim = _violent_tank({"warm_start": "filtered", "warm_start_clamp": 1.0}, 30)
+    assert np.isfinite(sim.snapshot()["x"]).all()

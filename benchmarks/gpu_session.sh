@@ -84,14 +84,14 @@ case $stage in
     # command so that a call cut off at its limit still returns what was done
     pack() { tar czf "$OUT/$stage.tgz" -C "$res" .; }
     timeout 90 python3 benchmarks/whole_run.py --modes filtered --json "$res/run_288k_5s_free_filtered.json" 2>&1 | quiet | cut -c1-400; pack
-    for extra in '"warm_start_clamp": 1.0' '"warm_start_clamp": 2.0' '"warm_start_clamp": 1.0, "min_density_iterations": 4'; do
+    for extra in '"warm_start_clamp": 1.0' '"warm_start_clamp": 1.0, "min_density_iterations": 4'; do
       timeout 40 python3 benchmarks/whole_run.py --modes filtered --params "{$extra}" --json "$res/run_288k_5s_free_filtered_$(echo $extra | tr -dc 'a-z0-9.').json" 2>&1 | quiet | cut -c1-400; pack
     done
     timeout 120 python3 benchmarks/warmstart.py --steps 300 --discard 50 --only div --out "$res/warmstart_div" 2>&1 | quiet | cut -c1-330 | tail -20; pack
-    timeout 100 python3 benchmarks/pinned_variants.py --spacing 0.05 --json "$res/pinned_variants.json" 'splishsplash={}' \
-      'shared={"numerics": {"boundary_storage": "shared"}}' 'off={"params": {"warm_start": "off"}}' 'filtered={"params": {"warm_start": "filtered"}}' \
+    timeout 80 python3 benchmarks/pinned_variants.py --spacing 0.05 --steps 20 --json "$res/pinned_variants.json" 'splishsplash={}' \
+      'shared={"numerics": {"boundary_storage": "shared"}}' 'off={"params": {"warm_start": "off"}}' \
       'filtered_clamp={"params": {"warm_start": "filtered", "warm_start_clamp": 1.0}}' 'd24={"params": {"min_density_iterations": 24, "max_density_iterations": 24}}' 2>&1 | quiet | tail -8; pack
-    timeout 70 python3 benchmarks/storage_compare.py --spacings 0.05,0.024 --storages lists,shared --steps 10 --json "$res/storage_compare.json" 2>&1 | quiet | tail -6; pack
+    timeout 30 python3 benchmarks/storage_compare.py --spacings 0.05 --storages lists,shared --steps 10 --json "$res/storage_compare.json" 2>&1 | quiet | tail -6; pack
     timeout 40 python3 benchmarks/whole_run.py --modes splishsplash --numerics '{"boundary_storage": "shared"}' --json "$res/run_288k_5s_free_shared.json" 2>&1 | quiet | cut -c1-400; pack
     timeout 40 python3 benchmarks/pinned_variants.py --spacing 0.0794 --json "$res/pinned_variants_288k.json" 'lists={}' 'shared={"numerics": {"boundary_storage": "shared"}}' 2>&1 | quiet | tail -3
     ;;

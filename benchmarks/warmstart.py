@@ -67,12 +67,12 @@ def divergence_min_configs():
     base = {"density_threshold": 0.01 * P, "divergence_threshold": 0.1 * P}
     rows = [("div", base | {"warm_start": "off", "min_divergence_iterations": 5}),
             ("div", base | {"warm_start": "splishsplash"})]
-    for md in (12, 20):
-        for mv in (2, 3, 5, 8):
-            rows.append(("div", base | {"warm_start": "filtered", "min_density_iterations": md, "min_divergence_iterations": mv}))
+    for md, mv in ((12, 2), (12, 5), (12, 8), (20, 5)):
+        rows.append(("div", base | {"warm_start": "filtered", "min_density_iterations": md, "min_divergence_iterations": mv}))
     rows.append(("div", base | {"warm_start": "filtered", "min_density_iterations": 12, "divergence_threshold": 0.01 * P}))
-    for extra in ({"warm_start_min_density": 0.95}, {"warm_start_clamp": 1.0}, {"warm_start_clamp": 2.0}):  # the dam break's splashes
-        rows += [("div", base | {"warm_start": "filtered"} | extra | more) for more in ({}, {"min_density_iterations": 12})]
+    # the clamp that keeps filtered stable on the dam break, at rest
+    rows += [("div", base | {"warm_start": "filtered", "warm_start_clamp": 1.0} | more) for more in ({}, {"min_density_iterations": 12},
+                                                                                                     {"min_density_iterations": 12, "min_divergence_iterations": 5})]
     return rows
 
 

@@ -8,6 +8,7 @@
 #   stage next:   vec4_kappa and boundary_storage=cells against the default
 #   stage experiments: Tables 5–7 through the experiments API, every job from scratch
 #   stage shared: boundary_storage=shared against lists and cells (memory, step, the 288 k runs)
+#   stage last:   the least of combined that answers the open questions (device time nearly spent)
 #   stage combined: the essentials of shared and wsdiv in one call
 #   stage wsdiv:  the pinned step by warm start, filtered on the 288 k dam break with a minimum, minimum divergence iterations with filtered
 #   stage stability: Table 7 and filtered min-iteration rows, the 20 s 288 k run, a kernel profile (warp only)
@@ -94,6 +95,17 @@ case $stage in
     timeout 30 python3 benchmarks/storage_compare.py --spacings 0.05 --storages lists,shared --steps 10 --json "$res/storage_compare.json" 2>&1 | quiet | tail -6; pack
     timeout 40 python3 benchmarks/whole_run.py --modes splishsplash --numerics '{"boundary_storage": "shared"}' --json "$res/run_288k_5s_free_shared.json" 2>&1 | quiet | cut -c1-400; pack
     timeout 40 python3 benchmarks/pinned_variants.py --spacing 0.0794 --json "$res/pinned_variants_288k.json" 'lists={}' 'shared={"numerics": {"boundary_storage": "shared"}}' 2>&1 | quiet | tail -3
+    ;;
+  last)
+    # the least that answers the open questions, for the device time left: filtered with the clamp on the 288 k dam break,
+    # the sphere with minimum divergence iterations, the pinned step by warm start and storage, memory with shared lists
+    pack() { tar czf "$OUT/$stage.tgz" -C "$res" .; }
+    timeout 60 python3 benchmarks/whole_run.py --modes filtered --params '{"warm_start_clamp": 1.0}' --json "$res/run_288k_5s_free_filtered_clamp1.json" 2>&1 | quiet | cut -c1-400; pack
+    timeout 70 python3 benchmarks/warmstart.py --steps 300 --discard 50 --only last --out "$res/warmstart_last" 2>&1 | quiet | cut -c1-330 | tail -8; pack
+    timeout 50 python3 benchmarks/pinned_variants.py --spacing 0.05 --steps 15 --json "$res/pinned_variants.json" 'splishsplash={}' \
+      'shared={"numerics": {"boundary_storage": "shared"}}' 'off={"params": {"warm_start": "off"}}' 'd24={"params": {"min_density_iterations": 24, "max_density_iterations": 24}}' 2>&1 | quiet | tail -6; pack
+    timeout 25 python3 benchmarks/storage_compare.py --spacings 0.05 --storages lists,shared --steps 5 --json "$res/storage_compare.json" 2>&1 | quiet | tail -4; pack
+    timeout 30 python3 benchmarks/whole_run.py --modes splishsplash --json "$res/run_288k_5s_free_splishsplash.json" 2>&1 | quiet | cut -c1-400; pack
     ;;
   experiments)
     # the paper's Tables 5–7 through POST /experiments (fastapi and httpx from the .whl wheels)

@@ -76,6 +76,16 @@ def divergence_min_configs():
     return rows
 
 
+def last_configs():
+    """The fewest sphere rows that say whether filtered with minimum divergence iterations reaches std F_y ≤ 0.5 %."""
+    base = {"density_threshold": 0.01 * P, "divergence_threshold": 0.1 * P}
+    return [("last", base | {"warm_start": "off", "min_divergence_iterations": 5}),
+            ("last", base | {"warm_start": "splishsplash"}),
+            ("last", base | {"warm_start": "filtered", "min_density_iterations": 12, "min_divergence_iterations": 5}),
+            ("last", base | {"warm_start": "filtered", "min_density_iterations": 12, "min_divergence_iterations": 8}),
+            ("last", base | {"warm_start": "filtered", "min_density_iterations": 12, "min_divergence_iterations": 5, "warm_start_clamp": 1.0})]
+
+
 SERIES = {"off", "splishsplash", "paper", "projected", "filtered"}
 
 
@@ -132,7 +142,7 @@ def main():
     rows = []
     groups = set(filter(None, a.only.split(",")))
     seen_series = set()
-    for group, params in paper_configs() + ours_configs() + filtered_min_configs() + divergence_min_configs():
+    for group, params in paper_configs() + ours_configs() + filtered_min_configs() + divergence_min_configs() + last_configs():
         if groups and not any(group.startswith(g) for g in groups):
             continue
         tag = params["warm_start"]

@@ -28,7 +28,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from solver import JobSpec, Simulation, SimulationFailed  # noqa: E402
 from solver.config import PRESETS  # noqa: E402
 
-MODES = ("off", "splishsplash", "filtered")
+# warm-start modes by name: the three of the paper's comparison, and filtered with SPlisHSPlasH's clamp on its store
+MODE_PARAMS = {"off": {"warm_start": "off"}, "splishsplash": {"warm_start": "splishsplash"}, "filtered": {"warm_start": "filtered"},
+               "filtered_clamp": {"warm_start": "filtered", "warm_start_clamp": 1.0}}
+MODES = ("off", "splishsplash", "filtered", "filtered_clamp")
 
 
 def run(scene: dict, params: dict, t_end: float, device: str, numerics: dict | None = None, kick=None, sample=()):
@@ -59,7 +62,7 @@ def dt_sweep(scene, t_end, device, dts):
     rows, largest = [], {}
     for mode in MODES:
         for dt in dts:
-            _, _, r = run(scene, {"warm_start": mode, "dt": dt}, t_end, device)[:3]
+            _, _, r = run(scene, MODE_PARAMS[mode] | {"dt": dt}, t_end, device)[:3]
             r |= {"mode": mode, "dt": dt, "stable": r["failed"] is None and r["lost_fraction"] <= 0.01}
             rows.append(r)
             print(json.dumps({k: r[k] for k in ("mode", "dt", "stable", "failed", "lost", "max_speed", "density_iterations")}), flush=True)
@@ -73,7 +76,7 @@ def dt_sweep(scene, t_end, device, dts):
 def extreme_thresholds(scene, device, steps_time):
     rows = []
     for mode in MODES:
-        p = {"warm_start": mode, "density_threshold": 1e-7, "divergence_threshold": 1e-6, "max_density_iterations": 100,
+        p = MODE_PARAMS[mode] | {"density_threshold": 1e-7, "divergence_threshold": 1e-6, "max_density_iterations": 100,
              "max_divergence_iterations": 100}
         _, recs, r = run(scene, p, steps_time, device)[:3]
         r |= {"mode": mode, "at_cap": float(np.mean([x.density_iterations == 100 for x in recs])) if recs else None,
@@ -93,7 +96,7 @@ def violent(device, t_end):
                 v[:, :3] = np.random.default_rng(7).normal(0.0, sigma, (sim.capacity, 3))
                 sim.v.assign(v)
 
-            _, recs, r = run(tank, {"warm_start": mode}, t_end, device, kick=kick)[:3]
+            _, recs, r = run(tank, MODE_PARAMS[mode], t_end, device, kick=kick)[:3]
             finite = all(math.isfinite(x.max_speed) and math.isfinite(x.density_error) for x in recs)
             r |= {"sigma": sigma, "mode": mode, "all_records_finite": finite}
             rows.append(r)

@@ -8,6 +8,7 @@
 #   stage next:   vec4_kappa and boundary_storage=cells against the default
 #   stage experiments: Tables 5–7 through the experiments API, every job from scratch
 #   stage shared: boundary_storage=shared against lists and cells (memory, step, the 288 k runs)
+#   stage fused:  CodeGen.fuse_divergence_mask against the default
 #   stage last:   the least of combined that answers the open questions (device time nearly spent)
 #   stage combined: the essentials of shared and wsdiv in one call
 #   stage wsdiv:  the pinned step by warm start, filtered on the 288 k dam break with a minimum, minimum divergence iterations with filtered
@@ -95,6 +96,10 @@ case $stage in
     timeout 30 python3 benchmarks/storage_compare.py --spacings 0.05 --storages lists,shared --steps 10 --json "$res/storage_compare.json" 2>&1 | quiet | tail -6; pack
     timeout 40 python3 benchmarks/whole_run.py --modes splishsplash --numerics '{"boundary_storage": "shared"}' --json "$res/run_288k_5s_free_shared.json" 2>&1 | quiet | cut -c1-400; pack
     timeout 40 python3 benchmarks/pinned_variants.py --spacing 0.0794 --json "$res/pinned_variants_288k.json" 'lists={}' 'shared={"numerics": {"boundary_storage": "shared"}}' 2>&1 | quiet | tail -3
+    ;;
+  fused)
+    # prepared for the next session: the divergence mask in the density/α pass against the default (pinned step, alternating)
+    timeout 200 python3 benchmarks/pass_micro.py --layouts vec4 --variants current,fused --steps vec4:current,vec4:fused,vec4:current,vec4:fused --json "$res/micro_fused.json" 2>&1 | quiet | tail -6
     ;;
   last)
     # the least that answers the open questions, for the device time left: filtered with the clamp on the 288 k dam break,

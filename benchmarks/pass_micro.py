@@ -29,6 +29,7 @@ VARIANTS = {
     "current": CodeGen(),
     "bd64": CodeGen(block_dim=64),
     "cellwise": CodeGen(row_ranges=False),
+    "fused": CodeGen(fuse_divergence_mask=True),  # the divergence warm start's mask in the density/α pass
     "bd96": CodeGen(block_dim=96),
     "reg48": CodeGen(max_registers=48),
     "reg56": CodeGen(max_registers=56),
@@ -78,7 +79,7 @@ def pass_launchers(sim: Simulation, K: dict, block_dim: int):
                   outputs=[sim.v2, sim.kappa, sim.force], device=dev, block_dim=block_dim)
 
     def alpha():
-        wp.launch(K["density_alpha"], n, inputs=[T(sim.mass), T(sim.h), sim.bx, sim.bpsi, sim.x, *lists], outputs=[sim.rho, sim.a, sim.v2],
+        wp.launch(K["density_alpha"], n, inputs=[T(sim.mass), T(sim.h), sim.bx, sim.bpsi, sim.x, *lists], outputs=[sim.rho, sim.a, sim.v2, sim.src],
                   device=dev, block_dim=block_dim)
 
     def condition():

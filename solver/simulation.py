@@ -374,6 +374,9 @@ class Simulation:
         # what every neighbour kernel takes: the slot count and the neighbourhood struct (lists or cells)
         return [self.n_active, self.nb]
 
+    def _fused_divergence_mask(self, p: SolverParams) -> bool:
+        return self.codegen.fuse_divergence_mask and p.divergence_solver and p.warm_start == "splishsplash"
+
     def _solve(self, which: str, dt: float, p: SolverParams):
         K, dev, n = self._kernels(False), self.device, self.capacity
         T = self.dtype
@@ -417,9 +420,10 @@ class Simulation:
         if p.warm_start_clamp > 0.0:
             cap = p.warm_start_clamp * clamp
         self.err_sum.zero_()
-        if p.warm_start == "off" or only_compressed:
+        if p.warm_start == "off" or (only_compressed and not (which == "divergence" and self._fused_divergence_mask(p))):
             # a pass over the particles that a warm start applied everywhere does not need: its source
-            # is recomputed after the warm start, and only the compressed-only mask reads this one
+            # is recomputed after the warm start, and only the compressed-only mask reads this one (which
+            # density_alpha_mask has already written for the divergence solve when fused)
             source()
         if p.warm_start != "off":
             wp.launch(K["warm_start_kr"], n, block_dim=self.bd,
@@ -452,8 +456,10 @@ class Simulation:
         timer.start()
         self._sort_and_lists()
         timer.mark(0)
-        wp.launch(K["density_alpha"], n, block_dim=self.bd, inputs=[T(self.mass), T(self.h), self.bx, self.bpsi, self.x, *self._lists()],
-                  outputs=[self.rho, self.a, self.v], device=dev)
+        fused_mask = self._fused_divergence_mask(p)
+        wp.launch(K["density_alpha_mask" if fused_mask else "density_alpha"], n, block_dim=self.bd,
+                  inputs=[T(self.mass), T(self.h), self.bx, self.bpsi, self.x, *self._lists()],
+                  outputs=[self.rho, self.a, self.v, self.src], device=dev)
         timer.mark(1)
         if p.divergence_solver:
             self._solve("divergence", dt, p)

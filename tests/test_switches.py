@@ -27,6 +27,7 @@ import pytest
 import warp as wp
 
 from solver import JobSpec, Numerics, Simulation, SimulationFailed
+from solver.codegen import CodeGen
 from solver.curves import CURVE_NAMES, curve_params, hilbert_key, key_table, keys_numpy, morton_key, xyz_key
 from solver.kernels import table_error_bound
 from solver.neighbors import Grid
@@ -305,3 +306,23 @@ def test_shared_lists_report_an_overflow_of_the_sum():
     few = spec.model_copy(update={"numerics": spec.numerics.model_copy(update={"max_fluid_neighbors": most - 1})})
     with pytest.raises(SimulationFailed, match=f"{most} fluid and boundary neighbours together exceed max_fluid_neighbors={most - 1}"):
         Simulation(few, device="cpu", checkpoint=ckpt).step()
+
+
+@pytest.mark.parametrize("layout", ["vec3", "vec4"])
+def test_fused_divergence_mask_is_the_separate_mask_pass_bit_for_bit(layout):
+    """CodeGen.fuse_divergence_mask moves the splishsplash divergence mask into the density/α pass: same arithmetic."""
+    from solver import codegen
+
+    out = []
+    default = codegen.current()
+    try:
+        for fused in (False, True):
+            codegen.use(CodeGen(fuse_divergence_mask=fused))
+            sim = Simulation(JobSpec(scene=SPHERE, params={"warm_start": "splishsplash"}, numerics={"layout": layout}), device="cpu")
+            assert sim._fused_divergence_mask(sim.params) == fused
+            recs = [sim.step() for _ in range(10)]
+            out.append((sim.snapshot()["x"], [(r.density_iterations, r.divergence_iterations, r.forces) for r in recs]))
+    finally:
+        codegen.use(default)
+    assert out[0][1] == out[1][1]
+    assert np.array_equal(out[0][0], out[1][0])

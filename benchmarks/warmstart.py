@@ -126,6 +126,8 @@ def main():
     ap.add_argument("--radius", type=float, default=0.5)
     ap.add_argument("--discard", type=int, default=50, help="steps after the switch left out of the statistics")
     ap.add_argument("--only", default="", help="comma-separated groups to run (T5,T7,ours,filt,div); default all")
+    ap.add_argument("--rows", nargs="*", default=[], help="extra configurations as JSON SolverParams (η = 0.01 %%, η^v = 0.1 %% unless given), "
+                    "run as group 'rows' (e.g. --only rows --rows '{\"warm_start\": \"filtered\"}')")
     ap.add_argument("--out", default="benchmarks/results/warmstart")
     a = ap.parse_args()
     out = Path(a.out)
@@ -140,9 +142,10 @@ def main():
     print(f"settled {sim.capacity} fluid particles in {time.perf_counter() - t0:.1f} s", flush=True)
     del sim
     rows = []
+    extra = [("rows", {"density_threshold": 0.01 * P, "divergence_threshold": 0.1 * P} | json.loads(r)) for r in a.rows]
     groups = set(filter(None, a.only.split(",")))
     seen_series = set()
-    for group, params in paper_configs() + ours_configs() + filtered_min_configs() + divergence_min_configs() + last_configs():
+    for group, params in paper_configs() + ours_configs() + filtered_min_configs() + divergence_min_configs() + last_configs() + extra:
         if groups and not any(group.startswith(g) for g in groups):
             continue
         tag = params["warm_start"]

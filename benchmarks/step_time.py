@@ -90,6 +90,9 @@ def main():
     print(f"copy bandwidth {bw:.0f} GB/s", flush=True)
     for name, scene in SCENES.items():
         rows[name] = {"pinned": measure(scene, PINNED, a.steps, a.warmup, a.device),
+                      # 12 more density iterations: their cost ÷ 12 is one iteration inside the graph, node gaps included
+                      "pinned, 24 density iterations": measure(scene, PINNED | {"min_density_iterations": 24, "max_density_iterations": 24},
+                                                               a.steps, a.warmup, a.device),
                       "pinned, phases (no graph)": measure(scene, PINNED, a.steps, a.warmup, a.device, graph=False),
                       "free": measure(scene, {}, a.steps, a.warmup, a.device)}
         print(name, json.dumps(rows[name]), flush=True)
@@ -109,11 +112,17 @@ def main():
     lines += ["", f"Measured copy bandwidth: {bw:.0f} GB/s (read + write)."]
     for name, r in rows.items():
         m = r["pinned, phases (no graph)"]
-        passes = 13  # 12 iterations + the warm-start pass, each a predict and an apply
-        per_iter = m["phases"]["pressure"] / passes
+        # one iteration in the step as it runs: the 12 extra iterations of the 24-iteration graph ÷ 12 (every kernel,
+        # stop test and node gap of an iteration, none of the warm start's passes)
+        per_iter = (r["pinned, 24 density iterations"]["ms_step_median"] - r["pinned"]["ms_step_median"]) / 12
+        # the older figure: the density phase without the graph ÷ 13 (it also holds the warm start's mask pass and apply,
+        # and the host's launch gaps)
+        per_iter_phase = m["phases"]["pressure"] / 13
         floor = m["floor_bytes_per_particle_iteration"] * m["fluid"] / (bw * 1e9) * 1e3
-        lines.append(f"- {name}: one density iteration (predict + apply) {per_iter:.3f} ms; floor {m['floor_bytes_per_particle_iteration']:.0f} B/particle "
-                     f"(mean {m['mean_fluid_neighbors']:.1f} fluid + {m['mean_boundary_neighbors']:.1f} boundary neighbours) → {floor:.3f} ms; ratio {per_iter / floor:.2f}×")
+        lines.append(f"- {name}: one density iteration (predict + apply + stop test) in the graph {per_iter:.3f} ms; floor "
+                     f"{m['floor_bytes_per_particle_iteration']:.0f} B/particle (mean {m['mean_fluid_neighbors']:.1f} fluid + "
+                     f"{m['mean_boundary_neighbors']:.1f} boundary neighbours) → {floor:.3f} ms; ratio {per_iter / floor:.2f}× "
+                     f"(the density phase without the graph ÷ 13: {per_iter_phase:.3f} ms, {per_iter_phase / floor:.2f}×)")
     lines += ["", "Paper (Carensac et al. 2021, GTX 1070, fp32, 1.1 M): about 295–318 ms per normalised step."]
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
     Path(a.out).write_text("\n".join(lines) + "\n")

@@ -83,7 +83,10 @@ def last_configs():
             ("last", base | {"warm_start": "splishsplash"}),
             ("last", base | {"warm_start": "filtered", "min_density_iterations": 12, "min_divergence_iterations": 5}),
             ("last", base | {"warm_start": "filtered", "min_density_iterations": 12, "min_divergence_iterations": 8}),
-            ("last", base | {"warm_start": "filtered", "min_density_iterations": 12, "min_divergence_iterations": 5, "warm_start_clamp": 1.0})]
+            ("last", base | {"warm_start": "filtered", "min_density_iterations": 12, "min_divergence_iterations": 5, "warm_start_clamp": 1.0}),
+            # a longer average for the deep tank's slower ringing (CPU middle sphere: 3.2 → 2.0 % at 0.025)
+            ("last", base | {"warm_start": "filtered", "min_density_iterations": 12, "filter_blend": 0.025}),
+            ("last", base | {"warm_start": "filtered", "min_density_iterations": 12, "min_divergence_iterations": 5, "filter_blend": 0.025})]
 
 
 SERIES = {"off", "splishsplash", "paper", "projected", "filtered"}

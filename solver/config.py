@@ -44,6 +44,10 @@ class SolverParams(_Strict):
         0.0, ge=0.0, le=10.0, description="warm-start only particles whose density (this step's, before the solves) is at least this "
         "fraction of ρ0: 0 everywhere; e.g. 0.95 leaves out the free surface and splashes, whose stored κ is from a past compression"
     )
+    filter_blend: float = Field(
+        0.1, gt=0.0, le=1.0, description="filtered warm start: weight of the newest step's κ in the stored average (smaller: a "
+        "longer memory that passes less of the pressure field's ringing, whose period grows with the fluid's depth)"
+    )
     warm_start_clamp: float = Field(
         0.0, ge=0.0, le=1e6, description="cap on the stored κ a warm start starts from, as a multiple of SPlisHSPlasH 2.x's clamps "
         "(0.00025 in κ·ρ0·Δt² for density, 0.5 in κ·ρ0·Δt for divergence); 0: the mode's own (splishsplash 1, the others no cap)"

@@ -27,13 +27,12 @@ from .neighbors import Grid, make_nb_struct, make_neighbor_kernels, static_cells
 # Warm-start clamps of SPlisHSPlasH 2.x, in its units (κ·ρ0·Δt² resp. κ·ρ0·Δt, see DFSPH.md)
 WARM_CLAMP_DENSITY = 0.00025
 WARM_CLAMP_DIVERGENCE = 0.5
-# The `filtered` warm start: the store is an exponential average of κ over steps (weight FILTER_BLEND
+# The `filtered` warm start: the store is an exponential average of κ over steps (weight filter_blend
 # for the newest) and the solve starts from FILTER_BETA of it. Warm start gives the pressure field a
 # memory that, with few iterations a step, rings like a sound wave (period ≈ 4H/(n·d) steps, see
 # benchmarks/results/warmstart.md); the average passes the steady pressure and not the ringing, and
 # β < 1 leaves the one-sided solver a deficit to fill, so excess pressure cannot ratchet up.
-FILTER_BLEND = 0.1
-FILTER_BETA = 0.9
+FILTER_BETA = 0.9  # (the blend is SolverParams.filter_blend, 0.1 by default)
 DEFAULT_MAX_PARTICLES = 50_000_000
 # threads of the one-block reductions (the solver's stop test, the step's stats)
 REDUCE_BLOCK = 256
@@ -444,7 +443,7 @@ class Simulation:
             condition(1)
 
         wp.capture_while(cond, body)
-        blend = FILTER_BLEND if p.warm_start == "filtered" else 1.0
+        blend = p.filter_blend if p.warm_start == "filtered" else 1.0
         wp.launch(K["store_kappa"], n, block_dim=self.bd, inputs=[self.n_active, self.kappa, T(scale), T(blend), store], device=dev)
 
     def _enqueue_step(self, p: SolverParams, dt: float, settling: bool, timer) -> None:

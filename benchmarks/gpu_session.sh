@@ -9,9 +9,7 @@
 #   stage experiments: Tables 5–7 through the experiments API, every job from scratch
 #   stage shared: boundary_storage=shared against lists and cells (memory, step, the 288 k runs)
 #   stage fused:  CodeGen.fuse_divergence_mask against the default
-#   stage last:   the least of combined that answers the open questions (device time nearly spent)
-#   stage combined: the essentials of shared and wsdiv in one call
-#   stage wsdiv:  the pinned step by warm start, filtered on the 288 k dam break with a minimum, minimum divergence iterations with filtered
+#   stage last:   the fewest runs that answer the open questions: filtered + clamp on the 288 k dam break, the sphere rows, pinned step and memory
 #   stage stability: Table 7 and filtered min-iteration rows, the 20 s 288 k run, a kernel profile (warp only)
 # Results are packed into $OUT/<stage>.tgz (the device returns at most 8 files).
 set -uo pipefail
@@ -68,34 +66,6 @@ case $stage in
       timeout 60 python3 benchmarks/whole_run.py --modes splishsplash --pinned --numerics "{\"boundary_storage\": \"$st\"}" --batch 50 --json "$res/run_288k_5s_pinned_$st.json" 2>&1 | quiet | cut -c1-400
     done
     timeout 90 python3 benchmarks/whole_run.py --modes splishsplash --numerics '{"boundary_storage": "shared"}' --json "$res/run_288k_5s_free_shared.json" 2>&1 | quiet | cut -c1-600
-    ;;
-  wsdiv)
-    timeout 100 python3 benchmarks/pinned_variants.py --spacing 0.05 --json "$res/pinned_variants.json" 'splishsplash={}' \
-      'off={"params": {"warm_start": "off"}}' 'filtered={"params": {"warm_start": "filtered"}}' \
-      'shared={"numerics": {"boundary_storage": "shared"}}' 'shared_off={"params": {"warm_start": "off"}, "numerics": {"boundary_storage": "shared"}}' \
-      'd24={"params": {"min_density_iterations": 24, "max_density_iterations": 24}}' 'filtered_clamp={"params": {"warm_start": "filtered", "warm_start_clamp": 1.0}}' 2>&1 | quiet | tail -10
-    timeout 150 python3 benchmarks/whole_run.py --modes filtered --params '{"min_density_iterations": 10}' --json "$res/run_288k_5s_free_filtered_min10.json" 2>&1 | quiet | cut -c1-500
-    timeout 60 python3 benchmarks/whole_run.py --modes filtered --json "$res/run_288k_5s_free_filtered.json" 2>&1 | quiet | cut -c1-500
-    for extra in '"warm_start_min_density": 0.95' '"warm_start_clamp": 1.0' '"warm_start_clamp": 2.0' '"warm_start_clamp": 1.0, "min_density_iterations": 4'; do
-      timeout 60 python3 benchmarks/whole_run.py --modes filtered --params "{$extra}" --json "$res/run_288k_5s_free_filtered_$(echo $extra | tr -dc 'a-z0-9.').json" 2>&1 | quiet | cut -c1-500
-    done
-    timeout 150 python3 benchmarks/warmstart.py --steps 300 --discard 50 --only div --out "$res/warmstart_div" 2>&1 | quiet | cut -c1-330 | tail -16
-    ;;
-  combined)
-    # the essentials of shared and wsdiv in one call (device time is short), most important first; packed after each
-    # command so that a call cut off at its limit still returns what was done
-    pack() { tar czf "$OUT/$stage.tgz" -C "$res" .; }
-    timeout 90 python3 benchmarks/whole_run.py --modes filtered --json "$res/run_288k_5s_free_filtered.json" 2>&1 | quiet | cut -c1-400; pack
-    for extra in '"warm_start_clamp": 1.0' '"warm_start_clamp": 1.0, "min_density_iterations": 4'; do
-      timeout 40 python3 benchmarks/whole_run.py --modes filtered --params "{$extra}" --json "$res/run_288k_5s_free_filtered_$(echo $extra | tr -dc 'a-z0-9.').json" 2>&1 | quiet | cut -c1-400; pack
-    done
-    timeout 120 python3 benchmarks/warmstart.py --steps 300 --discard 50 --only div --out "$res/warmstart_div" 2>&1 | quiet | cut -c1-330 | tail -20; pack
-    timeout 80 python3 benchmarks/pinned_variants.py --spacing 0.05 --steps 20 --json "$res/pinned_variants.json" 'splishsplash={}' \
-      'shared={"numerics": {"boundary_storage": "shared"}}' 'off={"params": {"warm_start": "off"}}' \
-      'filtered_clamp={"params": {"warm_start": "filtered", "warm_start_clamp": 1.0}}' 'd24={"params": {"min_density_iterations": 24, "max_density_iterations": 24}}' 2>&1 | quiet | tail -8; pack
-    timeout 30 python3 benchmarks/storage_compare.py --spacings 0.05 --storages lists,shared --steps 10 --json "$res/storage_compare.json" 2>&1 | quiet | tail -6; pack
-    timeout 40 python3 benchmarks/whole_run.py --modes splishsplash --numerics '{"boundary_storage": "shared"}' --json "$res/run_288k_5s_free_shared.json" 2>&1 | quiet | cut -c1-400; pack
-    timeout 40 python3 benchmarks/pinned_variants.py --spacing 0.0794 --json "$res/pinned_variants_288k.json" 'lists={}' 'shared={"numerics": {"boundary_storage": "shared"}}' 2>&1 | quiet | tail -3
     ;;
   fused)
     # prepared for the next session: the divergence mask in the density/α pass against the default (pinned step, alternating)

@@ -126,29 +126,6 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
         else:
             a[i] = zero
 
-
-    @cg.kernel
-    def density_alpha(
-        # Model:
-        mass: dtype,
-        h: dtype,
-        bx: wp.array(dtype=vec3),
-        bpsi: wp.array(dtype=dtype),
-        # Data in:
-        x: wp.array(dtype=xvec),
-        n_active: wp.array(dtype=wp.int32),
-        nb: S,
-        # Data out:
-        rho: wp.array(dtype=dtype),
-        a: wp.array(dtype=dtype),
-        v: wp.array(dtype=vvec),  # layout vec4: ρ goes to v.w too
-        src: wp.array(dtype=dtype),  # unused here (the signature of density_alpha_mask)
-    ):
-        i = wp.tid()
-        if i >= n_active[0]:
-            return
-        density_and_alpha(i, mass, h, bx, bpsi, x, nb, rho, a, v)
-
     @wp.func
     def velocity_divergence(
         i: int,
@@ -187,33 +164,39 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
                         n += 1
         return s, n
 
-    @cg.kernel
-    def density_alpha_mask(
-        mass: dtype,
-        h: dtype,
-        bx: wp.array(dtype=vec3),
-        bpsi: wp.array(dtype=dtype),
-        x: wp.array(dtype=xvec),
-        n_active: wp.array(dtype=wp.int32),
-        nb: S,
-        # Data out:
-        rho: wp.array(dtype=dtype),
-        a: wp.array(dtype=dtype),
-        v: wp.array(dtype=vvec),
-        src: wp.array(dtype=dtype),  # the divergence warm start's mask: max(Dρ/Dt, 0), as divergence_source writes it
-    ):
-        # density_alpha and the mask pass of the `splishsplash` divergence warm start in one pass over the
-        # neighbours (CodeGen.fuse_divergence_mask): the mask needs only the velocities before the solve, which
-        # this kernel does not change (it writes v.w, the density; velocity_divergence reads v.xyz)
-        i = wp.tid()
-        if i >= n_active[0]:
-            return
-        density_and_alpha(i, mass, h, bx, bpsi, x, nb, rho, a, v)
-        sv = zero
-        div, n = velocity_divergence(i, mass, h, bx, bpsi, x, v, nb)
-        if n >= MIN_DIVERGENCE_NEIGHBORS:
-            sv = div
-        src[i] = wp.max(sv, zero)
+    def make_density_alpha(with_mask: bool):
+        @cg.kernel
+        def density_alpha(
+            # Model:
+            mass: dtype,
+            h: dtype,
+            bx: wp.array(dtype=vec3),
+            bpsi: wp.array(dtype=dtype),
+            # Data in:
+            x: wp.array(dtype=xvec),
+            n_active: wp.array(dtype=wp.int32),
+            nb: S,
+            # Data out:
+            rho: wp.array(dtype=dtype),
+            a: wp.array(dtype=dtype),
+            v: wp.array(dtype=vvec),  # layout vec4: ρ goes to v.w too
+            src: wp.array(dtype=dtype),  # with_mask: the divergence warm start's mask, max(Dρ/Dt, 0) as divergence_source writes it
+        ):
+            i = wp.tid()
+            if i >= n_active[0]:
+                return
+            density_and_alpha(i, mass, h, bx, bpsi, x, nb, rho, a, v)
+            if wp.static(with_mask):
+                # the mask pass of the `splishsplash` divergence warm start folded in (CodeGen.fuse_divergence_mask):
+                # it needs only the velocities before the solve, which this kernel leaves alone (it writes v.w,
+                # the density; velocity_divergence reads v.xyz)
+                sv = zero
+                div, n = velocity_divergence(i, mass, h, bx, bpsi, x, v, nb)
+                if n >= MIN_DIVERGENCE_NEIGHBORS:
+                    sv = div
+                src[i] = wp.max(sv, zero)
+
+        return density_alpha
 
     @wp.func
     def projected_correction(c: dtype, gain: dtype, kappa: dtype, two_sided: int):
@@ -628,8 +611,8 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
         gather_stats=gather_stats,
         reorder=reorder,
         reorder_back=reorder_back,
-        density_alpha=density_alpha,
-        density_alpha_mask=density_alpha_mask,
+        density_alpha=make_density_alpha(False),
+        density_alpha_mask=make_density_alpha(True),
         divergence_source=divergence_source,
         density_source=density_source,
         apply_pressure=apply_pressure,

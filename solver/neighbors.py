@@ -244,8 +244,7 @@ def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool, rows:
     neighbours from lists, boundary neighbours by walking the (static) boundary cells; `bshared`:
     boundary neighbours stored after the fluid ones in the fluid list (slots nf … nf + nb − 1).
     """
-    bcells = bcells or cells
-    bshared = bshared and not bcells
+    bcells = bcells or cells  # (walking the cells wins over `bshared`: Features.of never passes both)
     key = (dtype, curve, table, perm, cells, rows, bcells, bshared)
     if key in _FUNCS:
         return _FUNCS[key]

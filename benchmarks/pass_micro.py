@@ -70,7 +70,7 @@ def pass_launchers(sim: Simulation, K: dict, block_dim: int):
     lists = sim._lists()
 
     def source():
-        wp.launch(K["density_source"], n, inputs=[T(sim.mass), T(sim.h), T(sim.rho0), *b, sim.x, sim.v, sim.rho, sim.a, *lists, T(dt), sim.kappa, 0],
+        wp.launch(K["density_source"], n, inputs=[T(sim.mass), T(sim.h), T(sim.rho0), *b, sim.x, sim.v, sim.rho, sim.a, *lists, T(dt), sim.kappa, 0, sim.solver_it["density"], 2**30],
                   outputs=[sim.src, sim.kr, sim.err_sum], device=dev, block_dim=block_dim)
 
     def apply():
@@ -84,7 +84,7 @@ def pass_launchers(sim: Simulation, K: dict, block_dim: int):
 
     def condition():
         wp.launch_tiled(K["solver_condition"], dim=[1], block_dim=256,
-                        inputs=[sim.err_sum, sim.n_active, 1.0, 1e-4, 1, 100, 0, sim.stats, 0.0, 0.5, 2.0],
+                        inputs=[sim.err_sum, sim.n_active, 1.0, 1e-4, 1, 100, 0, sim.stats, 0.0, 0.5, 2.0, 0],
                         outputs=[sim.solver_it["density"], sim.solver_cond["density"], sim.solver_err["density"]], device=dev)
 
     return {"density_source": source, "apply_pressure": apply, "density_alpha": alpha, "solver_condition": condition}

@@ -78,7 +78,8 @@ def extreme_thresholds(scene, device, steps_time):
     for mode in MODES:
         p = MODE_PARAMS[mode] | {"density_threshold": 1e-7, "divergence_threshold": 1e-6, "max_density_iterations": 100,
              "max_divergence_iterations": 100}
-        _, recs, r = run(scene, p, steps_time, device)[:3]
+        # verify_at_cap: the error reported is the one the last correction left, not the one it was computed from
+        _, recs, r = run(scene, p, steps_time, device, numerics={"verify_at_cap": True})[:3]
         r |= {"mode": mode, "at_cap": float(np.mean([x.density_iterations == 100 for x in recs])) if recs else None,
               "error_above_target": float(np.mean([x.density_error > 1e-7 for x in recs])) if recs else None}
         rows.append(r)

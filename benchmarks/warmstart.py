@@ -86,7 +86,12 @@ def last_configs():
             ("last", base | {"warm_start": "filtered", "min_density_iterations": 12, "min_divergence_iterations": 5, "warm_start_clamp": 1.0}),
             # a longer average for the deep tank's slower ringing (CPU middle sphere: 3.2 → 2.0 % at 0.025)
             ("last", base | {"warm_start": "filtered", "min_density_iterations": 12, "filter_blend": 0.025}),
-            ("last", base | {"warm_start": "filtered", "min_density_iterations": 12, "min_divergence_iterations": 5, "filter_blend": 0.025})]
+            ("last", base | {"warm_start": "filtered", "min_density_iterations": 12, "min_divergence_iterations": 5, "filter_blend": 0.025}),
+            # longer still (CPU middle sphere: 1.2 % at 0.01 with 12 + 5; 0.004 and β = 0.8 or 0.97 no better)
+            ("last", base | {"warm_start": "filtered", "min_density_iterations": 12, "min_divergence_iterations": 5, "filter_blend": 0.01}),
+            ("last", base | {"warm_start": "filtered", "min_density_iterations": 12, "min_divergence_iterations": 5, "filter_blend": 0.01,
+                             "warm_start_clamp": 1.0}),
+            ("last", base | {"warm_start": "filtered", "min_density_iterations": 20, "min_divergence_iterations": 8, "filter_blend": 0.01})]
 
 
 SERIES = {"off", "splishsplash", "paper", "projected", "filtered"}

@@ -48,6 +48,10 @@ class SolverParams(_Strict):
         0.1, gt=0.0, le=1.0, description="filtered warm start: weight of the newest step's κ in the stored average (smaller: a "
         "longer memory that passes less of the pressure field's ringing, whose period grows with the fluid's depth)"
     )
+    filter_scale: float = Field(
+        0.9, gt=0.0, le=1.0, description="filtered warm start: the fraction of the stored average a solve starts from (below 1 the "
+        "one-sided solver is left a deficit it can fill, so excess pressure cannot build up)"
+    )
     warm_start_clamp: float = Field(
         0.0, ge=0.0, le=1e6, description="cap on the stored κ a warm start starts from, as a multiple of SPlisHSPlasH 2.x's clamps "
         "(0.00025 in κ·ρ0·Δt² for density, 0.5 in κ·ρ0·Δt for divergence); 0: the mode's own (splishsplash 1, the others no cap)"
@@ -117,6 +121,11 @@ class Numerics(_Strict):
     )
     max_speed: float = Field(
         100.0, gt=0.0, description="a particle faster than this [m/s] means the run has exploded: it stops as failed"
+    )
+    verify_at_cap: bool = Field(
+        False, description="a solve that stops at its iteration cap: True runs one more source pass to measure the error its last "
+        "correction left; False reports the error that correction was computed from and saves the pass (physics identical; the "
+        "paper's loop does the same)"
     )
 
 

@@ -231,13 +231,15 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
         dt: dtype,
         kappa: wp.array(dtype=dtype),
         two_sided: int,
+        it: wp.array(dtype=wp.int32),  # [1]: the solver's iterations so far
+        skip_from: int,  # it[0] ≥ skip_from: this is the capped last iteration, whose error nobody reads
         # Data out:
         src: wp.array(dtype=dtype),
         kr: wp.array(dtype=dtype),
         err_sum: wp.array(dtype=wp.float64),
     ):
         i = wp.tid()
-        if i >= n_active[0]:
+        if i >= n_active[0] or it[0] >= skip_from:
             return
         s = zero
         div, n = velocity_divergence(i, mass, h, bx, bpsi, x, v, nb)
@@ -269,13 +271,15 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
         dt: dtype,
         kappa: wp.array(dtype=dtype),
         two_sided: int,
+        it: wp.array(dtype=wp.int32),  # [1]: the solver's iterations so far
+        skip_from: int,  # it[0] ≥ skip_from: this is the capped last iteration, whose error nobody reads
         # Data out:
         src: wp.array(dtype=dtype),
         kr: wp.array(dtype=dtype),
         err_sum: wp.array(dtype=wp.float64),
     ):
         i = wp.tid()
-        if i >= n_active[0]:
+        if i >= n_active[0] or it[0] >= skip_from:
             return
         # predicted density
         div, n = velocity_divergence(i, mass, h, bx, bpsi, x, v, nb)
@@ -482,6 +486,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
         adapt_speed: wp.float64,  # > 0: adaptive threshold, η · clip(v_max / adapt_speed, lo, hi)
         adapt_lo: wp.float64,
         adapt_hi: wp.float64,
+        stale_at_cap: int,  # 1: the source pass of the capped last iteration was skipped, keep the error it was computed from
         # Data out:
         it: wp.array(dtype=wp.int32),
         cond: wp.array(dtype=wp.int32),
@@ -502,6 +507,8 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
             e = wp.float64(0.0)
             if n_active[1] > 0:
                 e = total / wp.float64(n_active[1]) * scale
+            if stale_at_cap != 0 and advance != 0 and n >= max_iter:
+                e = err[0]  # nothing was summed: report the error the last correction was computed from
             err[0] = e
             thr = threshold
             if adapt_speed > wp.float64(0.0):

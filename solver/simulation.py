@@ -28,11 +28,10 @@ from .neighbors import Grid, make_nb_struct, make_neighbor_kernels, static_cells
 WARM_CLAMP_DENSITY = 0.00025
 WARM_CLAMP_DIVERGENCE = 0.5
 # The `filtered` warm start: the store is an exponential average of κ over steps (weight filter_blend
-# for the newest) and the solve starts from FILTER_BETA of it. Warm start gives the pressure field a
+# for the newest) and the solve starts from filter_scale (β, 0.9) of it. Warm start gives the pressure field a
 # memory that, with few iterations a step, rings like a sound wave (period ≈ 4H/(n·d) steps, see
 # benchmarks/results/warmstart.md); the average passes the steady pressure and not the ringing, and
 # β < 1 leaves the one-sided solver a deficit to fill, so excess pressure cannot ratchet up.
-FILTER_BETA = 0.9  # (the blend is SolverParams.filter_blend, 0.1 by default)
 DEFAULT_MAX_PARTICLES = 50_000_000
 # threads of the one-block reductions (the solver's stop test, the step's stats)
 REDUCE_BLOCK = 256
@@ -395,9 +394,13 @@ class Simulation:
             conv = dt / self.rho0
             thr, lo, hi = p.divergence_threshold, p.min_divergence_iterations, p.max_divergence_iterations
         it, cond, err = self.solver_it[which], self.solver_cond[which], self.solver_err[which]
+        # the source pass of an iteration that ends at the cap computes an error only the report reads and an
+        # increment nobody applies: unless verify_at_cap, the loop's source skips it (reads `it` on the device)
+        stale_at_cap = 0 if self.spec.numerics.verify_at_cap else 1
+        never = 2**30
 
-        def source():
-            wp.launch(src_kernel, n, block_dim=self.bd, inputs=src_inputs, outputs=[self.src, self.kr, self.err_sum], device=dev)
+        def source(skip_from: int = never):
+            wp.launch(src_kernel, n, block_dim=self.bd, inputs=[*src_inputs, it, skip_from], outputs=[self.src, self.kr, self.err_sum], device=dev)
 
         def pressure():
             wp.launch(K["apply_pressure"], n, block_dim=self.bd,
@@ -407,14 +410,15 @@ class Simulation:
         def condition(advance: int):
             wp.launch_tiled(K["solver_condition"], dim=[1], block_dim=REDUCE_BLOCK,
                       inputs=[self.err_sum, self.n_active, float(conv), float(thr), int(lo), int(hi), advance, self.stats,
-                              float(p.adaptive_speed if p.adaptive_thresholds else 0.0), float(p.adaptive_range[0]), float(p.adaptive_range[1])],
+                              float(p.adaptive_speed if p.adaptive_thresholds else 0.0), float(p.adaptive_range[0]), float(p.adaptive_range[1]),
+                              stale_at_cap],
                       outputs=[it, cond, err], device=dev)
 
-        # splishsplash: half the clamped store where compressed; filtered: FILTER_BETA of the averaged
+        # splishsplash: half the clamped store where compressed; filtered: filter_scale of the averaged
         # store; paper and projected: the whole store everywhere (the paper's code also clamps κ below
         # at -0.5: ours is never negative, so that clamp never acts); projected's two-sided solve can
         # take back what is too much
-        modes = {"splishsplash": (0.5, clamp, 1), "filtered": (FILTER_BETA, 1e30, 0)}
+        modes = {"splishsplash": (0.5, clamp, 1), "filtered": (p.filter_scale, 1e30, 0)}
         factor, cap, only_compressed = modes.get(p.warm_start, (1.0, 1e30, 0))
         if p.warm_start_clamp > 0.0:
             cap = p.warm_start_clamp * clamp
@@ -439,7 +443,7 @@ class Simulation:
 
         def body():
             pressure()
-            source()
+            source(hi - 1 if stale_at_cap else never)
             condition(1)
 
         wp.capture_while(cond, body)

@@ -143,3 +143,17 @@ def test_clamping_the_filtered_store_survives_a_violent_kick():
         _violent_tank({"warm_start": "filtered"}, 30)
     sim = _violent_tank({"warm_start": "filtered", "warm_start_clamp": 1.0}, 30)
     assert np.isfinite(sim.snapshot()["x"]).all()
+
+
+def test_filtered_with_no_average_and_no_deficit_is_the_papers_warm_start_bit_for_bit():
+    """filter_blend = 1 keeps only the newest κ and filter_scale = 1 starts from all of it: the seed paper's warm start.
+    The default filter (an average, started at 0.9 of it) must then differ from it."""
+    scene = {"kind": "dam_break", "box": [1.2, 0.8, 0.4], "fluid": [0.4, 0.4, 0.4], "spacing": 0.05}
+    runs = {}
+    for name, params in (("paper", {"warm_start": "paper"}), ("unfiltered", {"warm_start": "filtered", "filter_blend": 1.0, "filter_scale": 1.0}),
+                         ("filtered", {"warm_start": "filtered"})):
+        sim, recs = _run(JobSpec(scene=scene, params=params), 12)
+        runs[name] = (sim.snapshot()["x"], [r.density_iterations for r in recs])
+    assert runs["paper"][1] == runs["unfiltered"][1]
+    assert np.array_equal(runs["paper"][0], runs["unfiltered"][0])
+    assert not np.array_equal(runs["paper"][0], runs["filtered"][0])

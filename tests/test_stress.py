@@ -81,3 +81,24 @@ def test_fp32_drift_from_fp64_grows_slowly():
     d10 = np.sqrt(np.mean(np.sum((snaps["fp32"][0] - snaps["fp64"][0]) ** 2, axis=1)))
     d40 = np.sqrt(np.mean(np.sum((snaps["fp32"][1] - snaps["fp64"][1]) ** 2, axis=1)))
     assert d10 < 1e-4 and d40 < 0.1 * 0.05, (d10, d40)
+
+
+def test_skipping_the_capped_iterations_source_pass_changes_nothing_but_the_report():
+    """Without verify_at_cap the last, capped iteration runs no source pass: the same particles, step for step, and the
+    error reported is the one its correction was computed from — what a solve with one iteration fewer measures."""
+    pinned = {"min_density_iterations": 4, "max_density_iterations": 4, "min_divergence_iterations": 2, "max_divergence_iterations": 2}
+    runs = {}
+    for verify in (False, True):
+        sim = Simulation(JobSpec(scene=DAM, params=pinned, numerics={"verify_at_cap": verify}), device="cpu")
+        recs = [sim.step() for _ in range(8)]
+        runs[verify] = (sim.snapshot()["x"], [(r.density_iterations, r.divergence_iterations) for r in recs], recs)
+    assert np.array_equal(runs[False][0], runs[True][0])
+    assert runs[False][1] == runs[True][1] == [(4, 2)] * 8
+    assert any(a.density_error != b.density_error for a, b in zip(runs[False][2], runs[True][2]))
+    # first step, density solve only: the skipped report at a cap of 3 is the verified error after 2 corrections
+    first = {}
+    for verify, cap in ((False, 3), (True, 2)):
+        params = {"divergence_solver": False, "warm_start": "off", "min_density_iterations": cap, "max_density_iterations": cap}
+        sim = Simulation(JobSpec(scene=DAM, params=params, numerics={"verify_at_cap": verify}), device="cpu")
+        first[verify] = sim.step().density_error
+    assert first[False] == pytest.approx(first[True], rel=1e-6) and first[True] > 0

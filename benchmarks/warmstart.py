@@ -91,7 +91,8 @@ def last_configs():
             ("last", base | {"warm_start": "filtered", "min_density_iterations": 12, "min_divergence_iterations": 5, "filter_blend": 0.01}),
             ("last", base | {"warm_start": "filtered", "min_density_iterations": 12, "min_divergence_iterations": 5, "filter_blend": 0.01,
                              "warm_start_clamp": 1.0}),
-            ("last", base | {"warm_start": "filtered", "min_density_iterations": 20, "min_divergence_iterations": 8, "filter_blend": 0.01})]
+            ("last", base | {"warm_start": "filtered", "min_density_iterations": 20, "min_divergence_iterations": 8, "filter_blend": 0.01}),
+            ("last", base | {"warm_start": "filtered", "min_density_iterations": 40, "min_divergence_iterations": 5, "filter_blend": 0.01})]
 
 
 SERIES = {"off", "splishsplash", "paper", "projected", "filtered"}

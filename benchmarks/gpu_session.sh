@@ -76,7 +76,7 @@ case $stage in
     # the sphere with minimum divergence iterations, the pinned step by warm start and storage, memory with shared lists
     pack() { tar czf "$OUT/$stage.tgz" -C "$res" .; }
     timeout 60 python3 benchmarks/whole_run.py --modes filtered --params '{"warm_start_clamp": 1.0}' --json "$res/run_288k_5s_free_filtered_clamp1.json" 2>&1 | quiet | cut -c1-400; pack
-    timeout 130 python3 benchmarks/pinned_variants.py --spacing 0.05 --steps 15 --json "$res/pinned_variants.json" 'splishsplash={}' \
+    timeout 150 python3 benchmarks/pinned_variants.py --spacing 0.05 --steps 15 --json "$res/pinned_variants.json" 'splishsplash={}' \
       'verify={"numerics": {"verify_at_cap": true}}' 'fused={"codegen": {"fuse_divergence_mask": true}}' 'shared={"numerics": {"boundary_storage": "shared"}}' \
       'shared_fused={"numerics": {"boundary_storage": "shared"}, "codegen": {"fuse_divergence_mask": true}}' \
       'filtered_clamp={"params": {"warm_start": "filtered", "warm_start_clamp": 1.0}}' 2>&1 | quiet | tail -10; pack

@@ -76,10 +76,9 @@ case $stage in
     # the sphere with minimum divergence iterations, the pinned step by warm start and storage, memory with shared lists
     pack() { tar czf "$OUT/$stage.tgz" -C "$res" .; }
     timeout 60 python3 benchmarks/whole_run.py --modes filtered --params '{"warm_start_clamp": 1.0}' --json "$res/run_288k_5s_free_filtered_clamp1.json" 2>&1 | quiet | cut -c1-400; pack
-    timeout 150 python3 benchmarks/pinned_variants.py --spacing 0.05 --steps 15 --json "$res/pinned_variants.json" 'splishsplash={}' \
-      'verify={"numerics": {"verify_at_cap": true}}' 'fused={"codegen": {"fuse_divergence_mask": true}}' 'shared={"numerics": {"boundary_storage": "shared"}}' \
-      'shared_fused={"numerics": {"boundary_storage": "shared"}, "codegen": {"fuse_divergence_mask": true}}' \
-      'filtered_clamp={"params": {"warm_start": "filtered", "warm_start_clamp": 1.0}}' 2>&1 | quiet | tail -10; pack
+    timeout 110 python3 benchmarks/pinned_variants.py --spacing 0.05 --steps 15 --json "$res/pinned_variants.json" 'splishsplash={}' \
+      'verify={"numerics": {"verify_at_cap": true}}' 'fused={"codegen": {"fuse_divergence_mask": true}}' \
+      'shared_fused={"numerics": {"boundary_storage": "shared"}, "codegen": {"fuse_divergence_mask": true}}' 2>&1 | quiet | tail -10; pack
     timeout 100 python3 benchmarks/warmstart.py --steps 300 --discard 50 --only last --out "$res/warmstart_last" 2>&1 | quiet | cut -c1-330 | tail -12; pack
     timeout 25 python3 benchmarks/storage_compare.py --spacings 0.05 --storages lists,shared --steps 5 --json "$res/storage_compare.json" 2>&1 | quiet | tail -4; pack
     ;;

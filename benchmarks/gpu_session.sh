@@ -80,7 +80,7 @@ case $stage in
       'verify={"numerics": {"verify_at_cap": true}}' 'fused={"codegen": {"fuse_divergence_mask": true}}' \
       'shared_fused={"numerics": {"boundary_storage": "shared"}, "codegen": {"fuse_divergence_mask": true}}' 2>&1 | quiet | tail -10; pack
     timeout 25 python3 benchmarks/storage_compare.py --spacings 0.05 --storages lists,shared --steps 5 --json "$res/storage_compare.json" 2>&1 | quiet | tail -4; pack
-    timeout 100 python3 benchmarks/warmstart.py --steps 300 --discard 50 --only last --out "$res/warmstart_last" 2>&1 | grep --line-buffered group | cut -c1-330; pack
+    timeout 80 python3 benchmarks/warmstart.py --steps 300 --discard 50 --only last --out "$res/warmstart_last" 2>&1 | grep --line-buffered group | cut -c1-330; pack
     ;;
   experiments)
     # the paper's Tables 5–7 through POST /experiments (fastapi and httpx from the .whl wheels)

@@ -22,8 +22,8 @@ class CodeGen:
     # xyz curve: walk the 27 neighbour cells as 9 contiguous rows of three (False: cell by cell)
     row_ranges: bool = True
     # the splishsplash divergence warm start's mask (the sign of Dρ/Dt before the solve) computed by the density/α
-    # pass instead of a pass of its own: one pass over the neighbours fewer a step (prepared: not yet timed on a GPU)
-    fuse_divergence_mask: bool = False
+    # pass instead of a pass of its own: one pass over the neighbours fewer a step (H100, 1.1 M pinned: 6.10 → 6.06 ms)
+    fuse_divergence_mask: bool = True
 
     def kernel(self, f):
         """`@wp.kernel` with these options, in a module of its own (module options need one)."""

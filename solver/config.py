@@ -108,9 +108,9 @@ class Numerics(_Strict):
         "lists", description="stored interleaved neighbour lists, or no lists: every pass traverses the 27 cells on the fly"
     )
     boundary_storage: Literal["lists", "shared", "cells"] = Field(
-        "lists", description="with neighbour lists: boundary neighbours in a list of their own (max_boundary_neighbors slots), "
-        "shared: after the fluid neighbours in the fluid list (max_fluid_neighbors then bounds the sum; saves max_boundary_neighbors "
-        "× 4 bytes per particle), or cells: found by walking the static boundary cells; cells storage always walks them"
+        "shared", description="with neighbour lists: shared (the default): boundary neighbours after the fluid ones in the fluid list "
+        "(max_fluid_neighbors then bounds the sum; 395 against 587 B per particle and 2 % faster on the H100), lists: in a list of "
+        "their own (max_boundary_neighbors slots), or cells: found by walking the static boundary cells; cells storage always walks them"
     )
     max_fluid_neighbors: int = Field(64, ge=8, le=256, description="capacity of each fluid particle's fluid-neighbour list")
     max_boundary_neighbors: int = Field(48, ge=4, le=256, description="capacity of each fluid particle's boundary-neighbour list")

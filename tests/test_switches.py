@@ -62,7 +62,7 @@ COMBOS = [
     {"boundary_storage": "cells", "curve": "morton", "curve_table": True, "sort_every": 3},
     {"layout": "vec4_kappa"},
     {"layout": "vec4_kappa", "precision": "fp64", "neighbor_storage": "cells", "curve": "hilbert"},
-    {"boundary_storage": "shared"},
+    {"boundary_storage": "lists"},
     {"boundary_storage": "shared", "neighbor_order": "sorted", "curve": "hilbert", "sort_every": 3, "layout": "vec4_kappa"},
 ]
 SPHERE_COMBOS = [COMBOS[k] for k in (1, 4, 7, 9, 11, 16, 18, 21)]
@@ -124,8 +124,10 @@ def test_switches_give_the_default_physics(num):
     _compare(base, (sim.snapshot(), recs), num)
     if num.get("neighbor_storage") == "cells":
         assert sim.nbr.shape[0] == 1 and sim.bnbr.shape[0] == 1  # no list memory
-    if num.get("boundary_storage") in ("cells", "shared"):
+    if num.get("boundary_storage", "shared") in ("cells", "shared") and num.get("neighbor_storage") != "cells":
         assert sim.bnbr.shape[0] == 1 and sim.nbr.shape[0] == sim.capacity * sim.spec.numerics.max_fluid_neighbors
+    if num.get("boundary_storage") == "lists":
+        assert sim.bnbr.shape[0] == sim.capacity * sim.spec.numerics.max_boundary_neighbors
 
 
 @pytest.mark.parametrize("num", SPHERE_COMBOS, ids=lambda c: ",".join(f"{k}={v}" for k, v in c.items()))
@@ -261,10 +263,10 @@ def _device_bytes(sim) -> int:
 
 
 def test_memory_per_particle_by_storage():
-    """Lists cost their slots; sharing the fluid list or walking the boundary cells drops the boundary list (≤ 400 B/particle in fp32)."""
+    """Lists cost their slots; sharing the fluid list (the default) or walking the boundary cells drops the boundary list (≤ 400 B/particle in fp32)."""
     scene = DAM | {"box": [1.6, 0.8, 0.8], "fluid": [0.8, 0.6, 0.8]}
     out = {}
-    for name, num in (("lists", {}), ("shared", {"boundary_storage": "shared"}), ("boundary cells", {"boundary_storage": "cells"}),
+    for name, num in (("lists", {"boundary_storage": "lists"}), ("shared", {}), ("boundary cells", {"boundary_storage": "cells"}),
                       ("cells", {"neighbor_storage": "cells"})):
         sim = Simulation(JobSpec(scene=scene, numerics=num), device="cpu")
         est, _ = bytes_per_particle(sim.spec)

@@ -10,6 +10,7 @@
 #   stage shared: boundary_storage=shared against lists and cells (memory, step, the 288 k runs)
 #   stage fused:  CodeGen.fuse_divergence_mask against the default
 #   stage last:   the fewest runs that answer the open questions: filtered + clamp on the 288 k dam break, the sphere rows, pinned step and memory
+#   stage dam:    filtered's settings from the sphere, and the clamp, on the 288 k dam break, three runs each
 #   stage stability: Table 7 and filtered min-iteration rows, the 20 s 288 k run, a kernel profile (warp only)
 # Results are packed into $OUT/<stage>.tgz (the device returns at most 8 files).
 set -uo pipefail
@@ -81,6 +82,17 @@ case $stage in
       'shared_fused={"numerics": {"boundary_storage": "shared"}, "codegen": {"fuse_divergence_mask": true}}' 2>&1 | quiet | tail -10; pack
     timeout 25 python3 benchmarks/storage_compare.py --spacings 0.05 --storages lists,shared --steps 5 --json "$res/storage_compare.json" 2>&1 | quiet | tail -4; pack
     timeout 80 python3 benchmarks/warmstart.py --steps 300 --discard 50 --only last --out "$res/warmstart_last" 2>&1 | grep --line-buffered group | cut -c1-330; pack
+    ;;
+  dam)
+    # prepared for the next session: the sphere's winning filtered settings (blend 0.01, minimums 20 + 8) on the 288 k dam
+    # break, and the clamp's stability over repeated runs (GPU runs are not reproducible: each repeat is a new sample)
+    for p in '{"warm_start_clamp": 1.0}' '{"warm_start_clamp": 0.5}' '{"filter_blend": 0.01}' '{"filter_blend": 0.01, "warm_start_clamp": 1.0}' \
+             '{"filter_blend": 0.01, "warm_start_clamp": 1.0, "min_density_iterations": 20, "min_divergence_iterations": 8}'; do
+      for r in 1 2 3; do
+        timeout 40 python3 benchmarks/whole_run.py --modes filtered --params "$p" --batch 50 --json "$res/dam_$(echo "$p" | tr -dc 'a-z0-9.')_$r.json" 2>&1 \
+          | grep -o -E '"status": "[^"]*"|"wall_s_total": [0-9.]*|"max_speed": [0-9.]*|"density_iterations_mean": [0-9.]*' | tr '\n' ' '; echo " $p #$r"
+      done
+    done
     ;;
   experiments)
     # the paper's Tables 5–7 through POST /experiments (fastapi and httpx from the .whl wheels)

@@ -152,13 +152,22 @@ class Simulation:
             raise ConfigError("the scene holds no fluid particle")
         if est["fluid"] > max_particles:
             raise ConfigError(f"scene has {est['fluid']:,} fluid particles, more than the limit of {max_particles:,}")
+        num = self.spec.numerics
+        if num.neighbor_storage == "lists":
+            # list entry k of particle i sits at k·n + i in one Warp array, whose length (and the kernels' int32
+            # index) must stay below 2^31: a hard limit on the particle count that no amount of memory lifts
+            slots = max(num.max_fluid_neighbors, num.max_boundary_neighbors if num.boundary_storage == "lists" else 0)
+            if est["fluid"] * slots >= 2**31:
+                raise ConfigError(
+                    f"{est['fluid']:,} fluid particles × {slots} neighbour slots exceed the 2^31 entries one list can index: at most "
+                    f"{(2**31 - 1) // slots:,} particles with these slots; lower max_fluid_neighbors (the dam break's fullest list holds "
+                    f"32) or use neighbor_storage='cells'")
         free = free_memory(self.device)
         if est["bytes"] > 0.9 * free:
             raise DeviceMemoryError(
                 f"scene needs about {est['bytes'] / 2**30:.2f} GiB on {self.device} "
                 f"({est['fluid']:,} fluid particles) but only {free / 2**30:.2f} GiB is free"
             )
-        num = self.spec.numerics
         self.codegen = codegen.current()  # the compile options of this simulation's kernels
         self.bd = self.codegen.block_dim
         self.dtype = wp.float32 if num.precision == "fp32" else wp.float64

@@ -60,9 +60,17 @@ def test_bad_input_is_one_clear_line_and_writes_nothing(tmp_path, args, needle):
 
 
 def test_memory_estimate_refuses_before_allocating(tmp_path):
-    # 6×6×4 m at 1.45 cm: ~47 M particles, ~26 GB: more than this machine has, refused before allocating
-    p = dfsph("run", "dam_break", "--set", "scene.spacing=0.0145", "--device", "cpu", "--out", str(tmp_path / "o"))
+    # 6×6×4 m at 1.45 cm: ~47 M particles, ~26 GB in fp64 with 44 + 40 list slots: more than this machine has, refused before allocating
+    p = dfsph("run", "dam_break", "--set", "scene.spacing=0.0145", "--set", "numerics.precision=fp64", "--set", "numerics.boundary_storage=lists",
+              "--set", "numerics.max_fluid_neighbors=44", "--set", "numerics.max_boundary_neighbors=40",
+              "--device", "cpu", "--out", str(tmp_path / "o"))
     assert p.returncode == 2 and "GiB" in p.stderr and not (tmp_path / "o").exists()
+
+
+def test_a_list_longer_than_one_array_can_index_is_refused_clearly(tmp_path):
+    # the same 47 M particles × 64 slots: past the 2^31 entries of one Warp array, whatever the memory
+    p = dfsph("run", "dam_break", "--set", "scene.spacing=0.0145", "--device", "cpu", "--out", str(tmp_path / "o"))
+    assert p.returncode == 2 and "2^31" in p.stderr and "33,554,431" in p.stderr and not (tmp_path / "o").exists()
 
 
 def test_scenes_lists_kinds_and_presets():

@@ -1,14 +1,15 @@
 """Grid, sort and neighbour lists equal brute force; particles outside the domain are removed and counted."""
 
 import numpy as np
+import pytest
 from small_scenes import tiny_hydrostatic
 
 from solver import JobSpec, Simulation
 from solver.boundary import WALL_GAMMA, Solid, boundary_volumes, sample_box_container
 
 
-def _sim():
-    return Simulation(JobSpec(scene=tiny_hydrostatic(), steps=1), device="cpu")
+def _sim(boundary_storage: str = "shared"):
+    return Simulation(JobSpec(scene=tiny_hydrostatic(), steps=1, numerics={"boundary_storage": boundary_storage}), device="cpu")
 
 
 def _brute(q, pts, h, exclude_self):
@@ -19,8 +20,9 @@ def _brute(q, pts, h, exclude_self):
     return m
 
 
-def test_lists_equal_brute_force_on_awkward_points():
-    sim = _sim()
+@pytest.mark.parametrize("storage", ["shared", "lists"])
+def test_lists_equal_brute_force_on_awkward_points(storage):
+    sim = _sim(storage)
     n = sim.capacity
     rng = np.random.default_rng(3)
     lo, hi = np.array(sim.grid.origin), np.array(sim.grid.origin) + sim.h * np.array(sim.grid.dims)
@@ -46,10 +48,12 @@ def test_lists_equal_brute_force_on_awkward_points():
     for i in range(n_active):
         got = set(nbr[k * n + i] for k in range(counts[i]))
         assert got == set(np.nonzero(want[i])[0]), i
-    bcounts, bnbr = sim.bnbr_count.numpy(), sim.bnbr.numpy()
+    bcounts = sim.bnbr_count.numpy()
+    # shared: particle i's boundary entries follow its fluid ones in the fluid list
+    bnbr, first = (nbr, counts) if storage == "shared" else (sim.bnbr.numpy(), np.zeros_like(counts))
     bwant = _brute(x, sim.bx.numpy().astype(np.float64), sim.h, exclude_self=False)
     for i in range(0, n_active, 7):
-        assert set(bnbr[k * n + i] for k in range(bcounts[i])) == set(np.nonzero(bwant[i])[0])
+        assert set(bnbr[(first[i] + k) * n + i] for k in range(bcounts[i])) == set(np.nonzero(bwant[i])[0])
     # data are reordered along the cell curve: keys ascend (computed in the kernel's float32 arithmetic)
     c = np.floor((sim.x.numpy()[:n_active, :3] - np.float32(sim.grid.origin)) * np.float32(1.0 / sim.grid.cell)).astype(int)
     nx, ny, _ = sim.grid.dims

@@ -263,7 +263,7 @@ def _device_bytes(sim) -> int:
 
 
 def test_memory_per_particle_by_storage():
-    """Lists cost their slots; sharing the fluid list (the default) or walking the boundary cells drops the boundary list (≤ 400 B/particle in fp32)."""
+    """Lists cost their slots; sharing the fluid list (the default) or walking the boundary cells drops the boundary list (≤ 400 B/particle)."""
     scene = DAM | {"box": [1.6, 0.8, 0.8], "fluid": [0.8, 0.6, 0.8]}
     out = {}
     for name, num in (("lists", {"boundary_storage": "lists"}), ("shared", {}), ("boundary cells", {"boundary_storage": "cells"}),

@@ -8,7 +8,7 @@
 #   stage next:   vec4_kappa and boundary_storage=cells against the default
 #   stage experiments: Tables 5–7 through the experiments API, every job from scratch
 #   stage shared: boundary_storage=shared against lists and cells (memory, step, the 288 k runs)
-#   stage fused:  CodeGen.fuse_divergence_mask against the default
+#   stage fused:  CodeGen.fuse_divergence_mask (the default) against the separate mask pass
 #   stage last:   the fewest runs that answer the open questions: filtered + clamp on the 288 k dam break, the sphere rows, pinned step and memory
 #   stage dam:    filtered's settings from the sphere, and the clamp, on the 288 k dam break, three runs each
 #   stage stability: Table 7 and filtered min-iteration rows, the 20 s 288 k run, a kernel profile (warp only)
@@ -69,17 +69,17 @@ case $stage in
     timeout 90 python3 benchmarks/whole_run.py --modes splishsplash --numerics '{"boundary_storage": "shared"}' --json "$res/run_288k_5s_free_shared.json" 2>&1 | quiet | cut -c1-600
     ;;
   fused)
-    # prepared for the next session: the divergence mask in the density/α pass against the default (pinned step, alternating)
-    timeout 200 python3 benchmarks/pass_micro.py --layouts vec4 --variants current,fused --steps vec4:current,vec4:fused,vec4:current,vec4:fused --json "$res/micro_fused.json" 2>&1 | quiet | tail -6
+    # the divergence mask in the density/α pass (the default) against its own pass, per kernel (alternating)
+    timeout 200 python3 benchmarks/pass_micro.py --layouts vec4 --variants current,unfused --steps vec4:current,vec4:unfused,vec4:current,vec4:unfused --json "$res/micro_fused.json" 2>&1 | quiet | tail -6
     ;;
   last)
     # the least that answers the open questions, for the device time left: filtered with the clamp on the 288 k dam break,
     # the sphere with minimum divergence iterations, the pinned step by warm start and storage, memory with shared lists
     pack() { tar czf "$OUT/$stage.tgz" -C "$res" .; }
     timeout 60 python3 benchmarks/whole_run.py --modes filtered --params '{"warm_start_clamp": 1.0}' --json "$res/run_288k_5s_free_filtered_clamp1.json" 2>&1 | quiet | cut -c1-400; pack
-    timeout 110 python3 benchmarks/pinned_variants.py --spacing 0.05 --steps 15 --json "$res/pinned_variants.json" 'splishsplash={}' \
-      'verify={"numerics": {"verify_at_cap": true}}' 'fused={"codegen": {"fuse_divergence_mask": true}}' \
-      'shared_fused={"numerics": {"boundary_storage": "shared"}, "codegen": {"fuse_divergence_mask": true}}' 2>&1 | quiet | tail -10; pack
+    timeout 110 python3 benchmarks/pinned_variants.py --spacing 0.05 --steps 15 --json "$res/pinned_variants.json" 'skip={"numerics": {"boundary_storage": "lists"}, "codegen": {"fuse_divergence_mask": false}}' \
+      'verify={"numerics": {"verify_at_cap": true, "boundary_storage": "lists"}, "codegen": {"fuse_divergence_mask": false}}' \
+      'fused={"numerics": {"boundary_storage": "lists"}}' 'shared_fused={}' 2>&1 | quiet | tail -10; pack
     timeout 25 python3 benchmarks/storage_compare.py --spacings 0.05 --storages lists,shared --steps 5 --json "$res/storage_compare.json" 2>&1 | quiet | tail -4; pack
     timeout 80 python3 benchmarks/warmstart.py --steps 300 --discard 50 --only last --out "$res/warmstart_last" 2>&1 | grep --line-buffered group | cut -c1-330; pack
     ;;

@@ -23,13 +23,13 @@ from common import PINNED, median_step_ms  # noqa: E402
 
 from solver import JobSpec, Simulation, codegen  # noqa: E402
 from solver.codegen import CodeGen  # noqa: E402
-from solver.dfsph_kernels import make_dfsph_kernels  # noqa: E402
+from solver.dfsph_kernels import SKIP_NEVER, make_dfsph_kernels  # noqa: E402
 
 VARIANTS = {
     "current": CodeGen(),
     "bd64": CodeGen(block_dim=64),
     "cellwise": CodeGen(row_ranges=False),
-    "fused": CodeGen(fuse_divergence_mask=True),  # the divergence warm start's mask in the density/α pass
+    "unfused": CodeGen(fuse_divergence_mask=False),  # the divergence warm start's mask in a pass of its own (the default fuses it)
     "bd96": CodeGen(block_dim=96),
     "reg48": CodeGen(max_registers=48),
     "reg56": CodeGen(max_registers=56),
@@ -70,7 +70,7 @@ def pass_launchers(sim: Simulation, K: dict, block_dim: int):
     lists = sim._lists()
 
     def source():
-        wp.launch(K["density_source"], n, inputs=[T(sim.mass), T(sim.h), T(sim.rho0), *b, sim.x, sim.v, sim.rho, sim.a, *lists, T(dt), sim.kappa, 0, sim.solver_it["density"], 2**30],
+        wp.launch(K["density_source"], n, inputs=[T(sim.mass), T(sim.h), T(sim.rho0), *b, sim.x, sim.v, sim.rho, sim.a, *lists, T(dt), sim.kappa, 0, sim.solver_it["density"], SKIP_NEVER],
                   outputs=[sim.src, sim.kr, sim.err_sum], device=dev, block_dim=block_dim)
 
     def apply():

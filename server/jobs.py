@@ -49,7 +49,7 @@ from pydantic import ValidationError
 from solver import JobSpec, Simulation, SolverParams
 from solver.errors import SimulationFailed, SolverError
 from solver.metrics import PHASES, StepRecord
-from solver.simulation import DEFAULT_MAX_PARTICLES, estimate_memory, free_memory, resolve_device
+from solver.simulation import DEFAULT_MAX_PARTICLES, estimate_memory, free_memory, list_index_limit, resolve_device
 
 from . import results
 from .specs import validation_message
@@ -185,6 +185,9 @@ class JobManager:
             raise Invalid("the scene holds no fluid particle")
         if est["fluid"] > self.max_particles:
             raise TooLarge(f"scene has {est['fluid']:,} fluid particles, more than this server's limit of {self.max_particles:,}")
+        too_long = list_index_limit(spec, est["fluid"])
+        if too_long:
+            raise TooLarge(too_long)
         with self._cv:
             held = self._active.estimated_bytes if self._active else 0
         free = free_memory(self.device) + held  # the running job's memory is free again by the time this one starts

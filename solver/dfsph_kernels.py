@@ -26,6 +26,8 @@ MIN_DIVERGENCE_NEIGHBORS = 20
 PARTIALS = 2048
 # Two-sided (projected) updates are under-relaxed both ways: a full Jacobi step both ways overshoots.
 RELAX_TWO_SIDED = 0.5
+# the source kernels' skip_from when no iteration may skip its source pass (above any iteration cap)
+SKIP_NEVER = 2**30
 
 
 @dataclass(frozen=True)
@@ -164,6 +166,16 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
                         n += 1
         return s, n
 
+    @wp.func
+    def divergence_rate(i: int, mass: dtype, h: dtype, bx: wp.array(dtype=vec3), bpsi: wp.array(dtype=dtype),
+                        x: wp.array(dtype=xvec), v: wp.array(dtype=vvec), nb: S):
+        # the divergence solver's Dρ/Dt: zero where too few neighbours to trust it (the free surface, splashes)
+        s = zero
+        div, n = velocity_divergence(i, mass, h, bx, bpsi, x, v, nb)
+        if n >= MIN_DIVERGENCE_NEIGHBORS:
+            s = div
+        return s
+
     def make_density_alpha(with_mask: bool):
         @cg.kernel
         def density_alpha(
@@ -190,11 +202,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
                 # the mask pass of the `splishsplash` divergence warm start folded in (CodeGen.fuse_divergence_mask):
                 # it needs only the velocities before the solve, which this kernel leaves alone (it writes v.w,
                 # the density; velocity_divergence reads v.xyz)
-                sv = zero
-                div, n = velocity_divergence(i, mass, h, bx, bpsi, x, v, nb)
-                if n >= MIN_DIVERGENCE_NEIGHBORS:
-                    sv = div
-                src[i] = wp.max(sv, zero)
+                src[i] = wp.max(divergence_rate(i, mass, h, bx, bpsi, x, v, nb), zero)
 
         return density_alpha
 
@@ -241,10 +249,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
         i = wp.tid()
         if i >= n_active[0] or it[0] >= skip_from:
             return
-        s = zero
-        div, n = velocity_divergence(i, mass, h, bx, bpsi, x, v, nb)
-        if n >= MIN_DIVERGENCE_NEIGHBORS:
-            s = div
+        s = divergence_rate(i, mass, h, bx, bpsi, x, v, nb)
         k, e = projected_correction(s, a[i] / dt, kappa[i], two_sided)
         src[i] = wp.max(s, zero)
         kr[i] = k

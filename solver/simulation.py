@@ -18,7 +18,7 @@ import warp as wp
 from . import codegen, scenes
 from .boundary import boundary_volumes
 from .config import JobSpec, SolverParams
-from .dfsph_kernels import PARTIALS, Features, make_dfsph_kernels
+from .dfsph_kernels import PARTIALS, SKIP_NEVER, Features, make_dfsph_kernels
 from .errors import ConfigError, DeviceMemoryError, SimulationFailed
 from .kernels import reference_tables
 from .metrics import PHASES, StepRecord, summarize
@@ -73,6 +73,21 @@ def estimate_memory(spec: JobSpec) -> dict:
     cells = grid.dims[0] * grid.dims[1] * grid.dims[2]
     total = fluid * bf + boundary * bb + 16 * grid.n_keys + (4 * cells if num.curve_table else 0) + (1 << 20)
     return {"fluid": fluid, "boundary": boundary, "bytes": int(total), "cells": grid.n_keys}
+
+
+def list_index_limit(spec: JobSpec, fluid: int) -> str | None:
+    """Why `fluid` particles cannot have these neighbour lists, or None. List entry k of particle i sits at k·n + i in
+    one Warp array, whose length (and the kernels' int32 index) must stay below 2^31: a limit on the particle count
+    that no amount of memory lifts."""
+    num = spec.numerics
+    if num.neighbor_storage != "lists":
+        return None
+    slots = max(num.max_fluid_neighbors, num.max_boundary_neighbors if num.boundary_storage == "lists" else 0)
+    if fluid * slots < 2**31:
+        return None
+    return (f"{fluid:,} fluid particles × {slots} neighbour slots exceed the 2^31 entries one list can index: at most "
+            f"{(2**31 - 1) // slots:,} particles with these slots; lower max_fluid_neighbors (the dam break's fullest list holds "
+            f"32) or use neighbor_storage='cells'")
 
 
 def free_memory(device: str) -> int:
@@ -152,16 +167,10 @@ class Simulation:
             raise ConfigError("the scene holds no fluid particle")
         if est["fluid"] > max_particles:
             raise ConfigError(f"scene has {est['fluid']:,} fluid particles, more than the limit of {max_particles:,}")
+        too_long = list_index_limit(self.spec, est["fluid"])
+        if too_long:
+            raise ConfigError(too_long)
         num = self.spec.numerics
-        if num.neighbor_storage == "lists":
-            # list entry k of particle i sits at k·n + i in one Warp array, whose length (and the kernels' int32
-            # index) must stay below 2^31: a hard limit on the particle count that no amount of memory lifts
-            slots = max(num.max_fluid_neighbors, num.max_boundary_neighbors if num.boundary_storage == "lists" else 0)
-            if est["fluid"] * slots >= 2**31:
-                raise ConfigError(
-                    f"{est['fluid']:,} fluid particles × {slots} neighbour slots exceed the 2^31 entries one list can index: at most "
-                    f"{(2**31 - 1) // slots:,} particles with these slots; lower max_fluid_neighbors (the dam break's fullest list holds "
-                    f"32) or use neighbor_storage='cells'")
         free = free_memory(self.device)
         if est["bytes"] > 0.9 * free:
             raise DeviceMemoryError(
@@ -406,7 +415,7 @@ class Simulation:
         # the source pass of an iteration that ends at the cap computes an error only the report reads and an
         # increment nobody applies: unless verify_at_cap, the loop's source skips it (reads `it` on the device)
         stale_at_cap = 0 if self.spec.numerics.verify_at_cap else 1
-        never = 2**30
+        never = SKIP_NEVER
 
         def source(skip_from: int = never):
             wp.launch(src_kernel, n, block_dim=self.bd, inputs=[*src_inputs, it, skip_from], outputs=[self.src, self.kr, self.err_sum], device=dev)

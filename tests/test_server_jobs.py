@@ -138,6 +138,15 @@ def test_submit_limits_and_validation(tmp_path):
         assert c.get("/jobs", params={"status": "queued"}).json() == []  # nothing refused was queued
 
 
+def test_submit_refuses_lists_longer_than_one_array_can_index(tmp_path):
+    """47 M particles × 64 slots pass 2^31: refused at submission with the reason, not when the worker allocates."""
+    app = create_app(tmp_path / "d", device="cpu", max_particles=100_000_000)
+    with TestClient(app) as c:
+        r = c.post("/jobs", json={"scene": {"kind": "dam_break", "spacing": 0.0145}})
+        assert r.status_code == 413 and "2^31" in r.json()["detail"]
+        assert c.get("/jobs", params={"status": "queued"}).json() == []
+
+
 def test_token_guards_mutating_routes(tmp_path):
     app = create_app(tmp_path / "d", device="cpu", token="s3cret", start_worker=False)
     with TestClient(app) as c:

@@ -40,9 +40,9 @@ def trace(sim: Simulation, r) -> str:
             + ", ".join(f"id {pid[t]} {v[t]:.1f} m/s nf {nf[t]} nb {nb[t]} ρ {rho[t]:.0f} κ-store {ks[t]:.2e}" for t in top))
 
 
-def run(params: dict, half: bool = False, trace_from: int = 0, device: str = "cpu") -> dict:
+def run(params: dict, half: bool = False, trace_from: int = 0, device: str = "cpu", dt_scale: float = 1.0) -> dict:
     scene, dt, t_end = HALF if half else FULL
-    sim = Simulation(JobSpec(scene=scene, params=params | {"dt": dt}), device=device)
+    sim = Simulation(JobSpec(scene=scene, params=params | {"dt": dt * dt_scale}), device=device)
     t0, speeds, its, status, lost = time.time(), [], [], "finished", 0
     try:
         while sim.time < t_end:
@@ -55,7 +55,7 @@ def run(params: dict, half: bool = False, trace_from: int = 0, device: str = "cp
     except SimulationFailed as e:
         status = f"failed: {e}"
     v = np.array(speeds)
-    return {"params": params, "half": half, "status": status, "steps": len(its), "max_speed": float(v.max()),
+    return {"params": params, "half": half, "dt": dt * dt_scale, "status": status, "steps": len(its), "max_speed": float(v.max()),
             "step_of_max": int(v.argmax()) + 1, "steps_above_20": int((v > 20).sum()), "density_iterations": float(np.mean(its)),
             "lost": lost, "wall_s": time.time() - t0}
 
@@ -64,7 +64,8 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser()
     ap.add_argument("params", nargs="+", help="SolverParams as JSON, one run each")
     ap.add_argument("--half", action="store_true", help="the half-size column at Δt = 3 ms")
+    ap.add_argument("--dt-scale", type=float, default=1.0, help="Δt as a multiple of the analogue's (a stability margin: how much harder it can be pushed)")
     ap.add_argument("--trace-from", type=int, default=0, help="print the fastest particles every step from this step on")
     a = ap.parse_args()
     for arg in a.params:
-        print(json.dumps(run(json.loads(arg), a.half, a.trace_from)), flush=True)
+        print(json.dumps(run(json.loads(arg), a.half, a.trace_from, dt_scale=a.dt_scale)), flush=True)

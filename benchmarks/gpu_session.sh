@@ -84,14 +84,74 @@ case $stage in
     timeout 80 python3 benchmarks/warmstart.py --steps 300 --discard 50 --only last --out "$res/warmstart_last" 2>&1 | grep --line-buffered group | cut -c1-330; pack
     ;;
   dam)
-    # prepared for the next session: the sphere's winning filtered settings (blend 0.01, minimums 20 + 8) on the 288 k dam
-    # break, and the clamp's stability over repeated runs (GPU runs are not reproducible: each repeat is a new sample)
-    for p in '{"warm_start_clamp": 1.0}' '{"warm_start_clamp": 0.5}' '{"filter_blend": 0.01}' '{"filter_blend": 0.01, "warm_start_clamp": 1.0}' \
-             '{"filter_blend": 0.01, "warm_start_clamp": 1.0, "min_density_iterations": 20, "min_divergence_iterations": 8}'; do
+    # the sphere's winning filtered settings (blend 0.01, minimums 20 + 8) and the clamp on the 288 k dam break, with the
+    # SPlisHSPlasH warm start as the baseline in the same call (GPU runs are not reproducible: each repeat is a new sample)
+    pack() { tar czf "$OUT/$stage.tgz" -C "$res" .; }
+    damrun() {  # $1 mode, $2 params JSON, $3 repeat
+      timeout 45 python3 benchmarks/whole_run.py --modes "$1" --params "$2" --batch 50 --json "$res/dam_$1_$(echo "$2" | tr -dc 'a-z0-9.')_$3.json" 2>&1 \
+        | grep -o -E '"status": "[^"]{0,40}|"wall_s_total": [0-9.]*|"ms_step_median": [0-9.]*|"max_speed": [0-9.]*|"density_iterations_mean": [0-9.]*|"lost_last": [0-9]*' \
+        | tr '\n' ' '; echo " $1 $2 #$3"
+    }
+    damrun splishsplash '{}' 1; pack
+    sets=('{"warm_start_clamp": 1.0}' '{"filter_blend": 0.01, "warm_start_clamp": 1.0}' '{"filter_blend": 0.01}'
+          '{"filter_blend": 0.01, "warm_start_clamp": 1.0, "min_density_iterations": 20, "min_divergence_iterations": 8}' '{"warm_start_clamp": 0.5}')
+    for p in "${sets[@]}"; do
+      for r in 1 2 3; do damrun filtered "$p" $r; done; pack
+    done
+    damrun splishsplash '{}' 2
+    ;;
+  dam2)
+    # more repeats of the two candidates that finished every run of stage dam (blend 0.01 with and without the clamp), the
+    # sphere's exact settings (blend 0.01, 20 + 8, no clamp) on the dam break, and those settings on the sphere with the clamp
+    pack() { tar czf "$OUT/$stage.tgz" -C "$res" .; }
+    damrun() {
+      timeout 45 python3 benchmarks/whole_run.py --modes "$1" --params "$2" --batch 50 --json "$res/dam_$1_$(echo "$2" | tr -dc 'a-z0-9.')_$3.json" 2>&1 \
+        | grep -o -E '"status": "[^"]{0,40}|"wall_s_total": [0-9.]*|"ms_step_median": [0-9.]*|"max_speed": [0-9.]*|"density_iterations_mean": [0-9.]*|"lost_last": [0-9]*' \
+        | tr '\n' ' '; echo " $1 $2 #$3"
+    }
+    damrun splishsplash '{}' 3; pack
+    for r in 4 5 6 7; do damrun filtered '{"filter_blend": 0.01}' $r; done; pack
+    for r in 1 2; do damrun filtered '{"filter_blend": 0.01, "min_density_iterations": 20, "min_divergence_iterations": 8}' $r; done; pack
+    for r in 4 5 6; do damrun filtered '{"filter_blend": 0.01, "warm_start_clamp": 1.0}' $r; done; pack
+    timeout 150 python3 benchmarks/warmstart.py --steps 300 --discard 50 --only rows --out "$res/warmstart_rows" --rows '{"warm_start": "splishsplash"}' \
+      '{"warm_start": "filtered", "filter_blend": 0.01}' \
+      '{"warm_start": "filtered", "filter_blend": 0.01, "min_density_iterations": 20, "min_divergence_iterations": 8}' \
+      '{"warm_start": "filtered", "filter_blend": 0.01, "min_density_iterations": 20, "min_divergence_iterations": 8, "warm_start_clamp": 1.0}' \
+      2>&1 | grep --line-buffered -E '^\{|settled' | cut -c1-400
+    ;;
+  eject)
+    # is an "explosion" after the far-wall impact one particle thrown out, or a blow-up? The same runs with the failure
+    # speed out of reach (Numerics.max_speed 10 000 m/s): lost particles, largest speed and the energy tell
+    pack() { tar czf "$OUT/$stage.tgz" -C "$res" .; }
+    for p in '{"warm_start": "splishsplash"}' '{"warm_start": "filtered", "filter_blend": 0.01, "warm_start_clamp": 1.0}' '{"warm_start": "filtered", "warm_start_clamp": 1.0}'; do
+      m=$(python3 -c "import json,sys; print(json.loads(sys.argv[1])['warm_start'])" "$p")
       for r in 1 2 3; do
-        timeout 40 python3 benchmarks/whole_run.py --modes filtered --params "$p" --batch 50 --json "$res/dam_$(echo "$p" | tr -dc 'a-z0-9.')_$r.json" 2>&1 \
-          | grep -o -E '"status": "[^"]*"|"wall_s_total": [0-9.]*|"max_speed": [0-9.]*|"density_iterations_mean": [0-9.]*' | tr '\n' ' '; echo " $p #$r"
-      done
+        timeout 45 python3 benchmarks/whole_run.py --modes "$m" --params "$p" --numerics '{"max_speed": 10000}' --energy-every 100 --batch 50 \
+          --json "$res/eject_$(echo "$p" | tr -dc 'a-z0-9.')_$r.json" 2>&1 \
+          | grep -o -E '"status": "[^"]{0,60}|"wall_s_total": [0-9.]*|"max_speed": [0-9.]*|"density_iterations_mean": [0-9.]*|"lost_last": [0-9]*|"energy_max_over_initial": [0-9.]*' \
+          | tr '\n' ' '; echo " $p #$r"
+      done; pack
+    done
+    ;;
+  eject2)
+    # Numerics.max_ejected = 10 (a thrown particle is taken out and counted, the 11th fails the run) on the 288 k dam break,
+    # every candidate warm start; then the sphere's rows from two more settled states (the spread of std F_y between states)
+    pack() { tar czf "$OUT/$stage.tgz" -C "$res" .; }
+    for p in '{"warm_start": "splishsplash"}' '{"warm_start": "filtered", "warm_start_clamp": 1.0}' '{"warm_start": "filtered", "filter_blend": 0.01}' \
+             '{"warm_start": "filtered", "filter_blend": 0.01, "warm_start_clamp": 1.0}'; do
+      m=$(python3 -c "import json,sys; print(json.loads(sys.argv[1])['warm_start'])" "$p")
+      for r in 1 2 3 4; do
+        timeout 45 python3 benchmarks/whole_run.py --modes "$m" --params "$p" --numerics '{"max_ejected": 10}' --energy-every 100 --batch 50 \
+          --json "$res/eject10_$(echo "$p" | tr -dc 'a-z0-9.')_$r.json" 2>&1 \
+          | grep -o -E '"status": "[^"]{0,60}|"wall_s_total": [0-9.]*|"ms_step_median": [0-9.]*|"max_speed": [0-9.]*|"density_iterations_mean": [0-9.]*|"lost_last": [0-9]*|"ejected_last": [0-9]*|"energy_max_over_initial": [0-9.]*' \
+          | tr '\n' ' '; echo " $p #$r"
+      done; pack
+    done
+    for r in 1 2; do
+      timeout 100 python3 benchmarks/warmstart.py --steps 300 --discard 50 --only rows --out "$res/warmstart_rows_$r" --rows '{"warm_start": "splishsplash"}' \
+        '{"warm_start": "filtered", "filter_blend": 0.01, "min_density_iterations": 20, "min_divergence_iterations": 8}' \
+        '{"warm_start": "filtered", "filter_blend": 0.01, "min_density_iterations": 20, "min_divergence_iterations": 8, "warm_start_clamp": 1.0}' \
+        2>&1 | grep --line-buffered -o -E 'settled.*|"warm_start": "[a-z]*"|"filter_blend": [0-9.]*|"warm_start_clamp": [0-9.]*|"ms_per_step": [0-9.]{5}|"fy_std_over_buoyancy": [0-9.]{6}|"fy_mean_over_buoyancy": [0-9.]{6}' | tr '\n' ' '; echo; pack
     done
     ;;
   experiments)

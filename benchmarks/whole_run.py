@@ -65,7 +65,7 @@ def run(preset: str, sim_time: float, params: dict, numerics: dict, device: str,
         "density_iterations_mean": statistics.mean(r.density_iterations for r in recs) if recs else None,
         "divergence_iterations_mean": statistics.mean(r.divergence_iterations for r in recs) if recs else None,
         "density_error_mean": statistics.mean(r.density_error for r in recs) if recs else None,
-        "lost_last": recs[-1].lost if recs else None, "max_speed": max(r.max_speed for r in recs) if recs else None,
+        "lost_last": recs[-1].lost if recs else None, "ejected_last": recs[-1].ejected if recs else None, "max_speed": max(r.max_speed for r in recs) if recs else None,
         "front_x_last": recs[-1].front_x if recs else None,
         "dt_mean": statistics.mean(r.dt for r in recs) if recs else None,
         "energy_j_per_kg": energy,  # must not grow: gravity and pressure only move potential into kinetic energy, viscosity removes it

@@ -120,7 +120,13 @@ class Numerics(_Strict):
         True, description="on CUDA, replay each step as one captured graph (solver loops as conditional nodes); phase times then not split"
     )
     max_speed: float = Field(
-        100.0, gt=0.0, description="a particle faster than this [m/s] means the run has exploded: it stops as failed"
+        100.0, gt=0.0, description="a particle faster than this [m/s] means the run has exploded: it stops as failed (but see max_ejected)"
+    )
+    max_ejected: int = Field(
+        0, ge=0, le=10**9, description="how many particles faster than max_speed a run may lose: 0, the first one fails the run; "
+        "more: each is taken out of the fluid like a particle that crossed a wall and counted (StepRecord.ejected), and the run "
+        "fails once more than this many have been (at Δt = 3 ms the paper's 288 k dam break throws single splash particles "
+        "past 100 m/s after the far-wall impact in some runs of every warm start, while the rest of the fluid stays calm)"
     )
     verify_at_cap: bool = Field(
         False, description="a solve that stops at its iteration cap: True runs one more source pass to measure the error its last "

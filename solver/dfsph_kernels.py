@@ -458,9 +458,10 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
         n_active: wp.array(dtype=wp.int32),
         nb: S,
         dt: dtype,
+        eject_speed: dtype,  # a particle faster than this is taken out of the fluid (Numerics.max_ejected > 0; else out of reach)
         x: wp.array(dtype=xvec),
         speed_front: wp.array(dtype=wp.float32),  # partial maxima: [slot]: |v|, [PARTIALS + slot]: x (surge front)
-        flags: wp.array(dtype=wp.int32),  # [1]: non-finite velocity
+        flags: wp.array(dtype=wp.int32),  # [1]: non-finite velocity, [2]: particles ejected so far
     ):
         i = wp.tid()
         if i >= n_active[0]:
@@ -472,10 +473,17 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
             flags[1] = 1
             return
         xo = x[i]
+        speed = wp.length(vi)
+        if speed > eject_speed:
+            # thrown out (a splash particle squeezed against a wall at CFL ~ 1): placed one cell outside the grid,
+            # it leaves the fluid at the next index pass like a particle that crossed a wall, and is counted
+            wp.atomic_add(flags, 2, 1)
+            x[i] = with_pos(xo, nb.origin - vec3(dtype(1.0) / nb.inv_cell))
+            return
         p = pos(xo) + vi * dt
         x[i] = with_pos(xo, p)
         k = i % PARTIALS
-        wp.atomic_max(speed_front, k, wp.float32(wp.length(vi)))
+        wp.atomic_max(speed_front, k, wp.float32(speed))
         wp.atomic_max(speed_front, PARTIALS + k, wp.float32(p[0]))
 
     @cg.kernel
@@ -613,6 +621,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
             stats[7] = wp.float64(it_divergence[0])
             stats[8] = err_density[0]
             stats[9] = err_divergence[0]
+            stats[10 + 3 * wp.max(n_force, 1)] = wp.float64(flags[2])  # ejected so far (after the force slots)
             for k in range(n_force):
                 f = force[k]
                 stats[10 + 3 * k] = f[0]

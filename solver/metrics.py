@@ -27,6 +27,7 @@ class StepRecord:
     front_x: float | None
     forces: dict[str, tuple[float, float, float]] = field(default_factory=dict)
     settling: bool = False
+    ejected: int = 0  # of the lost: particles taken out for being faster than Numerics.max_speed (with max_ejected > 0)
 
     def to_row(self) -> dict:
         """Flat dict of scalars (one CSV row / one series entry)."""

@@ -302,7 +302,7 @@ class Simulation:
         self.solver_cond = {k: wp.zeros(1, dtype=wp.int32, device=dev) for k in ("density", "divergence")}
         self.solver_err = {k: wp.zeros(1, dtype=wp.float64, device=dev) for k in ("density", "divergence")}
         self.overflow = wp.zeros(2, dtype=wp.int32, device=dev)
-        self.stats = wp.zeros(10 + 3 * max(1, self.n_probed), dtype=wp.float64, device=dev)
+        self.stats = wp.zeros(11 + 3 * max(1, self.n_probed), dtype=wp.float64, device=dev)
         self._graph, self._graph_key = None, None
         f = self.features
         self.nk = make_neighbor_kernels(self.dtype, num.curve, num.curve_table, f.perm, num.layout, num.neighbor_order == "sorted", self.codegen)
@@ -497,8 +497,10 @@ class Simulation:
         timer.mark(3)
         self._solve("density", dt, p)
         timer.mark(4)
-        wp.launch(K["integrate"], n, block_dim=self.bd, inputs=[self.v, *self._lists(), T(dt)], outputs=[self.x, self.speed_front, self.flags],
-                  device=dev)
+        num = self.spec.numerics
+        eject = num.max_speed if num.max_ejected > 0 else 1e30  # with no ejection allowed, _check fails the run on the fastest
+        wp.launch(K["integrate"], n, block_dim=self.bd, inputs=[self.v, *self._lists(), T(dt), T(eject)],
+                  outputs=[self.x, self.speed_front, self.flags], device=dev)
         timer.mark(5)
         wp.launch_tiled(K["gather_stats"], dim=[1], block_dim=REDUCE_BLOCK,
                   inputs=[self.n_active, self.flags, self.overflow, self.speed_front, self.solver_it["density"],
@@ -610,7 +612,7 @@ class Simulation:
             fluid=n_active, lost=self.initial_fluid - n_active, max_speed=vmax,
             front_x=float(st[5]) if self.setup.track_front else None,
             forces={s.name: tuple(float(c) for c in st[10 + 3 * s.index: 13 + 3 * s.index]) for s in self.solids if s.index >= 0},
-            settling=settling,
+            settling=settling, ejected=int(st[10 + 3 * max(1, self.n_probed)]),
         )
         self._check(rec, st[1], (int(st[2]), int(st[3])))
         return rec
@@ -632,6 +634,9 @@ class Simulation:
             raise SimulationFailed("non-finite position, velocity or force", rec.step)
         if rec.max_speed > num.max_speed:
             raise SimulationFailed(f"exploded: a particle reached {rec.max_speed:.3g} m/s (limit {num.max_speed:g})", rec.step)
+        if rec.ejected > num.max_ejected:
+            raise SimulationFailed(f"exploded: {rec.ejected} particles thrown faster than {num.max_speed:g} m/s "
+                                   f"(max_ejected={num.max_ejected})", rec.step)
         if rec.fluid == 0:
             raise SimulationFailed("every fluid particle left the domain", rec.step)
 
@@ -684,6 +689,6 @@ class Simulation:
             "dt": self._params.dt,
             "params": self._params.model_dump(),
             "particles": {"fluid": last.fluid if last else self.capacity, "boundary": self.n_boundary,
-                          "lost": last.lost if last else 0},
+                          "lost": last.lost if last else 0, "ejected": last.ejected if last else 0},
         })
         return s

@@ -102,3 +102,28 @@ def test_skipping_the_capped_iterations_source_pass_changes_nothing_but_the_repo
         sim = Simulation(JobSpec(scene=DAM, params=params, numerics={"verify_at_cap": verify}), device="cpu")
         first[verify] = sim.step().density_error
     assert first[False] == pytest.approx(first[True], rel=1e-6) and first[True] > 0
+
+
+def _kicked(max_ejected: int, n_kick: int, speed: float = 40.0):
+    """The tank at rest with its `n_kick` highest particles thrown upwards at `speed`, beyond max_speed = 20 m/s."""
+    sim = Simulation(JobSpec(scene=tiny_hydrostatic(settle_time=0.0), params={"warm_start": "off"},
+                             numerics={"max_speed": 20.0, "max_ejected": max_ejected}), device="cpu")
+    x, v, n = sim.x.numpy(), sim.v.numpy(), sim.capacity
+    top = np.argsort(x[:n, 1])[-n_kick:]
+    v[top, :3] = 0.0
+    v[top, 1] = speed
+    sim.v.assign(v)
+    return sim, sim.pid.numpy()[top]
+
+
+def test_a_particle_thrown_past_max_speed_is_ejected_and_counted_when_allowed():
+    with pytest.raises(SimulationFailed, match="a particle reached"):  # the default: the first one fails the run
+        _kicked(0, 1)[0].step()
+    sim, ids = _kicked(1, 1)
+    recs = [sim.step() for _ in range(5)]
+    assert [r.ejected for r in recs] == [1] * 5
+    assert recs[-1].lost == 1 and recs[-1].fluid == sim.initial_fluid - 1  # out of the fluid at the next index pass
+    assert ids[0] not in sim.snapshot()["id"]
+    assert max(r.max_speed for r in recs) < 1.0  # the rest of the tank stays at rest: the thrown one is not in the maximum
+    with pytest.raises(SimulationFailed, match="2 particles thrown faster than 20 m/s"):
+        _kicked(1, 2)[0].step()

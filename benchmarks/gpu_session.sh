@@ -148,7 +148,8 @@ case $stage in
       done; pack
     done
     for r in 1 2; do
-      timeout 100 python3 benchmarks/warmstart.py --steps 300 --discard 50 --only rows --out "$res/warmstart_rows_$r" --rows '{"warm_start": "splishsplash"}' \
+      timeout 100 python3 benchmarks/warmstart.py --steps 300 --discard 50 --only rows --out "$res/warmstart_rows_$r" --rows \
+        '{"warm_start": "off", "min_divergence_iterations": 5}' '{"warm_start": "splishsplash"}' \
         '{"warm_start": "filtered", "filter_blend": 0.01, "min_density_iterations": 20, "min_divergence_iterations": 8}' \
         '{"warm_start": "filtered", "filter_blend": 0.01, "min_density_iterations": 20, "min_divergence_iterations": 8, "warm_start_clamp": 1.0}' \
         2>&1 | grep --line-buffered -o -E 'settled.*|"warm_start": "[a-z]*"|"filter_blend": [0-9.]*|"warm_start_clamp": [0-9.]*|"ms_per_step": [0-9.]{5}|"fy_std_over_buoyancy": [0-9.]{6}|"fy_mean_over_buoyancy": [0-9.]{6}' | tr '\n' ' '; echo; pack

@@ -137,6 +137,7 @@ def main():
     ap.add_argument("--only", default="", help="comma-separated groups to run (T5,T7,ours,filt,div); default all")
     ap.add_argument("--rows", nargs="*", default=[], help="extra configurations as JSON SolverParams (η = 0.01 %%, η^v = 0.1 %% unless given), "
                     "run as group 'rows' (e.g. --only rows --rows '{\"warm_start\": \"filtered\"}')")
+    ap.add_argument("--series-all", action="store_true", help="keep every row's per-step series (series_<row>_<mode>.csv)")
     ap.add_argument("--out", default="benchmarks/results/warmstart")
     a = ap.parse_args()
     out = Path(a.out)
@@ -158,11 +159,11 @@ def main():
         if groups and not any(group.startswith(g) for g in groups):
             continue
         tag = params["warm_start"]
-        keep = tag in SERIES and tag not in seen_series and len(params) == 3
+        keep = a.series_all or (tag in SERIES and tag not in seen_series and len(params) == 3)
         res, series = run_config(spec, ckpt, params, a.steps, a.device, keep, a.discard)
         if keep:
             seen_series.add(tag)
-            with open(out / f"series_{tag}.csv", "w", newline="") as f:
+            with open(out / (f"series_{len(rows)}_{tag}.csv" if a.series_all else f"series_{tag}.csv"), "w", newline="") as f:
                 w = csv.DictWriter(f, fieldnames=list(series[0]))
                 w.writeheader()
                 w.writerows(series)

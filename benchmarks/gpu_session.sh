@@ -11,6 +11,8 @@
 #   stage fused:  CodeGen.fuse_divergence_mask (the default) against the separate mask pass
 #   stage last:   the fewest runs that answer the open questions: filtered + clamp on the 288 k dam break, the sphere rows, pinned step and memory
 #   stage dam:    filtered's settings from the sphere, and the clamp, on the 288 k dam break, three runs each
+#   stage dam2, eject, eject2: more repeats; the same runs with the failure speed out of reach; with max_ejected = 10
+#   stage sphere_next: the paper's sphere from four settled states with the trapped particles taken out, per-step series
 #   stage stability: Table 7 and filtered min-iteration rows, the 20 s 288 k run, a kernel profile (warp only)
 # Results are packed into $OUT/<stage>.tgz (the device returns at most 8 files).
 set -uo pipefail
@@ -154,6 +156,19 @@ case $stage in
         '{"warm_start": "filtered", "filter_blend": 0.01, "min_density_iterations": 20, "min_divergence_iterations": 8, "warm_start_clamp": 1.0}' \
         2>&1 | grep --line-buffered -o -E 'settled.*|"warm_start": "[a-z]*"|"filter_blend": [0-9.]*|"warm_start_clamp": [0-9.]*|"ms_per_step": [0-9.]{5}|"fy_std_over_buoyancy": [0-9.]{6}|"fy_mean_over_buoyancy": [0-9.]{6}' | tr '\n' ' '; echo; pack
     done
+    ;;
+  sphere_next)
+    # prepared for the next session: the paper's sphere from several settled states with the particles trapped inside the
+    # shell taken out at the end of settling (ImmersedSphere.remove_trapped, the default since b17325e+): is the spread of
+    # std F_y between states (0.18–1.18 % for filtered, 0.26–0.66 % without warm start) the trapped particles'?
+    pack() { tar czf "$OUT/$stage.tgz" -C "$res" .; }
+    for r in 1 2 3 4; do
+      timeout 110 python3 benchmarks/warmstart.py --settle 4 --steps 900 --discard 50 --only rows --series-all --out "$res/sphere_$r" --rows \
+        '{"warm_start": "off", "min_divergence_iterations": 5}' \
+        '{"warm_start": "filtered", "filter_blend": 0.01, "min_density_iterations": 20, "min_divergence_iterations": 8, "warm_start_clamp": 1.0}' \
+        2>&1 | grep --line-buffered -o -E 'settled.*|"warm_start": "[a-z]*"|"ms_per_step": [0-9.]{5}|"fy_std_over_buoyancy": [0-9.]{6}' | tr '\n' ' '; echo; pack
+    done
+    python3 benchmarks/sphere_states.py "$res"/sphere_*/rows.json --series
     ;;
   experiments)
     # the paper's Tables 5–7 through POST /experiments (fastapi and httpx from the .whl wheels)

@@ -129,6 +129,7 @@ def main():
     ap.add_argument("--device", default="cuda:0")
     ap.add_argument("--steps", type=int, default=300)
     ap.add_argument("--settle", type=float, default=2.0)
+    ap.add_argument("--settle-damping", type=float, default=0.0, help="fraction of the velocity removed each settling step (0: free settling)")
     ap.add_argument("--spacing", type=float, default=0.05)
     ap.add_argument("--box", type=float, nargs=3, default=(2.5, 3.0, 2.5))
     ap.add_argument("--height", type=float, default=2.5)
@@ -142,14 +143,17 @@ def main():
     a = ap.parse_args()
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    scene = {"kind": "immersed_sphere", "spacing": a.spacing, "box": a.box, "fluid_height": a.height, "radius": a.radius, "settle_time": a.settle}
+    scene = {"kind": "immersed_sphere", "spacing": a.spacing, "box": a.box, "fluid_height": a.height, "radius": a.radius, "settle_time": a.settle,
+             "settle_damping": a.settle_damping}
     spec = JobSpec(scene=scene, params={"warm_start": "off"})
     t0 = time.perf_counter()
     sim = Simulation(spec, device=a.device)
     while sim.time < a.settle - 1e-9:
         sim.step()
     ckpt = sim.checkpoint()
-    print(f"settled {sim.capacity} fluid particles in {time.perf_counter() - t0:.1f} s", flush=True)
+    print(f"settled {sim.capacity} fluid particles in {time.perf_counter() - t0:.1f} s; {sim.trapped} trapped inside the sphere taken out",
+          flush=True)
+    trapped = sim.trapped
     del sim
     rows = []
     extra = [("rows", {"density_threshold": 0.01 * P, "divergence_threshold": 0.1 * P} | json.loads(r)) for r in a.rows]
@@ -170,7 +174,7 @@ def main():
         row = {"group": group, "params": params} | res
         rows.append(row)
         print(json.dumps(row), flush=True)
-    (out / "rows.json").write_text(json.dumps({"scene": scene, "steps": a.steps, "discard": a.discard, "rows": rows}, indent=1))
+    (out / "rows.json").write_text(json.dumps({"scene": scene, "steps": a.steps, "discard": a.discard, "trapped": trapped, "rows": rows}, indent=1))
 
 
 if __name__ == "__main__":

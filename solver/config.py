@@ -172,6 +172,11 @@ class ImmersedSphere(_Strict):
     settle_damping: float = Field(
         0.0, ge=0.0, lt=1.0, description="fraction of the velocity removed each step of the settling phase (0: free settling)"
     )
+    remove_trapped: bool = Field(
+        True, description="at the end of the settling phase, take out the fluid particles that leaked inside the sphere's one-layer "
+        "shell while the lattice relaxed (counted as `trapped` in the summary): rattling inside the shell, each adds its own noise "
+        "to the force on the sphere"
+    )
 
     @model_validator(mode="after")
     def _fits(self) -> ImmersedSphere:

@@ -193,6 +193,7 @@ class Simulation:
         self.step_index = 0
         self.time = 0.0
         self.initial_fluid = len(self.setup.fluid)
+        self.trapped = 0  # fluid particles taken out of closed solids at the end of the settling phase
         self._build_model()
         self._build_state(checkpoint)
         self._timer = _PhaseTimer(self.device)
@@ -254,6 +255,7 @@ class Simulation:
             self.time = float(checkpoint["time"])
             self._params = SolverParams.model_validate(checkpoint["params"])
             self.initial_fluid = int(checkpoint["initial_fluid"])
+            self.trapped = int(checkpoint.get("trapped", 0))
         else:
             x0 = self.setup.fluid
             v0 = np.zeros_like(x0)
@@ -615,7 +617,32 @@ class Simulation:
             settling=settling, ejected=int(st[10 + 3 * max(1, self.n_probed)]),
         )
         self._check(rec, st[1], (int(st[2]), int(st[3])))
+        if settling and self.time >= self.setup.settle_time - 1e-9 and getattr(self.spec.scene, "remove_trapped", False):
+            self._remove_trapped()
         return rec
+
+    def _remove_trapped(self) -> None:
+        """Take out the fluid particles inside a sphere's shell (closer to its centre than the shell's points at R − d/2).
+
+        They got there through the one-layer shell while the lattice relaxed; inside, with only boundary neighbours, they
+        rattle and put their own noise into the force on the sphere. Placed one cell outside the grid, they leave the fluid
+        at the next index pass, and the fluid the experiment starts from is counted without them."""
+        spheres = [s for s in self.solids if s.kind == "sphere"]
+        if not spheres:
+            return
+        n = int(self.n_active.numpy()[0])
+        x = self.x.numpy()
+        p = x[:n, :3].astype(np.float64)
+        inside = np.zeros(n, dtype=bool)
+        for s in spheres:
+            inside |= np.linalg.norm(p - np.asarray(s.center), axis=1) < s.radius - 0.5 * self.setup.spacing
+        inside &= self._inside(x[:n, :3])  # a slot already outside the domain is not counted twice
+        k = int(inside.sum())
+        if k:
+            x[:n][inside, :3] = np.asarray(self.grid.origin) - self.grid.cell
+            self.x.assign(x)
+            self.trapped += k
+            self.initial_fluid -= k
 
     def _check(self, rec: StepRecord, nonfinite, overflow):
         num = self.spec.numerics
@@ -673,7 +700,7 @@ class Simulation:
             "x": x[keep].astype(np.float64), "v": v[keep].astype(np.float64),
             "ks": self.ks.numpy()[:n][keep], "kvs": self.kvs.numpy()[:n][keep], "pid": self.pid.numpy()[:n][keep],
             "step": self.step_index, "time": self.time, "params": self.params.model_dump(),
-            "initial_fluid": self.initial_fluid,
+            "initial_fluid": self.initial_fluid, "trapped": self.trapped,
         }
 
     def solids_info(self) -> list[dict]:
@@ -689,6 +716,6 @@ class Simulation:
             "dt": self._params.dt,
             "params": self._params.model_dump(),
             "particles": {"fluid": last.fluid if last else self.capacity, "boundary": self.n_boundary,
-                          "lost": last.lost if last else 0, "ejected": last.ejected if last else 0},
+                          "lost": last.lost if last else 0, "ejected": last.ejected if last else 0, "trapped": self.trapped},
         })
         return s

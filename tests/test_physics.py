@@ -157,3 +157,30 @@ def test_filtered_with_no_average_and_no_deficit_is_the_papers_warm_start_bit_fo
     assert runs["paper"][1] == runs["unfiltered"][1]
     assert np.array_equal(runs["paper"][0], runs["unfiltered"][0])
     assert not np.array_equal(runs["paper"][0], runs["filtered"][0])
+
+
+def _sphere_with_a_particle_inside(remove: bool):
+    scene = {"kind": "immersed_sphere", "box": [0.6, 0.6, 0.6], "fluid_height": 0.5, "radius": 0.12, "spacing": 0.05,
+             "settle_time": 0.006, "remove_trapped": remove}
+    sim = Simulation(JobSpec(scene=scene, params={"dt": 0.003}), device="cpu")
+    x = sim.x.numpy()
+    x[0, :3] = sim.solids[1].center  # as if it had leaked through the shell while the lattice relaxed
+    sim.x.assign(x)
+    return sim, int(sim.pid.numpy()[0])
+
+
+def test_a_particle_trapped_inside_the_sphere_is_taken_out_when_settling_ends():
+    sim, pid = _sphere_with_a_particle_inside(True)
+    n0 = sim.initial_fluid
+    recs = [sim.step() for _ in range(4)]  # two settling steps, then two measured ones
+    assert [r.settling for r in recs] == [True, True, False, False]
+    assert sim.trapped == 1 and sim.initial_fluid == n0 - 1
+    assert recs[-1].lost == 0 and recs[-1].fluid == n0 - 1
+    assert pid not in sim.snapshot()["id"]
+    assert sim.summary(recs)["particles"]["trapped"] == 1
+    kept, pid = _sphere_with_a_particle_inside(False)
+    for _ in range(4):
+        kept.step()
+    s = kept.snapshot()
+    assert kept.trapped == 0 and pid in s["id"]
+    assert np.linalg.norm(s["x"][s["id"] == pid][0] - np.asarray(kept.solids[1].center)) < 0.12  # still inside, rattling

@@ -12,7 +12,7 @@
 #   stage last:   the fewest runs that answer the open questions: filtered + clamp on the 288 k dam break, the sphere rows, pinned step and memory
 #   stage dam:    filtered's settings from the sphere, and the clamp, on the 288 k dam break, three runs each
 #   stage dam2, eject, eject2: more repeats; the same runs with the failure speed out of reach; with max_ejected = 10
-#   stage sphere_next: the paper's sphere from four settled states with the trapped particles taken out, per-step series
+#   stage sphere_next: the paper's sphere from freely and from damped settled states, trapped particles taken out, per-step series
 #   stage stability: Table 7 and filtered min-iteration rows, the 20 s 288 k run, a kernel profile (warp only)
 # Results are packed into $OUT/<stage>.tgz (the device returns at most 8 files).
 set -uo pipefail
@@ -158,15 +158,18 @@ case $stage in
     done
     ;;
   sphere_next)
-    # prepared for the next session: the paper's sphere from several settled states with the particles trapped inside the
-    # shell taken out at the end of settling (ImmersedSphere.remove_trapped, the default since b17325e+): is the spread of
-    # std F_y between states (0.18–1.18 % for filtered, 0.26–0.66 % without warm start) the trapped particles'?
+    # prepared for the next session: the paper's sphere from four settled states, two settled freely for 4 s and two with
+    # a damped settling phase (2 % of the velocity removed a step for 2 s) then 2 s of free steps — on the CPU middle sphere
+    # the damped preparation took filtered's std F_y from 1.27 % to 0.13 % (its mean 1.6 % lower: warmstart.md) —, the
+    # trapped particles taken out (ImmersedSphere.remove_trapped), per-step series kept
     pack() { tar czf "$OUT/$stage.tgz" -C "$res" .; }
-    for r in 1 2 3 4; do
-      timeout 110 python3 benchmarks/warmstart.py --settle 4 --steps 900 --discard 50 --only rows --series-all --out "$res/sphere_$r" --rows \
+    for r in free1 free2 damped1 damped2; do
+      case $r in free*) prep="--settle 4";; *) prep="--settle 2 --settle-damping 0.02 --free-after 2";; esac
+      timeout 110 python3 benchmarks/warmstart.py $prep --steps 900 --discard 50 --only rows --series-all --out "$res/sphere_$r" --rows \
         '{"warm_start": "off", "min_divergence_iterations": 5}' \
         '{"warm_start": "filtered", "filter_blend": 0.01, "min_density_iterations": 20, "min_divergence_iterations": 8, "warm_start_clamp": 1.0}' \
-        2>&1 | grep --line-buffered -o -E 'settled.*|"warm_start": "[a-z]*"|"ms_per_step": [0-9.]{5}|"fy_std_over_buoyancy": [0-9.]{6}' | tr '\n' ' '; echo; pack
+        '{"warm_start": "splishsplash"}' \
+        2>&1 | grep --line-buffered -o -E 'settled.*|"warm_start": "[a-z]*"|"ms_per_step": [0-9.]{5}|"fy_std_over_buoyancy": [0-9.]{6}|"fy_mean_over_buoyancy": [0-9.]{6}' | tr '\n' ' '; echo; pack
     done
     python3 benchmarks/sphere_states.py "$res"/sphere_*/rows.json --series
     ;;

@@ -130,6 +130,7 @@ def main():
     ap.add_argument("--steps", type=int, default=300)
     ap.add_argument("--settle", type=float, default=2.0)
     ap.add_argument("--settle-damping", type=float, default=0.0, help="fraction of the velocity removed each settling step (0: free settling)")
+    ap.add_argument("--free-after", type=float, default=0.0, help="seconds of free steps (no warm start, no damping) after the settling phase")
     ap.add_argument("--spacing", type=float, default=0.05)
     ap.add_argument("--box", type=float, nargs=3, default=(2.5, 3.0, 2.5))
     ap.add_argument("--height", type=float, default=2.5)
@@ -148,7 +149,7 @@ def main():
     spec = JobSpec(scene=scene, params={"warm_start": "off"})
     t0 = time.perf_counter()
     sim = Simulation(spec, device=a.device)
-    while sim.time < a.settle - 1e-9:
+    while sim.time < a.settle + a.free_after - 1e-9:  # the scene's settling phase (damped if asked), then free steps
         sim.step()
     ckpt = sim.checkpoint()
     print(f"settled {sim.capacity} fluid particles in {time.perf_counter() - t0:.1f} s; {sim.trapped} trapped inside the sphere taken out",

@@ -7,6 +7,10 @@ sampling excluded from the wall time), and how the run ended (finished / failed 
 
     python benchmarks/whole_run.py [--preset dam_break_288k] [--time 5] [--modes splishsplash,filtered]
                                    [--params '{"adaptive_dt": true}'] [--json out.json]
+
+The fastest whole run found (H100: 3.02–3.14 s wall with compiled kernels, every run finished; results/dam_h100/):
+
+    python benchmarks/whole_run.py --modes filtered --params '{"warm_start_clamp": 1.0}' --numerics '{"max_ejected": 10}' --batch 50
 """
 
 from __future__ import annotations

@@ -22,6 +22,23 @@ res=/tmp/res-$stage
 mkdir -p "$res"
 nvidia-smi --query-gpu=name,driver_version --format=csv,noheader | tee "$res/card.txt"
 quiet() { grep -v -E "^Module |took .* ms"; }
+pack() { tar czf "$OUT/$stage.tgz" -C "$res" .; }  # what the stage has so far, in case a later command runs out of time
+stem() { echo "$1" | tr -dc 'a-z0-9.'; }            # a file-name stem from a JSON argument
+mode_of() { python3 -c "import json,sys; print(json.loads(sys.argv[1])['warm_start'])" "$1"; }
+# one whole 288 k dam-break run: $1 result name, $2 warm start, $3 SolverParams JSON, then more whole_run.py arguments;
+# prints the one-line outcome (the full record goes to $res/<name>.json)
+whole() {
+  local name=$1 mode=$2 params=$3; shift 3
+  timeout 45 python3 benchmarks/whole_run.py --modes "$mode" --params "$params" --batch 50 "$@" --json "$res/$name.json" 2>&1 \
+    | grep -o -E '"status": "[^"]{0,60}|"wall_s_total": [0-9.]*|"ms_step_median": [0-9.]*|"max_speed": [0-9.]*|"density_iterations_mean": [0-9.]*|"lost_last": [0-9]*|"ejected_last": [0-9]*|"energy_max_over_initial": [0-9.]*' \
+    | tr '\n' ' '; echo " $mode $params #$name"
+}
+damrun() { whole "dam_$1_$(stem "$2")_$3" "$1" "$2"; }  # $1 warm start, $2 params, $3 repeat
+# warmstart.py's rows, one line per settled state: its preparation, then each row's warm start, step time, std and mean F_y
+rowsum() {
+  grep --line-buffered -o -E 'settled.*|"warm_start": "[a-z]*"|"filter_blend": [0-9.]*|"warm_start_clamp": [0-9.]*|"ms_per_step": [0-9.]{5}|"fy_std_over_buoyancy": [0-9.]{6}|"fy_mean_over_buoyancy": [0-9.]{6}' \
+    | tr '\n' ' '; echo
+}
 case $stage in
   solver)
     python3 benchmarks/gpu_check.py 2>&1 | quiet | tee "$res/gpu_check.txt"
@@ -77,7 +94,6 @@ case $stage in
   last)
     # the least that answers the open questions, for the device time left: filtered with the clamp on the 288 k dam break,
     # the sphere with minimum divergence iterations, the pinned step by warm start and storage, memory with shared lists
-    pack() { tar czf "$OUT/$stage.tgz" -C "$res" .; }
     timeout 60 python3 benchmarks/whole_run.py --modes filtered --params '{"warm_start_clamp": 1.0}' --json "$res/run_288k_5s_free_filtered_clamp1.json" 2>&1 | quiet | cut -c1-400; pack
     timeout 110 python3 benchmarks/pinned_variants.py --spacing 0.05 --steps 15 --json "$res/pinned_variants.json" 'skip={"numerics": {"boundary_storage": "lists"}, "codegen": {"fuse_divergence_mask": false}}' \
       'verify={"numerics": {"verify_at_cap": true, "boundary_storage": "lists"}, "codegen": {"fuse_divergence_mask": false}}' \
@@ -88,12 +104,6 @@ case $stage in
   dam)
     # the sphere's winning filtered settings (blend 0.01, minimums 20 + 8) and the clamp on the 288 k dam break, with the
     # SPlisHSPlasH warm start as the baseline in the same call (GPU runs are not reproducible: each repeat is a new sample)
-    pack() { tar czf "$OUT/$stage.tgz" -C "$res" .; }
-    damrun() {  # $1 mode, $2 params JSON, $3 repeat
-      timeout 45 python3 benchmarks/whole_run.py --modes "$1" --params "$2" --batch 50 --json "$res/dam_$1_$(echo "$2" | tr -dc 'a-z0-9.')_$3.json" 2>&1 \
-        | grep -o -E '"status": "[^"]{0,40}|"wall_s_total": [0-9.]*|"ms_step_median": [0-9.]*|"max_speed": [0-9.]*|"density_iterations_mean": [0-9.]*|"lost_last": [0-9]*' \
-        | tr '\n' ' '; echo " $1 $2 #$3"
-    }
     damrun splishsplash '{}' 1; pack
     sets=('{"warm_start_clamp": 1.0}' '{"filter_blend": 0.01, "warm_start_clamp": 1.0}' '{"filter_blend": 0.01}'
           '{"filter_blend": 0.01, "warm_start_clamp": 1.0, "min_density_iterations": 20, "min_divergence_iterations": 8}' '{"warm_start_clamp": 0.5}')
@@ -105,12 +115,6 @@ case $stage in
   dam2)
     # more repeats of the two candidates that finished every run of stage dam (blend 0.01 with and without the clamp), the
     # sphere's exact settings (blend 0.01, 20 + 8, no clamp) on the dam break, and those settings on the sphere with the clamp
-    pack() { tar czf "$OUT/$stage.tgz" -C "$res" .; }
-    damrun() {
-      timeout 45 python3 benchmarks/whole_run.py --modes "$1" --params "$2" --batch 50 --json "$res/dam_$1_$(echo "$2" | tr -dc 'a-z0-9.')_$3.json" 2>&1 \
-        | grep -o -E '"status": "[^"]{0,40}|"wall_s_total": [0-9.]*|"ms_step_median": [0-9.]*|"max_speed": [0-9.]*|"density_iterations_mean": [0-9.]*|"lost_last": [0-9]*' \
-        | tr '\n' ' '; echo " $1 $2 #$3"
-    }
     damrun splishsplash '{}' 3; pack
     for r in 4 5 6 7; do damrun filtered '{"filter_blend": 0.01}' $r; done; pack
     for r in 1 2; do damrun filtered '{"filter_blend": 0.01, "min_density_iterations": 20, "min_divergence_iterations": 8}' $r; done; pack
@@ -124,37 +128,23 @@ case $stage in
   eject)
     # is an "explosion" after the far-wall impact one particle thrown out, or a blow-up? The same runs with the failure
     # speed out of reach (Numerics.max_speed 10 000 m/s): lost particles, largest speed and the energy tell
-    pack() { tar czf "$OUT/$stage.tgz" -C "$res" .; }
     for p in '{"warm_start": "splishsplash"}' '{"warm_start": "filtered", "filter_blend": 0.01, "warm_start_clamp": 1.0}' '{"warm_start": "filtered", "warm_start_clamp": 1.0}'; do
-      m=$(python3 -c "import json,sys; print(json.loads(sys.argv[1])['warm_start'])" "$p")
-      for r in 1 2 3; do
-        timeout 45 python3 benchmarks/whole_run.py --modes "$m" --params "$p" --numerics '{"max_speed": 10000}' --energy-every 100 --batch 50 \
-          --json "$res/eject_$(echo "$p" | tr -dc 'a-z0-9.')_$r.json" 2>&1 \
-          | grep -o -E '"status": "[^"]{0,60}|"wall_s_total": [0-9.]*|"max_speed": [0-9.]*|"density_iterations_mean": [0-9.]*|"lost_last": [0-9]*|"energy_max_over_initial": [0-9.]*' \
-          | tr '\n' ' '; echo " $p #$r"
-      done; pack
+      for r in 1 2 3; do whole "eject_$(stem "$p")_$r" "$(mode_of "$p")" "$p" --numerics '{"max_speed": 10000}' --energy-every 100; done; pack
     done
     ;;
   eject2)
     # Numerics.max_ejected = 10 (a thrown particle is taken out and counted, the 11th fails the run) on the 288 k dam break,
     # every candidate warm start; then the sphere's rows from two more settled states (the spread of std F_y between states)
-    pack() { tar czf "$OUT/$stage.tgz" -C "$res" .; }
     for p in '{"warm_start": "splishsplash"}' '{"warm_start": "filtered", "warm_start_clamp": 1.0}' '{"warm_start": "filtered", "filter_blend": 0.01}' \
              '{"warm_start": "filtered", "filter_blend": 0.01, "warm_start_clamp": 1.0}'; do
-      m=$(python3 -c "import json,sys; print(json.loads(sys.argv[1])['warm_start'])" "$p")
-      for r in 1 2 3 4; do
-        timeout 45 python3 benchmarks/whole_run.py --modes "$m" --params "$p" --numerics '{"max_ejected": 10}' --energy-every 100 --batch 50 \
-          --json "$res/eject10_$(echo "$p" | tr -dc 'a-z0-9.')_$r.json" 2>&1 \
-          | grep -o -E '"status": "[^"]{0,60}|"wall_s_total": [0-9.]*|"ms_step_median": [0-9.]*|"max_speed": [0-9.]*|"density_iterations_mean": [0-9.]*|"lost_last": [0-9]*|"ejected_last": [0-9]*|"energy_max_over_initial": [0-9.]*' \
-          | tr '\n' ' '; echo " $p #$r"
-      done; pack
+      for r in 1 2 3 4; do whole "eject10_$(stem "$p")_$r" "$(mode_of "$p")" "$p" --numerics '{"max_ejected": 10}' --energy-every 100; done; pack
     done
     for r in 1 2; do
       timeout 100 python3 benchmarks/warmstart.py --steps 300 --discard 50 --only rows --out "$res/warmstart_rows_$r" --rows \
         '{"warm_start": "off", "min_divergence_iterations": 5}' '{"warm_start": "splishsplash"}' \
         '{"warm_start": "filtered", "filter_blend": 0.01, "min_density_iterations": 20, "min_divergence_iterations": 8}' \
         '{"warm_start": "filtered", "filter_blend": 0.01, "min_density_iterations": 20, "min_divergence_iterations": 8, "warm_start_clamp": 1.0}' \
-        2>&1 | grep --line-buffered -o -E 'settled.*|"warm_start": "[a-z]*"|"filter_blend": [0-9.]*|"warm_start_clamp": [0-9.]*|"ms_per_step": [0-9.]{5}|"fy_std_over_buoyancy": [0-9.]{6}|"fy_mean_over_buoyancy": [0-9.]{6}' | tr '\n' ' '; echo; pack
+        2>&1 | rowsum; pack
     done
     ;;
   sphere_next)
@@ -162,14 +152,13 @@ case $stage in
     # a damped settling phase (2 % of the velocity removed a step for 2 s) then 2 s of free steps — on the CPU middle sphere
     # the damped preparation took filtered's std F_y from 1.27 % to 0.13 % (its mean 1.6 % lower: warmstart.md) —, the
     # trapped particles taken out (ImmersedSphere.remove_trapped), per-step series kept
-    pack() { tar czf "$OUT/$stage.tgz" -C "$res" .; }
     for r in free1 free2 damped1 damped2; do
       case $r in free*) prep="--settle 4";; *) prep="--settle 2 --settle-damping 0.02 --free-after 2";; esac
       timeout 110 python3 benchmarks/warmstart.py $prep --steps 900 --discard 50 --only rows --series-all --out "$res/sphere_$r" --rows \
         '{"warm_start": "off", "min_divergence_iterations": 5}' \
         '{"warm_start": "filtered", "filter_blend": 0.01, "min_density_iterations": 20, "min_divergence_iterations": 8, "warm_start_clamp": 1.0}' \
         '{"warm_start": "splishsplash"}' \
-        2>&1 | grep --line-buffered -o -E 'settled.*|"warm_start": "[a-z]*"|"ms_per_step": [0-9.]{5}|"fy_std_over_buoyancy": [0-9.]{6}|"fy_mean_over_buoyancy": [0-9.]{6}' | tr '\n' ' '; echo; pack
+        2>&1 | rowsum; pack
     done
     python3 benchmarks/sphere_states.py "$res"/sphere_*/rows.json --series
     ;;
@@ -185,5 +174,5 @@ case $stage in
     timeout 60 python3 benchmarks/kernel_profile.py --scene 1m --variants default --json "$res/profile.json" 2>&1 | quiet | tail -20
     ;;
 esac
-tar czf "$OUT/$stage.tgz" -C "$res" .
+pack
 ls -la "$res"

@@ -174,8 +174,8 @@ class ImmersedSphere(_Strict):
     )
     remove_trapped: bool = Field(
         True, description="at the end of the settling phase, take out the fluid particles that leaked inside the sphere's one-layer "
-        "shell while the lattice relaxed (counted as `trapped` in the summary): rattling inside the shell, each adds its own noise "
-        "to the force on the sphere"
+        "shell while the lattice relaxed (counted as `trapped` in the summary): fluid has no place inside a solid (on the CPU "
+        "middle sphere one such particle rattled inside at 0.6–0.9 m/s; taking it out changed std F_y by nothing measurable)"
     )
 
     @model_validator(mode="after")

@@ -475,8 +475,8 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
         xo = x[i]
         speed = wp.length(vi)
         if speed > eject_speed:
-            # thrown out (a splash particle squeezed against a wall at CFL ~ 1): placed one cell outside the grid,
-            # it leaves the fluid at the next index pass like a particle that crossed a wall, and is counted
+            # thrown out (on the 288 k dam break at Δt = 3 ms: single particles just after the far-wall impact): placed
+            # one cell outside the grid, it leaves the fluid at the next index pass like a particle that crossed a wall, and is counted
             wp.atomic_add(flags, 2, 1)
             x[i] = with_pos(xo, nb.origin - vec3(dtype(1.0) / nb.inv_cell))
             return

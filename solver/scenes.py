@@ -25,6 +25,7 @@ class Setup:
     settle_time: float = 0.0
     settle_damping: float = 0.0
     track_front: bool = False
+    remove_trapped: bool = False  # take out fluid particles inside a sphere's shell when settling ends
     info: dict = field(default_factory=dict)
 
 
@@ -73,7 +74,7 @@ def build(scene) -> Setup:
         fluid = fluid[np.linalg.norm(fluid - c, axis=1) >= scene.radius + SPHERE_GAP * d]
         sphere = Solid("sphere", "sphere", sample_sphere(c, scene.radius, d), probed=True, center=tuple(c), radius=scene.radius)
         return Setup(fluid, [container(scene.box, d), sphere], (0, 0, 0), tuple(scene.box), d,
-                     settle_time=scene.settle_time, settle_damping=scene.settle_damping)
+                     settle_time=scene.settle_time, settle_damping=scene.settle_damping, remove_trapped=scene.remove_trapped)
     raise TypeError(f"unknown scene {type(scene).__name__}")
 
 

@@ -256,7 +256,9 @@ class Simulation:
             self._params = SolverParams.model_validate(checkpoint["params"])
             self.initial_fluid = int(checkpoint["initial_fluid"])
             self.trapped = int(checkpoint.get("trapped", 0))
+            ejected0 = int(checkpoint.get("ejected", 0))
         else:
+            ejected0 = 0
             x0 = self.setup.fluid
             v0 = np.zeros_like(x0)
             ks0 = np.zeros(len(x0))
@@ -297,14 +299,17 @@ class Simulation:
         self.n_active = wp.array([n, n], dtype=wp.int32, device=dev)
         self.sort_state = wp.array([self.step_index], dtype=wp.int32, device=dev)  # step counter of the sort schedule
         self.sort_cond = wp.zeros(1, dtype=wp.int32, device=dev)
-        self.flags = wp.zeros(4, dtype=wp.int32, device=dev)  # non-finite x, non-finite v, fluid overflow, boundary overflow
+        # [0]: non-finite position, [1]: non-finite velocity, [2]: particles ejected so far (carried over by a checkpoint, so
+        # max_ejected bounds the whole run), [3]: unused
+        self.flags = wp.array([0, 0, ejected0, 0], dtype=wp.int32, device=dev)
         self.speed_front = wp.zeros(2 * PARTIALS, dtype=wp.float32, device=dev)
         self.err_sum = wp.zeros(PARTIALS, dtype=wp.float64, device=dev)
         self.solver_it = {k: wp.zeros(1, dtype=wp.int32, device=dev) for k in ("density", "divergence")}
         self.solver_cond = {k: wp.zeros(1, dtype=wp.int32, device=dev) for k in ("density", "divergence")}
         self.solver_err = {k: wp.zeros(1, dtype=wp.float64, device=dev) for k in ("density", "divergence")}
         self.overflow = wp.zeros(2, dtype=wp.int32, device=dev)
-        self.stats = wp.zeros(11 + 3 * max(1, self.n_probed), dtype=wp.float64, device=dev)
+        self._ejected_slot = 10 + 3 * max(1, self.n_probed)  # after the force slots (gather_stats writes it there)
+        self.stats = wp.zeros(self._ejected_slot + 1, dtype=wp.float64, device=dev)
         self._graph, self._graph_key = None, None
         f = self.features
         self.nk = make_neighbor_kernels(self.dtype, num.curve, num.curve_table, f.perm, num.layout, num.neighbor_order == "sorted", self.codegen)
@@ -614,19 +619,19 @@ class Simulation:
             fluid=n_active, lost=self.initial_fluid - n_active, max_speed=vmax,
             front_x=float(st[5]) if self.setup.track_front else None,
             forces={s.name: tuple(float(c) for c in st[10 + 3 * s.index: 13 + 3 * s.index]) for s in self.solids if s.index >= 0},
-            settling=settling, ejected=int(st[10 + 3 * max(1, self.n_probed)]),
+            settling=settling, ejected=int(st[self._ejected_slot]),
         )
         self._check(rec, st[1], (int(st[2]), int(st[3])))
-        if settling and self.time >= self.setup.settle_time - 1e-9 and getattr(self.spec.scene, "remove_trapped", False):
+        if settling and self.setup.remove_trapped and self.time >= self.setup.settle_time - 1e-9:
             self._remove_trapped()
         return rec
 
     def _remove_trapped(self) -> None:
         """Take out the fluid particles inside a sphere's shell (closer to its centre than the shell's points at R − d/2).
 
-        They got there through the one-layer shell while the lattice relaxed; inside, with only boundary neighbours, they
-        rattle and put their own noise into the force on the sphere. Placed one cell outside the grid, they leave the fluid
-        at the next index pass, and the fluid the experiment starts from is counted without them."""
+        They got there through the one-layer shell while the lattice relaxed and rattle inside with only boundary
+        neighbours, pushing on the sphere from within. Placed one cell outside the grid (where `integrate` puts an ejected
+        particle), they leave the fluid at the next index pass, and the fluid the experiment starts from is counted without them."""
         spheres = [s for s in self.solids if s.kind == "sphere"]
         if not spheres:
             return
@@ -700,7 +705,7 @@ class Simulation:
             "x": x[keep].astype(np.float64), "v": v[keep].astype(np.float64),
             "ks": self.ks.numpy()[:n][keep], "kvs": self.kvs.numpy()[:n][keep], "pid": self.pid.numpy()[:n][keep],
             "step": self.step_index, "time": self.time, "params": self.params.model_dump(),
-            "initial_fluid": self.initial_fluid, "trapped": self.trapped,
+            "initial_fluid": self.initial_fluid, "trapped": self.trapped, "ejected": int(self.flags.numpy()[2]),
         }
 
     def solids_info(self) -> list[dict]:

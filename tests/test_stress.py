@@ -127,3 +127,15 @@ def test_a_particle_thrown_past_max_speed_is_ejected_and_counted_when_allowed():
     assert max(r.max_speed for r in recs) < 1.0  # the rest of the tank stays at rest: the thrown one is not in the maximum
     with pytest.raises(SimulationFailed, match="2 particles thrown faster than 20 m/s"):
         _kicked(1, 2)[0].step()
+
+
+def test_the_ejected_count_survives_a_checkpoint_so_max_ejected_bounds_the_whole_run():
+    sim, _ = _kicked(1, 1)
+    sim.step()
+    resumed = Simulation(sim.spec, device="cpu", checkpoint=sim.checkpoint())
+    assert resumed.step().ejected == 1
+    v = resumed.v.numpy()
+    v[0, :3] = (0.0, 40.0, 0.0)  # a second one, after the resume: the limit of one is passed
+    resumed.v.assign(v)
+    with pytest.raises(SimulationFailed, match="2 particles thrown"):
+        resumed.step()

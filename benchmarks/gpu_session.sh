@@ -13,6 +13,7 @@
 #   stage dam:    filtered's settings from the sphere, and the clamp, on the 288 k dam break, three runs each
 #   stage dam2, eject, eject2: more repeats; the same runs with the failure speed out of reach; with max_ejected = 10
 #   stage sphere_next: the paper's sphere from freely and from damped settled states, trapped particles taken out, per-step series
+#   stage sphere_shell: the same from states with the sphere's particles moved out (shell_offset 0.06 and 0.1 d)
 #   stage stability: Table 7 and filtered min-iteration rows, the 20 s 288 k run, a kernel profile (warp only)
 # Results are packed into $OUT/<stage>.tgz (the device returns at most 8 files).
 set -uo pipefail
@@ -158,6 +159,33 @@ case $stage in
         '{"warm_start": "off", "min_divergence_iterations": 5}' \
         '{"warm_start": "filtered", "filter_blend": 0.01, "min_density_iterations": 20, "min_divergence_iterations": 8, "warm_start_clamp": 1.0}' \
         '{"warm_start": "splishsplash"}' \
+        2>&1 | rowsum; pack
+    done
+    python3 benchmarks/sphere_states.py "$res"/sphere_*/rows.json --series
+    ;;
+  sphere_shell)
+    # the sphere's particles moved out by s·d (ImmersedSphere.shell_offset): on the CPU s = 0.06 took the small sphere's mean
+    # F_y from 0.941 to 0.993 ρ0gV; here the paper's sphere, freely and damped settled, no warm start and filtered
+    for r in s0.06free s0.06damped s0.1free; do
+      case $r in *free) prep="--settle 4";; *) prep="--settle 2 --settle-damping 0.02 --free-after 2";; esac
+      so=$(echo "$r" | grep -o -E '0\.[0-9]+')
+      timeout 110 python3 benchmarks/warmstart.py $prep --shell-offset "$so" --steps 900 --discard 50 --only rows --series-all --out "$res/sphere_$r" --rows \
+        '{"warm_start": "off", "min_divergence_iterations": 5}' \
+        '{"warm_start": "filtered", "filter_blend": 0.01, "min_density_iterations": 20, "min_divergence_iterations": 8, "warm_start_clamp": 1.0}' \
+        '{"warm_start": "splishsplash"}' \
+        2>&1 | rowsum; pack
+    done
+    python3 benchmarks/sphere_states.py "$res"/sphere_*/rows.json --series
+    ;;
+  sphere_fast)
+    # where filtered's 5 m/s particles in the tank at rest are (sphere_fastest.py), and filtered without a warm start for
+    # particles under a density (the free surface) from two states, shell_offset 0.06
+    F='"warm_start": "filtered", "filter_blend": 0.01, "min_density_iterations": 20, "min_divergence_iterations": 8, "warm_start_clamp": 1.0'
+    timeout 150 python3 benchmarks/sphere_fastest.py --settle 4 --shell-offset 0.06 --steps 400 --json "$res/fastest.json" \
+      '{"warm_start": "off", "min_divergence_iterations": 5}' "{$F}" "{$F, \"warm_start_min_density\": 0.99}" 2>&1 | grep '^{' | cut -c1-900; pack
+    for r in free1 free2; do
+      timeout 110 python3 benchmarks/warmstart.py --settle 4 --shell-offset 0.06 --steps 900 --discard 50 --only rows --series-all --out "$res/sphere_$r" --rows \
+        '{"warm_start": "off", "min_divergence_iterations": 5}' "{$F}" "{$F, \"warm_start_min_density\": 0.99}" "{$F, \"warm_start_min_density\": 0.999}" \
         2>&1 | rowsum; pack
     done
     python3 benchmarks/sphere_states.py "$res"/sphere_*/rows.json --series

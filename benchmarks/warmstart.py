@@ -25,6 +25,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from solver import JobSpec, Simulation, SimulationFailed  # noqa: E402
+from solver.config import ImmersedSphere  # noqa: E402
 
 P = 0.01  # the paper's thresholds are percentages: "0.1" means 0.1 % = 1e-3
 
@@ -135,6 +136,7 @@ def main():
     ap.add_argument("--box", type=float, nargs=3, default=(2.5, 3.0, 2.5))
     ap.add_argument("--height", type=float, default=2.5)
     ap.add_argument("--radius", type=float, default=0.5)
+    ap.add_argument("--shell-offset", type=float, default=ImmersedSphere.model_fields["shell_offset"].default, help="ImmersedSphere.shell_offset: the sphere's particles at R − (½ − s)·d")
     ap.add_argument("--discard", type=int, default=50, help="steps after the switch left out of the statistics")
     ap.add_argument("--only", default="", help="comma-separated groups to run (T5,T7,ours,filt,div); default all")
     ap.add_argument("--rows", nargs="*", default=[], help="extra configurations as JSON SolverParams (η = 0.01 %%, η^v = 0.1 %% unless given), "
@@ -145,7 +147,7 @@ def main():
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     scene = {"kind": "immersed_sphere", "spacing": a.spacing, "box": a.box, "fluid_height": a.height, "radius": a.radius, "settle_time": a.settle,
-             "settle_damping": a.settle_damping}
+             "settle_damping": a.settle_damping, "shell_offset": a.shell_offset}
     spec = JobSpec(scene=scene, params={"warm_start": "off"})
     t0 = time.perf_counter()
     sim = Simulation(spec, device=a.device)

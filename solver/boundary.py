@@ -83,9 +83,9 @@ def box_cell_volume(lo, hi, spacing: float) -> float:
     return float(np.prod(size / n))
 
 
-def sample_sphere(center, radius: float, spacing: float) -> np.ndarray:
-    """Fibonacci lattice on the sphere of radius R − d/2, about one point per d² of area."""
-    rb = radius - 0.5 * spacing
+def sample_sphere(center, radius: float, spacing: float, offset: float = 0.0) -> np.ndarray:
+    """Fibonacci lattice on the sphere of radius R − (½ − offset)·d, about one point per d² of area."""
+    rb = radius - (0.5 - offset) * spacing
     if rb <= 0:
         raise ValueError("sphere radius must exceed half the particle spacing")
     n = max(12, int(round(4.0 * math.pi * rb * rb / (spacing * spacing))))

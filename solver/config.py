@@ -172,6 +172,11 @@ class ImmersedSphere(_Strict):
     settle_damping: float = Field(
         0.0, ge=0.0, lt=1.0, description="fraction of the velocity removed each step of the settling phase (0: free settling)"
     )
+    shell_offset: float = Field(
+        0.06, ge=-0.5, lt=0.5, description="the sphere's particles sit at R − (½ − shell_offset)·d [spacings]. 0 is the paper's 'tangent "
+        "inside' placement, with which the fluid acts on a sphere ~0.06 d smaller than R (mean F_y 0.941, 0.967 and 0.98 ρ0gV at "
+        "R = 4, 6 and 10 d); 0.06 brings it to 0.993, 0.993 and 0.996–1.005 (benchmarks/NOTES.md, 'Accuracy findings')"
+    )
     remove_trapped: bool = Field(
         True, description="at the end of the settling phase, take out the fluid particles that leaked inside the sphere's one-layer "
         "shell while the lattice relaxed (counted as `trapped` in the summary): fluid has no place inside a solid (on the CPU "

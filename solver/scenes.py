@@ -72,7 +72,7 @@ def build(scene) -> Setup:
         fluid = lattice((0, 0, 0), (scene.box[0], scene.fluid_height, scene.box[2]), d)
         # lattice points inside the sphere, or within SPHERE_GAP spacings of its surface, are left out
         fluid = fluid[np.linalg.norm(fluid - c, axis=1) >= scene.radius + SPHERE_GAP * d]
-        sphere = Solid("sphere", "sphere", sample_sphere(c, scene.radius, d), probed=True, center=tuple(c), radius=scene.radius)
+        sphere = Solid("sphere", "sphere", sample_sphere(c, scene.radius, d, scene.shell_offset), probed=True, center=tuple(c), radius=scene.radius)
         return Setup(fluid, [container(scene.box, d), sphere], (0, 0, 0), tuple(scene.box), d,
                      settle_time=scene.settle_time, settle_damping=scene.settle_damping, remove_trapped=scene.remove_trapped)
     raise TypeError(f"unknown scene {type(scene).__name__}")

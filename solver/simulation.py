@@ -104,6 +104,7 @@ class SolidInfo:
     center: tuple | None
     radius: float | None
     buoyancy: float | None  # ρ0 g V for an immersed solid [N]
+    shell_radius: float | None = None  # a sphere's: the distance of its particles from its centre [m]
 
     def as_dict(self) -> dict:
         return {"name": self.name, "kind": self.kind, "buoyancy": self.buoyancy, "center": self.center, "radius": self.radius}
@@ -218,8 +219,9 @@ class Simulation:
             sid.append(np.full(len(solid.points), index, dtype=np.int32))
             vol = solid.displaced_volume()
             g = float(np.linalg.norm(self.spec.numerics.gravity))
+            shell = float(np.linalg.norm(solid.points - np.asarray(solid.center), axis=1).mean()) if solid.kind == "sphere" else None
             self.solids.append(SolidInfo(solid.name, solid.kind, index, solid.center, solid.radius,
-                                         self.rho0 * g * vol if vol else None))
+                                         self.rho0 * g * vol if vol else None, shell))
         self.n_probed = slot
         self.has_boundary = bool(pts)
         if self.has_boundary:
@@ -627,7 +629,7 @@ class Simulation:
         return rec
 
     def _remove_trapped(self) -> None:
-        """Take out the fluid particles inside a sphere's shell (closer to its centre than the shell's points at R − d/2).
+        """Take out the fluid particles inside a sphere's shell (closer to its centre than the shell's points).
 
         They got there through the one-layer shell while the lattice relaxed and rattle inside with only boundary
         neighbours, pushing on the sphere from within. Placed one cell outside the grid (where `integrate` puts an ejected
@@ -640,7 +642,7 @@ class Simulation:
         p = x[:n, :3].astype(np.float64)
         inside = np.zeros(n, dtype=bool)
         for s in spheres:
-            inside |= np.linalg.norm(p - np.asarray(s.center), axis=1) < s.radius - 0.5 * self.setup.spacing
+            inside |= np.linalg.norm(p - np.asarray(s.center), axis=1) < s.shell_radius
         inside &= self._inside(x[:n, :3])  # a slot already outside the domain is not counted twice
         k = int(inside.sum())
         if k:

@@ -74,7 +74,8 @@ def test_explosion_is_reported_as_a_failure_not_garbage():
 
 
 def test_immersed_sphere_mean_vertical_force_is_the_buoyancy():
-    # coarse: R = 6 spacings (the paper's sphere is 10); free settling, then the mean over 0.4 s
+    # coarse: R = 6 spacings (the paper's sphere is 10); free settling, then the mean over 0.4 s. With the sphere's particles
+    # at the paper's R − d/2 (shell_offset 0) this mean is 0.971; the default offset of 0.06 d gives 0.993
     scene = {"kind": "immersed_sphere", "box": [1.6, 1.6, 1.6], "fluid_height": 1.4, "radius": 0.4, "spacing": 1.6 / 24, "settle_time": 1.2}
     spec = JobSpec(scene=scene, params={"dt": 0.004, "warm_start": "splishsplash"})
     sim = Simulation(spec, device="cpu")
@@ -83,7 +84,7 @@ def test_immersed_sphere_mean_vertical_force_is_the_buoyancy():
         recs.append(sim.step())
     sphere = sim.summary(recs)["solids"][0]
     assert sphere["buoyancy"] == pytest.approx(1000 * 9.81 * 4 / 3 * np.pi * 0.4**3)
-    assert abs(sphere["force_y_over_buoyancy"] - 1.0) < 0.03, sphere
+    assert abs(sphere["force_y_over_buoyancy"] - 1.0) < 0.015, sphere
     # sideways the force averages out
     assert abs(sphere["force_mean"][0]) < 0.03 * sphere["buoyancy"] and abs(sphere["force_mean"][2]) < 0.03 * sphere["buoyancy"]
     assert all(r.lost == 0 for r in recs)

@@ -14,6 +14,7 @@
 #   stage dam2, eject, eject2: more repeats; the same runs with the failure speed out of reach; with max_ejected = 10
 #   stage sphere_next: the paper's sphere from freely and from damped settled states, trapped particles taken out, per-step series
 #   stage sphere_shell: the same from states with the sphere's particles moved out (shell_offset 0.06 and 0.1 d)
+#   stage sphere_keep: the sphere with fluid particles put back out of it every step (keep_fluid_out)
 #   stage stability: Table 7 and filtered min-iteration rows, the 20 s 288 k run, a kernel profile (warp only)
 # Results are packed into $OUT/<stage>.tgz (the device returns at most 8 files).
 set -uo pipefail
@@ -187,6 +188,20 @@ case $stage in
       timeout 110 python3 benchmarks/warmstart.py --settle 4 --shell-offset 0.06 --steps 900 --discard 50 --only rows --series-all --out "$res/sphere_$r" --rows \
         '{"warm_start": "off", "min_divergence_iterations": 5}' "{$F}" "{$F, \"warm_start_min_density\": 0.99}" "{$F, \"warm_start_min_density\": 0.999}" \
         2>&1 | rowsum; pack
+    done
+    python3 benchmarks/sphere_states.py "$res"/sphere_*/rows.json --series
+    ;;
+  sphere_keep)
+    # fluid particles put back out of the sphere every step (ImmersedSphere.keep_fluid_out, new default), shell_offset 0.06:
+    # where the fastest particles are now, then the rows from five states (four free, one damped)
+    F='"warm_start": "filtered", "filter_blend": 0.01, "min_density_iterations": 20, "min_divergence_iterations": 8, "warm_start_clamp": 1.0'
+    G='"warm_start": "filtered", "filter_blend": 0.01, "min_density_iterations": 12, "min_divergence_iterations": 5, "warm_start_clamp": 1.0'
+    timeout 120 python3 benchmarks/sphere_fastest.py --settle 4 --steps 300 --json "$res/fastest.json" \
+      '{"warm_start": "off", "min_divergence_iterations": 5}' "{$F}" 2>&1 | grep '^{' | cut -c1-1000; pack
+    for r in free1 free2 free3 free4 damped1; do
+      case $r in free*) prep="--settle 4";; *) prep="--settle 2 --settle-damping 0.02 --free-after 2";; esac
+      timeout 100 python3 benchmarks/warmstart.py $prep --steps 900 --discard 50 --only rows --series-all --out "$res/sphere_$r" --rows \
+        '{"warm_start": "off", "min_divergence_iterations": 5}' "{$F}" "{$G}" '{"warm_start": "splishsplash"}' 2>&1 | rowsum; pack
     done
     python3 benchmarks/sphere_states.py "$res"/sphere_*/rows.json --series
     ;;

@@ -25,7 +25,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from solver import JobSpec, Simulation, SimulationFailed  # noqa: E402
 
-MODES = ("off", "splishsplash", "filtered")
+# each family is swept over η (η^v = 10 η); "filtered, calm" is issue #6's recipe for the sphere at rest (warmstart.md)
+MODES = {"off": {"warm_start": "off"}, "splishsplash": {"warm_start": "splishsplash"}, "filtered": {"warm_start": "filtered"},
+         "filtered, calm": {"warm_start": "filtered", "filter_blend": 0.01, "min_density_iterations": 20,
+                            "min_divergence_iterations": 8, "warm_start_clamp": 1.0}}
 
 # Measured surge fronts: Z = z/a against T = t·√(2g/a), z the front's distance from the column's back
 # wall, a the column's initial width. Published figures, as digitised in PySPH's examples/db_exp_data.py:
@@ -78,17 +81,17 @@ def sphere_rows(scene, steps, device):
     rows = []
     for mode in MODES:
         for eta in ETAS:
-            p = {"warm_start": mode, "density_threshold": eta, "divergence_threshold": 10 * eta}
+            p = MODES[mode] | {"density_threshold": eta, "divergence_threshold": 10 * eta}
             s = Simulation(spec, device=device, checkpoint=ckpt)
             s.set_params(p)
             try:
                 recs = [s.step() for _ in range(steps)]
             except SimulationFailed as e:
-                rows.append({"scene": "sphere", **p, "failed": e.reason})
+                rows.append({"scene": "sphere", "mode": mode, **p, "failed": e.reason})
                 continue
             fy = np.array([r.forces["sphere"][1] for r in recs])
             b = s.solids[1].buoyancy
-            rows.append({"scene": "sphere", **p, "ms": statistics.median(r.ms_total for r in recs),
+            rows.append({"scene": "sphere", "mode": mode, **p, "ms": statistics.median(r.ms_total for r in recs),
                          "it": float(np.mean([r.density_iterations for r in recs])),
                          "error": float(fy.std() / b), "fy_mean": float(fy.mean() / b)})
     return rows
@@ -101,20 +104,20 @@ def dam_rows(scene, t_end, device):
     rows = []
     for mode in MODES:
         for eta in ETAS:
-            p = {"warm_start": mode, "density_threshold": eta, "divergence_threshold": 10 * eta}
+            p = MODES[mode] | {"density_threshold": eta, "divergence_threshold": 10 * eta}
             sim = Simulation(JobSpec(scene=scene, params=p), device=device)
             recs = []
             try:
                 while sim.time < t_end - 1e-9:
                     recs.append(sim.step())
             except SimulationFailed as e:
-                rows.append({"scene": "dam", **p, "failed": e.reason})
+                rows.append({"scene": "dam", "mode": mode, **p, "failed": e.reason})
                 continue
             # surge front against the measured one, while the front is in the open (short of the far wall)
             t = np.array([r.time for r in recs])
             x = np.array([r.front_x for r in recs])
             ref, ratio = front_error(t, x, a, n2, scene.get("box", [16.0])[0])
-            rows.append({"scene": "dam", **p, "ms": statistics.median(r.ms_total for r in recs),
+            rows.append({"scene": "dam", "mode": mode, **p, "ms": statistics.median(r.ms_total for r in recs),
                          "it": float(np.mean([r.density_iterations for r in recs])),
                          "error": float(np.mean([r.density_error for r in recs])),
                          "front_reference": ref, "front_over_measured": ratio,
@@ -140,8 +143,8 @@ def report(rows, out: Path, title: str):
     for ax, scene, label, err in panels:
         sel = [r for r in rows if r["scene"] == scene and "failed" not in r and err(r) is not None]
         front_pts = set(pareto([(r["ms"], err(r)) for r in sel]))
-        for mode, marker in zip(MODES, "os^"):
-            pts = [r for r in sel if r["warm_start"] == mode]
+        for mode, marker in zip(MODES, "os^D"):
+            pts = [r for r in sel if r["mode"] == mode]
             ax.scatter([r["ms"] for r in pts], [err(r) for r in pts], marker=marker, label=mode)
         fr = sorted((sel[i] for i in front_pts), key=lambda r: r["ms"])
         ax.plot([r["ms"] for r in fr], [err(r) for r in fr], "k--", lw=1, label="Pareto front")
@@ -157,11 +160,11 @@ def report(rows, out: Path, title: str):
         for i, r in enumerate(sel):
             extra = f"mean F_y/ρ0gV {r['fy_mean']:.3f}" if scene == "sphere" else (
                 f"front / measured {r['front_over_measured']:.3f}" if r.get("front_over_measured") else "")
-            lines.append(f"| {r['warm_start']} | {r['density_threshold']:g} | {r['divergence_threshold']:g} | {r['ms']:.2f} | {r['it']:.1f} | "
+            lines.append(f"| {r['mode']} | {r['density_threshold']:g} | {r['divergence_threshold']:g} | {r['ms']:.2f} | {r['it']:.1f} | "
                          f"{r['error']:.3g} | {'yes' if i in front else ''} | {extra} |")
         for r in rows:
             if r["scene"] == scene and "failed" in r:
-                lines.append(f"| {r['warm_start']} | {r['density_threshold']:g} | {r['divergence_threshold']:g} | – | – | failed: {r['failed']} | | |")
+                lines.append(f"| {r['mode']} | {r['density_threshold']:g} | {r['divergence_threshold']:g} | – | – | failed: {r['failed']} | | |")
         if scene == "dam":
             ref = next((r["front_reference"] for r in sel if r.get("front_reference")), "")
             lines += ["", f"Surge front: the leading particle's x over the column width, against {ref} at the same "

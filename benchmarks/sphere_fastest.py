@@ -36,7 +36,8 @@ def fastest(sim: Simulation, box, top: int) -> dict:
     surface = np.quantile(x[:, 1], 0.999)  # the free surface, robust to a few splashes
     idx = np.argsort(speed)[::-1][:top]
     wall = np.minimum(np.minimum(x[idx], np.asarray(box) - x[idx]).min(axis=1), x[idx, 1])
-    return {"n_over_1": int((speed > 1.0).sum()), "n_over_0.5": int((speed > 0.5).sum()), "mean_speed": float(speed.mean()),
+    inside = int((np.linalg.norm(x - np.asarray(sphere.center), axis=1) < sphere.shell_radius).sum())
+    return {"inside_shell": inside, "n_over_1": int((speed > 1.0).sum()), "n_over_0.5": int((speed > 0.5).sum()), "mean_speed": float(speed.mean()),
             "fast": [{"speed": float(speed[i]), "depth": float(surface - x[i, 1]), "from_sphere": float(np.linalg.norm(x[i] - sphere.center) - sphere.radius),
                       "from_wall": float(w), "rho": float(rho[i]), "ks": float(ks[i]), "vy": float(v[i, 1])} for i, w in zip(idx, wall)]}
 
@@ -49,6 +50,7 @@ def main():
     ap.add_argument("--steps", type=int, default=300)
     ap.add_argument("--top", type=int, default=5)
     ap.add_argument("--shell-offset", type=float, default=ImmersedSphere.model_fields["shell_offset"].default)
+    ap.add_argument("--scene", default="{}", help="more ImmersedSphere fields as JSON, e.g. '{\"keep_fluid_out\": false}'")
     ap.add_argument("--spacing", type=float, default=0.05)
     ap.add_argument("--box", type=float, nargs=3, default=(2.5, 3.0, 2.5))
     ap.add_argument("--height", type=float, default=2.5)
@@ -56,7 +58,7 @@ def main():
     ap.add_argument("--json", required=True)
     a = ap.parse_args()
     scene = {"kind": "immersed_sphere", "spacing": a.spacing, "box": a.box, "fluid_height": a.height, "radius": a.radius,
-             "settle_time": a.settle, "shell_offset": a.shell_offset}
+             "settle_time": a.settle, "shell_offset": a.shell_offset} | json.loads(a.scene)
     spec = JobSpec(scene=scene, params={"warm_start": "off"})
     sim = Simulation(spec, device=a.device)
     while sim.time < a.settle - 1e-9:
@@ -77,6 +79,7 @@ def main():
         fs = np.array([s["fast"][0]["from_sphere"] for s in late])
         summary = {"params": params, "fy_std": float(np.std([s["fy"] for s in late])),
                    "max_speed_median": float(np.median([s["max_speed"] for s in late])),
+                   "inside_shell_max": max(s["inside_shell"] for s in steps), "inside_shell_first": steps[0]["inside_shell"],
                    "n_over_1_median": float(np.median([s["n_over_1"] for s in late])),
                    "n_over_0.5_median": float(np.median([s["n_over_0.5"] for s in late])),
                    "mean_speed_median": float(np.median([s["mean_speed"] for s in late])),

@@ -132,6 +132,7 @@ def main():
     ap.add_argument("--settle", type=float, default=2.0)
     ap.add_argument("--settle-damping", type=float, default=0.0, help="fraction of the velocity removed each settling step (0: free settling)")
     ap.add_argument("--free-after", type=float, default=0.0, help="seconds of free steps (no warm start, no damping) after the settling phase")
+    ap.add_argument("--scene", default="{}", help="more ImmersedSphere fields as JSON, e.g. '{\"keep_fluid_out\": false}'")
     ap.add_argument("--spacing", type=float, default=0.05)
     ap.add_argument("--box", type=float, nargs=3, default=(2.5, 3.0, 2.5))
     ap.add_argument("--height", type=float, default=2.5)
@@ -147,7 +148,7 @@ def main():
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     scene = {"kind": "immersed_sphere", "spacing": a.spacing, "box": a.box, "fluid_height": a.height, "radius": a.radius, "settle_time": a.settle,
-             "settle_damping": a.settle_damping, "shell_offset": a.shell_offset}
+             "settle_damping": a.settle_damping, "shell_offset": a.shell_offset} | json.loads(a.scene)
     spec = JobSpec(scene=scene, params={"warm_start": "off"})
     t0 = time.perf_counter()
     sim = Simulation(spec, device=a.device)

@@ -118,6 +118,7 @@ def record_from_row(row: dict, solid_names: list[str]) -> StepRecord:
         fluid=row["fluid"], lost=row["lost"], max_speed=row["max_speed"],
         front_x=None if front is None or (isinstance(front, float) and math.isnan(front)) else front,
         forces=forces, settling=bool(row.get("settling", 0)), ejected=int(row.get("ejected", 0)),
+        returned=int(row.get("returned", 0)),
     )
 
 

@@ -177,6 +177,10 @@ class ImmersedSphere(_Strict):
         "inside' placement, with which the fluid acts on a sphere ~0.06 d smaller than R (mean F_y 0.941, 0.967 and 0.98 ρ0gV at "
         "R = 4, 6 and 10 d); 0.06 brings it to 0.993, 0.993 and 0.996–1.005 (benchmarks/NOTES.md, 'Accuracy findings')"
     )
+    keep_fluid_out: bool = Field(
+        True, description="every step, a fluid particle that crossed the sphere's one-layer shell is mirrored back out (by at most "
+        "half a spacing) and loses its inward velocity; counted as `returned` (a particle inside pushes on the sphere from within)"
+    )
     remove_trapped: bool = Field(
         True, description="at the end of the settling phase, take out the fluid particles that leaked inside the sphere's one-layer "
         "shell while the lattice relaxed (counted as `trapped` in the summary): fluid has no place inside a solid (on the CPU "

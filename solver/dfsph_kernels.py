@@ -487,6 +487,40 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
         wp.atomic_max(speed_front, PARTIALS + k, wp.float32(p[0]))
 
     @cg.kernel
+    def keep_out_of_sphere(
+        n_active: wp.array(dtype=wp.int32),
+        nb: S,
+        center: vec3,
+        shell: dtype,  # the distance of the sphere's particles from its centre
+        half_d: dtype,
+        x: wp.array(dtype=xvec),
+        v: wp.array(dtype=vvec),
+        flags: wp.array(dtype=wp.int32),  # [3]: particles put back so far
+    ):
+        # A fluid particle that crossed the sphere's one-layer shell is mirrored back across it (by at most half a spacing)
+        # and loses its inward velocity: inside, with only boundary neighbours, it would rattle and push on the sphere from
+        # within (CPU middle sphere: one such particle at 1.7–3.4 m/s was the fastest in the tank at rest)
+        i = wp.tid()
+        if i >= n_active[0]:
+            return
+        if lost(nb, i):
+            return
+        xo = x[i]
+        r = pos(xo) - center
+        dist = wp.length(r)
+        if dist >= shell:
+            return
+        n = vec3(zero, dtype(1.0), zero)
+        if dist > dtype(1e-6) * shell:
+            n = r / dist
+        x[i] = with_pos(xo, center + n * (shell + wp.min(shell - dist, half_d)))
+        vi = vel(v[i])
+        vn = wp.dot(vi, n)
+        if vn < zero:
+            v[i] = with_vel(v[i], vi - vn * n)
+        wp.atomic_add(flags, 3, 1)
+
+    @cg.kernel
     def solver_condition(
         err_sum: wp.array(dtype=wp.float64),
         n_active: wp.array(dtype=wp.int32),  # [1]: particles inside the domain
@@ -622,6 +656,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
             stats[8] = err_density[0]
             stats[9] = err_divergence[0]
             stats[10 + 3 * wp.max(n_force, 1)] = wp.float64(flags[2])  # ejected so far (after the force slots)
+            stats[11 + 3 * wp.max(n_force, 1)] = wp.float64(flags[3])  # put back out of a sphere so far
             for k in range(n_force):
                 f = force[k]
                 stats[10 + 3 * k] = f[0]
@@ -642,6 +677,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
         store_kappa=store_kappa,
         non_pressure=non_pressure,
         integrate=integrate,
+        keep_out_of_sphere=keep_out_of_sphere,
         solver_condition=solver_condition,
     )
     _CACHE[key] = kernels

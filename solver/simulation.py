@@ -259,8 +259,9 @@ class Simulation:
             self.initial_fluid = int(checkpoint["initial_fluid"])
             self.trapped = int(checkpoint.get("trapped", 0))
             ejected0 = int(checkpoint.get("ejected", 0))
+            returned0 = int(checkpoint.get("returned", 0))
         else:
-            ejected0 = 0
+            ejected0 = returned0 = 0
             x0 = self.setup.fluid
             v0 = np.zeros_like(x0)
             ks0 = np.zeros(len(x0))
@@ -302,8 +303,8 @@ class Simulation:
         self.sort_state = wp.array([self.step_index], dtype=wp.int32, device=dev)  # step counter of the sort schedule
         self.sort_cond = wp.zeros(1, dtype=wp.int32, device=dev)
         # [0]: non-finite position, [1]: non-finite velocity, [2]: particles ejected so far (carried over by a checkpoint, so
-        # max_ejected bounds the whole run), [3]: unused
-        self.flags = wp.array([0, 0, ejected0, 0], dtype=wp.int32, device=dev)
+        # max_ejected bounds the whole run), [3]: fluid particles put back out of a sphere so far
+        self.flags = wp.array([0, 0, ejected0, returned0], dtype=wp.int32, device=dev)
         self.speed_front = wp.zeros(2 * PARTIALS, dtype=wp.float32, device=dev)
         self.err_sum = wp.zeros(PARTIALS, dtype=wp.float64, device=dev)
         self.solver_it = {k: wp.zeros(1, dtype=wp.int32, device=dev) for k in ("density", "divergence")}
@@ -311,7 +312,8 @@ class Simulation:
         self.solver_err = {k: wp.zeros(1, dtype=wp.float64, device=dev) for k in ("density", "divergence")}
         self.overflow = wp.zeros(2, dtype=wp.int32, device=dev)
         self._ejected_slot = 10 + 3 * max(1, self.n_probed)  # after the force slots (gather_stats writes it there)
-        self.stats = wp.zeros(self._ejected_slot + 1, dtype=wp.float64, device=dev)
+        self._returned_slot = self._ejected_slot + 1
+        self.stats = wp.zeros(self._returned_slot + 1, dtype=wp.float64, device=dev)
         self._graph, self._graph_key = None, None
         f = self.features
         self.nk = make_neighbor_kernels(self.dtype, num.curve, num.curve_table, f.perm, num.layout, num.neighbor_order == "sorted", self.codegen)
@@ -510,6 +512,12 @@ class Simulation:
         eject = num.max_speed if num.max_ejected > 0 else 1e30  # with no ejection allowed, _check fails the run on the fastest
         wp.launch(K["integrate"], n, block_dim=self.bd, inputs=[self.v, *self._lists(), T(dt), T(eject)],
                   outputs=[self.x, self.speed_front, self.flags], device=dev)
+        if self.setup.keep_out_of_spheres:
+            for s in self.solids:
+                if s.kind == "sphere":
+                    wp.launch(K["keep_out_of_sphere"], n, block_dim=self.bd,
+                              inputs=[*self._lists(), self.vec3(*s.center), T(s.shell_radius), T(0.5 * self.setup.spacing)],
+                              outputs=[self.x, self.v, self.flags], device=dev)
         timer.mark(5)
         wp.launch_tiled(K["gather_stats"], dim=[1], block_dim=REDUCE_BLOCK,
                   inputs=[self.n_active, self.flags, self.overflow, self.speed_front, self.solver_it["density"],
@@ -621,7 +629,7 @@ class Simulation:
             fluid=n_active, lost=self.initial_fluid - n_active, max_speed=vmax,
             front_x=float(st[5]) if self.setup.track_front else None,
             forces={s.name: tuple(float(c) for c in st[10 + 3 * s.index: 13 + 3 * s.index]) for s in self.solids if s.index >= 0},
-            settling=settling, ejected=int(st[self._ejected_slot]),
+            settling=settling, ejected=int(st[self._ejected_slot]), returned=int(st[self._returned_slot]),
         )
         self._check(rec, st[1], (int(st[2]), int(st[3])))
         if settling and self.setup.remove_trapped and self.time >= self.setup.settle_time - 1e-9:
@@ -708,6 +716,7 @@ class Simulation:
             "ks": self.ks.numpy()[:n][keep], "kvs": self.kvs.numpy()[:n][keep], "pid": self.pid.numpy()[:n][keep],
             "step": self.step_index, "time": self.time, "params": self.params.model_dump(),
             "initial_fluid": self.initial_fluid, "trapped": self.trapped, "ejected": int(self.flags.numpy()[2]),
+            "returned": int(self.flags.numpy()[3]),
         }
 
     def solids_info(self) -> list[dict]:
@@ -723,6 +732,7 @@ class Simulation:
             "dt": self._params.dt,
             "params": self._params.model_dump(),
             "particles": {"fluid": last.fluid if last else self.capacity, "boundary": self.n_boundary,
-                          "lost": last.lost if last else 0, "ejected": last.ejected if last else 0, "trapped": self.trapped},
+                          "lost": last.lost if last else 0, "ejected": last.ejected if last else 0, "trapped": self.trapped,
+                          "returned": last.returned if last else 0},
         })
         return s

@@ -162,7 +162,7 @@ def test_filtered_with_no_average_and_no_deficit_is_the_papers_warm_start_bit_fo
 
 def _sphere_with_a_particle_inside(remove: bool):
     scene = {"kind": "immersed_sphere", "box": [0.6, 0.6, 0.6], "fluid_height": 0.5, "radius": 0.12, "spacing": 0.05,
-             "settle_time": 0.006, "remove_trapped": remove}
+             "settle_time": 0.006, "remove_trapped": remove, "keep_fluid_out": False}
     sim = Simulation(JobSpec(scene=scene, params={"dt": 0.003}), device="cpu")
     x = sim.x.numpy()
     x[0, :3] = sim.solids[1].center  # as if it had leaked through the shell while the lattice relaxed
@@ -185,3 +185,35 @@ def test_a_particle_trapped_inside_the_sphere_is_taken_out_when_settling_ends():
     s = kept.snapshot()
     assert kept.trapped == 0 and pid in s["id"]
     assert np.linalg.norm(s["x"][s["id"] == pid][0] - np.asarray(kept.solids[1].center)) < 0.12  # still inside, rattling
+
+
+def _sphere_with_a_particle_falling_in(keep_out: bool):
+    scene = {"kind": "immersed_sphere", "box": [0.6, 0.6, 0.6], "fluid_height": 0.5, "radius": 0.12, "spacing": 0.05,
+             "settle_time": 0.0, "remove_trapped": False, "keep_fluid_out": keep_out}
+    sim = Simulation(JobSpec(scene=scene, params={"dt": 0.003}), device="cpu")
+    c, shell = np.asarray(sim.solids[1].center), sim.solids[1].shell_radius
+    x, v = sim.x.numpy(), sim.v.numpy()
+    x[0, :3] = c + (0.0, 0.8 * shell, 0.0)  # just crossed the shell from above, still moving in
+    v[0, :3] = (0.3, -1.0, 0.0)
+    sim.x.assign(x)
+    sim.v.assign(v)
+    return sim, int(sim.pid.numpy()[0]), c, shell
+
+
+def test_a_fluid_particle_that_crosses_the_sphere_shell_is_put_back_out_and_counted():
+    sim, pid, c, shell = _sphere_with_a_particle_falling_in(True)
+    rec = sim.step()
+    s = sim.snapshot()
+    r = s["x"] - c
+    dist = np.linalg.norm(r, axis=1)
+    assert dist.min() >= shell * (1 - 1e-6)  # nobody inside after the step
+    k = np.flatnonzero(s["id"] == pid)[0]
+    assert dist[k] <= shell + 0.5 * 0.05 + 1e-6  # mirrored back by at most half a spacing, not flung away
+    assert np.dot(s["v"][k], r[k] / dist[k]) >= -1e-6  # its inward velocity is gone
+    assert rec.returned == 1 and sim.summary([rec])["particles"]["returned"] == 1
+    resumed = Simulation(sim.spec, device="cpu", checkpoint=sim.checkpoint())
+    assert resumed.step().returned >= 1  # the count is the run's, across a resume
+    inside, pid, c, shell = _sphere_with_a_particle_falling_in(False)
+    inside.step()
+    s = inside.snapshot()
+    assert np.linalg.norm(s["x"][s["id"] == pid][0] - c) < shell  # without it the particle goes on inward

@@ -115,10 +115,11 @@ def run_config(spec: JobSpec, ckpt: dict, params: dict, steps: int, device: str,
                            "divergence_iterations": r.divergence_iterations, "kappa_density_mean": float(sim.ks.numpy()[: sim.capacity].mean()),
                            "kappa_divergence_mean": float(sim.kvs.numpy()[: sim.capacity].mean()), "density_error": r.density_error,
                            "max_speed": r.max_speed})
+    returned = recs[-1].returned - int(ckpt.get("returned", 0)) if recs else 0  # fluid put back out of the sphere in this row
     recs = recs[discard:] if len(recs) > discard else recs  # the fluid re-settles to new thresholds first
     fy = np.array([r.forces["sphere"][1] for r in recs])
     buoy = sim.solids[1].buoyancy
-    return {"failure": failure,"ms_per_step": statistics.median(r.ms_total for r in recs), "density_iterations": float(np.mean([r.density_iterations for r in recs])),
+    return {"failure": failure, "returned": returned, "ms_per_step": statistics.median(r.ms_total for r in recs), "density_iterations": float(np.mean([r.density_iterations for r in recs])),
             "divergence_iterations": float(np.mean([r.divergence_iterations for r in recs])),
             "fy_mean": float(fy.mean()), "fy_std": float(fy.std()), "buoyancy": buoy,
             "fy_mean_over_buoyancy": float(fy.mean() / buoy), "fy_std_over_buoyancy": float(fy.std() / buoy),

@@ -179,7 +179,8 @@ class ImmersedSphere(_Strict):
     )
     keep_fluid_out: bool = Field(
         True, description="every step, a fluid particle that crossed the sphere's one-layer shell is mirrored back out (by at most "
-        "half a spacing) and loses its inward velocity; counted as `returned` (a particle inside pushes on the sphere from within)"
+        "half a spacing) and loses its inward velocity; counted as `returned`, per event (a particle inside pushes on the sphere from "
+        "within; on coarse CPU spheres one particle resting in a gap of the shell is put back about once a step)"
     )
     remove_trapped: bool = Field(
         True, description="at the end of the settling phase, take out the fluid particles that leaked inside the sphere's one-layer "

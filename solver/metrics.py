@@ -28,7 +28,7 @@ class StepRecord:
     forces: dict[str, tuple[float, float, float]] = field(default_factory=dict)
     settling: bool = False
     ejected: int = 0  # of the lost: particles taken out for being faster than Numerics.max_speed (with max_ejected > 0)
-    returned: int = 0  # fluid particles put back out of a sphere they had crossed into, so far (ImmersedSphere.keep_fluid_out)
+    returned: int = 0  # put-backs of fluid particles out of a sphere so far (ImmersedSphere.keep_fluid_out): events, not particles
 
     def to_row(self) -> dict:
         """Flat dict of scalars (one CSV row / one series entry)."""

@@ -47,6 +47,11 @@ def experiments(levels):
         "table5_off": {"params.warm_start": ["off"], "params.density_threshold": [0.1 * P, 0.01 * P], "params.divergence_threshold": [0.1 * P]},
         "table7": {"params.warm_start": ["off", "splishsplash"], "params.density_threshold": [0.1 * P, 0.01 * P],
                    "params.divergence_threshold": [0.1 * P], "params.min_divergence_iterations": [1, 2, 3, 5]},
+        # not in the paper: our filtered warm start at the goal's thresholds, its default and issue #6's recipe (blend 0.01,
+        # minimums 20 + 8) and the combinations between, all with the clamp
+        "filtered": {"params.warm_start": ["filtered"], "params.density_threshold": [0.01 * P], "params.divergence_threshold": [0.1 * P],
+                     "params.filter_blend": [0.1, 0.01], "params.min_density_iterations": [2, 20],
+                     "params.min_divergence_iterations": [1, 8], "params.warm_start_clamp": [1.0]},
     }
 
 
@@ -64,7 +69,11 @@ def side_by_side(rows: list[dict]) -> list[str]:
         def f(v, fmt):
             return "–" if v is None else fmt.format(v)
 
-        L.append(f"| {key[0]} | {key[1]:g} | {key[2]:g} | {key[3]} | {f(r.get('ms_per_step'), '{:.2f}')} | {f(r.get('density_iterations'), '{:.1f}')} | "
+        label = key[0]
+        if key[0] == "filtered":
+            label = (f"filtered, blend {r.get('params.filter_blend', 0.1):g}, min density {r.get('params.min_density_iterations', 2)}, "
+                     f"clamp {r.get('params.warm_start_clamp', 0):g}")
+        L.append(f"| {label} | {key[1]:g} | {key[2]:g} | {key[3]} | {f(r.get('ms_per_step'), '{:.2f}')} | {f(r.get('density_iterations'), '{:.1f}')} | "
                  f"{f(r.get('divergence_iterations'), '{:.1f}')} | {f(over, '{:.3f}')} | {f(std_over and 100 * std_over, '{:.2f} %')} | "
                  + (" | ".join(str(v) for v in (paper[1], paper[2], paper[3])) if paper else "– | – | –") + " |")
     return L
@@ -75,7 +84,7 @@ def main():
     ap.add_argument("--device", default="cuda:0")
     ap.add_argument("--scale", choices=sorted(SCALES), default="paper")
     ap.add_argument("--measure", type=float, default=1.0, help="simulated seconds after settling")
-    ap.add_argument("--only", default="", help="comma-separated experiment names (table5_6, table5_off, table7)")
+    ap.add_argument("--only", default="", help="comma-separated experiment names (table5_6, table5_off, table7, filtered)")
     ap.add_argument("--timeout", type=float, default=3000.0)
     ap.add_argument("--out", default="benchmarks/results/paper_experiments")
     a = ap.parse_args()
@@ -106,7 +115,7 @@ def main():
     lines = [f"# The paper's Tables 5–7 through the experiments API — {a.device}, scale {a.scale}", "",
              f"Command: `python benchmarks/paper_experiments.py {' '.join(sys.argv[1:])}` ({time.perf_counter() - t0:.0f} s). "
              f"Scene: {json.dumps(scene)}; every job settles with its own settings for {scene['settle_time']} s, then "
-             f"{a.measure} s measured. The API's own tables: `table5_6.md`, `table5_off.md`, `table7.md`. The paper's std F_y is in "
+             f"{a.measure} s measured. The API's own tables: `<experiment>.md`. The paper's std F_y is in "
              "newtons; its sphere (R = 0.5 m) has the buoyancy of ours at the paper scale, ρ0gV = 5 137 N.", ""] + side_by_side(all_rows)
     (out / "paper_experiments.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

@@ -14,7 +14,7 @@
 #   stage dam2, eject, eject2: more repeats; the same runs with the failure speed out of reach; with max_ejected = 10
 #   stage sphere_next: the paper's sphere from freely and from damped settled states, trapped particles taken out, per-step series
 #   stage sphere_shell: the same from states with the sphere's particles moved out (shell_offset 0.06 and 0.1 d)
-#   stage sphere_keep: the sphere with fluid particles put back out of it every step (keep_fluid_out)
+#   stage sphere_keep: the sphere with the new defaults (fluid kept out of it, particles at R − 0.44 d)
 #   stage stability: Table 7 and filtered min-iteration rows, the 20 s 288 k run, a kernel profile (warp only)
 # Results are packed into $OUT/<stage>.tgz (the device returns at most 8 files).
 set -uo pipefail
@@ -40,6 +40,18 @@ damrun() { whole "dam_$1_$(stem "$2")_$3" "$1" "$2"; }  # $1 warm start, $2 para
 rowsum() {
   grep --line-buffered -o -E 'settled.*|"warm_start": "[a-z]*"|"filter_blend": [0-9.]*|"warm_start_clamp": [0-9.]*|"ms_per_step": [0-9.]{5}|"fy_std_over_buoyancy": [0-9.]{6}|"fy_mean_over_buoyancy": [0-9.]{6}' \
     | tr '\n' ' '; echo
+}
+# the rows of the sphere studies: no warm start with 5 divergence iterations, and issue #6's recipe for filtered
+OFF5='{"warm_start": "off", "min_divergence_iterations": 5}'
+CALM='"warm_start": "filtered", "filter_blend": 0.01, "min_density_iterations": 20, "min_divergence_iterations": 8, "warm_start_clamp": 1.0'
+# the paper's sphere from one settled state, 900 steps a row, series kept: $1 the state's name (…damped…: 2 s damped then
+# 2 s free, else 4 s free), then more warmstart.py arguments up to --, then the rows (SolverParams JSON)
+sphere_state() {
+  local r=$1 prep="--settle 4" extra=(); shift
+  case $r in *damped*) prep="--settle 2 --settle-damping 0.02 --free-after 2";; esac
+  while [ "$1" != "--" ]; do extra+=("$1"); shift; done; shift
+  timeout 110 python3 benchmarks/warmstart.py $prep "${extra[@]}" --steps 900 --discard 50 --only rows --series-all \
+    --out "$res/sphere_$r" --rows "$@" 2>&1 | rowsum; pack
 }
 case $stage in
   solver)
@@ -150,58 +162,29 @@ case $stage in
     done
     ;;
   sphere_next)
-    # prepared for the next session: the paper's sphere from four settled states, two settled freely for 4 s and two with
-    # a damped settling phase (2 % of the velocity removed a step for 2 s) then 2 s of free steps — on the CPU middle sphere
-    # the damped preparation took filtered's std F_y from 1.27 % to 0.13 % (its mean 1.6 % lower: warmstart.md) —, the
-    # trapped particles taken out (ImmersedSphere.remove_trapped), per-step series kept
+    # the paper's sphere from four settled states, two settled freely for 4 s and two with a damped settling phase (2 % of
+    # the velocity removed a step for 2 s) then 2 s of free steps, as run at 2f6176b (the sphere's particles at R − d/2,
+    # fluid free to leak in); result: the damped preparation does not calm the paper's tank (results/sphere_h100/next)
     for r in free1 free2 damped1 damped2; do
-      case $r in free*) prep="--settle 4";; *) prep="--settle 2 --settle-damping 0.02 --free-after 2";; esac
-      timeout 110 python3 benchmarks/warmstart.py $prep --steps 900 --discard 50 --only rows --series-all --out "$res/sphere_$r" --rows \
-        '{"warm_start": "off", "min_divergence_iterations": 5}' \
-        '{"warm_start": "filtered", "filter_blend": 0.01, "min_density_iterations": 20, "min_divergence_iterations": 8, "warm_start_clamp": 1.0}' \
-        '{"warm_start": "splishsplash"}' \
-        2>&1 | rowsum; pack
+      sphere_state $r --scene '{"shell_offset": 0.0, "keep_fluid_out": false}' -- "$OFF5" "{$CALM}" '{"warm_start": "splishsplash"}'
     done
     python3 benchmarks/sphere_states.py "$res"/sphere_*/rows.json --series
     ;;
   sphere_shell)
-    # the sphere's particles moved out by s·d (ImmersedSphere.shell_offset): on the CPU s = 0.06 took the small sphere's mean
-    # F_y from 0.941 to 0.993 ρ0gV; here the paper's sphere, freely and damped settled, no warm start and filtered
+    # the sphere's particles moved out by s·d (ImmersedSphere.shell_offset), fluid free to leak in (results/sphere_h100/shell)
     for r in s0.06free s0.06damped s0.1free; do
-      case $r in *free) prep="--settle 4";; *) prep="--settle 2 --settle-damping 0.02 --free-after 2";; esac
-      so=$(echo "$r" | grep -o -E '0\.[0-9]+')
-      timeout 110 python3 benchmarks/warmstart.py $prep --shell-offset "$so" --steps 900 --discard 50 --only rows --series-all --out "$res/sphere_$r" --rows \
-        '{"warm_start": "off", "min_divergence_iterations": 5}' \
-        '{"warm_start": "filtered", "filter_blend": 0.01, "min_density_iterations": 20, "min_divergence_iterations": 8, "warm_start_clamp": 1.0}' \
-        '{"warm_start": "splishsplash"}' \
-        2>&1 | rowsum; pack
-    done
-    python3 benchmarks/sphere_states.py "$res"/sphere_*/rows.json --series
-    ;;
-  sphere_fast)
-    # where filtered's 5 m/s particles in the tank at rest are (sphere_fastest.py), and filtered without a warm start for
-    # particles under a density (the free surface) from two states, shell_offset 0.06
-    F='"warm_start": "filtered", "filter_blend": 0.01, "min_density_iterations": 20, "min_divergence_iterations": 8, "warm_start_clamp": 1.0'
-    timeout 150 python3 benchmarks/sphere_fastest.py --settle 4 --shell-offset 0.06 --steps 400 --json "$res/fastest.json" \
-      '{"warm_start": "off", "min_divergence_iterations": 5}' "{$F}" "{$F, \"warm_start_min_density\": 0.99}" 2>&1 | grep '^{' | cut -c1-900; pack
-    for r in free1 free2; do
-      timeout 110 python3 benchmarks/warmstart.py --settle 4 --shell-offset 0.06 --steps 900 --discard 50 --only rows --series-all --out "$res/sphere_$r" --rows \
-        '{"warm_start": "off", "min_divergence_iterations": 5}' "{$F}" "{$F, \"warm_start_min_density\": 0.99}" "{$F, \"warm_start_min_density\": 0.999}" \
-        2>&1 | rowsum; pack
+      sphere_state $r --shell-offset "$(echo "$r" | grep -o -E '0\.[0-9]+')" --scene '{"keep_fluid_out": false}' -- \
+        "$OFF5" "{$CALM}" '{"warm_start": "splishsplash"}'
     done
     python3 benchmarks/sphere_states.py "$res"/sphere_*/rows.json --series
     ;;
   sphere_keep)
-    # fluid particles put back out of the sphere every step (ImmersedSphere.keep_fluid_out, new default), shell_offset 0.06:
-    # where the fastest particles are now, then the rows from five states (four free, one damped)
-    F='"warm_start": "filtered", "filter_blend": 0.01, "min_density_iterations": 20, "min_divergence_iterations": 8, "warm_start_clamp": 1.0'
-    G='"warm_start": "filtered", "filter_blend": 0.01, "min_density_iterations": 12, "min_divergence_iterations": 5, "warm_start_clamp": 1.0'
-    timeout 120 python3 benchmarks/sphere_fastest.py --settle 4 --steps 300 --json "$res/fastest.json" \
-      '{"warm_start": "off", "min_divergence_iterations": 5}' "{$F}" 2>&1 | grep '^{' | cut -c1-1000; pack
+    # the defaults since f2f1930: shell_offset 0.06, fluid put back out of the sphere every step (keep_fluid_out); where the
+    # fastest particles are now, then the rows from five states, four free and one damped (results/sphere_h100/keep)
+    timeout 120 python3 benchmarks/sphere_fastest.py --settle 4 --steps 300 --json "$res/fastest.json" "$OFF5" "{$CALM}" 2>&1 \
+      | grep '^{' | cut -c1-1000; pack
     for r in free1 free2 free3 free4 damped1; do
-      case $r in free*) prep="--settle 4";; *) prep="--settle 2 --settle-damping 0.02 --free-after 2";; esac
-      timeout 100 python3 benchmarks/warmstart.py $prep --steps 900 --discard 50 --only rows --series-all --out "$res/sphere_$r" --rows \
-        '{"warm_start": "off", "min_divergence_iterations": 5}' "{$F}" "{$G}" '{"warm_start": "splishsplash"}' 2>&1 | rowsum; pack
+      sphere_state $r -- "$OFF5" "{$CALM}" "{${CALM/20, \"min_divergence_iterations\": 8/12, \"min_divergence_iterations\": 5}}" '{"warm_start": "splishsplash"}'
     done
     python3 benchmarks/sphere_states.py "$res"/sphere_*/rows.json --series
     ;;

@@ -187,10 +187,10 @@ def test_a_particle_trapped_inside_the_sphere_is_taken_out_when_settling_ends():
     assert np.linalg.norm(s["x"][s["id"] == pid][0] - np.asarray(kept.solids[1].center)) < 0.12  # still inside, rattling
 
 
-def _sphere_with_a_particle_falling_in(keep_out: bool):
+def _sphere_with_a_particle_falling_in(keep_out: bool, numerics=None):
     scene = {"kind": "immersed_sphere", "box": [0.6, 0.6, 0.6], "fluid_height": 0.5, "radius": 0.12, "spacing": 0.05,
              "settle_time": 0.0, "remove_trapped": False, "keep_fluid_out": keep_out}
-    sim = Simulation(JobSpec(scene=scene, params={"dt": 0.003}), device="cpu")
+    sim = Simulation(JobSpec(scene=scene, params={"dt": 0.003}, numerics=numerics or {}), device="cpu")
     c, shell = np.asarray(sim.solids[1].center), sim.solids[1].shell_radius
     x, v = sim.x.numpy(), sim.v.numpy()
     x[0, :3] = c + (0.0, 0.8 * shell, 0.0)  # just crossed the shell from above, still moving in
@@ -200,8 +200,9 @@ def _sphere_with_a_particle_falling_in(keep_out: bool):
     return sim, int(sim.pid.numpy()[0]), c, shell
 
 
-def test_a_fluid_particle_that_crosses_the_sphere_shell_is_put_back_out_and_counted():
-    sim, pid, c, shell = _sphere_with_a_particle_falling_in(True)
+@pytest.mark.parametrize("numerics", [{}, {"precision": "fp64", "layout": "vec3"}])  # the default vec4 fp32, and the other branch
+def test_a_fluid_particle_that_crosses_the_sphere_shell_is_put_back_out_and_counted(numerics):
+    sim, pid, c, shell = _sphere_with_a_particle_falling_in(True, numerics)
     rec = sim.step()
     s = sim.snapshot()
     r = s["x"] - c

@@ -6,7 +6,8 @@
 #   stage check:  row-merged cell walk against cell by cell, step time, the 288 k × 5 s pinned and free, kernel profile
 #   stage final:  advance() against step(), the 288 k × 5 s runs with and without the pipelined stats
 #   stage next:   vec4_kappa and boundary_storage=cells against the default
-#   stage experiments: Tables 5–7 through the experiments API, every job from scratch
+#   stage experiments: Tables 5–7 (and our filtered rows) through the experiments API, every job from scratch (carry .whl)
+#   stage pareto: run time against error on both scenes at the paper's size
 #   stage shared: boundary_storage=shared against lists and cells (memory, step, the 288 k runs)
 #   stage fused:  CodeGen.fuse_divergence_mask (the default) against the separate mask pass
 #   stage last:   the fewest runs that answer the open questions: filtered + clamp on the 288 k dam break, the sphere rows, pinned step and memory
@@ -187,6 +188,10 @@ case $stage in
       sphere_state $r -- "$OFF5" "{$CALM}" "{${CALM/20, \"min_divergence_iterations\": 8/12, \"min_divergence_iterations\": 5}}" '{"warm_start": "splishsplash"}'
     done
     python3 benchmarks/sphere_states.py "$res"/sphere_*/rows.json --series
+    ;;
+  pareto)
+    # run time against error at the paper's size with the sphere's defaults since f2f1930 and the calm recipe (pareto.py)
+    timeout 300 python3 benchmarks/pareto.py --device cuda:0 --scale paper --title "paper's size, H100" --out "$res/pareto" 2>&1 | quiet | tail -50
     ;;
   experiments)
     # the paper's Tables 5–7 through POST /experiments (fastapi and httpx from the .whl wheels)

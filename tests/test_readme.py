@@ -343,3 +343,14 @@ def test_readme_api_examples_need_the_token_on_a_guarded_server(clone, api_serve
     with pytest.raises(urllib.error.HTTPError) as e:
         urllib.request.urlopen(req, timeout=10)
     assert e.value.code == 401
+
+
+def test_readme_json_blocks_are_valid_solver_parameters():
+    # the recipes the README recommends are real settings: a renamed or out-of-range field fails here
+    from solver.config import SolverParams
+
+    blocks = [body for lang, body in FENCE.findall(README.read_text()) if lang == "json"]
+    assert blocks
+    for body in blocks:
+        params = SolverParams.model_validate(json.loads(body))
+        assert params.model_dump(exclude_unset=True) == json.loads(body)

@@ -499,7 +499,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
     ):
         # A fluid particle that crossed the sphere's one-layer shell is mirrored back across it (by at most half a spacing)
         # and loses its inward velocity: inside, with only boundary neighbours, it would rattle and push on the sphere from
-        # within (CPU middle sphere: one such particle at 1.7–3.4 m/s was the fastest in the tank at rest)
+        # within (CPU middle sphere: such a particle, at 1.7–5.9 m/s, was the fastest in the tank at rest)
         i = wp.tid()
         if i >= n_active[0]:
             return

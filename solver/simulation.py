@@ -107,7 +107,8 @@ class SolidInfo:
     shell_radius: float | None = None  # a sphere's: the distance of its particles from its centre [m]
 
     def as_dict(self) -> dict:
-        return {"name": self.name, "kind": self.kind, "buoyancy": self.buoyancy, "center": self.center, "radius": self.radius}
+        return {"name": self.name, "kind": self.kind, "buoyancy": self.buoyancy, "center": self.center, "radius": self.radius,
+                "shell_radius": self.shell_radius}
 
 
 class _PhaseTimer:

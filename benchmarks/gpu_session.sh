@@ -39,7 +39,7 @@ whole() {
 damrun() { whole "dam_$1_$(stem "$2")_$3" "$1" "$2"; }  # $1 warm start, $2 params, $3 repeat
 # warmstart.py's rows, one line per settled state: its preparation, then each row's warm start, step time, std and mean F_y
 rowsum() {
-  grep --line-buffered -o -E 'settled.*|"warm_start": "[a-z]*"|"filter_blend": [0-9.]*|"warm_start_clamp": [0-9.]*|"ms_per_step": [0-9.]{5}|"fy_std_over_buoyancy": [0-9.]{6}|"fy_mean_over_buoyancy": [0-9.]{6}' \
+  grep --line-buffered -o -E 'settled.*|"warm_start": "[a-z]*"|"filter_blend": [0-9.]*|"warm_start_clamp": [0-9.]*|"ms_per_step": [0-9.]{5}|"fy_std_over_buoyancy": [0-9.]{6}|"fy_mean_over_buoyancy": [0-9.]{6}|"returned": [0-9]*' \
     | tr '\n' ' '; echo
 }
 # the rows of the sphere studies: no warm start with 5 divergence iterations, and issue #6's recipe for filtered

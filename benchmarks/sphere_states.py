@@ -33,13 +33,15 @@ def main():
         d = json.loads(Path(f).read_text())
         for r in d["rows"]:
             by[label(r["params"])].append((Path(f).parent.name, r | {"steps": d["steps"], "discard": d["discard"]}))
-    print("| warm start and parameters | states | std F_y / ρ0gV, each state | mean of the stds | mean F_y / ρ0gV | ms/step |")
-    print("|---|---|---|---|---|---|")
+    print("| warm start and parameters | states | std F_y / ρ0gV, each state | mean of the stds | mean F_y / ρ0gV | ms/step "
+          "| put back out of the sphere, each state |")
+    print("|---|---|---|---|---|---|---|")
     for name, rs in by.items():
         stds = [100 * r["fy_std_over_buoyancy"] for _, r in rs]
         print(f"| {name} | {len(rs)} | {', '.join(f'{s:.2f} %' for s in stds)} | {statistics.mean(stds):.2f} % "
               f"| {min(r['fy_mean_over_buoyancy'] for _, r in rs):.4f}–{max(r['fy_mean_over_buoyancy'] for _, r in rs):.4f} "
-              f"| {statistics.median(r['ms_per_step'] for _, r in rs):.2f} |")
+              f"| {statistics.median(r['ms_per_step'] for _, r in rs):.2f} "
+              f"| {', '.join(str(r['returned']) if 'returned' in r else '–' for _, r in rs)} |")  # rows before the count: –
     if a.series:
         d0 = json.loads(Path(a.files[0]).read_text())
         series_table(a.files, d0["discard"], d0["rows"][0]["buoyancy"])

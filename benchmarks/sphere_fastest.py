@@ -21,8 +21,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from sphere_setup import GOAL_THRESHOLDS, add_scene_args, continued, scene_from, settled  # noqa: E402
+
 from solver import JobSpec, Simulation  # noqa: E402
-from solver.config import ImmersedSphere  # noqa: E402
 
 
 def fastest(sim: Simulation, box, top: int) -> dict:
@@ -46,30 +47,18 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("rows", nargs="+", help="SolverParams JSON per configuration (η = 0.01 %%, η^v = 0.1 %% unless given)")
     ap.add_argument("--device", default="cuda:0")
-    ap.add_argument("--settle", type=float, default=4.0)
     ap.add_argument("--steps", type=int, default=300)
     ap.add_argument("--top", type=int, default=5)
-    ap.add_argument("--shell-offset", type=float, default=ImmersedSphere.model_fields["shell_offset"].default)
-    ap.add_argument("--scene", default="{}", help="more ImmersedSphere fields as JSON, e.g. '{\"keep_fluid_out\": false}'")
-    ap.add_argument("--spacing", type=float, default=0.05)
-    ap.add_argument("--box", type=float, nargs=3, default=(2.5, 3.0, 2.5))
-    ap.add_argument("--height", type=float, default=2.5)
-    ap.add_argument("--radius", type=float, default=0.5)
+    add_scene_args(ap, settle=4.0)
     ap.add_argument("--json", required=True)
     a = ap.parse_args()
-    scene = {"kind": "immersed_sphere", "spacing": a.spacing, "box": a.box, "fluid_height": a.height, "radius": a.radius,
-             "settle_time": a.settle, "shell_offset": a.shell_offset} | json.loads(a.scene)
+    scene = scene_from(a)
     spec = JobSpec(scene=scene, params={"warm_start": "off"})
-    sim = Simulation(spec, device=a.device)
-    while sim.time < a.settle - 1e-9:
-        sim.step()
-    ckpt = sim.checkpoint()
-    del sim
+    ckpt, _ = settled(spec, a.device, a.settle + a.free_after)
     out = {"scene": scene, "rows": []}
     for row in a.rows:
-        params = {"density_threshold": 1e-4, "divergence_threshold": 1e-3} | json.loads(row)
-        sim = Simulation(spec.model_copy(update={"params": spec.params.model_copy(update=params)}), device=a.device, checkpoint=ckpt)
-        sim.set_params(params)
+        params = GOAL_THRESHOLDS | json.loads(row)
+        sim = continued(spec, ckpt, params, a.device)
         steps = []
         for _ in range(a.steps):
             r = sim.step()

@@ -17,17 +17,15 @@ import csv
 import json
 import statistics
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from solver import JobSpec, Simulation, SimulationFailed  # noqa: E402
-from solver.config import ImmersedSphere  # noqa: E402
+from sphere_setup import GOAL_THRESHOLDS, P, add_scene_args, continued, scene_from, settled  # noqa: E402
 
-P = 0.01  # the paper's thresholds are percentages: "0.1" means 0.1 % = 1e-3
+from solver import JobSpec, SimulationFailed  # noqa: E402
 
 
 def paper_configs():
@@ -46,7 +44,7 @@ def paper_configs():
 
 
 def ours_configs():
-    base = {"density_threshold": 0.01 * P, "divergence_threshold": 0.1 * P}
+    base = GOAL_THRESHOLDS
     return [("ours", base | {"warm_start": "off"}),
             ("ours", base | {"warm_start": "splishsplash"}),
             ("ours", base | {"warm_start": "paper"}),
@@ -58,14 +56,14 @@ def ours_configs():
 
 
 def filtered_min_configs():
-    base = {"density_threshold": 0.01 * P, "divergence_threshold": 0.1 * P, "warm_start": "filtered"}
+    base = GOAL_THRESHOLDS | {"warm_start": "filtered"}
     return [("filt", base | {"min_density_iterations": m}) for m in (4, 6, 8, 12, 20, 30)]
 
 
 def divergence_min_configs():
     """Minimum divergence iterations on top of the converged density solves: without warm start, 5 took std F_y
     from 0.68 % to 0.25 % through the experiments API (paper_experiments_h100); does the same hold for `filtered`?"""
-    base = {"density_threshold": 0.01 * P, "divergence_threshold": 0.1 * P}
+    base = GOAL_THRESHOLDS
     rows = [("div", base | {"warm_start": "off", "min_divergence_iterations": 5}),
             ("div", base | {"warm_start": "splishsplash"})]
     for md, mv in ((12, 2), (12, 5), (12, 8), (20, 5)):
@@ -79,7 +77,7 @@ def divergence_min_configs():
 
 def last_configs():
     """The fewest sphere rows that say whether filtered with minimum divergence iterations reaches std F_y ≤ 0.5 %."""
-    base = {"density_threshold": 0.01 * P, "divergence_threshold": 0.1 * P}
+    base = GOAL_THRESHOLDS
     return [("last", base | {"warm_start": "off", "min_divergence_iterations": 5}),
             ("last", base | {"warm_start": "splishsplash"}),
             ("last", base | {"warm_start": "filtered", "min_density_iterations": 12, "min_divergence_iterations": 5}),
@@ -100,8 +98,7 @@ SERIES = {"off", "splishsplash", "paper", "projected", "filtered"}
 
 
 def run_config(spec: JobSpec, ckpt: dict, params: dict, steps: int, device: str, keep_series: bool, discard: int = 0):
-    sim = Simulation(spec.model_copy(update={"params": spec.params.model_copy(update=params)}), device=device, checkpoint=ckpt)
-    sim.set_params(params)
+    sim = continued(spec, ckpt, params, device)
     recs, series, failure = [], [], None
     for _ in range(steps):
         try:
@@ -130,15 +127,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--device", default="cuda:0")
     ap.add_argument("--steps", type=int, default=300)
-    ap.add_argument("--settle", type=float, default=2.0)
-    ap.add_argument("--settle-damping", type=float, default=0.0, help="fraction of the velocity removed each settling step (0: free settling)")
-    ap.add_argument("--free-after", type=float, default=0.0, help="seconds of free steps (no warm start, no damping) after the settling phase")
-    ap.add_argument("--scene", default="{}", help="more ImmersedSphere fields as JSON, e.g. '{\"keep_fluid_out\": false}'")
-    ap.add_argument("--spacing", type=float, default=0.05)
-    ap.add_argument("--box", type=float, nargs=3, default=(2.5, 3.0, 2.5))
-    ap.add_argument("--height", type=float, default=2.5)
-    ap.add_argument("--radius", type=float, default=0.5)
-    ap.add_argument("--shell-offset", type=float, default=ImmersedSphere.model_fields["shell_offset"].default, help="ImmersedSphere.shell_offset: the sphere's particles at R − (½ − s)·d")
+    add_scene_args(ap)
     ap.add_argument("--discard", type=int, default=50, help="steps after the switch left out of the statistics")
     ap.add_argument("--only", default="", help="comma-separated groups to run (T5,T7,ours,filt,div); default all")
     ap.add_argument("--rows", nargs="*", default=[], help="extra configurations as JSON SolverParams (η = 0.01 %%, η^v = 0.1 %% unless given), "
@@ -148,20 +137,11 @@ def main():
     a = ap.parse_args()
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    scene = {"kind": "immersed_sphere", "spacing": a.spacing, "box": a.box, "fluid_height": a.height, "radius": a.radius, "settle_time": a.settle,
-             "settle_damping": a.settle_damping, "shell_offset": a.shell_offset} | json.loads(a.scene)
+    scene = scene_from(a)
     spec = JobSpec(scene=scene, params={"warm_start": "off"})
-    t0 = time.perf_counter()
-    sim = Simulation(spec, device=a.device)
-    while sim.time < a.settle + a.free_after - 1e-9:  # the scene's settling phase (damped if asked), then free steps
-        sim.step()
-    ckpt = sim.checkpoint()
-    print(f"settled {sim.capacity} fluid particles in {time.perf_counter() - t0:.1f} s; {sim.trapped} trapped inside the sphere taken out",
-          flush=True)
-    trapped = sim.trapped
-    del sim
+    ckpt, prep = settled(spec, a.device, a.settle + a.free_after)
     rows = []
-    extra = [("rows", {"density_threshold": 0.01 * P, "divergence_threshold": 0.1 * P} | json.loads(r)) for r in a.rows]
+    extra = [("rows", GOAL_THRESHOLDS | json.loads(r)) for r in a.rows]
     groups = set(filter(None, a.only.split(",")))
     seen_series = set()
     for group, params in paper_configs() + ours_configs() + filtered_min_configs() + divergence_min_configs() + last_configs() + extra:
@@ -179,7 +159,7 @@ def main():
         row = {"group": group, "params": params} | res
         rows.append(row)
         print(json.dumps(row), flush=True)
-    (out / "rows.json").write_text(json.dumps({"scene": scene, "steps": a.steps, "discard": a.discard, "trapped": trapped, "rows": rows}, indent=1))
+    (out / "rows.json").write_text(json.dumps({"scene": scene, "steps": a.steps, "discard": a.discard, "trapped": prep["trapped"], "returned_settling": prep["returned"], "rows": rows}, indent=1))
 
 
 if __name__ == "__main__":

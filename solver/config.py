@@ -183,9 +183,10 @@ class ImmersedSphere(_Strict):
         "within; on coarse CPU spheres one particle resting in a gap of the shell is put back about once a step)"
     )
     remove_trapped: bool = Field(
-        True, description="at the end of the settling phase, take out the fluid particles that leaked inside the sphere's one-layer "
-        "shell while the lattice relaxed (counted as `trapped` in the summary): fluid has no place inside a solid (on the CPU "
-        "middle sphere one such particle rattled inside at 0.6–0.9 m/s; taking it out changed std F_y by nothing measurable)"
+        True, description="without keep_fluid_out (which leaves nobody inside): at the end of the settling phase, take out the fluid "
+        "particles that leaked inside the sphere's one-layer shell while the lattice relaxed (counted as `trapped` in the summary): "
+        "fluid has no place inside a solid (on the CPU middle sphere one such particle rattled inside at 0.6–0.9 m/s; taking it out "
+        "changed std F_y by nothing measurable)"
     )
 
     @model_validator(mode="after")

@@ -499,7 +499,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
     ):
         # A fluid particle that crossed the sphere's one-layer shell is mirrored back across it (by at most half a spacing)
         # and loses its inward velocity: inside, with only boundary neighbours, it would rattle and push on the sphere from
-        # within (CPU middle sphere: such a particle, at 1.7–5.9 m/s, was the fastest in the tank at rest)
+        # within (CPU middle sphere: such a particle, at 1.2–5.9 m/s, was the fastest in the tank at rest)
         i = wp.tid()
         if i >= n_active[0]:
             return
@@ -637,6 +637,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
         err_divergence: wp.array(dtype=wp.float64),
         force: wp.array(dtype=wp.vec3d),
         n_force: int,
+        counts_slot: int,  # where the run's counts go, after the force slots: [counts_slot] ejected, [+1] put back out of a sphere
         # Data out: the step's one host read
         stats: wp.array(dtype=wp.float64),
     ):
@@ -655,8 +656,8 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
             stats[7] = wp.float64(it_divergence[0])
             stats[8] = err_density[0]
             stats[9] = err_divergence[0]
-            stats[10 + 3 * wp.max(n_force, 1)] = wp.float64(flags[2])  # ejected so far (after the force slots)
-            stats[11 + 3 * wp.max(n_force, 1)] = wp.float64(flags[3])  # put back out of a sphere so far
+            stats[counts_slot] = wp.float64(flags[2])  # ejected so far
+            stats[counts_slot + 1] = wp.float64(flags[3])  # put back out of a sphere so far
             for k in range(n_force):
                 f = force[k]
                 stats[10 + 3 * k] = f[0]

@@ -75,8 +75,9 @@ def build(scene) -> Setup:
         fluid = fluid[np.linalg.norm(fluid - c, axis=1) >= scene.radius + SPHERE_GAP * d]
         sphere = Solid("sphere", "sphere", sample_sphere(c, scene.radius, d, scene.shell_offset), probed=True, center=tuple(c), radius=scene.radius)
         return Setup(fluid, [container(scene.box, d), sphere], (0, 0, 0), tuple(scene.box), d,
-                     settle_time=scene.settle_time, settle_damping=scene.settle_damping, remove_trapped=scene.remove_trapped,
-                     keep_out_of_spheres=scene.keep_fluid_out)
+                     settle_time=scene.settle_time, settle_damping=scene.settle_damping, keep_out_of_spheres=scene.keep_fluid_out,
+                     # with the fluid kept out every step, nothing can be inside when settling ends: no host pass over x
+                     remove_trapped=scene.remove_trapped and not scene.keep_fluid_out)
     raise TypeError(f"unknown scene {type(scene).__name__}")
 
 

@@ -312,7 +312,7 @@ class Simulation:
         self.solver_cond = {k: wp.zeros(1, dtype=wp.int32, device=dev) for k in ("density", "divergence")}
         self.solver_err = {k: wp.zeros(1, dtype=wp.float64, device=dev) for k in ("density", "divergence")}
         self.overflow = wp.zeros(2, dtype=wp.int32, device=dev)
-        self._ejected_slot = 10 + 3 * max(1, self.n_probed)  # after the force slots (gather_stats writes it there)
+        self._ejected_slot = 10 + 3 * max(1, self.n_probed)  # the run's counts, after the force slots (written by gather_stats)
         self._returned_slot = self._ejected_slot + 1
         self.stats = wp.zeros(self._returned_slot + 1, dtype=wp.float64, device=dev)
         self._graph, self._graph_key = None, None
@@ -523,7 +523,7 @@ class Simulation:
         wp.launch_tiled(K["gather_stats"], dim=[1], block_dim=REDUCE_BLOCK,
                   inputs=[self.n_active, self.flags, self.overflow, self.speed_front, self.solver_it["density"],
                           self.solver_it["divergence"], self.solver_err["density"], self.solver_err["divergence"],
-                          self.force, self.n_probed],
+                          self.force, self.n_probed, self._ejected_slot],
                   outputs=[self.stats], device=dev)
 
     def _use_graph(self, p: SolverParams) -> bool:

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+import math
+from typing import Annotated, Any
 
-from pydantic import BaseModel, ConfigDict, Field, JsonValue, StringConstraints, create_model
+from pydantic import BaseModel, ConfigDict, Field, JsonValue, StringConstraints, create_model, model_validator
 from pydantic.fields import FieldInfo
+from pydantic_core import PydanticCustomError
 
 from solver import JobSpec, SolverParams
 
@@ -19,10 +21,35 @@ EXAMPLE_JOB = {"scene": {"kind": "hydrostatic", "spacing": 0.1, "box": [0.5, 1.0
                "params": {"density_threshold": 1e-4}, "steps": 20, "snapshot_interval": 10}
 
 
+def non_finite_path(data: Any) -> str | None:
+    """The dotted path of the first NaN or ±Infinity in a parsed JSON body, or None (iterative: bodies may nest deeply)."""
+    stack = [((), data)]
+    while stack:
+        path, node = stack.pop()
+        if isinstance(node, float) and not math.isfinite(node):
+            return ".".join(map(str, path)) or "body"
+        if isinstance(node, dict):
+            stack.extend(((*path, k), v) for k, v in node.items())
+        elif isinstance(node, list | tuple):
+            stack.extend(((*path, i), v) for i, v in enumerate(node))
+    return None
+
+
+def refuse_non_finite(cls, data: Any) -> Any:
+    # JSON bodies may carry NaN/Infinity literals (and 1e400 parses as inf); the solver's models refuse them too,
+    # but this names the field in every body, sweeps' free-form values included
+    where = non_finite_path(data)
+    if where is not None:
+        raise PydanticCustomError("finite_number", "{where}: must be a finite number (NaN and Infinity are not accepted)",
+                                  {"where": where})
+    return data
+
+
 class JobRequest(JobSpec):
     """A `JobSpec` plus how often the worker keeps particle snapshots and checkpoints (0 = never)."""
 
-    model_config = ConfigDict(json_schema_extra={"examples": [EXAMPLE_JOB]})
+    model_config = ConfigDict(json_schema_extra={"examples": [EXAMPLE_JOB]}, allow_inf_nan=False)
+    _finite = model_validator(mode="before")(classmethod(refuse_non_finite))
 
     snapshot_interval: int = Field(0, ge=0, le=MAX_INTERVAL, description="write a particle snapshot every N steps (0: only the final state)")
     checkpoint_interval: int = Field(DEFAULT_CHECKPOINT_INTERVAL, ge=0, le=MAX_INTERVAL,
@@ -40,8 +67,10 @@ def _optional(f: FieldInfo) -> tuple:
 
 ParamsPatch = create_model(
     "ParamsPatch",
-    __config__=ConfigDict(extra="forbid", json_schema_extra={"examples": [{"density_threshold": 1e-5, "min_density_iterations": 3}]}),
+    __config__=ConfigDict(extra="forbid", allow_inf_nan=False,
+                          json_schema_extra={"examples": [{"density_threshold": 1e-5, "min_density_iterations": 3}]}),
     __doc__="Any subset of the live parameters (`SolverParams`); each is validated with its own bounds.",
+    __validators__={"_finite": model_validator(mode="before")(classmethod(refuse_non_finite))},
     **{name: _optional(f) for name, f in SolverParams.model_fields.items()},
 )
 
@@ -51,7 +80,9 @@ SweepKey = Annotated[str, StringConstraints(pattern=r"^(params|numerics|scene)\.
 class ExperimentRequest(BaseModel):
     model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{
         "base": {k: v for k, v in EXAMPLE_JOB.items() if k != "snapshot_interval"},
-        "sweep": {"params.density_threshold": [1e-3, 1e-4], "params.warm_start": ["off", "splishsplash"]}, "repeats": 1}]})
+        "sweep": {"params.density_threshold": [1e-3, 1e-4], "params.warm_start": ["off", "splishsplash"]}, "repeats": 1}]},
+        allow_inf_nan=False)
+    _finite = model_validator(mode="before")(classmethod(refuse_non_finite))
 
     base: JobSpec
     sweep: dict[SweepKey, Annotated[list[JsonValue], Field(min_length=1, max_length=64)]] = Field(

@@ -16,7 +16,8 @@ Vec3 = tuple[float, float, float]
 
 class _Strict(BaseModel):
     # Unknown fields are errors, not silently dropped: a typo in `--set` or a JSON body must fail.
-    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+    # NaN and ±Infinity are refused in every float (JSON bodies may carry them as literals).
+    model_config = ConfigDict(extra="forbid", validate_assignment=True, allow_inf_nan=False)
 
 
 class SolverParams(_Strict):

@@ -24,7 +24,8 @@ from solver.simulation import DEFAULT_MAX_PARTICLES
 from . import __version__, experiments, export
 from .api_models import ExperimentRequest, JobCreated, JobRequest, ParamsAccepted, ParamsPatch
 from .jobs import JobError, JobManager
-from .security import DEFAULT_MAX_BODY_BYTES, BodySizeLimit, token_checker
+from .limits import Limits
+from .security import DEFAULT_MAX_BODY_BYTES, BodySizeLimit, LastResort, token_checker
 from .static_files import mount_static
 from .store import STATUSES, Store
 
@@ -33,6 +34,7 @@ log = logging.getLogger("dfsph.app")
 JobId = Annotated[int, PathParam(ge=1, le=2**62, description="job id")]
 ExpId = Annotated[int, PathParam(ge=1, le=2**62, description="experiment id")]
 Step = Annotated[int, Query(ge=0, le=2**62)]
+MAX_MESSAGE_CHARS, MAX_MESSAGES = 300, 20
 
 
 def _validation_detail(errors) -> str:
@@ -40,8 +42,11 @@ def _validation_detail(errors) -> str:
     for e in errors:
         # "body" and the scene's discriminator tag ("hydrostatic") say nothing the user needs
         loc = ".".join(str(p) for p in e.get("loc", ()) if p != "body" and p not in SCENE_MODELS)
-        parts.append(f"{loc}: {e.get('msg')}" if loc else str(e.get("msg")))
-    return "; ".join(parts) or "invalid request"
+        part = f"{loc}: {e.get('msg')}" if loc else str(e.get("msg"))
+        # pydantic quotes the input and the keys: a huge string is not echoed back whole
+        parts.append(part if len(part) <= MAX_MESSAGE_CHARS else part[:MAX_MESSAGE_CHARS] + "…")
+    more = f"; and {len(parts) - MAX_MESSAGES} more" if len(parts) > MAX_MESSAGES else ""
+    return "; ".join(parts[:MAX_MESSAGES]) + more or "invalid request"
 
 
 def _job_view(manager: JobManager, job: dict) -> dict:
@@ -59,12 +64,15 @@ def _job_view(manager: JobManager, job: dict) -> dict:
 
 
 def create_app(data_dir: str | Path = "data", device: str | None = None, token: str | None = None,
-               max_particles: int = DEFAULT_MAX_PARTICLES, max_steps: int | None = None,
-               max_body_bytes: int = DEFAULT_MAX_BODY_BYTES, max_sweep_jobs: int = experiments.DEFAULT_MAX_SWEEP_JOBS,
-               max_series_rows: int = 100_000, start_worker: bool = True) -> FastAPI:
-    """The app with its own store (in `data_dir`) and worker; the worker runs from start-up to shut-down."""
+               max_particles: int = DEFAULT_MAX_PARTICLES, max_steps: int | None = None, max_sim_time: float | None = None,
+               max_run_hours: float | None = None, max_body_bytes: int = DEFAULT_MAX_BODY_BYTES,
+               max_sweep_jobs: int = experiments.DEFAULT_MAX_SWEEP_JOBS, max_series_rows: int = 100_000,
+               start_worker: bool = True) -> FastAPI:
+    """The app with its own store (in `data_dir`) and worker; the worker runs from start-up to shut-down.
+    A cap left None comes from the environment (DFSPH_MAX_STEPS, ...) or its default (server/limits.py)."""
+    limits = Limits.from_env(max_steps=max_steps, max_sim_time=max_sim_time, max_run_hours=max_run_hours)
     store = Store(data_dir)
-    manager = JobManager(store, device=device, max_particles=max_particles, max_steps=max_steps)
+    manager = JobManager(store, device=device, max_particles=max_particles, limits=limits)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
@@ -82,6 +90,7 @@ def create_app(data_dir: str | Path = "data", device: str | None = None, token: 
     app.state.manager = manager
     mount_static(app)  # the dashboard at /
     app.state.viewer_url = None  # the viewer sets this when it serves (see server/viewer.py)
+    app.add_middleware(LastResort)  # innermost: a bug answers 500 with a detail and keeps the connection
     app.add_middleware(BodySizeLimit, max_bytes=max_body_bytes)
     mutating = [Depends(token_checker(token))]
 

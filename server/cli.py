@@ -10,6 +10,8 @@ from pathlib import Path
 
 from solver.errors import SolverError
 
+from .limits import DEFAULT_MAX_RUN_HOURS, DEFAULT_MAX_SIM_TIME, DEFAULT_MAX_STEPS
+
 
 def _cmd_run(args) -> int:
     from .runner import run_job
@@ -47,7 +49,15 @@ def _cmd_serve(args) -> int:
         print(f"dfsph: binding {args.host} (not loopback) needs a token: --token or DFSPH_TOKEN", file=sys.stderr)
         return 2
     kw = {} if args.max_particles is None else {"max_particles": args.max_particles}
-    app = create_app(args.data, device=args.device, token=token, max_steps=args.max_steps, **kw)
+    try:
+        app = create_app(args.data, device=args.device, token=token, max_steps=args.max_steps, max_sim_time=args.max_sim_time,
+                         max_run_hours=args.max_run_hours, **kw)
+    except ValueError as e:  # a cap out of range, from a flag or the environment
+        print(f"dfsph: {e}", file=sys.stderr)
+        return 2
+    limits = app.state.manager.limits
+    print(f"dfsph: refusing jobs over {limits.max_steps:,} steps, {limits.max_sim_time:g} s simulated or about "
+          f"{limits.max_run_hours:g} h of run time (--max-steps, --max-sim-time, --max-run-hours)", file=sys.stderr)
     if args.demo:
         spec = build_spec(DEMO_JOB["scene"], steps=DEMO_JOB["steps"])
         job_id = app.state.manager.submit(spec, snapshot_interval=DEMO_JOB["snapshot_interval"])
@@ -95,7 +105,12 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--token", default=None, help="bearer token for every mutating route (default: $DFSPH_TOKEN)")
     v.add_argument("--demo", action="store_true", help="queue a small demo dam break at start")
     v.add_argument("--max-particles", type=int, default=None, help="refuse jobs with more fluid particles than this")
-    v.add_argument("--max-steps", type=int, default=None, help="refuse jobs with more steps than this")
+    v.add_argument("--max-steps", type=int, default=None,
+                   help=f"refuse jobs that may take more steps than this (default: $DFSPH_MAX_STEPS or {DEFAULT_MAX_STEPS:,})")
+    v.add_argument("--max-sim-time", type=float, default=None,
+                   help=f"refuse jobs of more simulated seconds than this (default: $DFSPH_MAX_SIM_TIME or {DEFAULT_MAX_SIM_TIME:g})")
+    v.add_argument("--max-run-hours", type=float, default=None,
+                   help=f"refuse jobs estimated to run longer than this (default: $DFSPH_MAX_RUN_HOURS or {DEFAULT_MAX_RUN_HOURS:g})")
     v.add_argument("--viewer-host", default="127.0.0.1", help="address of the 3D viewer (viser; no authentication: keep it on loopback)")
     v.add_argument("--viewer-port", type=int, default=8080, help="port of the 3D viewer (the next free one if taken)")
     v.add_argument("--no-viewer", action="store_true", help="do not start the 3D viewer")

@@ -52,6 +52,7 @@ from solver.metrics import PHASES, StepRecord
 from solver.simulation import DEFAULT_MAX_PARTICLES, estimate_memory, free_memory, list_index_limit, resolve_device
 
 from . import results
+from .limits import Limits
 from .specs import validation_message
 from .store import FINISHED, Store
 
@@ -124,11 +125,11 @@ def record_from_row(row: dict, solid_names: list[str]) -> StepRecord:
 
 class JobManager:
     def __init__(self, store: Store, device: str | None = None, max_particles: int = DEFAULT_MAX_PARTICLES,
-                 max_steps: int | None = None, flush_interval: float = 0.25):
+                 limits: Limits | None = None, flush_interval: float = 0.25):
         self.store = store
         self.device = resolve_device(device)
         self.max_particles = max_particles
-        self.max_steps = max_steps
+        self.limits = limits or Limits()
         self.flush_interval = flush_interval  # seconds between series writes: polling sees rows this fresh
         self._cv = threading.Condition()
         self._active: _Active | None = None
@@ -173,11 +174,6 @@ class JobManager:
     # ------------------------------------------------------------------ commands
     def check_spec(self, spec: JobSpec) -> dict:
         """Refuse, before queueing, a job that cannot run here: too long, too many particles, too big for the device."""
-        n = spec.n_steps()
-        if self.max_steps is not None:
-            worst = n if n is not None else math.ceil(spec.time / spec.params.dt_min)
-            if worst > self.max_steps:
-                raise TooLarge(f"job has up to {worst:,} steps, more than this server's limit of {self.max_steps:,}")
         try:
             est = estimate_memory(spec)
         except (ArithmeticError, ValueError, MemoryError) as e:
@@ -186,6 +182,9 @@ class JobManager:
             raise Invalid("the scene holds no fluid particle")
         if est["fluid"] > self.max_particles:
             raise TooLarge(f"scene has {est['fluid']:,} fluid particles, more than this server's limit of {self.max_particles:,}")
+        over = self.limits.exceeded(spec, est["fluid"], self.device)
+        if over:
+            raise TooLarge(over)
         too_long = list_index_limit(spec, est["fluid"])
         if too_long:
             raise TooLarge(too_long)
@@ -272,6 +271,7 @@ class JobManager:
                 for c in a.pending:
                     base = base | c
                 self._validate(base | changes)
+                self._check_live_limits(job_id, base | changes)
                 a.pending.append(dict(changes))
                 return a.applied_through + 1
             job = self._job(job_id)
@@ -283,8 +283,20 @@ class JobManager:
             for c in self.store.param_changes(job_id, after_step=job["checkpoint_step"]):
                 base |= c["changes"]
             self._validate(base | changes)
+            self._check_live_limits(job_id, base | changes)
             self.store.add_param_change(job_id, step, dict(changes))
             return step
+
+    def _check_live_limits(self, job_id: int, params: dict) -> None:
+        # a change may not take the job past a cap either: a smaller dt_min under adaptive Δt, many more iterations
+        job = self._job(job_id)
+        data = job["spec"] | {"params": params}
+        if job["total_steps"] is not None:
+            data["steps"] = job["total_steps"]  # fixed when queued: a new dt changes the time simulated, not the steps
+        spec = JobSpec.model_validate(data)
+        over = self.limits.exceeded(spec, estimate_memory(spec)["fluid"], self.device)
+        if over:
+            raise TooLarge(f"with this change the {over}")
 
     @staticmethod
     def _validate(params: dict) -> None:
@@ -405,6 +417,10 @@ class JobManager:
                         return "interrupted"
                     if a.cancel:
                         break
+                    if a.total is None and sim.step_index >= self.limits.max_steps:
+                        # a time under adaptive Δt was checked against the cap when queued; this holds it whatever happens
+                        raise SimulationFailed(f"reached this server's limit of {self.limits.max_steps:,} steps before "
+                                               f"the simulated time {spec.time:g} s", sim.step_index + 1)
                     if a.pause:
                         flush()
                         while a.pause and not a.cancel and not self._stop:

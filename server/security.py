@@ -1,12 +1,17 @@
-"""Limits and access: a request-body size cap (ASGI middleware) and a bearer token for mutating routes."""
+"""Limits and access: a request-body size cap and a last-resort error answer (ASGI middleware), and a bearer
+token for mutating routes."""
 
 from __future__ import annotations
 
 import hmac
 import ipaddress
 import json
+import logging
 
 from fastapi import HTTPException, Request
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+log = logging.getLogger("dfsph.app")
 
 DEFAULT_MAX_BODY_BYTES = 1 << 20
 
@@ -20,6 +25,42 @@ def is_loopback(host: str) -> bool:
         return False
 
 
+async def send_json(send, status: int, detail: str, headers: tuple = ()) -> None:
+    body = json.dumps({"detail": detail}).encode()
+    await send({"type": "http.response.start", "status": status,
+                "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode()), *headers]})
+    await send({"type": "http.response.body", "body": body})
+
+
+class LastResort:
+    """A bug in a route answers 500 with a one-line detail instead of reaching the ASGI server, which would also
+    close the client's keep-alive connection. Bad input never gets here: the routes' validation answers 4xx."""
+
+    def __init__(self, app):
+        self.app = app
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+        started = False
+
+        async def tracked_send(message):
+            nonlocal started
+            if message["type"] == "http.response.start":
+                started = True
+            await send(message)
+
+        try:
+            await self.app(scope, receive, tracked_send)
+        except StarletteHTTPException:
+            raise  # BodySizeLimit's 413, raised inside the body read, is answered further out
+        except Exception as e:
+            log.exception("%s %s failed", scope.get("method"), scope.get("path"))
+            if started:
+                raise
+            await send_json(send, 500, f"internal error: {type(e).__name__} (see the server log)")
+
+
 class BodySizeLimit:
     """Answer 413 to a body larger than `max_bytes`, whether it says its length up front or streams."""
 
@@ -28,10 +69,7 @@ class BodySizeLimit:
         self.max_bytes = max_bytes
 
     async def _reject(self, send):
-        body = json.dumps({"detail": f"request body larger than {self.max_bytes} bytes"}).encode()
-        await send({"type": "http.response.start", "status": 413,
-                    "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
-        await send({"type": "http.response.body", "body": body})
+        await send_json(send, 413, f"request body larger than {self.max_bytes} bytes")
 
     async def __call__(self, scope, receive, send):
         if scope["type"] != "http":

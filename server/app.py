@@ -25,7 +25,7 @@ from . import __version__, experiments, export
 from .api_models import ExperimentRequest, JobCreated, JobRequest, ParamsAccepted, ParamsPatch
 from .jobs import JobError, JobManager
 from .limits import Limits
-from .security import DEFAULT_MAX_BODY_BYTES, BodySizeLimit, LastResort, token_checker
+from .security import DEFAULT_MAX_BODY_BYTES, BodySizeLimit, LastResort, LoopbackHostOnly, SameOriginOnly, token_checker
 from .static_files import mount_static
 from .store import STATUSES, Store
 
@@ -67,7 +67,7 @@ def create_app(data_dir: str | Path = "data", device: str | None = None, token: 
                max_particles: int = DEFAULT_MAX_PARTICLES, max_steps: int | None = None, max_sim_time: float | None = None,
                max_run_hours: float | None = None, max_body_bytes: int = DEFAULT_MAX_BODY_BYTES,
                max_sweep_jobs: int = experiments.DEFAULT_MAX_SWEEP_JOBS, max_series_rows: int = 100_000,
-               start_worker: bool = True) -> FastAPI:
+               allowed_origins: tuple[str, ...] = (), loopback_host_only: bool = False, start_worker: bool = True) -> FastAPI:
     """The app with its own store (in `data_dir`) and worker; the worker runs from start-up to shut-down.
     A cap left None comes from the environment (DFSPH_MAX_STEPS, ...) or its default (server/limits.py)."""
     limits = Limits.from_env(max_steps=max_steps, max_sim_time=max_sim_time, max_run_hours=max_run_hours)
@@ -92,6 +92,9 @@ def create_app(data_dir: str | Path = "data", device: str | None = None, token: 
     app.state.viewer_url = None  # the viewer sets this when it serves (see server/viewer.py)
     app.add_middleware(LastResort)  # innermost: a bug answers 500 with a detail and keeps the connection
     app.add_middleware(BodySizeLimit, max_bytes=max_body_bytes)
+    app.add_middleware(SameOriginOnly, allowed_origins=allowed_origins)  # refused before the body is read
+    if loopback_host_only:
+        app.add_middleware(LoopbackHostOnly)
     mutating = [Depends(token_checker(token))]
 
     # ------------------------------------------------------------------ errors: always 4xx with a message

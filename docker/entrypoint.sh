@@ -46,8 +46,8 @@ if [ "$1" = "dfsph" ] && [ "${2:-}" = "serve" ]; then
     fi
     case " $* " in
         *" --host 127.0.0.1 "*|*" --host localhost "*) ;;
-        *) if [ -z "${DFSPH_TOKEN:-}" ]; then
-               log "DFSPH_TOKEN is empty: the server refuses a non-loopback bind without a token"
+        *) if [ -z "${DFSPH_TOKEN:-}" ] && [ -z "${DFSPH_TOKEN_FILE:-}" ]; then
+               log "DFSPH_TOKEN and DFSPH_TOKEN_FILE are empty: the server refuses a non-loopback bind without a token"
            fi ;;
     esac
 fi

@@ -37,6 +37,25 @@ def _cmd_scenes(args) -> int:
 DEMO_JOB = {"scene": "dam_break_small", "steps": 400, "snapshot_interval": 20}
 
 
+def _token(args) -> str | None:
+    """The bearer token: --token (visible to every user in `ps`, so warned about), --token-file or $DFSPH_TOKEN_FILE,
+    or $DFSPH_TOKEN."""
+    if args.token:
+        print("dfsph: warning: --token puts the secret in the process list (ps, /proc); prefer DFSPH_TOKEN or --token-file",
+              file=sys.stderr)
+        return args.token
+    token_file = args.token_file or os.environ.get("DFSPH_TOKEN_FILE")  # e.g. a Docker secret, /run/secrets/...
+    if token_file:
+        path = Path(token_file)
+        token = path.read_text().strip()
+        if not token:
+            raise ValueError(f"token file {path} is empty")
+        if os.name == "posix" and path.stat().st_mode & 0o077:
+            print(f"dfsph: warning: token file {path} is readable by other users (chmod 600 it)", file=sys.stderr)
+        return token
+    return os.environ.get("DFSPH_TOKEN") or None
+
+
 def _cmd_serve(args) -> int:
     import uvicorn
 
@@ -44,14 +63,21 @@ def _cmd_serve(args) -> int:
     from .security import is_loopback
     from .specs import build_spec
 
-    token = args.token or os.environ.get("DFSPH_TOKEN") or None
-    if not is_loopback(args.host) and not token:
-        print(f"dfsph: binding {args.host} (not loopback) needs a token: --token or DFSPH_TOKEN", file=sys.stderr)
+    try:
+        token = _token(args)
+    except (OSError, ValueError) as e:
+        print(f"dfsph: {e}", file=sys.stderr)
         return 2
+    if not is_loopback(args.host) and not token:
+        print(f"dfsph: binding {args.host} (not loopback) needs a token: DFSPH_TOKEN, --token-file or DFSPH_TOKEN_FILE",
+              file=sys.stderr)
+        return 2
+    origins = [*(args.allow_origin or []), *os.environ.get("DFSPH_ALLOWED_ORIGINS", "").replace(",", " ").split()]
     kw = {} if args.max_particles is None else {"max_particles": args.max_particles}
     try:
         app = create_app(args.data, device=args.device, token=token, max_steps=args.max_steps, max_sim_time=args.max_sim_time,
-                         max_run_hours=args.max_run_hours, **kw)
+                         max_run_hours=args.max_run_hours, allowed_origins=tuple(origins),
+                         loopback_host_only=is_loopback(args.host), **kw)
     except ValueError as e:  # a cap out of range, from a flag or the environment
         print(f"dfsph: {e}", file=sys.stderr)
         return 2
@@ -98,11 +124,16 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("scenes", help="list the scenes, presets and their parameters")
     s.set_defaults(func=_cmd_scenes)
     v = sub.add_parser("serve", help="serve the lab: REST API and the worker that runs queued jobs")
-    v.add_argument("--host", default="127.0.0.1", help="address to bind (not loopback: needs --token)")
+    v.add_argument("--host", default="127.0.0.1", help="address to bind (not loopback: needs a token)")
     v.add_argument("--port", type=int, default=8000)
     v.add_argument("--data", default="data", help="data directory: SQLite store and result files (default ./data)")
     v.add_argument("--device", default=None, help="cpu, cuda or cuda:N (default: the best present)")
-    v.add_argument("--token", default=None, help="bearer token for every mutating route (default: $DFSPH_TOKEN)")
+    t = v.add_mutually_exclusive_group()
+    t.add_argument("--token-file", default=None,
+                   help="file holding the bearer token for every mutating route (default: $DFSPH_TOKEN_FILE, else $DFSPH_TOKEN itself)")
+    t.add_argument("--token", default=None, help="the bearer token itself (shows in `ps`: prefer DFSPH_TOKEN or --token-file)")
+    v.add_argument("--allow-origin", action="append", metavar="ORIGIN",
+                   help="another origin (e.g. http://127.0.0.1:3000) whose pages may change state here; also $DFSPH_ALLOWED_ORIGINS")
     v.add_argument("--demo", action="store_true", help="queue a small demo dam break at start")
     v.add_argument("--max-particles", type=int, default=None, help="refuse jobs with more fluid particles than this")
     v.add_argument("--max-steps", type=int, default=None,

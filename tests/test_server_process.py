@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import io
 import os
+import secrets
 import signal
 import socket
 import subprocess
@@ -29,11 +30,11 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def start_server(data: Path, port: int, log: Path) -> subprocess.Popen:
-    env = os.environ | {"PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+def start_server(data: Path, port: int, log: Path, *extra: str, env: dict | None = None) -> subprocess.Popen:
+    env = os.environ | {"PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")} | (env or {})
     out = open(log, "ab")
     proc = subprocess.Popen([sys.executable, "-m", "server.cli", "serve", "--port", str(port), "--data", str(data),
-                             "--device", "cpu", "--log-level", "warning"], cwd=ROOT, env=env, stdout=out, stderr=out)
+                             "--device", "cpu", "--log-level", "warning", *extra], cwd=ROOT, env=env, stdout=out, stderr=out)
     client = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=10)
 
     def up():
@@ -99,3 +100,32 @@ def test_sigkill_mid_job_then_restart_and_resume(tmp_path, servers):
     np.testing.assert_allclose(resumed["x"], uninterrupted["x"], atol=1e-5)
     ref_rows = c.get(f"/jobs/{ref}/series").json()
     assert [r["density_iterations"] for r in rows] == [r["density_iterations"] for r in ref_rows]
+
+
+def test_token_from_a_file_stays_out_of_the_process_list(tmp_path, servers):
+    """`--token` put the secret in `ps` for every user of the machine: a file (or DFSPH_TOKEN) keeps it out, and
+    --token still works but warns. The served process also refuses other origins and non-loopback host names."""
+    secret = "s3cret-" + secrets.token_hex(8)
+    token_file = tmp_path / "token"
+    token_file.write_text(secret + "\n")
+    token_file.chmod(0o600)
+    log = tmp_path / "server.log"
+    server = start_server(tmp_path / "data", free_port(), log, "--token-file", str(token_file), "--no-viewer",
+                          env={"DFSPH_TOKEN": ""})
+    servers.append(server)
+    assert secret.encode() not in Path(f"/proc/{server.pid}/cmdline").read_bytes()
+    c, auth = server.client, {"Authorization": f"Bearer {secret}"}
+    assert c.post("/jobs", json=tiny(5)).status_code == 401
+    jid = c.post("/jobs", json=tiny(5), headers=auth).json()["id"]
+    assert c.delete(f"/jobs/{jid}", headers=auth | {"Origin": "http://evil.example"}).status_code == 403
+    # a name of another site re-pointed at 127.0.0.1 (DNS rebinding) is same-origin to the browser: refused by name
+    assert c.get("/health", headers={"Host": f"evil.example:{c.base_url.port}"}).status_code == 421
+    assert c.get("/health", headers={"Host": f"localhost:{c.base_url.port}"}).status_code == 200
+    assert "--token puts the secret" not in log.read_text()
+    server.kill()
+    server.wait(10)
+
+    server = start_server(tmp_path / "data", free_port(), log, "--token", secret, "--no-viewer")
+    servers.append(server)
+    assert server.client.post("/jobs", json=tiny(5), headers=auth).status_code == 201
+    assert "warning: --token puts the secret in the process list" in log.read_text()

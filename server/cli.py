@@ -8,9 +8,9 @@ import os
 import sys
 from pathlib import Path
 
-from solver.errors import SolverError
+from solver.errors import ConfigError, SolverError
 
-from .limits import DEFAULT_MAX_RUN_HOURS, DEFAULT_MAX_SIM_TIME, DEFAULT_MAX_STEPS
+from .limits import CEILING_STEPS, DEFAULT_MAX_RUN_HOURS, DEFAULT_MAX_SIM_TIME, DEFAULT_MAX_STEPS, worst_case_steps
 
 
 def _cmd_run(args) -> int:
@@ -18,6 +18,8 @@ def _cmd_run(args) -> int:
     from .specs import build_spec
 
     spec = build_spec(args.scene, args.set or [], steps=args.steps, time=args.time)
+    if worst_case_steps(spec) > CEILING_STEPS:  # time / dt past any run (and past an int: OverflowError)
+        raise ConfigError(f"time {spec.time:g} s takes more than {CEILING_STEPS:.0e} steps")
     summary = run_job(spec, args.device, Path(args.out), progress=not args.quiet)
     brief = {k: summary.get(k) for k in ("status", "steps", "ms_per_step_median", "density_error_mean", "particles")}
     print(json.dumps(brief, default=float))

@@ -49,6 +49,8 @@ def test_sphere_summary_has_solid_force(tmp_path):
     (["run", "hydrostatic", "--set", "params.no_such_thing=1"], "unknown parameter"),
     (["run", "dam_break", "--set", "scene.spacing=0.004"], "particles"),
     (["run", "hydrostatic", "--set", "params.min_density_iterations=50", "--set", "params.max_density_iterations=10"], "min_density"),
+    (["run", "hydrostatic", "--time", "1e308"], "steps"),  # time / dt overflowed the step count: a traceback
+    (["run", "hydrostatic", "--time", "Infinity"], "finite"),
 ])
 def test_bad_input_is_one_clear_line_and_writes_nothing(tmp_path, args, needle):
     out = tmp_path / "out"

@@ -1,8 +1,9 @@
 """The REST API: FastAPI routes over the job manager and the store. OpenAPI at /docs.
 
 Every error is a 4xx with a one-line `detail`: bad input 422, unknown id 404, a command that does
-not fit the job's state 409, too large 413, missing token 401. Routes never touch Warp: they
-talk to `JobManager` (commands) and `Store` (reads).
+not fit the job's state 409, too large 413, missing token 401, another origin 403, a non-loopback
+host name on a loopback bind 421 (docs/server.md); a bug answers 500 through the last resort. Routes
+never touch Warp: they talk to `JobManager` (commands) and `Store` (reads).
 """
 
 

@@ -293,8 +293,11 @@ class JobManager:
         data = job["spec"] | {"params": params}
         if job["total_steps"] is not None:
             data["steps"] = job["total_steps"]  # fixed when queued: a new dt changes the time simulated, not the steps
-        spec = JobSpec.model_validate(data)
-        over = self.limits.exceeded(spec, estimate_memory(spec)["fluid"], self.device)
+        try:
+            spec = JobSpec.model_validate(data)
+            over = self.limits.exceeded(spec, estimate_memory(spec)["fluid"], self.device)
+        except (ValidationError, SolverError) as e:
+            raise Invalid(validation_message(e) if isinstance(e, ValidationError) else str(e)) from None
         if over:
             raise TooLarge(f"with this change the {over}")
 

@@ -1,4 +1,4 @@
-"""`dfsph`: run a scene (`dfsph run`), list the scenes (`dfsph scenes`), serve the lab (`dfsph serve`)."""
+"""`dfsph`: run a scene (`dfsph run`), list the scenes (`dfsph scenes`), serve the lab (`dfsph serve`), benchmark (`dfsph bench`)."""
 
 from __future__ import annotations
 
@@ -101,10 +101,16 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--no-viewer", action="store_true", help="do not start the 3D viewer")
     v.add_argument("--log-level", default="info", choices=["critical", "error", "warning", "info", "debug"])
     v.set_defaults(func=_cmd_serve)
+    sub.add_parser("bench", help="run a benchmark suite: `dfsph bench SUITE …` (see `dfsph bench --help`)", add_help=False)
     return p
 
 
 def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["bench"]:  # the benchmark suites have their own arguments: `dfsph bench SUITE …` is `python -m benchmarks SUITE …`
+        from benchmarks.cli import main as bench
+
+        return bench(argv[1:])
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)

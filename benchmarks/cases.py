@@ -1,0 +1,35 @@
+"""A benchmark case as data: a scene, its settings, what is measured, at the paper's size and at a small CPU size."""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass, field
+
+SIZES = ("paper", "small")
+
+
+def merged(base: dict, over: dict) -> dict:
+    """`base` with `over` laid over it, dictionaries merged key by key."""
+    out = copy.deepcopy(base)
+    for k, v in over.items():
+        out[k] = merged(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else copy.deepcopy(v)
+    return out
+
+
+@dataclass(frozen=True)
+class Case:
+    name: str
+    measure: str  # a key of measures.MEASURES
+    scene: dict  # the paper's size
+    params: dict = field(default_factory=dict)  # SolverParams fields
+    numerics: dict = field(default_factory=dict)  # Numerics fields
+    settings: dict = field(default_factory=dict)  # the measure's own: steps, warm-up, repeats, end time, ...
+    small: dict = field(default_factory=dict)  # overrides at --size small: {"scene": …, "settings": …, …}
+    estimate_s: float = 10.0  # its run time at the paper's size on an H100 (set-up included), for the GPU runner's parts
+    paper: dict = field(default_factory=dict)  # the seed paper's figures for this case, by metric name
+    about: str = ""
+
+    def at(self, size: str) -> dict:
+        """The case's spec and settings at `size` ('paper' or 'small')."""
+        base = {"scene": self.scene, "params": self.params, "numerics": self.numerics, "settings": self.settings}
+        return merged(base, self.small) if size == "small" else copy.deepcopy(base)

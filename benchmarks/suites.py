@@ -1,0 +1,182 @@
+"""Every suite and its cases, in one place. A case is data (cases.Case): scene, settings, what it measures, its small size.
+
+`estimate_s` is a case's run time at the paper's size on an H100 (set-up and kernel compilation of a warm cache
+included), from the committed runs its figures replace; the GPU runner packs cases into parts by it.
+"""
+
+from __future__ import annotations
+
+from .cases import Case
+
+# The paper's normalisation: every step exactly 12 density and 2 divergence iterations (min = max).
+PINNED = {"min_density_iterations": 12, "max_density_iterations": 12, "min_divergence_iterations": 2, "max_divergence_iterations": 2}
+P = 0.01  # the paper's thresholds are percentages: 0.1 means 0.1 % = 1e-3
+
+DAM_1M = {"kind": "dam_break", "spacing": 0.05}  # 1.1 M fluid + ~420 k boundary particles
+DAM_288K = {"kind": "dam_break", "spacing": 0.0794}
+DAM_SMALL = {"kind": "dam_break", "box": [1.6, 0.8, 0.4], "fluid": [0.6, 0.6, 0.4], "spacing": 0.08}  # 245 fluid particles
+SPHERE = {"kind": "immersed_sphere", "spacing": 0.05, "box": [2.5, 3.0, 2.5], "fluid_height": 2.5, "radius": 0.5, "settle_time": 2.0}
+SPHERE_SMALL = {"kind": "immersed_sphere", "spacing": 0.1, "box": [1.0, 1.0, 1.0], "fluid_height": 0.9, "radius": 0.25, "settle_time": 0.1}
+TANK = {"kind": "hydrostatic", "box": [1.0, 2.0, 1.0], "fluid_height": 1.0, "spacing": 0.02, "settle_time": 0.5}
+TANK_SMALL = {"kind": "hydrostatic", "box": [0.5, 1.0, 0.5], "fluid_height": 0.5, "spacing": 0.05, "settle_time": 0.03}
+
+QUICK = {"settings": {"steps": 2, "warmup": 1, "repeats": 2, "phase_steps": 1}}  # the small size of a timing case
+SMALL_DAM = {"scene": DAM_SMALL} | QUICK
+TIMING = {"steps": 20, "warmup": 5, "repeats": 3}
+
+
+def timing(name, scene, numerics=None, params=None, estimate_s=8.0, paper=None, about="", **settings):
+    return Case(name, "step_time", scene, params=PINNED | (params or {}), numerics=numerics or {}, settings=TIMING | settings,
+                small=SMALL_DAM, estimate_s=estimate_s, paper=paper or {}, about=about)
+
+
+# ---------------------------------------------------------------- paper: the seed paper's Tables 1–7 and Fig. 3
+PAPER_T1 = {  # seconds for the 5 s dam break, 288 k: GTX 1070, RTX 2070 Super (vec3, vec4 per precision)
+    ("vec3", "fp32"): (84, 31.6), ("vec4", "fp32"): (82, 34.9), ("vec3", "fp64"): (216, 219), ("vec4", "fp64"): (216, 196)}
+PAPER_T2 = {"random": 600.2, "xyz": 294.7, "morton": 302.8, "hilbert": 285.7}  # GeForce, sorted neighbours, ms/step, 1.1 M
+PAPER_T4 = {("direct", "fp32"): 317.7, ("table", "fp32"): 401.9, ("table_const", "fp32"): 317.1,
+            ("direct", "fp64"): 824.8, ("table", "fp64"): 546.1, ("table_const", "fp64"): 555.1}
+# Tables 5–7, the sphere at rest: (warm start, η %, η^v %, min divergence iterations) → (std F_y [N], density it, divergence it)
+PAPER_T567 = {
+    ("off", 0.1, 0.1, 1): (247, 12.20, 1.00), ("off", 0.01, 0.1, 1): (4, 100.0, 1.00),
+    ("splishsplash", 0.1, 0.1, 1): (2569, 2.88, 1.31), ("splishsplash", 0.01, 0.1, 1): (2512, 11.80, 1.08),
+    ("splishsplash", 0.001, 0.1, 1): (2445, 35.58, 1.08), ("splishsplash", 0.0001, 0.1, 1): (2496, 100.0, 1.08),
+    ("splishsplash", 0.1, 0.01, 1): (2527, 3.18, 10.65), ("splishsplash", 0.01, 0.01, 1): (655, 12.93, 1.89),
+    ("splishsplash", 0.001, 0.01, 1): (702, 78.44, 1.20), ("splishsplash", 0.0001, 0.01, 1): (854, 100.0, 1.42),
+    ("splishsplash", 0.1, 0.001, 1): (1161, 2.67, 56.92), ("splishsplash", 0.01, 0.001, 1): (67, 14.43, 10.49),
+    ("splishsplash", 0.001, 0.001, 1): (24, 59.47, 4.62), ("splishsplash", 0.0001, 0.001, 1): (36, 100.0, 9.11),
+    ("splishsplash", 0.1, 0.0001, 1): (1198, 2.66, 100.0), ("splishsplash", 0.01, 0.0001, 1): (39, 13.23, 100.0),
+    ("splishsplash", 0.001, 0.0001, 1): (25, 57.56, 100.0), ("splishsplash", 0.0001, 0.0001, 1): (55, 100.0, 100.0),
+    ("off", 0.1, 0.1, 2): (4114, 11.92, 2.00), ("off", 0.1, 0.1, 3): (4012, 11.68, 3.00),
+    ("splishsplash", 0.1, 0.1, 2): (1525, 3.20, 2.00), ("splishsplash", 0.1, 0.1, 3): (2192, 3.29, 3.00),
+    ("splishsplash", 0.1, 0.1, 5): (2192, 3.28, 5.00),
+    ("splishsplash", 0.01, 0.1, 2): (149, 15.67, 2.00), ("splishsplash", 0.01, 0.1, 3): (114, 16.28, 3.00),
+    ("splishsplash", 0.01, 0.1, 5): (186, 15.05, 5.00),
+}
+SPHERE_ROW = {"steps": 300, "discard": 50}
+SPHERE_SMALL_ROW = {"scene": SPHERE_SMALL, "settings": {"steps": 3, "discard": 0}}
+
+
+def _sphere_case(key) -> Case:
+    ws, eta, eta_v, min_div = key
+    std, it, it_v = PAPER_T567[key]
+    table = "t7" if min_div > 1 else "t5_6"
+    name = f"{table}_{ws}_eta{eta:g}_etav{eta_v:g}" + (f"_mindiv{min_div}" if min_div > 1 else "")
+    return Case(name, "sphere_force", SPHERE, params={"warm_start": ws, "density_threshold": eta * P, "divergence_threshold": eta_v * P,
+                                                      "min_divergence_iterations": min_div},
+                settings=SPHERE_ROW, small=SPHERE_SMALL_ROW, estimate_s=4.0,
+                paper={"fy_std_N": std, "density_iterations": it, "divergence_iterations": it_v})
+
+
+PAPER = (
+    [timing(f"t1_{lay}_{prec}", DAM_288K, {"layout": lay, "precision": prec}, five_s=True,
+            paper={"five_s_from_median_step": PAPER_T1[(lay, prec)][1]}, about="Table 1: layout × precision, 288 k")
+     for prec in ("fp32", "fp64") for lay in ("vec3", "vec4")]
+    + [timing(f"t2_{c}_{o}", DAM_1M, {"curve": c, "neighbor_order": o}, phase_steps=3, estimate_s=10.0,
+              paper={"solver_only_ms": PAPER_T2[c]} if o == "sorted" else {}, about="Table 2: cell curve × neighbour order, 1.1 M")
+       for c in ("random", "xyz", "morton", "hilbert") for o in ("sorted", "traversal") if not (c == "random" and o == "sorted")]
+    + [timing(f"t3_{c}_table", DAM_1M, {"curve": c, "curve_table": True, "neighbor_order": "sorted"}, phase_steps=3, estimate_s=10.0,
+              about="Table 3: the cell key read from a table (computed: t2_<curve>_sorted)") for c in ("xyz", "morton", "hilbert")]
+    + [Case(f"f3_{c}_k{k}", "step_time", DAM_288K, params=PINNED, numerics={"curve": c, "sort_every": k},
+            settings={"steps": 500, "statistic": "mean"}, small={"scene": DAM_SMALL, "settings": {"steps": 2}}, estimate_s=4.0,
+            about="Fig. 3: sort every k steps, mean over 500 steps from t = 0, 288 k")
+       for c in ("xyz", "morton", "hilbert") for k in (1, 2, 5, 20, 100, 500)]
+    + [timing(f"t4_{ke}_{prec}", DAM_1M, {"kernel_eval": ke, "precision": prec}, estimate_s=10.0, paper={"ms_per_step": PAPER_T4[(ke, prec)]},
+              about="Table 4: kernel evaluation × precision, 1.1 M") for prec in ("fp32", "fp64") for ke in ("direct", "table", "table_const")]
+    + [_sphere_case(k) for k in PAPER_T567]
+    + [Case("t1_whole_5s", "whole_run", DAM_288K, params=PINNED, settings={"t_end": 5.0, "repeats": 1, "batch": 50},
+            small={"scene": DAM_SMALL, "settings": {"t_end": 0.012}}, estimate_s=12.0, paper={"wall_s": 31.6},
+            about="Table 1's unit measured: the whole 5 s of the 288 k dam break, pinned, wall clock")]
+)
+
+# ---------------------------------------------------------------- pareto: run time against error
+MODES = {"off": {"warm_start": "off"}, "splishsplash": {"warm_start": "splishsplash"}, "filtered": {"warm_start": "filtered"},
+         "calm": {"warm_start": "filtered", "filter_blend": 0.01, "min_density_iterations": 20, "min_divergence_iterations": 8,
+                  "warm_start_clamp": 1.0}}
+ETAS = (1e-3, 3e-4, 1e-4, 3e-5)
+DAM_MM = {"kind": "dam_break", "box": [1.6, 0.6, 0.2], "fluid": [0.2, 0.4, 0.2], "spacing": 0.02}  # Martin & Moyce's n² = 2 column
+PARETO = (
+    [Case(f"sphere_{m}_eta{eta:g}", "sphere_force", SPHERE, params=MODES[m] | {"density_threshold": eta, "divergence_threshold": 10 * eta},
+          settings=SPHERE_ROW, small=SPHERE_SMALL_ROW, estimate_s=4.0, about="the sphere at rest: std F_y against ms/step")
+     for m in MODES for eta in ETAS]
+    + [Case(f"dam_{m}_eta{eta:g}", "dam_error", DAM_288K, params=MODES[m] | {"density_threshold": eta, "divergence_threshold": 10 * eta},
+            settings={"t_end": 0.4}, small={"scene": DAM_SMALL, "settings": {"t_end": 0.009}}, estimate_s=4.0,
+            about="the 288 k dam break's first 0.4 s: density error and surge front against ms/step")
+       for m in MODES for eta in ETAS]
+)
+
+# ---------------------------------------------------------------- stress
+STRESS = (
+    [Case(f"largest_dt_{m}", "max_stable_dt", DAM_288K, params=MODES[m], settings={"dts": [0.003, 0.004, 0.005, 0.006, 0.008], "t_end": 2.0},
+          small={"scene": DAM_SMALL, "settings": {"dts": [0.003, 0.02], "t_end": 0.04}}, estimate_s=25.0,
+          about="the largest Δt whose 2 s run finishes with ≤ 1 % of the fluid lost") for m in ("off", "splishsplash", "filtered")]
+    + [Case("long_20s", "whole_run", DAM_288K, settings={"t_end": 20.0, "repeats": 1, "batch": 50},
+            small={"scene": DAM_SMALL, "settings": {"t_end": 0.03}}, estimate_s=60.0, about="20 s of the 288 k dam break, Δt = 3 ms"),
+       Case("thrown_5s_max_ejected_10", "whole_run", DAM_288K, params={"warm_start": "filtered", "warm_start_clamp": 1.0},
+            numerics={"max_ejected": 10}, settings={"t_end": 5.0, "repeats": 3, "batch": 50},
+            small={"scene": DAM_SMALL, "settings": {"t_end": 0.012, "repeats": 1}}, estimate_s=15.0,
+            about="the fastest whole run: filtered + clamp, up to 10 thrown particles taken out; how many are thrown"),
+       Case("thrown_5s_splishsplash_strict", "whole_run", DAM_288K, settings={"t_end": 5.0, "repeats": 3, "batch": 50},
+            small={"scene": DAM_SMALL, "settings": {"t_end": 0.012, "repeats": 1}}, estimate_s=25.0,
+            about="SPlisHSPlasH's warm start under the strict rule (any particle past 100 m/s fails the run)")]
+    + [Case(f"kick_sigma{sig}", "kick", {"kind": "hydrostatic", "box": [2.0, 2.0, 2.0], "fluid_height": 1.0, "spacing": 0.02, "settle_time": 0.0},
+            params={"warm_start": "filtered", "warm_start_clamp": 1.0}, settings={"sigma": sig, "steps": 200},
+            small={"scene": TANK_SMALL | {"settle_time": 0.0}, "settings": {"steps": 3}}, estimate_s=6.0,
+            about="a tank at rest given Gaussian velocities: runs on or fails cleanly") for sig in (3, 10, 30)]
+)
+
+# ---------------------------------------------------------------- scale
+SCALE = (
+    [timing(f"dam_x{f:g}", {"kind": "dam_break", "spacing": 0.05 * f}, memory=True, per_particle=True, estimate_s=12.0,
+            steps=10 if f < 1 else 20, about="the dam break at spacing 0.05 × f: ms/step, ns per particle, device bytes per particle")
+     for f in (2.2, 1.5, 1.0, 0.7, 0.48)]
+    + [Case("largest", "largest_fit", DAM_1M, params=PINNED, settings={"factors": [0.44, 0.4, 0.37, 0.34, 0.32, 0.3]},
+            small={"scene": DAM_SMALL, "settings": {"factors": [1.0, 0.9], "steps": 1, "warmup": 1}}, estimate_s=60.0,
+            about="the finest dam break that builds on the card")]
+)
+
+# ---------------------------------------------------------------- lab: the server under load
+LAB = [
+    Case("polling_5_clients", "server_polling", DAM_288K, settings={"steps": 800, "warmup": 100, "clients": 5, "hz": 10.0},
+         small={"scene": DAM_SMALL, "settings": {"steps": 20, "warmup": 1, "clients": 1}}, estimate_s=60.0,
+         about="the worker's step with 5 clients polling the series at 10 Hz against none"),
+    Case("viewer_0_1_5", "viewer_clients", DAM_1M, params=PINNED, settings={"counts": [0, 1, 5], "steps": 200, "warmup": 30, "repeats": 2},
+         small={"scene": DAM_SMALL, "settings": {"counts": [0, 1], "steps": 2, "warmup": 1, "repeats": 1}}, estimate_s=60.0,
+         about="the step with 0 / 1 / 5 viewers (streaming defaults), iterations pinned"),
+]
+
+# ---------------------------------------------------------------- accuracy: against experiments and theory
+ACCURACY = [
+    Case("surge_martin_moyce", "surge_front", DAM_MM, params={"adaptive_dt": True, "dt": 0.001},
+         settings={"spacings": [0.02, 0.01, 0.005], "t_end": 0.55},
+         small={"scene": {"box": [0.6, 0.5, 0.1], "fluid": [0.2, 0.4, 0.1]}, "settings": {"spacings": [0.05, 0.04, 0.033], "t_end": 0.05}},
+         estimate_s=90.0, about="Martin & Moyce 1952 Fig. 3 (n² = 2): surge front and column height at three resolutions"),
+    Case("surge_koshizuka_oka", "surge_front", {"kind": "dam_break"}, settings={"spacings": [0.16, 0.113, 0.08], "t_end": 1.7},
+         small={"scene": DAM_SMALL, "settings": {"spacings": [0.2, 0.15, 0.1], "t_end": 0.05}}, estimate_s=40.0,
+         about="Koshizuka & Oka 1996 (square column, the paper's dam break): surge front at three resolutions"),
+    Case("hydrostatic_profile", "hydrostatic_profile", TANK, params={"warm_start": "off"}, settings={"layers": 4},
+         small={"scene": TANK_SMALL, "settings": {"layers": 2, "t_end": 0.03}}, estimate_s=20.0,
+         about="the settled column's density by depth"),
+] + [Case(f"sphere_R{rd}d", "sphere_force", SPHERE | {"radius": rd * 0.05, "box": [2.5, 3.0, 2.5]},
+          params={"warm_start": "off", "density_threshold": 1e-4, "divergence_threshold": 1e-3}, settings=SPHERE_ROW,
+          small=SPHERE_SMALL_ROW, estimate_s=8.0, about="the sphere's mean F_y over ρ0gV against R/d") for rd in (4, 6, 10)]
+
+SUITES: dict[str, list[Case]] = {"paper": PAPER, "pareto": PARETO, "stress": STRESS, "scale": SCALE, "lab": LAB, "accuracy": ACCURACY}
+ABOUT = {
+    "paper": "the seed paper's Tables 1–7 and Fig. 3 (the dam break pinned to 12 + 2 iterations; the sphere at rest)",
+    "pareto": "run time against error on the sphere and the dam break, per warm start and threshold",
+    "stress": "the largest stable Δt, long runs, thrown particles, violent initial velocities",
+    "scale": "0.1 M to the largest dam break that fits: ms/step, ns and device bytes per particle",
+    "lab": "the server's worker under REST pollers and viewer clients",
+    "accuracy": "the dam break against Martin & Moyce / Koshizuka & Oka, the hydrostatic column, the sphere's force against R/d",
+}
+
+
+def cases(suite: str, only: list[str] | None = None) -> list[Case]:
+    if suite not in SUITES:
+        raise KeyError(f"unknown suite {suite!r}: {', '.join(SUITES)}")
+    out = [c for c in SUITES[suite] if not only or c.name in only]
+    missing = set(only or []) - {c.name for c in out}
+    if missing:
+        raise KeyError(f"no case {sorted(missing)} in suite {suite!r}")
+    return out

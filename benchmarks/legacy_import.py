@@ -66,7 +66,7 @@ class Sink:
         key = next(k for k in SOURCES if source == k or source.startswith(k + "/"))
         commit, command = SOURCES[key]
         c, drv = _card((OLD / source).parent if (OLD / source).is_file() else OLD / source)
-        row = Row(metric=metric, value=float(value), unit=unit, card=card or c, driver=drv, commit=commit, command=command,
+        row = Row(metric=metric, value=float(value), unit=unit or "1", card=card or c, driver=drv, commit=commit, command=command,
                   date=_date(OLD / source), noise=noise, repeats=repeats, better=better, device="cuda:0", size="paper",
                   run="imported-h100", source=f"benchmarks/results/{source}")
         self.rows.setdefault(row.suite, []).append(row)

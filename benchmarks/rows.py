@@ -21,7 +21,7 @@ REQUIRED = ("metric", "value", "unit", "card", "driver", "commit", "command", "d
 class Row:
     metric: str
     value: float
-    unit: str
+    unit: str  # "1" for a pure number
     card: str
     driver: str
     commit: str
@@ -43,7 +43,7 @@ class Row:
     def line(self) -> str:
         """`name.metric value unit` as printed while a suite runs."""
         noise = f" ± {self.noise:.3g}" if self.noise else ""
-        return f"{self.metric} {self.value:.6g}{noise} {self.unit}"
+        return f"{self.metric} {self.value:.6g}{noise}" + ("" if self.unit == "1" else f" {self.unit}")
 
 
 def write(rows: list[Row], path: Path) -> Path:
@@ -98,7 +98,7 @@ class Change:
     metric: str
     old: float
     new: float
-    unit: str
+    unit: str  # "1" for a pure number
     noise: float
     verdict: str  # "regressed", "improved", "same", "" (no direction known)
 

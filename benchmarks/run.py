@@ -27,7 +27,7 @@ def rows_of(case: Case, suite: str, metrics, machine: Machine, size: str, run: s
     out = []
     for name, value, unit, better in metrics:
         m = value if isinstance(value, Measured) else Measured(float(value))
-        out.append(Row(metric=f"{suite}.{case.name}.{name}", value=float(m.value), unit=unit, noise=float(m.noise), repeats=m.repeats,
+        out.append(Row(metric=f"{suite}.{case.name}.{name}", value=float(m.value), unit=unit or "1", noise=float(m.noise), repeats=m.repeats,
                        better=better, card=machine.card, driver=machine.driver, commit=stamp, command=command, date=now(),
                        device=machine.device, size=size, run=run, extra={"warp": machine.warp}))
     return out

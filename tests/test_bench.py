@@ -1,0 +1,96 @@
+"""The benchmark suites end to end on the CPU: one small case of each suite through the entry point, its rows complete;
+the comparison flags a regression beyond noise and not a change within it; the README's table is the committed rows'."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from benchmarks import cli, gpu, report, rows, suites
+
+# one cheap case of each suite (small size: a few hundred particles, a few steps)
+ONE_CASE = {"paper": "t1_vec4_fp32", "pareto": "sphere_off_eta0.001", "stress": "kick_sigma3", "scale": "largest",
+            "lab": "viewer_0_1_5", "accuracy": "hydrostatic_profile"}
+
+
+@pytest.mark.parametrize("suite", sorted(ONE_CASE))
+def test_a_small_case_of_each_suite_writes_complete_rows(suite, tmp_path, capsys):
+    out = tmp_path / f"{suite}.jsonl"
+    code = cli.main([suite, "--size", "small", "--device", "cpu", "--case", ONE_CASE[suite], "--out", str(out)])
+    assert code == 0
+    lines = [json.loads(x) for x in out.read_text().splitlines()]
+    assert len(lines) >= 3
+    for d in lines:
+        for f in rows.REQUIRED:
+            assert d[f] not in (None, ""), f"{d['metric']}: {f} empty"
+        assert d["metric"].startswith(f"{suite}.{ONE_CASE[suite]}.")
+        assert isinstance(d["value"], float) and math.isfinite(d["value"])
+        assert d["size"] == "small" and d["device"] == "cpu" and d["command"].startswith("python -m benchmarks")
+    names = {d["metric"].rsplit(".", 1)[1] for d in lines}
+    assert "error" not in names and "case_seconds" in names
+    printed = capsys.readouterr().out
+    assert f"{lines[0]['metric']} " in printed  # `name.metric value unit` on stdout
+
+
+def test_step_time_rows_are_medians_over_repeats(tmp_path):
+    out = tmp_path / "p.jsonl"
+    assert cli.main(["paper", "--size", "small", "--device", "cpu", "--case", "t1_vec4_fp32", "--out", str(out)]) == 0
+    by = {r.metric.rsplit(".", 1)[1]: r for r in rows.read(out)}
+    ms = by["ms_per_step"]
+    assert ms.repeats == 2 and ms.value > 0 and ms.better == "lower"
+    assert by["density_iterations"].value == 12  # pinned to the paper's 12 + 2
+    assert by["fluid_particles"].value == 245
+
+
+def _row(metric, value, noise=0.0, better="lower"):
+    return rows.Row(metric=metric, value=value, unit="ms", card="c", driver="d", commit="x", command="c", date="2026-01-01T00:00:00Z",
+                    noise=noise, better=better)
+
+
+def test_compare_flags_what_moved_beyond_noise_only():
+    old = [_row("s.a.ms", 10.0, 0.2), _row("s.b.ms", 10.0, 0.2), _row("s.c.ms", 10.0, 0.2), _row("s.d.fy", 1.0, better="higher")]
+    new = [_row("s.a.ms", 10.3, 0.2), _row("s.b.ms", 11.0, 0.2), _row("s.c.ms", 9.0, 0.2), _row("s.d.fy", 0.5, better="higher")]
+    verdict = {c.metric: c.verdict for c in rows.compare(old, new)}
+    assert verdict == {"s.a.ms": "same", "s.b.ms": "regressed", "s.c.ms": "improved", "s.d.fy": "regressed"}
+
+
+def test_compare_against_a_run_on_the_command_line_exits_1_on_a_regression(tmp_path, capsys):
+    f_old, f_new = tmp_path / "old.jsonl", tmp_path / "new.jsonl"
+    rows.write([_row("s.a.ms", 10.0, 0.1)], f_old)
+    rows.write([_row("s.a.ms", 12.0, 0.1)], f_new)
+    assert cli.main(["compare", str(f_old), str(f_new)]) == 1
+    assert "regressed" in capsys.readouterr().out
+    assert cli.main(["compare", str(f_old), str(f_old)]) == 0
+
+
+def test_readme_table_and_results_page_match_the_committed_rows():
+    assert report.main(check=True) == 0
+
+
+def test_every_readme_figure_names_its_row_and_card():
+    table = report.readme_table([r for r in rows.read_all() if r.size == "paper"])
+    body = table.splitlines()[2:]
+    assert len(body) == len(report.TABLE)
+    for line in body:
+        assert "H100" in line.split("|")[-2]  # the card of the rows behind the figures
+
+
+def test_gpu_parts_fit_one_device_call_each():
+    for name, cs in suites.SUITES.items():
+        parts = gpu.parts(cs)
+        assert [c.name for p in parts for c in p] == [c.name for c in cs], name  # every case once, in order
+        for p in parts:
+            assert gpu.estimate(p) <= gpu.PART_BUDGET_S or len(p) == 1, name
+
+
+def test_every_case_names_a_known_measure_and_builds_a_valid_spec_at_both_sizes():
+    from benchmarks.measures import job
+    from benchmarks.run import MEASURES
+
+    for cs in suites.SUITES.values():
+        for c in cs:
+            assert c.measure in MEASURES
+            for size in ("paper", "small"):
+                job(c.at(size))  # pydantic validates scene, params and numerics

@@ -1,0 +1,119 @@
+"""What only a CUDA device runs: the step as one captured graph with conditional nodes, `advance()`'s pipelined stats,
+the constant-memory kernel table, the padded vec4 loads, fp64 on the GPU against the CPU, the viewer's float16 frames.
+
+    pytest -m gpu        (skipped where no CUDA device is present)
+
+Each compares the CUDA path with a reference on the same scene: the CPU run, or the launch-by-launch step. Warp's
+neighbour search counts particles per cell with atomics, so two runs need not sum in the same order; fp32 comparisons
+are bounds well below a spacing, not bit equality.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import warp as wp
+
+from server.viewer_frames import FrameGatherer, choose_ids
+from solver import JobSpec, Simulation
+
+pytestmark = [pytest.mark.gpu, pytest.mark.skipif(wp.get_cuda_device_count() == 0, reason="needs a CUDA device")]
+
+DAM = {"kind": "dam_break", "box": [1.6, 0.8, 0.4], "fluid": [0.6, 0.6, 0.4], "spacing": 0.04}  # 2 250 fluid particles
+TANK = {"kind": "hydrostatic", "box": [0.5, 1.0, 0.5], "fluid_height": 0.5, "spacing": 0.025, "settle_time": 0.0}  # 8 000
+PINNED = {"min_density_iterations": 12, "max_density_iterations": 12, "min_divergence_iterations": 2, "max_divergence_iterations": 2}
+
+
+def _spec(scene, numerics=None, params=None, steps=40):
+    return JobSpec.model_validate({"scene": scene, "numerics": numerics or {}, "params": params or {}, "steps": steps})
+
+
+def _run(spec, device, n, batch=False):
+    sim = Simulation(spec, device=device)
+    recs = sim.advance(n) if batch else [sim.step() for _ in range(n)]
+    return sim, recs
+
+
+def _max_dx(a, b) -> float:
+    sa, sb = a.snapshot(), b.snapshot()
+    assert np.array_equal(sa["id"], sb["id"])  # the same particles survive in both
+    return float(np.abs(sa["x"] - sb["x"]).max())
+
+
+def test_captured_graph_with_conditional_nodes_steps_like_launch_by_launch():
+    n = 30
+    g, rg = _run(_spec(DAM, {"cuda_graph": True}), "cuda:0", n)
+    f, rf = _run(_spec(DAM, {"cuda_graph": False}), "cuda:0", n)
+    assert all(r.ms_phase == {} for r in rg) and all(r.ms_phase for r in rf)  # the graph is timed whole: it did run as one
+    # the solver loops' conditional nodes stop where the host loop stops: the iteration counts agree step by step
+    same = sum(a.density_iterations == b.density_iterations and a.divergence_iterations == b.divergence_iterations for a, b in zip(rg, rf))
+    assert same >= 0.9 * n
+    assert all(r.density_iterations >= 2 for r in rg)  # the minimum iterations are honoured inside the graph
+    assert _max_dx(g, f) < 0.01 * DAM["spacing"]
+
+
+def test_graph_runs_exactly_the_pinned_iterations():
+    _, recs = _run(_spec(DAM, params=PINNED), "cuda:0", 10)
+    assert {(r.density_iterations, r.divergence_iterations) for r in recs} == {(12, 2)}
+
+
+def test_advance_gives_the_records_and_state_of_step_on_cuda():
+    spec = _spec({**TANK, "settle_time": 0.009})  # the settling phase ends inside the batch: advance drains and recaptures
+    a, ra = _run(spec, "cuda:0", 8)
+    b, rb = _run(spec, "cuda:0", 8, batch=True)
+    assert [r.step for r in rb] == list(range(1, 9)) and b.step_index == a.step_index == 8
+    assert [r.settling for r in rb] == [r.settling for r in ra] == [True] * 3 + [False] * 5
+    assert [r.density_iterations for r in rb] == [r.density_iterations for r in ra]
+    assert all(r.ms_total > 0 for r in rb)  # each pipelined step is timed by its own events
+    assert _max_dx(a, b) < 1e-4 * TANK["spacing"]
+
+
+@pytest.mark.parametrize("precision", ["fp32", "fp64"])
+def test_table_const_kernel_matches_the_global_table_and_direct_evaluation(precision):
+    n = 10
+    runs = {ke: _run(_spec(TANK, {"kernel_eval": ke, "precision": precision}, PINNED), "cuda:0", n)[0]
+            for ke in ("direct", "table", "table_const")}
+    # the same 1000-sample table, read from constant instead of global memory: the same numbers
+    assert _max_dx(runs["table"], runs["table_const"]) < 1e-5
+    rho = {k: s.snapshot()["rho"] for k, s in runs.items()}
+    np.testing.assert_allclose(rho["table_const"], rho["table"], rtol=1e-6)
+    # interpolated against evaluated W: densities within the table's interpolation error (CPU, this scene: median 5e-4-8e-4,
+    # positions 0.3-0.4 mm apart after 10 steps)
+    assert np.median(np.abs(rho["table_const"] / rho["direct"] - 1.0)) < 2e-3
+    assert _max_dx(runs["table_const"], runs["direct"]) < 0.05 * TANK["spacing"]
+
+
+@pytest.mark.parametrize("layout", ["vec4", "vec4_kappa"])
+def test_vec4_native_loads_give_the_vec3_results(layout):
+    n = 20
+    v3, r3 = _run(_spec(DAM, {"layout": "vec3"}), "cuda:0", n)
+    v4, r4 = _run(_spec(DAM, {"layout": layout}), "cuda:0", n)
+    assert [r.density_iterations for r in r4[:5]] == [r.density_iterations for r in r3[:5]]
+    assert _max_dx(v3, v4) < 0.01 * DAM["spacing"]
+    np.testing.assert_allclose(v4.snapshot()["rho"], v3.snapshot()["rho"], rtol=1e-3)
+
+
+def test_fp64_on_the_gpu_is_the_cpu_run():
+    n = 20
+    spec = _spec(TANK, {"precision": "fp64"})
+    g, rg = _run(spec, "cuda:0", n)
+    c, rc = _run(spec, "cpu", n)
+    assert [r.density_iterations for r in rg] == [r.density_iterations for r in rc]
+    assert [r.divergence_iterations for r in rg] == [r.divergence_iterations for r in rc]
+    assert _max_dx(g, c) < 1e-9
+    np.testing.assert_allclose([r.density_error for r in rg], [r.density_error for r in rc], rtol=1e-6, atol=1e-12)
+
+
+@pytest.mark.parametrize("precision,layout", [("fp32", "vec4"), ("fp32", "vec3"), ("fp64", "vec4")])
+def test_viewer_frames_are_the_chosen_particles_in_float16_on_cuda(precision, layout):
+    sim, _ = _run(_spec(DAM, {"precision": precision, "layout": layout}), "cuda:0", 5)
+    g = FrameGatherer(sim, 500)
+    f = g.gather("speed")
+    snap = sim.snapshot()
+    ids = choose_ids(len(snap["id"]), 500)
+    assert f.points.dtype == np.float16 and f.points.shape == (500, 3)
+    # float16 keeps 11 bits: positions up to 1.6 m within 1e-3 m
+    np.testing.assert_allclose(f.points.astype(np.float32), snap["x"][ids], atol=1e-3)
+    np.testing.assert_allclose(f.scalar, np.linalg.norm(snap["v"][ids], axis=1), rtol=1e-4, atol=1e-6)
+    f = g.gather("density error")
+    np.testing.assert_allclose(f.scalar, snap["rho"][ids] / 1000.0 - 1.0, atol=1e-5)

@@ -13,7 +13,7 @@ from pathlib import Path
 from .cases import Case
 from .rows import RESULTS, read
 
-PART_BUDGET_S = 480.0  # of a call's 600 s: the rest is warp's unpacking and the kernel cache's first compilations
+PART_BUDGET_S = 420.0  # of a call's 600 s: the rest for warp's unpacking, a slow start and estimates that run over
 COMPILE_S = 60.0  # a fresh machine compiles each part's kernel modules once (in parallel) before its first case
 
 

@@ -256,24 +256,35 @@ def surge_front(spec: dict, s: dict, ctx: Context) -> list[Metric]:
 
 
 def hydrostatic_profile(spec: dict, s: dict, ctx: Context) -> list[Metric]:
-    """The settled column's density by depth: layer medians of ρ/ρ0 − 1 (the pressure the incompressible solve must hold
-    grows with depth as ρ0·g·(H − y); a solver that lets it compress shows a density rising with depth)."""
+    """The settled column's pressure and density by depth: layer medians of p / ρ0·g·D (1 is hydrostatic) and ρ/ρ0 − 1.
+    The pressure is the one the viewer shows and exports (the density solve's κ as p = κ/ρ · ρ², server.viewer_frames);
+    depth D below the free surface (the 99.5th percentile of y, plus d/2); the layer touching the floor apart."""
+    from server.viewer_frames import FrameGatherer
+
     sim = Simulation(job(spec), device=ctx.device)
     run_until(sim, s.get("t_end", spec["scene"].get("settle_time", 0.3) + 0.2))
     snap = sim.snapshot()
-    y, rho = snap["x"][:, 1], snap["rho"] / 1000.0 - 1.0
-    H = spec["scene"].get("fluid_height", 1.0)
-    d = spec["scene"].get("spacing", 0.05)
-    inner = y < H - 2 * d  # the free surface's layer lacks neighbours above: its density is low by construction
-    depth = H - y[inner]
-    edges = np.linspace(0.0, depth.max(), s.get("layers", 4) + 1)
+    frame = FrameGatherer(sim, 1 << 40).gather("pressure")  # every particle, in particle-id order (the snapshot's)
+    d = JobSpec.model_validate(job(spec)).scene.spacing
+    y, rho, p = snap["x"][:, 1], snap["rho"] / 1000.0 - 1.0, frame.scalar
+    if len(p) != len(y):
+        raise RuntimeError("particles left the column: the frame and the snapshot differ")
+    top = float(np.percentile(y, 99.5)) + 0.5 * d
+    depth = top - y
+    g = 9.81 * 1000.0
+    floor = y < 1.0 * d
+    bulk = (depth > 2 * d) & ~floor
+    edges = np.linspace(2 * d, depth[bulk].max(), s.get("layers", 4) + 1)
     out = []
     for k in range(len(edges) - 1):
-        sel = (depth >= edges[k]) & (depth <= edges[k + 1])
+        sel = bulk & (depth >= edges[k]) & (depth <= edges[k + 1])
         if sel.any():
-            out.append((f"layer{k}_density_deviation", float(np.median(rho[inner][sel])), "", ""))
-    slope = float(np.polyfit(depth, rho[inner], 1)[0]) if len(depth) > 2 else 0.0
-    out += [("density_slope_per_m", slope, "1/m", ""), ("fluid_particles", len(y), "", "")]
+            out += [(f"layer{k}_pressure_over_hydrostatic", float(np.median(p[sel] / (g * depth[sel]))), "", ""),
+                    (f"layer{k}_density_deviation", float(np.median(rho[sel])), "", "")]
+    if floor.any():
+        out.append(("floor_layer_pressure_over_hydrostatic", float(np.median(p[floor] / (g * depth[floor]))), "", ""))
+    slope = float(np.polyfit(depth[bulk], p[bulk], 1)[0]) / g if bulk.sum() > 2 else float("nan")
+    out += [("bulk_pressure_slope_over_rho0_g", slope, "", ""), ("fluid_particles", len(y), "", "")]
     return out
 
 

@@ -33,6 +33,32 @@ def rows_of(case: Case, suite: str, metrics, machine: Machine, size: str, run: s
     return out
 
 
+def precompile(cases: list[Case], size: str, device: str) -> None:
+    """Build each case's kernels on its small scene, then compile every module at once in parallel (a fresh GPU host has no
+    kernel cache: compiled one by one as the cases first launch them, ~100 modules would take minutes of a 10-minute call)."""
+    import os
+
+    import warp as wp
+
+    from solver import Simulation
+
+    t0 = time.perf_counter()
+    seen = set()
+    for case in cases:
+        small = case.at("small")
+        spec = {k: small[k] for k in ("scene", "params", "numerics")} | {"numerics": case.at(size)["numerics"]}
+        key = repr(sorted(spec["numerics"].items())) + spec["scene"]["kind"]
+        if key in seen:
+            continue
+        seen.add(key)
+        try:
+            Simulation(measures.job(spec), device=device)
+        except Exception:  # a case that cannot build fails in its own turn, with its reason
+            pass
+    wp.force_load(device=device, max_workers=os.cpu_count())
+    print(f"# compiled the kernels of {len(seen)} configurations in {time.perf_counter() - t0:.0f} s", flush=True)
+
+
 def run_suite(suite: str, cases: list[Case], size: str, device: str | None, out: Path | None, argv: list[str]) -> tuple[Path, list[Row], int]:
     """Every case in order; returns the rows file, the rows and the number of cases that raised."""
     device = resolve_device(device)
@@ -43,6 +69,8 @@ def run_suite(suite: str, cases: list[Case], size: str, device: str | None, out:
     stamp = commit()
     ctx = measures.Context(device)
     print(f"# {suite} ({size}) on {machine.card} (driver {machine.driver}, warp {machine.warp}), commit {stamp} -> {path}", flush=True)
+    if device.startswith("cuda"):
+        precompile(cases, size, device)
     all_rows, failed = [], 0
     for case in cases:
         spec = case.at(size)

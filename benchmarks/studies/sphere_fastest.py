@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from sphere_setup import GOAL_THRESHOLDS, add_scene_args, continued, scene_from, settled  # noqa: E402
 

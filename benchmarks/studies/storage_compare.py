@@ -20,7 +20,7 @@ from pathlib import Path
 
 import warp as wp
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from common import PINNED, card, median_step_ms  # noqa: E402

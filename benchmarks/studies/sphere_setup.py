@@ -12,7 +12,7 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from solver import JobSpec, Simulation  # noqa: E402
 from solver.config import ImmersedSphere  # noqa: E402

@@ -28,7 +28,7 @@ from pathlib import Path
 import httpx
 from common import card
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def free_port() -> int:

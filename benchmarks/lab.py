@@ -101,21 +101,22 @@ def server_polling(spec: dict, s: dict, ctx: Context) -> list[Metric]:
             ("slowdown_percent", 100.0 * (runs[1]["wall_ms"] / quiet - 1.0), "%", "lower"), ("polls", runs[1]["polls"], "", "")]
 
 
+CAMERA = {"type": "ViewerCameraMessage", "wxyz": (1.0, 0.0, 0.0, 0.0), "position": (3.0, 3.0, 3.0), "fov": 1.3, "near": 0.01,
+          "far": 1000.0, "image_height": 720, "image_width": 1280, "look_at": (0.0, 0.0, 0.0), "up_direction": (0.0, 1.0, 0.0)}
+
+
 class _WsClient:
     """A viser client that reads (and drops) every message: the server pays for it as for a browser."""
 
     def __init__(self, url: str):
         import msgspec
         import viser
-        from viser import _messages  # viser's wire protocol (its own module; no public client exists)
         from websockets.sync.client import connect
 
         self.bytes = 0
         self._ws = connect(url.replace("http", "ws"), subprotocols=[f"viser-v{viser.__version__}"], max_size=None)
-        # viser counts a client on its first camera message, as a browser sends
-        cam = _messages.ViewerCameraMessage(wxyz=(1.0, 0.0, 0.0, 0.0), position=(3.0, 3.0, 3.0), fov=1.3, near=0.01, far=1000.0,
-                                            image_height=720, image_width=1280, look_at=(0.0, 0.0, 0.0), up_direction=(0.0, 1.0, 0.0))
-        self._ws.send(msgspec.msgpack.encode(cam.as_serializable_dict()))
+        # viser counts a client on its first camera message, as a browser sends (its wire form, as viser's client writes it)
+        self._ws.send(msgspec.msgpack.encode(CAMERA))
         self._thread = threading.Thread(target=self._read, daemon=True)
         self._thread.start()
 

@@ -166,19 +166,27 @@ def results_page(rows: list[Row]) -> str:
          "edit by hand. Each metric shows its newest row; `paper` is the seed paper's figure where the case has one (its cards: "
          "GTX 1070 / RTX 2070 Super for Table 1's seconds, GTX 1070 elsewhere; std F_y in N). How to run each suite: "
          "[benchmarks/README.md](../benchmarks/README.md).", ""]
-    for suite in suites.SUITES:
-        mine = sorted(m for m in new if m.split(".", 1)[0] == suite)
+    beside = [(m, v) for m, v in paper_of.items() if m in new]
+    if beside:
+        L += ["## The paper's figures beside ours", "", "| case | metric | paper | ours | card, commit |", "|---|---|---|---|---|"]
+        for m, v in beside:
+            r = new[m]
+            case, metric = m.split(".", 1)[1].rsplit(".", 1)  # case names may hold dots (eta0.1); metric names do not
+            L.append(f"| {case} | {metric} | {_fmt(v)} | {_fmt(r.value)} {'' if r.unit == '1' else r.unit} | {short_card(r.card)}, {r.commit} |")
+        L.append("")
+    for suite, cs in suites.SUITES.items():
+        mine = [m for m in new if m.split(".", 1)[0] == suite and not m.endswith(".case_seconds")]
         if not mine:
             continue
+        order = {c.name: k for k, c in enumerate(cs)}  # the suite's cases in their order, then rows of no current case
+        mine.sort(key=lambda m: (order.get(m.split(".", 1)[1].rsplit(".", 1)[0], len(order)), m))
         L += [f"## {suite}", "", suites.ABOUT[suite], "", "| metric | value | unit | ± noise | paper | card | commit | date | source |",
               "|---|---|---|---|---|---|---|---|---|"]
         for m in mine:
             r = new[m]
-            if m.endswith(".case_seconds"):
-                continue
             src = r.source or f"benchmarks/results/{suite}/{r.run}.jsonl"
             pv = paper_of.get(m)
-            L.append(f"| `{m.split('.', 1)[1]}` | {_fmt(r.value)} | {r.unit} | {_fmt(r.noise) if r.noise else ''} | "
+            L.append(f"| `{m.split('.', 1)[1]}` | {_fmt(r.value)} | {'' if r.unit == '1' else r.unit} | {_fmt(r.noise) if r.noise else ''} | "
                      f"{'' if pv is None else _fmt(pv)} | {short_card(r.card)} | {r.commit} | {r.date[:10]} | [{Path(src).name}](../{src}) |")
         L.append("")
     return "\n".join(L)

@@ -40,6 +40,10 @@ class Row:
     def suite(self) -> str:
         return self.metric.split(".", 1)[0]
 
+    @property
+    def case(self) -> str:
+        return self.metric.split(".", 1)[1].rsplit(".", 1)[0]  # a case's name may hold dots (eta0.1), a metric's not
+
     def line(self) -> str:
         """`name.metric value unit` as printed while a suite runs."""
         noise = f" ± {self.noise:.3g}" if self.noise else ""

@@ -34,6 +34,14 @@ def test_a_small_case_of_each_suite_writes_complete_rows(suite, tmp_path, capsys
     assert f"{lines[0]['metric']} " in printed  # `name.metric value unit` on stdout
 
 
+def test_viewer_case_counts_its_clients(tmp_path):
+    out = tmp_path / "lab.jsonl"
+    assert cli.main(["lab", "--size", "small", "--device", "cpu", "--case", "viewer_0_1_5", "--out", str(out)]) == 0
+    by = {r.metric.rsplit(".", 1)[1]: r.value for r in rows.read(out)}
+    assert by["frames_per_s_0_clients"] == 0  # nobody watching: no frame is gathered
+    assert by["frames_per_s_1_clients"] > 0  # the websocket client is a viewer to the server
+
+
 def test_step_time_rows_are_medians_over_repeats(tmp_path):
     out = tmp_path / "p.jsonl"
     assert cli.main(["paper", "--size", "small", "--device", "cpu", "--case", "t1_vec4_fp32", "--out", str(out)]) == 0

@@ -36,9 +36,13 @@ def _size(a) -> str:
     return a.size or ("paper" if resolve_device(a.device).startswith("cuda") else "small")
 
 
-def _report_changes(old_spec: str, new_rows: list[rows.Row]) -> int:
-    old = rows.read(rows.find_run(old_spec))
+def _report_changes(old_spec: str, new_rows: list[rows.Row], suite: str | None = None) -> int:
+    old = rows.read(rows.find_run(old_spec, suite=suite))
     changes = rows.compare(old, new_rows)
+    for what in ("card", "size"):
+        a, b = {getattr(r, what) for r in old}, {getattr(r, what) for r in new_rows}
+        if a != b:
+            print(f"# note: the runs differ in {what} ({', '.join(sorted(a))} against {', '.join(sorted(b))}): their times do not compare")
     for c in changes:
         print(c.line())
     bad = [c for c in changes if c.verdict == "regressed"]
@@ -64,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"# {len(new)} rows -> {path}")
         code = 2 if failed else 0
         if a.compare:
-            code = max(code, _report_changes(a.compare, new))
+            code = max(code, _report_changes(a.compare, new, suite=cmd))
         return code
     if cmd not in COMMANDS:
         print(f"unknown suite or command {cmd!r}: suites {', '.join(suites.SUITES)}; commands {', '.join(COMMANDS)}", file=sys.stderr)

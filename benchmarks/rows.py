@@ -86,12 +86,13 @@ def latest(rows: list[Row]) -> dict[str, Row]:
     return best
 
 
-def find_run(spec: str, root: Path = RESULTS) -> Path:
-    """A rows file by path, or by run name (its stem) under any suite's folder."""
+def find_run(spec: str, root: Path = RESULTS, suite: str | None = None) -> Path:
+    """A rows file by path, or by run name (its stem) under the suite's folder (any suite's without one)."""
     p = Path(spec)
     if p.is_file():
         return p
-    hits = sorted(root.glob(f"*/{spec}.jsonl")) + sorted(root.glob(f"*/{spec}"))
+    where = suite or "*"
+    hits = sorted(root.glob(f"{where}/{spec}.jsonl")) + sorted(root.glob(f"{where}/{spec}"))
     if not hits:
         raise FileNotFoundError(f"no rows file or run named {spec!r} under {root}")
     return hits[0]

@@ -102,3 +102,12 @@ def test_every_case_names_a_known_measure_and_builds_a_valid_spec_at_both_sizes(
             assert c.measure in MEASURES
             for size in ("paper", "small"):
                 job(c.at(size))  # pydantic validates scene, params and numerics
+
+
+def test_dfsph_bench_forwards_to_the_suites(capsys):
+    from server.cli import main as dfsph
+
+    assert dfsph(["bench", "list"]) == 0
+    out = capsys.readouterr().out
+    assert all(f"{name}:" in out for name in suites.SUITES)
+    assert dfsph(["bench", "no-such-suite"]) == 2

@@ -135,14 +135,14 @@ class StepTiming:
     records: list  # the timed steps' records, every repeat
 
 
-def time_steps(sim, steps: int, warmup: int, repeats: int, pipelined: bool = True) -> StepTiming:
-    """Warm up, then `repeats` batches of `steps` steps (through `advance`, or `step` one by one)."""
+def time_steps(sim, device: str, steps: int, warmup: int, repeats: int, pipelined: bool = True) -> StepTiming:
+    """Warm up, then `repeats` batches of `steps` steps of `sim` on `device` (through `advance`, or `step` one by one)."""
     run = sim.advance if pipelined else (lambda n: [sim.step() for _ in range(n)])
     if warmup:
         run(warmup)
     per_step, per_batch, records = [], [], []
     for _ in range(max(1, repeats)):
-        with DeviceTimer(sim.device) as t:
+        with DeviceTimer(device) as t:
             recs = run(steps)
         per_step.append(statistics.median(r.ms_total for r in recs))
         per_batch.append(t.ms / max(1, len(recs)))

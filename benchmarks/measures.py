@@ -59,7 +59,7 @@ def step_time(spec: dict, s: dict, ctx: Context) -> list[Metric]:
         recs = sim.advance(s["steps"] + 1)[1:]  # the first step captures the run's CUDA graph
         out = [("ms_per_step", Measured(statistics.mean(r.ms_total for r in recs)), "ms", "lower")]
     else:
-        t = time_steps(sim, s.get("steps", 20), s.get("warmup", 5), s.get("repeats", 3))
+        t = time_steps(sim, ctx.device, s.get("steps", 20), s.get("warmup", 5), s.get("repeats", 3))
         recs = t.records
         out = [("ms_per_step", t.ms_per_step, "ms", "lower"), ("batch_ms_per_step", t.batch_ms_per_step, "ms", "lower")]
         if s.get("five_s"):  # Table 1's unit: the 5 s of the dam break at Δt = 3 ms from the median step
@@ -205,7 +205,7 @@ def largest_fit(spec: dict, s: dict, ctx: Context) -> list[Metric]:
             sim = Simulation(job(spec | {"scene": scene}), device=ctx.device)
         except (DeviceMemoryError, ConfigError, MemoryError):
             break  # more memory than free, or past the lists' 2^31 entries
-        t = time_steps(sim, s.get("steps", 5), s.get("warmup", 2), 1)
+        t = time_steps(sim, ctx.device, s.get("steps", 5), s.get("warmup", 2), 1)
         best = (particles(sim)["fluid"], t.ms_per_step.value, f)
         del sim
     if best is None:

@@ -52,6 +52,16 @@ def test_step_time_rows_are_medians_over_repeats(tmp_path):
     assert by["fluid_particles"].value == 245
 
 
+def test_a_metric_is_the_median_of_its_repeats_and_its_noise_half_their_spread():
+    from benchmarks.harness import DeviceTimer, Measured
+
+    m = Measured.of([3.0, 1.0, 10.0])
+    assert (m.value, m.noise, m.repeats) == (3.0, 4.5, 3)
+    with DeviceTimer("cpu") as t:
+        sum(range(200_000))
+    assert t.ms > 0
+
+
 def _row(metric, value, noise=0.0, better="lower"):
     return rows.Row(metric=metric, value=value, unit="ms", card="c", driver="d", commit="x", command="c", date="2026-01-01T00:00:00Z",
                     noise=noise, better=better)

@@ -127,11 +127,12 @@ STRESS = (
 
 # ---------------------------------------------------------------- scale
 SCALE = (
-    [timing(f"dam_x{f:g}", {"kind": "dam_break", "spacing": 0.05 * f}, memory=True, per_particle=True, estimate_s=12.0,
+    [timing("dam_288k", DAM_288K, memory=True, per_particle=True, about="the paper's 288 k dam break pinned: the step, the memory")]
+    + [timing(f"dam_x{f:g}", {"kind": "dam_break", "spacing": 0.05 * f}, memory=True, per_particle=True, estimate_s=12.0 if f >= 1 else 30.0,
             steps=10 if f < 1 else 20, about="the dam break at spacing 0.05 × f: ms/step, ns per particle, device bytes per particle")
      for f in (2.2, 1.5, 1.0, 0.7, 0.48)]
     + [Case("largest", "largest_fit", DAM_1M, params=PINNED, settings={"factors": [0.44, 0.4, 0.37, 0.34, 0.32, 0.3]},
-            small={"scene": DAM_SMALL, "settings": {"factors": [1.0, 0.9], "steps": 1, "warmup": 1}}, estimate_s=60.0,
+            small={"scene": DAM_SMALL, "settings": {"factors": [1.0, 0.9], "steps": 1, "warmup": 1}}, estimate_s=180.0,
             about="the finest dam break that builds on the card")]
 )
 

@@ -118,6 +118,8 @@ def compare(old: list[Row], new: list[Row], floor: float = 0.01) -> list[Change]
     o, n = latest(old), latest(new)
     out = []
     for m in sorted(set(o) & set(n)):
+        if m.endswith(".case_seconds"):  # a case's own wall time (set-up, compilation): not a figure
+            continue
         a, b = o[m], n[m]
         if not all(math.isfinite(v) for v in (a.value, b.value)):
             continue

@@ -118,8 +118,7 @@ def main(argv: list[str] | None = None) -> int:
         if len(ps) != n:
             print(f"the suite splits into {len(ps)} parts now, not {n}: re-run `plan`", file=sys.stderr)
             return 2
-        out = a.out / f"{a.suite}-part{k}of{n}.jsonl" if a.out and a.out.suffix != ".jsonl" else a.out
-        _, _, failed = run_suite(a.suite, ps[k - 1], _size(a), a.device, out, argv)
+        _, _, failed = run_suite(a.suite, ps[k - 1], _size(a), a.device, a.out, argv, suffix=f"-part{k}of{n}")
         return 2 if failed else 0
     if cmd == "collect":
         p.add_argument("src", type=Path)

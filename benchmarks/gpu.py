@@ -1,7 +1,7 @@
 """The GPU host's runner: a suite split into parts that each fit one device call (10 minutes), by the cases' estimates.
 
     python -m benchmarks plan paper            # the parts, their estimated minutes, and the device command of each
-    python -m benchmarks part paper 2/4 --out $OUT   # on the GPU host: run part 2 of 4, rows into $OUT
+    python -m benchmarks part paper 2/4 --out $OUT   # on the GPU host: part 2 of 4, rows into $OUT/<run>-part2of4.jsonl
     python -m benchmarks collect DIR           # here: file the rows a device call brought back under results/<suite>/
 """
 

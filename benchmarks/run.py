@@ -59,11 +59,13 @@ def precompile(cases: list[Case], size: str, device: str) -> None:
     print(f"# compiled the kernels of {len(seen)} configurations in {time.perf_counter() - t0:.0f} s", flush=True)
 
 
-def run_suite(suite: str, cases: list[Case], size: str, device: str | None, out: Path | None, argv: list[str]) -> tuple[Path, list[Row], int]:
-    """Every case in order; returns the rows file, the rows and the number of cases that raised."""
+def run_suite(suite: str, cases: list[Case], size: str, device: str | None, out: Path | None, argv: list[str],
+              suffix: str = "") -> tuple[Path, list[Row], int]:
+    """Every case in order; returns the rows file (`out`, or `<run>.jsonl` in the folder `out`), the rows and the number
+    of cases that raised."""
     device = resolve_device(device)
     machine = Machine.of(device)
-    run = run_name(size, machine)
+    run = run_name(size, machine) + suffix
     path = out if out and out.suffix == ".jsonl" else (out or RESULTS / suite) / f"{run}.jsonl"
     command = "python -m benchmarks " + " ".join(shlex.quote(a) for a in argv)
     stamp = commit()

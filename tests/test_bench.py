@@ -121,3 +121,15 @@ def test_dfsph_bench_forwards_to_the_suites(capsys):
     out = capsys.readouterr().out
     assert all(f"{name}:" in out for name in suites.SUITES)
     assert dfsph(["bench", "no-such-suite"]) == 2
+
+
+def test_a_gpu_part_runs_its_cases_and_collect_files_the_rows(tmp_path):
+    ps = gpu.parts(suites.cases("stress"))
+    out = tmp_path / "OUT"
+    # the small size of the whole of part 1: the command the GPU host runs, on the CPU
+    assert cli.main(["part", "stress", f"1/{len(ps)}", "--size", "small", "--device", "cpu", "--out", str(out)]) == 0
+    (f,) = out.glob("*-part1of*.jsonl")
+    got = rows.read(f)
+    assert {r.case for r in got} == {c.name for c in ps[0]}
+    dest = tmp_path / "results"
+    assert gpu.collect(out, root=dest) == [dest / "stress" / f.name]

@@ -174,6 +174,7 @@ def results_page(rows: list[Row]) -> str:
             case, metric = m.split(".", 1)[1].rsplit(".", 1)  # case names may hold dots (eta0.1); metric names do not
             L.append(f"| {case} | {metric} | {_fmt(v)} | {_fmt(r.value)} {'' if r.unit == '1' else r.unit} | {short_card(r.card)}, {r.commit} |")
         L.append("")
+    L += pareto_fronts(new)
     for suite, cs in suites.SUITES.items():
         mine = [m for m in new if m.split(".", 1)[0] == suite and not m.endswith(".case_seconds")]
         if not mine:
@@ -190,6 +191,30 @@ def results_page(rows: list[Row]) -> str:
                      f"{'' if pv is None else _fmt(pv)} | {short_card(r.card)} | {r.commit} | {r.date[:10]} | [{Path(src).name}](../{src}) |")
         L.append("")
     return "\n".join(L)
+
+
+def front(points: list[tuple[float, float]]) -> set[int]:
+    """Indices of the points no other point beats in both run time and error (lower is better in each)."""
+    return {i for i, (t, e) in enumerate(points)
+            if not any(t2 <= t and e2 <= e and (t2 < t or e2 < e) for j, (t2, e2) in enumerate(points) if j != i)}
+
+
+def pareto_fronts(new: dict[str, Row]) -> list[str]:
+    """The pareto suite's configurations, run time against each error, the non-dominated ones marked."""
+    L = []
+    for scene, err, label in (("sphere", "fy_std_over_buoyancy", "std F_y / ρ0gV"), ("dam", "density_error_mean", "mean density error")):
+        cases = sorted({r.case for m, r in new.items() if m.startswith(f"pareto.{scene}_") and m.endswith(f".{err}")})
+        pts = [(c, new[f"pareto.{c}.ms_per_step"], new[f"pareto.{c}.{err}"]) for c in cases if f"pareto.{c}.ms_per_step" in new]
+        if not pts:
+            continue
+        on = front([(t.value, e.value) for _, t, e in pts])
+        L += [f"## Run time against error: {scene} ({label})", "", f"| configuration | ms/step | {label} | on the front | card, commit |",
+              "|---|---|---|---|---|"]
+        for k, (c, t, e) in sorted(enumerate(pts), key=lambda kv: kv[1][1].value):
+            L.append(f"| {c.removeprefix(scene + '_')} | {t.value:.2f} | {e.value:.3g} | {'yes' if k in on else ''} | "
+                     f"{short_card(t.card)}, {t.commit} |")
+        L.append("")
+    return L
 
 
 def render_readme(text: str, table: str) -> str:

@@ -133,3 +133,8 @@ def test_a_gpu_part_runs_its_cases_and_collect_files_the_rows(tmp_path):
     assert {r.case for r in got} == {c.name for c in ps[0]}
     dest = tmp_path / "results"
     assert gpu.collect(out, root=dest) == [dest / "stress" / f.name]
+
+
+def test_the_pareto_front_keeps_only_the_undominated_configurations():
+    # (ms, error): the second is beaten by the first in both; the third is slower but more accurate
+    assert report.front([(1.0, 0.5), (2.0, 0.6), (3.0, 0.1), (3.0, 0.1)]) == {0, 2, 3}

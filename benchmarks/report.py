@@ -174,7 +174,7 @@ def results_page(rows: list[Row]) -> str:
             case, metric = m.split(".", 1)[1].rsplit(".", 1)  # case names may hold dots (eta0.1); metric names do not
             L.append(f"| {case} | {metric} | {_fmt(v)} | {_fmt(r.value)} {'' if r.unit == '1' else r.unit} | {short_card(r.card)}, {r.commit} |")
         L.append("")
-    L += pareto_fronts(new)
+    L += pareto_fronts(new) + convergence(new)
     for suite, cs in suites.SUITES.items():
         mine = [m for m in new if m.split(".", 1)[0] == suite and not m.endswith(".case_seconds")]
         if not mine:
@@ -214,6 +214,31 @@ def pareto_fronts(new: dict[str, Row]) -> list[str]:
             L.append(f"| {c.removeprefix(scene + '_')} | {t.value:.2f} | {e.value:.3g} | {'yes' if k in on else ''} | "
                      f"{short_card(t.card)}, {t.commit} |")
         L.append("")
+    return L
+
+
+def convergence(new: dict[str, Row]) -> list[str]:
+    """The accuracy suite's dam breaks at three resolutions: front and column height, and how the front converges."""
+    L = []
+    for c in sorted({r.case for m, r in new.items() if m.startswith("accuracy.") and m.endswith(".r0_spacing")}):
+        g = {m.rsplit(".", 1)[1]: r for m, r in new.items() if m.startswith(f"accuracy.{c}.")}
+        case = next((x for x in suites.SUITES["accuracy"] if x.name == c), None)
+        heights = sorted({k.split("_T")[1] for k in g if "_height_over_initial_T" in k}, key=float)
+        L += [f"## Convergence: {c}", "", case.about if case else "", "",
+              "| spacing [m] | fluid particles | front / measured | " + " | ".join(f"H/H0 at T = {t}" for t in heights) + " |",
+              "|---|---|---|" + "---|" * len(heights)]
+        k = 0
+        while f"r{k}_spacing" in g:
+            def val(name, fmt="{:.3f}", k=k, g=g):
+                r = g.get(f"r{k}_{name}")
+                return fmt.format(r.value) if r else "–"
+            L.append(f"| {val('spacing', '{:g}')} | {val('fluid_particles', '{:,.0f}')} | {val('front_over_measured')} | "
+                     + " | ".join(val(f"height_over_initial_T{t}") for t in heights) + " |")
+            k += 1
+        parts = [f"{label} {g[m].value:.3g}" for m, label in (("front_change_coarse_to_middle", "front change coarse → middle"),
+                 ("front_change_middle_to_fine", "middle → fine"), ("front_observed_order", "observed order")) if m in g]
+        r0 = g["r0_spacing"]
+        L += ["", f"{'; '.join(parts)} (mean |ΔZ| over the common T; {short_card(r0.card)}, {r0.commit}, {r0.date[:10]}).", ""]
     return L
 
 

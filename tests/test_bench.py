@@ -138,3 +138,16 @@ def test_a_gpu_part_runs_its_cases_and_collect_files_the_rows(tmp_path):
 def test_the_pareto_front_keeps_only_the_undominated_configurations():
     # (ms, error): the second is beaten by the first in both; the third is slower but more accurate
     assert report.front([(1.0, 0.5), (2.0, 0.6), (3.0, 0.1), (3.0, 0.1)]) == {0, 2, 3}
+
+
+def test_the_accuracy_page_tables_each_resolution_and_the_convergence(tmp_path):
+    out = tmp_path / "acc.jsonl"
+    assert cli.main(["accuracy", "--size", "small", "--device", "cpu", "--case", "surge_martin_moyce", "--out", str(out)]) == 0
+    got = rows.read(out)
+    by = {r.metric.rsplit(".", 1)[1]: r.value for r in got}
+    assert [by[f"r{k}_spacing"] for k in range(3)] == [0.05, 0.04, 0.033]
+    assert by["r2_fluid_particles"] > by["r1_fluid_particles"] > by["r0_fluid_particles"]
+    assert 0.5 < by["r2_front_over_measured"] < 2.0  # the front moves as a dam-break front does, within a factor of two
+    assert 0.0 < by["r0_height_over_initial_T3"] < by["r0_height_over_initial_T1"] <= 1.05  # the column falls
+    page = "\n".join(report.convergence({r.metric: r for r in got}))
+    assert "## Convergence: surge_martin_moyce" in page and "| 0.033 |" in page and "observed order" in page

@@ -23,6 +23,7 @@ class Case:
     scene: dict  # the paper's size
     params: dict = field(default_factory=dict)  # SolverParams fields
     numerics: dict = field(default_factory=dict)  # Numerics fields
+    groups: dict = field(default_factory=dict)  # any other top-level JobSpec groups, by name (as the spec's schema grows)
     settings: dict = field(default_factory=dict)  # the measure's own: steps, warm-up, repeats, end time, ...
     small: dict = field(default_factory=dict)  # overrides at --size small: {"scene": …, "settings": …, …}
     estimate_s: float = 10.0  # its run time at the paper's size on an H100 (set-up included), for the GPU runner's parts
@@ -31,5 +32,5 @@ class Case:
 
     def at(self, size: str) -> dict:
         """The case's spec and settings at `size` ('paper' or 'small')."""
-        base = {"scene": self.scene, "params": self.params, "numerics": self.numerics, "settings": self.settings}
+        base = {"scene": self.scene, "params": self.params, "numerics": self.numerics, **self.groups, "settings": self.settings}
         return merged(base, self.small) if size == "small" else copy.deepcopy(base)

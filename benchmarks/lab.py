@@ -85,8 +85,7 @@ def _job(base: str, spec: dict, clients: int, hz: float, warmup: int) -> dict:
 
 
 def server_polling(spec: dict, s: dict, ctx: Context) -> list[Metric]:
-    job = {"scene": spec["scene"], "params": spec.get("params", {}), "numerics": spec.get("numerics", {}), "steps": s["steps"],
-           "checkpoint_interval": 0}
+    job = {**spec, "steps": s["steps"], "checkpoint_interval": 0}
     port = _free_port()
     base = f"http://127.0.0.1:{port}"
     with tempfile.TemporaryDirectory(prefix="dfsph-bench-") as data:
@@ -134,8 +133,7 @@ class _WsClient:
 def viewer_clients(spec: dict, s: dict, ctx: Context) -> list[Metric]:
     from server.viewer import Viewer
 
-    sim = Simulation(JobSpec.model_validate({**{k: spec[k] for k in ("scene", "params", "numerics")}, "steps": 10_000_000}),
-                     device=ctx.device)
+    sim = Simulation(JobSpec.model_validate({**spec, "steps": 10_000_000}), device=ctx.device)
     viewer = Viewer(port=0)  # streaming defaults
     viewer.job_started(1, sim)
     walls: dict[int, list[float]] = {n: [] for n in s["counts"]}

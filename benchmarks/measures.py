@@ -14,6 +14,7 @@ from solver import JobSpec, Simulation, SimulationFailed
 from solver.errors import ConfigError, DeviceMemoryError
 
 from . import references
+from .cases import merged
 from .harness import Measured, device_pool_bytes, time_steps
 
 Metric = tuple[str, "float | Measured", str, str]
@@ -27,8 +28,13 @@ class Context:
         self.settled: dict[str, dict] = {}
 
 
+# The spec change that launches a step kernel by kernel (phase times between the launches) instead of as one graph
+GRAPH_OFF = {"numerics": {"cuda_graph": False}}
+
+
 def job(spec: dict) -> JobSpec:
-    return JobSpec.model_validate({k: spec[k] for k in ("scene", "params", "numerics") if spec.get(k) is not None})
+    """The JobSpec of a case's spec (every top-level group but the measure's own settings)."""
+    return JobSpec.model_validate({k: v for k, v in spec.items() if k != "settings" and v not in (None, {})} | {"scene": spec["scene"]})
 
 
 def particles(sim) -> dict:
@@ -74,7 +80,7 @@ def step_time(spec: dict, s: dict, ctx: Context) -> list[Metric]:
         out.append(("device_bytes_per_particle", grown / n["fluid"], "B", "lower"))
     if s.get("phase_steps"):  # a few steps launched kernel by kernel, events between the phases
         del sim
-        flat = Simulation(job(spec | {"numerics": {**spec.get("numerics", {}), "cuda_graph": False}}), device=ctx.device)
+        flat = Simulation(job(merged(spec, GRAPH_OFF)), device=ctx.device)
         flat.advance(max(1, s.get("warmup", 5)))
         precs = flat.advance(s["phase_steps"])
         nb = statistics.median(r.ms_phase.get("neighbors", 0.0) for r in precs)
@@ -117,8 +123,7 @@ def settled_checkpoint(spec: dict, ctx: Context) -> dict:
     """The sphere's scene settled once with warm start off (its settling phase), shared by every case of that scene."""
     key = json.dumps(spec["scene"], sort_keys=True)
     if key not in ctx.settled:
-        sim = Simulation(job({"scene": spec["scene"], "params": {"warm_start": "off"}, "numerics": spec.get("numerics", {})}),
-                         device=ctx.device)
+        sim = Simulation(job(spec | {"params": {"warm_start": "off"}}), device=ctx.device)
         run_until(sim, spec["scene"].get("settle_time", 2.0))
         ctx.settled[key] = sim.checkpoint()
     return ctx.settled[key]

@@ -45,9 +45,9 @@ def precompile(cases: list[Case], size: str, device: str) -> None:
     t0 = time.perf_counter()
     seen = set()
     for case in cases:
-        small = case.at("small")
-        spec = {k: small[k] for k in ("scene", "params", "numerics")} | {"numerics": case.at(size)["numerics"]}
-        key = repr(sorted(spec["numerics"].items())) + spec["scene"]["kind"]
+        full = case.at(size)
+        spec = {k: v for k, v in full.items() if k not in ("settings", "params")} | {"scene": case.at("small")["scene"]}
+        key = repr(sorted((k, repr(v)) for k, v in spec.items() if k != "scene")) + spec["scene"]["kind"]
         if key in seen:
             continue
         seen.add(key)
@@ -78,7 +78,8 @@ def run_suite(suite: str, cases: list[Case], size: str, device: str | None, out:
         spec = case.at(size)
         t0 = time.perf_counter()
         try:
-            metrics = MEASURES[case.measure]({k: spec[k] for k in ("scene", "params", "numerics")}, spec["settings"], ctx)
+            settings = spec.pop("settings")
+            metrics = MEASURES[case.measure](spec, settings, ctx)
         except Exception as e:  # one case failing must not lose the others' rows
             traceback.print_exc(file=sys.stderr)
             metrics = [("error", 1, "", "lower")]

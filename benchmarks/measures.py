@@ -89,8 +89,8 @@ def step_time(spec: dict, s: dict, ctx: Context) -> list[Metric]:
 
 
 def whole_run(spec: dict, s: dict, ctx: Context) -> list[Metric]:
-    """A whole run to `t_end`, wall clock from set-up to the last step, `repeats` times; how many finished."""
-    walls, steps_ms, finished, lost, ejected, its = [], [], 0, [], [], []
+    """A whole run to `t_end`, `repeats` times: how many finished, the wall clock of their steps and with the set-up."""
+    walls, totals, steps_ms, finished, lost, ejected, its = [], [], [], 0, [], [], []
     for _ in range(s.get("repeats", 1)):
         t0 = time.perf_counter()
         sim = Simulation(job(spec), device=ctx.device)
@@ -101,6 +101,7 @@ def whole_run(spec: dict, s: dict, ctx: Context) -> list[Metric]:
                 recs += sim.advance(1 if sim.params.adaptive_dt else min(s.get("batch", 50), max(1, round((s["t_end"] - sim.time) / sim.params.dt))))
             finished += 1
             walls.append(time.perf_counter() - t1)
+            totals.append(time.perf_counter() - t0)
         except SimulationFailed:
             pass
         if recs:
@@ -111,7 +112,8 @@ def whole_run(spec: dict, s: dict, ctx: Context) -> list[Metric]:
         del sim, t0
     out = [("finished_runs", finished, "runs", "higher"), ("runs", s.get("repeats", 1), "runs", "")]
     if walls:
-        out.append(("wall_s", Measured.of(walls), "s", "lower"))
+        out += [("wall_s", Measured.of(walls), "s", "lower"), ("wall_s_with_setup", Measured.of(totals), "s", "lower"),
+                ("wall_s_with_setup_min", min(totals), "s", "lower"), ("wall_s_with_setup_max", max(totals), "s", "lower")]
     if steps_ms:
         out += [("ms_per_step", Measured.of(steps_ms), "ms", "lower"), ("lost_max", max(lost), "particles", "lower"),
                 ("ejected_max", max(ejected), "particles", "lower"), ("density_iterations", statistics.mean(its), "", "")]

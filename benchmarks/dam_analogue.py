@@ -32,10 +32,10 @@ HALF = ({"kind": "dam_break", "box": [4.0, 2.0, 0.16], "fluid": [1.5, 1.5, 0.16]
 def trace(sim: Simulation, r) -> str:
     """The five fastest particles: id, speed, fluid / boundary neighbours, density, stored density κ."""
     n = sim.capacity
-    v = np.linalg.norm(sim.v.numpy()[:n, :3], axis=1)
-    nf, nb, rho, ks, pid = (a.numpy()[:n] for a in (sim.nbr_count, sim.bnbr_count, sim.rho, sim.ks, sim.pid))
+    v = np.linalg.norm(sim.state.v.numpy()[:n, :3], axis=1)
+    nf, nb, rho, ks, pid = (a.numpy()[:n] for a in (sim.solver.storage.nbr_count, sim.solver.storage.bnbr_count, sim.state.rho, sim.state.ks, sim.state.pid))
     top = np.argsort(v)[-5:][::-1]
-    x = sim.x.numpy()[top[0], :3]
+    x = sim.state.x.numpy()[top[0], :3]
     return (f"step {r.step}: iterations {r.density_iterations}/{r.divergence_iterations}; fastest at x = {[round(float(c), 3) for c in x]}; "
             + ", ".join(f"id {pid[t]} {v[t]:.1f} m/s nf {nf[t]} nb {nb[t]} ρ {rho[t]:.0f} κ-store {ks[t]:.2e}" for t in top))
 

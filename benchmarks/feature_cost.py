@@ -27,12 +27,11 @@ from solver.dfsph_kernels import make_dfsph_kernels  # noqa: E402
 def time_steps(spacing: float, device: str, steps: int, probe: bool | None, viscous: bool | None) -> float:
     sim = Simulation(JobSpec(scene={"kind": "dam_break", "spacing": spacing}, params=PINNED | {"viscosity": 0.0}), device=device)
     if probe is not None or viscous is not None:
-        p = sim.n_probed > 0 if probe is None else probe
-
-        def general(v, sim=sim, p=p):
-            return make_dfsph_kernels(sim.dtype, sim.has_boundary, p, v if viscous is None else viscous, sim.features, sim.codegen)
-
-        sim._kernels = general
+        m = sim.model
+        p = m.n_probed if probe is None else max(int(probe), m.n_probed)
+        v = m.viscosity > 0.0 if viscous is None else viscous
+        # the step's kernels swapped for more general builds of the same code (the solver's public kernel table)
+        sim.solver.kernels = make_dfsph_kernels(m.dtype, m.has_boundary, p, v, m.features, sim.spec.backend.codegen)
     return median_step_ms(sim, steps)
 
 

@@ -62,7 +62,7 @@ def profile(scene: dict, numerics: dict, steps: int, warmup: int, device: str) -
         gsim.step()
     graph_ms = statistics.median(gsim.step().ms_total for _ in range(steps * 2))
     return {"fluid": sim.capacity, "kernel_sum_ms": sum(v["ms_per_step"] for v in kernels.values()), "graph_ms": graph_ms, "kernels": kernels,
-            "fluid_neighbors": float(sim.nbr_count.numpy()[: sim.capacity].mean()) if numerics.get("neighbor_storage") != "cells" else None}
+            "fluid_neighbors": float(sim.solver.storage.nbr_count.numpy()[: sim.capacity].mean()) if numerics.get("neighbor_storage") != "cells" else None}
 
 
 def main():

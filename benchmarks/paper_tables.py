@@ -109,7 +109,7 @@ def measure(scene: dict, numerics: dict, steps: int, warmup: int, phase_steps: i
     for _ in range(warmup):
         sim.step()
     recs = [sim.step() for _ in range(steps)]
-    sim.spec.numerics.cuda_graph = False  # a few steps kernel by kernel, events between the phases
+    sim.spec.backend.cuda_graph = False  # a few steps kernel by kernel, events between the phases
     precs = [sim.step() for _ in range(phase_steps)]
     bf, bb = bytes_per_particle(sim.spec)
     row = {

@@ -1,7 +1,7 @@
 """GPU micro-benchmark: one solver pass (density prediction, pressure apply) under code-generation options.
 
 Builds the 1.1 M dam break (pinned 12 + 2 iterations), runs a few steps so the particles are sorted and
-compressed, then launches the same pass kernels on its arrays, compiled under each `solver.codegen.CodeGen`
+compressed, then launches the same pass kernels on its arrays, compiled under each `solver.config.CodeGen`
 variant and particle layout, and prints the median of CUDA-event timings. Ends with the whole step (one graph)
 under the default and the fastest variant.
 
@@ -21,9 +21,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import warp as wp  # noqa: E402
 from common import PINNED, median_step_ms  # noqa: E402
 
-from solver import JobSpec, Simulation, codegen  # noqa: E402
-from solver.codegen import CodeGen  # noqa: E402
+from solver import CodeGen, JobSpec, Simulation  # noqa: E402
 from solver.dfsph_kernels import SKIP_NEVER, make_dfsph_kernels  # noqa: E402
+from solver.launch import launch, launch_tiled  # noqa: E402
 
 VARIANTS = {
     "current": CodeGen(),
@@ -65,36 +65,36 @@ def timed(fn, reps: int, device) -> float:
 
 
 def pass_launchers(sim: Simulation, K: dict, block_dim: int):
-    T, dev, n, dt = sim.dtype, sim.device, sim.capacity, 0.001
-    b = [sim.bx, sim.bpsi]
-    lists = sim._lists()
+    m, s, sv = sim.model, sim.state, sim.solver
+    T, dev, n, dt = m.dtype, sim.device, sim.capacity, 0.001
+    scratch_v = s.sorted["v"]  # writes into scratch copies so repeated launches see the same input
+    geo = dict(mass=T(m.mass), h=T(m.h), bx=m.bx, bpsi=m.bpsi, x=s.x, n_active=s.n_active, nb=sv.nb)
 
     def source():
-        wp.launch(K["density_source"], n, inputs=[T(sim.mass), T(sim.h), T(sim.rho0), *b, sim.x, sim.v, sim.rho, sim.a, *lists, T(dt), sim.kappa, 0, sim.solver_it["density"], SKIP_NEVER],
-                  outputs=[sim.src, sim.kr, sim.err_sum], device=dev, block_dim=block_dim)
+        launch(K["density_source"], n, dev, block_dim, **geo, rho0=T(m.rho0), v=s.v, rho=s.rho, a=s.a, dt=T(dt), kappa=s.kappa,
+               two_sided=0, it=sv.iterations["density"], skip_from=SKIP_NEVER, src=s.src, kr=s.kr, err_sum=sv.err_sum)
 
     def apply():
-        # writes into scratch copies so repeated launches see the same input
-        wp.launch(K["apply_pressure"], n, inputs=[T(sim.mass), T(sim.h), *b, sim.bsolid, sim.x, sim.kr, *lists, T(dt)],
-                  outputs=[sim.v2, sim.kappa, sim.force], device=dev, block_dim=block_dim)
+        launch(K["apply_pressure"], n, dev, block_dim, **geo, bsolid=m.bsolid, kr=s.kr, dt=T(dt), v=scratch_v, kappa=s.kappa,
+               force=sv.force)
 
     def alpha():
-        wp.launch(K["density_alpha"], n, inputs=[T(sim.mass), T(sim.h), sim.bx, sim.bpsi, sim.x, *lists], outputs=[sim.rho, sim.a, sim.v2, sim.src],
-                  device=dev, block_dim=block_dim)
+        launch(K["density_alpha"], n, dev, block_dim, **geo, rho=s.rho, a=s.a, v=scratch_v, src=s.src)
 
     def condition():
-        wp.launch_tiled(K["solver_condition"], dim=[1], block_dim=256,
-                        inputs=[sim.err_sum, sim.n_active, 1.0, 1e-4, 1, 100, 0, sim.stats, 0.0, 0.5, 2.0, 0],
-                        outputs=[sim.solver_it["density"], sim.solver_cond["density"], sim.solver_err["density"]], device=dev)
+        launch_tiled(K["solver_condition"], [1], dev, 256, err_sum=sv.err_sum, n_active=s.n_active, scale=1.0, threshold=1e-4,
+                     min_iter=1, max_iter=100, advance=0, prev_stats=sv.stats, adapt_speed=0.0, adapt_lo=0.5, adapt_hi=2.0,
+                     stale_at_cap=0, it=sv.iterations["density"], cond=sv.go_on["density"], err=sv.error["density"])
 
     return {"density_source": source, "apply_pressure": apply, "density_alpha": alpha, "solver_condition": condition}
 
 
-def step_ms(spacing: float, device: str, layout: str = "vec3", curve: str = "xyz", storage: str = "lists", steps: int = 20) -> float:
-    num = {"layout": layout, "curve": curve, "neighbor_storage": storage}
+def step_ms(spacing: float, device: str, cg: CodeGen, layout: str = "vec3", curve: str = "xyz", storage: str = "lists",
+            steps: int = 20) -> float:
+    num = {"layout": layout, "curve": curve, "neighbor_storage": storage, "codegen": cg.model_dump()}
     if storage == "bcells":  # fluid lists, boundary cells walked
         num |= {"neighbor_storage": "lists", "boundary_storage": "cells"}
-    return median_step_ms(Simulation(JobSpec(scene={"kind": "dam_break", "spacing": spacing}, params=PINNED, numerics=num), device=device), steps)
+    return median_step_ms(Simulation(JobSpec(scene={"kind": "dam_break", "spacing": spacing}, params=PINNED, backend=num), device=device), steps)
 
 
 def main():
@@ -110,14 +110,13 @@ def main():
     rows, steps = {}, {}
     for layout in a.layouts.split(","):
         sim = Simulation(JobSpec(scene={"kind": "dam_break", "spacing": a.spacing}, params=PINNED,
-                                 numerics={"cuda_graph": False, "layout": layout}), device=a.device)
+                                 backend={"cuda_graph": False, "layout": layout}), device=a.device)
         for _ in range(8):
             sim.step()
-        sim.kr.assign(sim.kappa)  # a realistic κ/ρ field for the apply pass (the last solve's sum)
-        args = (sim.dtype, sim.has_boundary, sim.n_probed > 0, False, sim.features)
+        sim.state.kr.assign(sim.state.kappa)  # a realistic κ/ρ field for the apply pass (the last solve's sum)
+        args = (sim.model.dtype, sim.model.has_boundary, sim.model.n_probed, False, sim.model.features)
         for name in a.variants.split(","):
-            codegen.use(VARIANTS[name])
-            K = make_dfsph_kernels(*args)
+            K = make_dfsph_kernels(*args, VARIANTS[name])
             L = pass_launchers(sim, K, VARIANTS[name].block_dim)
             r = {k: timed(f, a.reps, a.device) for k, f in L.items()}
             rows[f"{layout} {name}"] = r
@@ -125,10 +124,8 @@ def main():
         del sim
     for spec in a.steps.split(","):
         layout, name, *curve = spec.split(":")
-        codegen.use(VARIANTS[name])
-        steps[spec] = step_ms(a.spacing, a.device, layout, *curve)
+        steps[spec] = step_ms(a.spacing, a.device, VARIANTS[name], layout, *curve)
         print(f"whole pinned step (graph) {spec}: {steps[spec]:.2f} ms", flush=True)
-    codegen.use(VARIANTS['current'])
     if a.json:
         Path(a.json).write_text(json.dumps({"passes_us": rows, "step_ms": steps}, indent=2))
 

@@ -1,7 +1,7 @@
 """The pinned step (12 density + 2 divergence iterations, one CUDA graph) for a list of variants, side by side.
 
 Each variant is `name=JSON` with optional "params" and "numerics" objects on top of the pinned defaults, and an
-optional "codegen" object (fields of solver.codegen.CodeGen, the kernels' compile options); the variants alternate twice (A B C A B C) so a drift of the card's clock shows as a difference between rounds.
+optional "codegen" object (fields of solver.config.CodeGen, the kernels' compile options); the variants alternate twice (A B C A B C) so a drift of the card's clock shows as a difference between rounds.
 
     python benchmarks/pinned_variants.py --spacing 0.05 \\
         'splishsplash={}' 'off={"params": {"warm_start": "off"}}' 'filtered={"params": {"warm_start": "filtered"}}'
@@ -20,8 +20,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from common import PINNED, card, median_step_ms  # noqa: E402
 
-from solver import JobSpec, Simulation, codegen  # noqa: E402
-from solver.codegen import CodeGen  # noqa: E402
+from solver import JobSpec, Simulation  # noqa: E402
 
 
 def main():
@@ -41,9 +40,11 @@ def main():
     for _ in range(2):
         for name, v in variants.items():
             gc.collect()
-            codegen.use(CodeGen(**v.get("codegen", {})))  # read when the simulation builds its kernels
-            sim = Simulation(JobSpec(scene={"kind": "dam_break", "spacing": a.spacing}, params=PINNED | v.get("params", {}),
-                                     numerics=v.get("numerics", {})), device=a.device)
+            spec = JobSpec.model_validate({"scene": {"kind": "dam_break", "spacing": a.spacing}, "params": PINNED | v.get("params", {}),
+                                           "numerics": v.get("numerics", {})})  # the former group, moved by JobSpec
+            spec = spec.model_copy(update={"backend": spec.backend.model_copy(update={"codegen": v.get("codegen", {})})})
+            spec = JobSpec.model_validate(spec.model_dump())
+            sim = Simulation(spec, device=a.device)
             fluid = sim.capacity
             rows[name].append(median_step_ms(sim, a.steps))
             print(f"{name}: {rows[name][-1]:.3f} ms", flush=True)

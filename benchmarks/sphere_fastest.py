@@ -27,11 +27,11 @@ from solver import JobSpec, Simulation  # noqa: E402
 
 
 def fastest(sim: Simulation, box, top: int) -> dict:
-    n = int(sim.n_active.numpy()[0])
-    x, v = sim.x.numpy()[:n, :3].astype(np.float64), sim.v.numpy()[:n, :3].astype(np.float64)
-    keep = sim._inside(x)
+    n = int(sim.state.n_active.numpy()[0])
+    x, v = sim.state.x.numpy()[:n, :3].astype(np.float64), sim.state.v.numpy()[:n, :3].astype(np.float64)
+    keep = sim.model.inside(x)
     x, v = x[keep], v[keep]
-    rho, ks = sim.rho.numpy()[:n][keep], sim.ks.numpy()[:n][keep]
+    rho, ks = sim.state.rho.numpy()[:n][keep], sim.state.ks.numpy()[:n][keep]
     speed = np.linalg.norm(v, axis=1)
     sphere = sim.solids[1]
     surface = np.quantile(x[:, 1], 0.999)  # the free surface, robust to a few splashes

@@ -46,9 +46,9 @@ def copy_bandwidth(device: str, nbytes: int = 1 << 30) -> float:
 
 def pass_floor_bytes(sim) -> float:
     """Fewest bytes one solver iteration (predict + apply) must move per particle, each array once."""
-    s = 4 if sim.dtype.__name__ == "float32" else 8
-    nf = sim.nbr_count.numpy()[: sim.capacity].mean()
-    nb = sim.bnbr_count.numpy()[: sim.capacity].mean()
+    s = 4 if sim.model.dtype.__name__ == "float32" else 8
+    nf = sim.solver.storage.nbr_count.numpy()[: sim.capacity].mean()
+    nb = sim.solver.storage.bnbr_count.numpy()[: sim.capacity].mean()
     lists = 4 * (nf + nb) + 8  # indices + the two counts
     predict = 3 * s + 3 * s + s + s + lists + 2 * s  # x, v, ρ, a, lists → src, kr
     apply = 3 * s + s + lists + 2 * 3 * s + 2 * s  # x, kr, lists, v (r+w), κ (r+w)

@@ -41,7 +41,7 @@ def measure(spacing: float, storage: str, steps: int, device: str, numerics: dic
     ms = median_step_ms(sim, steps)
     row = {"spacing": spacing, "storage": storage, "fluid": sim.capacity, "boundary": sim.n_boundary, "ms": ms,
            "device_bytes_per_fluid_particle": used / sim.capacity, "estimate_bytes_per_fluid_particle": bytes_per_particle(sim.spec)[0],
-           "fullest_list": int((sim.nbr_count.numpy() + (sim.bnbr_count.numpy() if sim.bnbr_count.shape[0] > 1 else 0)).max())}
+           "fullest_list": int((sim.solver.storage.nbr_count.numpy() + (sim.solver.storage.bnbr_count.numpy() if sim.solver.storage.bnbr_count.shape[0] > 1 else 0)).max())}
     del sim
     print(json.dumps(row), flush=True)
     return row

@@ -93,9 +93,9 @@ def violent(device, t_end):
     for sigma in (3.0, 10.0, 30.0):
         for mode in MODES:
             def kick(sim, sigma=sigma):
-                v = sim.v.numpy()
+                v = sim.state.v.numpy()
                 v[:, :3] = np.random.default_rng(7).normal(0.0, sigma, (sim.capacity, 3))
-                sim.v.assign(v)
+                sim.state.v.assign(v)
 
             _, recs, r = run(tank, MODE_PARAMS[mode], t_end, device, kick=kick)[:3]
             finite = all(math.isfinite(x.max_speed) and math.isfinite(x.density_error) for x in recs)

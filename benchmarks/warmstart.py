@@ -109,8 +109,8 @@ def run_config(spec: JobSpec, ckpt: dict, params: dict, steps: int, device: str,
         recs.append(r)
         if keep_series:
             series.append({"step": r.step, "fy": r.forces["sphere"][1], "density_iterations": r.density_iterations,
-                           "divergence_iterations": r.divergence_iterations, "kappa_density_mean": float(sim.ks.numpy()[: sim.capacity].mean()),
-                           "kappa_divergence_mean": float(sim.kvs.numpy()[: sim.capacity].mean()), "density_error": r.density_error,
+                           "divergence_iterations": r.divergence_iterations, "kappa_density_mean": float(sim.state.ks.numpy()[: sim.capacity].mean()),
+                           "kappa_divergence_mean": float(sim.state.kvs.numpy()[: sim.capacity].mean()), "density_error": r.density_error,
                            "max_speed": r.max_speed})
     returned = recs[-1].returned - int(ckpt.get("returned", 0)) if recs else 0  # fluid put back out of the sphere in this row
     recs = recs[discard:] if len(recs) > discard else recs  # the fluid re-settles to new thresholds first

@@ -22,8 +22,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from common import PINNED  # noqa: E402
@@ -38,13 +36,10 @@ def run(preset: str, sim_time: float, params: dict, numerics: dict, device: str,
     sim = Simulation(JobSpec(scene=PRESETS[preset], params=params, numerics=numerics), device=device)
     t1 = time.perf_counter()
     recs, status, energy = [], "finished", []
-    g = -sim.spec.numerics.gravity[1]
-
     def sample():
-        # mechanical energy per unit mass [J/kg]: ½|v|² + g·y, mean over the fluid (host copy; not timed)
-        s = sim.snapshot()
-        energy.append({"t": sim.time, "e": float(np.mean(0.5 * (s["v"].astype(np.float64) ** 2).sum(1) + g * s["x"][:, 1])),
-                       "fluid": int(len(s["id"]))})
+        # mechanical energy per unit mass [J/kg]: ½|v|² − g·x, mean over the fluid (host copy; not timed)
+        e = sim.energy()
+        energy.append({"t": sim.time, "e": e["total"], "fluid": e["fluid"]})
 
     sample()
     t_sample = 0.0

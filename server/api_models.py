@@ -45,7 +45,7 @@ ParamsPatch = create_model(
     **{name: _optional(f) for name, f in SolverParams.model_fields.items()},
 )
 
-SweepKey = Annotated[str, StringConstraints(pattern=r"^(params|numerics|scene)\.[a-z_]+$", max_length=64)]
+SweepKey = Annotated[str, StringConstraints(pattern=r"^(params|physics|backend|failure|scene)(\.[a-z_]+){1,2}$", max_length=64)]
 
 
 class ExperimentRequest(BaseModel):

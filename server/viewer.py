@@ -21,7 +21,7 @@ import warp as wp
 
 from .viewer_colors import ColorScale
 from .viewer_controls import add_param_controls, show_params
-from .viewer_frames import COLOR_MODES, Frame, FrameGatherer
+from .viewer_frames import COLOR_MODES, UNITS, Frame, FrameGatherer
 from .viewer_plots import JobPlots
 
 log = logging.getLogger(__name__)
@@ -55,7 +55,6 @@ class Viewer:
         self._full_gatherer: FrameGatherer | None = None
         self._last_gather = 0.0
         self._last_step_time = 0.0
-        self._last_dt: float | None = None
         self._sent: tuple[int, bool] | None = None  # (step, full) of the frame shown
         self._pending: Frame | None = None  # newest frame not yet handed to viser (older ones are dropped)
         self._wake = threading.Event()
@@ -105,7 +104,7 @@ class Viewer:
             self._job, self._sim = job_id, sim
             self._gatherer = FrameGatherer(sim, self.max_points)
             self._full_gatherer = None
-            self._sent, self._pending, self._last_dt = None, None, None
+            self._sent, self._pending = None, None
             self._last_step_time = time.monotonic()
             self._build_scene(sim)
             self._build_gui(job_id, sim)
@@ -115,7 +114,6 @@ class Viewer:
         if job_id != self._job:
             return
         row = record.to_row() if hasattr(record, "to_row") else dict(record)
-        self._last_dt = row.get("dt")
         self._last_step_time = time.monotonic()
         plots = self._gui.get("plots")
         if plots is not None:
@@ -127,7 +125,7 @@ class Viewer:
             return
         self._last_gather = now
         with self._gather_lock:
-            frame = self._gatherer.gather(self._gui["color"].value, self._last_dt)
+            frame = self._gatherer.gather(self._gui["color"].value)
         self.frames_gathered += 1
         self._pending = frame
         self._wake.set()
@@ -238,7 +236,7 @@ class Viewer:
             if self._full_gatherer is None:
                 self._full_gatherer = FrameGatherer(sim, FULL)
             with wp.ScopedDevice(sim.device):
-                frame = self._full_gatherer.gather(self._gui["color"].value, self._last_dt)
+                frame = self._full_gatherer.gather(self._gui["color"].value)
             self.frames_gathered += 1
             return frame
 
@@ -285,7 +283,7 @@ class Viewer:
         self._sent = (frame.step, frame.full)
         self.frames_sent += 1
         sc = self._gui["scale"][mode]
-        self._gui["legend"].content = (f"{mode}: {sc.lo:.3g} … {sc.hi:.3g} {_UNITS[mode]} · "
+        self._gui["legend"].content = (f"{mode}: {sc.lo:.3g} … {sc.hi:.3g} {UNITS[mode]} · "
                                        f"{len(frame.points):,} points{' (all)' if frame.full else ''} · step {frame.step}")
         if self._ended is None:
             self._status("paused" if time.monotonic() - self._last_step_time >= self.idle_s else "running")
@@ -295,9 +293,6 @@ def _box_edges(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     corners = np.array([[(hi if (k >> a) & 1 else lo)[a] for a in range(3)] for k in range(8)])
     pairs = [(i, i | (1 << a)) for i in range(8) for a in range(3) if not (i >> a) & 1]
     return np.stack([corners[[i, j]] for i, j in pairs]).astype(np.float32)  # (12, 2, 3)
-
-
-_UNITS = {"speed": "m/s", "density error": "(ρ/ρ0 − 1)", "pressure": "Pa"}
 
 
 def _message(exc: Exception) -> str:

@@ -1,128 +1,15 @@
-"""Frames for the viewer: a fixed subset of the fluid, gathered and quantised on the device.
+"""Frames for the viewer: a fixed subset of the fluid, gathered and quantised on the device by the solver.
 
-At 1.1 M particles the host copy and the float32 → float16 cast dominate the cost of a frame
-(see shared/VISER.md), so one Warp kernel gathers the chosen particles *by particle id* (the
-simulation reorders its slots at every sort), casts their positions to float16 and computes
-the colour scalar in the same pass. Only ``n × 6`` bytes of positions, ``n × 4`` of scalars and,
-when particles were lost, ``n`` bytes of an alive mask cross to the host.
+`Simulation.frames(n)` (solver/frames.py) does the work: one kernel gathers the chosen particles by id, casts
+their positions to float16 and computes the colour scalar; only those bytes cross to the host.
 """
 
-# no `from __future__ import annotations`: Warp evaluates the kernel's annotations from the closure
-from dataclasses import dataclass
+from solver.frames import SCALARS as COLOR_MODES
+from solver.frames import UNITS, Frame, FrameSource, choose_ids
 
-import numpy as np
-import warp as wp
-
-# colour modes: index passed to the kernel, label shown in the GUI
-COLOR_MODES = {"speed": 0, "density error": 1, "pressure": 2}
-
-_CACHE: dict = {}
+__all__ = ["COLOR_MODES", "UNITS", "Frame", "FrameGatherer", "choose_ids"]
 
 
-def _gather_kernel(dtype, xvec=None):
-    """One kernel per precision and layout of the simulation (fp32 / fp64, vec3 / padded vec4 particle data)."""
-    xvec = xvec or wp.types.vector(3, dtype)
-    if (dtype, xvec) in _CACHE:
-        return _CACHE[(dtype, xvec)]
-    vec3 = xvec  # the first three components are position resp. velocity (vec4: mass / density in w)
-
-    @wp.kernel(module="unique")
-    def gather(
-        # Data in (simulation state, slot order):
-        x: wp.array(dtype=vec3),
-        v: wp.array(dtype=vec3),
-        rho: wp.array(dtype=dtype),
-        ks: wp.array(dtype=dtype),
-        pid: wp.array(dtype=wp.int32),
-        n_active: wp.array(dtype=wp.int32),
-        # Selection: particle id -> frame slot, -1 when not shown
-        slot_of_id: wp.array(dtype=wp.int32),
-        mode: int,
-        rho0: float,
-        pressure_scale: float,
-        # Data out (frame order):
-        out_x: wp.array(dtype=wp.vec3h),
-        out_s: wp.array(dtype=wp.float32),
-        out_alive: wp.array(dtype=wp.uint8),
-    ):
-        i = wp.tid()
-        if i >= n_active[0]:
-            return
-        k = slot_of_id[pid[i]]
-        if k < 0:
-            return
-        p = x[i]
-        out_x[k] = wp.vec3h(wp.float16(float(p[0])), wp.float16(float(p[1])), wp.float16(float(p[2])))
-        s = float(0.0)  # noqa: UP018 (Warp: a dynamic variable, assigned in the branches)
-        if mode == 0:
-            vi = v[i]
-            s = float(wp.sqrt(vi[0] * vi[0] + vi[1] * vi[1] + vi[2] * vi[2]))
-        elif mode == 1:
-            s = float(rho[i]) / rho0 - 1.0
-        else:
-            # the solvers carry kr = κ/ρ = p/ρ² and the density solver stores Σkr·ρ0·Δt² (dfsph_kernels),
-            # so p = store · ρ² / (ρ0 Δt²)
-            r = float(rho[i])
-            s = float(ks[i]) * r * r * pressure_scale
-        out_s[k] = s
-        out_alive[k] = wp.uint8(1)
-
-    _CACHE[(dtype, xvec)] = gather
-    return gather
-
-
-def choose_ids(n_ids: int, max_points: int, seed: int = 0) -> np.ndarray:
-    """A fixed subset of particle ids: all of them, or a seeded random sample (sorted).
-
-    Random rather than every k-th id, because ids follow the initial lattice and a stride
-    would show as stripes; fixed, so the same particles are drawn every frame (no flicker).
-    """
-    if n_ids <= max_points:
-        return np.arange(n_ids, dtype=np.int32)
-    rng = np.random.default_rng(seed)
-    return np.sort(rng.choice(n_ids, size=max_points, replace=False)).astype(np.int32)
-
-
-@dataclass
-class Frame:
-    points: np.ndarray  # (n, 3) float16
-    scalar: np.ndarray  # (n,) float32
-    step: int
-    full: bool  # every particle (not the decimated subset)
-
-
-class FrameGatherer:
-    """Device buffers for one simulation and one subset size. Call `gather` between steps."""
-
-    def __init__(self, sim, max_points: int):
-        self.sim = sim
-        n_ids = max(int(getattr(sim, "initial_fluid", sim.capacity)), int(sim.capacity))
-        ids = choose_ids(n_ids, max_points)
-        self.n = len(ids)
-        self.full = self.n == n_ids
-        slot = np.full(n_ids, -1, dtype=np.int32)
-        slot[ids] = np.arange(self.n, dtype=np.int32)
-        dev = sim.device
-        self.slot_of_id = wp.array(slot, dtype=wp.int32, device=dev)
-        self.out_x = wp.zeros(self.n, dtype=wp.vec3h, device=dev)
-        self.out_s = wp.zeros(self.n, dtype=wp.float32, device=dev)
-        self.out_alive = wp.zeros(self.n, dtype=wp.uint8, device=dev)
-        self.kernel = _gather_kernel(sim.dtype, getattr(sim, "xvec", None))
-
-    def gather(self, mode: str = "speed", dt: float | None = None) -> Frame:
-        sim = self.sim
-        dt = float(dt or sim.params.dt)
-        rho0 = float(sim.rho0)
-        self.out_alive.zero_()
-        wp.launch(self.kernel, sim.capacity,
-                  inputs=[sim.x, sim.v, sim.rho, sim.ks, sim.pid, sim.n_active, self.slot_of_id,
-                          COLOR_MODES[mode], rho0, 1.0 / (rho0 * dt * dt)],
-                  outputs=[self.out_x, self.out_s, self.out_alive], device=sim.device)
-        points = self.out_x.numpy()
-        scalar = self.out_s.numpy()
-        n_active = int(sim.n_active.numpy()[0])
-        if n_active < sim.capacity:
-            # some particles left the domain: drop their stale slots (rare, so the mask is copied only then)
-            alive = self.out_alive.numpy().astype(bool)
-            points, scalar = points[alive], scalar[alive]
-        return Frame(points=points, scalar=scalar, step=int(sim.step_index), full=self.full)
+def FrameGatherer(sim, max_points: int) -> FrameSource:  # noqa: N802 (the viewer's name for the solver's frame source)
+    """The solver's frame source for `sim`, showing at most `max_points` particles."""
+    return sim.frames(max_points)

@@ -19,50 +19,42 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", validate_assignment=True)
 
 
+class Physics(_Strict):
+    """The fluid's physical constants (fixed when a simulation is built)."""
+
+    rest_density: float = Field(1000.0, gt=0.0, description="ρ0 [kg/m³]")
+    gravity: Vec3 = Field((0.0, -9.81, 0.0), description="gravitational acceleration [m/s²]")
+    viscosity: float = Field(0.01, ge=0.0, le=1.0, description="XSPH viscosity coefficient c (dimensionless)")
+
+
 class SolverParams(_Strict):
-    """Live parameters: they may change between any two steps of a running simulation."""
+    """Live parameters: they may change between any two steps of a running simulation.
+
+    A scene may derive defaults for fields the user leaves unset (`scenes.derived_params`); see docs/solver.md.
+    """
 
     dt: float = Field(0.003, gt=0.0, le=0.1, description="time step Δt [s] (the initial one when adaptive_dt is on)")
     density_threshold: float = Field(
-        1e-4, gt=0.0, lt=1.0, description="η: mean compression the density solver accepts, fraction of ρ0 (1e-4 = the paper's 0.01 %)"
-    )
+        1e-4, gt=0.0, lt=1.0, description="η: mean compression the density solver accepts, fraction of ρ0 (1e-4 = 0.01 %)")
     divergence_threshold: float = Field(
-        1e-3, gt=0.0, lt=1.0, description="η^v: mean density change rate × Δt the divergence solver accepts, fraction of ρ0 (1e-3 = 0.1 %)"
-    )
+        1e-3, gt=0.0, lt=1.0, description="η^v: mean density change rate × Δt the divergence solver accepts, fraction of ρ0")
     min_density_iterations: int = Field(2, ge=0, le=10000, description="density solver: minimum iterations")
     max_density_iterations: int = Field(100, ge=1, le=10000, description="density solver: maximum iterations")
     min_divergence_iterations: int = Field(1, ge=0, le=10000, description="divergence solver: minimum iterations")
     max_divergence_iterations: int = Field(100, ge=1, le=10000, description="divergence solver: maximum iterations")
     warm_start: Literal["off", "splishsplash", "paper", "projected", "filtered"] = Field(
-        "splishsplash",
-        description="initial κ of both solvers: off (zero); splishsplash (SPlisHSPlasH 2.x: half the clamped previous κ where compressed); "
-        "paper (the seed paper's CUDA code: the whole previous κ everywhere); projected (the whole previous κ, with an under-relaxed "
-        "two-sided solve that also lowers pressure that has become too high, κ ≥ 0; experimental); filtered (0.9 of an exponential average "
-        "of κ over steps: the steady pressure without its ringing; see benchmarks/results/warmstart.md)",
-    )
+        "splishsplash", description="initial κ of both solvers, from the previous steps' (modes: docs/solver.md)")
     warm_start_min_density: float = Field(
-        0.0, ge=0.0, le=10.0, description="warm-start only particles whose density (this step's, before the solves) is at least this "
-        "fraction of ρ0: 0 everywhere; e.g. 0.95 leaves out the free surface and splashes, whose stored κ is from a past compression"
-    )
+        0.0, ge=0.0, le=10.0, description="warm-start only particles at least this dense (fraction of ρ0; 0: everywhere)")
     filter_blend: float = Field(
-        0.1, gt=0.0, le=1.0, description="filtered warm start: weight of the newest step's κ in the stored average (smaller: a "
-        "longer memory that passes less of the pressure field's ringing, whose period grows with the fluid's depth)"
-    )
+        0.1, gt=0.0, le=1.0, description="filtered warm start: weight of the newest step's κ in the stored average")
     filter_scale: float = Field(
-        0.9, gt=0.0, le=1.0, description="filtered warm start: the fraction of the stored average a solve starts from (below 1 the "
-        "one-sided solver is left a deficit it can fill, so excess pressure cannot build up)"
-    )
+        0.9, gt=0.0, le=1.0, description="filtered warm start: fraction of the stored average a solve starts from")
     warm_start_clamp: float = Field(
-        0.0, ge=0.0, le=1e6, description="cap on the stored κ a warm start starts from, as a multiple of SPlisHSPlasH 2.x's clamps "
-        "(0.00025 in κ·ρ0·Δt² for density, 0.5 in κ·ρ0·Δt for divergence); 0: the mode's own (splishsplash 1, the others no cap)"
-    )
-    viscosity: float = Field(
-        0.01, ge=0.0, le=1.0, description="XSPH viscosity coefficient c (dimensionless): each step blends c of the neighbour-averaged velocity"
-    )
+        0.0, ge=0.0, le=1e6, description="cap on the stored κ, × SPlisHSPlasH 2.x's clamps (0: the mode's own)")
     divergence_solver: bool = Field(True, description="run the divergence-free solver each step")
     adaptive_thresholds: bool = Field(
-        False, description="scale both thresholds by clip(v_max / adaptive_speed, *adaptive_range): tighter when calm, looser when violent"
-    )
+        False, description="scale both thresholds by clip(v_max / adaptive_speed, *adaptive_range)")
     adaptive_speed: float = Field(1.0, gt=0.0, description="speed [m/s] at which the adaptive thresholds equal the set ones")
     adaptive_range: tuple[float, float] = Field((0.1, 10.0), description="bounds of the adaptive threshold factor")
     adaptive_dt: bool = Field(False, description="CFL-adaptive Δt (off in every paper experiment)")
@@ -81,58 +73,66 @@ class SolverParams(_Strict):
 LIVE_PARAMS = tuple(SolverParams.model_fields)
 
 
-class Numerics(_Strict):
-    """Fixed when a simulation is built: precision, data layout and neighbour machinery."""
+class CodeGen(_Strict):
+    """How the Warp kernels are compiled (CUDA code-generation options; speed only, never physics)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)  # hashable: part of the kernel caches' keys
+
+    fast_math: bool = Field(True, description="approximate division and square root (nvcc --use_fast_math)")
+    grid_stride: bool = Field(False, description="grid-stride loops instead of one thread per launched index")
+    max_registers: int = Field(0, ge=0, le=255, description="> 0: __maxnreg__, trading registers for occupancy")
+    block_dim: int = Field(128, ge=32, le=1024, description="threads per block of every particle launch")
+    apply_skip_zero: bool = Field(False, description="pressure apply: skip pairs where both κ/ρ are zero")
+    row_ranges: bool = Field(True, description="xyz curve: walk the 27 neighbour cells as 9 contiguous rows of three")
+    fuse_divergence_mask: bool = Field(
+        True, description="the splishsplash divergence warm start's mask computed in the density/α pass")
+
+    def kernel(self, f):
+        """`@wp.kernel` with these options, in a module of its own (module options need one)."""
+        import warp as wp
+
+        kw = {}
+        if self.max_registers > 0:
+            kw["cuda_max_registers"] = self.max_registers
+        return wp.kernel(f, module="unique", enable_backward=False, grid_stride=self.grid_stride,
+                         module_options={"fast_math": self.fast_math}, **kw)
+
+
+class Backend(_Strict):
+    """How the simulation is computed (fixed when it is built): precision, data layout, neighbour machinery.
+
+    None of these changes the physics beyond rounding (tests/test_switches.py); each changes speed or memory.
+    """
 
     precision: Literal["fp32", "fp64"] = Field("fp32", description="floating-point precision of particle data and kernels")
-    curve: Literal["random", "xyz", "morton", "hilbert"] = Field(
-        "xyz", description="cell index curve particles are sorted along (random: the data order is shuffled every step)"
-    )
-    curve_table: bool = Field(
-        False, description="read each cell's key from a precomputed per-cell table (the paper's Hilbert-storage) instead of computing it"
-    )
-    neighbor_order: Literal["traversal", "sorted"] = Field(
-        "traversal", description="order of each stored neighbour list: raw 27-cell traversal, or sorted by neighbour index"
-    )
-    sort_every: int = Field(
-        1, ge=1, le=500, description="reorder the particle data along the curve every k steps; in between, the grid indexes a permutation"
-    )
-    kernel_eval: Literal["direct", "table", "table_const"] = Field(
-        "direct", description="W and ∇W: evaluated directly, or interpolated in a 1000-sample table (global memory / CUDA constant memory)"
-    )
     layout: Literal["vec3", "vec4", "vec4_kappa"] = Field(
-        "vec4", description="particle data layout: vec3, or vec4 padded with the mass in x.w and the density in v.w (the paper's), "
-        "or vec4_kappa: κ/ρ of the pressure solve in x.w (the fluid's mass is uniform), so the pressure apply gets κ_j with x_j"
-    )
+        "vec4", description="particle data layout: vec3, vec4 (mass in x.w, density in v.w), or vec4_kappa (κ/ρ in x.w)")
+    curve: Literal["random", "xyz", "morton", "hilbert"] = Field(
+        "xyz", description="cell index curve particles are sorted along (random: shuffled every step)")
+    curve_table: bool = Field(False, description="read each cell's key from a precomputed per-cell table")
+    sort_every: int = Field(1, ge=1, le=500, description="reorder the particle data along the curve every k steps")
+    neighbor_order: Literal["traversal", "sorted"] = Field(
+        "traversal", description="order of each stored neighbour list: 27-cell traversal, or by neighbour index")
+    kernel_eval: Literal["direct", "table", "table_const"] = Field(
+        "direct", description="W and ∇W: direct, or a 1000-sample table (global / CUDA constant memory)")
     neighbor_storage: Literal["lists", "cells"] = Field(
-        "lists", description="stored interleaved neighbour lists, or no lists: every pass traverses the 27 cells on the fly"
-    )
+        "lists", description="stored interleaved neighbour lists, or none: every pass walks the 27 cells")
     boundary_storage: Literal["lists", "shared", "cells"] = Field(
-        "shared", description="with neighbour lists: shared (the default): boundary neighbours after the fluid ones in the fluid list "
-        "(max_fluid_neighbors then bounds the sum; 395 against 587 B per particle and 2 % faster on the H100), lists: in a list of "
-        "their own (max_boundary_neighbors slots), or cells: found by walking the static boundary cells; cells storage always walks them"
-    )
-    max_fluid_neighbors: int = Field(64, ge=8, le=256, description="capacity of each fluid particle's fluid-neighbour list")
-    max_boundary_neighbors: int = Field(48, ge=4, le=256, description="capacity of each fluid particle's boundary-neighbour list")
-    rest_density: float = Field(1000.0, gt=0.0, description="ρ0 [kg/m³]")
-    gravity: Vec3 = Field((0.0, -9.81, 0.0), description="gravitational acceleration [m/s²]")
-    cuda_graph: bool = Field(
-        True, description="on CUDA, replay each step as one captured graph (solver loops as conditional nodes); phase times then not split"
-    )
-    max_speed: float = Field(
-        100.0, gt=0.0, description="a particle faster than this [m/s] means the run has exploded: it stops as failed (but see max_ejected)"
-    )
-    max_ejected: int = Field(
-        0, ge=0, le=10**9, description="how many particles faster than max_speed a run may lose: 0, the first one fails the run; "
-        "more: each is taken out of the fluid like a particle that crossed a wall and counted (StepRecord.ejected), and the run "
-        "fails once more than this many have been (at Δt = 3 ms the paper's 288 k dam break throws single splash particles "
-        "past 100 m/s after the far-wall impact in some runs of every warm start, while the rest of the fluid stays calm)"
-    )
+        "shared", description="boundary neighbours: after the fluid ones (shared), a list of their own, or by walking cells")
+    max_fluid_neighbors: int = Field(64, ge=8, le=256, description="slots of each fluid particle's list (fluid + boundary when shared)")
+    max_boundary_neighbors: int = Field(48, ge=4, le=256, description="slots of each boundary list (boundary_storage=lists)")
+    cuda_graph: bool = Field(True, description="on CUDA, replay each step as one captured graph (phase times then not split)")
     verify_at_cap: bool = Field(
-        False, description="a solve that stops at its iteration cap: True runs one more source pass to measure the error its last "
-        "correction left; False reports the error that correction was computed from and saves the pass (physics identical; the "
-        "paper's loop does the same)"
-    )
+        False, description="a solve stopped at its cap measures the error its last correction left (one more pass)")
+    codegen: CodeGen = Field(default_factory=CodeGen, description="compile options of the kernels")
+
+
+class FailurePolicy(_Strict):
+    """When a run stops as failed."""
+
+    max_speed: float = Field(100.0, gt=0.0, description="a particle faster than this [m/s] means the run exploded (but see max_ejected)")
+    max_ejected: int = Field(
+        0, ge=0, le=10**9, description="particles faster than max_speed taken out and counted before the run fails (0: none)")
 
 
 class Box(_Strict):
@@ -166,28 +166,15 @@ class ImmersedSphere(_Strict):
     radius: float = Field(0.5, gt=0.0, description="sphere radius [m]")
     center: Vec3 | None = Field(None, description="sphere centre [m]; default: centred in x, z, half depth")
     spacing: float = Field(0.05, gt=0.0, description="particle spacing d = 2r [m]")
-    settle_time: float = Field(
-        2.0, ge=0.0, description="settling phase [s]: the lattice relaxes into a packing at rest before force statistics start"
-    )
+    settle_time: float = Field(2.0, ge=0.0, description="settling phase [s] before the force statistics start")
     settle_damping: float = Field(
-        0.0, ge=0.0, lt=1.0, description="fraction of the velocity removed each step of the settling phase (0: free settling)"
-    )
+        0.0, ge=0.0, lt=1.0, description="fraction of the velocity removed each step of the settling phase (0: free settling)")
     shell_offset: float = Field(
-        0.06, ge=-0.5, lt=0.5, description="the sphere's particles sit at R − (½ − shell_offset)·d [spacings]. 0 is the paper's 'tangent "
-        "inside' placement, with which the fluid acts on a sphere ~0.06 d smaller than R (mean F_y 0.941, 0.967 and 0.98 ρ0gV at "
-        "R = 4, 6 and 10 d); 0.06 brings it to 0.993, 0.993 and 0.996–1.005 (benchmarks/NOTES.md, 'Accuracy findings')"
-    )
+        0.06, ge=-0.5, lt=0.5, description="the sphere's particles sit at R − (½ − shell_offset)·d (derivation: docs/solver.md)")
     keep_fluid_out: bool = Field(
-        True, description="every step, a fluid particle that crossed the sphere's one-layer shell is mirrored back out (by at most "
-        "half a spacing) and loses its inward velocity; counted as `returned`, per event (a particle inside pushes on the sphere from "
-        "within; on coarse CPU spheres one particle resting in a gap of the shell is put back about once a step)"
-    )
+        True, description="mirror fluid that crossed the sphere's shell back out each step (counted as `returned`)")
     remove_trapped: bool = Field(
-        True, description="without keep_fluid_out (which leaves nobody inside): at the end of the settling phase, take out the fluid "
-        "particles that leaked inside the sphere's one-layer shell while the lattice relaxed (counted as `trapped` in the summary): "
-        "fluid has no place inside a solid (on the CPU middle sphere one such particle rattled inside at 0.6–0.9 m/s; taking it out "
-        "changed std F_y by nothing measurable)"
-    )
+        True, description="without keep_fluid_out: take out fluid inside the sphere's shell when settling ends (counted as `trapped`)")
 
     @model_validator(mode="after")
     def _fits(self) -> ImmersedSphere:
@@ -209,12 +196,9 @@ class Hydrostatic(_Strict):
     box: Vec3 = Field((1.0, 2.0, 1.0), description="container size [m]")
     fluid_height: float = Field(1.0, gt=0.0, description="column height [m]")
     spacing: float = Field(0.05, gt=0.0, description="particle spacing d = 2r [m]")
-    settle_time: float = Field(
-        0.3, ge=0.0, description="settling phase [s]: velocities are damped while the lattice's free surface compacts"
-    )
+    settle_time: float = Field(0.3, ge=0.0, description="settling phase [s] while the lattice's free surface compacts")
     settle_damping: float = Field(
-        0.0, ge=0.0, lt=1.0, description="fraction of the velocity removed each step of the settling phase (0: free settling)"
-    )
+        0.0, ge=0.0, lt=1.0, description="fraction of the velocity removed each step of the settling phase (0: free settling)")
 
     @model_validator(mode="after")
     def _fits(self) -> Hydrostatic:
@@ -236,14 +220,53 @@ PRESETS: dict[str, dict] = {
 }
 
 
+# Where each field of the former `numerics` group (and params.viscosity) lives now: old JSON stays accepted.
+RENAMED = {
+    **{f"numerics.{k}": f"backend.{k}" for k in Backend.model_fields if k != "codegen"},
+    "numerics.rest_density": "physics.rest_density",
+    "numerics.gravity": "physics.gravity",
+    "numerics.max_speed": "failure.max_speed",
+    "numerics.max_ejected": "failure.max_ejected",
+    "params.viscosity": "physics.viscosity",
+}
+
+
+def upgrade_spec(data: dict) -> dict:
+    """A spec dict in the former layout (a `numerics` group, params.viscosity) moved to the new groups."""
+    if not isinstance(data, dict) or ("numerics" not in data and "viscosity" not in (data.get("params") or {})):
+        return data
+    data = dict(data)
+    old = {f"numerics.{k}": v for k, v in (data.pop("numerics", None) or {}).items()}
+    params = dict(data.get("params") or {})
+    if "viscosity" in params:
+        old["params.viscosity"] = params.pop("viscosity")
+        data["params"] = params
+    for path, value in old.items():
+        if path not in RENAMED:
+            group, name = path.split(".")  # unknown: left where it was, so validation names it
+            data.setdefault(group, {})[name] = value
+            continue
+        group, name = RENAMED[path].split(".")
+        data[group] = dict(data.get(group) or {})
+        data[group].setdefault(name, value)
+    return data
+
+
 class JobSpec(_Strict):
-    """One run: a scene, its live parameters, its fixed numerics, and its length."""
+    """One run: a scene, its physics, its live parameters, its backend, its failure rule, and its length."""
 
     scene: SceneSpec
+    physics: Physics = Field(default_factory=Physics)
     params: SolverParams = Field(default_factory=SolverParams)
-    numerics: Numerics = Field(default_factory=Numerics)
+    backend: Backend = Field(default_factory=Backend)
+    failure: FailurePolicy = Field(default_factory=FailurePolicy)
     steps: int | None = Field(None, ge=1, le=10_000_000, description="number of steps")
     time: float | None = Field(None, gt=0.0, description="simulated time [s] (used when steps is not given)")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _former_layout(cls, data):
+        return upgrade_spec(data)
 
     @model_validator(mode="after")
     def _length(self) -> JobSpec:

@@ -6,7 +6,7 @@ are compile-time too (`Features`): the neighbour loops are written once over the
 of `neighbors.make_nb_funcs` (stored lists or the 27 cells on the fly, through the permutation
 between sorts), positions and velocities are loaded through `neighbors.make_layout_funcs` (vec3,
 or vec4 with m in x.w and ρ in v.w), and W/∇W come from `kernels.make_kernel_eval` (direct, table,
-constant-memory table). Notation as in ``shared/DFSPH.md``: ``a_i = α_i/ρ_i =
+constant-memory table). Notation as in docs/algorithm.md: ``a_i = α_i/ρ_i =
 1/(|Σ m∇W_ij + Σ Ψ_b∇W_ib|² + Σ|m∇W_ij|²)`` and the solvers carry ``kr_i = κ_i/ρ_i``; the velocity
 update of both solvers is ``v_i −= Δt [Σ_j m (kr_i + kr_j) ∇W_ij + Σ_b Ψ_b kr_i ∇W_ib]``.
 """
@@ -15,9 +15,10 @@ from dataclasses import dataclass
 
 import warp as wp
 
-from . import codegen
+from .config import CodeGen
 from .kernels import make_kernel_eval
 from .neighbors import make_layout_funcs, make_nb_funcs
+from .stats import Counters, make_stats_struct
 
 # SPlisHSPlasH's free-surface rule for the divergence solver: fewer neighbours, no correction.
 MIN_DIVERGENCE_NEIGHBORS = 20
@@ -32,7 +33,7 @@ SKIP_NEVER = 2**30
 
 @dataclass(frozen=True)
 class Features:
-    """The compile-time switches of `Numerics` the kernels depend on."""
+    """The compile-time switches of `Backend` the kernels depend on."""
 
     curve: str = "xyz"
     table: bool = False  # curve_table
@@ -44,23 +45,27 @@ class Features:
     bshared: bool = False  # boundary neighbours after the fluid ones in the fluid list (boundary_storage == "shared")
 
     @staticmethod
-    def of(numerics) -> "Features":
-        cells = numerics.neighbor_storage == "cells"
-        bcells = cells or numerics.boundary_storage == "cells"
+    def of(backend) -> "Features":
+        cells = backend.neighbor_storage == "cells"
+        bcells = cells or backend.boundary_storage == "cells"
         # with stored lists only the DFSPH kernels never compute a cell key: one build serves every curve
-        curve, table = (numerics.curve, numerics.curve_table) if bcells else ("xyz", False)
-        return Features(curve, table, numerics.curve == "random" or numerics.sort_every > 1, cells, numerics.layout,
-                        numerics.kernel_eval, bcells, not bcells and numerics.boundary_storage == "shared")
+        curve, table = (backend.curve, backend.curve_table) if bcells else ("xyz", False)
+        return Features(curve, table, backend.curve == "random" or backend.sort_every > 1, cells, backend.layout,
+                        backend.kernel_eval, bcells, not bcells and backend.boundary_storage == "shared")
 
 
 _CACHE: dict = {}
 
 
-def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, features: Features = Features(), cg: codegen.CodeGen | None = None):
-    cg = cg or codegen.current()
-    key = (dtype, has_boundary, probe, viscous, features, cg)
+def make_dfsph_kernels(dtype, has_boundary: bool, n_probed: int, viscous: bool, features: Features = Features(), cg: CodeGen | None = None):
+    """The step's kernels; `n_probed` solids get their force measured (0: that code compiled out)."""
+    cg = cg or CodeGen()
+    key = (dtype, has_boundary, n_probed, viscous, features, cg)
     if key in _CACHE:
         return _CACHE[key]
+    probe = n_probed > 0
+    Stats = make_stats_struct(n_probed)
+    NONFINITE_X, NONFINITE_V, EJECTED, RETURNED = Counters.NONFINITE_X, Counters.NONFINITE_V, Counters.EJECTED, Counters.RETURNED
     vec3 = wp.types.vector(3, dtype)
     W, gradW = make_kernel_eval(dtype, features.kernel_eval)
     xvec, vvec, L = make_layout_funcs(dtype, features.layout)
@@ -458,10 +463,10 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
         n_active: wp.array(dtype=wp.int32),
         nb: S,
         dt: dtype,
-        eject_speed: dtype,  # a particle faster than this is taken out of the fluid (Numerics.max_ejected > 0; else out of reach)
+        eject_speed: dtype,  # a particle faster than this is taken out of the fluid (FailurePolicy.max_ejected > 0; else out of reach)
         x: wp.array(dtype=xvec),
         speed_front: wp.array(dtype=wp.float32),  # partial maxima: [slot]: |v|, [PARTIALS + slot]: x (surge front)
-        flags: wp.array(dtype=wp.int32),  # [1]: non-finite velocity, [2]: particles ejected so far
+        flags: wp.array(dtype=wp.int32),  # Counters: NONFINITE_V, EJECTED
     ):
         i = wp.tid()
         if i >= n_active[0]:
@@ -470,14 +475,14 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
             return  # left the domain since the last sort: frozen, not counted, compacted at the next sort
         vi = vel(v[i])
         if not wp.isfinite(vi):
-            flags[1] = 1
+            flags[NONFINITE_V] = 1
             return
         xo = x[i]
         speed = wp.length(vi)
         if speed > eject_speed:
             # thrown out (on the 288 k dam break at Δt = 3 ms: single particles just after the far-wall impact): placed
             # one cell outside the grid, it leaves the fluid at the next index pass like a particle that crossed a wall, and is counted
-            wp.atomic_add(flags, 2, 1)
+            wp.atomic_add(flags, EJECTED, 1)
             x[i] = with_pos(xo, nb.origin - vec3(dtype(1.0) / nb.inv_cell))
             return
         p = pos(xo) + vi * dt
@@ -495,7 +500,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
         half_d: dtype,
         x: wp.array(dtype=xvec),
         v: wp.array(dtype=vvec),
-        flags: wp.array(dtype=wp.int32),  # [3]: particles put back so far
+        flags: wp.array(dtype=wp.int32),  # Counters.RETURNED: put-backs so far
     ):
         # A fluid particle that crossed the sphere's one-layer shell is mirrored back across it (by at most half a spacing)
         # and loses its inward velocity: inside, with only boundary neighbours, it would rattle and push on the sphere from
@@ -518,7 +523,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
         vn = wp.dot(vi, n)
         if vn < zero:
             v[i] = with_vel(v[i], vi - vn * n)
-        wp.atomic_add(flags, 3, 1)
+        wp.atomic_add(flags, RETURNED, 1)
 
     @cg.kernel
     def solver_condition(
@@ -529,7 +534,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
         min_iter: int,
         max_iter: int,
         advance: int,
-        prev_stats: wp.array(dtype=wp.float64),  # [4]: the previous step's largest speed
+        prev_stats: wp.array(dtype=Stats),  # the previous step's (its max_speed)
         adapt_speed: wp.float64,  # > 0: adaptive threshold, η · clip(v_max / adapt_speed, lo, hi)
         adapt_lo: wp.float64,
         adapt_hi: wp.float64,
@@ -559,7 +564,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
             err[0] = e
             thr = threshold
             if adapt_speed > wp.float64(0.0):
-                thr = threshold * wp.clamp(prev_stats[4] / adapt_speed, adapt_lo, adapt_hi)
+                thr = threshold * wp.clamp(prev_stats[0].max_speed / adapt_speed, adapt_lo, adapt_hi)
             go = int(0)
             if n < max_iter and (n < min_iter or e > thr):
                 go = 1
@@ -637,34 +642,47 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
         err_divergence: wp.array(dtype=wp.float64),
         force: wp.array(dtype=wp.vec3d),
         n_force: int,
-        counts_slot: int,  # where the run's counts go, after the force slots: [counts_slot] ejected, [+1] put back out of a sphere
         # Data out: the step's one host read
-        stats: wp.array(dtype=wp.float64),
+        stats: wp.array(dtype=Stats),
     ):
         # one block (`wp.launch_tiled`, dim 1), the maxima reduced by the block
         _blk, lane = wp.tid()
         vmax = wp.tile_max(wp.tile_load(speed_front, shape=PARTIALS))[0]
         front = wp.tile_max(wp.tile_load(speed_front, shape=PARTIALS, offset=PARTIALS))[0]
         if lane == 0:
-            stats[0] = wp.float64(n_active[1])  # inside the domain
-            stats[1] = wp.float64(flags[0] + flags[1])
-            stats[2] = wp.float64(overflow[0])
-            stats[3] = wp.float64(overflow[1])
-            stats[4] = wp.float64(vmax)
-            stats[5] = wp.float64(front)
-            stats[6] = wp.float64(it_density[0])
-            stats[7] = wp.float64(it_divergence[0])
-            stats[8] = err_density[0]
-            stats[9] = err_divergence[0]
-            stats[counts_slot] = wp.float64(flags[2])  # ejected so far
-            stats[counts_slot + 1] = wp.float64(flags[3])  # put back out of a sphere so far
+            s = Stats()
+            s.inside = n_active[1]
+            s.nonfinite = flags[NONFINITE_X] + flags[NONFINITE_V]
+            s.fluid_overflow = overflow[0]
+            s.boundary_overflow = overflow[1]
+            s.max_speed = wp.float64(vmax)
+            s.front_x = wp.float64(front)
+            s.density_iterations = it_density[0]
+            s.divergence_iterations = it_divergence[0]
+            s.density_error = err_density[0]
+            s.divergence_error = err_divergence[0]
+            s.ejected = flags[EJECTED]
+            s.returned = flags[RETURNED]
+            f = s.forces
             for k in range(n_force):
-                f = force[k]
-                stats[10 + 3 * k] = f[0]
-                stats[11 + 3 * k] = f[1]
-                stats[12 + 3 * k] = f[2]
+                fk = force[k]
+                f[k, 0] = fk[0]
+                f[k, 1] = fk[1]
+                f[k, 2] = fk[2]
+            s.forces = f
+            stats[0] = s
+
+    @cg.kernel
+    def pressure_of(n_active: wp.array(dtype=wp.int32), kappa: wp.array(dtype=dtype), rho: wp.array(dtype=dtype),
+                    p: wp.array(dtype=dtype)):
+        # the solvers' κ/ρ is p/ρ² (their velocity update is the SPH pressure force Σ m (p_i/ρ_i² + p_j/ρ_j²) ∇W)
+        i = wp.tid()
+        if i < n_active[0]:
+            r = rho[i]
+            p[i] = kappa[i] * r * r
 
     kernels = dict(
+        pressure_of=pressure_of,
         gather_stats=gather_stats,
         reorder=reorder,
         reorder_back=reorder_back,

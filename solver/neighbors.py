@@ -1,7 +1,7 @@
 """Uniform grid by counting sort, particle reordering along the cell curve, neighbour access.
 
 The grid's cell size is the support radius h, so every neighbour of a particle lies in the 27
-cells around its own. Each step (`Simulation._sort_and_lists`):
+cells around its own. Each step (`dfsph.DFSPHSolver.find_neighbors`):
 
 1. *index pass*: every particle gets its cell's key (`curves`; sentinel ``n_keys`` outside the
    grid), a counting sort (atomic rank, scan) gives the cell ranges ``cell_start/cell_count`` over a
@@ -13,7 +13,7 @@ cells around its own. Each step (`Simulation._sort_and_lists`):
    identity. Between sorts ``perm`` is a real permutation; a particle that left the domain is in no
    cell (nobody finds it), has no neighbours itself, is skipped by the integration and is not
    counted; it is compacted away at the next sort.
-3. neighbour access, ``Numerics.neighbor_storage``: ``lists`` stores them *interleaved* (the k-th
+3. neighbour access, ``Backend.neighbor_storage`` (`storage.py`): ``lists`` stores them *interleaved* (the k-th
    neighbour of particle i at ``nbr[k * capacity + i]``, consecutive threads read consecutive
    words: the paper's layout), in traversal order or sorted by index; ``cells`` stores nothing and
    every pass walks the 27 cells (no list memory at all).
@@ -29,8 +29,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import warp as wp
 
-from . import codegen
+from .config import CodeGen
 from .curves import KEY_FUNCS, curve_params, key_table, keys_numpy
+from .stats import Counters
 
 
 @dataclass(frozen=True)
@@ -127,7 +128,7 @@ _LAYOUTS: dict = {}
 
 
 def make_layout_funcs(dtype, layout: str):
-    """Loads and stores of positions and velocities for Numerics.layout.
+    """Loads and stores of positions and velocities for Backend.layout.
 
     ``vec4``: x = (position, mass), v = (velocity, density), so one 16-byte load of x_j brings
     m_j and one of v_j brings ρ_j (the paper's padding). Returns (xvec, vvec, funcs).
@@ -416,9 +417,9 @@ _CACHE: dict = {}
 
 
 def make_neighbor_kernels(dtype, curve: str, table: bool = False, perm: bool = False, layout: str = "vec3",
-                          sorted_lists: bool = False, cg: codegen.CodeGen | None = None):
+                          sorted_lists: bool = False, cg: CodeGen | None = None):
     """Kernels of the index pass, the step counter of the sort schedule, and the list builders."""
-    cg = cg or codegen.current()
+    cg = cg or CodeGen()
     key = (dtype, curve, table, perm, layout, sorted_lists, cg)
     if key in _CACHE:
         return _CACHE[key]
@@ -428,6 +429,7 @@ def make_neighbor_kernels(dtype, curve: str, table: bool = False, perm: bool = F
     F = make_nb_funcs(dtype, curve, table, perm, cells=True, rows=cg.row_ranges)  # the cell walk, whatever the storage
     S, cell_coords, in_grid, cell_key = F["S"], F["cell_coords"], F["in_grid"], F["cell_key"]
     lost, NC, cell_span = F["lost"], F["NC"], F["cell_span"]
+    NONFINITE_X = Counters.NONFINITE_X
 
     @cg.kernel
     def sort_tick(every: int, state: wp.array(dtype=wp.int32), cond: wp.array(dtype=wp.int32)):
@@ -451,7 +453,7 @@ def make_neighbor_kernels(dtype, curve: str, table: bool = False, perm: bool = F
             keys: wp.array(dtype=wp.int32),
             rank: wp.array(dtype=wp.int32),
             cell_count: wp.array(dtype=wp.int32),
-            flags: wp.array(dtype=wp.int32),  # [0]: non-finite position seen
+            flags: wp.array(dtype=wp.int32),  # Counters.NONFINITE_X: a non-finite position seen
         ):
             i = wp.tid()
             k = nb.n_keys
@@ -467,7 +469,7 @@ def make_neighbor_kernels(dtype, curve: str, table: bool = False, perm: bool = F
                         else:
                             k = cell_key(c, nb)
                 else:
-                    flags[0] = 1
+                    flags[NONFINITE_X] = 1
             keys[i] = k
             rank[i] = wp.atomic_add(cell_count, k, 1)
 

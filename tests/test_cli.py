@@ -61,8 +61,8 @@ def test_bad_input_is_one_clear_line_and_writes_nothing(tmp_path, args, needle):
 
 def test_memory_estimate_refuses_before_allocating(tmp_path):
     # 6×6×4 m at 1.45 cm: ~47 M particles, ~26 GB in fp64 with 44 + 40 list slots: more than this machine has, refused before allocating
-    p = dfsph("run", "dam_break", "--set", "scene.spacing=0.0145", "--set", "numerics.precision=fp64", "--set", "numerics.boundary_storage=lists",
-              "--set", "numerics.max_fluid_neighbors=44", "--set", "numerics.max_boundary_neighbors=40",
+    p = dfsph("run", "dam_break", "--set", "scene.spacing=0.0145", "--set", "backend.precision=fp64", "--set", "backend.boundary_storage=lists",
+              "--set", "backend.max_fluid_neighbors=44", "--set", "backend.max_boundary_neighbors=40",
               "--device", "cpu", "--out", str(tmp_path / "o"))
     assert p.returncode == 2 and "GiB" in p.stderr and not (tmp_path / "o").exists()
 

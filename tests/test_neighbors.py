@@ -9,7 +9,7 @@ from solver.boundary import WALL_GAMMA, Solid, boundary_volumes, sample_box_cont
 
 
 def _sim(boundary_storage: str = "shared"):
-    return Simulation(JobSpec(scene=tiny_hydrostatic(), steps=1, numerics={"boundary_storage": boundary_storage}), device="cpu")
+    return Simulation(JobSpec(scene=tiny_hydrostatic(), steps=1, backend={"boundary_storage": boundary_storage}), device="cpu")
 
 
 def _brute(q, pts, h, exclude_self):
@@ -25,47 +25,47 @@ def test_lists_equal_brute_force_on_awkward_points(storage):
     sim = _sim(storage)
     n = sim.capacity
     rng = np.random.default_rng(3)
-    lo, hi = np.array(sim.grid.origin), np.array(sim.grid.origin) + sim.h * np.array(sim.grid.dims)
+    lo, hi = np.array(sim.model.grid.origin), np.array(sim.model.grid.origin) + sim.model.h * np.array(sim.model.grid.dims)
     pts = rng.uniform(lo, hi, (n, 3))
     pts[:50] = pts[50:100]  # exact duplicates
     k = np.arange(100, 200)
-    pts[k, 0] = lo[0] + sim.h * rng.integers(1, sim.grid.dims[0], len(k))  # on cell borders
+    pts[k, 0] = lo[0] + sim.model.h * rng.integers(1, sim.model.grid.dims[0], len(k))  # on cell borders
     pts[200:230] = hi + rng.uniform(0.01, 1.0, (30, 3))  # outside the grid: lost
     pts[230:240] = lo - rng.uniform(0.01, 1.0, (10, 3))
-    x = sim.x.numpy()  # (n, 3), or (n, 4) with the mass in the 4th column (layout vec4)
+    x = sim.state.x.numpy()  # (n, 3), or (n, 4) with the mass in the 4th column (layout vec4)
     x[:, :3] = pts
-    sim.x.assign(x)
-    sim._sort_and_lists()
-    n_active = int(sim.n_active.numpy()[0])
+    sim.state.x.assign(x)
+    sim.solver.find_neighbors()
+    n_active = int(sim.state.n_active.numpy()[0])
     assert n_active == n - 40
-    x = sim.x.numpy()[:n_active, :3].astype(np.float64)
+    x = sim.state.x.numpy()[:n_active, :3].astype(np.float64)
     inside = np.all((pts >= lo) & (pts < hi), axis=1)
-    assert set(sim.pid.numpy()[:n_active]) == set(np.nonzero(inside)[0])
+    assert set(sim.state.pid.numpy()[:n_active]) == set(np.nonzero(inside)[0])
     # the particle ids travel with the particles
-    assert np.allclose(pts[sim.pid.numpy()[:n_active]], x, atol=1e-6)
-    counts, nbr = sim.nbr_count.numpy(), sim.nbr.numpy()
-    want = _brute(x, x, sim.h, exclude_self=True)
+    assert np.allclose(pts[sim.state.pid.numpy()[:n_active]], x, atol=1e-6)
+    counts, nbr = sim.solver.storage.nbr_count.numpy(), sim.solver.storage.nbr.numpy()
+    want = _brute(x, x, sim.model.h, exclude_self=True)
     for i in range(n_active):
         got = set(nbr[k * n + i] for k in range(counts[i]))
         assert got == set(np.nonzero(want[i])[0]), i
-    bcounts = sim.bnbr_count.numpy()
+    bcounts = sim.solver.storage.bnbr_count.numpy()
     # shared: particle i's boundary entries follow its fluid ones in the fluid list
-    bnbr, first = (nbr, counts) if storage == "shared" else (sim.bnbr.numpy(), np.zeros_like(counts))
-    bwant = _brute(x, sim.bx.numpy().astype(np.float64), sim.h, exclude_self=False)
+    bnbr, first = (nbr, counts) if storage == "shared" else (sim.solver.storage.bnbr.numpy(), np.zeros_like(counts))
+    bwant = _brute(x, sim.model.bx.numpy().astype(np.float64), sim.model.h, exclude_self=False)
     for i in range(0, n_active, 7):
         assert set(bnbr[(first[i] + k) * n + i] for k in range(bcounts[i])) == set(np.nonzero(bwant[i])[0])
     # data are reordered along the cell curve: keys ascend (computed in the kernel's float32 arithmetic)
-    c = np.floor((sim.x.numpy()[:n_active, :3] - np.float32(sim.grid.origin)) * np.float32(1.0 / sim.grid.cell)).astype(int)
-    nx, ny, _ = sim.grid.dims
+    c = np.floor((sim.state.x.numpy()[:n_active, :3] - np.float32(sim.model.grid.origin)) * np.float32(1.0 / sim.model.grid.cell)).astype(int)
+    nx, ny, _ = sim.model.grid.dims
     keys = c[:, 0] + nx * (c[:, 1] + ny * c[:, 2])
     assert np.all(np.diff(keys) >= 0)
 
 
 def test_lost_particles_are_counted_not_kept():
     sim = _sim()
-    x = sim.x.numpy()
+    x = sim.state.x.numpy()
     x[:5, 1] += 10.0  # five particles far above the box
-    sim.x.assign(x)
+    sim.state.x.assign(x)
     rec = sim.step()
     assert rec.lost == 5 and rec.fluid == sim.capacity - 5
     assert np.all(np.isfinite(sim.snapshot()["x"]))

@@ -34,7 +34,7 @@ def test_fp32_and_fp64_agree():
     base = {"scene": {"kind": "dam_break", "box": [1.2, 0.8, 0.4], "fluid": [0.4, 0.4, 0.4], "spacing": 0.05}}
     out = {}
     for prec in ("fp32", "fp64"):
-        sim, recs = _run(JobSpec.model_validate(base | {"numerics": {"precision": prec}}), 15)
+        sim, recs = _run(JobSpec.model_validate(base | {"backend": {"precision": prec}}), 15)
         out[prec] = (sim.snapshot(), recs)
     (s32, r32), (s64, r64) = out["fp32"], out["fp64"]
     assert np.array_equal(s32["id"], s64["id"])
@@ -65,7 +65,7 @@ def test_warm_start_changes_iterations_not_the_physics(mode):
 
 
 def test_explosion_is_reported_as_a_failure_not_garbage():
-    spec = JobSpec(scene=tiny_hydrostatic(settle_time=0.0), numerics={"max_speed": 0.05})
+    spec = JobSpec(scene=tiny_hydrostatic(settle_time=0.0), failure={"max_speed": 0.05})
     sim = Simulation(spec, device="cpu")
     with pytest.raises(SimulationFailed) as e:
         for _ in range(50):
@@ -125,15 +125,15 @@ def test_a_warm_start_masked_everywhere_is_no_warm_start_bit_for_bit():
         out[name] = (sim.snapshot()["x"], [(r.density_iterations, r.divergence_iterations) for r in recs], sim)
     assert out["off"][1] == out["masked"][1]
     assert np.array_equal(out["off"][0], out["masked"][0])
-    assert out["masked"][2].ks.numpy().max() > 0  # the store was kept all along, only not used
+    assert out["masked"][2].state.ks.numpy().max() > 0  # the store was kept all along, only not used
 
 
 def _violent_tank(params, steps):
     tank = {"kind": "hydrostatic", "box": [0.8, 1.0, 0.8], "fluid_height": 0.5, "spacing": 0.04, "settle_time": 0.0}
     sim = Simulation(JobSpec(scene=tank, params=params), device="cpu")
-    v = sim.v.numpy()
+    v = sim.state.v.numpy()
     v[:, :3] = np.random.default_rng(7).normal(0.0, 10.0, (sim.capacity, 3))  # σ = 10 m/s, the stress test's violent kick
-    sim.v.assign(v)
+    sim.state.v.assign(v)
     for _ in range(steps):
         sim.step()
     return sim
@@ -165,10 +165,10 @@ def _sphere_with_a_particle_inside(remove: bool):
     scene = {"kind": "immersed_sphere", "box": [0.6, 0.6, 0.6], "fluid_height": 0.5, "radius": 0.12, "spacing": 0.05,
              "settle_time": 0.006, "remove_trapped": remove, "keep_fluid_out": False}
     sim = Simulation(JobSpec(scene=scene, params={"dt": 0.003}), device="cpu")
-    x = sim.x.numpy()
+    x = sim.state.x.numpy()
     x[0, :3] = sim.solids[1].center  # as if it had leaked through the shell while the lattice relaxed
-    sim.x.assign(x)
-    return sim, int(sim.pid.numpy()[0])
+    sim.state.x.assign(x)
+    return sim, int(sim.state.pid.numpy()[0])
 
 
 def test_a_particle_trapped_inside_the_sphere_is_taken_out_when_settling_ends():
@@ -188,22 +188,22 @@ def test_a_particle_trapped_inside_the_sphere_is_taken_out_when_settling_ends():
     assert np.linalg.norm(s["x"][s["id"] == pid][0] - np.asarray(kept.solids[1].center)) < 0.12  # still inside, rattling
 
 
-def _sphere_with_a_particle_falling_in(keep_out: bool, numerics=None):
+def _sphere_with_a_particle_falling_in(keep_out: bool, backend=None):
     scene = {"kind": "immersed_sphere", "box": [0.6, 0.6, 0.6], "fluid_height": 0.5, "radius": 0.12, "spacing": 0.05,
              "settle_time": 0.0, "remove_trapped": False, "keep_fluid_out": keep_out}
-    sim = Simulation(JobSpec(scene=scene, params={"dt": 0.003}, numerics=numerics or {}), device="cpu")
+    sim = Simulation(JobSpec(scene=scene, params={"dt": 0.003}, backend=backend or {}), device="cpu")
     c, shell = np.asarray(sim.solids[1].center), sim.solids[1].shell_radius
-    x, v = sim.x.numpy(), sim.v.numpy()
+    x, v = sim.state.x.numpy(), sim.state.v.numpy()
     x[0, :3] = c + (0.0, 0.8 * shell, 0.0)  # just crossed the shell from above, still moving in
     v[0, :3] = (0.3, -1.0, 0.0)
-    sim.x.assign(x)
-    sim.v.assign(v)
-    return sim, int(sim.pid.numpy()[0]), c, shell
+    sim.state.x.assign(x)
+    sim.state.v.assign(v)
+    return sim, int(sim.state.pid.numpy()[0]), c, shell
 
 
-@pytest.mark.parametrize("numerics", [{}, {"precision": "fp64", "layout": "vec3"}])  # the default vec4 fp32, and the other branch
-def test_a_fluid_particle_that_crosses_the_sphere_shell_is_put_back_out_and_counted(numerics):
-    sim, pid, c, shell = _sphere_with_a_particle_falling_in(True, numerics)
+@pytest.mark.parametrize("backend", [{}, {"precision": "fp64", "layout": "vec3"}])  # the default vec4 fp32, and the other branch
+def test_a_fluid_particle_that_crosses_the_sphere_shell_is_put_back_out_and_counted(backend):
+    sim, pid, c, shell = _sphere_with_a_particle_falling_in(True, backend)
     rec = sim.step()
     s = sim.snapshot()
     r = s["x"] - c

@@ -54,11 +54,11 @@ def test_extreme_threshold_with_an_iteration_cap_is_honest_about_the_error():
 def test_violent_initial_velocities_run_or_fail_cleanly(speed):
     def kick(sim):
         rng = np.random.default_rng(7)
-        v = sim.v.numpy()  # (n, 3), or (n, 4) with the density in the 4th column (layout vec4)
+        v = sim.state.v.numpy()  # (n, 3), or (n, 4) with the density in the 4th column (layout vec4)
         v[:, :3] = rng.normal(0.0, speed, (sim.capacity, 3))
-        sim.v.assign(v)
+        sim.state.v.assign(v)
 
-    spec = JobSpec(scene=tiny_hydrostatic(settle_time=0.0), params={"warm_start": "off"}, numerics={"max_speed": 60.0})
+    spec = JobSpec(scene=tiny_hydrostatic(settle_time=0.0), params={"warm_start": "off"}, failure={"max_speed": 60.0})
     done, failure, recs = _outcome(spec, 20, kick)
     if speed == 3.0:
         assert failure is None
@@ -71,7 +71,7 @@ def test_violent_initial_velocities_run_or_fail_cleanly(speed):
 def test_fp32_drift_from_fp64_grows_slowly():
     snaps = {}
     for prec in ("fp32", "fp64"):
-        sim = Simulation(JobSpec(scene=DAM, numerics={"precision": prec}, params={"warm_start": "off"}), device="cpu")
+        sim = Simulation(JobSpec(scene=DAM, backend={"precision": prec}, params={"warm_start": "off"}), device="cpu")
         out = []
         for k in range(40):
             sim.step()
@@ -89,7 +89,7 @@ def test_skipping_the_capped_iterations_source_pass_changes_nothing_but_the_repo
     pinned = {"min_density_iterations": 4, "max_density_iterations": 4, "min_divergence_iterations": 2, "max_divergence_iterations": 2}
     runs = {}
     for verify in (False, True):
-        sim = Simulation(JobSpec(scene=DAM, params=pinned, numerics={"verify_at_cap": verify}), device="cpu")
+        sim = Simulation(JobSpec(scene=DAM, params=pinned, backend={"verify_at_cap": verify}), device="cpu")
         recs = [sim.step() for _ in range(8)]
         runs[verify] = (sim.snapshot()["x"], [(r.density_iterations, r.divergence_iterations) for r in recs], recs)
     assert np.array_equal(runs[False][0], runs[True][0])
@@ -99,7 +99,7 @@ def test_skipping_the_capped_iterations_source_pass_changes_nothing_but_the_repo
     first = {}
     for verify, cap in ((False, 3), (True, 2)):
         params = {"divergence_solver": False, "warm_start": "off", "min_density_iterations": cap, "max_density_iterations": cap}
-        sim = Simulation(JobSpec(scene=DAM, params=params, numerics={"verify_at_cap": verify}), device="cpu")
+        sim = Simulation(JobSpec(scene=DAM, params=params, backend={"verify_at_cap": verify}), device="cpu")
         first[verify] = sim.step().density_error
     assert first[False] == pytest.approx(first[True], rel=1e-6) and first[True] > 0
 
@@ -107,13 +107,13 @@ def test_skipping_the_capped_iterations_source_pass_changes_nothing_but_the_repo
 def _kicked(max_ejected: int, n_kick: int, speed: float = 40.0):
     """The tank at rest with its `n_kick` highest particles thrown upwards at `speed`, beyond max_speed = 20 m/s."""
     sim = Simulation(JobSpec(scene=tiny_hydrostatic(settle_time=0.0), params={"warm_start": "off"},
-                             numerics={"max_speed": 20.0, "max_ejected": max_ejected}), device="cpu")
-    x, v, n = sim.x.numpy(), sim.v.numpy(), sim.capacity
+                             failure={"max_speed": 20.0, "max_ejected": max_ejected}), device="cpu")
+    x, v, n = sim.state.x.numpy(), sim.state.v.numpy(), sim.capacity
     top = np.argsort(x[:n, 1])[-n_kick:]
     v[top, :3] = 0.0
     v[top, 1] = speed
-    sim.v.assign(v)
-    return sim, sim.pid.numpy()[top]
+    sim.state.v.assign(v)
+    return sim, sim.state.pid.numpy()[top]
 
 
 def test_a_particle_thrown_past_max_speed_is_ejected_and_counted_when_allowed():
@@ -134,8 +134,8 @@ def test_the_ejected_count_survives_a_checkpoint_so_max_ejected_bounds_the_whole
     sim.step()
     resumed = Simulation(sim.spec, device="cpu", checkpoint=sim.checkpoint())
     assert resumed.step().ejected == 1
-    v = resumed.v.numpy()
+    v = resumed.state.v.numpy()
     v[0, :3] = (0.0, 40.0, 0.0)  # a second one, after the resume: the limit of one is passed
-    resumed.v.assign(v)
+    resumed.state.v.assign(v)
     with pytest.raises(SimulationFailed, match="2 particles thrown"):
         resumed.step()

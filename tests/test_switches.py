@@ -1,7 +1,7 @@
-"""The Numerics switches change speed, never physics; the curves are bijections with local neighbours.
+"""The Backend switches change speed, never physics; the curves are bijections with local neighbours.
 
 Every switch value is exercised on a small dam break (1.2 × 0.8 × 0.4 m box, 0.4³ m of fluid at
-spacing 0.05: 512 particles, 4 × 4 × ... cells) against the default numerics of the same precision,
+spacing 0.05: 512 particles, 4 × 4 × ... cells) against the default backend of the same precision,
 comparing per particle id (`Simulation.snapshot`), and a tiny immersed sphere compares the force.
 
 Tolerances. Different neighbour orders only reorder floating-point sums: fp32 rounding (~1e-7
@@ -26,8 +26,7 @@ import numpy as np
 import pytest
 import warp as wp
 
-from solver import JobSpec, Numerics, Simulation, SimulationFailed
-from solver.codegen import CodeGen
+from solver import Backend, JobSpec, Simulation, SimulationFailed
 from solver.curves import CURVE_NAMES, curve_params, hilbert_key, key_table, keys_numpy, morton_key, xyz_key
 from solver.kernels import table_error_bound
 from solver.neighbors import Grid
@@ -68,8 +67,8 @@ COMBOS = [
 SPHERE_COMBOS = [COMBOS[k] for k in (1, 4, 7, 9, 11, 16, 18, 21)]
 
 
-def _run(scene, numerics, steps=STEPS):
-    sim = Simulation(JobSpec(scene=scene, numerics=numerics, steps=steps), device="cpu")
+def _run(scene, backend, steps=STEPS):
+    sim = Simulation(JobSpec(scene=scene, backend=backend, steps=steps), device="cpu")
     recs = [sim.step() for _ in range(steps)]
     return sim, recs
 
@@ -123,11 +122,11 @@ def test_switches_give_the_default_physics(num):
     assert recs[-1].max_speed > 0.05  # the dam is moving: the comparison is not of a fluid at rest
     _compare(base, (sim.snapshot(), recs), num)
     if num.get("neighbor_storage") == "cells":
-        assert sim.nbr.shape[0] == 1 and sim.bnbr.shape[0] == 1  # no list memory
+        assert sim.solver.storage.nbr.shape[0] == 1 and sim.solver.storage.bnbr.shape[0] == 1  # no list memory
     if num.get("boundary_storage", "shared") in ("cells", "shared") and num.get("neighbor_storage") != "cells":
-        assert sim.bnbr.shape[0] == 1 and sim.nbr.shape[0] == sim.capacity * sim.spec.numerics.max_fluid_neighbors
+        assert sim.solver.storage.bnbr.shape[0] == 1 and sim.solver.storage.nbr.shape[0] == sim.capacity * sim.spec.backend.max_fluid_neighbors
     if num.get("boundary_storage") == "lists":
-        assert sim.bnbr.shape[0] == sim.capacity * sim.spec.numerics.max_boundary_neighbors
+        assert sim.solver.storage.bnbr.shape[0] == sim.capacity * sim.spec.backend.max_boundary_neighbors
 
 
 @pytest.mark.parametrize("num", SPHERE_COMBOS, ids=lambda c: ",".join(f"{k}={v}" for k, v in c.items()))
@@ -159,20 +158,20 @@ def test_particles_lost_between_sorts_are_excluded(num):
     """Particles pushed out of the domain on a non-sort step vanish from counts and neighbours at once."""
     runs = []
     for n in ({}, num):
-        sim = Simulation(JobSpec(scene=DAM, numerics=n, steps=8), device="cpu")
+        sim = Simulation(JobSpec(scene=DAM, backend=n, steps=8), device="cpu")
         recs = [sim.step() for _ in range(2)]
-        x = sim.x.numpy()
-        pid = sim.pid.numpy()
+        x = sim.state.x.numpy()
+        pid = sim.state.pid.numpy()
         out = np.isin(pid, np.arange(0, 512, 37))  # 14 particles, spread through the block
         x[out, 1] += 10.0  # far above the box
-        sim.x.assign(x)
+        sim.state.x.assign(x)
         recs += [sim.step() for _ in range(3)]  # steps 3–5: no sort for sort_every = 5
         runs.append((sim, recs))
     (s0, r0), (s1, r1) = runs
     assert [r.lost for r in r1] == [r.lost for r in r0] == [0, 0, 14, 14, 14]
     assert [r.fluid for r in r1] == [512 - r.lost for r in r0]
     if num.get("sort_every", 1) > 1:
-        assert int(s1.n_active.numpy()[0]) == 512  # still in their slots: not yet compacted
+        assert int(s1.state.n_active.numpy()[0]) == 512  # still in their slots: not yet compacted
     _compare((s0.snapshot(), r0), (s1.snapshot(), r1), num, kinked=True)
     assert len(s1.snapshot()["id"]) == 512 - 14
 
@@ -258,8 +257,7 @@ def test_viewer_frames_read_the_padded_layout():
 
 def _device_bytes(sim) -> int:
     # every Warp array the simulation holds, as allocated
-    return sum(v.capacity for v in vars(sim).values() if isinstance(v, wp.array)) + sum(
-        v.capacity for v in (sim.solver_it | sim.solver_cond | sim.solver_err).values())
+    return sim.device_bytes()
 
 
 def test_memory_per_particle_by_storage():
@@ -268,13 +266,13 @@ def test_memory_per_particle_by_storage():
     out = {}
     for name, num in (("lists", {"boundary_storage": "lists"}), ("shared", {}), ("boundary cells", {"boundary_storage": "cells"}),
                       ("cells", {"neighbor_storage": "cells"})):
-        sim = Simulation(JobSpec(scene=scene, numerics=num), device="cpu")
+        sim = Simulation(JobSpec(scene=scene, backend=num), device="cpu")
         est, _ = bytes_per_particle(sim.spec)
         measured = _device_bytes(sim) / sim.capacity
         # the estimate counts the per-fluid-particle arrays; the rest (boundary, cells, stats) is a share on top
         assert est <= measured <= est + 120, (name, est, measured)
         out[name] = est
-    nf, nb = Numerics().max_fluid_neighbors, Numerics().max_boundary_neighbors
+    nf, nb = Backend().max_fluid_neighbors, Backend().max_boundary_neighbors
     assert out["lists"] - out["boundary cells"] == 4 * (nb + 1)
     assert out["boundary cells"] - out["cells"] == 4 * (nf + 1)
     assert out["lists"] - out["shared"] == 4 * nb  # the boundary list's slots; its count stays
@@ -287,7 +285,7 @@ def test_shared_boundary_lists_are_the_separate_lists_bit_for_bit(scene):
     sc = DAM if scene == "dam" else SPHERE
     out = []
     for storage in ("lists", "shared"):
-        sim = Simulation(JobSpec(scene=sc, params={"warm_start": "splishsplash"}, numerics={"boundary_storage": storage}), device="cpu")
+        sim = Simulation(JobSpec(scene=sc, params={"warm_start": "splishsplash"}, backend={"boundary_storage": storage}), device="cpu")
         recs = [sim.step() for _ in range(10)]
         out.append((sim.snapshot()["x"], [(r.density_iterations, r.divergence_iterations, r.forces) for r in recs]))
     assert out[0][1] == out[1][1]
@@ -296,16 +294,16 @@ def test_shared_boundary_lists_are_the_separate_lists_bit_for_bit(scene):
 
 def test_shared_lists_report_an_overflow_of_the_sum():
     """max_fluid_neighbors bounds fluid + boundary neighbours together when shared: too few slots is a clear failure."""
-    spec = JobSpec(scene=DAM, numerics={"boundary_storage": "shared"})
+    spec = JobSpec(scene=DAM, backend={"boundary_storage": "shared"})
     sim = Simulation(spec, device="cpu")
     for _ in range(20):
         sim.step()
     ckpt = sim.checkpoint()
     sim.step()  # its lists are built from the checkpointed positions
-    nf, nb = sim.nbr_count.numpy()[: sim.capacity], sim.bnbr_count.numpy()[: sim.capacity]
+    nf, nb = sim.solver.storage.nbr_count.numpy()[: sim.capacity], sim.solver.storage.bnbr_count.numpy()[: sim.capacity]
     fluid_most, most = int(nf.max()), int((nf + nb).max())
     assert most > fluid_most  # a particle at the wall holds more entries than the fullest fluid-only list
-    few = spec.model_copy(update={"numerics": spec.numerics.model_copy(update={"max_fluid_neighbors": most - 1})})
+    few = spec.model_copy(update={"backend": spec.backend.model_copy(update={"max_fluid_neighbors": most - 1})})
     with pytest.raises(SimulationFailed, match=f"{most} fluid and boundary neighbours together exceed max_fluid_neighbors={most - 1}"):
         Simulation(few, device="cpu", checkpoint=ckpt).step()
 
@@ -313,18 +311,12 @@ def test_shared_lists_report_an_overflow_of_the_sum():
 @pytest.mark.parametrize("layout", ["vec3", "vec4"])
 def test_fused_divergence_mask_is_the_separate_mask_pass_bit_for_bit(layout):
     """CodeGen.fuse_divergence_mask moves the splishsplash divergence mask into the density/α pass: same arithmetic."""
-    from solver import codegen
-
     out = []
-    default = codegen.current()
-    try:
-        for fused in (False, True):
-            codegen.use(CodeGen(fuse_divergence_mask=fused))
-            sim = Simulation(JobSpec(scene=SPHERE, params={"warm_start": "splishsplash"}, numerics={"layout": layout}), device="cpu")
-            assert sim._fused_divergence_mask(sim.params) == fused
-            recs = [sim.step() for _ in range(10)]
-            out.append((sim.snapshot()["x"], [(r.density_iterations, r.divergence_iterations, r.forces) for r in recs]))
-    finally:
-        codegen.use(default)
+    for fused in (False, True):
+        backend = {"layout": layout, "codegen": {"fuse_divergence_mask": fused}}
+        sim = Simulation(JobSpec(scene=SPHERE, params={"warm_start": "splishsplash"}, backend=backend), device="cpu")
+        assert sim.solver.fused_divergence_mask(sim.params) == fused
+        recs = [sim.step() for _ in range(10)]
+        out.append((sim.snapshot()["x"], [(r.density_iterations, r.divergence_iterations, r.forces) for r in recs]))
     assert out[0][1] == out[1][1]
     assert np.array_equal(out[0][0], out[1][0])

@@ -1,0 +1,100 @@
+"""GPU check: the solver's speed and memory through public calls only, runnable against any commit.
+
+Prints `name value unit` lines: the pinned 1.1 M dam-break step (12 + 2 iterations, the paper's normalisation),
+the 288 k dam break's whole run (`--time` s, the failure rule relaxed to max_ejected = 10 so every warm start
+finishes), the paper's sphere step (after a short settling phase) and device memory per fluid particle. The spec
+is written in the former `numerics` layout, which both the old and the new `JobSpec` accept, so the same command
+compares two checkouts side by side:
+
+    for tree in /path/to/main /path/to/branch; do (cd $tree && python benchmarks/refactor_check.py --label $(basename $tree)); done
+
+Repeat it (A B A B): the card's clock drifts by about 1 % between runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import statistics
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import warp as wp  # noqa: E402
+
+from solver import JobSpec, Simulation  # noqa: E402
+from solver.errors import SimulationFailed  # noqa: E402
+
+PINNED = {"min_density_iterations": 12, "max_density_iterations": 12, "min_divergence_iterations": 2, "max_divergence_iterations": 2}
+
+
+def used_bytes(device: str) -> int:
+    wp.synchronize_device(device)
+    return int(wp.get_mempool_used_mem_current(device)) if wp.is_mempool_enabled(device) else \
+        int(wp.get_device(device).total_memory - wp.get_device(device).free_memory)
+
+
+def pinned_step(device: str, steps: int) -> tuple[float, float]:
+    gc.collect()
+    before = used_bytes(device)
+    sim = Simulation(JobSpec.model_validate({"scene": {"kind": "dam_break"}, "params": PINNED}), device=device)
+    per_particle = (used_bytes(device) - before) / sim.capacity
+    for _ in range(10):
+        sim.step()
+    ms = statistics.median(sim.step().ms_total for _ in range(steps))
+    return ms, per_particle
+
+
+WHOLE_RUN = {"filtered": {"warm_start": "filtered", "warm_start_clamp": 1.0}, "splishsplash": {"warm_start": "splishsplash"}}
+
+
+def whole_run(device: str, sim_time: float, warm_start: str) -> tuple[float, str]:
+    gc.collect()
+    spec = {"scene": {"kind": "dam_break", "spacing": 0.0794}, "params": WHOLE_RUN[warm_start], "numerics": {"max_ejected": 10},
+            "time": sim_time}
+    t0 = time.perf_counter()
+    sim = Simulation(JobSpec.model_validate(spec), device=device)
+    status = "finished"
+    try:
+        while sim.time < sim_time - 1e-9:
+            left = max(1, round((sim_time - sim.time) / sim.params.dt))
+            sim.advance(min(50, left))
+    except SimulationFailed as e:
+        status = f"failed_at_{e.step}"
+    wp.synchronize_device(device)
+    return time.perf_counter() - t0, status
+
+
+def sphere_step(device: str, steps: int, warm_start: str) -> float:
+    gc.collect()
+    spec = {"scene": {"kind": "immersed_sphere", "settle_time": 0.03}, "params": {"warm_start": warm_start}}
+    sim = Simulation(JobSpec.model_validate(spec), device=device)
+    while sim.time < 0.03 + 1e-9:
+        sim.step()
+    for _ in range(5):
+        sim.step()
+    return statistics.median(sim.step().ms_total for _ in range(steps))
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--device", default="cuda:0")
+    ap.add_argument("--steps", type=int, default=40)
+    ap.add_argument("--time", type=float, default=5.0, help="simulated seconds of the 288 k whole run")
+    ap.add_argument("--label", default="", help="prefix of every printed name (e.g. main / branch)")
+    a = ap.parse_args()
+    pre = f"{a.label}." if a.label else ""
+    ms, bpp = pinned_step(a.device, a.steps)
+    print(f"{pre}pinned_1.1M_step {ms:.4f} ms", flush=True)
+    print(f"{pre}device_memory_per_particle {bpp:.1f} B", flush=True)
+    for ws in ("filtered", "splishsplash"):
+        wall, status = whole_run(a.device, a.time, ws)
+        print(f"{pre}whole_288k_{ws}_{a.time:g}s {wall:.3f} s_wall ({status})", flush=True)
+    for ws in ("filtered", "splishsplash"):
+        print(f"{pre}sphere_step_{ws} {sphere_step(a.device, a.steps, ws):.4f} ms", flush=True)
+
+
+if __name__ == "__main__":
+    main()

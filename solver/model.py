@@ -1,0 +1,102 @@
+"""`Model`: what a simulation builds once and never changes: constants, the grid, the boundary particles.
+
+Names follow docs/algorithm.md: spacing d, particle radius r = d/2, support radius h = 2d, fluid particle mass
+m = ρ0 d³; each boundary particle carries Ψ_b = ρ0 V_b (Akinci's boundary "mass").
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from .boundary import boundary_volumes
+from .config import JobSpec
+from .dfsph_kernels import Features
+from .kernels import reference_tables
+from .neighbors import Grid, static_cells
+from .scenes import Setup
+
+
+@dataclass
+class SolidInfo:
+    name: str
+    kind: str
+    index: int  # force slot, -1 if not probed
+    center: tuple | None
+    radius: float | None
+    buoyancy: float | None  # ρ0 g V for an immersed solid [N]
+    shell_radius: float | None = None  # a sphere's: the distance of its particles from its centre [m]
+
+    def as_dict(self) -> dict:
+        return {"name": self.name, "kind": self.kind, "buoyancy": self.buoyancy, "center": self.center, "radius": self.radius,
+                "shell_radius": self.shell_radius}
+
+
+class Model:
+    """Constants, grid and boundary of one scene on one device, in the backend's precision."""
+
+    def __init__(self, spec: JobSpec, setup: Setup, device: str):
+        self.device = device
+        backend, physics = spec.backend, spec.physics
+        self.codegen = backend.codegen  # the compile options of this simulation's kernels
+        self.dtype = wp.float32 if backend.precision == "fp32" else wp.float64
+        self.vec3 = wp.types.vector(3, self.dtype)
+        d = self.spacing = setup.spacing
+        self.radius = 0.5 * d  # particle radius r [m]
+        self.h = 2.0 * d  # support radius [m]
+        self.rho0 = physics.rest_density  # [kg/m³]
+        # the regular lattice sums to 1/d³ (within 3e-5 for h = 2d), so m = ρ0 d³ starts it at rest
+        self.mass = self.rho0 * d**3  # [kg]
+        self.gravity = tuple(physics.gravity)  # [m/s²]
+        self.viscosity = physics.viscosity  # XSPH coefficient (dimensionless)
+        self.grid = Grid.around(setup.box_lo, setup.box_hi, self.h, backend.curve, table=backend.curve_table)
+        self.features = Features.of(backend)
+        self.key_table = wp.array(self.grid.key_table(), dtype=wp.int32, device=device)
+        ktab = reference_tables() if backend.kernel_eval == "table" else np.zeros(1)
+        self.ktab = wp.array(ktab, dtype=self.dtype, device=device)
+        self._build_boundary(setup)
+
+    def _build_boundary(self, s: Setup) -> None:
+        dev = self.device
+        pts, sid, self.solids = [], [], []
+        slot = 0
+        g = float(np.linalg.norm(self.gravity))
+        for solid in s.solids:
+            pts.append(solid.points)
+            index = -1
+            if solid.probed:
+                index, slot = slot, slot + 1
+            sid.append(np.full(len(solid.points), index, dtype=np.int32))
+            vol = solid.displaced_volume()
+            shell = float(np.linalg.norm(solid.points - np.asarray(solid.center), axis=1).mean()) if solid.kind == "sphere" else None
+            self.solids.append(SolidInfo(solid.name, solid.kind, index, solid.center, solid.radius,
+                                         self.rho0 * g * vol if vol else None, shell))
+        self.n_probed = slot  # solids whose force is measured
+        self.has_boundary = bool(pts)
+        if self.has_boundary:
+            bpts = np.concatenate(pts)
+            bpsi = self.rho0 * boundary_volumes(s.solids, self.h, dev)
+            bsid = np.concatenate(sid)
+            order, start, count = static_cells(self.grid, bpts)
+            bpts, bpsi, bsid = bpts[order], bpsi[order], bsid[order]
+        else:  # length-1 placeholders keep the kernels' signature
+            bpts = np.zeros((1, 3))
+            bpsi = np.zeros(1)
+            bsid = np.full(1, -1, dtype=np.int32)
+            start = np.zeros(self.grid.n_keys, dtype=np.int32)
+            count = np.zeros(self.grid.n_keys, dtype=np.int32)
+        self.n_boundary = len(bpts) if self.has_boundary else 0
+        self.boundary_points = bpts if self.has_boundary else np.zeros((0, 3))  # (n_boundary, 3) [m], host copy
+        self.bx = wp.array(bpts, dtype=self.vec3, device=dev)  # (n_boundary,) positions [m], sorted by cell
+        self.bpsi = wp.array(bpsi, dtype=self.dtype, device=dev)  # (n_boundary,) Ψ_b = ρ0 V_b [kg]
+        self.bsolid = wp.array(bsid, dtype=wp.int32, device=dev)  # (n_boundary,) force slot of its solid, -1: not probed
+        self.b_start = wp.array(start, dtype=wp.int32, device=dev)  # (n_keys,) boundary cell ranges by key
+        self.b_count = wp.array(count, dtype=wp.int32, device=dev)
+
+    def inside(self, x: np.ndarray) -> np.ndarray:
+        """Which positions the next index pass keeps (the device's arithmetic, in the precision)."""
+        g, T = self.grid, (np.float32 if self.dtype == wp.float32 else np.float64)
+        q = np.floor((x.astype(T) - np.asarray(g.origin, dtype=T)) * T(1.0 / g.cell))
+        return np.all((q >= 0) & (q < np.asarray(g.dims)), axis=1) & np.all(np.isfinite(x), axis=1)

@@ -1,0 +1,47 @@
+"""The step's statistics: one `wp.struct` written by the step's last kernel and read by the host once a step.
+
+Device-side run counters (`Counters`): named slots of one int32 array that several kernels add to atomically.
+"""
+
+# no `from __future__ import annotations`: Warp evaluates the struct's annotations from the closure
+import warp as wp
+
+
+class Counters:
+    """Slots of the step's int32 counter array (atomics need a plain array, so the slots are named here)."""
+
+    NONFINITE_X = 0  # a non-finite position seen by the index pass (this step)
+    NONFINITE_V = 1  # a non-finite velocity seen by the integration (this step)
+    EJECTED = 2  # particles thrown out for exceeding max_speed, so far in the run (a checkpoint carries it)
+    RETURNED = 3  # put-backs of fluid out of a sphere's shell, so far in the run (a checkpoint carries it)
+    SIZE = 4
+
+
+_STRUCTS: dict = {}
+
+
+def make_stats_struct(n_force: int):
+    """`StepStats` with room for `n_force` probed solids' forces (at least one row)."""
+    n_force = max(1, n_force)
+    if n_force in _STRUCTS:
+        return _STRUCTS[n_force]
+    forces_t = wp.types.matrix(shape=(n_force, 3), dtype=wp.float64)
+
+    @wp.struct
+    class StepStats:
+        inside: wp.int32  # fluid particles inside the domain
+        nonfinite: wp.int32  # > 0: a non-finite position or velocity
+        fluid_overflow: wp.int32  # largest fluid-list count beyond its slots (0: none)
+        boundary_overflow: wp.int32  # largest boundary-list count beyond its slots (0: none)
+        max_speed: wp.float64  # largest |v| [m/s] after the step
+        front_x: wp.float64  # largest x of the fluid [m] (the dam break's surge front)
+        density_iterations: wp.int32
+        divergence_iterations: wp.int32
+        density_error: wp.float64  # mean compression left, fraction of ρ0
+        divergence_error: wp.float64  # mean density change rate × Δt left, fraction of ρ0
+        ejected: wp.int32  # so far in the run
+        returned: wp.int32  # so far in the run
+        forces: forces_t  # [N] on each probed solid, row = its force slot
+
+    _STRUCTS[n_force] = StepStats
+    return StepStats

@@ -43,7 +43,7 @@ def main():
     print(json.dumps({"damping": damp, "settle": settle, "free": free, "fy_last50_mean": float(np.mean(fy[-50:])),
                       "fy_last50_std": float(np.std(fy[-50:])), "mean_speed": float(speed.mean()), "max_speed": float(speed.max()),
                       "shell_edges_d": edges.tolist(), "number_density_over_lattice": [round(float(x), 3) for x in count * d**3 / shell],
-                      "rho_mean": [None if x is None else round(x, 1) for x in rho], "trapped": sim.trapped}))
+                      "rho_mean": [None if x is None else round(x, 1) for x in rho]}))
 
 
 if __name__ == "__main__":

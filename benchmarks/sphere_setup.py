@@ -49,7 +49,7 @@ def settled(spec: JobSpec, device: str, until: float, adjust=None):
     r = None
     while sim.time < until - 1e-9:
         r = sim.step()
-    info = {"fluid": sim.capacity, "trapped": sim.trapped, "returned": r.returned if r else 0, "seconds": time.perf_counter() - t0}
+    info = {"fluid": sim.capacity, "trapped": 0, "returned": r.returned if r else 0, "seconds": time.perf_counter() - t0}
     print(f"settled {info['fluid']} fluid particles in {info['seconds']:.1f} s; {info['trapped']} trapped inside the sphere taken out, "
           f"{info['returned']} put back out of it", flush=True)
     return sim.checkpoint(), info

@@ -173,8 +173,14 @@ class ImmersedSphere(_Strict):
         0.06, ge=-0.5, lt=0.5, description="the sphere's particles sit at R − (½ − shell_offset)·d (derivation: docs/solver.md)")
     keep_fluid_out: bool = Field(
         True, description="mirror fluid that crossed the sphere's shell back out each step (counted as `returned`)")
-    remove_trapped: bool = Field(
-        True, description="without keep_fluid_out: take out fluid inside the sphere's shell when settling ends (counted as `trapped`)")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _former_fields(cls, data):
+        # remove_trapped (taking out fluid inside the shell when settling ends) was dropped: keep_fluid_out leaves none there
+        if isinstance(data, dict) and "remove_trapped" in data:
+            data = {k: v for k, v in data.items() if k != "remove_trapped"}
+        return data
 
     @model_validator(mode="after")
     def _fits(self) -> ImmersedSphere:

@@ -213,11 +213,14 @@ class DFSPHSolver:
                      force=self.force, n_force=self.model.n_probed, stats=self.stats)
 
     def pressure_field(self):
-        """p [Pa] of every slot after the step: the density solve's κ/ρ = p/ρ² summed over its iterations, × ρ²."""
-        s = self.state
+        """p [Pa] of every slot after the step, from the density solve's Σ κ/ρ = p/ρ² (Shepard-averaged over the
+        fluid neighbours of the step's lists or cells; docs/algorithm.md, "Pressure")."""
+        m, s = self.model, self.state
         if getattr(self, "_pressure", None) is None:  # allocated on the first read: the step does not need it
-            self._pressure = wp.zeros(s.capacity, dtype=self.model.dtype, device=self.device)
-        self._launch("pressure_of", n_active=s.n_active, kappa=s.kappa, rho=s.rho, p=self._pressure)
+            self._pressure = wp.zeros(s.capacity, dtype=m.dtype, device=self.device)
+        T = m.dtype
+        self._launch("pressure_of", mass=T(m.mass), h=T(m.h), x=s.x, rho=s.rho, kappa=s.kappa, n_active=s.n_active, nb=self.nb,
+                     p=self._pressure)
         return self._pressure
 
     # ---------------------------------------------------------------- one pressure solve

@@ -673,13 +673,42 @@ def make_dfsph_kernels(dtype, has_boundary: bool, n_probed: int, viscous: bool, 
             stats[0] = s
 
     @cg.kernel
-    def pressure_of(n_active: wp.array(dtype=wp.int32), kappa: wp.array(dtype=dtype), rho: wp.array(dtype=dtype),
-                    p: wp.array(dtype=dtype)):
-        # the solvers' κ/ρ is p/ρ² (their velocity update is the SPH pressure force Σ m (p_i/ρ_i² + p_j/ρ_j²) ∇W)
+    def pressure_of(
+        mass: dtype,
+        h: dtype,
+        x: wp.array(dtype=xvec),
+        rho: wp.array(dtype=dtype),
+        kappa: wp.array(dtype=dtype),  # Σ κ/ρ = p/ρ² of the last density solve
+        n_active: wp.array(dtype=wp.int32),
+        nb: S,
+        # Data out:
+        p: wp.array(dtype=dtype),  # [Pa]
+    ):
+        # The solvers' κ/ρ is p/ρ² (their velocity update is the SPH pressure force Σ m (p_i/ρ_i² + p_j/ρ_j²) ∇W), so
+        # p_i = κ_i ρ_i; read out as its Shepard average over the fluid neighbours, Σ V_j p_j W_ij / Σ V_j W_ij, which
+        # removes the odd–even layering of h = 2d (docs/algorithm.md, "Pressure")
         i = wp.tid()
-        if i < n_active[0]:
-            r = rho[i]
-            p[i] = kappa[i] * r * r
+        if i >= n_active[0]:
+            return
+        xi = x[i]
+        q = pos(xi)
+        ri = rho[i]
+        w = mass_of(xi, mass) / ri * W(zero, h, nb.ktab)
+        num = w * kappa[i] * ri * ri
+        den = w
+        ci = query_cell(q, nb)
+        for c in range(NR):
+            rg = fluid_range(nb, i, ci, c)
+            for k in range(rg[0], rg[1]):
+                j = fluid_index(nb, i, k)
+                xj = load(x, j)
+                d = q - pos(xj)
+                if fluid_ok(nb, i, j, wp.dot(d, d)):
+                    rj = rho[j]
+                    wj = mass_of(xj, mass) / rj * W(wp.length(d), h, nb.ktab)
+                    num += wj * kappa[j] * rj * rj
+                    den += wj
+        p[i] = num / den
 
     kernels = dict(
         pressure_of=pressure_of,

@@ -25,7 +25,6 @@ class Setup:
     settle_time: float = 0.0
     settle_damping: float = 0.0
     track_front: bool = False
-    remove_trapped: bool = False  # take out fluid particles inside a sphere's shell when settling ends
     keep_out_of_spheres: bool = False  # put back fluid particles that cross a sphere's shell, every step
     info: dict = field(default_factory=dict)
 
@@ -75,9 +74,7 @@ def build(scene) -> Setup:
         fluid = fluid[np.linalg.norm(fluid - c, axis=1) >= scene.radius + SPHERE_GAP * d]
         sphere = Solid("sphere", "sphere", sample_sphere(c, scene.radius, d, scene.shell_offset), probed=True, center=tuple(c), radius=scene.radius)
         return Setup(fluid, [container(scene.box, d), sphere], (0, 0, 0), tuple(scene.box), d,
-                     settle_time=scene.settle_time, settle_damping=scene.settle_damping, keep_out_of_spheres=scene.keep_fluid_out,
-                     # with the fluid kept out every step, nothing can be inside when settling ends: no host pass over x
-                     remove_trapped=scene.remove_trapped and not scene.keep_fluid_out)
+                     settle_time=scene.settle_time, settle_damping=scene.settle_damping, keep_out_of_spheres=scene.keep_fluid_out)
     raise TypeError(f"unknown scene {type(scene).__name__}")
 
 

@@ -143,7 +143,6 @@ class Simulation:
         self.step_index = 0
         self.time = 0.0
         self.initial_fluid = len(self.setup.fluid)
-        self.trapped = 0  # fluid particles taken out of closed solids at the end of the settling phase
         self.model = Model(self.spec, self.setup, self.device)
         layout = self.spec.backend.layout
         if checkpoint is not None:
@@ -152,7 +151,6 @@ class Simulation:
             self.time = float(checkpoint["time"])
             self._params = SolverParams.model_validate(checkpoint["params"])
             self.initial_fluid = int(checkpoint["initial_fluid"])
-            self.trapped = int(checkpoint.get("trapped", 0))
         else:
             self.state = State.initial(self.model, layout, self.setup.fluid)
         self.solver = DFSPHSolver(self.spec, self.model, self.state, self.setup)
@@ -304,33 +302,7 @@ class Simulation:
             settling=settling, ejected=int(st["ejected"]), returned=int(st["returned"]),
         )
         self._check(rec, int(st["nonfinite"]), int(st["fluid_overflow"]), int(st["boundary_overflow"]))
-        if settling and self.setup.remove_trapped and self.time >= self.setup.settle_time - 1e-9:
-            self._remove_trapped()
         return rec
-
-    def _remove_trapped(self) -> None:
-        """Take out the fluid particles inside a sphere's shell (closer to its centre than the shell's points).
-
-        Placed one cell outside the grid (where `integrate` puts an ejected particle), they leave the fluid at the
-        next index pass, and the fluid the experiment starts from is counted without them."""
-        spheres = [s for s in self.model.solids if s.kind == "sphere"]
-        if not spheres:
-            return
-        s = self.state
-        n = int(s.n_active.numpy()[0])
-        x = s.x.numpy()
-        p = x[:n, :3].astype(np.float64)
-        inside = np.zeros(n, dtype=bool)
-        for sp in spheres:
-            inside |= np.linalg.norm(p - np.asarray(sp.center), axis=1) < sp.shell_radius
-        inside &= self.model.inside(x[:n, :3])  # a slot already outside the domain is not counted twice
-        k = int(inside.sum())
-        if k:
-            g = self.model.grid
-            x[:n][inside, :3] = np.asarray(g.origin) - g.cell
-            s.x.assign(x)
-            self.trapped += k
-            self.initial_fluid -= k
 
     def _check(self, rec: StepRecord, nonfinite: int, fluid_overflow: int, boundary_overflow: int):
         f = self.spec.failure
@@ -401,7 +373,7 @@ class Simulation:
             "x": x[keep].astype(np.float64), "v": v[keep].astype(np.float64),
             "ks": s.ks.numpy()[:n][keep], "kvs": s.kvs.numpy()[:n][keep], "pid": s.pid.numpy()[:n][keep],
             "step": self.step_index, "time": self.time, "params": self.params.model_dump(),
-            "initial_fluid": self.initial_fluid, "trapped": self.trapped, "ejected": int(counters[Counters.EJECTED]),
+            "initial_fluid": self.initial_fluid, "ejected": int(counters[Counters.EJECTED]),
             "returned": int(counters[Counters.RETURNED]),
         }
 
@@ -432,7 +404,7 @@ class Simulation:
             "backend": self.spec.backend.model_dump(),
             "failure": self.spec.failure.model_dump(),
             "particles": {"fluid": last.fluid if last else self.capacity, "boundary": self.model.n_boundary,
-                          "lost": last.lost if last else 0, "ejected": last.ejected if last else 0, "trapped": self.trapped,
+                          "lost": last.lost if last else 0, "ejected": last.ejected if last else 0,
                           "returned": last.returned if last else 0},
         })
         return s

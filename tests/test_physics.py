@@ -161,36 +161,9 @@ def test_filtered_with_no_average_and_no_deficit_is_the_papers_warm_start_bit_fo
     assert not np.array_equal(runs["paper"][0], runs["filtered"][0])
 
 
-def _sphere_with_a_particle_inside(remove: bool):
-    scene = {"kind": "immersed_sphere", "box": [0.6, 0.6, 0.6], "fluid_height": 0.5, "radius": 0.12, "spacing": 0.05,
-             "settle_time": 0.006, "remove_trapped": remove, "keep_fluid_out": False}
-    sim = Simulation(JobSpec(scene=scene, params={"dt": 0.003}), device="cpu")
-    x = sim.state.x.numpy()
-    x[0, :3] = sim.solids[1].center  # as if it had leaked through the shell while the lattice relaxed
-    sim.state.x.assign(x)
-    return sim, int(sim.state.pid.numpy()[0])
-
-
-def test_a_particle_trapped_inside_the_sphere_is_taken_out_when_settling_ends():
-    sim, pid = _sphere_with_a_particle_inside(True)
-    n0 = sim.initial_fluid
-    recs = [sim.step() for _ in range(4)]  # two settling steps, then two measured ones
-    assert [r.settling for r in recs] == [True, True, False, False]
-    assert sim.trapped == 1 and sim.initial_fluid == n0 - 1
-    assert recs[-1].lost == 0 and recs[-1].fluid == n0 - 1
-    assert pid not in sim.snapshot()["id"]
-    assert sim.summary(recs)["particles"]["trapped"] == 1
-    kept, pid = _sphere_with_a_particle_inside(False)
-    for _ in range(4):
-        kept.step()
-    s = kept.snapshot()
-    assert kept.trapped == 0 and pid in s["id"]
-    assert np.linalg.norm(s["x"][s["id"] == pid][0] - np.asarray(kept.solids[1].center)) < 0.12  # still inside, rattling
-
-
 def _sphere_with_a_particle_falling_in(keep_out: bool, backend=None):
     scene = {"kind": "immersed_sphere", "box": [0.6, 0.6, 0.6], "fluid_height": 0.5, "radius": 0.12, "spacing": 0.05,
-             "settle_time": 0.0, "remove_trapped": False, "keep_fluid_out": keep_out}
+             "settle_time": 0.0, "keep_fluid_out": keep_out}
     sim = Simulation(JobSpec(scene=scene, params={"dt": 0.003}, backend=backend or {}), device="cpu")
     c, shell = np.asarray(sim.solids[1].center), sim.solids[1].shell_radius
     x, v = sim.state.x.numpy(), sim.state.v.numpy()
@@ -219,3 +192,26 @@ def test_a_fluid_particle_that_crosses_the_sphere_shell_is_put_back_out_and_coun
     inside.step()
     s = inside.snapshot()
     assert np.linalg.norm(s["x"][s["id"] == pid][0] - c) < shell  # without it the particle goes on inward
+
+
+def test_exported_pressure_is_in_pascal_and_hydrostatic():
+    """`Simulation.pressure` (the viewer's and the exports' pressure) grows with depth at ρ0·g within 3 % in a column at rest,
+    away from the walls, whose first fluid layer reads ~2× under the one-layer boundary model (docs/algorithm.md, "Pressure")."""
+    sim = Simulation(JobSpec(scene=tiny_hydrostatic(settle_time=0.3)), device="cpu")  # the default job: splishsplash
+    d, h = 0.05, 0.1
+    walls = sim.model.boundary_points
+    xs, ps = [], []
+    for k in range(300):  # 0.3 s settling, 0.3 s more to relax, then 0.3 s of samples
+        sim.step()
+        if k >= 200 and k % 4 == 0:
+            s, p = sim.snapshot(), sim.pressure()
+            assert np.array_equal(s["id"], p["id"])
+            xs.append(s["x"].astype(np.float64))
+            ps.append(p["p"])
+    x, p = np.concatenate(xs), np.concatenate(ps)
+    depth = np.quantile(x[:, 1], 0.995) - x[:, 1]
+    wall_distance = np.linalg.norm(x[:, None] - walls[None], axis=2).min(1)
+    bulk = (wall_distance >= h) & (depth > d)  # no boundary neighbour, below the top layer
+    slope, _ = np.polyfit(depth[bulk], p[bulk], 1)
+    assert abs(slope / (1000.0 * 9.81) - 1.0) < 0.03, slope
+    assert 0.5 * 1000 * 9.81 * 0.5 < p.max() < 3 * 1000 * 9.81 * 0.5  # pascal, not κ's units

@@ -4,9 +4,11 @@ Prints `name value unit` lines: the pinned 1.1 M dam-break step (12 + 2 iteratio
 the 288 k dam break's whole run (`--time` s, the failure rule relaxed to max_ejected = 10 so every warm start
 finishes), the paper's sphere step (after a short settling phase) and device memory per fluid particle. The spec
 is written in the former `numerics` layout, which both the old and the new `JobSpec` accept, so the same command
-compares two checkouts side by side:
+compares two checkouts side by side (copy this file into the other checkout's benchmarks/ first):
 
     for tree in /path/to/main /path/to/branch; do (cd $tree && python benchmarks/refactor_check.py --label $(basename $tree)); done
+
+`--coarse 4 --device cpu --time 0.05` is a CPU smoke test of the script (every spacing × 4).
 
 Repeat it (A B A B): the card's clock drifts by about 1 % between runs.
 """
@@ -31,15 +33,20 @@ PINNED = {"min_density_iterations": 12, "max_density_iterations": 12, "min_diver
 
 
 def used_bytes(device: str) -> int:
+    """Device memory in use (CUDA; 0 on the CPU, where the memory line is meaningless)."""
+    if not device.startswith("cuda"):
+        return 0
     wp.synchronize_device(device)
-    return int(wp.get_mempool_used_mem_current(device)) if wp.is_mempool_enabled(device) else \
-        int(wp.get_device(device).total_memory - wp.get_device(device).free_memory)
+    if wp.is_mempool_enabled(device):
+        return int(wp.get_mempool_used_mem_current(device))
+    d = wp.get_device(device)
+    return int(d.total_memory - d.free_memory)
 
 
-def pinned_step(device: str, steps: int) -> tuple[float, float]:
+def pinned_step(device: str, steps: int, coarse: float) -> tuple[float, float]:
     gc.collect()
     before = used_bytes(device)
-    sim = Simulation(JobSpec.model_validate({"scene": {"kind": "dam_break"}, "params": PINNED}), device=device)
+    sim = Simulation(JobSpec.model_validate({"scene": {"kind": "dam_break", "spacing": 0.05 * coarse}, "params": PINNED}), device=device)
     per_particle = (used_bytes(device) - before) / sim.capacity
     for _ in range(10):
         sim.step()
@@ -50,9 +57,9 @@ def pinned_step(device: str, steps: int) -> tuple[float, float]:
 WHOLE_RUN = {"filtered": {"warm_start": "filtered", "warm_start_clamp": 1.0}, "splishsplash": {"warm_start": "splishsplash"}}
 
 
-def whole_run(device: str, sim_time: float, warm_start: str) -> tuple[float, str]:
+def whole_run(device: str, sim_time: float, warm_start: str, coarse: float) -> tuple[float, str]:
     gc.collect()
-    spec = {"scene": {"kind": "dam_break", "spacing": 0.0794}, "params": WHOLE_RUN[warm_start], "numerics": {"max_ejected": 10},
+    spec = {"scene": {"kind": "dam_break", "spacing": 0.0794 * coarse}, "params": WHOLE_RUN[warm_start], "numerics": {"max_ejected": 10},
             "time": sim_time}
     t0 = time.perf_counter()
     sim = Simulation(JobSpec.model_validate(spec), device=device)
@@ -67,9 +74,9 @@ def whole_run(device: str, sim_time: float, warm_start: str) -> tuple[float, str
     return time.perf_counter() - t0, status
 
 
-def sphere_step(device: str, steps: int, warm_start: str) -> float:
+def sphere_step(device: str, steps: int, warm_start: str, coarse: float) -> float:
     gc.collect()
-    spec = {"scene": {"kind": "immersed_sphere", "settle_time": 0.03}, "params": {"warm_start": warm_start}}
+    spec = {"scene": {"kind": "immersed_sphere", "settle_time": 0.03, "spacing": 0.05 * coarse}, "params": {"warm_start": warm_start}}
     sim = Simulation(JobSpec.model_validate(spec), device=device)
     while sim.time < 0.03 + 1e-9:
         sim.step()
@@ -84,16 +91,17 @@ def main():
     ap.add_argument("--steps", type=int, default=40)
     ap.add_argument("--time", type=float, default=5.0, help="simulated seconds of the 288 k whole run")
     ap.add_argument("--label", default="", help="prefix of every printed name (e.g. main / branch)")
+    ap.add_argument("--coarse", type=float, default=1.0, help="every spacing × this (a quick CPU check: 4)")
     a = ap.parse_args()
     pre = f"{a.label}." if a.label else ""
-    ms, bpp = pinned_step(a.device, a.steps)
+    ms, bpp = pinned_step(a.device, a.steps, a.coarse)
     print(f"{pre}pinned_1.1M_step {ms:.4f} ms", flush=True)
     print(f"{pre}device_memory_per_particle {bpp:.1f} B", flush=True)
     for ws in ("filtered", "splishsplash"):
-        wall, status = whole_run(a.device, a.time, ws)
+        wall, status = whole_run(a.device, a.time, ws, a.coarse)
         print(f"{pre}whole_288k_{ws}_{a.time:g}s {wall:.3f} s_wall ({status})", flush=True)
     for ws in ("filtered", "splishsplash"):
-        print(f"{pre}sphere_step_{ws} {sphere_step(a.device, a.steps, ws):.4f} ms", flush=True)
+        print(f"{pre}sphere_step_{ws} {sphere_step(a.device, a.steps, ws, a.coarse):.4f} ms", flush=True)
 
 
 if __name__ == "__main__":

@@ -161,6 +161,22 @@ def test_filtered_with_no_average_and_no_deficit_is_the_papers_warm_start_bit_fo
     assert not np.array_equal(runs["paper"][0], runs["filtered"][0])
 
 
+def test_sphere_offset_gives_the_buoyancy_on_a_radius_it_was_not_fitted_on():
+    """shell_offset = 0.06 was fitted on R = 4, 6 and 10 d; on R = 5 d the mean F_y is the buoyancy within 1 %
+    (R = 3 d gives 0.983 and R = 8 d 0.990 on the CPU: docs/solver.md, "The sphere's surface"; GPU radii:
+    benchmarks/sphere_radii.py)."""
+    d, R = 0.1, 0.5  # 5 spacings, 4 spacings of fluid around it: 5 208 fluid particles
+    side = 2 * R + 8 * d
+    scene = {"kind": "immersed_sphere", "box": [side, side + 2 * d, side], "fluid_height": side, "radius": R, "spacing": d,
+             "settle_time": 1.2}
+    sim = Simulation(JobSpec(scene=scene, params={"dt": 0.004, "warm_start": "splishsplash"}), device="cpu")
+    recs = []
+    while sim.time < 1.6 - 1e-9:  # free settling, then the mean over 0.4 s
+        recs.append(sim.step())
+    sphere = sim.summary(recs)["solids"][0]
+    assert abs(sphere["force_y_over_buoyancy"] - 1.0) < 0.01, sphere
+
+
 def _sphere_with_a_particle_falling_in(keep_out: bool, backend=None):
     scene = {"kind": "immersed_sphere", "box": [0.6, 0.6, 0.6], "fluid_height": 0.5, "radius": 0.12, "spacing": 0.05,
              "settle_time": 0.0, "keep_fluid_out": keep_out}

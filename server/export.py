@@ -64,6 +64,8 @@ def snapshot_npz(job_dir: Path, step: int | None) -> bytes:
 def _mesh(snap: dict[str, np.ndarray], vector_velocity: bool) -> meshio.Mesh:
     x = snap["x"].astype(np.float32)
     data = {"id": snap["id"].astype(np.int32), "rho": snap["rho"].astype(np.float32)}
+    if "p" in snap:  # pressure [Pa] (snapshots written before it was exported have none)
+        data["pressure"] = snap["p"].astype(np.float32)
     v = snap["v"].astype(np.float32)
     if vector_velocity:
         data["velocity"] = v

@@ -328,16 +328,18 @@ class Simulation:
         return x, v, self.model.inside(x)
 
     def snapshot(self) -> dict[str, np.ndarray]:
-        """Host copy of the fluid's state, ordered by particle id (particles outside the domain omitted)."""
+        """Host copy of the fluid's state, ordered by particle id (particles outside the domain omitted):
+        id, x [m], v [m/s], rho [kg/m³], p [Pa] (`pressure`)."""
         x, v, keep = self._slots()
-        s = self.state
-        pid = s.pid.numpy()[: len(keep)][keep]
+        s, n = self.state, len(keep)
+        pid = s.pid.numpy()[:n][keep]
         order = np.argsort(pid)
         return {
             "id": pid[order],
             "x": x[keep][order].astype(np.float32),
             "v": v[keep][order].astype(np.float32),
-            "rho": s.rho.numpy()[: len(keep)][keep][order].astype(np.float32),
+            "rho": s.rho.numpy()[:n][keep][order].astype(np.float32),
+            "p": self.solver.pressure_field().numpy()[:n][keep][order].astype(np.float32),
         }
 
     def frames(self, max_points: int):
@@ -349,7 +351,7 @@ class Simulation:
     def pressure(self) -> dict[str, np.ndarray]:
         """Per-particle pressure p [Pa] after the last step, ordered by particle id like `snapshot` ("id", "p")."""
         p = self.solver.pressure_field().numpy()
-        x, _, keep = self._slots()
+        _, _, keep = self._slots()
         n = len(keep)
         pid = self.state.pid.numpy()[:n][keep]
         order = np.argsort(pid)

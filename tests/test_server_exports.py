@@ -58,6 +58,8 @@ def test_vtk_and_ply_read_back_with_meshio(finished, tmp_path, fmt):
     snap = np.load(io.BytesIO(c.get(f"/jobs/{jid}/export", params={"format": "npz", "step": 20}).content))
     np.testing.assert_allclose(mesh.points, snap["x"], rtol=1e-6)
     np.testing.assert_allclose(np.ravel(mesh.point_data["rho"]), snap["rho"], rtol=1e-6)
+    np.testing.assert_allclose(np.ravel(mesh.point_data["pressure"]), snap["p"], rtol=1e-6)  # [Pa], Simulation.pressure
+    assert snap["p"].max() > 0
     if fmt == "vtk":
         np.testing.assert_allclose(mesh.point_data["velocity"], snap["v"], rtol=1e-6)
     else:

@@ -25,7 +25,6 @@ class Setup:
     settle_time: float = 0.0
     settle_damping: float = 0.0
     track_front: bool = False
-    remove_trapped: bool = False  # take out fluid particles inside a sphere's shell when settling ends
     keep_out_of_spheres: bool = False  # put back fluid particles that cross a sphere's shell, every step
     info: dict = field(default_factory=dict)
 
@@ -75,9 +74,7 @@ def build(scene) -> Setup:
         fluid = fluid[np.linalg.norm(fluid - c, axis=1) >= scene.radius + SPHERE_GAP * d]
         sphere = Solid("sphere", "sphere", sample_sphere(c, scene.radius, d, scene.shell_offset), probed=True, center=tuple(c), radius=scene.radius)
         return Setup(fluid, [container(scene.box, d), sphere], (0, 0, 0), tuple(scene.box), d,
-                     settle_time=scene.settle_time, settle_damping=scene.settle_damping, keep_out_of_spheres=scene.keep_fluid_out,
-                     # with the fluid kept out every step, nothing can be inside when settling ends: no host pass over x
-                     remove_trapped=scene.remove_trapped and not scene.keep_fluid_out)
+                     settle_time=scene.settle_time, settle_damping=scene.settle_damping, keep_out_of_spheres=scene.keep_fluid_out)
     raise TypeError(f"unknown scene {type(scene).__name__}")
 
 
@@ -113,3 +110,20 @@ def describe() -> dict:
             },
         }
     return {"kinds": out, "presets": config.PRESETS}
+
+
+def derived_params(scene, setup: Setup) -> dict:
+    """`SolverParams` values a scene derives from its own geometry (depth H, spacing d, ...), keyed by field name.
+
+    The hook for scene-dependent defaults (docs/solver.md, "Scene-derived defaults"): they apply only to fields
+    the job leaves unset, so an explicit setting always wins. No scene derives any today.
+    """
+    return {}
+
+
+def with_derived_params(spec, setup: Setup):
+    """The job's live parameters with the scene's derived values filled into the fields the job left unset."""
+    derived = {k: v for k, v in derived_params(spec.scene, setup).items() if k not in spec.params.model_fields_set}
+    if not derived:
+        return spec.params.model_copy()
+    return type(spec.params).model_validate(spec.params.model_dump() | derived)

@@ -111,7 +111,7 @@ def step_ms(spec: JobSpec, fluid: int, device: str) -> float:
     if p.divergence_solver:
         iterations += min(max(TYPICAL_DIVERGENCE_ITERATIONS, p.min_divergence_iterations), p.max_divergence_iterations)
     per_particle = cost.ns_per_particle + iterations * cost.ns_per_particle_iteration
-    if spec.numerics.precision == "fp64":
+    if spec.backend.precision == "fp64":
         per_particle *= 2  # twice the bytes to move in every pass
     return cost.overhead_ms + fluid * per_particle * 1e-6
 

@@ -1,4 +1,4 @@
-"""NaN and ±Infinity are refused at the door with a 422 naming the field: in the scene, params, numerics,
+"""NaN and ±Infinity are refused at the door with a 422 naming the field: in the scene, physics, params, backend, failure,
 experiments' sweeps and live changes (they were stored as null and failed the job later, or broke GET /jobs).
 
 The NaN and Infinity literals are written into the JSON text by hand (Python's json module writes them too,
@@ -37,9 +37,9 @@ def post_text(client, path: str, text: str, method: str = "post"):
     ("params.dt", f'{{"scene": {SCENE}, "params": {{"dt": NaN}}}}'),
     ("params.adaptive_range.0", f'{{"scene": {SCENE}, "params": {{"adaptive_range": [NaN, 10]}}}}'),
     ("params.adaptive_speed", f'{{"scene": {SCENE}, "params": {{"adaptive_speed": 1e400}}}}'),
-    ("numerics.gravity.1", f'{{"scene": {SCENE}, "numerics": {{"gravity": [0, -Infinity, 0]}}}}'),
-    ("numerics.rest_density", f'{{"scene": {SCENE}, "numerics": {{"rest_density": Infinity}}}}'),
-    ("numerics.max_speed", f'{{"scene": {SCENE}, "numerics": {{"max_speed": Infinity}}}}'),
+    ("physics.gravity.1", f'{{"scene": {SCENE}, "physics": {{"gravity": [0, -Infinity, 0]}}}}'),
+    ("physics.rest_density", f'{{"scene": {SCENE}, "physics": {{"rest_density": Infinity}}}}'),
+    ("failure.max_speed", f'{{"scene": {SCENE}, "failure": {{"max_speed": Infinity}}}}'),
 ])
 def test_non_finite_numbers_are_refused_naming_the_field(client, where, body):
     r = post_text(client, "/jobs", body)
@@ -52,14 +52,14 @@ def test_non_finite_sweep_values_and_base_are_refused(client):
     base = f'{{"scene": {SCENE}, "steps": 5}}'
     r = post_text(client, "/experiments", f'{{"base": {base}, "sweep": {{"params.density_threshold": [1e-3, NaN]}}}}')
     assert r.status_code == 422 and "sweep.params.density_threshold.1" in r.json()["detail"], r.text
-    r = post_text(client, "/experiments", f'{{"base": {{"scene": {SCENE}, "numerics": {{"gravity": [0, NaN, 0]}}}}}}')
-    assert r.status_code == 422 and "base.numerics.gravity.1" in r.json()["detail"], r.text
+    r = post_text(client, "/experiments", f'{{"base": {{"scene": {SCENE}, "physics": {{"gravity": [0, NaN, 0]}}}}}}')
+    assert r.status_code == 422 and "base.physics.gravity.1" in r.json()["detail"], r.text
     assert client.get("/jobs").json() == []
 
 
 def test_the_solver_models_refuse_non_finite_numbers_too():
     """The CLI's `--set` goes through JobSpec alone: `Infinity` parses as JSON and must still be refused."""
-    for setting, field in (("params.dt=NaN", "params.dt"), ("numerics.gravity=[0,-Infinity,0]", "numerics.gravity.1"),
+    for setting, field in (("params.dt=NaN", "params.dt"), ("physics.gravity=[0,-Infinity,0]", "physics.gravity.1"),
                            ("scene.spacing=Infinity", "scene.spacing")):
         with pytest.raises(ConfigError, match=field.replace(".", r"\.") + ".*finite"):
             build_spec("hydrostatic", [setting])

@@ -26,7 +26,7 @@ from .api_models import ExperimentRequest, JobCreated, JobRequest, ParamsAccepte
 from .jobs import JobError, JobManager
 from .security import DEFAULT_MAX_BODY_BYTES, BodySizeLimit, token_checker
 from .static_files import mount_static
-from .store import STATUSES, Store
+from .store import STATUSES, StorageError, Store
 
 log = logging.getLogger("dfsph.app")
 
@@ -45,8 +45,9 @@ def _validation_detail(errors) -> str:
 
 
 def _job_view(manager: JobManager, job: dict) -> dict:
+    job = manager.overlay(job)
     view = {k: job[k] for k in ("id", "status", "created", "started", "ended", "step", "total_steps", "progress",
-                                "snapshot_interval", "checkpoint_interval", "checkpoint_step", "experiment_id")}
+                                "snapshot_interval", "checkpoint_interval", "checkpoint_step", "experiment_id", "purged")}
     view |= {"params": job["params"], "pending_params": None, "pending_from_step": None, "eta_s": None, "ms_per_step": None,
              "failure": {"reason": job["failure_reason"], "step": job["failure_step"]} if job["failure_reason"] else None,
              "summary": job["summary"], "spec": job["spec"]}
@@ -61,10 +62,15 @@ def _job_view(manager: JobManager, job: dict) -> dict:
 def create_app(data_dir: str | Path = "data", device: str | None = None, token: str | None = None,
                max_particles: int = DEFAULT_MAX_PARTICLES, max_steps: int | None = None,
                max_body_bytes: int = DEFAULT_MAX_BODY_BYTES, max_sweep_jobs: int = experiments.DEFAULT_MAX_SWEEP_JOBS,
-               max_series_rows: int = 100_000, start_worker: bool = True) -> FastAPI:
-    """The app with its own store (in `data_dir`) and worker; the worker runs from start-up to shut-down."""
+               max_series_rows: int = 100_000, start_worker: bool = True,
+               keep_days: float | None = None, keep_jobs: int | None = None) -> FastAPI:
+    """The app with its own store (in `data_dir`) and worker; the worker runs from start-up to shut-down.
+
+    `keep_days` / `keep_jobs`: retention, the series and files of finished jobs older than that many
+    days, or beyond that many most recent finished jobs, are deleted (their rows and summaries stay)."""
     store = Store(data_dir)
-    manager = JobManager(store, device=device, max_particles=max_particles, max_steps=max_steps)
+    manager = JobManager(store, device=device, max_particles=max_particles, max_steps=max_steps,
+                         keep_days=keep_days, keep_jobs=keep_jobs)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
@@ -89,6 +95,10 @@ def create_app(data_dir: str | Path = "data", device: str | None = None, token: 
     @app.exception_handler(JobError)
     async def _job_error(request: Request, exc: JobError):
         return JSONResponse({"detail": exc.message}, status_code=exc.status_code)
+
+    @app.exception_handler(StorageError)
+    async def _storage_error(request: Request, exc: StorageError):
+        return JSONResponse({"detail": f"the store cannot write: {exc}"}, status_code=503)
 
     @app.exception_handler(SolverError)
     async def _solver_error(request: Request, exc: SolverError):
@@ -148,10 +158,13 @@ def create_app(data_dir: str | Path = "data", device: str | None = None, token: 
         step = manager.change_params(job_id, changes)
         return {"id": job_id, "step": step, "changes": changes}
 
-    @app.get("/jobs/{job_id}/series", summary="every metric per step (from_step for polling)")
+    @app.get("/jobs/{job_id}/series", summary="every metric per step (from_step, or since, for polling)")
     def get_series(job_id: JobId, format: Literal["json", "csv"] = "json", from_step: Step = 0,
+                   since: Annotated[int | None, Query(ge=0, le=2**62, description="only the steps after this one")] = None,
                    limit: Annotated[int, Query(ge=1, le=max_series_rows)] = max_series_rows):
         job_or_404(job_id)
+        if since is not None:
+            from_step = max(from_step, since + 1)
         if format == "csv":
             return Response(export.series_csv(store.series(job_id, from_step, limit)), media_type="text/csv")
         return Response(store.series_json(job_id, from_step, limit), media_type="application/json")
@@ -200,9 +213,13 @@ def create_app(data_dir: str | Path = "data", device: str | None = None, token: 
                 "done": all(s in ("done", "failed", "cancelled") for s in statuses), "rows": rows}
 
     # ------------------------------------------------------------------ health
-    @app.get("/health")
+    @app.get("/health", summary="ok (200) when the worker is alive and the store can write; 503 and why otherwise")
     def health(request: Request):
-        return {"status": "ok", "version": __version__, "device": manager.device, "queue_length": manager.queue_length(),
-                "running_job": manager.running_job(), "viewer": getattr(request.app.state, "viewer_url", None)}
+        worker, storage = manager.health(), store.health()
+        ok = (worker["alive"] or not start_worker) and storage["writable"]
+        body = {"status": "ok" if ok else "degraded", "version": __version__, "device": manager.device,
+                "queue_length": manager.queue_length(), "running_job": manager.running_job(),
+                "viewer": getattr(request.app.state, "viewer_url", None), "worker": worker, "store": storage}
+        return JSONResponse(body, status_code=200 if ok else 503)
 
     return app

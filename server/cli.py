@@ -47,7 +47,12 @@ def _cmd_serve(args) -> int:
         print(f"dfsph: binding {args.host} (not loopback) needs a token: --token or DFSPH_TOKEN", file=sys.stderr)
         return 2
     kw = {} if args.max_particles is None else {"max_particles": args.max_particles}
-    app = create_app(args.data, device=args.device, token=token, max_steps=args.max_steps, **kw)
+    app = create_app(args.data, device=args.device, token=token, max_steps=args.max_steps,
+                     keep_days=args.keep_days, keep_jobs=args.keep_jobs, **kw)
+    if app.state.store.write_error:
+        print(f"dfsph: the store in {os.path.abspath(args.data)} cannot write ({app.state.store.write_error}): "
+              "jobs and results can be read, but nothing can be queued, changed or run until it can (see /health)",
+              file=sys.stderr)
     if args.demo:
         spec = build_spec(DEMO_JOB["scene"], steps=DEMO_JOB["steps"])
         job_id = app.state.manager.submit(spec, snapshot_interval=DEMO_JOB["snapshot_interval"])
@@ -96,6 +101,10 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--demo", action="store_true", help="queue a small demo dam break at start")
     v.add_argument("--max-particles", type=int, default=None, help="refuse jobs with more fluid particles than this")
     v.add_argument("--max-steps", type=int, default=None, help="refuse jobs with more steps than this")
+    v.add_argument("--keep-days", type=float, default=None,
+                   help="retention: delete the series and files of jobs that ended more than N days ago")
+    v.add_argument("--keep-jobs", type=int, default=None,
+                   help="retention: keep the series and files of only the N most recently ended jobs")
     v.add_argument("--viewer-host", default="127.0.0.1", help="address of the 3D viewer (viser; no authentication: keep it on loopback)")
     v.add_argument("--viewer-port", type=int, default=8080, help="port of the 3D viewer (the next free one if taken)")
     v.add_argument("--no-viewer", action="store_true", help="do not start the 3D viewer")

@@ -47,15 +47,9 @@ def create(manager: JobManager, base: JobSpec, sweep: dict[str, list], repeats: 
            checkpoint_interval: int, max_jobs: int = DEFAULT_MAX_SWEEP_JOBS) -> dict:
     base_dict = base.model_dump(mode="json")
     configs = expand(base_dict, sweep, repeats, max_jobs)
-    for _, spec in configs:  # every job is checked before any is queued: all or nothing
-        manager.check_spec(spec)
-    store = manager.store
-    exp_id = store.add_experiment(base_dict, sweep, repeats, [c for c, _ in configs], [])
-    job_ids = []
-    for _, spec in configs:
-        for _ in range(repeats):
-            job_ids.append(manager.submit(spec, snapshot_interval, checkpoint_interval, experiment_id=exp_id))
-    store.set_experiment_jobs(exp_id, job_ids)
+    # every job is checked, then the experiment and all its jobs are queued in one transaction: all or nothing
+    exp_id, job_ids = manager.submit_experiment(base_dict, sweep, repeats, [c for c, _ in configs], [s for _, s in configs],
+                                                snapshot_interval, checkpoint_interval)
     return {"id": exp_id, "jobs": job_ids, "configurations": len(configs)}
 
 

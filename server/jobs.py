@@ -6,22 +6,31 @@ command interface and never touch Warp arrays.
 Commands (any thread)::
 
     submit(spec, snapshot_interval=0, checkpoint_interval=..., experiment_id=None) -> job id
+    submit_experiment(base, sweep, repeats, configs, specs, snapshot_interval, checkpoint_interval) -> (id, job ids)
     cancel(id)        a running job stops at the next step boundary (within one step)
     pause(id) / resume(id)   resume also re-queues an `interrupted` job from its last checkpoint
     change_params(id, changes) -> the step at which they take effect
     live(id) -> dict | None  step, params in effect, pending changes, ETA of the running job
+    health() -> dict         whether the worker is alive and what it is doing
 
 Lifecycle: queued → running ⇄ paused → done | failed | cancelled; a job that was running when the
 process died is marked `interrupted` at start-up (resume re-queues it). The worker runs queued jobs
 one after another in id order and sleeps when there is none. Any exception inside a job (a
-`SimulationFailed`, a bad spec, a bug) ends that job as `failed` with the reason and the step; the
-worker carries on with the next job. A paused job keeps the device: the queue waits behind it.
+`SimulationFailed`, a bad spec, a storage error, a bug) ends that job as `failed` with the reason and
+the step; the worker carries on with the next job. A paused job keeps the device: the queue waits
+behind it. The run loop itself is `server.run_loop.JobRun`; this module gives it the store as its
+sink and `_LocalControl` as its control channel.
+
+The store may be unable to write (a full disk): then the outcome of the job that just ended (or the
+start-up marking of interrupted jobs) is held in memory (`overlay`) and written when the store can
+write again; until then the worker takes no new job and `health()` says why.
 
 Parameter changes go through one path: they are validated against the parameters in effect,
-queued, and applied by the worker at the next step boundary with `sim.set_params`; each is
-recorded in the store with its step, and every series row carries the live values (`param_<name>`)
-and `params_changed` = 1 on the step where a change took effect. After a resume from a checkpoint the
-changes recorded after it are applied again at their steps, so the run replays exactly.
+recorded in the store with the step at which they take effect (before the request is answered), and
+applied by the worker at that step boundary with `sim.set_params`; every series row carries the live
+values (`param_<name>`) and `params_changed` = 1 on the step where a change took effect. After a
+resume from a checkpoint the changes recorded after it are applied again at their steps, so the run
+replays exactly.
 
 Listeners (the viewer)::
 
@@ -46,18 +55,17 @@ from dataclasses import dataclass, field
 
 from pydantic import ValidationError
 
-from solver import JobSpec, Simulation, SolverParams
-from solver.errors import SimulationFailed, SolverError
-from solver.metrics import PHASES, StepRecord
+from solver import JobSpec, SolverParams
 from solver.simulation import DEFAULT_MAX_PARTICLES, estimate_memory, free_memory, list_index_limit, resolve_device
 
-from . import results
+from .run_loop import JobRun, params_row, record_from_row  # noqa: F401  (re-exported: older imports)
 from .specs import validation_message
-from .store import FINISHED, Store
+from .store import FINISHED, StorageError, Store
 
 log = logging.getLogger("dfsph.jobs")
 
 DEFAULT_CHECKPOINT_INTERVAL = 500
+PURGE_EVERY_S = 600.0  # how often the idle worker applies the retention settings
 
 
 class JobError(Exception):
@@ -102,40 +110,86 @@ class _Active:
     estimated_bytes: int = 0
 
 
-def params_row(params: dict) -> dict:
-    return {f"param_{k}": v for k, v in params.items()}
+class _LocalControl:
+    """`server.run_loop.RunControl` for the local worker thread: commands arrive through `_Active`."""
 
+    def __init__(self, manager: JobManager, active: _Active):
+        self.m, self.a = manager, active
 
-def record_from_row(row: dict, solid_names: list[str]) -> StepRecord:
-    """Rebuild a StepRecord from a stored series row, so the summary covers steps of earlier segments."""
-    forces = {n: tuple(row[f"force_{n}_{a}"] for a in "xyz") for n in solid_names if f"force_{n}_x" in row}
-    front = row.get("front_x")
-    return StepRecord(
-        step=row["step"], time=row["time"], dt=row["dt"], ms_total=row["ms_total"],
-        ms_phase={p: row.get(f"ms_{p}", 0.0) for p in PHASES},
-        density_iterations=row["density_iterations"], divergence_iterations=row["divergence_iterations"],
-        density_error=row["density_error"], divergence_error=row["divergence_error"],
-        fluid=row["fluid"], lost=row["lost"], max_speed=row["max_speed"],
-        front_x=None if front is None or (isinstance(front, float) and math.isnan(front)) else front,
-        forces=forces, settling=bool(row.get("settling", 0)), ejected=int(row.get("ejected", 0)),
-        returned=int(row.get("returned", 0)),
-    )
+    def started(self, start_step: int, params: dict, estimated_bytes: int) -> None:
+        with self.m._cv:
+            self.a.params, self.a.applied_through, self.a.step = dict(params), start_step, start_step
+            self.a.estimated_bytes = estimated_bytes
+
+    def boundary(self, step: int) -> tuple[str, dict]:
+        a = self.a
+        with self.m._cv:
+            if self.m._stop:
+                return "stop", {}
+            if a.cancel:
+                return "cancel", {}
+            if a.pause:
+                return "pause", {}
+            live = {}
+            for c in a.pending:
+                live |= c
+            a.pending = []
+            a.applied_through = step
+            return "go", live
+
+    def wait_paused(self) -> None:
+        with self.m._cv:
+            while self.a.pause and not self.a.cancel and not self.m._stop:
+                self.m._cv.wait(1.0)
+
+    def stepped(self, step: int, wall_ms: float) -> None:
+        a = self.a
+        a.step = step
+        a.ms_per_step = wall_ms if a.ms_per_step is None else 0.9 * a.ms_per_step + 0.1 * wall_ms
+
+    def params_changed(self, params: dict) -> None:
+        with self.m._cv:
+            self.a.params = dict(params)
+
+    def job_started(self, sim) -> None:
+        self.m._notify("job_started", self.a.job_id, sim)
+
+    def step_done(self, sim, record) -> None:
+        if self.m._listeners:
+            self.m._notify("step_done", self.a.job_id, sim, record)
 
 
 class JobManager:
     def __init__(self, store: Store, device: str | None = None, max_particles: int = DEFAULT_MAX_PARTICLES,
-                 max_steps: int | None = None, flush_interval: float = 0.25):
+                 max_steps: int | None = None, flush_interval: float = 0.25,
+                 keep_days: float | None = None, keep_jobs: int | None = None):
         self.store = store
         self.device = resolve_device(device)
         self.max_particles = max_particles
         self.max_steps = max_steps
         self.flush_interval = flush_interval  # seconds between series writes: polling sees rows this fresh
+        self.keep_days, self.keep_jobs = keep_days, keep_jobs  # retention (None: keep everything)
         self._cv = threading.Condition()
         self._active: _Active | None = None
         self._listeners: list = []
         self._stop = False
         self._thread: threading.Thread | None = None
-        self.interrupted_at_start = store.mark_interrupted()
+        self._unrecorded: dict[int, dict] = {}  # job id → final fields the store could not take yet
+        self._recovered = False  # the start-up marking of interrupted jobs is in the store
+        self._last_purge = -math.inf
+        self.worker_state = "not started"
+        self.worker_error: str | None = None
+        self.interrupted_at_start: list[int] = []
+        self._recover()
+
+    def _recover(self) -> bool:
+        if not self._recovered:
+            try:
+                self.interrupted_at_start = self.store.mark_interrupted()
+                self._recovered = True
+            except StorageError as e:
+                self.worker_error = f"cannot mark interrupted jobs: {e}"
+        return self._recovered
 
     # ------------------------------------------------------------------ worker control
     def start(self) -> None:
@@ -158,7 +212,7 @@ class JobManager:
         self._listeners = [*self._listeners, obj]  # copy-on-write: the worker iterates without a lock
 
     def remove_listener(self, obj) -> None:
-        self._listeners = [x for x in self._listeners if x is not obj]
+        self._listeners = [o for o in self._listeners if o is not obj]
 
     def _notify(self, name: str, *args) -> None:
         for obj in self._listeners:
@@ -169,6 +223,20 @@ class JobManager:
                 fn(*args)
             except Exception:
                 log.exception("listener %r.%s failed", obj, name)
+
+    def health(self) -> dict:
+        alive = self._thread is not None and self._thread.is_alive()
+        return {"alive": alive, "state": self.worker_state if alive else "stopped", "error": self.worker_error,
+                "unrecorded_jobs": sorted(self._unrecorded)}
+
+    def overlay(self, job: dict) -> dict:
+        """A job as the store has it, with what the store could not take yet (a full disk) laid over it."""
+        fields = self._unrecorded.get(job["id"])
+        if fields:
+            job = job | fields
+        elif not self._recovered and job["status"] == "running":
+            job = job | {"status": "interrupted"}
+        return job
 
     # ------------------------------------------------------------------ commands
     def check_spec(self, spec: JobSpec) -> dict:
@@ -206,11 +274,30 @@ class JobManager:
             self._cv.notify_all()
         return job_id
 
+    def submit_experiment(self, base: dict, sweep: dict, repeats: int, configs: list[dict], specs: list[JobSpec],
+                          snapshot_interval: int, checkpoint_interval: int) -> tuple[int, list[int]]:
+        """The experiment and `repeats` jobs of each spec, all checked first and queued in one transaction."""
+        for spec in specs:
+            self.check_spec(spec)
+        jobs = [(spec.model_dump(mode="json"), spec.n_steps()) for spec in specs for _ in range(repeats)]
+        exp_id, ids = self.store.add_experiment(base, sweep, repeats, configs, jobs, snapshot_interval, checkpoint_interval)
+        with self._cv:
+            self._cv.notify_all()
+        return exp_id, ids
+
     def _job(self, job_id: int) -> dict:
         job = self.store.get_job(job_id)
         if job is None:
             raise NotFound(f"no job {job_id}")
+        if job_id in self._unrecorded:
+            raise Conflict(f"job {job_id} is {self._unrecorded[job_id]['status']} (not yet in the store, which cannot "
+                           f"write: {self.store.write_error})")
         return job
+
+    def _changed_or_conflict(self, job_id: int, done: bool, what: str) -> None:
+        """After a compare-and-set: the job changed state in between (the worker took it, …)."""
+        if not done:
+            raise Conflict(f"job {job_id} is {self._job(job_id)['status']} now: cannot {what} it")
 
     def cancel(self, job_id: int) -> str:
         with self._cv:
@@ -222,7 +309,8 @@ class JobManager:
             job = self._job(job_id)
             if job["status"] in FINISHED:
                 raise Conflict(f"job {job_id} is already {job['status']}")
-            self.store.set_status_if(job_id, ("queued", "paused", "interrupted"), "cancelled", ended=time.time())
+            done = self.store.set_status_if(job_id, ("queued", "paused", "interrupted"), "cancelled", ended=time.time())
+            self._changed_or_conflict(job_id, done, "cancel")
             return "cancelled"
 
     def pause(self, job_id: int) -> str:
@@ -231,12 +319,12 @@ class JobManager:
             if a and a.job_id == job_id:
                 if a.cancel:
                     raise Conflict(f"job {job_id} is being cancelled")
+                self.store.update_job(job_id, status="paused")  # first: a store that cannot write changes nothing
                 a.pause = True
-                self.store.update_job(job_id, status="paused")
                 return "paused"
             job = self._job(job_id)
             if job["status"] in ("queued", "paused"):
-                self.store.set_status_if(job_id, ("queued", "paused"), "paused")
+                self._changed_or_conflict(job_id, self.store.set_status_if(job_id, ("queued", "paused"), "paused"), "pause")
                 return "paused"
             raise Conflict(f"job {job_id} is {job['status']}: only queued or running jobs can be paused")
 
@@ -245,13 +333,14 @@ class JobManager:
             a = self._active
             if a and a.job_id == job_id:
                 if a.pause and not a.cancel:
-                    a.pause = False
                     self.store.update_job(job_id, status="running")
+                    a.pause = False
                     self._cv.notify_all()
                 return "running"
             job = self._job(job_id)
             if job["status"] in ("paused", "interrupted"):
-                self.store.set_status_if(job_id, ("paused", "interrupted"), "queued")
+                done = self.store.set_status_if(job_id, ("paused", "interrupted"), "queued")
+                self._changed_or_conflict(job_id, done, "resume")
                 self._cv.notify_all()
                 return "queued"
             if job["status"] == "queued":
@@ -272,8 +361,11 @@ class JobManager:
                 for c in a.pending:
                     base = base | c
                 self._validate(base | changes)
+                step = a.applied_through + 1
+                # durable before the answer; the worker cannot pass the boundary of `step` while we hold the lock
+                self.store.add_param_change(job_id, step, dict(changes))
                 a.pending.append(dict(changes))
-                return a.applied_through + 1
+                return step
             job = self._job(job_id)
             if job["status"] in FINISHED:
                 raise Conflict(f"job {job_id} is {job['status']}: its parameters can no longer change")
@@ -309,8 +401,11 @@ class JobManager:
                     "pending_from_step": a.applied_through + 1 if pending else None,
                     "ms_per_step": a.ms_per_step, "eta_s": eta}
 
-    def queue_length(self) -> int:
-        return self.store.count_jobs("queued")
+    def queue_length(self) -> int | None:
+        try:
+            return self.store.count_jobs("queued")
+        except StorageError:
+            return None
 
     def running_job(self) -> int | None:
         with self._cv:
@@ -318,162 +413,78 @@ class JobManager:
 
     # ------------------------------------------------------------------ the worker
     def _work(self) -> None:
+        """The worker thread: nothing that happens in it (a bug, a storage error) ends it before `stop()`."""
         while True:
-            with self._cv:
-                job_id = None
-                while not self._stop:
-                    job_id = self.store.next_queued()
-                    if job_id is not None and self.store.set_status_if(job_id, ("queued",), "running"):
-                        break
-                    job_id = None
-                    self._cv.wait(1.0)
-                if self._stop:
-                    return
-                job = self.store.get_job(job_id)
-                self._active = _Active(job_id, job["total_steps"], dict(job["params"] or {}), job["checkpoint_step"],
-                                       step=job["checkpoint_step"])
-            status = "failed"
             try:
-                status = self._run(job)
-            except Exception as e:  # a bug must end this job, never the worker
-                log.exception("job %s failed", job_id)
-                self._finish(job_id, "failed", reason=f"internal error: {type(e).__name__}: {e}")
-            finally:
+                if not self._work_once():
+                    return
+            except Exception as e:
+                log.exception("worker loop")
+                self.worker_error = f"{type(e).__name__}: {e}"
+                self.worker_state = "retrying"
                 with self._cv:
-                    self._active = None
-                self._notify("job_ended", job_id, status)
+                    self._cv.wait(1.0)
 
-    def _finish(self, job_id: int, status: str, reason: str | None = None, step: int | None = None,
-                summary: dict | None = None) -> None:
-        fields = {"status": status, "ended": time.time()}
-        if reason is not None:
-            fields |= {"failure_reason": reason, "failure_step": step}
-        if summary is not None:
-            fields["summary"] = summary
-        self.store.update_job(job_id, **fields)
+    def _settle(self) -> bool:
+        """Write what the store owes (start-up marking, outcomes it could not take); True when nothing is owed."""
+        if not self._recover():
+            return False
+        for job_id, fields in list(self._unrecorded.items()):
+            try:
+                self.store.update_job(job_id, **dict(fields))
+            except StorageError as e:
+                self.worker_error = f"cannot record the end of job {job_id}: {e}"
+                return False
+            self._unrecorded.pop(job_id, None)
+        self.worker_error = None
+        return True
 
-    def _run(self, job: dict) -> str:
-        job_id = job["id"]
-        a = self._active
-        job_dir = self.store.job_dir(job_id)
-        ckpt = results.load_checkpoint(job_dir) if job["checkpoint_step"] > 0 else None
-        start = int(ckpt["step"]) if ckpt else 0
-        self.store.drop_series_after(job_id, start)
-        scheduled: dict[int, dict] = {}  # changes recorded after the checkpoint: applied again at their steps
-        for c in self.store.param_changes(job_id, after_step=start):
-            scheduled[c["step"]] = scheduled.get(c["step"], {}) | c["changes"]
-        try:
-            spec = JobSpec.model_validate(job["spec"])
-            sim = Simulation(spec, device=self.device, checkpoint=ckpt, max_particles=self.max_particles)
-        except (SolverError, ValidationError) as e:
-            reason = validation_message(e) if isinstance(e, ValidationError) else str(e)
-            self._finish(job_id, "failed", reason=reason, step=start + 1)
-            return "failed"
-        est = estimate_memory(spec)
+    def _work_once(self) -> bool:
         with self._cv:
-            a.params = sim.params.model_dump()
-            a.applied_through = start
-            a.step = start
-            a.estimated_bytes = est["bytes"]
-        self.store.update_job(job_id, started=job["started"] or time.time(), params=a.params)
-        self._notify("job_started", job_id, sim)
-        live_row = params_row(a.params)
-        buffer: list[dict] = []
-        last_flush = time.monotonic()
-        progress_of = self._progress_fn(spec, a.total)
-
-        def flush(extra: dict | None = None):
-            nonlocal last_flush
-            self.store.add_series(job_id, buffer)
-            buffer.clear()
-            # a.step, not sim.step_index: a failing step advances the index but leaves no row
-            self.store.update_job(job_id, step=a.step, progress=progress_of(a.step, sim), params=a.params, **(extra or {}))
-            last_flush = time.monotonic()
-
-        def finished() -> bool:
-            if a.total is not None:
-                return sim.step_index >= a.total
-            return sim.time >= spec.time - 1e-12
-
+            if self._stop:
+                return False
+        if not self._settle():
+            self.worker_state = "waiting for the store to write"
+            with self._cv:
+                self._cv.wait(1.0)
+            return True
+        if time.monotonic() - self._last_purge > PURGE_EVERY_S:
+            self._last_purge = time.monotonic()
+            purged = self.store.purge(self.keep_days, self.keep_jobs)
+            if purged:
+                log.info("retention: removed the series and files of jobs %s", purged)
+        with self._cv:
+            if self._stop:
+                return False
+            job_id = self.store.next_queued()
+            if job_id is None or not self.store.set_status_if(job_id, ("queued",), "running"):
+                self.worker_state = "idle"
+                self._cv.wait(1.0)
+                return True
+            job = self.store.get_job(job_id)
+            a = self._active = _Active(job_id, job["total_steps"], dict(job["params"] or {}), job["checkpoint_step"],
+                                       step=job["checkpoint_step"])
+            self.worker_state = f"running job {job_id}"
+        outcome = None
         try:
-            while not finished():
-                # ---- the step boundary: commands take effect here
-                with self._cv:
-                    if self._stop:
-                        flush({"checkpoint_step": self._checkpoint(job_dir, sim)})
-                        self._finish(job_id, "interrupted")
-                        return "interrupted"
-                    if a.cancel:
-                        break
-                    if a.pause:
-                        flush()
-                        while a.pause and not a.cancel and not self._stop:
-                            self._cv.wait(1.0)
-                        continue
-                    s = sim.step_index + 1
-                    changes = scheduled.pop(s, {})
-                    live_changes = {}
-                    for c in a.pending:
-                        live_changes |= c
-                    a.pending = []
-                    a.applied_through = s
-                if changes or live_changes:
-                    sim.set_params(changes | live_changes)
-                    if live_changes:
-                        self.store.add_param_change(job_id, s, live_changes)
-                    new_params = sim.params.model_dump()
-                    with self._cv:
-                        a.params = new_params
-                    live_row = params_row(new_params)
-                # ---- the step
-                t0 = time.perf_counter()
-                rec = sim.step()
-                wall_ms = 1000.0 * (time.perf_counter() - t0)
-                row = rec.to_row()
-                row["wall_ms"] = wall_ms
-                row["params_changed"] = int(bool(changes or live_changes))
-                row.update(live_row)
-                buffer.append(row)
-                a.step = rec.step
-                a.ms_per_step = wall_ms if a.ms_per_step is None else 0.9 * a.ms_per_step + 0.1 * wall_ms
-                if self._listeners:
-                    self._notify("step_done", job_id, sim, rec)
-                if job["snapshot_interval"] and rec.step % job["snapshot_interval"] == 0:
-                    results.save_snapshot(job_dir, rec.step, rec.time, sim.snapshot())
-                if job["checkpoint_interval"] and rec.step % job["checkpoint_interval"] == 0:
-                    flush({"checkpoint_step": self._checkpoint(job_dir, sim)})
-                elif time.monotonic() - last_flush > self.flush_interval:
-                    flush()
-        except SimulationFailed as e:
-            flush()
-            self._finish(job_id, "failed", reason=e.reason, step=e.step, summary=self._summary(job_id, sim, "failed"))
-            return "failed"
-        except Exception as e:
-            log.exception("job %s failed at step %s", job_id, sim.step_index + 1)
-            flush()
-            self._finish(job_id, "failed", reason=f"{type(e).__name__}: {e}", step=sim.step_index + 1,
-                         summary=self._summary(job_id, sim, "failed"))
-            return "failed"
-        status = "cancelled" if a.cancel else "done"
-        flush()
-        if sim.step_index > 0 and sim.step_index not in results.snapshot_steps(job_dir):
-            results.save_snapshot(job_dir, sim.step_index, sim.time, sim.snapshot())  # the final state, for export
-        self._finish(job_id, status, summary=self._summary(job_id, sim, status))
-        return status
+            run = JobRun(job, self.store, _LocalControl(self, a), device=self.device, max_particles=self.max_particles,
+                         flush_interval=self.flush_interval)
+            outcome = run.run()
+        except Exception as e:  # a bug (or the store failing before the first step) ends this job, never the worker
+            log.exception("job %s failed", job_id)
+            outcome = {"status": "failed", "ended": time.time(), "failure_reason": f"internal error: {type(e).__name__}: {e}",
+                       "failure_step": None}
+        finally:
+            self._record_outcome(job_id, outcome or {"status": "failed", "ended": time.time(),
+                                                     "failure_reason": "the worker was interrupted", "failure_step": None})
+            with self._cv:
+                self._active = None
+            self._notify("job_ended", job_id, (outcome or {}).get("status", "failed"))
+        return True
 
-    @staticmethod
-    def _progress_fn(spec: JobSpec, total: int | None):
-        if total is not None:
-            return lambda step, sim: min(1.0, step / total)
-        return lambda step, sim: min(1.0, sim.time / spec.time)
-
-    def _checkpoint(self, job_dir, sim: Simulation) -> int:
-        results.save_checkpoint(job_dir, sim.checkpoint())
-        return sim.step_index
-
-    def _summary(self, job_id: int, sim: Simulation, status: str) -> dict:
-        names = [s["name"] for s in sim.solids_info()]
-        records = [record_from_row(r, names) for r in self.store.series(job_id)]
-        summary = sim.summary(records)
-        summary["status"] = status
-        return summary
+    def _record_outcome(self, job_id: int, fields: dict) -> None:
+        try:
+            self.store.update_job(job_id, **dict(fields))
+        except StorageError as e:
+            log.error("job %s ended %s but the store cannot record it (%s): kept until it can", job_id, fields["status"], e)
+            self._unrecorded[job_id] = fields

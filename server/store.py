@@ -1,26 +1,41 @@
 """The lab's durable state: SQLite (standard library, WAL) in a data directory, result files beside it.
 
-Layout of a data directory::
+Layout of a data directory (docs/server.md, "Store layout and durability", says more)::
 
-    DIR/lab.sqlite3              jobs, parameter changes, per-step series, experiments
-    DIR/jobs/<id>/checkpoint.npz the job's last checkpoint (see `server.results`)
-    DIR/jobs/<id>/snapshots/     particle snapshots step_<n>.npz
+    DIR/lab.sqlite3                          jobs, parameter changes, series chunks, experiments
+    DIR/jobs/<id>/checkpoint_<step>.npz      the job's checkpoints (the newest two; see `server.results`)
+    DIR/jobs/<id>/snapshots/step_<n>.npz     particle snapshots
 
-One connection is shared by the worker thread and the request threads behind a lock: writes are
-short (the worker batches series rows), and WAL lets a crash lose at most the unflushed batch.
+Each thread has its own connection (WAL: readers never block the writer; writers wait for each
+other up to `BUSY_TIMEOUT_MS`), so no cursor is ever shared. Every change that must hold together
+(a series batch with the job's step and checkpoint, an experiment with all its jobs) is one
+transaction. A per-step series is kept as zlib-compressed chunks of JSON lines keyed by step range.
+
+A failed write raises `StorageError` (disk full, I/O error, …) and marks the store unwritable
+(`health()`); a later successful write, or `probe_write()`, marks it writable again.
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import math
 import sqlite3
 import threading
 import time
+import zlib
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
+
+from . import results
+
+log = logging.getLogger("dfsph.store")
 
 STATUSES = ("queued", "running", "paused", "done", "failed", "cancelled", "interrupted")
 FINISHED = ("done", "failed", "cancelled")
+BUSY_TIMEOUT_MS = 30_000
+MIN_CHUNK_ROWS = 128  # a series chunk smaller than this takes the next batch in (better compression)
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS jobs (
@@ -40,7 +55,8 @@ CREATE TABLE IF NOT EXISTS jobs (
     snapshot_interval INTEGER NOT NULL DEFAULT 0,
     checkpoint_interval INTEGER NOT NULL DEFAULT 0,
     checkpoint_step INTEGER NOT NULL DEFAULT 0,
-    experiment_id INTEGER
+    experiment_id INTEGER,
+    purged REAL
 );
 CREATE INDEX IF NOT EXISTS jobs_status ON jobs(status);
 CREATE TABLE IF NOT EXISTS param_changes (
@@ -51,11 +67,12 @@ CREATE TABLE IF NOT EXISTS param_changes (
     requested REAL NOT NULL
 );
 CREATE INDEX IF NOT EXISTS param_changes_job ON param_changes(job_id, step);
-CREATE TABLE IF NOT EXISTS series (
+CREATE TABLE IF NOT EXISTS series_chunks (
     job_id INTEGER NOT NULL,
-    step INTEGER NOT NULL,
-    row TEXT NOT NULL,
-    PRIMARY KEY (job_id, step)
+    first_step INTEGER NOT NULL,
+    last_step INTEGER NOT NULL,
+    data BLOB NOT NULL,
+    PRIMARY KEY (job_id, first_step)
 ) WITHOUT ROWID;
 CREATE TABLE IF NOT EXISTS experiments (
     id INTEGER PRIMARY KEY AUTOINCREMENT,
@@ -66,9 +83,14 @@ CREATE TABLE IF NOT EXISTS experiments (
     configs TEXT NOT NULL,
     job_ids TEXT NOT NULL
 );
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT) WITHOUT ROWID;
 """
 
 _JSON_COLUMNS = ("spec", "params", "summary")
+
+
+class StorageError(Exception):
+    """The store could not write (or read) its files: disk full, I/O error, read-only. HTTP 503."""
 
 
 def finite(value):
@@ -87,26 +109,158 @@ def _dumps(value) -> str:
     return json.dumps(finite(value), default=float)
 
 
+def _pack(lines: list[bytes]) -> bytes:
+    return zlib.compress(b"\n".join(lines), 6)
+
+
+def _unpack(blob: bytes) -> list[bytes]:
+    return zlib.decompress(blob).split(b"\n")
+
+
 class Store:
     def __init__(self, data_dir: str | Path):
         self.root = Path(data_dir).resolve()
         self.root.mkdir(parents=True, exist_ok=True)
         (self.root / "jobs").mkdir(exist_ok=True)
-        self._lock = threading.RLock()
-        self._db = sqlite3.connect(self.root / "lab.sqlite3", check_same_thread=False, isolation_level=None)
-        self._db.row_factory = sqlite3.Row
-        with self._lock:
-            self._db.execute("PRAGMA journal_mode=WAL")
-            self._db.execute("PRAGMA synchronous=NORMAL")  # durable at checkpoints of the WAL; fast per commit
-            self._db.executescript(SCHEMA)
+        self.path = self.root / "lab.sqlite3"
+        self._local = threading.local()
+        self._all: list[sqlite3.Connection] = []
+        self._all_lock = threading.Lock()
+        self._closed = False
+        self._uri: str | None = None  # set when the file could only be opened read-only
+        self.write_error: str | None = None
+        try:
+            db = self._conn()
+            if db.execute("PRAGMA auto_vacuum").fetchone()[0] == 0 and not db.execute(
+                    "SELECT 1 FROM sqlite_master LIMIT 1").fetchone():
+                db.execute("PRAGMA auto_vacuum=INCREMENTAL")  # a new file: retention can give space back
+            db.execute("PRAGMA journal_mode=WAL")
+            db.executescript(SCHEMA)
+            self._migrate(db)
+            self.probe_write()
+        except (sqlite3.OperationalError, OSError, StorageError) as e:
+            self._open_read_only(e)
+
+    # ------------------------------------------------------------------ connections
+    def _connect(self) -> sqlite3.Connection:
+        if self._uri:
+            db = sqlite3.connect(self._uri, uri=True, isolation_level=None, check_same_thread=False)
+        else:
+            db = sqlite3.connect(self.path, isolation_level=None, check_same_thread=False, timeout=BUSY_TIMEOUT_MS / 1000)
+            db.execute(f"PRAGMA busy_timeout={BUSY_TIMEOUT_MS}")
+            db.execute("PRAGMA synchronous=NORMAL")  # WAL: a commit survives a process crash; fast per commit
+        db.row_factory = sqlite3.Row
+        with self._all_lock:
+            self._all.append(db)
+        return db
+
+    def _conn(self) -> sqlite3.Connection:
+        """This thread's connection (never shared: check_same_thread is off only so close() can reach it)."""
+        if self._closed:
+            raise StorageError("the store is closed")
+        db = getattr(self._local, "db", None)
+        if db is None:
+            db = self._local.db = self._connect()
+            self._local.depth = 0
+        return db
+
+    def _open_read_only(self, err: Exception) -> None:
+        """The file cannot be written (full disk, read-only mount): serve reads, say why writes fail."""
+        self.write_error = f"{type(err).__name__}: {err}"
+        log.error("the store in %s cannot write (%s): it serves reads only", self.root, self.write_error)
+        with self._all_lock:
+            for db in self._all:
+                db.close()
+            self._all.clear()
+        self._local = threading.local()
+        for query in ("mode=ro", "immutable=1"):
+            self._uri = f"{self.path.as_uri()}?{query}"
+            try:
+                self._conn().execute("SELECT COUNT(*) FROM jobs").fetchone()
+                return
+            except sqlite3.Error:
+                self._local = threading.local()
+        self._uri = None
+        raise StorageError(f"the store in {self.root} can be neither written nor read: {self.write_error}")
 
     def close(self) -> None:
-        with self._lock:
-            self._db.close()
+        self._closed = True
+        with self._all_lock:
+            for db in self._all:
+                try:
+                    db.close()
+                except sqlite3.Error:
+                    pass
+            self._all.clear()
 
-    def _exec(self, sql: str, args=()) -> sqlite3.Cursor:
-        with self._lock:
-            return self._db.execute(sql, args)
+    @contextmanager
+    def transaction(self) -> Iterator[sqlite3.Connection]:
+        """BEGIN IMMEDIATE … COMMIT on this thread's connection; nested uses join the outer one."""
+        db = self._conn()
+        if self._local.depth:
+            self._local.depth += 1
+            try:
+                yield db
+            finally:
+                self._local.depth -= 1
+            return
+        try:
+            db.execute("BEGIN IMMEDIATE")
+        except sqlite3.OperationalError as e:
+            self._write_failed(e)
+        self._local.depth = 1
+        try:
+            yield db
+            db.execute("COMMIT")
+        except BaseException as e:
+            if db.in_transaction:
+                db.execute("ROLLBACK")
+            if isinstance(e, sqlite3.OperationalError | OSError):
+                self._write_failed(e)
+            raise
+        finally:
+            self._local.depth = 0
+        self.write_error = None
+
+    def _write_failed(self, e: Exception):
+        self.write_error = f"{type(e).__name__}: {e}"
+        raise StorageError(self.write_error) from e
+
+    def _read(self, sql: str, args=()) -> list[sqlite3.Row]:
+        try:
+            return self._conn().execute(sql, args).fetchall()
+        except sqlite3.OperationalError as e:
+            raise StorageError(f"{type(e).__name__}: {e}") from e
+
+    def probe_write(self) -> bool:
+        """Try a real write (one row of `meta`); True when the store can write."""
+        try:
+            with self.transaction() as db:
+                db.execute("INSERT OR REPLACE INTO meta (key, value) VALUES ('probe', ?)", (repr(time.time()),))
+            return True
+        except StorageError:
+            return False
+        except sqlite3.Error as e:  # read-only connection
+            self.write_error = self.write_error or f"{type(e).__name__}: {e}"
+            return False
+
+    def health(self) -> dict:
+        if self.write_error is not None and not self._uri:
+            self.probe_write()  # the disk may have room again
+        return {"writable": self.write_error is None, "error": self.write_error,
+                "read_only": bool(self._uri)}
+
+    def _migrate(self, db: sqlite3.Connection) -> None:
+        """Stores written before series chunks (one JSON row per step) or before `purged`: converted once."""
+        cols = {r[1] for r in db.execute("PRAGMA table_info(jobs)")}
+        if "purged" not in cols:
+            db.execute("ALTER TABLE jobs ADD COLUMN purged REAL")
+        if db.execute("SELECT 1 FROM sqlite_master WHERE name='series' AND type='table'").fetchone():
+            with self.transaction():
+                for (job_id,) in db.execute("SELECT DISTINCT job_id FROM series").fetchall():
+                    rows = [json.loads(r[0]) for r in db.execute("SELECT row FROM series WHERE job_id=? ORDER BY step", (job_id,))]
+                    self._write_series(db, job_id, rows)
+                db.execute("DROP TABLE series")
 
     # ------------------------------------------------------------------ files
     def job_dir(self, job_id: int) -> Path:
@@ -116,16 +270,45 @@ class Store:
             raise ValueError("job folder outside the data directory")
         return path
 
+    def save_checkpoint(self, job_id: int, ckpt: dict) -> int:
+        try:
+            results.save_checkpoint(self.job_dir(job_id), ckpt)
+        except OSError as e:
+            self._write_failed(e)
+        return int(ckpt["step"])
+
+    def load_checkpoint(self, job_id: int, step: int) -> dict | None:
+        return results.load_checkpoint(self.job_dir(job_id), step)
+
+    def prune_checkpoints(self, job_id: int, keep: set[int]) -> None:
+        try:
+            results.prune_checkpoints(self.job_dir(job_id), keep)
+        except OSError as e:
+            log.warning("job %s: old checkpoints not removed: %s", job_id, e)
+
+    def save_snapshot(self, job_id: int, step: int, time_: float, snap: dict) -> None:
+        try:
+            results.save_snapshot(self.job_dir(job_id), step, time_, snap)
+        except OSError as e:
+            self._write_failed(e)
+
+    def snapshot_steps(self, job_id: int) -> list[int]:
+        return results.snapshot_steps(self.job_dir(job_id))
+
     # ------------------------------------------------------------------ jobs
-    def add_job(self, spec: dict, total_steps: int | None, snapshot_interval: int, checkpoint_interval: int,
-                experiment_id: int | None = None, status: str = "queued") -> int:
-        cur = self._exec(
+    def _insert_job(self, db, spec: dict, total_steps, snapshot_interval, checkpoint_interval, experiment_id, status) -> int:
+        cur = db.execute(
             "INSERT INTO jobs (status, spec, created, total_steps, params, snapshot_interval, checkpoint_interval, experiment_id)"
             " VALUES (?,?,?,?,?,?,?,?)",
             (status, _dumps(spec), time.time(), total_steps, _dumps(spec.get("params", {})), snapshot_interval,
              checkpoint_interval, experiment_id),
         )
         return int(cur.lastrowid)
+
+    def add_job(self, spec: dict, total_steps: int | None, snapshot_interval: int, checkpoint_interval: int,
+                experiment_id: int | None = None, status: str = "queued") -> int:
+        with self.transaction() as db:
+            return self._insert_job(db, spec, total_steps, snapshot_interval, checkpoint_interval, experiment_id, status)
 
     def _job_from_row(self, row: sqlite3.Row) -> dict:
         job = dict(row)
@@ -135,103 +318,185 @@ class Store:
         return job
 
     def get_job(self, job_id: int) -> dict | None:
-        row = self._exec("SELECT * FROM jobs WHERE id=?", (job_id,)).fetchone()
-        return self._job_from_row(row) if row else None
+        rows = self._read("SELECT * FROM jobs WHERE id=?", (job_id,))
+        return self._job_from_row(rows[0]) if rows else None
 
     def list_jobs(self, status: str | None = None, limit: int = 100, offset: int = 0) -> list[dict]:
         if status:
-            rows = self._exec("SELECT * FROM jobs WHERE status=? ORDER BY id LIMIT ? OFFSET ?", (status, limit, offset))
+            rows = self._read("SELECT * FROM jobs WHERE status=? ORDER BY id LIMIT ? OFFSET ?", (status, limit, offset))
         else:
-            rows = self._exec("SELECT * FROM jobs ORDER BY id LIMIT ? OFFSET ?", (limit, offset))
-        return [self._job_from_row(r) for r in rows.fetchall()]
+            rows = self._read("SELECT * FROM jobs ORDER BY id LIMIT ? OFFSET ?", (limit, offset))
+        return [self._job_from_row(r) for r in rows]
 
     def count_jobs(self, status: str) -> int:
-        return int(self._exec("SELECT COUNT(*) FROM jobs WHERE status=?", (status,)).fetchone()[0])
+        return int(self._read("SELECT COUNT(*) FROM jobs WHERE status=?", (status,))[0][0])
 
     def next_queued(self) -> int | None:
-        row = self._exec("SELECT id FROM jobs WHERE status='queued' ORDER BY id LIMIT 1").fetchone()
-        return int(row[0]) if row else None
+        rows = self._read("SELECT id FROM jobs WHERE status='queued' ORDER BY id LIMIT 1")
+        return int(rows[0][0]) if rows else None
+
+    @staticmethod
+    def _set_clause(fields: dict) -> tuple[str, list]:
+        for k in _JSON_COLUMNS:
+            if k in fields and fields[k] is not None:
+                fields[k] = _dumps(fields[k])
+        return ", ".join(f"{k}=?" for k in fields), list(fields.values())
 
     def update_job(self, job_id: int, **fields) -> None:
         if not fields:
             return
-        for k in _JSON_COLUMNS:
-            if k in fields and fields[k] is not None:
-                fields[k] = _dumps(fields[k])
-        cols = ", ".join(f"{k}=?" for k in fields)
-        self._exec(f"UPDATE jobs SET {cols} WHERE id=?", (*fields.values(), job_id))
+        cols, values = self._set_clause(fields)
+        with self.transaction() as db:
+            db.execute(f"UPDATE jobs SET {cols} WHERE id=?", (*values, job_id))
 
     def set_status_if(self, job_id: int, allowed: tuple[str, ...], status: str, **fields) -> bool:
-        """Compare-and-set of the status: True when the job was in one of `allowed`."""
-        with self._lock:
-            job = self._exec("SELECT status FROM jobs WHERE id=?", (job_id,)).fetchone()
-            if not job or job["status"] not in allowed:
-                return False
-            self.update_job(job_id, status=status, **fields)
-            return True
+        """Compare-and-set of the status (one UPDATE): True when the job was in one of `allowed`."""
+        cols, values = self._set_clause({"status": status, **fields})
+        marks = ",".join("?" * len(allowed))
+        with self.transaction() as db:
+            cur = db.execute(f"UPDATE jobs SET {cols} WHERE id=? AND status IN ({marks})", (*values, job_id, *allowed))
+            return cur.rowcount == 1
 
     def mark_interrupted(self) -> list[int]:
         """At start-up: jobs that were running (or paused inside the worker) when the process died."""
-        with self._lock:
-            rows = self._exec("SELECT id FROM jobs WHERE status='running' OR (status='paused' AND started IS NOT NULL)").fetchall()
-            ids = [int(r[0]) for r in rows]
-            for i in ids:
-                self.update_job(i, status="interrupted")
+        with self.transaction() as db:
+            where = "status='running' OR (status='paused' AND started IS NOT NULL)"
+            ids = [int(r[0]) for r in db.execute(f"SELECT id FROM jobs WHERE {where}").fetchall()]
+            db.execute(f"UPDATE jobs SET status='interrupted' WHERE {where}")
             return ids
 
     # ------------------------------------------------------------------ parameter changes
     def add_param_change(self, job_id: int, step: int, changes: dict) -> None:
-        self._exec("INSERT INTO param_changes (job_id, step, changes, requested) VALUES (?,?,?,?)",
-                   (job_id, step, _dumps(changes), time.time()))
+        with self.transaction() as db:
+            db.execute("INSERT INTO param_changes (job_id, step, changes, requested) VALUES (?,?,?,?)",
+                       (job_id, step, _dumps(changes), time.time()))
 
     def param_changes(self, job_id: int, after_step: int = -1) -> list[dict]:
-        rows = self._exec("SELECT step, changes, requested FROM param_changes WHERE job_id=? AND step>? ORDER BY id",
-                          (job_id, after_step)).fetchall()
+        rows = self._read("SELECT step, changes, requested FROM param_changes WHERE job_id=? AND step>? ORDER BY id",
+                          (job_id, after_step))
         return [{"step": r["step"], "changes": json.loads(r["changes"]), "requested": r["requested"]} for r in rows]
 
     # ------------------------------------------------------------------ series
-    def add_series(self, job_id: int, rows: list[dict]) -> None:
-        if not rows:
+    def _write_series(self, db, job_id: int, rows: list[dict]) -> None:
+        """Append rows of consecutive steps; steps at or after the first new one are replaced (a re-run segment)."""
+        first = int(rows[0]["step"])
+        if [int(r["step"]) for r in rows] != list(range(first, first + len(rows))):
+            raise ValueError("series rows must have consecutive steps")
+        self._truncate_series(db, job_id, first - 1)
+        lines = [_dumps(r).encode() for r in rows]
+        last = db.execute("SELECT first_step, last_step, data FROM series_chunks WHERE job_id=? ORDER BY first_step DESC LIMIT 1",
+                          (job_id,)).fetchone()
+        if last and last["last_step"] == first - 1 and last["last_step"] - last["first_step"] + 1 < MIN_CHUNK_ROWS:
+            lines = _unpack(last["data"]) + lines
+            first = last["first_step"]
+        db.execute("INSERT OR REPLACE INTO series_chunks (job_id, first_step, last_step, data) VALUES (?,?,?,?)",
+                   (job_id, first, first + len(lines) - 1, _pack(lines)))
+
+    def _truncate_series(self, db, job_id: int, step: int) -> None:
+        db.execute("DELETE FROM series_chunks WHERE job_id=? AND first_step>?", (job_id, step))
+        cut = db.execute("SELECT first_step, data FROM series_chunks WHERE job_id=? AND first_step<=? AND last_step>?",
+                         (job_id, step, step)).fetchone()
+        if cut:
+            keep = _unpack(cut["data"])[:step - cut["first_step"] + 1]
+            db.execute("UPDATE series_chunks SET last_step=?, data=? WHERE job_id=? AND first_step=?",
+                       (step, _pack(keep), job_id, cut["first_step"]))
+
+    def add_series(self, job_id: int, rows: list[dict], **job_fields) -> None:
+        """Commit the rows and (optionally) the job's fields, e.g. step and checkpoint_step, in one transaction."""
+        if not rows and not job_fields:
             return
-        with self._lock:
-            self._db.execute("BEGIN")
-            try:
-                self._db.executemany("INSERT OR REPLACE INTO series (job_id, step, row) VALUES (?,?,?)",
-                                     [(job_id, r["step"], _dumps(r)) for r in rows])
-                self._db.execute("COMMIT")
-            except BaseException:
-                self._db.execute("ROLLBACK")
-                raise
+        with self.transaction() as db:
+            if rows:
+                self._write_series(db, job_id, rows)
+            if job_fields:
+                cols, values = self._set_clause(job_fields)
+                db.execute(f"UPDATE jobs SET {cols} WHERE id=?", (*values, job_id))
+
+    def _series_lines(self, job_id: int, from_step: int, limit: int | None) -> list[bytes]:
+        # one read transaction: the chunks seen are one committed state
+        db = self._conn()
+        out: list[bytes] = []
+        try:
+            cur = db.execute("SELECT first_step, data FROM series_chunks WHERE job_id=? AND last_step>=? ORDER BY first_step",
+                             (job_id, from_step))
+            for first, blob in cur:
+                lines = _unpack(blob)
+                out.extend(lines[max(0, from_step - first):])
+                if limit is not None and len(out) >= limit:
+                    cur.close()
+                    return out[:limit]
+        except sqlite3.OperationalError as e:
+            raise StorageError(f"{type(e).__name__}: {e}") from e
+        return out
 
     def series(self, job_id: int, from_step: int = 0, limit: int | None = None) -> list[dict]:
-        rows = self._exec("SELECT row FROM series WHERE job_id=? AND step>=? ORDER BY step LIMIT ?",
-                          (job_id, from_step, -1 if limit is None else limit)).fetchall()
-        return [json.loads(r[0]) for r in rows]
+        return [json.loads(line) for line in self._series_lines(job_id, from_step, limit)]
 
     def series_json(self, job_id: int, from_step: int = 0, limit: int | None = None) -> bytes:
         """The rows as one JSON array, joined from the stored text: polling costs no decode/encode."""
-        rows = self._exec("SELECT row FROM series WHERE job_id=? AND step>=? ORDER BY step LIMIT ?",
-                          (job_id, from_step, -1 if limit is None else limit)).fetchall()
-        return ("[" + ",".join(r[0] for r in rows) + "]").encode()
+        return b"[" + b",".join(self._series_lines(job_id, from_step, limit)) + b"]"
+
+    def last_series_step(self, job_id: int) -> int:
+        rows = self._read("SELECT MAX(last_step) FROM series_chunks WHERE job_id=?", (job_id,))
+        return int(rows[0][0] or 0)
 
     def drop_series_after(self, job_id: int, step: int) -> None:
         """Before resuming from a checkpoint: the steps after it will be computed again."""
-        self._exec("DELETE FROM series WHERE job_id=? AND step>?", (job_id, step))
+        with self.transaction() as db:
+            self._truncate_series(db, job_id, step)
 
     # ------------------------------------------------------------------ experiments
-    def add_experiment(self, base: dict, sweep: dict, repeats: int, configs: list[dict], job_ids: list[int]) -> int:
-        cur = self._exec("INSERT INTO experiments (created, base, sweep, repeats, configs, job_ids) VALUES (?,?,?,?,?,?)",
-                         (time.time(), _dumps(base), _dumps(sweep), repeats, _dumps(configs), _dumps(job_ids)))
-        return int(cur.lastrowid)
+    def add_experiment(self, base: dict, sweep: dict, repeats: int, configs: list[dict], jobs: list[tuple],
+                       snapshot_interval: int, checkpoint_interval: int) -> tuple[int, list[int]]:
+        """The experiment and all its jobs (`jobs`: (spec dict, total steps) each), in one transaction: all or none."""
+        with self.transaction() as db:
+            cur = db.execute("INSERT INTO experiments (created, base, sweep, repeats, configs, job_ids) VALUES (?,?,?,?,?,?)",
+                             (time.time(), _dumps(base), _dumps(sweep), repeats, _dumps(configs), "[]"))
+            exp_id = int(cur.lastrowid)
+            ids = [self._insert_job(db, spec, total, snapshot_interval, checkpoint_interval, exp_id, "queued")
+                   for spec, total in jobs]
+            db.execute("UPDATE experiments SET job_ids=? WHERE id=?", (_dumps(ids), exp_id))
+        return exp_id, ids
 
     def get_experiment(self, exp_id: int) -> dict | None:
-        row = self._exec("SELECT * FROM experiments WHERE id=?", (exp_id,)).fetchone()
-        if not row:
+        rows = self._read("SELECT * FROM experiments WHERE id=?", (exp_id,))
+        if not rows:
             return None
-        exp = dict(row)
+        exp = dict(rows[0])
         for k in ("base", "sweep", "configs", "job_ids"):
             exp[k] = json.loads(exp[k])
         return exp
 
-    def set_experiment_jobs(self, exp_id: int, job_ids: list[int]) -> None:
-        self._exec("UPDATE experiments SET job_ids=? WHERE id=?", (_dumps(job_ids), exp_id))
+    # ------------------------------------------------------------------ retention
+    def purge(self, keep_days: float | None = None, keep_jobs: int | None = None, now: float | None = None) -> list[int]:
+        """Delete the series, snapshots and checkpoints of finished jobs that ended more than `keep_days` ago,
+        or that are not among the `keep_jobs` most recent finished ones. The job rows (spec, summary) stay,
+        with `purged` set. Returns the ids purged."""
+        if keep_days is None and keep_jobs is None:
+            return []
+        now = time.time() if now is None else now
+        marks = ",".join("?" * len(FINISHED))
+        finished = self._read(f"SELECT id, ended FROM jobs WHERE status IN ({marks}) AND purged IS NULL "
+                              f"ORDER BY ended DESC, id DESC", FINISHED)
+        keep_recent = set()
+        if keep_jobs is not None:
+            newest = self._read(f"SELECT id FROM jobs WHERE status IN ({marks}) ORDER BY ended DESC, id DESC LIMIT ?",
+                                (*FINISHED, keep_jobs))
+            keep_recent = {int(r[0]) for r in newest}
+        ids = []
+        for r in finished:
+            old = keep_days is not None and (r["ended"] or 0) < now - keep_days * 86400
+            beyond = keep_jobs is not None and int(r["id"]) not in keep_recent
+            if old or beyond:
+                ids.append(int(r["id"]))
+        for job_id in ids:
+            with self.transaction() as db:
+                db.execute("DELETE FROM series_chunks WHERE job_id=?", (job_id,))
+                db.execute("UPDATE jobs SET purged=? WHERE id=?", (now, job_id))
+            results.remove_results(self.job_dir(job_id))
+        if ids:
+            try:
+                self._conn().execute("PRAGMA incremental_vacuum")
+            except sqlite3.OperationalError as e:
+                log.warning("incremental vacuum failed: %s", e)
+        return ids

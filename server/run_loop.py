@@ -1,0 +1,243 @@
+"""One job's run: build the simulation (from its checkpoint), step it to the end, keep its series,
+checkpoints and snapshots in a sink, and obey the commands that arrive at each step boundary.
+
+`JobRun(job, sink, control, device=...).run()` is the whole loop and returns the job's outcome (the
+fields of its final record); the caller records it. It does not care where it runs: the local worker
+thread (`server.jobs.JobManager`) passes the `Store` as the sink and a control backed by its condition
+variable; another dispatcher passes its own pair.
+
+The sink (the `Store` methods the loop calls)::
+
+    param_changes(job_id, after_step)   last_series_step(job_id)   series(job_id)
+    add_series(job_id, rows, **job_fields)      rows and job fields in ONE transaction
+    drop_series_after(job_id, step)             update_job(job_id, **fields)
+    save_checkpoint(job_id, ckpt) -> step       load_checkpoint(job_id, step) -> dict | None
+    prune_checkpoints(job_id, keep)             save_snapshot(job_id, step, time, snap)   snapshot_steps(job_id)
+
+The control (`RunControl`): see its methods. Live parameter changes that `boundary` hands over must
+already be recorded in the sink at that step (`add_param_change`) before the client was answered:
+the loop applies them, a resume applies them again from the sink.
+
+Durability: at a checkpoint of step s the checkpoint file is written (and flushed to disk) first,
+then the series rows through s, the job's step and `checkpoint_step = s` are committed in one
+transaction. A crash between the two leaves the store naming the previous checkpoint, whose file is
+kept until the new one is committed. A resume starts from the store's `checkpoint_step`, whose rows
+are durable by construction, and drops the rows after it: checkpoint and series never disagree.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from typing import Protocol
+
+from pydantic import ValidationError
+
+from solver import JobSpec, Simulation
+from solver.errors import SimulationFailed, SolverError
+from solver.metrics import PHASES, StepRecord
+from solver.simulation import estimate_memory
+
+from .specs import validation_message
+from .store import StorageError
+
+log = logging.getLogger("dfsph.run")
+
+
+class RunControl(Protocol):
+    def started(self, start_step: int, params: dict, estimated_bytes: int) -> None:
+        """The simulation is built at `start_step` with `params` in effect."""
+
+    def boundary(self, step: int) -> tuple[str, dict]:
+        """At the start of `step`: ("go", live changes to apply now) or ("cancel" | "pause" | "stop", {})."""
+
+    def wait_paused(self) -> None:
+        """Block while the job is paused (returns on resume, cancel or stop; `boundary` tells which)."""
+
+    def stepped(self, step: int, wall_ms: float) -> None:
+        """After each step."""
+
+    def params_changed(self, params: dict) -> None:
+        """The parameters in effect changed (at the step just begun)."""
+
+    def job_started(self, sim: Simulation) -> None:
+        """Listeners: the simulation is built (they may read it)."""
+
+    def step_done(self, sim: Simulation, record: StepRecord) -> None:
+        """Listeners: after each step; must be quick."""
+
+
+def params_row(params: dict) -> dict:
+    return {f"param_{k}": v for k, v in params.items()}
+
+
+def record_from_row(row: dict, solid_names: list[str]) -> StepRecord:
+    """Rebuild a StepRecord from a stored series row, so the summary covers steps of earlier segments."""
+    forces = {n: tuple(row[f"force_{n}_{a}"] for a in "xyz") for n in solid_names if f"force_{n}_x" in row}
+    front = row.get("front_x")
+    return StepRecord(
+        step=row["step"], time=row["time"], dt=row["dt"], ms_total=row["ms_total"],
+        ms_phase={p: row.get(f"ms_{p}", 0.0) for p in PHASES},
+        density_iterations=row["density_iterations"], divergence_iterations=row["divergence_iterations"],
+        density_error=row["density_error"], divergence_error=row["divergence_error"],
+        fluid=row["fluid"], lost=row["lost"], max_speed=row["max_speed"],
+        front_x=None if front is None or (isinstance(front, float) and math.isnan(front)) else front,
+        forces=forces, settling=bool(row.get("settling", 0)), ejected=int(row.get("ejected", 0)),
+        returned=int(row.get("returned", 0)),
+    )
+
+
+def _failed(reason: str, step: int | None, summary: dict | None = None) -> dict:
+    out = {"status": "failed", "ended": time.time(), "failure_reason": reason, "failure_step": step}
+    if summary is not None:
+        out["summary"] = summary
+    return out
+
+
+class JobRun:
+    def __init__(self, job: dict, sink, control: RunControl, device: str, max_particles: int,
+                 flush_interval: float = 0.25):
+        self.job = job
+        self.job_id = int(job["id"])
+        self.sink = sink
+        self.control = control
+        self.device = device
+        self.max_particles = max_particles
+        self.flush_interval = flush_interval  # seconds between series writes: polling sees rows this fresh
+        self.buffer: list[dict] = []
+        self.step = 0  # the last step with a row (a failing step advances the solver but leaves none)
+        self.checkpoint_step = 0
+        self.params: dict = {}
+
+    # ------------------------------------------------------------------ start
+    def _resume_point(self) -> tuple[int, dict | None]:
+        """The store's checkpoint (its rows are durable); step 0 when its file is gone."""
+        start = int(self.job["checkpoint_step"] or 0)
+        if start <= 0:
+            return 0, None
+        durable = self.sink.last_series_step(self.job_id)
+        ckpt = self.sink.load_checkpoint(self.job_id, start) if durable >= start else None
+        if ckpt is None:
+            log.warning("job %s: no usable checkpoint of step %s (rows through %s): starting again from step 0",
+                        self.job_id, start, durable)
+            return 0, None
+        return start, ckpt
+
+    def run(self) -> dict:
+        """Run to the end (or to a command); returns the fields of the job's final record."""
+        job_id = self.job_id
+        start, ckpt = self._resume_point()
+        self.sink.drop_series_after(job_id, start)
+        self.step = self.checkpoint_step = start
+        scheduled: dict[int, dict] = {}  # changes recorded after the checkpoint: applied again at their steps
+        for c in self.sink.param_changes(job_id, after_step=start):
+            scheduled[c["step"]] = scheduled.get(c["step"], {}) | c["changes"]
+        try:
+            spec = JobSpec.model_validate(self.job["spec"])
+            sim = Simulation(spec, device=self.device, checkpoint=ckpt, max_particles=self.max_particles)
+        except (SolverError, ValidationError) as e:
+            return _failed(validation_message(e) if isinstance(e, ValidationError) else str(e), start + 1)
+        self.params = sim.params.model_dump()
+        self.control.started(start, self.params, estimate_memory(spec)["bytes"])
+        self.sink.update_job(job_id, started=self.job["started"] or time.time(), params=self.params,
+                             step=start, checkpoint_step=start)
+        self.control.job_started(sim)
+        total = self.job["total_steps"]
+        progress_of = (lambda s: min(1.0, s / total)) if total is not None else (lambda s: min(1.0, sim.time / spec.time))
+        self._progress_of = progress_of
+
+        def finished() -> bool:
+            if total is not None:
+                return sim.step_index >= total
+            return sim.time >= spec.time - 1e-12
+
+        live_row = params_row(self.params)
+        self._last_flush = time.monotonic()
+        snapshot_every, checkpoint_every = self.job["snapshot_interval"], self.job["checkpoint_interval"]
+        try:
+            while not finished():
+                s = sim.step_index + 1
+                command, live_changes = self.control.boundary(s)
+                if command == "stop":
+                    self._checkpoint(sim)
+                    return {"status": "interrupted"}
+                if command == "cancel":
+                    break
+                if command == "pause":
+                    self._flush()
+                    self.control.wait_paused()
+                    continue
+                changes = scheduled.pop(s, {}) | live_changes
+                if changes:
+                    sim.set_params(changes)
+                    self.params = sim.params.model_dump()
+                    self.control.params_changed(self.params)
+                    live_row = params_row(self.params)
+                # ---- the step
+                t0 = time.perf_counter()
+                rec = sim.step()
+                wall_ms = 1000.0 * (time.perf_counter() - t0)
+                row = rec.to_row()
+                row["wall_ms"] = wall_ms
+                row["params_changed"] = int(bool(changes))
+                row.update(live_row)
+                self.buffer.append(row)
+                self.step = rec.step
+                self.control.stepped(rec.step, wall_ms)
+                self.control.step_done(sim, rec)
+                if snapshot_every and rec.step % snapshot_every == 0:
+                    self.sink.save_snapshot(job_id, rec.step, rec.time, sim.snapshot())
+                if checkpoint_every and rec.step % checkpoint_every == 0:
+                    self._checkpoint(sim)
+                elif time.monotonic() - self._last_flush > self.flush_interval:
+                    self._flush()
+        except SimulationFailed as e:
+            self._flush()
+            return _failed(e.reason, e.step, self._summary(sim, "failed"))
+        except StorageError as e:
+            log.error("job %s: the store failed at step %s: %s", job_id, sim.step_index, e)
+            return _failed(f"storage error: {e}", sim.step_index, self._summary(sim, "failed", quiet=True))
+        except Exception as e:
+            log.exception("job %s failed at step %s", job_id, sim.step_index + 1)
+            try:
+                self._flush()
+            except StorageError:
+                pass
+            return _failed(f"{type(e).__name__}: {e}", sim.step_index + 1, self._summary(sim, "failed", quiet=True))
+        status = "cancelled" if command == "cancel" else "done"
+        self._flush()
+        if sim.step_index > 0 and sim.step_index not in self.sink.snapshot_steps(job_id):
+            self.sink.save_snapshot(job_id, sim.step_index, sim.time, sim.snapshot())  # the final state, for export
+        return {"status": status, "ended": time.time(), "summary": self._summary(sim, status)}
+
+    # ------------------------------------------------------------------ durable writes
+    def _flush(self, **fields) -> None:
+        self.sink.add_series(self.job_id, self.buffer, step=self.step, progress=self._progress_of(self.step),
+                             params=self.params, **fields)
+        self.buffer.clear()
+        self._last_flush = time.monotonic()
+
+    def _checkpoint(self, sim: Simulation) -> None:
+        """File first, then rows + checkpoint_step in one transaction, then the older files go."""
+        if self.buffer or sim.step_index != self.checkpoint_step:
+            previous = self.checkpoint_step
+            step = self.sink.save_checkpoint(self.job_id, sim.checkpoint())
+            self._flush(checkpoint_step=step)
+            self.checkpoint_step = step
+            self.sink.prune_checkpoints(self.job_id, {step, previous})
+        else:
+            self._flush()
+
+    def _summary(self, sim: Simulation, status: str, quiet: bool = False) -> dict | None:
+        try:
+            names = [s["name"] for s in sim.solids_info()]
+            records = [record_from_row(r, names) for r in self.sink.series(self.job_id)]
+            summary = sim.summary(records)
+        except Exception:
+            if not quiet:
+                raise
+            log.exception("job %s: no summary", self.job_id)
+            return None
+        summary["status"] = status
+        return summary

@@ -50,9 +50,12 @@ def _cmd_serve(args) -> int:
     app = create_app(args.data, device=args.device, token=token, max_steps=args.max_steps,
                      keep_days=args.keep_days, keep_jobs=args.keep_jobs, **kw)
     if app.state.store.write_error:
-        print(f"dfsph: the store in {os.path.abspath(args.data)} cannot write ({app.state.store.write_error}): "
-              "jobs and results can be read, but nothing can be queued, changed or run until it can (see /health)",
-              file=sys.stderr)
+        try:  # stderr may be a file on the same full disk
+            print(f"dfsph: the store in {os.path.abspath(args.data)} cannot write ({app.state.store.write_error}): "
+                  "jobs and results can be read, but nothing can be queued, changed or run until it can (see /health)",
+                  file=sys.stderr, flush=True)
+        except OSError:
+            pass
     if args.demo:
         spec = build_spec(DEMO_JOB["scene"], steps=DEMO_JOB["steps"])
         job_id = app.state.manager.submit(spec, snapshot_interval=DEMO_JOB["snapshot_interval"])

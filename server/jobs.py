@@ -289,6 +289,8 @@ class JobManager:
         job = self.store.get_job(job_id)
         if job is None:
             raise NotFound(f"no job {job_id}")
+        if not self._recovered:  # the jobs that were running are not marked interrupted yet: nothing can change
+            raise StorageError(self.store.write_error or self.worker_error)
         if job_id in self._unrecorded:
             raise Conflict(f"job {job_id} is {self._unrecorded[job_id]['status']} (not yet in the store, which cannot "
                            f"write: {self.store.write_error})")

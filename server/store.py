@@ -127,7 +127,8 @@ class Store:
         self._all: list[sqlite3.Connection] = []
         self._all_lock = threading.Lock()
         self._closed = False
-        self._uri: str | None = None  # set when the file could only be opened read-only
+        self._read_only: sqlite3.Connection | None = None  # the one connection when the file cannot be written
+        self._read_lock = threading.Lock()
         self.write_error: str | None = None
         try:
             db = self._conn()
@@ -143,15 +144,12 @@ class Store:
 
     # ------------------------------------------------------------------ connections
     def _connect(self) -> sqlite3.Connection:
-        if self._uri:
-            db = sqlite3.connect(self._uri, uri=True, isolation_level=None, check_same_thread=False)
-        else:
-            db = sqlite3.connect(self.path, isolation_level=None, check_same_thread=False, timeout=BUSY_TIMEOUT_MS / 1000)
-            db.execute(f"PRAGMA busy_timeout={BUSY_TIMEOUT_MS}")
-            db.execute("PRAGMA synchronous=NORMAL")  # WAL: a commit survives a process crash; fast per commit
-        db.row_factory = sqlite3.Row
+        db = sqlite3.connect(self.path, isolation_level=None, check_same_thread=False, timeout=BUSY_TIMEOUT_MS / 1000)
         with self._all_lock:
-            self._all.append(db)
+            self._all.append(db)  # first: a connection that fails below must still be closed (it may hold a lock)
+        db.execute(f"PRAGMA busy_timeout={BUSY_TIMEOUT_MS}")
+        db.execute("PRAGMA synchronous=NORMAL")  # WAL: a commit survives a process crash; fast per commit
+        db.row_factory = sqlite3.Row
         return db
 
     def _conn(self) -> sqlite3.Connection:
@@ -165,23 +163,25 @@ class Store:
         return db
 
     def _open_read_only(self, err: Exception) -> None:
-        """The file cannot be written (full disk, read-only mount): serve reads, say why writes fail."""
-        self.write_error = f"{type(err).__name__}: {err}"
-        log.error("the store in %s cannot write (%s): it serves reads only", self.root, self.write_error)
+        """The file cannot be written (full disk): serve reads, and say why nothing can be written.
+
+        A fresh process cannot even set up WAL's shared-memory index on a full disk; in exclusive
+        locking mode SQLite keeps that index in the heap, so one connection (used under a lock)
+        still reads every committed transaction, the WAL's included."""
+        self.write_error = f"{type(err).__name__}: {err} (opened read-only: restart once the disk has room)"
+        log.error("the store in %s cannot write (%s): it serves reads only", self.root, err)
+        self.close()
+        self._closed = False
+        try:
+            db = sqlite3.connect(self.path, isolation_level=None, check_same_thread=False)
+            db.execute("PRAGMA locking_mode=EXCLUSIVE")
+            db.row_factory = sqlite3.Row
+            db.execute("SELECT COUNT(*) FROM jobs").fetchone()
+        except sqlite3.Error as e:
+            raise StorageError(f"the store in {self.root} can be neither written nor read: {err}; {e}") from e
+        self._read_only = db
         with self._all_lock:
-            for db in self._all:
-                db.close()
-            self._all.clear()
-        self._local = threading.local()
-        for query in ("mode=ro", "immutable=1"):
-            self._uri = f"{self.path.as_uri()}?{query}"
-            try:
-                self._conn().execute("SELECT COUNT(*) FROM jobs").fetchone()
-                return
-            except sqlite3.Error:
-                self._local = threading.local()
-        self._uri = None
-        raise StorageError(f"the store in {self.root} can be neither written nor read: {self.write_error}")
+            self._all.append(db)
 
     def close(self) -> None:
         self._closed = True
@@ -196,6 +196,8 @@ class Store:
     @contextmanager
     def transaction(self) -> Iterator[sqlite3.Connection]:
         """BEGIN IMMEDIATE … COMMIT on this thread's connection; nested uses join the outer one."""
+        if self._read_only is not None:
+            raise StorageError(self.write_error)
         db = self._conn()
         if self._local.depth:
             self._local.depth += 1
@@ -226,11 +228,21 @@ class Store:
         self.write_error = f"{type(e).__name__}: {e}"
         raise StorageError(self.write_error) from e
 
-    def _read(self, sql: str, args=()) -> list[sqlite3.Row]:
+    @contextmanager
+    def _reader(self) -> Iterator[sqlite3.Connection]:
+        """A connection to read with: this thread's own, or the one read-only connection under its lock."""
         try:
-            return self._conn().execute(sql, args).fetchall()
+            if self._read_only is not None:
+                with self._read_lock:
+                    yield self._read_only
+            else:
+                yield self._conn()
         except sqlite3.OperationalError as e:
             raise StorageError(f"{type(e).__name__}: {e}") from e
+
+    def _read(self, sql: str, args=()) -> list[sqlite3.Row]:
+        with self._reader() as db:
+            return db.execute(sql, args).fetchall()
 
     def probe_write(self) -> bool:
         """Try a real write (one row of `meta`); True when the store can write."""
@@ -240,15 +252,11 @@ class Store:
             return True
         except StorageError:
             return False
-        except sqlite3.Error as e:  # read-only connection
-            self.write_error = self.write_error or f"{type(e).__name__}: {e}"
-            return False
 
     def health(self) -> dict:
-        if self.write_error is not None and not self._uri:
+        if self.write_error is not None and self._read_only is None:
             self.probe_write()  # the disk may have room again
-        return {"writable": self.write_error is None, "error": self.write_error,
-                "read_only": bool(self._uri)}
+        return {"writable": self.write_error is None, "error": self.write_error, "read_only": self._read_only is not None}
 
     def _migrate(self, db: sqlite3.Connection) -> None:
         """Stores written before series chunks (one JSON row per step) or before `purged`: converted once."""
@@ -413,20 +421,16 @@ class Store:
                 db.execute(f"UPDATE jobs SET {cols} WHERE id=?", (*values, job_id))
 
     def _series_lines(self, job_id: int, from_step: int, limit: int | None) -> list[bytes]:
-        # one read transaction: the chunks seen are one committed state
-        db = self._conn()
+        # one statement, so one read transaction: the chunks seen are one committed state
         out: list[bytes] = []
-        try:
+        with self._reader() as db:
             cur = db.execute("SELECT first_step, data FROM series_chunks WHERE job_id=? AND last_step>=? ORDER BY first_step",
                              (job_id, from_step))
             for first, blob in cur:
-                lines = _unpack(blob)
-                out.extend(lines[max(0, from_step - first):])
+                out.extend(_unpack(blob)[max(0, from_step - first):])
                 if limit is not None and len(out) >= limit:
                     cur.close()
                     return out[:limit]
-        except sqlite3.OperationalError as e:
-            raise StorageError(f"{type(e).__name__}: {e}") from e
         return out
 
     def series(self, job_id: int, from_step: int = 0, limit: int | None = None) -> list[dict]:
@@ -496,7 +500,7 @@ class Store:
             results.remove_results(self.job_dir(job_id))
         if ids:
             try:
-                self._conn().execute("PRAGMA incremental_vacuum")
+                self._conn().execute("PRAGMA incremental_vacuum").fetchall()
             except sqlite3.OperationalError as e:
                 log.warning("incremental vacuum failed: %s", e)
         return ids

@@ -29,18 +29,24 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def start_server(data: Path, port: int, log: Path) -> subprocess.Popen:
+def start_server(data: Path, port: int, log: Path, healthy: bool = True, preexec_fn=None,
+                 extra: tuple[str, ...] = ()) -> subprocess.Popen:
+    """`dfsph serve` on `port`; waits until /health answers (200, or any status when not `healthy`).
+    With a `preexec_fn` (resource limits) its output goes to a pipe: a limited process may not grow a file."""
     env = os.environ | {"PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    out = open(log, "ab")
+    out = subprocess.PIPE if preexec_fn else open(log, "ab")
     proc = subprocess.Popen([sys.executable, "-m", "server.cli", "serve", "--port", str(port), "--data", str(data),
-                             "--device", "cpu", "--log-level", "warning"], cwd=ROOT, env=env, stdout=out, stderr=out)
+                             "--device", "cpu", "--log-level", "warning", "--no-viewer", *extra], cwd=ROOT, env=env,
+                            stdout=out, stderr=subprocess.STDOUT, preexec_fn=preexec_fn)
     client = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=10)
 
     def up():
         if proc.poll() is not None:
-            raise AssertionError(f"server exited with {proc.returncode}: {log.read_text()[-2000:]}")
+            text = proc.stdout.read().decode() if preexec_fn else log.read_text()
+            raise AssertionError(f"server exited with {proc.returncode}: {text[-2000:]}")
         try:
-            return client.get("/health").status_code == 200
+            code = client.get("/health").status_code
+            return code == 200 or (not healthy and code == 503)
         except httpx.TransportError:
             return False
 

@@ -87,6 +87,8 @@ CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT) WITHOUT ROWID
 """
 
 _JSON_COLUMNS = ("spec", "params", "summary")
+# what a write can meet besides a bug: a full disk, an I/O error, a read-only file, a refused constraint
+_WRITE_ERRORS = (sqlite3.OperationalError, sqlite3.IntegrityError, sqlite3.DataError, OSError)
 
 
 class StorageError(Exception):
@@ -217,7 +219,7 @@ class Store:
         except BaseException as e:
             if db.in_transaction:
                 db.execute("ROLLBACK")
-            if isinstance(e, sqlite3.OperationalError | OSError):
+            if isinstance(e, _WRITE_ERRORS):
                 self._write_failed(e)
             raise
         finally:
@@ -493,11 +495,11 @@ class Store:
             beyond = keep_jobs is not None and int(r["id"]) not in keep_recent
             if old or beyond:
                 ids.append(int(r["id"]))
-        for job_id in ids:
+        for job_id in ids:  # files first: `purged` is set only when nothing of the job is left to remove
+            results.remove_results(self.job_dir(job_id))
             with self.transaction() as db:
                 db.execute("DELETE FROM series_chunks WHERE job_id=?", (job_id,))
                 db.execute("UPDATE jobs SET purged=? WHERE id=?", (now, job_id))
-            results.remove_results(self.job_dir(job_id))
         if ids:
             try:
                 self._conn().execute("PRAGMA incremental_vacuum").fetchall()

@@ -217,7 +217,11 @@ def create_app(data_dir: str | Path = "data", device: str | None = None, token: 
     def health(request: Request):
         worker, storage = manager.health(), store.health()
         ok = (worker["alive"] or not start_worker) and storage["writable"]
-        body = {"status": "ok" if ok else "degraded", "version": __version__, "device": manager.device,
+        problems = ([] if worker["alive"] or not start_worker else ["the worker is not running"]) + \
+                   ([] if storage["writable"] else [f"the store cannot write: {storage['error']}"]) + \
+                   ([worker["error"]] if worker["error"] else [])
+        body = {"status": "ok" if ok else "degraded", "detail": "; ".join(problems) or None, "version": __version__,
+                "device": manager.device,
                 "queue_length": manager.queue_length(), "running_job": manager.running_job(),
                 "viewer": getattr(request.app.state, "viewer_url", None), "worker": worker, "store": storage}
         return JSONResponse(body, status_code=200 if ok else 503)

@@ -58,7 +58,7 @@ from pydantic import ValidationError
 from solver import JobSpec, SolverParams
 from solver.simulation import DEFAULT_MAX_PARTICLES, estimate_memory, free_memory, list_index_limit, resolve_device
 
-from .run_loop import JobRun, params_row, record_from_row  # noqa: F401  (re-exported: older imports)
+from .run_loop import JobRun
 from .specs import validation_message
 from .store import FINISHED, StorageError, Store
 

@@ -24,6 +24,7 @@ import sqlite3
 import threading
 import time
 import zlib
+from collections import OrderedDict
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -36,6 +37,7 @@ STATUSES = ("queued", "running", "paused", "done", "failed", "cancelled", "inter
 FINISHED = ("done", "failed", "cancelled")
 BUSY_TIMEOUT_MS = 30_000
 MIN_CHUNK_ROWS = 128  # a series chunk smaller than this takes the next batch in (better compression)
+CHUNK_CACHE_BYTES = 64 * 2**20  # decompressed chunks kept for pollers of the same series (least recently used go)
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS jobs (
@@ -129,6 +131,9 @@ class Store:
         self._all: list[sqlite3.Connection] = []
         self._all_lock = threading.Lock()
         self._closed = False
+        self._cache: OrderedDict[tuple, list[bytes]] = OrderedDict()
+        self._cache_bytes = 0
+        self._cache_lock = threading.Lock()
         self._read_only: sqlite3.Connection | None = None  # the one connection when the file cannot be written
         self._read_lock = threading.Lock()
         self.write_error: str | None = None
@@ -429,11 +434,30 @@ class Store:
             cur = db.execute("SELECT first_step, data FROM series_chunks WHERE job_id=? AND last_step>=? ORDER BY first_step",
                              (job_id, from_step))
             for first, blob in cur:
-                out.extend(_unpack(blob)[max(0, from_step - first):])
+                out.extend(self._chunk_lines(job_id, first, blob)[max(0, from_step - first):])
                 if limit is not None and len(out) >= limit:
                     cur.close()
                     return out[:limit]
         return out
+
+    def _chunk_lines(self, job_id: int, first: int, blob: bytes) -> list[bytes]:
+        """A chunk's rows; 20 clients polling one long series decompress each chunk once, not 20 times."""
+        key = (job_id, first, len(blob), zlib.crc32(blob))  # the content, not just the steps: a re-run differs
+        with self._cache_lock:
+            lines = self._cache.get(key)
+            if lines is not None:
+                self._cache.move_to_end(key)
+                return lines
+        lines = _unpack(blob)
+        size = sum(map(len, lines)) + 40 * len(lines)
+        with self._cache_lock:
+            if key not in self._cache:
+                self._cache[key] = lines
+                self._cache_bytes += size
+            while self._cache_bytes > CHUNK_CACHE_BYTES and len(self._cache) > 1:
+                _, old = self._cache.popitem(last=False)
+                self._cache_bytes -= sum(map(len, old)) + 40 * len(old)
+        return lines
 
     def series(self, job_id: int, from_step: int = 0, limit: int | None = None) -> list[dict]:
         return [json.loads(line) for line in self._series_lines(job_id, from_step, limit)]

@@ -18,7 +18,7 @@ async function pollHealth() {
     } else if (!h.viewer) {
       $("#viewer-link").textContent = "(no viewer on this server)";
     }
-  } catch (e) { $("#health").textContent = `server unreachable: ${e.message}`; }
+  } catch (e) { $("#health").textContent = `server not healthy: ${e.message}`; }  // a 503 names what fails
 }
 
 async function jobAction(id, what) {

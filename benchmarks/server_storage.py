@@ -9,9 +9,13 @@
 3. `dfsph serve` runs on the filled data directory; 20 threads poll it at once: the last 10 rows with
    `?since=` (a live plot), then the whole series (a client that reloads everything), then a CSV export.
 
+With `--baseline-root` (a checkout of an earlier commit, e.g. `git worktree add /tmp/old 8241214`),
+the same series is also written by that checkout's `Store` and served by its `dfsph serve`, and each
+figure is printed again with the prefix `baseline_`: both on the same machine, in the same run.
+
 Prints `name value unit` lines (and writes them to `--out`):
 
-    python benchmarks/server_storage.py --out benchmarks/results/lab/server_storage_cpu.txt
+    python benchmarks/server_storage.py --baseline-root /tmp/old --out benchmarks/results/lab/server_storage_cpu.txt
 """
 
 from __future__ import annotations
@@ -81,14 +85,24 @@ def store_bytes(path: Path) -> int:
         db.close()
 
 
-def fill(data: Path, rows: list[dict], batch: int) -> int:
-    """A finished job holding `rows`, written in worker-sized batches; returns its id."""
-    store = Store(data)
-    jid = store.add_job({"scene": {"kind": "hydrostatic"}, "params": {}, "steps": len(rows)}, len(rows), 0, 0, status="done")
-    for i in range(0, len(rows), batch):
-        store.add_series(jid, rows[i:i + batch], step=rows[min(i + batch, len(rows)) - 1]["step"])
-    store.close()
-    return jid
+FILL = """
+import json, sys
+from server.store import Store
+rows, batch = json.load(open(sys.argv[2])), int(sys.argv[3])
+store = Store(sys.argv[1])
+jid = store.add_job({"scene": {"kind": "hydrostatic"}, "params": {}, "steps": len(rows)}, len(rows), 0, 0, status="done")
+for i in range(0, len(rows), batch):
+    store.add_series(jid, rows[i:i + batch])
+print(jid)
+"""
+
+
+def fill(root: Path, data: Path, rows_file: Path, batch: int) -> int:
+    """A finished job holding the rows, written in worker-sized batches by `root`'s Store; returns its id."""
+    env = os.environ | {"PYTHONPATH": str(root)}
+    out = subprocess.run([sys.executable, "-c", FILL, str(data), str(rows_file), str(batch)], cwd=root, env=env,
+                         capture_output=True, text=True, check=True)
+    return int(out.stdout.split()[-1])
 
 
 def legacy_bytes(rows: list[dict], batch: int) -> int:
@@ -112,10 +126,11 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def serve(data: Path, port: int) -> subprocess.Popen:
-    env = os.environ | {"PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+def serve(root: Path, data: Path, port: int) -> subprocess.Popen:
+    env = os.environ | {"PYTHONPATH": str(root)}
     proc = subprocess.Popen([sys.executable, "-m", "server.cli", "serve", "--port", str(port), "--data", str(data),
-                             "--device", "cpu", "--no-viewer", "--log-level", "warning"], cwd=ROOT, env=env)
+                             "--device", "cpu", "--no-viewer", "--log-level", "warning"], cwd=root, env=env,
+                            stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:
         try:
@@ -160,6 +175,7 @@ def main(argv=None) -> int:
     p.add_argument("--clients", type=int, default=20)
     p.add_argument("--rounds", type=int, default=20, help="incremental polls per client")
     p.add_argument("--full-rounds", type=int, default=1, help="whole-series polls per client")
+    p.add_argument("--baseline-root", default=None, help="a checkout of an earlier commit to measure beside this one")
     p.add_argument("--out", default=None)
     args = p.parse_args(argv)
 
@@ -173,32 +189,37 @@ def main(argv=None) -> int:
     say("row_json_bytes", statistics.mean(len(json.dumps(r)) for r in base_rows), "B")
     say("columns_per_row", len(base_rows[0]), "count")
     say(f"store_bytes_per_row_real_job_{args.real_steps}", real_size / args.real_steps, "B")
+    say("machine_load_1min", os.getloadavg()[0], "runnable")  # the CPU is shared: latencies scale with it
+    roots = [("", ROOT)] + ([("baseline_", Path(args.baseline_root).resolve())] if args.baseline_root else [])
     for n in (int(s) for s in args.sizes.split(",")):
         rows = synth(base_rows, n)
         with tempfile.TemporaryDirectory(prefix="dfsph-store-") as d:
-            data = Path(d)
-            empty = store_bytes(Store(data).path)
-            t0 = time.perf_counter()
-            jid = fill(data, rows, args.batch)
-            say(f"write_{n}_rows", (time.perf_counter() - t0) * 1e6 / n, "us_per_row")
-            say(f"store_bytes_per_row_{n}", (store_bytes(data / "lab.sqlite3") - empty) / n, "B")
-            say(f"legacy_bytes_per_row_{n}", legacy_bytes(rows, args.batch) / n, "B")
-            port = free_port()
-            server = serve(data, port)
-            base = f"http://127.0.0.1:{port}"
-            try:
-                inc = poll(base, f"/jobs/{jid}/series", {"since": n - 10}, args.clients, args.rounds)
-                say(f"poll_since_{n}_rows_{args.clients}_clients_median", statistics.median(inc) * 1000, "ms")
-                say(f"poll_since_{n}_rows_{args.clients}_clients_p95", statistics.quantiles(inc, n=20)[-1] * 1000, "ms")
-                full = poll(base, f"/jobs/{jid}/series", {}, args.clients, args.full_rounds)
-                say(f"poll_full_{n}_rows_{args.clients}_clients_median", statistics.median(full), "s")
+            rows_file = Path(d) / "rows.json"
+            rows_file.write_text(json.dumps(rows))
+            say(f"legacy_layout_bytes_per_row_{n}", legacy_bytes(rows, args.batch) / n, "B")
+            for prefix, root in roots:
+                data = Path(d) / f"data{prefix}"
                 t0 = time.perf_counter()
-                csv = httpx.get(f"{base}/jobs/{jid}/export", params={"format": "csv"}, timeout=600)
-                csv.raise_for_status()
-                say(f"export_csv_{n}_rows", time.perf_counter() - t0, "s")
-            finally:
-                server.terminate()
-                server.wait(30)
+                jid = fill(root, data, rows_file, args.batch)
+                say(f"{prefix}write_{n}_rows", (time.perf_counter() - t0) * 1e6 / n, "us_per_row")
+                say(f"{prefix}store_bytes_per_row_{n}", store_bytes(data / "lab.sqlite3") / n, "B")
+                port = free_port()
+                server = serve(root, data, port)
+                base = f"http://127.0.0.1:{port}"
+                try:
+                    # the old server has no ?since=: from_step is the same request there
+                    inc = poll(base, f"/jobs/{jid}/series", {"from_step": n - 9}, args.clients, args.rounds)
+                    say(f"{prefix}poll_last10_{n}_rows_{args.clients}_clients_median", statistics.median(inc) * 1000, "ms")
+                    say(f"{prefix}poll_last10_{n}_rows_{args.clients}_clients_p95", statistics.quantiles(inc, n=20)[-1] * 1000, "ms")
+                    full = poll(base, f"/jobs/{jid}/series", {}, args.clients, args.full_rounds)
+                    say(f"{prefix}poll_full_{n}_rows_{args.clients}_clients_median", statistics.median(full), "s")
+                    t0 = time.perf_counter()
+                    csv = httpx.get(f"{base}/jobs/{jid}/export", params={"format": "csv"}, timeout=600)
+                    csv.raise_for_status()
+                    say(f"{prefix}export_csv_{n}_rows", time.perf_counter() - t0, "s")
+                finally:
+                    server.terminate()
+                    server.wait(30)
     if args.out:
         out = Path(args.out)
         out.parent.mkdir(parents=True, exist_ok=True)

@@ -261,3 +261,36 @@ def test_series_chunks_cut_and_rejoin_at_any_step(tmp_path, rows):
     assert st.last_series_step(jid) == rows + 5
     assert [r["step"] for r in st.series(jid, from_step=rows, limit=3)] == [rows, rows + 1, rows + 2]
     st.close()
+
+
+def test_a_data_directory_of_the_previous_layout_opens_and_resumes(tmp_path):
+    """One JSON row per step in `series`, one `checkpoint.npz` per job: converted on open, resumed from."""
+    import numpy as np
+
+    data = tmp_path / "d"
+    with TestClient(create_app(data, device="cpu")) as c:  # a real checkpoint of step 10, and its rows
+        jid = c.post("/jobs", json=tiny(20, checkpoint_interval=10)).json()["id"]
+        wait_for(lambda: job(c, jid), lambda j: j["checkpoint_step"] >= 10)
+        c.delete(f"/jobs/{jid}")
+        wait_status(c, jid, ("cancelled", "done"))
+        rows = c.get(f"/jobs/{jid}/series", params={"limit": 10}).json()
+    job_dir = data / "jobs" / str(jid)
+    (job_dir / "checkpoint_000000010.npz").rename(job_dir / "checkpoint.npz")
+    for p in job_dir.glob("checkpoint_*.npz"):
+        p.unlink()
+    db = sqlite3.connect(data / "lab.sqlite3", isolation_level=None)
+    db.execute("DROP TABLE series_chunks")
+    db.execute("ALTER TABLE jobs DROP COLUMN purged")
+    db.execute("CREATE TABLE series (job_id INTEGER NOT NULL, step INTEGER NOT NULL, row TEXT NOT NULL, "
+               "PRIMARY KEY (job_id, step)) WITHOUT ROWID")
+    db.executemany("INSERT INTO series VALUES (?,?,?)", [(jid, r["step"], json.dumps(r)) for r in rows])
+    db.execute("UPDATE jobs SET status='interrupted', checkpoint_step=10, step=10, summary=NULL, ended=NULL WHERE id=?", (jid,))
+    db.close()
+    with TestClient(create_app(data, device="cpu")) as c:
+        assert c.get(f"/jobs/{jid}/series").json() == rows
+        assert c.post(f"/jobs/{jid}/resume").json()["status"] == "queued"
+        done = wait_status(c, jid, ("done", "failed"))
+        assert done["status"] == "done" and done["summary"]["steps"] == 20
+        got = c.get(f"/jobs/{jid}/series").json()
+        assert [r["step"] for r in got] == list(range(1, 21)) and got[:10] == rows
+        assert not (job_dir / "checkpoint.npz").exists() and np.load(job_dir / "checkpoint_000000020.npz")["x"].shape[1] == 3

@@ -6,8 +6,10 @@
    and error multiplied by 1 + 1e-3·N(0,1) so no two rows repeat) and written the way the worker
    writes them (batches of `--batch` rows), into the current store and into the layout the store had
    before (one JSON text row per step), for bytes per row.
-3. `dfsph serve` runs on the filled data directory; 20 threads poll it at once: the last 10 rows with
-   `?since=` (a live plot), then the whole series (a client that reloads everything), then a CSV export.
+3. `dfsph serve` runs on the filled data directory; 20 threads poll it at once: the last 10 rows
+   (a live plot's poll), then the whole series (a client that reloads everything), then a CSV export.
+   Latencies are seen by the clients (receiving included; best of `--repeats` turns, as the machine
+   may be shared); the server's CPU time per request (/proc) is the figure that load changes least.
 
 With `--baseline-root` (a checkout of an earlier commit, e.g. `git worktree add /tmp/old 8241214`),
 the same series is also written by that checkout's `Store` and served by its `dfsph serve`, and each
@@ -86,23 +88,25 @@ def store_bytes(path: Path) -> int:
 
 
 FILL = """
-import json, sys
+import json, sys, time
 from server.store import Store
 rows, batch = json.load(open(sys.argv[2])), int(sys.argv[3])
 store = Store(sys.argv[1])
 jid = store.add_job({"scene": {"kind": "hydrostatic"}, "params": {}, "steps": len(rows)}, len(rows), 0, 0, status="done")
+t0 = time.perf_counter()
 for i in range(0, len(rows), batch):
     store.add_series(jid, rows[i:i + batch])
-print(jid)
+print(jid, time.perf_counter() - t0)
 """
 
 
-def fill(root: Path, data: Path, rows_file: Path, batch: int) -> int:
-    """A finished job holding the rows, written in worker-sized batches by `root`'s Store; returns its id."""
+def fill(root: Path, data: Path, rows_file: Path, batch: int) -> tuple[int, float]:
+    """A finished job holding the rows, written in worker-sized batches by `root`'s Store: its id, seconds writing."""
     env = os.environ | {"PYTHONPATH": str(root)}
     out = subprocess.run([sys.executable, "-c", FILL, str(data), str(rows_file), str(batch)], cwd=root, env=env,
                          capture_output=True, text=True, check=True)
-    return int(out.stdout.split()[-1])
+    jid, seconds = out.stdout.split()[-2:]
+    return int(jid), float(seconds)
 
 
 def legacy_bytes(rows: list[dict], batch: int) -> int:
@@ -167,6 +171,33 @@ def poll(base: str, path: str, params: dict, clients: int, rounds: int) -> list[
     return times
 
 
+def cpu_seconds(pid: int) -> float:
+    """User + system time of a process, all its threads (Linux /proc)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def measure(proc: subprocess.Popen, base: str, jid: int, n: int, args) -> dict[str, float]:
+    """Latencies (median over requests) and the server's CPU time per request; keys are name@unit."""
+    out = {}
+    c = args.clients
+    # the old server has no ?since=: from_step is the same request there
+    for what, params, rounds in (("last10", {"from_step": n - 9}, args.rounds), ("full", {}, args.full_rounds)):
+        cpu0 = cpu_seconds(proc.pid)
+        times = poll(base, f"/jobs/{jid}/series", params, c, rounds)
+        out[f"server_cpu_per_poll_{what}_{n}_rows@ms"] = (cpu_seconds(proc.pid) - cpu0) * 1000 / len(times)
+        unit = "ms" if what == "last10" else "s"
+        scale = 1000 if unit == "ms" else 1
+        out[f"poll_{what}_{n}_rows_{c}_clients_median@{unit}"] = statistics.median(times) * scale
+        if what == "last10":
+            out[f"poll_{what}_{n}_rows_{c}_clients_p95@ms"] = statistics.quantiles(times, n=20)[-1] * 1000
+    cpu0, t0 = cpu_seconds(proc.pid), time.perf_counter()
+    httpx.get(f"{base}/jobs/{jid}/export", params={"format": "csv"}, timeout=600).raise_for_status()
+    out[f"export_csv_{n}_rows@s"] = time.perf_counter() - t0
+    out[f"server_cpu_export_csv_{n}_rows@ms"] = (cpu_seconds(proc.pid) - cpu0) * 1000
+    return out
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--real-steps", type=int, default=300)
@@ -175,6 +206,7 @@ def main(argv=None) -> int:
     p.add_argument("--clients", type=int, default=20)
     p.add_argument("--rounds", type=int, default=20, help="incremental polls per client")
     p.add_argument("--full-rounds", type=int, default=1, help="whole-series polls per client")
+    p.add_argument("--repeats", type=int, default=2, help="turns of each server (latencies: the best turn)")
     p.add_argument("--baseline-root", default=None, help="a checkout of an earlier commit to measure beside this one")
     p.add_argument("--out", default=None)
     args = p.parse_args(argv)
@@ -197,29 +229,27 @@ def main(argv=None) -> int:
             rows_file = Path(d) / "rows.json"
             rows_file.write_text(json.dumps(rows))
             say(f"legacy_layout_bytes_per_row_{n}", legacy_bytes(rows, args.batch) / n, "B")
-            for prefix, root in roots:
-                data = Path(d) / f"data{prefix}"
-                t0 = time.perf_counter()
-                jid = fill(root, data, rows_file, args.batch)
-                say(f"{prefix}write_{n}_rows", (time.perf_counter() - t0) * 1e6 / n, "us_per_row")
-                say(f"{prefix}store_bytes_per_row_{n}", store_bytes(data / "lab.sqlite3") / n, "B")
-                port = free_port()
-                server = serve(root, data, port)
-                base = f"http://127.0.0.1:{port}"
-                try:
-                    # the old server has no ?since=: from_step is the same request there
-                    inc = poll(base, f"/jobs/{jid}/series", {"from_step": n - 9}, args.clients, args.rounds)
-                    say(f"{prefix}poll_last10_{n}_rows_{args.clients}_clients_median", statistics.median(inc) * 1000, "ms")
-                    say(f"{prefix}poll_last10_{n}_rows_{args.clients}_clients_p95", statistics.quantiles(inc, n=20)[-1] * 1000, "ms")
-                    full = poll(base, f"/jobs/{jid}/series", {}, args.clients, args.full_rounds)
-                    say(f"{prefix}poll_full_{n}_rows_{args.clients}_clients_median", statistics.median(full), "s")
-                    t0 = time.perf_counter()
-                    csv = httpx.get(f"{base}/jobs/{jid}/export", params={"format": "csv"}, timeout=600)
-                    csv.raise_for_status()
-                    say(f"{prefix}export_csv_{n}_rows", time.perf_counter() - t0, "s")
-                finally:
-                    server.terminate()
-                    server.wait(30)
+            servers = []
+            try:
+                for prefix, root in roots:
+                    data = Path(d) / f"data{prefix}"
+                    jid, seconds = fill(root, data, rows_file, args.batch)
+                    say(f"{prefix}write_{n}_rows", seconds * 1e6 / n, "us_per_row")
+                    say(f"{prefix}store_bytes_per_row_{n}", store_bytes(data / "lab.sqlite3") / n, "B")
+                    port = free_port()
+                    servers.append((prefix, serve(root, data, port), f"http://127.0.0.1:{port}", jid))
+                figures: dict[str, list[float]] = {}
+                for _ in range(args.repeats):  # the servers take turns: a change of the machine's load hits both
+                    for prefix, proc, base, jid in servers:
+                        for name, value in measure(proc, base, jid, n, args).items():
+                            figures.setdefault(prefix + name, []).append(value)
+                for name, values in figures.items():
+                    unit = name.rsplit("@", 1)[1]
+                    say(name.rsplit("@", 1)[0], min(values) if unit in ("ms", "s") else statistics.mean(values), unit)
+            finally:
+                for _, proc, _, _ in servers:
+                    proc.terminate()
+                    proc.wait(30)
     if args.out:
         out = Path(args.out)
         out.parent.mkdir(parents=True, exist_ok=True)

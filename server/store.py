@@ -431,8 +431,10 @@ class Store:
         # one statement, so one read transaction: the chunks seen are one committed state
         out: list[bytes] = []
         with self._reader() as db:
-            cur = db.execute("SELECT first_step, data FROM series_chunks WHERE job_id=? AND last_step>=? ORDER BY first_step",
-                             (job_id, from_step))
+            # seek to the chunk holding from_step (the greatest first_step <= from_step): no scan of earlier chunks
+            cur = db.execute("SELECT first_step, data FROM series_chunks WHERE job_id=?1 AND first_step>=COALESCE("
+                             "(SELECT MAX(first_step) FROM series_chunks WHERE job_id=?1 AND first_step<=?2), 0) "
+                             "ORDER BY first_step", (job_id, from_step))
             for first, blob in cur:
                 out.extend(self._chunk_lines(job_id, first, blob)[max(0, from_step - first):])
                 if limit is not None and len(out) >= limit:

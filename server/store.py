@@ -23,6 +23,7 @@ import math
 import sqlite3
 import threading
 import time
+import weakref
 import zlib
 from collections import OrderedDict
 from collections.abc import Iterator
@@ -121,6 +122,23 @@ def _unpack(blob: bytes) -> list[bytes]:
     return zlib.decompress(blob).split(b"\n")
 
 
+class _Connection:
+    """A thread's connection: closed when the thread's locals go (the thread ended) or by `Store.close`."""
+
+    __slots__ = ("db", "__weakref__")
+
+    def __init__(self, db: sqlite3.Connection):
+        self.db = db
+
+    def close(self) -> None:
+        try:
+            self.db.close()
+        except sqlite3.Error:
+            pass
+
+    __del__ = close
+
+
 class Store:
     def __init__(self, data_dir: str | Path):
         self.root = Path(data_dir).resolve()
@@ -128,8 +146,7 @@ class Store:
         (self.root / "jobs").mkdir(exist_ok=True)
         self.path = self.root / "lab.sqlite3"
         self._local = threading.local()
-        self._all: list[sqlite3.Connection] = []
-        self._all_lock = threading.Lock()
+        self._holders: weakref.WeakSet[_Connection] = weakref.WeakSet()
         self._closed = False
         self._cache: OrderedDict[tuple, list[bytes]] = OrderedDict()
         self._cache_bytes = 0
@@ -152,22 +169,26 @@ class Store:
     # ------------------------------------------------------------------ connections
     def _connect(self) -> sqlite3.Connection:
         db = sqlite3.connect(self.path, isolation_level=None, check_same_thread=False, timeout=BUSY_TIMEOUT_MS / 1000)
-        with self._all_lock:
-            self._all.append(db)  # first: a connection that fails below must still be closed (it may hold a lock)
-        db.execute(f"PRAGMA busy_timeout={BUSY_TIMEOUT_MS}")
-        db.execute("PRAGMA synchronous=NORMAL")  # WAL: a commit survives a process crash; fast per commit
+        try:
+            db.execute(f"PRAGMA busy_timeout={BUSY_TIMEOUT_MS}")
+            db.execute("PRAGMA synchronous=NORMAL")  # WAL: a commit survives a process crash; fast per commit
+        except sqlite3.Error:
+            db.close()  # it may hold a lock already
+            raise
         db.row_factory = sqlite3.Row
         return db
 
     def _conn(self) -> sqlite3.Connection:
-        """This thread's connection (never shared: check_same_thread is off only so close() can reach it)."""
+        """This thread's connection, never shared. It closes when its thread ends (the server's pool threads come
+        and go) or with the store; check_same_thread is off only so that either may close it."""
         if self._closed:
             raise StorageError("the store is closed")
-        db = getattr(self._local, "db", None)
-        if db is None:
-            db = self._local.db = self._connect()
+        holder = getattr(self._local, "holder", None)
+        if holder is None:
+            holder = self._local.holder = _Connection(self._connect())
             self._local.depth = 0
-        return db
+            self._holders.add(holder)
+        return holder.db
 
     def _open_read_only(self, err: Exception) -> None:
         """The file cannot be written (full disk): serve reads, and say why nothing can be written.
@@ -179,6 +200,7 @@ class Store:
         log.error("the store in %s cannot write (%s): it serves reads only", self.root, err)
         self.close()
         self._closed = False
+        self._local = threading.local()
         try:
             db = sqlite3.connect(self.path, isolation_level=None, check_same_thread=False)
             db.execute("PRAGMA locking_mode=EXCLUSIVE")
@@ -187,18 +209,13 @@ class Store:
         except sqlite3.Error as e:
             raise StorageError(f"the store in {self.root} can be neither written nor read: {err}; {e}") from e
         self._read_only = db
-        with self._all_lock:
-            self._all.append(db)
 
     def close(self) -> None:
         self._closed = True
-        with self._all_lock:
-            for db in self._all:
-                try:
-                    db.close()
-                except sqlite3.Error:
-                    pass
-            self._all.clear()
+        for holder in list(self._holders):
+            holder.close()
+        if self._read_only is not None:
+            self._read_only.close()
 
     @contextmanager
     def transaction(self) -> Iterator[sqlite3.Connection]:

@@ -294,3 +294,28 @@ def test_a_data_directory_of_the_previous_layout_opens_and_resumes(tmp_path):
         got = c.get(f"/jobs/{jid}/series").json()
         assert [r["step"] for r in got] == list(range(1, 21)) and got[:10] == rows
         assert not (job_dir / "checkpoint.npz").exists() and np.load(job_dir / "checkpoint_000000020.npz")["x"].shape[1] == 3
+
+
+def test_a_thread_that_ends_leaves_no_connection_open(tmp_path):
+    """Request threads come and go (the server's pool retires idle ones): their connections must go with them."""
+    import gc
+    import os
+
+    st = store_module.Store(tmp_path / "s")
+    jid = st.add_job({"params": {}}, None, 0, 0)
+    st.add_series(jid, [{"step": 1}])
+
+    def read():
+        assert st.series(jid) == [{"step": 1}] and st.get_job(jid)["id"] == jid
+
+    def open_files() -> int:
+        gc.collect()
+        return len(os.listdir("/proc/self/fd"))
+
+    before = open_files()
+    for _ in range(40):
+        t = threading.Thread(target=read)
+        t.start()
+        t.join()
+    assert open_files() <= before + 2
+    st.close()

@@ -93,10 +93,10 @@ from server.store import Store
 rows, batch = json.load(open(sys.argv[2])), int(sys.argv[3])
 store = Store(sys.argv[1])
 jid = store.add_job({"scene": {"kind": "hydrostatic"}, "params": {}, "steps": len(rows)}, len(rows), 0, 0, status="done")
-t0 = time.perf_counter()
+t0 = time.process_time()  # CPU seconds: what the worker spends; the wall time depends on the machine's load
 for i in range(0, len(rows), batch):
     store.add_series(jid, rows[i:i + batch])
-print(jid, time.perf_counter() - t0)
+print(jid, time.process_time() - t0)
 """
 
 
@@ -234,7 +234,7 @@ def main(argv=None) -> int:
                 for prefix, root in roots:
                     data = Path(d) / f"data{prefix}"
                     jid, seconds = fill(root, data, rows_file, args.batch)
-                    say(f"{prefix}write_{n}_rows", seconds * 1e6 / n, "us_per_row")
+                    say(f"{prefix}write_cpu_{n}_rows", seconds * 1e6 / n, "us_per_row")
                     say(f"{prefix}store_bytes_per_row_{n}", store_bytes(data / "lab.sqlite3") / n, "B")
                     port = free_port()
                     servers.append((prefix, serve(root, data, port), f"http://127.0.0.1:{port}", jid))

@@ -37,7 +37,7 @@ log = logging.getLogger("dfsph.store")
 STATUSES = ("queued", "running", "paused", "done", "failed", "cancelled", "interrupted")
 FINISHED = ("done", "failed", "cancelled")
 BUSY_TIMEOUT_MS = 30_000
-MIN_CHUNK_ROWS = 128  # a series chunk smaller than this takes the next batch in (better compression)
+MIN_CHUNK_ROWS = 32  # a chunk smaller than this takes the next batch in (a checkpoint every step writes 1-row batches)
 CHUNK_CACHE_BYTES = 64 * 2**20  # decompressed chunks kept for pollers of the same series (least recently used go)
 
 SCHEMA = """
@@ -115,7 +115,8 @@ def _dumps(value) -> str:
 
 
 def _pack(lines: list[bytes]) -> bytes:
-    return zlib.compress(b"\n".join(lines), 6)
+    # level 3: ~5 µs a row (level 6: ~13 µs) for ~10 % more bytes; the worker pays it at every flush
+    return zlib.compress(b"\n".join(lines), 3)
 
 
 def _unpack(blob: bytes) -> list[bytes]:

@@ -427,9 +427,10 @@ class Store:
 
     def _truncate_series(self, db, job_id: int, step: int) -> None:
         db.execute("DELETE FROM series_chunks WHERE job_id=? AND first_step>?", (job_id, step))
-        cut = db.execute("SELECT first_step, data FROM series_chunks WHERE job_id=? AND first_step<=? AND last_step>?",
-                         (job_id, step, step)).fetchone()
-        if cut:
+        # the one chunk that may straddle the cut: a seek on (job_id, first_step), not a scan of every chunk
+        cut = db.execute("SELECT first_step, last_step, data FROM series_chunks WHERE job_id=? AND first_step<=? "
+                         "ORDER BY first_step DESC LIMIT 1", (job_id, step)).fetchone()
+        if cut and cut["last_step"] > step:
             keep = _unpack(cut["data"])[:step - cut["first_step"] + 1]
             db.execute("UPDATE series_chunks SET last_step=?, data=? WHERE job_id=? AND first_step=?",
                        (step, _pack(keep), job_id, cut["first_step"]))
@@ -487,8 +488,8 @@ class Store:
         return b"[" + b",".join(self._series_lines(job_id, from_step, limit)) + b"]"
 
     def last_series_step(self, job_id: int) -> int:
-        rows = self._read("SELECT MAX(last_step) FROM series_chunks WHERE job_id=?", (job_id,))
-        return int(rows[0][0] or 0)
+        rows = self._read("SELECT last_step FROM series_chunks WHERE job_id=? ORDER BY first_step DESC LIMIT 1", (job_id,))
+        return int(rows[0][0]) if rows else 0
 
     def drop_series_after(self, job_id: int, step: int) -> None:
         """Before resuming from a checkpoint: the steps after it will be computed again."""

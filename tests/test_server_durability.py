@@ -319,3 +319,16 @@ def test_a_thread_that_ends_leaves_no_connection_open(tmp_path):
         t.join()
     assert open_files() <= before + 2
     st.close()
+
+
+def test_health_says_when_the_worker_is_gone(tmp_path):
+    app = create_app(tmp_path / "d", device="cpu")
+    with TestClient(app) as c:
+        ok = c.get("/health")
+        assert ok.status_code == 200 and ok.json()["worker"]["alive"] and ok.json()["store"]["writable"]
+        app.state.manager.stop()  # as if the worker thread had ended
+        h = c.get("/health")
+        assert h.status_code == 503 and h.json()["status"] == "degraded"
+        assert h.json()["worker"]["alive"] is False and "worker is not running" in h.json()["detail"]
+        app.state.manager.start()
+        assert c.get("/health").status_code == 200

@@ -79,13 +79,20 @@ def _cmd_serve(args) -> int:
     try:
         app = create_app(args.data, device=args.device, token=token, max_steps=args.max_steps, max_sim_time=args.max_sim_time,
                          max_run_hours=args.max_run_hours, allowed_origins=tuple(origins),
-                         loopback_host_only=is_loopback(args.host), **kw)
+                         loopback_host_only=is_loopback(args.host), keep_days=args.keep_days, keep_jobs=args.keep_jobs, **kw)
     except ValueError as e:  # a cap out of range, from a flag or the environment
         print(f"dfsph: {e}", file=sys.stderr)
         return 2
     limits = app.state.manager.limits
     print(f"dfsph: refusing jobs over {limits.max_steps:,} steps, {limits.max_sim_time:g} s simulated or about "
           f"{limits.max_run_hours:g} h of run time (--max-steps, --max-sim-time, --max-run-hours)", file=sys.stderr)
+    if app.state.store.write_error:
+        try:  # stderr may be a file on the same full disk
+            print(f"dfsph: the store in {os.path.abspath(args.data)} cannot write ({app.state.store.write_error}): "
+                  "jobs and results can be read, but nothing can be queued, changed or run until it can (see /health)",
+                  file=sys.stderr, flush=True)
+        except OSError:
+            pass
     if args.demo:
         spec = build_spec(DEMO_JOB["scene"], steps=DEMO_JOB["steps"])
         job_id = app.state.manager.submit(spec, snapshot_interval=DEMO_JOB["snapshot_interval"])
@@ -144,6 +151,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"refuse jobs of more simulated seconds than this (default: $DFSPH_MAX_SIM_TIME or {DEFAULT_MAX_SIM_TIME:g})")
     v.add_argument("--max-run-hours", type=float, default=None,
                    help=f"refuse jobs estimated to run longer than this (default: $DFSPH_MAX_RUN_HOURS or {DEFAULT_MAX_RUN_HOURS:g})")
+    v.add_argument("--keep-days", type=float, default=None,
+                   help="retention: delete the series and files of jobs that ended more than N days ago")
+    v.add_argument("--keep-jobs", type=int, default=None,
+                   help="retention: keep the series and files of only the N most recently ended jobs")
     v.add_argument("--viewer-host", default="127.0.0.1", help="address of the 3D viewer (viser; no authentication: keep it on loopback)")
     v.add_argument("--viewer-port", type=int, default=8080, help="port of the 3D viewer (the next free one if taken)")
     v.add_argument("--no-viewer", action="store_true", help="do not start the 3D viewer")

@@ -56,6 +56,7 @@ from dataclasses import dataclass, field
 from pydantic import ValidationError
 
 from solver import JobSpec, SolverParams
+from solver.errors import SolverError
 from solver.simulation import DEFAULT_MAX_PARTICLES, estimate_memory, free_memory, list_index_limit, resolve_device
 
 from .limits import Limits

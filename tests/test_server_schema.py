@@ -23,6 +23,21 @@ import schemathesis
 import schemathesis.specs.openapi.coverage._operation  # noqa: F401
 from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
+from hypothesis.strategies._internal import lazy as _hypothesis_lazy
+
+_describe = _hypothesis_lazy.get_pretty_function_description
+
+
+def _describe_or_placeholder(f):
+    # Only a strategy's repr: the same CPython 3.11 ast bug hits hypothesis' parse of a filter's lambda source when
+    # schemathesis builds strategies deep in the stack for the (now deeper) job schema.
+    try:
+        return _describe(f)
+    except SystemError:
+        return "<filter>"
+
+
+_hypothesis_lazy.get_pretty_function_description = _describe_or_placeholder
 
 from server.app import create_app
 from solver import JobSpec, SolverParams

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
@@ -16,13 +17,32 @@ def _cmd_run(args) -> int:
     from .specs import build_spec
 
     spec = build_spec(args.scene, args.set or [], steps=args.steps, time=args.time)
-    summary = run_job(spec, args.device, Path(args.out), progress=not args.quiet)
+    # stdout carries the one JSON line: what Warp prints while running (its -v lines) goes to stderr
+    with contextlib.redirect_stdout(sys.stderr):
+        summary = run_job(spec, args.device, Path(args.out), progress=not args.quiet, snapshot_every=args.snapshot_every,
+                          formats=args.format)
     brief = {k: summary.get(k) for k in ("status", "steps", "ms_per_step_median", "density_error_mean", "particles")}
     print(json.dumps(brief, default=float))
     if summary.get("status") == "failed":
         print(f"dfsph: {summary['failure']['reason']} (step {summary['failure']['step']})", file=sys.stderr)
         return 3
     return 0
+
+
+def _count(text: str) -> int:
+    if not text.isdigit():
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number ≥ 0")
+    return int(text)
+
+
+def _formats(text: str) -> tuple[str, ...]:
+    from .runner import SNAPSHOT_FORMATS
+
+    formats = tuple(dict.fromkeys(f.strip() for f in text.split(",") if f.strip()))
+    bad = [f for f in formats if f not in SNAPSHOT_FORMATS]
+    if bad or not formats:
+        raise argparse.ArgumentTypeError(f"{', '.join(bad) or 'none'}: formats are {', '.join(SNAPSHOT_FORMATS)}")
+    return formats
 
 
 def _cmd_scenes(args) -> int:
@@ -75,7 +95,9 @@ def _cmd_serve(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="dfsph", description="DFSPH fluid-simulation lab")
     sub = p.add_subparsers(dest="command", required=True)
-    r = sub.add_parser("run", help="run one scene to the end and write summary.json and series.csv")
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("-v", "--verbose", action="store_true", help="show Warp's kernel-cache banner and module load lines")
+    r = sub.add_parser("run", parents=[common], help="run one scene to the end: summary.json, series.csv and particle snapshots")
     r.add_argument("scene", help="scene or preset name (see `dfsph scenes`)")
     r.add_argument("--set", action="append", metavar="NAME=VALUE", help="dotted job-spec setting, e.g. params.warm_start=off")
     g = r.add_mutually_exclusive_group()
@@ -84,10 +106,14 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--device", default=None, help="cpu, cuda or cuda:N (default: the best present)")
     r.add_argument("--out", required=True, help="output directory")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.add_argument("--snapshot-every", type=_count, default=0, metavar="K",
+                   help="also write the particles every K steps (default 0: the last step only)")
+    r.add_argument("--format", type=_formats, default=("vtk", "npz"), metavar="LIST",
+                   help="particle file formats, comma-separated from vtk, ply, npz (default vtk,npz)")
     r.set_defaults(func=_cmd_run)
-    s = sub.add_parser("scenes", help="list the scenes, presets and their parameters")
+    s = sub.add_parser("scenes", parents=[common], help="list the scenes, presets and their parameters")
     s.set_defaults(func=_cmd_scenes)
-    v = sub.add_parser("serve", help="serve the lab: REST API and the worker that runs queued jobs")
+    v = sub.add_parser("serve", parents=[common], help="serve the lab: REST API and the worker that runs queued jobs")
     v.add_argument("--host", default="127.0.0.1", help="address to bind (not loopback: needs --token)")
     v.add_argument("--port", type=int, default=8000)
     v.add_argument("--data", default="data", help="data directory: SQLite store and result files (default ./data)")
@@ -106,6 +132,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    from .warp_log import set_warp_verbose
+
+    set_warp_verbose(args.verbose)
     try:
         return args.func(args)
     except SolverError as e:

@@ -79,16 +79,17 @@ def snapshot_mesh_bytes(store: Store, job_dir: Path, step: int | None, fmt: str)
     return _mesh_bytes(store, snap, fmt)
 
 
+def write_mesh(snap: dict, path: Path, fmt: str) -> None:
+    """One snapshot as a binary VTK (ParaView) or PLY point cloud at `path`."""
+    meshio.write(path, _mesh(snap, vector_velocity=(fmt == "vtk")), file_format=fmt, binary=True)
+
+
 def _mesh_bytes(store: Store, snap: dict, fmt: str) -> bytes:
-    mesh = _mesh(snap, vector_velocity=(fmt == "vtk"))
     tmp_root = store.root / "tmp"
     tmp_root.mkdir(exist_ok=True)
     with tempfile.TemporaryDirectory(dir=tmp_root) as tmp:
         path = Path(tmp) / f"snapshot.{fmt}"
-        if fmt == "vtk":
-            meshio.write(path, mesh, file_format="vtk", binary=True)
-        else:
-            meshio.write(path, mesh, file_format="ply", binary=True)
+        write_mesh(snap, path, fmt)
         return path.read_bytes()
 
 

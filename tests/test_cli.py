@@ -5,6 +5,8 @@ import json
 import subprocess
 import sys
 
+import meshio
+import numpy as np
 import pytest
 
 TINY = ["--set", "scene.box=[0.5,1,0.5]", "--set", "scene.fluid_height=0.5", "--set", "scene.spacing=0.1"]
@@ -18,6 +20,8 @@ def test_run_writes_summary_and_series(tmp_path):
     out = tmp_path / "run"
     p = dfsph("run", "hydrostatic", *TINY, "--set", "params.warm_start=off", "--steps", "6", "--device", "cpu", "--out", str(out), "--quiet")
     assert p.returncode == 0, p.stderr
+    # Warp's module-load lines stay out of the way unless -v asks for them
+    assert not [line for line in p.stderr.splitlines() if "Module" in line], p.stderr
     s = json.loads((out / "summary.json").read_text())
     for key in ("scene", "device", "precision", "steps", "dt", "particles", "ms_per_step_median", "iterations", "density_error_mean", "solids"):
         assert key in s
@@ -28,6 +32,40 @@ def test_run_writes_summary_and_series(tmp_path):
     assert [int(r["step"]) for r in rows] == list(range(1, 7))
     assert {"ms_neighbors", "ms_density", "ms_divergence", "ms_forces", "ms_pressure", "ms_integrate",
             "density_iterations", "divergence_iterations", "density_error", "divergence_error", "fluid", "lost"} <= set(rows[0])
+
+
+def test_run_writes_the_last_state_by_default(tmp_path):
+    out = tmp_path / "run"
+    p = dfsph("run", "hydrostatic", *TINY, "--steps", "4", "--device", "cpu", "--out", str(out), "--quiet")
+    assert p.returncode == 0, p.stderr
+    assert sorted(f.name for f in (out / "snapshots").iterdir()) == ["snapshots.vtk.series", "step_000000004.npz", "step_000000004.vtk"]
+    assert json.loads((out / "summary.json").read_text())["snapshots"] == {"steps": [4], "formats": ["vtk", "npz"]}
+
+
+def test_run_writes_snapshots_every_k_steps_in_each_format(tmp_path):
+    out = tmp_path / "run"
+    p = dfsph("run", "hydrostatic", *TINY, "--steps", "7", "--snapshot-every", "3", "--format", "vtk,ply,npz",
+              "--device", "cpu", "--out", str(out), "--quiet", "-v")
+    assert p.returncode == 0, p.stderr
+    assert any("Module" in line and "load on device" in line for line in p.stderr.splitlines()), "-v shows Warp's module loads"
+    assert json.loads(p.stdout)["steps"] == 7  # ... on stderr: stdout stays one JSON line
+    snaps = out / "snapshots"
+    for step in (3, 6, 7):  # every 3rd step and the last
+        npz = np.load(snaps / f"step_{step:09d}.npz", allow_pickle=False)
+        vtk = meshio.read(snaps / f"step_{step:09d}.vtk")
+        ply = meshio.read(snaps / f"step_{step:09d}.ply")
+        assert npz["x"].shape == (125, 3) and json.loads(str(npz["meta"]))["step"] == step
+        # the same particles in each format: positions, velocity as a vector (VTK) or components (PLY), density
+        np.testing.assert_allclose(vtk.points, npz["x"], rtol=1e-6)
+        np.testing.assert_allclose(ply.points, npz["x"], rtol=1e-6)
+        np.testing.assert_allclose(vtk.point_data["velocity"], npz["v"], rtol=1e-6)
+        np.testing.assert_allclose(ply.point_data["vy"], npz["v"][:, 1], rtol=1e-6)
+        np.testing.assert_allclose(vtk.point_data["rho"], npz["rho"], rtol=1e-6)
+        assert vtk.cells[0].type == "vertex" and len(vtk.cells[0].data) == 125  # points ParaView draws
+    index = json.loads((snaps / "snapshots.vtk.series").read_text())
+    dt = json.loads((out / "summary.json").read_text())["dt"]
+    assert [f["name"] for f in index["files"]] == [f"step_{s:09d}.vtk" for s in (3, 6, 7)]
+    assert [f["time"] for f in index["files"]] == pytest.approx([3 * dt, 6 * dt, 7 * dt])
 
 
 def test_sphere_summary_has_solid_force(tmp_path):
@@ -57,6 +95,12 @@ def test_bad_input_is_one_clear_line_and_writes_nothing(tmp_path, args, needle):
     lines = [line for line in p.stderr.splitlines() if line.startswith("dfsph:")]
     assert len(lines) == 1 and needle in lines[0], p.stderr
     assert not out.exists() and not any(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("args, needle", [(["--format", "vtk,obj"], "formats are"), (["--snapshot-every", "-2"], "whole number")])
+def test_bad_snapshot_options_are_refused_before_running(tmp_path, args, needle):
+    p = dfsph("run", "hydrostatic", *args, "--device", "cpu", "--out", str(tmp_path / "o"))
+    assert p.returncode == 2 and needle in p.stderr and not (tmp_path / "o").exists()
 
 
 def test_memory_estimate_refuses_before_allocating(tmp_path):

@@ -23,6 +23,7 @@ from solver.simulation import DEFAULT_MAX_PARTICLES
 
 from . import __version__, experiments, export
 from .api_models import ExperimentRequest, JobCreated, JobRequest, ParamsAccepted, ParamsPatch
+from .docs_pages import mount_docs
 from .jobs import JobError, JobManager
 from .security import DEFAULT_MAX_BODY_BYTES, BodySizeLimit, token_checker
 from .static_files import mount_static
@@ -76,11 +77,12 @@ def create_app(data_dir: str | Path = "data", device: str | None = None, token: 
             # the store stays open: an app may see several lifespans (test clients), each restarting the worker
             manager.stop()
 
-    app = FastAPI(title="DFSPH lab", version=__version__, lifespan=lifespan,
+    app = FastAPI(title="DFSPH lab", version=__version__, lifespan=lifespan, docs_url=None, redoc_url=None,  # see mount_docs
                   description="Queue DFSPH simulations, steer their parameters live, run parameter sweeps and export results.")
     app.state.store = store
     app.state.manager = manager
     mount_static(app)  # the dashboard at /
+    mount_docs(app)  # /docs and /redoc, offline
     app.state.viewer_url = None  # the viewer sets this when it serves (see server/viewer.py)
     app.add_middleware(BodySizeLimit, max_bytes=max_body_bytes)
     mutating = [Depends(token_checker(token))]

@@ -2,7 +2,9 @@
 // series, experiment tables and the 3D viewer (an iframe on viser's own port, URL from /health).
 "use strict";
 const $ = (sel) => document.querySelector(sel);
-const state = { selected: null, charts: null, openapi: null, getValue: null, viewerUrl: null, seriesBusy: false };
+// selected: the job whose series are drawn; pinned: chosen by a click (else the plots follow the
+// running job, or the latest when none runs)
+const state = { selected: null, pinned: false, charts: null, openapi: null, getValue: null, viewerUrl: null, seriesBusy: false };
 window.dashboard = state; // for tests and the console
 
 function fmt(v, digits = 3) { return v === null || v === undefined ? "" : typeof v === "number" ? Number(v.toPrecision(digits)).toString() : String(v); }
@@ -41,8 +43,8 @@ async function pollJobs() {
     const failure = j.failure ? ` title="${j.failure.reason} (step ${j.failure.step})"` : "";
     tr.innerHTML = `<td>${j.id}</td><td>${(j.spec && j.spec.scene && j.spec.scene.kind) || ""}</td>
       <td class="status status-${j.status}"${failure}>${j.status}</td>
-      <td><span class="bar"><span style="width:${pct}%"></span></span> ${pct}%</td>
-      <td>${j.step ?? ""}${j.total_steps ? " / " + j.total_steps : ""}</td><td>${fmt(j.ms_per_step)}</td><td class="actions"></td>`;
+      <td class="progress"><span class="bar"><span style="width:${pct}%"></span></span> ${pct}%</td>
+      <td>${j.step ?? ""}${j.total_steps ? " / " + j.total_steps : ""}</td><td>${fmt(msPerStep(j))}</td><td class="actions"></td>`;
     const actions = tr.querySelector(".actions");
     const add = (label, what) => {
       const b = document.createElement("button");
@@ -53,18 +55,27 @@ async function pollJobs() {
     if (j.status === "running") add("pause", "pause");
     if (j.status === "paused" || j.status === "interrupted") add("resume", "resume");
     if (["queued", "running", "paused", "interrupted"].includes(j.status)) add("cancel", "cancel");
-    tr.onclick = () => selectJob(j.id);
+    tr.onclick = () => selectJob(j.id, true);
     tbody.append(tr);
   }
-  if (state.selected === null && jobs.length) selectJob(jobs[0].id);
+  if (!state.pinned) {
+    const running = jobs.find((j) => j.status === "running");
+    const follow = running || jobs[jobs.length - 1];
+    if (follow) selectJob(follow.id, false);
+  }
 }
 
-function selectJob(id) {
+// the live EMA while a job runs; its summary's median once it has ended
+function msPerStep(j) { return j.ms_per_step ?? (j.summary ? j.summary.ms_per_step_median : null); }
+
+function selectJob(id, pinned) {
+  state.pinned = pinned;
+  $("#series-follow").hidden = !pinned;
+  $("#series-job").textContent = `job ${id}${pinned ? "" : " (following the running or latest job)"}`;
   if (state.selected === id) return;
   state.selected = id;
   if (state.charts) state.charts.destroy();
   state.charts = new seriesPlots.JobCharts($("#plots"));
-  $("#series-job").textContent = `job ${id}`;
   document.querySelectorAll("#jobs tbody tr").forEach((tr) => tr.classList.toggle("selected", Number(tr.dataset.id) === id));
   pollSeries();
 }
@@ -128,6 +139,7 @@ async function showExperiments() {
 }
 
 async function main() {
+  $("#series-follow").addEventListener("click", () => { state.pinned = false; $("#series-follow").hidden = true; pollJobs(); });
   $("#experiment-load").addEventListener("submit", (ev) => { ev.preventDefault(); rememberExperiment(Number($("#experiment-id").value)); });
   pollHealth(); pollJobs(); showExperiments();
   setInterval(pollJobs, 1000);

@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 ARTIFACTS = Path(__file__).resolve().parent.parent / "test-artifacts"
+DOCS_IMAGES = Path(__file__).resolve().parent.parent / "docs" / "images"  # the README's pictures, kept current by the tests
 CHROMIUM = os.environ.get("CHROMIUM", "/usr/bin/chromium")
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                  "--disable-background-networking", "--disable-component-update", "--disable-sync"]
@@ -103,6 +104,15 @@ def screenshot(page, name: str) -> Path:
     path = ARTIFACTS / f"{name}.png"
     page.screenshot(path=str(path))
     return path
+
+
+def docs_screenshot(page, name: str) -> Path:
+    """A screenshot the README shows: written into docs/images/ (and test-artifacts/) each time the test runs."""
+    path = screenshot(page, name)
+    DOCS_IMAGES.mkdir(parents=True, exist_ok=True)
+    target = DOCS_IMAGES / f"{name}.png"
+    target.write_bytes(path.read_bytes())
+    return target
 
 
 def playwright_or_skip():

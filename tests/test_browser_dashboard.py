@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import pytest
-from browser_support import TINY_SCENE, LiveServer, browser_page, screenshot, wait_for
+from browser_support import TINY_SCENE, LiveServer, browser_page, docs_screenshot, screenshot, wait_for
 
 pytestmark = pytest.mark.browser
+
+SPHERE_SCENE = {"kind": "immersed_sphere", "box": [0.5, 0.5, 0.5], "fluid_height": 0.5, "radius": 0.12, "spacing": 0.05, "settle_time": 0.0}
 
 
 @pytest.fixture(scope="module")
@@ -85,6 +87,59 @@ def test_series_plot_receives_data(live, page):
     assert iters == [r["density_iterations"] for r in series]
     page.locator("#plots").scroll_into_view_if_needed()
     screenshot(page, "dashboard_series")
+
+
+def _selected(page):
+    return page.evaluate("() => window.dashboard.selected")
+
+
+def test_series_follow_the_running_job_or_the_one_clicked(live, page):
+    if page.locator("#series-follow").is_visible():
+        page.click("#series-follow")  # an earlier test pinned a job by clicking it
+    with live.client() as c:
+        done_id = c.post("/jobs", json={"scene": TINY_SCENE, "steps": 5}).json()["id"]
+        wait_for(lambda: _job(live, done_id)["status"] == "done", 60, what="the short job")
+        long_id = c.post("/jobs", json={"scene": TINY_SCENE, "steps": 1_000_000, "checkpoint_interval": 0}).json()["id"]
+        queued_id = c.post("/jobs", json={"scene": SPHERE_SCENE, "steps": 5}).json()["id"]
+    try:
+        wait_for(lambda: _job(live, long_id)["status"] == "running", 60, what="the long job to run")
+        # not job 1, not the one done: the running one, and its rows
+        page.wait_for_function(f"() => window.dashboard.selected === {long_id} && window.dashboard.charts.rows.length > 3", timeout=15000)
+        assert page.evaluate("() => window.dashboard.charts.rows[0].step") == 1
+        # a click pins a job; "follow" goes back to the running one
+        page.locator(f"#jobs tbody tr[data-id='{done_id}']").click()
+        page.wait_for_function(f"() => window.dashboard.charts.rows.length === 5 && window.dashboard.selected === {done_id}", timeout=15000)
+        page.wait_for_timeout(1500)  # a few polls: the plots stay on the clicked job
+        assert _selected(page) == done_id
+        page.click("#series-follow")
+        page.wait_for_function(f"() => window.dashboard.selected === {long_id}", timeout=15000)
+
+        # ms/step for the finished job, from its summary
+        with live.client() as c:
+            median = c.get(f"/jobs/{done_id}").json()["summary"]["ms_per_step_median"]
+        ms_cell = page.locator(f"#jobs tbody tr[data-id='{done_id}'] td").nth(5)
+        assert float(ms_cell.inner_text()) == pytest.approx(median, rel=1e-2)
+        # the running job's buttons are whole, inside the jobs panel (no clipped "pause ca")
+        page.wait_for_function(f"() => document.querySelectorAll(\"#jobs tr[data-id='{long_id}'] .actions button\").length === 2",
+                               timeout=15000)
+        # measured in one go: the table is redrawn every second
+        boxes = page.evaluate("""(ids) => {
+          const panel = document.querySelector('#jobs-section').getBoundingClientRect();
+          return ids.map((id) => [...document.querySelectorAll(`#jobs tr[data-id='${id}'] .actions button`)].map((b) => {
+            const r = b.getBoundingClientRect();
+            return {label: b.textContent, inside: r.left >= panel.left && r.right <= panel.right && r.width > 0};
+          }));
+        }""", [long_id, queued_id])
+        assert [[b["label"] for b in row] for row in boxes] == [["pause", "cancel"], ["cancel"]]
+        assert all(b["inside"] for row in boxes for b in row), boxes
+        assert page.evaluate("() => { const s = document.querySelector('#jobs-section'); return s.scrollWidth <= s.clientWidth; }")
+        page.evaluate("() => window.scrollTo(0, 0)")
+        docs_screenshot(page, "dashboard")
+    finally:
+        with live.client() as c:
+            c.delete(f"/jobs/{queued_id}")
+            c.delete(f"/jobs/{long_id}")
+        wait_for(lambda: _job(live, long_id)["status"] == "cancelled", 60, what="the long job to stop")
 
 
 def test_viewer_iframe_comes_from_health(live, page):

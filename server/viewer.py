@@ -38,7 +38,7 @@ class Viewer:
         self.frame_interval = 1.0 / rate_hz
         self.plot_interval = 1.0 / plot_hz
         self.plot_points = plot_points
-        self.idle_s = idle_s  # no step for this long: the job is paused (or done), send every particle
+        self.idle_s = idle_s  # no step for this long: the worker is idle (paused, or a slow step), send every particle
         # viser binds 0.0.0.0 by default and has no authentication: loopback unless told otherwise
         self.server = viser.ViserServer(host=host, port=port, label=label, verbose=False)
         self.host = host
@@ -64,6 +64,9 @@ class Viewer:
         self.frames_gathered = 0  # frames copied from the device (0 while nobody watches)
         self._gui: dict = {}
         self._ended = None
+        self._steps_seen = 0  # steps of the shown job since it started here: 0 means its first step is under way
+        self._status_text = ""
+        self._last_status_check = 0.0
         self._cloud = None
         self._publisher = threading.Thread(target=self._publish_loop, name="viewer-publisher", daemon=True)
         self._publisher.start()
@@ -107,6 +110,7 @@ class Viewer:
             self._full_gatherer = None
             self._sent, self._pending, self._last_dt = None, None, None
             self._last_step_time = time.monotonic()
+            self._steps_seen = 0
             self._build_scene(sim)
             self._build_gui(job_id, sim)
         self._wake.set()
@@ -117,6 +121,7 @@ class Viewer:
         row = record.to_row() if hasattr(record, "to_row") else dict(record)
         self._last_dt = row.get("dt")
         self._last_step_time = time.monotonic()
+        self._steps_seen += 1
         plots = self._gui.get("plots")
         if plots is not None:
             plots.record(row)
@@ -183,7 +188,8 @@ class Viewer:
         gui.reset()
         self._ended = None
         g: dict = {}
-        g["status"] = gui.add_markdown(f"**job {job_id}** · running")
+        g["status"] = gui.add_markdown(f"**job {job_id}** · running (first step)")
+        self._status_text = ""
         g["color"] = gui.add_dropdown("colour by", options=tuple(COLOR_MODES), initial_value="speed")
         g["legend"] = gui.add_markdown("")
         g["scale"] = {m: ColorScale(m) for m in COLOR_MODES}
@@ -200,8 +206,26 @@ class Viewer:
         self._gui = g
 
     def _status(self, text: str) -> None:
-        if "status" in self._gui:
+        if "status" in self._gui and text != self._status_text:
+            self._status_text = text
             self._gui["status"].content = f"**job {self._job}** · {text}"
+
+    def _refresh_status(self) -> None:
+        """The job's state from its lifecycle (the store), not from how long ago a step came: a slow
+        first step (allocation, kernel compilation) or a large job's steps are still "running"."""
+        now = time.monotonic()
+        if self._ended is not None or self._job is None or now - self._last_status_check < 0.25:
+            return
+        self._last_status_check = now
+        status = "running"
+        job = self.manager.store.get_job(self._job) if self.manager is not None else None
+        if job is not None:
+            status = job["status"]
+        if status == "running" and self._steps_seen == 0:
+            status = "running (first step: allocating, compiling kernels)"
+        with self._lock:
+            if self._ended is None:  # the job may have ended meanwhile: job_ended's text stays
+                self._status(status)
 
     def _restyle(self) -> None:
         # a new colour mode shows on the next frame; while paused, make one now
@@ -253,6 +277,7 @@ class Viewer:
                     frame = self._idle_frame()
                 if frame is not None:
                     self._show(frame)
+                self._refresh_status()
                 now = time.monotonic()
                 if now - last_plot >= self.plot_interval and self._clients and "plots" in self._gui:
                     last_plot = now
@@ -287,8 +312,6 @@ class Viewer:
         sc = self._gui["scale"][mode]
         self._gui["legend"].content = (f"{mode}: {sc.lo:.3g} … {sc.hi:.3g} {_UNITS[mode]} · "
                                        f"{len(frame.points):,} points{' (all)' if frame.full else ''} · step {frame.step}")
-        if self._ended is None:
-            self._status("paused" if time.monotonic() - self._last_step_time >= self.idle_s else "running")
 
 
 def _box_edges(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:

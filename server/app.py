@@ -25,6 +25,7 @@ from . import __version__, experiments, export
 from .api_models import ExperimentRequest, JobCreated, JobRequest, ParamsAccepted, ParamsPatch
 from .docs_pages import mount_docs
 from .jobs import JobError, JobManager
+from .launch import add_launch_routes
 from .security import DEFAULT_MAX_BODY_BYTES, BodySizeLimit, token_checker
 from .static_files import mount_static
 from .store import STATUSES, Store
@@ -200,6 +201,8 @@ def create_app(data_dir: str | Path = "data", device: str | None = None, token: 
         statuses = [store.get_job(i)["status"] for i in exp["job_ids"]]
         return {"id": exp_id, "sweep": exp["sweep"], "repeats": exp["repeats"], "jobs": exp["job_ids"],
                 "done": all(s in ("done", "failed", "cancelled") for s in statuses), "rows": rows}
+
+    add_launch_routes(app, manager, max_sweep_jobs)  # /presets, /jobs/estimate, /experiments/estimate
 
     # ------------------------------------------------------------------ health
     @app.get("/health")

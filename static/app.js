@@ -93,8 +93,55 @@ async function pollSeries() {
 
 function launchPath() { return document.querySelector("input[name=mode]:checked").value === "experiment" ? "/experiments" : "/jobs"; }
 
+// ------------------------------------------------------------------ launch: presets, estimate, confirm
+const CONFIRM_SECONDS = 180; // a launch estimated longer than this asks first: one job blocks the queue
+const JOB_ONLY = ["snapshot_interval", "checkpoint_interval"];
+
+function presetValue() {
+  const p = state.presets && state.presets.presets.find((x) => x.name === $("#launch-preset").value);
+  if (!p) return {};
+  $("#launch-preset-help").textContent = p.description;
+  if (launchPath() === "/jobs") return p.request;
+  const base = Object.fromEntries(Object.entries(p.request).filter(([k]) => !JOB_ONLY.includes(k)));
+  return { base, snapshot_interval: p.request.snapshot_interval };
+}
+
 function buildLaunchForm() {
-  state.getValue = schemaForm.buildForm(state.openapi, launchPath(), $("#launch-fields"));
+  state.getValue = schemaForm.buildForm(state.openapi, launchPath(), $("#launch-fields"), presetValue());
+  updateEstimate();
+}
+
+function fmtSeconds(s) {
+  if (s < 90) return `${Math.max(1, Math.round(s))} s`;
+  if (s < 5400) return `${Math.round(s / 60)} min`;
+  return `${(s / 3600).toFixed(1)} h`;
+}
+
+function fmtBytes(b) { return b >= 2 ** 30 ? `${(b / 2 ** 30).toFixed(2)} GiB` : `${(b / 2 ** 20).toFixed(1)} MiB`; }
+
+async function fetchEstimate() {
+  return api.post(`${launchPath()}/estimate`, state.getValue());
+}
+
+function estimateText(e) {
+  const jobs = e.jobs !== undefined ? `${e.jobs} jobs · ` : "";
+  return `${jobs}${e.fluid.toLocaleString("en")} fluid particles · ${fmtBytes(e.bytes)} · ${e.steps.toLocaleString("en")}` +
+    `${e.steps_exact ? "" : "+"} steps · about ${fmtSeconds(e.seconds)} on ${e.device}`;
+}
+
+let estimateTimer = null;
+function scheduleEstimate() { clearTimeout(estimateTimer); estimateTimer = setTimeout(updateEstimate, 300); }
+
+async function updateEstimate() {
+  const box = $("#launch-estimate");
+  try {
+    const e = await fetchEstimate();
+    state.estimate = e;
+    if (e.refused) { box.className = "error"; box.textContent = `would be refused: ${e.refused}`; return; }
+    box.className = e.seconds > CONFIRM_SECONDS ? "warn" : "";
+    box.textContent = estimateText(e);
+    box.title = e.basis || "";
+  } catch (err) { state.estimate = null; box.className = "error"; box.textContent = err.message; }
 }
 
 async function launch(ev) {
@@ -102,6 +149,15 @@ async function launch(ev) {
   const path = launchPath();
   const out = $("#launch-result");
   try {
+    let e = null;
+    try { e = await fetchEstimate(); } catch (err) { /* invalid: the submit below says why */ }
+    if (e && !e.refused && e.seconds > CONFIRM_SECONDS &&
+        !window.confirm(`Estimated ${fmtSeconds(e.seconds)} on ${e.device} (${estimateText(e)}). ` +
+                        "The queue runs one job at a time and a step cannot be interrupted. Queue it anyway?")) {
+      out.className = "error";
+      out.textContent = "not queued";
+      return;
+    }
     const r = await api.post(path, state.getValue());
     out.className = "ok";
     if (path === "/experiments") {
@@ -151,8 +207,16 @@ async function main() {
     $("#launch-fields").innerHTML = `<p class="error">no API schema: ${e.message}</p>`;
     return;
   }
+  try {
+    state.presets = await api.get("/presets");
+    for (const p of state.presets.presets) $("#launch-preset").append(new Option(p.name, p.name));
+    $("#launch-preset").value = state.presets.default;
+  } catch (e) { $("#launch-preset-help").textContent = `no presets: ${e.message}`; }
   buildLaunchForm();
   document.querySelectorAll("input[name=mode]").forEach((r) => r.addEventListener("change", buildLaunchForm));
+  $("#launch-preset").addEventListener("change", buildLaunchForm);
+  $("#launch-fields").addEventListener("input", scheduleEstimate);
+  $("#launch-fields").addEventListener("change", scheduleEstimate);
   $("#launch").addEventListener("submit", launch);
 }
 main();

@@ -1,6 +1,6 @@
 // A form generated from a JSON schema (the API's /openapi.json): the pydantic models stay the
 // one source of truth, so a new field of JobSpec shows up here without touching this file.
-// buildForm(schema, root, container) renders and returns a function giving the value to send.
+// buildForm(schema, root, container, value) renders and returns a function giving the value to send.
 "use strict";
 const schemaForm = (() => {
   function resolve(root, s) {
@@ -62,9 +62,12 @@ const schemaForm = (() => {
     if (value === undefined) value = s.default ?? t.default;
     if (t.discriminator || ((t.oneOf || t.anyOf) && !nullable)) return union(root, t, name, label, value, container);
     if (t.type === "object" && t.properties) {
-      const fs = el("fieldset", { "data-name": name }, el("legend", {}, label));
-      container.append(fs);
-      return object(root, t, name, fs, value || {});
+      // a group of settings with a scene inside stays open; the others (params, numerics) start folded
+      const hasUnion = Object.values(t.properties).some((p) => resolve(root, p).discriminator);
+      const box = hasUnion ? el("fieldset", { "data-name": name }, el("legend", {}, label))
+        : el("details", { "data-name": name, class: "group" }, el("summary", {}, label));
+      container.append(box);
+      return object(root, t, name, box, value || {});
     }
     const row = el("div", { class: "field" });
     let input, get;
@@ -122,9 +125,10 @@ const schemaForm = (() => {
     const op = openapi.paths[path] && openapi.paths[path].post;
     return resolve(openapi, op.requestBody.content["application/json"].schema);
   }
-  function buildForm(openapi, path, container) {
+  // value: initial values (a preset); fields it leaves out start at the schema's defaults
+  function buildForm(openapi, path, container, value) {
     container.innerHTML = "";
-    return object(openapi, requestSchema(openapi, path), "", container, {});
+    return object(openapi, requestSchema(openapi, path), "", container, value || {});
   }
   return { buildForm, requestSchema };
 })();

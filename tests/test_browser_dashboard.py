@@ -43,8 +43,52 @@ def test_dashboard_lists_jobs(live, page):
     screenshot(page, "dashboard_jobs")
 
 
+def _estimate_text(page) -> str:
+    return page.inner_text("#launch-estimate")
+
+
+def test_form_starts_small_on_the_cpu_and_asks_before_a_long_job(live, page):
+    # the CPU's preset, with its size and cost shown before anything is submitted
+    page.wait_for_function("() => /fluid particles/.test(document.querySelector('#launch-estimate').textContent)", timeout=15000)
+    assert page.input_value("#launch-preset") == "small dam break"
+    assert page.input_value("[name='scene.spacing']") == "0.04"
+    text = _estimate_text(page)
+    assert "2,250 fluid particles" in text and "400 steps" in text and "on cpu" in text
+    assert "MiB" in text and "about" in text
+    # the paper's scene: 1.15 M particles, hours on the CPU; the estimate follows the form
+    page.select_option("#launch-preset", "paper's dam break 1.1 M")
+    page.wait_for_function("() => /1,152,000 fluid particles/.test(document.querySelector('#launch-estimate').textContent)",
+                           timeout=15000)
+    assert page.get_attribute("#launch-estimate", "class") == "warn" and " h on cpu" in _estimate_text(page)
+    page.fill("[name='steps']", "2")  # typing changes it: two steps of 1.15 M particles
+    page.wait_for_function("() => /· 2 steps/.test(document.querySelector('#launch-estimate').textContent)", timeout=15000)
+    page.fill("[name='steps']", "1000")
+    page.wait_for_function("() => /1,000 steps/.test(document.querySelector('#launch-estimate').textContent)", timeout=15000)
+    with live.client() as c:
+        before = len(c.get("/jobs").json())
+    dialogs = []
+
+    def refuse(dialog):
+        dialogs.append(dialog.message)
+        dialog.dismiss()
+
+    page.on("dialog", refuse)
+    try:
+        page.click("#launch-submit")
+        page.wait_for_function("() => document.querySelector('#launch-result').textContent === 'not queued'", timeout=15000)
+    finally:
+        page.remove_listener("dialog", refuse)
+    assert len(dialogs) == 1 and "1,152,000 fluid particles" in dialogs[0] and "Queue it anyway?" in dialogs[0]
+    with live.client() as c:
+        assert len(c.get("/jobs").json()) == before  # nothing queued
+    page.locator("#launch-section").scroll_into_view_if_needed()
+    screenshot(page, "dashboard_launch_estimate")
+    page.select_option("#launch-preset", "small dam break")
+
+
 def test_launch_form_runs_a_job(live, page):
     page.locator("input[name=mode][value=job]").check()
+    page.click("details[data-name='params'] > summary")  # the solver parameters start folded
     page.select_option("select[name='scene.kind']", "hydrostatic")
     for name, value in [("scene.spacing", "0.1"), ("scene.box.0", "0.5"), ("scene.box.1", "1"), ("scene.box.2", "0.5"),
                         ("scene.fluid_height", "0.5"), ("scene.settle_time", "0"), ("steps", "40"),

@@ -24,6 +24,7 @@ from solver.simulation import DEFAULT_MAX_PARTICLES
 from . import __version__, experiments, export
 from .api_models import ExperimentRequest, JobCreated, JobRequest, ParamsAccepted, ParamsPatch
 from .docs_pages import mount_docs
+from .experiment_plots import add_plot_route
 from .jobs import JobError, JobManager
 from .launch import add_launch_routes
 from .security import DEFAULT_MAX_BODY_BYTES, BodySizeLimit, token_checker
@@ -203,6 +204,7 @@ def create_app(data_dir: str | Path = "data", device: str | None = None, token: 
                 "done": all(s in ("done", "failed", "cancelled") for s in statuses), "rows": rows}
 
     add_launch_routes(app, manager, max_sweep_jobs)  # /presets, /jobs/estimate, /experiments/estimate
+    add_plot_route(app, store)  # /experiments/{id}/plot
 
     # ------------------------------------------------------------------ health
     @app.get("/health")

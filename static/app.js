@@ -34,30 +34,28 @@ async function pollJobs() {
   let jobs;
   try { jobs = await api.get("/jobs"); } catch (e) { return; }
   const tbody = $("#jobs tbody");
-  tbody.innerHTML = "";
+  const old = new Map([...tbody.children].map((tr) => [tr.dataset.id, tr]));
   for (const j of jobs) {
-    const tr = document.createElement("tr");
-    tr.dataset.id = j.id;
-    tr.className = j.id === state.selected ? "selected" : "";
     const pct = Math.round(100 * (j.progress || 0));
     const failure = j.failure ? ` title="${j.failure.reason} (step ${j.failure.step})"` : "";
-    tr.innerHTML = `<td>${j.id}</td><td>${(j.spec && j.spec.scene && j.spec.scene.kind) || ""}</td>
+    const buttons = [];
+    if (j.status === "running") buttons.push("pause");
+    if (j.status === "paused" || j.status === "interrupted") buttons.push("resume");
+    if (["queued", "running", "paused", "interrupted"].includes(j.status)) buttons.push("cancel");
+    const html = `<td>${j.id}</td>
+      <td>${(j.spec && j.spec.scene && j.spec.scene.kind) || ""}</td>
       <td class="status status-${j.status}"${failure}>${j.status}</td>
       <td class="progress"><span class="bar"><span style="width:${pct}%"></span></span> ${pct}%</td>
-      <td>${j.step ?? ""}${j.total_steps ? " / " + j.total_steps : ""}</td><td>${fmt(msPerStep(j))}</td><td class="actions"></td>`;
-    const actions = tr.querySelector(".actions");
-    const add = (label, what) => {
-      const b = document.createElement("button");
-      b.textContent = label;
-      b.onclick = (ev) => { ev.stopPropagation(); jobAction(j.id, what); };
-      actions.append(b);
-    };
-    if (j.status === "running") add("pause", "pause");
-    if (j.status === "paused" || j.status === "interrupted") add("resume", "resume");
-    if (["queued", "running", "paused", "interrupted"].includes(j.status)) add("cancel", "cancel");
-    tr.onclick = () => selectJob(j.id, true);
-    tbody.append(tr);
+      <td>${j.step ?? ""}${j.total_steps ? " / " + j.total_steps : ""}</td><td>${fmt(msPerStep(j))}</td>
+      <td class="actions">${buttons.map((b) => `<button type="button" data-action="${b}">${b}</button>`).join("")}</td>`;
+    // rows are kept and a row is redrawn only when it changed: what the pointer is on stays put between polls
+    let tr = old.get(String(j.id));
+    old.delete(String(j.id));
+    if (!tr) { tr = document.createElement("tr"); tr.dataset.id = j.id; tbody.append(tr); }
+    if (tr.dataset.html !== html) { tr.innerHTML = html; tr.dataset.html = html; }
+    tr.classList.toggle("selected", j.id === state.selected);
   }
+  old.forEach((tr) => tr.remove());
   if (!state.pinned) {
     const running = jobs.find((j) => j.status === "running");
     const follow = running || jobs[jobs.length - 1];
@@ -177,6 +175,15 @@ function rememberExperiment(id) {
   showExperiments();
 }
 
+// the plots of an experiment, drawn by the server; their URL changes when a job of it finishes
+function experimentPlots(id, e) {
+  const finished = e.rows.reduce((n, r) => n + (r.done || 0) + (r.failed || 0), 0);
+  const kinds = ["cost_error"];
+  if (e.rows.some((r) => Object.keys(r).some((k) => /^force_.*_y_mean$/.test(k)))) kinds.push("force");
+  return kinds.map((k) => `<img class="experiment-plot" data-kind="${k}" alt="experiment ${id}: ${k.replace("_", " ")} plot"
+    src="/experiments/${id}/plot?kind=${k}&format=svg&v=${finished}">`).join("");
+}
+
 async function showExperiments() {
   const box = $("#experiments");
   const ids = JSON.parse(localStorage.getItem("experiments") || "[]");
@@ -188,13 +195,21 @@ async function showExperiments() {
       const head = cols.map((c) => `<th>${c}</th>`).join("");
       const body = e.rows.map((r) => `<tr>${cols.map((c) => `<td>${fmt(r[c], 4)}</td>`).join("")}</tr>`).join("");
       parts.push(`<h3>experiment ${id} ${e.done ? "(done)" : "(running)"}</h3>
-        <table class="experiment" data-id="${id}"><thead><tr>${head}</tr></thead><tbody>${body}</tbody></table>`);
+        <table class="experiment" data-id="${id}"><thead><tr>${head}</tr></thead><tbody>${body}</tbody></table>
+        <div class="experiment-plots" data-id="${id}">${experimentPlots(id, e)}</div>`);
     } catch (err) { parts.push(`<p class="error">experiment ${id}: ${err.message}</p>`); }
   }
-  box.innerHTML = parts.join("");
+  const html = parts.join("");
+  if (html !== state.experimentsHtml) { state.experimentsHtml = html; box.innerHTML = html; } // unchanged: keep the images
 }
 
 async function main() {
+  $("#jobs tbody").addEventListener("click", (ev) => {
+    const tr = ev.target.closest("tr[data-id]");
+    if (!tr) return;
+    const action = ev.target.closest("button[data-action]");
+    if (action) jobAction(Number(tr.dataset.id), action.dataset.action); else selectJob(Number(tr.dataset.id), true);
+  });
   $("#series-follow").addEventListener("click", () => { state.pinned = false; $("#series-follow").hidden = true; pollJobs(); });
   $("#experiment-load").addEventListener("submit", (ev) => { ev.preventDefault(); rememberExperiment(Number($("#experiment-id").value)); });
   pollHealth(); pollJobs(); showExperiments();

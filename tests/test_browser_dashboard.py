@@ -213,6 +213,27 @@ def test_experiment_from_the_form_gives_its_table(live, page):
     assert table.locator("tbody tr").count() == len(rows) == 2
     header = table.locator("thead").inner_text()
     assert "density_threshold" in header
+    # its picture, drawn by the server: run time against error (no solid here, so no force plot)
+    plot_loaded = "(sel) => { const i = document.querySelector(sel); return i && i.complete && i.naturalWidth > 0; }"
+    page.wait_for_function(plot_loaded, arg=f".experiment-plots[data-id='{exp_id}'] img[data-kind='cost_error']", timeout=15000)
+    assert page.locator(f".experiment-plots[data-id='{exp_id}'] img").count() == 1
     table.scroll_into_view_if_needed()
     screenshot(page, "dashboard_experiment")
     page.locator("input[name=mode][value=job]").check()
+
+    # a sphere experiment queued over REST, shown by its id: the force plot too
+    with live.client() as c:
+        sphere = c.post("/experiments", json={"base": {"scene": SPHERE_SCENE, "steps": 10},
+                                              "sweep": {"params.warm_start": ["off", "splishsplash"]}}).json()["id"]
+        wait_for(lambda: c.get(f"/experiments/{sphere}").json()["done"], 120, what="the sphere experiment")
+        svg = c.get(f"/experiments/{sphere}/plot", params={"kind": "force", "format": "svg"}).text
+    page.fill("#experiment-id", str(sphere))
+    page.click("#experiment-load button")
+    for kind in ("cost_error", "force"):
+        page.wait_for_function(plot_loaded, arg=f".experiment-plots[data-id='{sphere}'] img[data-kind='{kind}']", timeout=20000)
+    # the image shown is the API's plot of this experiment (same SVG bytes)
+    shown = page.evaluate(f"""async () => {{ const i = document.querySelector(".experiment-plots[data-id='{sphere}'] img[data-kind='force']");
+                                               return await (await fetch(i.src)).text(); }}""")
+    assert shown == svg and "warm_start = splishsplash" in shown
+    page.locator(f".experiment-plots[data-id='{sphere}']").scroll_into_view_if_needed()
+    docs_screenshot(page, "dashboard_experiment_plots")

@@ -1,5 +1,5 @@
-"""/docs and /redoc render the API's operations with every request off this server blocked (a GPU host
-behind a firewall): their scripts and styles come from the app itself."""
+"""/docs and /redoc render the API's operations with every request off this machine blocked (a GPU host
+behind a firewall): their scripts and styles come from the app itself; so do the dashboard's and the viewer's."""
 
 from __future__ import annotations
 
@@ -29,7 +29,7 @@ def offline_page(live):
             page.blocked = []
 
             def only_local(route):
-                if route.request.url.startswith(live.url):
+                if route.request.url.startswith(("http://127.0.0.1:", "ws://127.0.0.1:")):  # the lab: API and viewer
                     return route.continue_()
                 page.blocked.append((route.request.resource_type, route.request.url))
                 return route.abort()
@@ -69,3 +69,14 @@ def test_redoc_renders_offline(live, offline_page):
     # only ReDoc's "powered by" logo image is fetched from outside; nothing the page needs to work
     assert [t for t, _ in page.blocked if t != "image"] == [], page.blocked
     screenshot(page, "redoc_offline")
+
+
+def test_dashboard_and_its_viewer_need_nothing_from_outside(live, offline_page):
+    page = offline_page
+    page.goto(live.url + "/")
+    page.wait_for_function("() => /fluid particles/.test(document.querySelector('#launch-estimate').textContent)", timeout=30000)
+    page.wait_for_function(f"() => document.querySelector('#viewer').src === '{live.viewer.url}'", timeout=15000)
+    frame = page.query_selector("#viewer").content_frame()
+    frame.wait_for_selector("canvas", timeout=30000)
+    page.wait_for_timeout(2000)  # the viewer's late requests (fonts, environment maps) have been made
+    assert page.blocked == [], page.blocked

@@ -123,3 +123,38 @@ def test_scenes_lists_kinds_and_presets():
     d = json.loads(p.stdout)
     assert {"dam_break", "immersed_sphere", "hydrostatic"} <= set(d["kinds"])
     assert "dam_break_288k" in d["presets"] and d["kinds"]["immersed_sphere"]["fields"]["radius"]["default"] == 0.5
+
+
+def test_serve_log_has_no_warp_module_lines(tmp_path):
+    import os
+    import signal
+    import socket
+    import time
+    import urllib.request
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    log = open(tmp_path / "serve.log", "w+")  # noqa: SIM115
+    proc = subprocess.Popen([sys.executable, "-m", "server.cli", "serve", "--port", str(port), "--data", str(tmp_path / "data"),
+                             "--device", "cpu", "--no-viewer", "--demo", "--log-level", "warning"],
+                            stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:  # the demo job past its first steps: every kernel module loaded
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{port}/jobs/1", timeout=2) as r:
+                    if json.loads(r.read())["step"] >= 5:
+                        break
+            except OSError:
+                pass
+            time.sleep(0.3)
+        else:
+            raise AssertionError("the demo job did not start")
+    finally:
+        os.killpg(proc.pid, signal.SIGINT)
+        proc.wait(60)
+    log.seek(0)
+    text = log.read()
+    assert "queued demo job 1" in text
+    assert not [line for line in text.splitlines() if "Module" in line or "Kernel cache" in line], text

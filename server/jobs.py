@@ -407,6 +407,7 @@ class JobManager:
                         break
                     if a.pause:
                         flush()
+                        self._notify("job_paused", job_id, sim)  # on this thread, between steps: listeners may read sim
                         while a.pause and not a.cancel and not self._stop:
                             self._cv.wait(1.0)
                         continue

@@ -1,8 +1,9 @@
 """The 3D viewer: a viser server that shows the running job, as a listener of the JobManager.
 
-Threads: the manager's worker thread calls `job_started` / `step_done` / `job_ended`; it alone
-touches the simulation's Warp arrays, so frames are gathered there (between steps), and only
-when a client is connected and the frame-rate cap allows. Everything that talks to viser at a
+Threads: the manager's worker thread calls `job_started` / `step_done` / `job_paused` / `job_ended`;
+it alone touches the simulation's Warp arrays, so frames are gathered there (between steps), and only
+when a client is connected and the frame-rate cap allows; the publisher gathers only while the worker
+has said it is paused (a colour change then). Everything that talks to viser at a
 rate (point cloud, plots, parameter display) runs on the viewer's own publisher thread, so a
 slow browser never slows the solver. GUI callbacks run on viser's thread pool and go through
 the manager (`change_params`, `pause`, `resume`) — the same path as the REST routes.
@@ -31,14 +32,12 @@ FULL = 1 << 62  # "every particle" for a gatherer
 
 class Viewer:
     def __init__(self, manager=None, host: str = "127.0.0.1", port: int = 8080, max_points: int = 250_000,
-                 rate_hz: float = 10.0, plot_hz: float = 5.0, plot_points: int = 2000, idle_s: float = 0.5,
-                 label: str = "DFSPH lab"):
+                 rate_hz: float = 10.0, plot_hz: float = 5.0, plot_points: int = 2000, label: str = "DFSPH lab"):
         self.manager = manager
         self.max_points = int(max_points)
         self.frame_interval = 1.0 / rate_hz
         self.plot_interval = 1.0 / plot_hz
         self.plot_points = plot_points
-        self.idle_s = idle_s  # no step for this long: the worker is idle (paused, or a slow step), send every particle
         # viser binds 0.0.0.0 by default and has no authentication: loopback unless told otherwise
         self.server = viser.ViserServer(host=host, port=port, label=label, verbose=False)
         self.host = host
@@ -54,7 +53,6 @@ class Viewer:
         self._gatherer: FrameGatherer | None = None
         self._full_gatherer: FrameGatherer | None = None
         self._last_gather = 0.0
-        self._last_step_time = 0.0
         self._last_dt: float | None = None
         self._sent: tuple[int, bool] | None = None  # (step, full) of the frame shown
         self._pending: Frame | None = None  # newest frame not yet handed to viser (older ones are dropped)
@@ -65,6 +63,7 @@ class Viewer:
         self._gui: dict = {}
         self._ended = None
         self._steps_seen = 0  # steps of the shown job since it started here: 0 means its first step is under way
+        self._paused = False  # the worker said it waits (job_paused) and no step came since: its arrays hold still
         self._status_text = ""
         self._last_status_check = 0.0
         self._cloud = None
@@ -109,8 +108,8 @@ class Viewer:
             self._gatherer = FrameGatherer(sim, self.max_points)
             self._full_gatherer = None
             self._sent, self._pending, self._last_dt = None, None, None
-            self._last_step_time = time.monotonic()
             self._steps_seen = 0
+            self._paused = False
             self._build_scene(sim)
             self._build_gui(job_id, sim)
         self._wake.set()
@@ -120,8 +119,8 @@ class Viewer:
             return
         row = record.to_row() if hasattr(record, "to_row") else dict(record)
         self._last_dt = row.get("dt")
-        self._last_step_time = time.monotonic()
         self._steps_seen += 1
+        self._paused = False
         plots = self._gui.get("plots")
         if plots is not None:
             plots.record(row)
@@ -135,6 +134,16 @@ class Viewer:
             frame = self._gatherer.gather(self._gui["color"].value, self._last_dt)
         self.frames_gathered += 1
         self._pending = frame
+        self._wake.set()
+
+    def job_paused(self, job_id, sim) -> None:
+        """The worker is about to wait: every particle now, from its own thread."""
+        if job_id != self._job:
+            return
+        with self._lock:
+            if self._clients and self._sim is not None:
+                self._pending = self._gather_full()
+            self._paused = True
         self._wake.set()
 
     def job_ended(self, job_id, status) -> None:
@@ -269,7 +278,7 @@ class Viewer:
     def _publish_loop(self) -> None:
         last_plot = 0.0
         while not self._stop.is_set():
-            self._wake.wait(timeout=min(self.plot_interval, self.idle_s) / 2)
+            self._wake.wait(timeout=self.plot_interval / 2)
             self._wake.clear()
             try:
                 frame, self._pending = self._pending, None
@@ -289,15 +298,15 @@ class Viewer:
                 log.exception("viewer publisher")
 
     def _idle_frame(self) -> Frame | None:
-        """While no step comes (paused), send every particle once; also re-send after a colour change."""
+        """While the worker is paused, the full cloud again after a colour change (job_paused sent the first)."""
         with self._lock:
             sim = self._sim
-            if sim is None or not self._clients or time.monotonic() - self._last_step_time < self.idle_s:
-                return None  # running (the next step brings a frame), or nothing to show
+            if sim is None or not self._clients or not self._paused:
+                return None  # running: the next step brings a frame; the arrays are the worker's
             if self._sent == (sim.step_index, True):
                 return None
-            # the worker is idle (paused): reading its arrays from here is safe, a resume mid-gather
-            # at worst shows one mixed frame
+            # paused: the worker waits, so reading its arrays from here is safe; a resume mid-gather at
+            # worst shows one mixed frame
             return self._gather_full()
 
     def _show(self, frame: Frame) -> None:

@@ -16,7 +16,7 @@ MAX_POINTS = 100  # fewer than the scene's fluid particles, so running frames ar
 
 @pytest.fixture(scope="module")
 def live():
-    s = LiveServer(max_points=MAX_POINTS, rate_hz=10.0, idle_s=0.5)
+    s = LiveServer(max_points=MAX_POINTS, rate_hz=10.0)
     with s.client() as c:
         r = c.post("/jobs", json={"scene": TINY_SCENE, "steps": 1_000_000, "checkpoint_interval": 0})
         assert r.status_code == 201, r.text
@@ -103,8 +103,8 @@ def _status_line(page, job_id) -> str:
 
 
 def test_status_is_the_jobs_state_not_the_time_since_a_step(page):
-    # idle after 1 ms without a step: a guess from step timing would read "paused" between most steps
-    s = LiveServer(max_points=MAX_POINTS, rate_hz=20.0, idle_s=0.001)
+    # sampled often: a state guessed from step timing (the old "no step for 0.5 s") read "paused" between slow steps
+    s = LiveServer(max_points=MAX_POINTS, rate_hz=20.0)
     viewer_page = None
     try:
         with s.client() as c:

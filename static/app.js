@@ -32,7 +32,8 @@ async function jobAction(id, what) {
 
 async function pollJobs() {
   let jobs;
-  try { jobs = await api.get("/jobs"); } catch (e) { return; }
+  // the API lists the oldest first, 100 by default: ask for its most, so that new jobs show
+  try { jobs = await api.get("/jobs?limit=1000"); } catch (e) { return; }
   const tbody = $("#jobs tbody");
   const old = new Map([...tbody.children].map((tr) => [tr.dataset.id, tr]));
   for (const j of jobs) {

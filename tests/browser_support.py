@@ -106,6 +106,14 @@ def screenshot(page, name: str) -> Path:
     return path
 
 
+def dismiss_webgl_notice(frame) -> None:
+    """Close viser's "software WebGL" notice (headless Chromium has no GPU) so that it hides nothing in a picture."""
+    close = frame.locator(".mantine-Notification-closeButton")
+    if close.count():
+        close.first.click()
+        frame.locator(".mantine-Notification-root").first.wait_for(state="detached", timeout=5000)
+
+
 def docs_screenshot(page, name: str) -> Path:
     """A screenshot the README shows: written into docs/images/ (and test-artifacts/) each time the test runs."""
     path = screenshot(page, name)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import pytest
-from browser_support import TINY_SCENE, LiveServer, browser_page, docs_screenshot, screenshot, wait_for
+from browser_support import TINY_SCENE, LiveServer, browser_page, dismiss_webgl_notice, docs_screenshot, screenshot, wait_for
 
 pytestmark = pytest.mark.browser
 
@@ -178,6 +178,7 @@ def test_series_follow_the_running_job_or_the_one_clicked(live, page):
         assert all(b["inside"] for row in boxes for b in row), boxes
         assert page.evaluate("() => { const s = document.querySelector('#jobs-section'); return s.scrollWidth <= s.clientWidth; }")
         page.evaluate("() => window.scrollTo(0, 0)")
+        dismiss_webgl_notice(page.frame_locator("#viewer"))
         docs_screenshot(page, "dashboard")
     finally:
         with live.client() as c:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 
 import pytest
-from browser_support import POINT_COUNT_JS, TINY_SCENE, LiveServer, browser_page, docs_screenshot, screenshot, wait_for
+from browser_support import POINT_COUNT_JS, TINY_SCENE, LiveServer, browser_page, dismiss_webgl_notice, docs_screenshot, screenshot, wait_for
 
 from solver import JobSpec, estimate_memory
 
@@ -51,10 +51,7 @@ def test_viewer_receives_the_decimated_then_the_full_cloud(live, page):
         assert c.post(f"/jobs/{live.job_id}/pause").json()["status"] == "paused"
     # paused: every particle, once the worker has been idle a moment
     wait_for(lambda: _points(page) == fluid, 30, what=f"all {fluid} points while paused")
-    close = page.locator(".mantine-Notification-closeButton")  # the software-WebGL notice of headless Chromium
-    if close.count():
-        close.first.click()
-        page.locator(".mantine-Notification-root").first.wait_for(state="detached", timeout=5000)
+    dismiss_webgl_notice(page)
     docs_screenshot(page, "viewer")
     with live.client() as c:
         assert c.post(f"/jobs/{live.job_id}/resume").json()["status"] == "running"
@@ -102,29 +99,17 @@ def _status_line(page, job_id) -> str:
     return page.locator(f"text=/job {job_id} ·/").first.inner_text()
 
 
-def test_status_is_the_jobs_state_not_the_time_since_a_step(page):
-    # sampled often: a state guessed from step timing (the old "no step for 0.5 s") read "paused" between slow steps
-    s = LiveServer(max_points=MAX_POINTS, rate_hz=20.0)
-    viewer_page = None
-    try:
-        with s.client() as c:
-            job_id = c.post("/jobs", json={"scene": TINY_SCENE, "steps": 1_000_000, "checkpoint_interval": 0}).json()["id"]
-            wait_for(lambda: s.manager.live(job_id) and s.manager.live(job_id)["step"] > 2, 60, what="the job to run")
-            viewer_page = page.context.new_page()  # one playwright per module: a page of the module's browser
-            viewer_page.goto(s.viewer.url)
-            wait_for(lambda: _points(viewer_page) > 0, 30, what="the viewer's points")
-            seen = set()
-            for _ in range(20):
-                seen.add(_status_line(viewer_page, job_id))
-                time.sleep(0.1)
-            assert seen == {f"job {job_id} · running"}, seen
-            c.post(f"/jobs/{job_id}/pause")
-            wait_for(lambda: _status_line(viewer_page, job_id) == f"job {job_id} · paused", 10, what="paused")
-            c.post(f"/jobs/{job_id}/resume")
-            wait_for(lambda: _status_line(viewer_page, job_id) == f"job {job_id} · running", 10, what="running again")
-            c.delete(f"/jobs/{job_id}")
-            wait_for(lambda: _status_line(viewer_page, job_id) == f"job {job_id} · cancelled", 30, what="cancelled")
-    finally:
-        if viewer_page is not None:
-            viewer_page.close()
-        s.close()
+def test_status_is_the_jobs_state_not_the_time_since_a_step(live, page):
+    # the module's job, in its own viewer (a second server here would run a second worker: two Warp
+    # simulations on two threads of one process)
+    job_id = live.job_id
+    seen = set()
+    for _ in range(20):  # sampled often: the old guess from step timing read "paused" between slow steps
+        seen.add(_status_line(page, job_id))
+        time.sleep(0.1)
+    assert seen == {f"job {job_id} · running"}, seen
+    with live.client() as c:
+        c.post(f"/jobs/{job_id}/pause")
+        wait_for(lambda: _status_line(page, job_id) == f"job {job_id} · paused", 10, what="paused")
+        c.post(f"/jobs/{job_id}/resume")
+        wait_for(lambda: _status_line(page, job_id) == f"job {job_id} · running", 10, what="running again")

@@ -24,7 +24,10 @@ from solver.simulation import DEFAULT_MAX_PARTICLES
 
 from . import __version__, experiments, export
 from .api_models import ExperimentRequest, JobCreated, JobRequest, ParamsAccepted, ParamsPatch
+from .docs_pages import mount_docs
+from .experiment_plots import add_plot_route
 from .jobs import JobError, JobManager
+from .launch import add_launch_routes
 from .limits import Limits
 from .security import DEFAULT_MAX_BODY_BYTES, BodySizeLimit, LastResort, LoopbackHostOnly, SameOriginOnly, token_checker
 from .static_files import mount_static
@@ -91,11 +94,12 @@ def create_app(data_dir: str | Path = "data", device: str | None = None, token: 
             # the store stays open: an app may see several lifespans (test clients), each restarting the worker
             manager.stop()
 
-    app = FastAPI(title="DFSPH lab", version=__version__, lifespan=lifespan,
+    app = FastAPI(title="DFSPH lab", version=__version__, lifespan=lifespan, docs_url=None, redoc_url=None,  # see mount_docs
                   description="Queue DFSPH simulations, steer their parameters live, run parameter sweeps and export results.")
     app.state.store = store
     app.state.manager = manager
     mount_static(app)  # the dashboard at /
+    mount_docs(app)  # /docs and /redoc, offline
     app.state.viewer_url = None  # the viewer sets this when it serves (see server/viewer.py)
     app.add_middleware(LastResort)  # innermost: a bug answers 500 with a detail and keeps the connection
     app.add_middleware(BodySizeLimit, max_bytes=max_body_bytes)
@@ -224,6 +228,9 @@ def create_app(data_dir: str | Path = "data", device: str | None = None, token: 
         statuses = [store.get_job(i)["status"] for i in exp["job_ids"]]
         return {"id": exp_id, "sweep": exp["sweep"], "repeats": exp["repeats"], "jobs": exp["job_ids"],
                 "done": all(s in ("done", "failed", "cancelled") for s in statuses), "rows": rows}
+
+    add_launch_routes(app, manager, max_sweep_jobs)  # /presets, /jobs/estimate, /experiments/estimate
+    add_plot_route(app, store)  # /experiments/{id}/plot
 
     # ------------------------------------------------------------------ health
     @app.get("/health", summary="ok (200) when the worker is alive and the store can write; 503 and why otherwise")

@@ -156,6 +156,9 @@ class _LocalControl:
     def job_started(self, sim) -> None:
         self.m._notify("job_started", self.a.job_id, sim)
 
+    def job_paused(self, sim) -> None:
+        self.m._notify("job_paused", self.a.job_id, sim)
+
     def step_done(self, sim, record) -> None:
         if self.m._listeners:
             self.m._notify("step_done", self.a.job_id, sim, record)

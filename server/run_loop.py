@@ -64,6 +64,9 @@ class RunControl(Protocol):
     def job_started(self, sim: Simulation) -> None:
         """Listeners: the simulation is built (they may read it)."""
 
+    def job_paused(self, sim: Simulation) -> None:
+        """Listeners: the job pauses, between steps, on this thread (they may read it)."""
+
     def step_done(self, sim: Simulation, record: StepRecord) -> None:
         """Listeners: after each step; must be quick."""
 
@@ -170,6 +173,7 @@ class JobRun:
                                            f"the simulated time {spec.time:g} s", s)
                 if command == "pause":
                     self._flush()
+                    self.control.job_paused(sim)
                     self.control.wait_paused()
                     continue
                 changes = scheduled.pop(s, {}) | live_changes

@@ -2,7 +2,9 @@
 // series, experiment tables and the 3D viewer (an iframe on viser's own port, URL from /health).
 "use strict";
 const $ = (sel) => document.querySelector(sel);
-const state = { selected: null, charts: null, openapi: null, getValue: null, viewerUrl: null, seriesBusy: false };
+// selected: the job whose series are drawn; pinned: chosen by a click (else the plots follow the
+// running job, or the latest when none runs)
+const state = { selected: null, pinned: false, charts: null, openapi: null, getValue: null, viewerUrl: null, seriesBusy: false };
 window.dashboard = state; // for tests and the console
 
 function fmt(v, digits = 3) { return v === null || v === undefined ? "" : typeof v === "number" ? Number(v.toPrecision(digits)).toString() : String(v); }
@@ -30,41 +32,49 @@ async function jobAction(id, what) {
 
 async function pollJobs() {
   let jobs;
-  try { jobs = await api.get("/jobs"); } catch (e) { return; }
+  // the API lists the oldest first, 100 by default: ask for its most, so that new jobs show
+  try { jobs = await api.get("/jobs?limit=1000"); } catch (e) { return; }
   const tbody = $("#jobs tbody");
-  tbody.innerHTML = "";
+  const old = new Map([...tbody.children].map((tr) => [tr.dataset.id, tr]));
   for (const j of jobs) {
-    const tr = document.createElement("tr");
-    tr.dataset.id = j.id;
-    tr.className = j.id === state.selected ? "selected" : "";
     const pct = Math.round(100 * (j.progress || 0));
     const failure = j.failure ? ` title="${j.failure.reason} (step ${j.failure.step})"` : "";
-    tr.innerHTML = `<td>${j.id}</td><td>${(j.spec && j.spec.scene && j.spec.scene.kind) || ""}</td>
+    const buttons = [];
+    if (j.status === "running") buttons.push("pause");
+    if (j.status === "paused" || j.status === "interrupted") buttons.push("resume");
+    if (["queued", "running", "paused", "interrupted"].includes(j.status)) buttons.push("cancel");
+    const html = `<td>${j.id}</td>
+      <td>${(j.spec && j.spec.scene && j.spec.scene.kind) || ""}</td>
       <td class="status status-${j.status}"${failure}>${j.status}</td>
-      <td><span class="bar"><span style="width:${pct}%"></span></span> ${pct}%</td>
-      <td>${j.step ?? ""}${j.total_steps ? " / " + j.total_steps : ""}</td><td>${fmt(j.ms_per_step)}</td><td class="actions"></td>`;
-    const actions = tr.querySelector(".actions");
-    const add = (label, what) => {
-      const b = document.createElement("button");
-      b.textContent = label;
-      b.onclick = (ev) => { ev.stopPropagation(); jobAction(j.id, what); };
-      actions.append(b);
-    };
-    if (j.status === "running") add("pause", "pause");
-    if (j.status === "paused" || j.status === "interrupted") add("resume", "resume");
-    if (["queued", "running", "paused", "interrupted"].includes(j.status)) add("cancel", "cancel");
-    tr.onclick = () => selectJob(j.id);
-    tbody.append(tr);
+      <td class="progress"><span class="bar"><span style="width:${pct}%"></span></span> ${pct}%</td>
+      <td>${j.step ?? ""}${j.total_steps ? " / " + j.total_steps : ""}</td><td>${fmt(msPerStep(j))}</td>
+      <td class="actions">${buttons.map((b) => `<button type="button" data-action="${b}">${b}</button>`).join("")}</td>`;
+    // rows are kept and a row is redrawn only when it changed: what the pointer is on stays put between polls
+    let tr = old.get(String(j.id));
+    old.delete(String(j.id));
+    if (!tr) { tr = document.createElement("tr"); tr.dataset.id = j.id; tbody.append(tr); }
+    if (tr.dataset.html !== html) { tr.innerHTML = html; tr.dataset.html = html; }
+    tr.classList.toggle("selected", j.id === state.selected);
   }
-  if (state.selected === null && jobs.length) selectJob(jobs[0].id);
+  old.forEach((tr) => tr.remove());
+  if (!state.pinned) {
+    const running = jobs.find((j) => j.status === "running");
+    const follow = running || jobs[jobs.length - 1];
+    if (follow) selectJob(follow.id, false);
+  }
 }
 
-function selectJob(id) {
+// the live EMA while a job runs; its summary's median once it has ended
+function msPerStep(j) { return j.ms_per_step ?? (j.summary ? j.summary.ms_per_step_median : null); }
+
+function selectJob(id, pinned) {
+  state.pinned = pinned;
+  $("#series-follow").hidden = !pinned;
+  $("#series-job").textContent = `job ${id}${pinned ? "" : " (following the running or latest job)"}`;
   if (state.selected === id) return;
   state.selected = id;
   if (state.charts) state.charts.destroy();
   state.charts = new seriesPlots.JobCharts($("#plots"));
-  $("#series-job").textContent = `job ${id}`;
   document.querySelectorAll("#jobs tbody tr").forEach((tr) => tr.classList.toggle("selected", Number(tr.dataset.id) === id));
   pollSeries();
 }
@@ -82,8 +92,55 @@ async function pollSeries() {
 
 function launchPath() { return document.querySelector("input[name=mode]:checked").value === "experiment" ? "/experiments" : "/jobs"; }
 
+// ------------------------------------------------------------------ launch: presets, estimate, confirm
+const CONFIRM_SECONDS = 180; // a launch estimated longer than this asks first: one job blocks the queue
+const JOB_ONLY = ["snapshot_interval", "checkpoint_interval"];
+
+function presetValue() {
+  const p = state.presets && state.presets.presets.find((x) => x.name === $("#launch-preset").value);
+  if (!p) return {};
+  $("#launch-preset-help").textContent = p.description;
+  if (launchPath() === "/jobs") return p.request;
+  const base = Object.fromEntries(Object.entries(p.request).filter(([k]) => !JOB_ONLY.includes(k)));
+  return { base, snapshot_interval: p.request.snapshot_interval };
+}
+
 function buildLaunchForm() {
-  state.getValue = schemaForm.buildForm(state.openapi, launchPath(), $("#launch-fields"));
+  state.getValue = schemaForm.buildForm(state.openapi, launchPath(), $("#launch-fields"), presetValue());
+  updateEstimate();
+}
+
+function fmtSeconds(s) {
+  if (s < 90) return `${Math.max(1, Math.round(s))} s`;
+  if (s < 5400) return `${Math.round(s / 60)} min`;
+  return `${(s / 3600).toFixed(1)} h`;
+}
+
+function fmtBytes(b) { return b >= 2 ** 30 ? `${(b / 2 ** 30).toFixed(2)} GiB` : `${(b / 2 ** 20).toFixed(1)} MiB`; }
+
+async function fetchEstimate() {
+  return api.post(`${launchPath()}/estimate`, state.getValue());
+}
+
+function estimateText(e) {
+  const jobs = e.jobs !== undefined ? `${e.jobs} jobs · ` : "";
+  return `${jobs}${e.fluid.toLocaleString("en")} fluid particles · ${fmtBytes(e.bytes)} · ${e.steps.toLocaleString("en")}` +
+    `${e.steps_exact ? "" : "+"} steps · about ${fmtSeconds(e.seconds)} on ${e.device}`;
+}
+
+let estimateTimer = null;
+function scheduleEstimate() { clearTimeout(estimateTimer); estimateTimer = setTimeout(updateEstimate, 300); }
+
+async function updateEstimate() {
+  const box = $("#launch-estimate");
+  try {
+    const e = await fetchEstimate();
+    state.estimate = e;
+    if (e.refused) { box.className = "error"; box.textContent = `would be refused: ${e.refused}`; return; }
+    box.className = e.seconds > CONFIRM_SECONDS ? "warn" : "";
+    box.textContent = estimateText(e);
+    box.title = e.basis || "";
+  } catch (err) { state.estimate = null; box.className = "error"; box.textContent = err.message; }
 }
 
 async function launch(ev) {
@@ -91,6 +148,15 @@ async function launch(ev) {
   const path = launchPath();
   const out = $("#launch-result");
   try {
+    let e = null;
+    try { e = await fetchEstimate(); } catch (err) { /* invalid: the submit below says why */ }
+    if (e && !e.refused && e.seconds > CONFIRM_SECONDS &&
+        !window.confirm(`Estimated ${fmtSeconds(e.seconds)} on ${e.device} (${estimateText(e)}). ` +
+                        "The queue runs one job at a time and a step cannot be interrupted. Queue it anyway?")) {
+      out.className = "error";
+      out.textContent = "not queued";
+      return;
+    }
     const r = await api.post(path, state.getValue());
     out.className = "ok";
     if (path === "/experiments") {
@@ -110,6 +176,15 @@ function rememberExperiment(id) {
   showExperiments();
 }
 
+// the plots of an experiment, drawn by the server; their URL changes when a job of it finishes
+function experimentPlots(id, e) {
+  const finished = e.rows.reduce((n, r) => n + (r.done || 0) + (r.failed || 0), 0);
+  const kinds = ["cost_error"];
+  if (e.rows.some((r) => Object.keys(r).some((k) => /^force_.*_y_mean$/.test(k)))) kinds.push("force");
+  return kinds.map((k) => `<img class="experiment-plot" data-kind="${k}" alt="experiment ${id}: ${k.replace("_", " ")} plot"
+    src="/experiments/${id}/plot?kind=${k}&format=svg&v=${finished}">`).join("");
+}
+
 async function showExperiments() {
   const box = $("#experiments");
   const ids = JSON.parse(localStorage.getItem("experiments") || "[]");
@@ -121,13 +196,22 @@ async function showExperiments() {
       const head = cols.map((c) => `<th>${c}</th>`).join("");
       const body = e.rows.map((r) => `<tr>${cols.map((c) => `<td>${fmt(r[c], 4)}</td>`).join("")}</tr>`).join("");
       parts.push(`<h3>experiment ${id} ${e.done ? "(done)" : "(running)"}</h3>
-        <table class="experiment" data-id="${id}"><thead><tr>${head}</tr></thead><tbody>${body}</tbody></table>`);
+        <table class="experiment" data-id="${id}"><thead><tr>${head}</tr></thead><tbody>${body}</tbody></table>
+        <div class="experiment-plots" data-id="${id}">${experimentPlots(id, e)}</div>`);
     } catch (err) { parts.push(`<p class="error">experiment ${id}: ${err.message}</p>`); }
   }
-  box.innerHTML = parts.join("");
+  const html = parts.join("");
+  if (html !== state.experimentsHtml) { state.experimentsHtml = html; box.innerHTML = html; } // unchanged: keep the images
 }
 
 async function main() {
+  $("#jobs tbody").addEventListener("click", (ev) => {
+    const tr = ev.target.closest("tr[data-id]");
+    if (!tr) return;
+    const action = ev.target.closest("button[data-action]");
+    if (action) jobAction(Number(tr.dataset.id), action.dataset.action); else selectJob(Number(tr.dataset.id), true);
+  });
+  $("#series-follow").addEventListener("click", () => { state.pinned = false; $("#series-follow").hidden = true; pollJobs(); });
   $("#experiment-load").addEventListener("submit", (ev) => { ev.preventDefault(); rememberExperiment(Number($("#experiment-id").value)); });
   pollHealth(); pollJobs(); showExperiments();
   setInterval(pollJobs, 1000);
@@ -139,8 +223,16 @@ async function main() {
     $("#launch-fields").innerHTML = `<p class="error">no API schema: ${e.message}</p>`;
     return;
   }
+  try {
+    state.presets = await api.get("/presets");
+    for (const p of state.presets.presets) $("#launch-preset").append(new Option(p.name, p.name));
+    $("#launch-preset").value = state.presets.default;
+  } catch (e) { $("#launch-preset-help").textContent = `no presets: ${e.message}`; }
   buildLaunchForm();
   document.querySelectorAll("input[name=mode]").forEach((r) => r.addEventListener("change", buildLaunchForm));
+  $("#launch-preset").addEventListener("change", buildLaunchForm);
+  $("#launch-fields").addEventListener("input", scheduleEstimate);
+  $("#launch-fields").addEventListener("change", scheduleEstimate);
   $("#launch").addEventListener("submit", launch);
 }
 main();

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import pytest
-from browser_support import TINY_SCENE, LiveServer, browser_page, screenshot, wait_for
+from browser_support import TINY_SCENE, LiveServer, browser_page, dismiss_webgl_notice, docs_screenshot, screenshot, wait_for
 
 pytestmark = pytest.mark.browser
+
+SPHERE_SCENE = {"kind": "immersed_sphere", "box": [0.5, 0.5, 0.5], "fluid_height": 0.5, "radius": 0.12, "spacing": 0.05, "settle_time": 0.0}
 
 
 @pytest.fixture(scope="module")
@@ -41,8 +43,52 @@ def test_dashboard_lists_jobs(live, page):
     screenshot(page, "dashboard_jobs")
 
 
+def _estimate_text(page) -> str:
+    return page.inner_text("#launch-estimate")
+
+
+def test_form_starts_small_on_the_cpu_and_asks_before_a_long_job(live, page):
+    # the CPU's preset, with its size and cost shown before anything is submitted
+    page.wait_for_function("() => /fluid particles/.test(document.querySelector('#launch-estimate').textContent)", timeout=15000)
+    assert page.input_value("#launch-preset") == "small dam break"
+    assert page.input_value("[name='scene.spacing']") == "0.04"
+    text = _estimate_text(page)
+    assert "2,250 fluid particles" in text and "400 steps" in text and "on cpu" in text
+    assert "MiB" in text and "about" in text
+    # the paper's scene: 1.15 M particles, hours on the CPU; the estimate follows the form
+    page.select_option("#launch-preset", "paper's dam break 1.1 M")
+    page.wait_for_function("() => /1,152,000 fluid particles/.test(document.querySelector('#launch-estimate').textContent)",
+                           timeout=15000)
+    assert page.get_attribute("#launch-estimate", "class") == "warn" and " h on cpu" in _estimate_text(page)
+    page.fill("[name='steps']", "2")  # typing changes it: two steps of 1.15 M particles
+    page.wait_for_function("() => /· 2 steps/.test(document.querySelector('#launch-estimate').textContent)", timeout=15000)
+    page.fill("[name='steps']", "1000")
+    page.wait_for_function("() => /1,000 steps/.test(document.querySelector('#launch-estimate').textContent)", timeout=15000)
+    with live.client() as c:
+        before = len(c.get("/jobs").json())
+    dialogs = []
+
+    def refuse(dialog):
+        dialogs.append(dialog.message)
+        dialog.dismiss()
+
+    page.on("dialog", refuse)
+    try:
+        page.click("#launch-submit")
+        page.wait_for_function("() => document.querySelector('#launch-result').textContent === 'not queued'", timeout=15000)
+    finally:
+        page.remove_listener("dialog", refuse)
+    assert len(dialogs) == 1 and "1,152,000 fluid particles" in dialogs[0] and "Queue it anyway?" in dialogs[0]
+    with live.client() as c:
+        assert len(c.get("/jobs").json()) == before  # nothing queued
+    page.locator("#launch-section").scroll_into_view_if_needed()
+    screenshot(page, "dashboard_launch_estimate")
+    page.select_option("#launch-preset", "small dam break")
+
+
 def test_launch_form_runs_a_job(live, page):
     page.locator("input[name=mode][value=job]").check()
+    page.click("details[data-name='params'] > summary")  # the solver parameters start folded
     page.select_option("select[name='scene.kind']", "hydrostatic")
     for name, value in [("scene.spacing", "0.1"), ("scene.box.0", "0.5"), ("scene.box.1", "1"), ("scene.box.2", "0.5"),
                         ("scene.fluid_height", "0.5"), ("scene.settle_time", "0"), ("steps", "40"),
@@ -87,6 +133,60 @@ def test_series_plot_receives_data(live, page):
     screenshot(page, "dashboard_series")
 
 
+def _selected(page):
+    return page.evaluate("() => window.dashboard.selected")
+
+
+def test_series_follow_the_running_job_or_the_one_clicked(live, page):
+    if page.locator("#series-follow").is_visible():
+        page.click("#series-follow")  # an earlier test pinned a job by clicking it
+    with live.client() as c:
+        done_id = c.post("/jobs", json={"scene": TINY_SCENE, "steps": 5}).json()["id"]
+        wait_for(lambda: _job(live, done_id)["status"] == "done", 60, what="the short job")
+        long_id = c.post("/jobs", json={"scene": TINY_SCENE, "steps": 1_000_000, "checkpoint_interval": 0}).json()["id"]
+        queued_id = c.post("/jobs", json={"scene": SPHERE_SCENE, "steps": 5}).json()["id"]
+    try:
+        wait_for(lambda: _job(live, long_id)["status"] == "running", 60, what="the long job to run")
+        # not job 1, not the one done: the running one, and its rows
+        page.wait_for_function(f"() => window.dashboard.selected === {long_id} && window.dashboard.charts.rows.length > 3", timeout=15000)
+        assert page.evaluate("() => window.dashboard.charts.rows[0].step") == 1
+        # a click pins a job; "follow" goes back to the running one
+        page.locator(f"#jobs tbody tr[data-id='{done_id}']").click()
+        page.wait_for_function(f"() => window.dashboard.charts.rows.length === 5 && window.dashboard.selected === {done_id}", timeout=15000)
+        page.wait_for_timeout(1500)  # a few polls: the plots stay on the clicked job
+        assert _selected(page) == done_id
+        page.click("#series-follow")
+        page.wait_for_function(f"() => window.dashboard.selected === {long_id}", timeout=15000)
+
+        # ms/step for the finished job, from its summary
+        with live.client() as c:
+            median = c.get(f"/jobs/{done_id}").json()["summary"]["ms_per_step_median"]
+        ms_cell = page.locator(f"#jobs tbody tr[data-id='{done_id}'] td").nth(5)
+        assert float(ms_cell.inner_text()) == pytest.approx(median, rel=1e-2)
+        # the running job's buttons are whole, inside the jobs panel (no clipped "pause ca")
+        page.wait_for_function(f"() => document.querySelectorAll(\"#jobs tr[data-id='{long_id}'] .actions button\").length === 2",
+                               timeout=15000)
+        # measured in one go: the table is redrawn every second
+        boxes = page.evaluate("""(ids) => {
+          const panel = document.querySelector('#jobs-section').getBoundingClientRect();
+          return ids.map((id) => [...document.querySelectorAll(`#jobs tr[data-id='${id}'] .actions button`)].map((b) => {
+            const r = b.getBoundingClientRect();
+            return {label: b.textContent, inside: r.left >= panel.left && r.right <= panel.right && r.width > 0};
+          }));
+        }""", [long_id, queued_id])
+        assert [[b["label"] for b in row] for row in boxes] == [["pause", "cancel"], ["cancel"]]
+        assert all(b["inside"] for row in boxes for b in row), boxes
+        assert page.evaluate("() => { const s = document.querySelector('#jobs-section'); return s.scrollWidth <= s.clientWidth; }")
+        page.evaluate("() => window.scrollTo(0, 0)")
+        dismiss_webgl_notice(page.frame_locator("#viewer"))
+        docs_screenshot(page, "dashboard")
+    finally:
+        with live.client() as c:
+            c.delete(f"/jobs/{queued_id}")
+            c.delete(f"/jobs/{long_id}")
+        wait_for(lambda: _job(live, long_id)["status"] == "cancelled", 60, what="the long job to stop")
+
+
 def test_viewer_iframe_comes_from_health(live, page):
     with live.client() as c:
         url = c.get("/health").json()["viewer"]
@@ -114,6 +214,27 @@ def test_experiment_from_the_form_gives_its_table(live, page):
     assert table.locator("tbody tr").count() == len(rows) == 2
     header = table.locator("thead").inner_text()
     assert "density_threshold" in header
+    # its picture, drawn by the server: run time against error (no solid here, so no force plot)
+    plot_loaded = "(sel) => { const i = document.querySelector(sel); return i && i.complete && i.naturalWidth > 0; }"
+    page.wait_for_function(plot_loaded, arg=f".experiment-plots[data-id='{exp_id}'] img[data-kind='cost_error']", timeout=15000)
+    assert page.locator(f".experiment-plots[data-id='{exp_id}'] img").count() == 1
     table.scroll_into_view_if_needed()
     screenshot(page, "dashboard_experiment")
     page.locator("input[name=mode][value=job]").check()
+
+    # a sphere experiment queued over REST, shown by its id: the force plot too
+    with live.client() as c:
+        sphere = c.post("/experiments", json={"base": {"scene": SPHERE_SCENE, "steps": 10},
+                                              "sweep": {"params.warm_start": ["off", "splishsplash"]}}).json()["id"]
+        wait_for(lambda: c.get(f"/experiments/{sphere}").json()["done"], 120, what="the sphere experiment")
+        svg = c.get(f"/experiments/{sphere}/plot", params={"kind": "force", "format": "svg"}).text
+    page.fill("#experiment-id", str(sphere))
+    page.click("#experiment-load button")
+    for kind in ("cost_error", "force"):
+        page.wait_for_function(plot_loaded, arg=f".experiment-plots[data-id='{sphere}'] img[data-kind='{kind}']", timeout=20000)
+    # the image shown is the API's plot of this experiment (same SVG bytes)
+    shown = page.evaluate(f"""async () => {{ const i = document.querySelector(".experiment-plots[data-id='{sphere}'] img[data-kind='force']");
+                                               return await (await fetch(i.src)).text(); }}""")
+    assert shown == svg and "warm_start = splishsplash" in shown
+    page.locator(f".experiment-plots[data-id='{sphere}']").scroll_into_view_if_needed()
+    docs_screenshot(page, "dashboard_experiment_plots")

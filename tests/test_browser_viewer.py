@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 
 import pytest
-from browser_support import POINT_COUNT_JS, TINY_SCENE, LiveServer, browser_page, screenshot, wait_for
+from browser_support import POINT_COUNT_JS, TINY_SCENE, LiveServer, browser_page, dismiss_webgl_notice, docs_screenshot, screenshot, wait_for
 
 from solver import JobSpec, estimate_memory
 
@@ -16,7 +16,7 @@ MAX_POINTS = 100  # fewer than the scene's fluid particles, so running frames ar
 
 @pytest.fixture(scope="module")
 def live():
-    s = LiveServer(max_points=MAX_POINTS, rate_hz=10.0, idle_s=0.5)
+    s = LiveServer(max_points=MAX_POINTS, rate_hz=10.0)
     with s.client() as c:
         r = c.post("/jobs", json={"scene": TINY_SCENE, "steps": 1_000_000, "checkpoint_interval": 0})
         assert r.status_code == 201, r.text
@@ -51,7 +51,8 @@ def test_viewer_receives_the_decimated_then_the_full_cloud(live, page):
         assert c.post(f"/jobs/{live.job_id}/pause").json()["status"] == "paused"
     # paused: every particle, once the worker has been idle a moment
     wait_for(lambda: _points(page) == fluid, 30, what=f"all {fluid} points while paused")
-    screenshot(page, "viewer_paused")
+    dismiss_webgl_notice(page)
+    docs_screenshot(page, "viewer")
     with live.client() as c:
         assert c.post(f"/jobs/{live.job_id}/resume").json()["status"] == "running"
     wait_for(lambda: _points(page) == MAX_POINTS, 30, what="the decimated cloud again")
@@ -92,3 +93,23 @@ def test_viewer_embedded_in_dashboard(live, page):
         screenshot(dash, "dashboard_with_viewer")
     finally:
         dash.close()
+
+
+def _status_line(page, job_id) -> str:
+    return page.locator(f"text=/job {job_id} ·/").first.inner_text()
+
+
+def test_status_is_the_jobs_state_not_the_time_since_a_step(live, page):
+    # the module's job, in its own viewer (a second server here would run a second worker: two Warp
+    # simulations on two threads of one process)
+    job_id = live.job_id
+    seen = set()
+    for _ in range(20):  # sampled often: the old guess from step timing read "paused" between slow steps
+        seen.add(_status_line(page, job_id))
+        time.sleep(0.1)
+    assert seen == {f"job {job_id} · running"}, seen
+    with live.client() as c:
+        c.post(f"/jobs/{job_id}/pause")
+        wait_for(lambda: _status_line(page, job_id) == f"job {job_id} · paused", 10, what="paused")
+        c.post(f"/jobs/{job_id}/resume")
+        wait_for(lambda: _status_line(page, job_id) == f"job {job_id} · running", 10, what="running again")

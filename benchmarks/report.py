@@ -166,7 +166,7 @@ def full_table(rows: list[Row], prefix: str = "") -> str:
     out = ["| experiment | paper (their GPU) | ours | card, commit, source |", "| --- | --- | --- | --- |"]
     for label, paper, cell in TABLE:
         lk.used = []
-        out.append(f"| {label} | {paper} | {lk.fill(cell)} | {provenance(lk.used).replace('](benchmarks/', f'](' + prefix + 'benchmarks/')} |")
+        out.append(f"| {label} | {paper} | {lk.fill(cell)} | {provenance(lk.used).replace('](benchmarks/', '](' + prefix + 'benchmarks/')} |")
     return "\n".join(out)
 
 

@@ -1,0 +1,247 @@
+"""Scenes of one's own: a container, fluid blocks and solids, described in a file (JSON or YAML).
+
+A `SceneDescription` is a pydantic model like every other setting. Everything that can be checked
+before a run is checked when it is validated: mesh files found, readable, closed, consistently
+oriented and not self-intersecting; every fluid block and solid inside the container; no two
+solids overlapping. Meshes are read once per file version (cached), so validating a spec again is cheap.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from functools import lru_cache
+from pathlib import Path
+from typing import Annotated, Literal, Union
+
+import numpy as np
+from pydantic import Field, model_validator
+
+from .config import Vec3, _Strict
+from .errors import ConfigError
+from .geometry import Box, Cylinder, GeometryError, MeshShape, Shape, Sphere, TriangleMesh, load_mesh
+from .geometry.intersect import intersecting_pairs
+
+Name = Annotated[str, Field(pattern=r"^[A-Za-z0-9_][A-Za-z0-9_.-]{0,39}$", description="a name: letters, digits, _ . - (at most 40)")]
+
+
+class BoxShape(_Strict):
+    type: Literal["box"] = "box"
+    lo: Vec3 = Field(description="lower corner [m]")
+    hi: Vec3 = Field(description="upper corner [m]")
+
+    @model_validator(mode="after")
+    def _ordered(self) -> BoxShape:
+        if any(h <= l for l, h in zip(self.lo, self.hi)):
+            raise ValueError("a box's hi must exceed its lo on every axis")
+        return self
+
+    def shape(self) -> Shape:
+        return Box(self.lo, self.hi)
+
+
+class SphereShape(_Strict):
+    type: Literal["sphere"] = "sphere"
+    center: Vec3 = Field(description="centre [m]")
+    radius: float = Field(gt=0.0, description="radius [m]")
+
+    def shape(self) -> Shape:
+        return Sphere(self.center, self.radius)
+
+
+class CylinderShape(_Strict):
+    type: Literal["cylinder"] = "cylinder"
+    center: Vec3 = Field(description="centre [m]")
+    radius: float = Field(gt=0.0, description="radius [m]")
+    height: float = Field(gt=0.0, description="length along its axis [m]")
+    axis: Literal["x", "y", "z"] = Field("y", description="the coordinate axis it stands along")
+
+    def shape(self) -> Shape:
+        return Cylinder(self.center, self.radius, self.height, self.axis)
+
+
+class MeshFile(_Strict):
+    """A closed triangle mesh: read from an OBJ/STL/PLY file, or given inline as vertices and faces."""
+
+    type: Literal["mesh"] = "mesh"
+    path: str | None = Field(None, description="mesh file (OBJ, STL, PLY, OFF); relative paths are relative to the scene file")
+    vertices: list[Vec3] | None = Field(None, description="inline mesh: vertex positions [m] (instead of path)")
+    faces: list[tuple[int, int, int]] | None = Field(None, description="inline mesh: triangles as vertex indices")
+    scale: float = Field(1.0, gt=0.0, description="factor applied to the mesh's coordinates")
+    translate: Vec3 = Field((0.0, 0.0, 0.0), description="offset added after scaling [m]")
+
+    @model_validator(mode="after")
+    def _readable(self) -> MeshFile:
+        if (self.path is None) == (self.vertices is None):
+            raise ValueError("a mesh needs either path or vertices and faces")
+        if (self.vertices is None) != (self.faces is None):
+            raise ValueError("an inline mesh needs both vertices and faces")
+        self.shape()  # read and check now: a bad mesh is refused before anything runs
+        return self
+
+    def shape(self) -> Shape:
+        return _mesh_shape(self.path, None if self.vertices is None else json.dumps([self.vertices, self.faces]), self.scale, self.translate)
+
+
+@lru_cache(maxsize=64)
+def _inline_mesh(data: str) -> TriangleMesh:
+    v, f = json.loads(data)
+    v, f = np.asarray(v, dtype=np.float64).reshape(-1, 3), np.asarray(f, dtype=np.int64).reshape(-1, 3)
+    if len(f) and (f.min() < 0 or f.max() >= len(v)):
+        raise GeometryError("inline mesh: a face refers to a vertex that does not exist")
+    return TriangleMesh(v, f, "inline mesh").checked()
+
+
+@lru_cache(maxsize=64)
+def _mesh_shape_cached(mesh: TriangleMesh, scale: float, translate: tuple) -> MeshShape:
+    return MeshShape(mesh.transformed(scale, translate))
+
+
+def _mesh_shape(path, inline, scale, translate) -> MeshShape:
+    mesh = load_mesh(path) if path is not None else _inline_mesh(inline)
+    return _mesh_shape_cached(mesh, float(scale), tuple(translate))
+
+
+AnyShape = Annotated[Union[BoxShape, SphereShape, CylinderShape, MeshFile], Field(discriminator="type")]
+VolumeShape = Annotated[Union[BoxShape, MeshFile], Field(discriminator="type")]
+
+
+class FluidBlock(_Strict):
+    name: Name = "fluid"
+    shape: VolumeShape = Field(description="the region filled with fluid particles on the lattice (a box, or a closed mesh's volume)")
+
+
+class SolidSpec(_Strict):
+    name: Name
+    shape: AnyShape
+    measure: bool = Field(True, description="measure the force and torque the fluid exerts on it, every step")
+    shell_offset: float = Field(
+        0.06, ge=-0.5, lt=0.5, description="its boundary particles sit (½ − shell_offset)·d inside its surface [spacings]"
+    )
+
+
+class SceneDescription(_Strict):
+    """A scene of one's own: a container, fluid blocks and solids (boxes, spheres, cylinders, meshes)."""
+
+    kind: Literal["custom"] = "custom"
+    spacing: float = Field(0.05, gt=0.0, description="particle spacing d = 2r [m]")
+    container: VolumeShape = Field(description="the closed tank the fluid stays in (a box, or a closed mesh)")
+    fluids: list[FluidBlock] = Field(min_length=1, max_length=64, description="fluid blocks; where they overlap, the lattice is filled once")
+    solids: list[SolidSpec] = Field(default_factory=list, max_length=64, description="static solids in the fluid")
+    clearance: float = Field(
+        0.25, ge=0.0, le=2.0, description="fluid lattice points nearer than this to a wall or solid surface are left out [spacings]"
+    )
+    settle_time: float = Field(0.0, ge=0.0, description="settling phase [s] before force statistics start")
+    settle_damping: float = Field(0.0, ge=0.0, lt=1.0, description="fraction of the velocity removed each step of the settling phase")
+    track_front: bool = Field(False, description="record the fluid's largest x each step (the dam break's front)")
+    keep_fluid_out: bool = Field(False, description="every step, put fluid particles that crossed a sphere's shell back out")
+    remove_trapped: bool = Field(False, description="at the end of the settling phase, take out fluid particles inside a sphere's shell")
+
+    @model_validator(mode="after")
+    def _consistent(self) -> SceneDescription:
+        names = [s.name for s in self.solids]
+        dup = sorted({n for n in names if names.count(n) > 1} | ({"container"} & set(names)))
+        if dup:
+            raise ValueError(f"solid names must be unique and not 'container': {', '.join(dup)}")
+        check_layout(self)
+        return self
+
+
+# ---------------------------------------------------------------- layout checks
+
+def contains(outer: Shape, inner: Shape, tol: float) -> bool:
+    """Is `inner` inside `outer` (touching allowed)? Boxes exactly; else the vertices of inner's mesh all
+    inside outer and no face of one crossing the other's."""
+    if isinstance(outer, Box):  # convex: the bounds decide
+        lo, hi = inner.bounds()
+        return bool(np.all(lo >= outer.lo - tol) and np.all(hi <= outer.hi + tol))
+    m_in, m_out = inner.to_mesh(), outer.to_mesh()
+    ins, dist = outer.inside_distance(m_in.vertices)
+    if not np.all(ins | (dist <= tol)):
+        return False
+    return len(intersecting_pairs(m_in.triangles, m_out.triangles)) == 0
+
+
+def overlap(a: Shape, b: Shape, tol: float) -> bool:
+    """Do two solids share volume (touching allowed)?"""
+    la, ha = a.bounds()
+    lb, hb = b.bounds()
+    if np.any(la > hb - tol) or np.any(lb > ha - tol):
+        return False
+    ma, mb = a.to_mesh(), b.to_mesh()
+    for m, other in ((ma, b), (mb, a)):
+        ins, dist = other.inside_distance(m.vertices)
+        if np.any(ins & (dist > tol)):
+            return True
+    return len(intersecting_pairs(ma.triangles, mb.triangles)) > 0
+
+
+def _find_layout_problem(desc) -> str | None:
+    tol = desc.spacing * 1e-6  # touching (a block filling the tank, a column on the floor) is not overlapping
+    tank = desc.container.shape()
+    for f in desc.fluids:
+        if not contains(tank, f.shape.shape(), tol):
+            return f"fluid block '{f.name}' reaches outside the container"
+    shapes = [(s.name, s.shape.shape()) for s in desc.solids]
+    for name, sh in shapes:
+        if not contains(tank, sh, tol):
+            return f"solid '{name}' reaches outside the container"
+    for i, (na, a) in enumerate(shapes):
+        for nb, b in shapes[i + 1:]:
+            if overlap(a, b, tol):
+                return f"solids '{na}' and '{nb}' overlap"
+    return None
+
+
+def check_layout(desc: SceneDescription) -> None:
+    key = json.dumps({"spacing": desc.spacing, "container": desc.container.model_dump(),
+                      "fluids": [f.model_dump() for f in desc.fluids], "solids": [s.model_dump() for s in desc.solids]}, sort_keys=True)
+    problem = _layout_problem_for(key, desc)
+    if problem:
+        raise ValueError(problem)
+
+
+_layout_cache: dict[str, str | None] = {}
+
+
+def _layout_problem_for(key: str, desc) -> str | None:
+    if key not in _layout_cache:
+        if len(_layout_cache) > 256:
+            _layout_cache.clear()
+        _layout_cache[key] = _find_layout_problem(desc)
+    return _layout_cache[key]
+
+
+# ---------------------------------------------------------------- files
+
+def _resolve_paths(node, base: Path):
+    """Mesh paths relative to the scene file's folder, made absolute."""
+    if isinstance(node, dict):
+        out = {k: _resolve_paths(v, base) for k, v in node.items()}
+        if out.get("type") == "mesh" and isinstance(out.get("path"), str) and not os.path.isabs(out["path"]):
+            out["path"] = str((base / out["path"]).resolve())
+        return out
+    if isinstance(node, list):
+        return [_resolve_paths(v, base) for v in node]
+    return node
+
+
+def read_scene_file(path: str | os.PathLike) -> dict:
+    """The data of a JSON or YAML scene file, mesh paths made absolute: a scene description, or a whole job
+    (a mapping with a `scene`)."""
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"scene file not found: {path}")
+    text = p.read_text()
+    try:
+        if p.suffix.lower() in (".yaml", ".yml"):
+            import yaml
+
+            data = yaml.safe_load(text)
+        else:
+            data = json.loads(text)
+    except Exception as e:  # both parsers' errors name the line
+        raise ConfigError(f"cannot parse {path}: {e}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: a scene file holds a mapping (a scene, or a job with a scene)")
+    return _resolve_paths(data, p.resolve().parent)

@@ -1,0 +1,100 @@
+"""A `SceneDescription` built into particles: the fluid lattice, each solid's boundary samples.
+
+Fluid fills every block on one lattice, origin + (i + ½)·d from the container's lower corner (so
+fluid against a box wall starts one spacing from its particles, as in the built-in scenes). Lattice
+points inside a solid or outside the container are left out, and so are those nearer a surface than
+`clearance` spacings (a particle overlapping a boundary starts with a spurious pressure): both counted.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .boundary import box_cell_volume, sample_box_container
+from .geometry import Box, Shape, Sphere
+
+
+@dataclass
+class BuiltSolid:
+    name: str
+    kind: str  # box, sphere, cylinder, mesh
+    shape: Shape
+    points: np.ndarray  # boundary particles (n, 3)
+    measured: bool
+    volumes: np.ndarray | None  # known per-particle volumes (a box container's lattice), else Akinci's
+    volume: float  # the closed volume [m³]: its buoyancy when fully immersed is ρ0·g·volume
+
+    @property
+    def center(self) -> tuple[float, float, float]:
+        """The point torques are taken about: the centre of a sphere, cylinder or box, the middle of a mesh's bounds."""
+        c = getattr(self.shape, "center", None)
+        if c is None:
+            lo, hi = self.shape.bounds()
+            c = 0.5 * (lo + hi)
+        return tuple(float(v) for v in c)
+
+
+@dataclass
+class BuiltScene:
+    fluid: np.ndarray
+    container: BuiltSolid
+    solids: list[BuiltSolid]
+    box_lo: tuple[float, float, float]
+    box_hi: tuple[float, float, float]
+    counts: dict  # lattice, merged (blocks overlapping), inside (solids or outside the tank), too_close
+
+
+def build_container(shape: Shape, spacing: float, device: str) -> BuiltSolid:
+    if isinstance(shape, Box):
+        # the walls continue the fluid's lattice half a spacing outside the box; each particle one lattice cell
+        pts = sample_box_container(shape.lo, shape.hi, spacing)
+        vols = np.full(len(pts), box_cell_volume(shape.lo, shape.hi, spacing))
+        return BuiltSolid("container", "box", shape, pts, False, vols, shape.volume())
+    pts = shape.sample_surface(spacing, 0.5 * spacing, device)
+    return BuiltSolid("container", "mesh", shape, pts, False, None, shape.volume())
+
+
+def build_solid(spec, spacing: float, device: str) -> BuiltSolid:
+    shape = spec.shape.shape()
+    pts = shape.sample_surface(spacing, -(0.5 - spec.shell_offset) * spacing, device)
+    return BuiltSolid(spec.name, spec.shape.type, shape, pts, spec.measure, None, shape.volume())
+
+
+def carve(fluid: np.ndarray, tank: Shape, solids: list[Shape], gap: float, device: str, counts: dict) -> np.ndarray:
+    """The lattice points inside the tank and outside every solid, at least `gap` from each surface."""
+    keep = np.ones(len(fluid), dtype=bool)
+    inside = np.zeros(len(fluid), dtype=bool)
+    ins, dist = tank.inside_distance(fluid, device)
+    inside |= ~ins
+    close = ins & (dist < gap)
+    for s in solids:
+        ins, dist = s.inside_distance(fluid, device)
+        inside |= ins
+        close |= ~ins & (dist < gap)
+    keep = ~inside & ~close
+    counts["inside"] = int(inside.sum())
+    counts["too_close"] = int((close & ~inside).sum())
+    return fluid[keep]
+
+
+def build_scene(desc, device: str = "cpu") -> BuiltScene:
+    d = desc.spacing
+    tank = desc.container.shape()
+    lo, hi = tank.bounds()
+    blocks = [f.shape.shape().fill(d, lo, device) for f in desc.fluids]
+    fluid = np.concatenate(blocks) if blocks else np.zeros((0, 3))
+    counts = {"lattice": len(fluid)}
+    if len(blocks) > 1:
+        # overlapping blocks share lattice points (the same integer indices give the same floats): fill once
+        fluid = np.unique(fluid, axis=0)
+    counts["merged"] = counts["lattice"] - len(fluid)
+    solids = [build_solid(s, d, device) for s in desc.solids]
+    fluid = carve(fluid, tank, [s.shape for s in solids], desc.clearance * d, device, counts)
+    container = build_container(tank, d, device)
+    return BuiltScene(fluid, container, solids, tuple(float(v) for v in lo), tuple(float(v) for v in hi), counts)
+
+
+def is_sphere(s: BuiltSolid) -> bool:
+    return isinstance(s.shape, Sphere)

@@ -1,0 +1,151 @@
+"""Meshes and primitives: closedness, self-intersection, volume, inside tests, surface sampling, filling."""
+
+import math
+
+import numpy as np
+import pytest
+
+from solver.geometry import Box, Cylinder, GeometryError, MeshShape, Sphere, TriangleMesh, box_mesh, load_mesh
+from solver.geometry.intersect import intersecting_pairs
+from solver.geometry.sampling import poisson_thin, random_surface_points
+from solver.geometry.shapes import MESH_SAMPLE_RADIUS
+from tests import mesh_files
+
+
+def as_mesh(m) -> TriangleMesh:
+    return TriangleMesh(np.asarray(m.vertices, dtype=float), np.asarray(m.faces, dtype=np.int64))
+
+
+def nearest(a, b=None):
+    """Distance from each point of a to its nearest other point (of b, or of a)."""
+    b = a if b is None else b
+    d = np.linalg.norm(a[:, None] - b[None], axis=2)
+    if b is a:
+        np.fill_diagonal(d, np.inf)
+    return d.min(1)
+
+
+def test_closed_sphere_passes_and_its_volume_is_the_tetrahedra_sum():
+    m = as_mesh(mesh_files.icosphere(0.5, subdivisions=4)).checked()
+    assert m.open_edges() == 0 and m.misoriented_edges() == 0 and len(m.self_intersections()) == 0
+    # the inscribed polyhedron is a little smaller than the sphere
+    assert 0.99 * 4 / 3 * math.pi * 0.125 < m.signed_volume() < 4 / 3 * math.pi * 0.125
+    assert box_mesh((0, 0, 0), (1, 2, 3)).checked().signed_volume() == pytest.approx(6.0, rel=1e-12)
+
+
+def test_inward_oriented_mesh_is_turned_outward():
+    m = mesh_files.icosphere(0.5)
+    inward = TriangleMesh(np.asarray(m.vertices), np.asarray(m.faces)[:, ::-1].copy())
+    assert inward.signed_volume() < 0
+    assert inward.checked().signed_volume() == pytest.approx(-inward.signed_volume())
+
+
+@pytest.mark.parametrize("bad, words", [
+    (mesh_files.open_sphere, "not closed: 3 edges"),
+    (mesh_files.flipped_face, "not consistently oriented: 3 edges"),
+    (mesh_files.two_overlapping_spheres, "intersects itself"),
+])
+def test_bad_meshes_are_refused_with_the_reason(bad, words):
+    with pytest.raises(GeometryError, match=words):
+        as_mesh(bad()).checked()
+
+
+def test_two_disjoint_shells_do_not_count_as_intersecting():
+    a, b = mesh_files.icosphere(0.5), mesh_files.icosphere(0.5, center=(1.2, 0, 0))
+    m = TriangleMesh(np.concatenate([a.vertices, b.vertices]), np.concatenate([a.faces, b.faces + len(a.vertices)]))
+    assert len(m.self_intersections()) == 0
+
+
+def test_triangle_pairs_cross_only_when_they_pass_through_each_other():
+    t = np.array([[[0, 0, 0], [1, 0, 0], [0, 1, 0]]], dtype=float)
+    through = np.array([[[0.2, 0.2, -0.5], [0.2, 0.2, 0.5], [0.3, 0.9, 0.0]]])
+    above = through + [0, 0, 0.6]
+    touching = np.array([[[0.2, 0.2, 0.0], [0.2, 0.2, 1.0], [0.5, 0.9, 0.5]]])  # a vertex on the triangle
+    assert len(intersecting_pairs(t, through)) == 1
+    assert len(intersecting_pairs(t, above)) == 0
+    assert len(intersecting_pairs(t, touching)) == 0
+
+
+def test_files_are_read_and_stl_vertices_merged(tmp_path):
+    stl = mesh_files.write(mesh_files.box((0, 0, 0), (1, 1, 2)), tmp_path / "b.stl")
+    obj = mesh_files.write(mesh_files.icosphere(0.5), tmp_path / "s.obj")
+    assert load_mesh(stl).signed_volume() == pytest.approx(2.0)
+    assert len(load_mesh(obj).faces) == 1280
+    with pytest.raises(GeometryError, match="not found"):
+        load_mesh(tmp_path / "missing.obj")
+    (tmp_path / "junk.stl").write_text("solid nothing\nendsolid\n")
+    with pytest.raises(GeometryError):
+        load_mesh(tmp_path / "junk.stl")
+
+
+def test_mesh_inside_and_distance_agree_with_the_sphere_it_tessellates():
+    s = MeshShape(as_mesh(mesh_files.icosphere(0.5, subdivisions=4)).checked())
+    p = np.random.default_rng(1).uniform(-0.8, 0.8, (4000, 3))
+    r = np.linalg.norm(p, axis=1)
+    ins, dist = s.inside_distance(p)
+    clear = np.abs(r - 0.5) > 0.003  # the tessellation lies within 2 mm of the sphere
+    assert np.array_equal(ins[clear], r[clear] < 0.5)
+    assert np.allclose(dist, np.abs(r - 0.5), atol=0.003)
+
+
+def test_primitive_inside_and_volume():
+    p = np.array([[0.5, 0.5, 0.5], [1.1, 0.5, 0.5], [0.0, 0.9, 0.0], [0.25, 0.0, 0.25]])
+    assert list(Box((0, 0, 0), (1, 1, 1)).inside(p)) == [True, False, False, False]
+    cyl = Cylinder((0, 0, 0), 0.3, 2.0, "y")
+    assert list(cyl.inside(p)) == [False, False, True, False]
+    assert cyl.volume() == pytest.approx(math.pi * 0.09 * 2.0)
+    assert Sphere((0, 0, 0), 1.0).volume() == pytest.approx(4 / 3 * math.pi)
+    # the tessellated meshes hold (nearly) the same volume
+    assert cyl.to_mesh().checked().signed_volume() == pytest.approx(cyl.volume(), rel=2e-3)
+    assert Sphere((0, 0, 0), 1.0).to_mesh().checked().signed_volume() == pytest.approx(4 / 3 * math.pi, rel=3e-3)
+
+
+def test_poisson_thinning_is_a_maximal_disk_set():
+    tris = as_mesh(mesh_files.icosphere(0.5)).triangles
+    pts, _ = random_surface_points(tris, 4000.0, np.random.default_rng(0))
+    keep = poisson_thin(pts, 0.05)
+    kept = pts[keep]
+    assert nearest(kept).min() >= 0.05  # no two closer than r
+    assert nearest(pts, kept).max() < 0.05  # every candidate dropped was within r of one kept
+
+
+@pytest.mark.parametrize("d", [0.05, 0.1])
+def test_mesh_surface_sampling_is_even_at_the_spacing(d):
+    m = as_mesh(mesh_files.icosphere(0.5, subdivisions=4)).checked()
+    pts = MeshShape(m).sample_surface(d, 0.0)
+    nn = nearest(pts)
+    assert nn.min() >= MESH_SAMPLE_RADIUS * d * (1 - 1e-9)
+    assert nn.max() < 2 * MESH_SAMPLE_RADIUS * d
+    assert 0.75 < len(pts) * d * d / m.area() < 1.1  # about one particle per d² of area
+
+
+def test_mesh_samples_moved_inward_sit_at_the_offset():
+    d = 0.05
+    s = MeshShape(as_mesh(mesh_files.icosphere(0.5, subdivisions=4)).checked())
+    pts = s.sample_surface(d, -0.5 * d)
+    assert np.allclose(np.linalg.norm(pts, axis=1), 0.5 - 0.5 * d, atol=0.25 * d)
+    assert nearest(pts).min() >= MESH_SAMPLE_RADIUS * d * (1 - 1e-9)
+    # a box mesh: inward samples on the faces of the box shrunk by d/2, none left at its rims
+    b = MeshShape(box_mesh((0, 0, 0), (1, 1, 1)))
+    q = b.sample_surface(d, -0.5 * d)
+    assert np.allclose(Box((0.5 * d,) * 3, (1 - 0.5 * d,) * 3).surface_distance(q), 0.0, atol=0.25 * d)
+
+
+@pytest.mark.parametrize("shape", [Box((0, 0, 0), (0.6, 0.4, 0.5)), Sphere((0, 0, 0), 0.4), Cylinder((0, 0, 0), 0.3, 0.6, "z")])
+def test_primitive_samples_lie_on_the_shifted_surface_about_a_spacing_apart(shape):
+    d = 0.05
+    pts = shape.sample_surface(d, -0.5 * d)
+    # the shifted surface of a box/cylinder is the shape shrunk by d/2: its signed distance is -d/2
+    assert np.allclose(shape.signed_distance(pts), -0.5 * d, atol=1e-9)
+    nn = nearest(pts)
+    assert nn.min() > 0.45 * d and nn.max() < 1.3 * d
+
+
+def test_filling_a_mesh_volume_gives_its_volume_in_cells():
+    d = 0.05
+    s = MeshShape(as_mesh(mesh_files.icosphere(0.5, subdivisions=4)).checked())
+    f = s.fill(d, (0.0, 0.0, 0.0))
+    assert len(f) * d**3 == pytest.approx(s.volume(), rel=0.02)
+    assert np.all(np.linalg.norm(f, axis=1) < 0.5)
+    # the lattice is origin + (i + ½)·d
+    assert np.allclose(np.mod(f / d - 0.5, 1.0) * (np.mod(f / d - 0.5, 1.0) < 0.5), 0.0, atol=1e-9)

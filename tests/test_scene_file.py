@@ -1,0 +1,146 @@
+"""Scene descriptions: read from JSON/YAML, refused with a clear reason before anything runs, built into particles."""
+
+import json
+
+import numpy as np
+import pytest
+import yaml
+from pydantic import ValidationError
+
+from solver import config, scenes
+from solver.errors import ConfigError
+from solver.scene_file import SceneDescription, read_scene_file
+from solver.scene_setup import build_scene
+from tests import mesh_files
+
+TANK = {"type": "box", "lo": [0, 0, 0], "hi": [1.0, 1.0, 1.0]}
+WATER = {"name": "water", "shape": {"type": "box", "lo": [0, 0, 0], "hi": [1.0, 0.6, 1.0]}}
+
+
+def scene(**over) -> dict:
+    return {"spacing": 0.05, "container": TANK, "fluids": [WATER]} | over
+
+
+def refused(data, words):
+    with pytest.raises(ValidationError, match=words):
+        SceneDescription.model_validate(data)
+
+
+def test_json_and_yaml_files_with_relative_mesh_paths(tmp_path):
+    (tmp_path / "meshes").mkdir()
+    mesh_files.write(mesh_files.icosphere(0.2, center=(0.5, 0.3, 0.5)), tmp_path / "meshes" / "ball.obj")
+    data = scene(solids=[{"name": "ball", "shape": {"type": "mesh", "path": "meshes/ball.obj"}}])
+    (tmp_path / "s.yaml").write_text(yaml.safe_dump(data))
+    (tmp_path / "s.json").write_text(json.dumps(data))
+    a = SceneDescription.model_validate(read_scene_file(tmp_path / "s.yaml"))
+    b = SceneDescription.model_validate(read_scene_file(tmp_path / "s.json"))
+    assert a == b
+    assert a.solids[0].shape.path == str(tmp_path / "meshes" / "ball.obj")
+
+
+def test_unreadable_scene_files_are_refused(tmp_path):
+    with pytest.raises(ConfigError, match="not found"):
+        read_scene_file(tmp_path / "none.yaml")
+    (tmp_path / "bad.yaml").write_text("container: [unclosed\n")
+    with pytest.raises(ConfigError, match="cannot parse"):
+        read_scene_file(tmp_path / "bad.yaml")
+
+
+@pytest.mark.parametrize("make, words", [
+    (mesh_files.open_sphere, "is not closed"),
+    (mesh_files.flipped_face, "not consistently oriented"),
+    (mesh_files.two_overlapping_spheres, "intersects itself"),
+])
+def test_bad_meshes_are_refused(tmp_path, make, words):
+    m = make()
+    m.apply_translation((0.5, 0.5, 0.5))
+    m.apply_scale(1.0)
+    path = mesh_files.write(m, tmp_path / "bad.obj")
+    refused(scene(solids=[{"name": "s", "shape": {"type": "mesh", "path": path}}]), words)
+
+
+def test_missing_mesh_file_is_refused(tmp_path):
+    refused(scene(solids=[{"name": "s", "shape": {"type": "mesh", "path": str(tmp_path / "gone.stl")}}]), "mesh file not found")
+
+
+def test_layout_errors():
+    refused(scene(fluids=[{"name": "big", "shape": {"type": "box", "lo": [0, 0, 0], "hi": [1.2, 0.5, 1.0]}}]),
+            "fluid block 'big' reaches outside the container")
+    refused(scene(solids=[{"name": "post", "shape": {"type": "cylinder", "center": [0.9, 0.5, 0.5], "radius": 0.2, "height": 0.5}}]),
+            "solid 'post' reaches outside the container")
+    two = [{"name": "a", "shape": {"type": "sphere", "center": [0.4, 0.4, 0.5], "radius": 0.15}},
+           {"name": "b", "shape": {"type": "box", "lo": [0.5, 0.3, 0.4], "hi": [0.7, 0.5, 0.6]}}]
+    refused(scene(solids=two), "solids 'a' and 'b' overlap")
+    refused(scene(solids=[two[0], dict(two[0])]), "unique")
+    refused(scene(fluids=[]), "at least 1")
+
+
+def test_touching_is_not_overlapping():
+    # a column standing on the floor, a box resting against it, a block filling the tank to the brim
+    SceneDescription.model_validate(scene(
+        fluids=[{"shape": TANK}],
+        solids=[{"name": "col", "shape": {"type": "box", "lo": [0.4, 0.0, 0.4], "hi": [0.6, 0.8, 0.6]}},
+                {"name": "side", "shape": {"type": "box", "lo": [0.6, 0.0, 0.4], "hi": [0.8, 0.2, 0.6]}}]))
+
+
+def test_mesh_container_refuses_a_block_it_does_not_hold(tmp_path):
+    tank = mesh_files.write(mesh_files.icosphere(0.5, center=(0.5, 0.5, 0.5)), tmp_path / "tank.stl")
+    inside = {"type": "box", "lo": [0.35, 0.35, 0.35], "hi": [0.65, 0.65, 0.65]}
+    SceneDescription.model_validate(scene(container={"type": "mesh", "path": tank}, fluids=[{"shape": inside}]))
+    # the block's corners poke out of the ball, although it fits the ball's bounding box
+    refused(scene(container={"type": "mesh", "path": tank}, fluids=[{"shape": {"type": "box", "lo": [0.1] * 3, "hi": [0.9] * 3}}]),
+            "reaches outside the container")
+
+
+def test_immersed_sphere_as_a_description_builds_the_same_particles():
+    old_spec = config.ImmersedSphere(spacing=0.1)
+    old = scenes.build(old_spec)
+    desc = SceneDescription.model_validate({
+        "spacing": 0.1, "container": {"type": "box", "lo": [0, 0, 0], "hi": list(old_spec.box)},
+        "fluids": [{"shape": {"type": "box", "lo": [0, 0, 0], "hi": [2.5, 2.5, 2.5]}}],
+        "solids": [{"name": "sphere", "shape": {"type": "sphere", "center": [1.25, 1.25, 1.25], "radius": 0.5}}]})
+    new = build_scene(desc)
+    assert np.array_equal(new.fluid, old.fluid)
+    assert np.array_equal(new.solids[0].points, old.solids[1].points)
+    assert np.array_equal(new.container.points, old.solids[0].points) and np.array_equal(new.container.volumes, old.solids[0].volumes)
+
+
+def test_fluid_overlapping_a_solid_is_carved_out_and_counted():
+    d = 0.05
+    post = {"name": "post", "shape": {"type": "box", "lo": [0.4, 0.0, 0.4], "hi": [0.6, 1.0, 0.6]}}
+    built = build_scene(SceneDescription.model_validate(scene(solids=[post])))
+    lattice = 20 * 12 * 20
+    inside = 4 * 12 * 4  # the post covers 4 × 4 columns of the lattice, 12 high
+    assert built.counts["lattice"] == lattice and built.counts["inside"] == inside
+    # the columns next to the post are a half spacing from it: kept at the default clearance of ¼ d
+    assert built.counts["too_close"] == 0 and len(built.fluid) == lattice - inside
+    # a block clear of the walls: with a clearance of 0.6 d the columns beside the post go
+    floating = {"shape": {"type": "box", "lo": [0.1, 0.1, 0.1], "hi": [0.9, 0.7, 0.9]}}
+    tight = build_scene(SceneDescription.model_validate(scene(fluids=[floating], solids=[post], clearance=0.6)))
+    ring = (6 * 6 - 4 * 4 - 4) * 12  # the four corner columns are 0.71 d from the post's edges: kept
+    assert tight.counts["inside"] == 4 * 4 * 12 and tight.counts["too_close"] == ring
+    assert len(tight.fluid) == 16 * 12 * 16 - 4 * 4 * 12 - ring
+    assert np.all(np.abs(built.fluid - 0.5).max(1) > 0.1 + 0.5 * d - 1e-9)  # nothing inside the post
+
+
+def test_overlapping_blocks_are_filled_once():
+    a = {"name": "a", "shape": {"type": "box", "lo": [0, 0, 0], "hi": [0.6, 0.5, 1.0]}}
+    b = {"name": "b", "shape": {"type": "box", "lo": [0.4, 0, 0], "hi": [1.0, 0.5, 1.0]}}
+    built = build_scene(SceneDescription.model_validate(scene(fluids=[a, b])))
+    assert len(built.fluid) == 20 * 10 * 20 and built.counts["merged"] == 4 * 10 * 20
+
+
+def test_mesh_volume_block_and_mesh_container(tmp_path):
+    d = 0.05
+    tank = mesh_files.write(mesh_files.box((0, 0, 0), (1, 1, 1)), tmp_path / "tank.stl")
+    ball = mesh_files.write(mesh_files.icosphere(0.3, center=(0.5, 0.5, 0.5), subdivisions=4), tmp_path / "ball.obj")
+    built = build_scene(SceneDescription.model_validate(scene(container={"type": "mesh", "path": tank},
+                                                                fluids=[{"shape": {"type": "mesh", "path": ball}}])))
+    assert len(built.fluid) * d**3 == pytest.approx(4 / 3 * np.pi * 0.027, rel=0.03)
+    # the mesh container's particles sit half a spacing outside its faces
+    box = build_scene(SceneDescription.model_validate(scene(container={"type": "mesh", "path": tank})))
+    from solver.geometry import Box
+
+    outer = Box((-0.5 * d,) * 3, (1 + 0.5 * d,) * 3)
+    assert np.allclose(outer.surface_distance(box.container.points), 0.0, atol=0.25 * d)
+    assert box.container.volumes is None  # Akinci volumes, as for any sampled surface

@@ -109,6 +109,7 @@ def params_row(params: dict) -> dict:
 def record_from_row(row: dict, solid_names: list[str]) -> StepRecord:
     """Rebuild a StepRecord from a stored series row, so the summary covers steps of earlier segments."""
     forces = {n: tuple(row[f"force_{n}_{a}"] for a in "xyz") for n in solid_names if f"force_{n}_x" in row}
+    torques = {n: tuple(row[f"torque_{n}_{a}"] for a in "xyz") for n in solid_names if f"torque_{n}_x" in row}
     front = row.get("front_x")
     return StepRecord(
         step=row["step"], time=row["time"], dt=row["dt"], ms_total=row["ms_total"],
@@ -117,7 +118,7 @@ def record_from_row(row: dict, solid_names: list[str]) -> StepRecord:
         density_error=row["density_error"], divergence_error=row["divergence_error"],
         fluid=row["fluid"], lost=row["lost"], max_speed=row["max_speed"],
         front_x=None if front is None or (isinstance(front, float) and math.isnan(front)) else front,
-        forces=forces, settling=bool(row.get("settling", 0)), ejected=int(row.get("ejected", 0)),
+        forces=forces, torques=torques, settling=bool(row.get("settling", 0)), ejected=int(row.get("ejected", 0)),
         returned=int(row.get("returned", 0)),
     )
 

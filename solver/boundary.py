@@ -45,14 +45,18 @@ WALL_GAMMA = _wall_gamma()
 @dataclass
 class Solid:
     name: str
-    kind: str  # "box" (a container) or "sphere"
+    kind: str  # the container's "box" or "mesh"; a solid's "box", "sphere", "cylinder" or "mesh"
     points: np.ndarray  # (n, 3) float64
-    probed: bool  # force on it is measured
-    center: tuple[float, float, float] | None = None
+    probed: bool  # force and torque on it are measured
+    center: tuple[float, float, float] | None = None  # a sphere's centre; any solid's: the point torques are taken about
     radius: float | None = None
     volumes: np.ndarray | None = None  # known per-particle volumes (lattice walls); else Akinci's
+    volume: float | None = None  # the closed volume of a solid [m³]
+    shape: object | None = None  # its `solver.geometry` shape (the viewer draws its mesh)
 
     def displaced_volume(self) -> float | None:
+        if self.volume is not None:
+            return self.volume
         return 4.0 / 3.0 * math.pi * self.radius**3 if self.kind == "sphere" else None
 
 

@@ -11,6 +11,8 @@ from typing import Annotated, Literal, Union
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from .scene_file import SceneDescription
+
 Vec3 = tuple[float, float, float]
 
 
@@ -156,6 +158,10 @@ class DamBreak(_Strict):
             raise ValueError("fluid block must be at least one spacing thick")
         return self
 
+    def description(self) -> SceneDescription:
+        """This scene as a scene description (what it is built from)."""
+        return SceneDescription(spacing=self.spacing, container=_box(self.box), fluids=[{"shape": _box(self.fluid)}], track_front=True)
+
 
 class ImmersedSphere(_Strict):
     """A static sphere fully immersed in fluid at rest; the force on it should be the buoyancy."""
@@ -201,6 +207,15 @@ class ImmersedSphere(_Strict):
             raise ValueError("fluid_height must not exceed the box height")
         return self
 
+    def description(self) -> SceneDescription:
+        c = self.center or (self.box[0] / 2, self.fluid_height / 2, self.box[2] / 2)
+        sphere = {"name": "sphere", "shape": {"type": "sphere", "center": c, "radius": self.radius}, "shell_offset": self.shell_offset}
+        return SceneDescription(
+            spacing=self.spacing, container=_box(self.box), fluids=[{"shape": _box((self.box[0], self.fluid_height, self.box[2]))}],
+            solids=[sphere], settle_time=self.settle_time, settle_damping=self.settle_damping, keep_fluid_out=self.keep_fluid_out,
+            # with the fluid kept out every step, nothing can be inside when settling ends: no host pass over x
+            remove_trapped=self.remove_trapped and not self.keep_fluid_out)
+
 
 class Hydrostatic(_Strict):
     """A column of fluid at rest filling the floor of a box."""
@@ -222,9 +237,18 @@ class Hydrostatic(_Strict):
             raise ValueError("fluid_height must not exceed the box height")
         return self
 
+    def description(self) -> SceneDescription:
+        water = {"shape": _box((self.box[0], self.fluid_height, self.box[2]))}
+        return SceneDescription(spacing=self.spacing, container=_box(self.box), fluids=[water],
+                                settle_time=self.settle_time, settle_damping=self.settle_damping)
 
-SceneSpec = Annotated[Union[DamBreak, ImmersedSphere, Hydrostatic], Field(discriminator="kind")]
-SCENE_MODELS = {m.model_fields["kind"].default: m for m in (DamBreak, ImmersedSphere, Hydrostatic)}
+
+def _box(size) -> dict:
+    return {"type": "box", "lo": (0.0, 0.0, 0.0), "hi": tuple(size)}
+
+
+SceneSpec = Annotated[Union[DamBreak, ImmersedSphere, Hydrostatic, SceneDescription], Field(discriminator="kind")]
+SCENE_MODELS = {m.model_fields["kind"].default: m for m in (DamBreak, ImmersedSphere, Hydrostatic, SceneDescription)}
 
 # Named variants of the scenes: the paper's two dam-break sizes and a coarse one for quick runs.
 PRESETS: dict[str, dict] = {

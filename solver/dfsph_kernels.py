@@ -313,7 +313,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
         # Data out:
         v: wp.array(dtype=vvec),
         kappa: wp.array(dtype=dtype),  # Σ kr over the solve: the warm-start store
-        force: wp.array(dtype=wp.vec3d),  # per solid; only probed solids have index ≥ 0
+        force: wp.array(dtype=wp.vec3d),  # per probed solid s: [2s] force, [2s + 1] torque about the origin
     ):
         i = wp.tid()
         if i >= n_active[0]:
@@ -343,6 +343,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
             if ki != zero:
                 mi = mass_of(xi, mass)
                 fb = vec3()
+                tb = vec3()
                 sid = int(-1)
                 for c in range(NRB):
                     rg = boundary_range(nb, i, ci, c)
@@ -356,14 +357,19 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
                                 s = bsolid[b]
                                 if s >= 0:
                                     if s != sid and sid >= 0:
-                                        wp.atomic_add(force, sid, wp.vec3d(fb * mi))
+                                        wp.atomic_add(force, 2 * sid, wp.vec3d(fb * mi))
+                                        wp.atomic_add(force, 2 * sid + 1, wp.vec3d(tb * mi))
                                         fb = vec3()
+                                        tb = vec3()
                                     sid = s
                                     fb += gb
+                                    # the pair's force lies along x_i − x_b: its moment about the origin, at x_b
+                                    tb += wp.cross(bx[b], gb)
                 if wp.static(probe):
                     if sid >= 0:
                         # reaction on the solid: the opposite of the fluid's momentum change / Δt
-                        wp.atomic_add(force, sid, wp.vec3d(fb * mi))
+                        wp.atomic_add(force, 2 * sid, wp.vec3d(fb * mi))
+                        wp.atomic_add(force, 2 * sid + 1, wp.vec3d(tb * mi))
         vo = v[i]
         v[i] = with_vel(vo, vel(vo) - dv * dt)
         kappa[i] = kappa[i] + ki
@@ -635,7 +641,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
         it_divergence: wp.array(dtype=wp.int32),
         err_density: wp.array(dtype=wp.float64),
         err_divergence: wp.array(dtype=wp.float64),
-        force: wp.array(dtype=wp.vec3d),
+        force: wp.array(dtype=wp.vec3d),  # per probed solid: force, torque about the origin
         n_force: int,
         counts_slot: int,  # where the run's counts go, after the force slots: [counts_slot] ejected, [+1] put back out of a sphere
         # Data out: the step's one host read
@@ -658,7 +664,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, probe: bool, viscous: bool, fe
             stats[9] = err_divergence[0]
             stats[counts_slot] = wp.float64(flags[2])  # ejected so far
             stats[counts_slot + 1] = wp.float64(flags[3])  # put back out of a sphere so far
-            for k in range(n_force):
+            for k in range(2 * n_force):  # per solid: F_x, F_y, F_z, τ_x, τ_y, τ_z
                 f = force[k]
                 stats[10 + 3 * k] = f[0]
                 stats[11 + 3 * k] = f[1]

@@ -25,19 +25,23 @@ class StepRecord:
     lost: int
     max_speed: float
     front_x: float | None
-    forces: dict[str, tuple[float, float, float]] = field(default_factory=dict)
+    forces: dict[str, tuple[float, float, float]] = field(default_factory=dict)  # on each measured solid [N]
+    torques: dict[str, tuple[float, float, float]] = field(default_factory=dict)  # about each measured solid's centre [N·m]
     settling: bool = False
     ejected: int = 0  # of the lost: particles taken out for being faster than Numerics.max_speed (with max_ejected > 0)
     returned: int = 0  # put-backs of fluid particles out of a sphere so far (ImmersedSphere.keep_fluid_out): events, not particles
 
     def to_row(self) -> dict:
         """Flat dict of scalars (one CSV row / one series entry)."""
-        row = {k: v for k, v in asdict(self).items() if k not in ("ms_phase", "forces")}
+        row = {k: v for k, v in asdict(self).items() if k not in ("ms_phase", "forces", "torques")}
         for k in PHASES:
             row[f"ms_{k}"] = self.ms_phase.get(k, 0.0)
         for name, f in self.forces.items():
             for axis, value in zip("xyz", f):
                 row[f"force_{name}_{axis}"] = value
+        for name, t in self.torques.items():
+            for axis, value in zip("xyz", t):
+                row[f"torque_{name}_{axis}"] = value
         row["settling"] = int(self.settling)
         if row["front_x"] is None:
             row["front_x"] = math.nan
@@ -74,6 +78,10 @@ def summarize(records: list[StepRecord], solids: list[dict]) -> dict:
         entry = dict(s)
         entry["force_mean"] = [float(v) for v in f.mean(0)]
         entry["force_std"] = [float(v) for v in f.std(0)]
+        t = np.array([r.torques[s["name"]] for r in after if s["name"] in r.torques])
+        if len(t):
+            entry["torque_mean"] = [float(v) for v in t.mean(0)]
+            entry["torque_std"] = [float(v) for v in t.std(0)]
         if s.get("buoyancy"):
             entry["force_y_over_buoyancy"] = float(f[:, 1].mean() / s["buoyancy"])
             entry["force_y_std_over_buoyancy"] = float(f[:, 1].std() / s["buoyancy"])

@@ -15,12 +15,19 @@ from pathlib import Path
 from typing import Annotated, Literal, Union
 
 import numpy as np
-from pydantic import Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from .config import Vec3, _Strict
 from .errors import ConfigError
 from .geometry import Box, Cylinder, GeometryError, MeshShape, Shape, Sphere, TriangleMesh, load_mesh
 from .geometry.intersect import intersecting_pairs
+
+Vec3 = tuple[float, float, float]
+
+
+class _Strict(BaseModel):
+    # as config._Strict (config imports this module, so it cannot be imported from there): unknown fields are errors
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
 
 Name = Annotated[str, Field(pattern=r"^[A-Za-z0-9_][A-Za-z0-9_.-]{0,39}$", description="a name: letters, digits, _ . - (at most 40)")]
 

@@ -1,7 +1,9 @@
 """The scenes: initial fluid particles and solids for each `SceneSpec`.
 
-Fluid starts on a regular grid of spacing d with particles at (i + ½)d from the container's
-walls (so the first layer is one spacing from the wall particles, which sit d/2 behind the wall).
+Every scene is built from a `SceneDescription` (solver/scene_file.py): the built-in kinds give
+theirs (`description()`), and `scene_setup.build_scene` makes the particles. Fluid starts on a
+regular grid of spacing d with particles at (i + ½)d from the container's walls (so the first
+layer is one spacing from the wall particles, which sit d/2 behind the wall).
 """
 
 from __future__ import annotations
@@ -12,7 +14,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import config
-from .boundary import Solid, box_cell_volume, sample_box_container, sample_sphere
+from .boundary import Solid
+from .geometry import Sphere
+from .scene_file import SceneDescription
+from .scene_setup import BuiltSolid, build_scene
 
 
 @dataclass
@@ -30,61 +35,39 @@ class Setup:
     info: dict = field(default_factory=dict)
 
 
-# Fluid lattice points closer than this many spacings to the sphere surface are left out: at 0.5 (one
-# spacing from its particles) the lattice leaves gaps up to a spacing wide that the fluid falls into
-# at 1–2 m/s; at 0.25 the start is tighter and calmer.
-SPHERE_GAP = 0.25
+def description_of(scene) -> SceneDescription:
+    """Every scene is built from a scene description: the built-in kinds give theirs."""
+    return scene if isinstance(scene, SceneDescription) else scene.description()
 
 
-def lattice(lo, hi, spacing: float) -> np.ndarray:
-    """Points (i + ½)·d inside the block [lo, hi]."""
-    lo = np.asarray(lo, dtype=np.float64)
-    n = np.floor((np.asarray(hi, dtype=np.float64) - lo) / spacing + 1e-4).astype(int)
-    axes = [lo[k] + (np.arange(n[k]) + 0.5) * spacing for k in range(3)]
-    X, Y, Z = np.meshgrid(*axes, indexing="ij")
-    return np.stack([X.ravel(), Y.ravel(), Z.ravel()], axis=1)
+def _solid(b: BuiltSolid) -> Solid:
+    sphere = isinstance(b.shape, Sphere)
+    return Solid(b.name, b.kind, b.points, probed=b.measured, center=b.center, radius=b.shape.radius if sphere else None,
+                 volumes=b.volumes, volume=b.volume if b.name != "container" else None, shape=b.shape)
 
 
-def lattice_count(lo, hi, spacing: float) -> int:
-    n = np.floor((np.asarray(hi, dtype=np.float64) - np.asarray(lo, dtype=np.float64)) / spacing + 1e-4)
-    return int(np.prod(np.maximum(n, 0)))
+def build(scene, device: str = "cpu") -> Setup:
+    desc = description_of(scene)
+    b = build_scene(desc, device)
+    return Setup(b.fluid, [_solid(b.container)] + [_solid(s) for s in b.solids], b.box_lo, b.box_hi, desc.spacing,
+                 settle_time=desc.settle_time, settle_damping=desc.settle_damping, track_front=desc.track_front,
+                 remove_trapped=desc.remove_trapped, keep_out_of_spheres=desc.keep_fluid_out, info={"setup": b.counts})
 
 
-def container(box, spacing) -> Solid:
-    # The walls continue the fluid's lattice half a spacing outside the box, so each wall particle
-    # stands for one lattice cell: with that volume, fluid on the lattice is at exactly the interior
-    # density next to faces, edges and corners alike (Akinci's 1/ΣW under-weights the particles
-    # next to an edge, leaving edge fluid 0.6 % and corner fluid 1.4 % under-dense).
-    pts = sample_box_container((0, 0, 0), box, spacing)
-    return Solid("container", "box", pts, probed=False, volumes=np.full(len(pts), box_cell_volume((0, 0, 0), box, spacing)))
-
-
-def build(scene) -> Setup:
-    d = scene.spacing
-    if isinstance(scene, config.DamBreak):
-        fluid = lattice((0, 0, 0), scene.fluid, d)
-        return Setup(fluid, [container(scene.box, d)], (0, 0, 0), tuple(scene.box), d, track_front=True)
-    if isinstance(scene, config.Hydrostatic):
-        fluid = lattice((0, 0, 0), (scene.box[0], scene.fluid_height, scene.box[2]), d)
-        return Setup(fluid, [container(scene.box, d)], (0, 0, 0), tuple(scene.box), d,
-                     settle_time=scene.settle_time, settle_damping=scene.settle_damping)
-    if isinstance(scene, config.ImmersedSphere):
-        c = np.asarray(scene.center or (scene.box[0] / 2, scene.fluid_height / 2, scene.box[2] / 2))
-        fluid = lattice((0, 0, 0), (scene.box[0], scene.fluid_height, scene.box[2]), d)
-        # lattice points inside the sphere, or within SPHERE_GAP spacings of its surface, are left out
-        fluid = fluid[np.linalg.norm(fluid - c, axis=1) >= scene.radius + SPHERE_GAP * d]
-        sphere = Solid("sphere", "sphere", sample_sphere(c, scene.radius, d, scene.shell_offset), probed=True, center=tuple(c), radius=scene.radius)
-        return Setup(fluid, [container(scene.box, d), sphere], (0, 0, 0), tuple(scene.box), d,
-                     settle_time=scene.settle_time, settle_damping=scene.settle_damping, keep_out_of_spheres=scene.keep_fluid_out,
-                     # with the fluid kept out every step, nothing can be inside when settling ends: no host pass over x
-                     remove_trapped=scene.remove_trapped and not scene.keep_fluid_out)
-    raise TypeError(f"unknown scene {type(scene).__name__}")
+def domain(scene) -> tuple[tuple, tuple]:
+    """The container's bounds (lo, hi) [m]."""
+    if isinstance(scene, SceneDescription):
+        lo, hi = scene.container.shape().bounds()
+        return tuple(float(v) for v in lo), tuple(float(v) for v in hi)
+    return (0.0, 0.0, 0.0), tuple(float(v) for v in scene.box)
 
 
 def estimate_counts(scene) -> tuple[int, int]:
     """(fluid, boundary) particle counts without building the scene, for the memory check.
 
     Plain floats, so an absurd spacing gives an absurd (refusable) count, not an overflow."""
+    if isinstance(scene, SceneDescription):
+        return _estimate_description(scene)
     d = float(scene.spacing)
     box = [float(v) for v in scene.box]
     n = [round((b + d) / d) + 1.0 for b in box]
@@ -94,8 +77,18 @@ def estimate_counts(scene) -> tuple[int, int]:
     else:
         fluid = math.floor(box[0] / d + 1e-4) * math.floor(scene.fluid_height / d + 1e-4) * math.floor(box[2] / d + 1e-4)
         if isinstance(scene, config.ImmersedSphere):
-            fluid -= 4 / 3 * math.pi * (scene.radius + SPHERE_GAP * d) ** 3 / d**3
+            fluid -= 4 / 3 * math.pi * (scene.radius + SceneDescription.model_fields['clearance'].default * d) ** 3 / d**3
             boundary += 4 * math.pi * scene.radius**2 / d**2
+    cap = 1e18
+    return int(min(max(fluid, 0), cap)), int(min(boundary, cap))
+
+
+def _estimate_description(desc: SceneDescription) -> tuple[int, int]:
+    # volumes over d³ and areas over d²: the lattice holds one particle per d³, a sampled surface about one per d²
+    d = float(desc.spacing)
+    fluid = sum(f.shape.shape().volume() for f in desc.fluids) / d**3
+    fluid -= sum(s.shape.shape().volume() for s in desc.solids) / d**3
+    boundary = sum(x.shape().to_mesh().area() for x in [desc.container] + [s.shape for s in desc.solids]) / d**2
     cap = 1e18
     return int(min(max(fluid, 0), cap)), int(min(boundary, cap))
 

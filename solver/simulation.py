@@ -66,7 +66,7 @@ def estimate_memory(spec: JobSpec) -> dict:
     bf, bb = bytes_per_particle(spec)
     num = spec.numerics
     try:
-        grid = Grid.around((0, 0, 0), spec.scene.box, 2 * spec.scene.spacing, num.curve, table=num.curve_table)
+        grid = Grid.around(*scenes.domain(spec.scene), 2 * spec.scene.spacing, num.curve, table=num.curve_table)
     except ValueError as e:
         raise ConfigError(str(e)) from None
     # fluid and boundary cell ranges by key (4 arrays), and the key table
@@ -103,12 +103,13 @@ class SolidInfo:
     index: int  # force slot, -1 if not probed
     center: tuple | None
     radius: float | None
-    buoyancy: float | None  # ρ0 g V for an immersed solid [N]
+    buoyancy: float | None  # ρ0 g V of a closed solid [N]: the force on it when fully immersed at rest
     shell_radius: float | None = None  # a sphere's: the distance of its particles from its centre [m]
+    volume: float | None = None  # its closed volume [m³]
 
     def as_dict(self) -> dict:
         return {"name": self.name, "kind": self.kind, "buoyancy": self.buoyancy, "center": self.center, "radius": self.radius,
-                "shell_radius": self.shell_radius}
+                "shell_radius": self.shell_radius, "volume": self.volume}
 
 
 class _PhaseTimer:
@@ -183,7 +184,7 @@ class Simulation:
         self.bd = self.codegen.block_dim
         self.dtype = wp.float32 if num.precision == "fp32" else wp.float64
         self.vec3 = wp.types.vector(3, self.dtype)
-        self.setup = scenes.build(self.spec.scene)
+        self.setup = scenes.build(self.spec.scene, self.device)
         d = self.setup.spacing
         self.radius = 0.5 * d
         self.h = 2.0 * d
@@ -222,7 +223,7 @@ class Simulation:
             g = float(np.linalg.norm(self.spec.numerics.gravity))
             shell = float(np.linalg.norm(solid.points - np.asarray(solid.center), axis=1).mean()) if solid.kind == "sphere" else None
             self.solids.append(SolidInfo(solid.name, solid.kind, index, solid.center, solid.radius,
-                                         self.rho0 * g * vol if vol else None, shell))
+                                         self.rho0 * g * vol if vol else None, shell, vol))
         self.n_probed = slot
         self.has_boundary = bool(pts)
         if self.has_boundary:
@@ -244,7 +245,7 @@ class Simulation:
         self.b_start = wp.array(start, dtype=wp.int32, device=dev)
         self.b_count = wp.array(count, dtype=wp.int32, device=dev)
         self.boundary_points = bpts if self.has_boundary else np.zeros((0, 3))
-        self.force = wp.zeros(max(1, self.n_probed), dtype=wp.vec3d, device=dev)
+        self.force = wp.zeros(2 * max(1, self.n_probed), dtype=wp.vec3d, device=dev)  # force and torque per probed solid
 
     def _build_state(self, checkpoint):
         dev, dt, v3 = self.device, self.dtype, self.vec3
@@ -312,7 +313,7 @@ class Simulation:
         self.solver_cond = {k: wp.zeros(1, dtype=wp.int32, device=dev) for k in ("density", "divergence")}
         self.solver_err = {k: wp.zeros(1, dtype=wp.float64, device=dev) for k in ("density", "divergence")}
         self.overflow = wp.zeros(2, dtype=wp.int32, device=dev)
-        self._ejected_slot = 10 + 3 * max(1, self.n_probed)  # the run's counts, after the force slots (written by gather_stats)
+        self._ejected_slot = 10 + 6 * max(1, self.n_probed)  # the run's counts, after the force slots (written by gather_stats)
         self._returned_slot = self._ejected_slot + 1
         self.stats = wp.zeros(self._returned_slot + 1, dtype=wp.float64, device=dev)
         self._graph, self._graph_key = None, None
@@ -629,13 +630,21 @@ class Simulation:
             density_error=float(st[8]), divergence_error=float(st[9]),
             fluid=n_active, lost=self.initial_fluid - n_active, max_speed=vmax,
             front_x=float(st[5]) if self.setup.track_front else None,
-            forces={s.name: tuple(float(c) for c in st[10 + 3 * s.index: 13 + 3 * s.index]) for s in self.solids if s.index >= 0},
+            forces={s.name: tuple(float(c) for c in st[10 + 6 * s.index: 13 + 6 * s.index]) for s in self.solids if s.index >= 0},
+            torques={s.name: self._torque(st, s) for s in self.solids if s.index >= 0},
             settling=settling, ejected=int(st[self._ejected_slot]), returned=int(st[self._returned_slot]),
         )
         self._check(rec, st[1], (int(st[2]), int(st[3])))
         if settling and self.setup.remove_trapped and self.time >= self.setup.settle_time - 1e-9:
             self._remove_trapped()
         return rec
+
+    @staticmethod
+    def _torque(st, s: SolidInfo) -> tuple[float, float, float]:
+        # the kernels sum moments about the origin; about the solid's centre c: τ_c = τ_0 − c × F
+        f = np.asarray(st[10 + 6 * s.index: 13 + 6 * s.index])
+        t0 = np.asarray(st[13 + 6 * s.index: 16 + 6 * s.index])
+        return tuple(float(v) for v in t0 - np.cross(np.asarray(s.center, dtype=np.float64), f))
 
     def _remove_trapped(self) -> None:
         """Take out the fluid particles inside a sphere's shell (closer to its centre than the shell's points).
@@ -735,5 +744,6 @@ class Simulation:
             "particles": {"fluid": last.fluid if last else self.capacity, "boundary": self.n_boundary,
                           "lost": last.lost if last else 0, "ejected": last.ejected if last else 0, "trapped": self.trapped,
                           "returned": last.returned if last else 0},
+            "setup": self.setup.info.get("setup", {}),
         })
         return s

@@ -8,6 +8,7 @@ import yaml
 from pydantic import ValidationError
 
 from solver import config, scenes
+from solver.boundary import box_cell_volume, sample_box_container, sample_sphere
 from solver.errors import ConfigError
 from solver.scene_file import SceneDescription, read_scene_file
 from solver.scene_setup import build_scene
@@ -92,17 +93,43 @@ def test_mesh_container_refuses_a_block_it_does_not_hold(tmp_path):
             "reaches outside the container")
 
 
-def test_immersed_sphere_as_a_description_builds_the_same_particles():
-    old_spec = config.ImmersedSphere(spacing=0.1)
-    old = scenes.build(old_spec)
-    desc = SceneDescription.model_validate({
-        "spacing": 0.1, "container": {"type": "box", "lo": [0, 0, 0], "hi": list(old_spec.box)},
-        "fluids": [{"shape": {"type": "box", "lo": [0, 0, 0], "hi": [2.5, 2.5, 2.5]}}],
-        "solids": [{"name": "sphere", "shape": {"type": "sphere", "center": [1.25, 1.25, 1.25], "radius": 0.5}}]})
-    new = build_scene(desc)
-    assert np.array_equal(new.fluid, old.fluid)
-    assert np.array_equal(new.solids[0].points, old.solids[1].points)
-    assert np.array_equal(new.container.points, old.solids[0].points) and np.array_equal(new.container.volumes, old.solids[0].volumes)
+def _lattice(lo, hi, d):
+    lo = np.asarray(lo, dtype=np.float64)
+    n = np.floor((np.asarray(hi, dtype=np.float64) - lo) / d + 1e-4).astype(int)
+    X, Y, Z = np.meshgrid(*[lo[k] + (np.arange(n[k]) + 0.5) * d for k in range(3)], indexing="ij")
+    return np.stack([X.ravel(), Y.ravel(), Z.ravel()], axis=1)
+
+
+def built_before(scene):
+    """The particles scenes.build made before scenes became descriptions (its code, kept here as the reference)."""
+    d = scene.spacing
+    walls = sample_box_container((0, 0, 0), scene.box, d)
+    vols = np.full(len(walls), box_cell_volume((0, 0, 0), scene.box, d))
+    if isinstance(scene, config.DamBreak):
+        return _lattice((0, 0, 0), scene.fluid, d), walls, vols, None
+    fluid = _lattice((0, 0, 0), (scene.box[0], scene.fluid_height, scene.box[2]), d)
+    if isinstance(scene, config.Hydrostatic):
+        return fluid, walls, vols, None
+    c = np.asarray(scene.center or (scene.box[0] / 2, scene.fluid_height / 2, scene.box[2] / 2))
+    fluid = fluid[np.linalg.norm(fluid - c, axis=1) >= scene.radius + 0.25 * d]
+    return fluid, walls, vols, sample_sphere(c, scene.radius, d, scene.shell_offset)
+
+
+@pytest.mark.parametrize("preset", ["dam_break_small", "dam_break_288k", "immersed_sphere", "hydrostatic"])
+def test_built_in_scenes_as_descriptions_build_the_same_particles(preset):
+    spec = config.JobSpec.model_validate({"scene": config.PRESETS[preset]})
+    fluid, walls, vols, sphere = built_before(spec.scene)
+    new = scenes.build(spec.scene)
+    assert np.array_equal(new.fluid, fluid)
+    assert new.solids[0].name == "container" and not new.solids[0].probed
+    assert np.array_equal(new.solids[0].points, walls) and np.array_equal(new.solids[0].volumes, vols)
+    if sphere is None:
+        assert len(new.solids) == 1
+    else:
+        assert np.array_equal(new.solids[1].points, sphere) and new.solids[1].probed
+        assert new.solids[1].displaced_volume() == pytest.approx(4 / 3 * np.pi * spec.scene.radius**3, rel=1e-12)
+    old_flags = (spec.scene.kind == "dam_break", getattr(spec.scene, "settle_time", 0.0), getattr(spec.scene, "keep_fluid_out", False))
+    assert (new.track_front, new.settle_time, new.keep_out_of_spheres) == old_flags
 
 
 def test_fluid_overlapping_a_solid_is_carved_out_and_counted():

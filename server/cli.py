@@ -76,7 +76,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="dfsph", description="DFSPH fluid-simulation lab")
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="run one scene to the end and write summary.json and series.csv")
-    r.add_argument("scene", help="scene or preset name (see `dfsph scenes`)")
+    r.add_argument("scene", help="preset name (see `dfsph scenes`), or a scene file FILE.yaml|json (docs/scenes.md)")
     r.add_argument("--set", action="append", metavar="NAME=VALUE", help="dotted job-spec setting, e.g. params.warm_start=off")
     g = r.add_mutually_exclusive_group()
     g.add_argument("--steps", type=int, help="number of steps")

@@ -8,6 +8,7 @@ from pydantic import ValidationError
 
 from solver.config import PRESETS, SCENE_MODELS, JobSpec
 from solver.errors import ConfigError
+from solver.scene_file import read_scene_file
 
 
 def parse_value(text: str):
@@ -34,17 +35,34 @@ def validation_message(err: ValidationError) -> str:
     parts = []
     for e in err.errors():
         loc = ".".join(str(p) for p in e["loc"] if not (isinstance(p, str) and p in SCENE_MODELS))
-        msg = e["msg"]
+        msg = e["msg"].removeprefix("Value error, ")
         if e["type"] == "extra_forbidden":
             msg = "unknown parameter"
         parts.append(f"{loc}: {msg}" if loc else msg)
     return "; ".join(parts)
 
 
+SCENE_FILE_SUFFIXES = (".yaml", ".yml", ".json")
+
+
+def job_data_from_file(path: str) -> dict:
+    """A scene file's data as a job: a file holding a whole job (with `scene`) as it is, else {"scene": the file}."""
+    data = read_scene_file(path)
+    if "scene" not in data:
+        data = {"scene": data}
+    if isinstance(data["scene"], dict):
+        data["scene"].setdefault("kind", "custom")
+    return data
+
+
 def build_spec(scene: str, sets: list[str] = (), steps: int | None = None, time: float | None = None) -> JobSpec:
-    if scene not in PRESETS:
-        raise ConfigError(f"unknown scene {scene!r}; known: {', '.join(PRESETS)}")
-    data: dict = {"scene": dict(PRESETS[scene])}
+    """`scene`: a preset's name, or a scene file (JSON or YAML: a scene description, or a job with one)."""
+    if scene.lower().endswith(SCENE_FILE_SUFFIXES):
+        data = job_data_from_file(scene)
+    elif scene in PRESETS:
+        data = {"scene": dict(PRESETS[scene])}
+    else:
+        raise ConfigError(f"unknown scene {scene!r}; known: {', '.join(PRESETS)}, or a .yaml/.json scene file")
     for item in sets:
         if "=" not in item:
             raise ConfigError(f"--set expects name=value, got {item!r}")

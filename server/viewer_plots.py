@@ -58,11 +58,12 @@ class JobPlots:
     """The plots of one job: created in the GUI at job start, fed from `History` at ≤ a few Hz."""
 
     def __init__(self, gui, solids: list[dict], max_points: int = 2000):
-        # force on probed solids (the ones whose records carry a force), y component against buoyancy
-        self.solids = [s for s in solids if s.get("buoyancy") is not None]
+        # force on measured solids, y component against buoyancy, and the torque about each one's centre
+        self.solids = [s for s in solids if s.get("buoyancy") is not None and s.get("measured", True)]
         cols = ["step", "ms_total", "density_iterations", "divergence_iterations"]
         for s in self.solids:
             cols.append(f"force_{s['name']}_y")
+            cols += [f"torque_{s['name']}_{a}" for a in "xyz"]
         self.history = History(cols, max_points)
         self._sent_version = -1
         empty = (np.zeros(0), np.zeros(0))
@@ -74,6 +75,10 @@ class JobPlots:
                     series=(X_STEP, _series(f"F_y on {s['name']} [N]", COLORS[k % 5]),
                             _series(f"buoyancy ρ0·g·V = {s['buoyancy']:.4g} N", "#777777", dash=True)),
                     title=f"force on {s['name']}", scales={"x": {"time": False}}, aspect=1.6)
+                self.handles[f"torque_{s['name']}"] = gui.add_uplot(
+                    data=empty + (np.zeros(0),) * 2,
+                    series=(X_STEP, *(_series(f"τ_{a} [N·m]", COLORS[j]) for j, a in enumerate("xyz"))),
+                    title=f"torque on {s['name']} about its centre", scales={"x": {"time": False}}, aspect=1.6)
             self.handles["iterations"] = gui.add_uplot(
                 data=empty + (np.zeros(0),),
                 series=(X_STEP, _series("density", COLORS[0]), _series("divergence", COLORS[1])),
@@ -95,6 +100,7 @@ class JobPlots:
         for s in self.solids:
             fy = a[f"force_{s['name']}_y"]
             self.handles[f"force_{s['name']}"].data = (step, fy, np.full_like(step, s["buoyancy"]))
+            self.handles[f"torque_{s['name']}"].data = (step, *(a[f"torque_{s['name']}_{c}"] for c in "xyz"))
         self.handles["iterations"].data = (step, a["density_iterations"], a["divergence_iterations"])
         self.handles["ms"].data = (step, a["ms_total"])
         return True

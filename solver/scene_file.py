@@ -22,6 +22,8 @@ from .geometry import Box, Cylinder, GeometryError, MeshShape, Shape, Sphere, Tr
 from .geometry.intersect import intersecting_pairs
 
 Vec3 = tuple[float, float, float]
+CURVED_SHELL_OFFSET = 0.06  # as ImmersedSphere.shell_offset
+BOX_SHELL_OFFSET = 0.025  # a 6 d cube: 0.970 ρ0gV at 0, 1.046 at 0.06 (docs/scenes.md)
 
 
 class _Strict(BaseModel):
@@ -122,9 +124,17 @@ class SolidSpec(_Strict):
     name: Name
     shape: AnyShape
     measure: bool = Field(True, description="measure the force and torque the fluid exerts on it, every step")
-    shell_offset: float = Field(
-        0.06, ge=-0.5, lt=0.5, description="its boundary particles sit (½ − shell_offset)·d inside its surface [spacings]"
+    shell_offset: float | None = Field(
+        None, ge=-0.5, lt=0.5, description="its boundary particles sit (½ − shell_offset)·d inside its surface [spacings]; "
+        "default 0.025 for a box, 0.06 for curved shapes (docs/scenes.md)"
     )
+
+    def offset(self) -> float:
+        # with the walls' placement (offset 0) solids act a little small: by their edges for a box, their curvature
+        # for the rest (the immersed sphere's finding); measured defaults in docs/scenes.md
+        if self.shell_offset is not None:
+            return self.shell_offset
+        return BOX_SHELL_OFFSET if self.shape.type == "box" else CURVED_SHELL_OFFSET
 
 
 class SceneDescription(_Strict):

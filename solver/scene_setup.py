@@ -58,7 +58,7 @@ def build_container(shape: Shape, spacing: float, device: str) -> BuiltSolid:
 
 def build_solid(spec, spacing: float, device: str) -> BuiltSolid:
     shape = spec.shape.shape()
-    pts = shape.sample_surface(spacing, -(0.5 - spec.shell_offset) * spacing, device)
+    pts = shape.sample_surface(spacing, -(0.5 - spec.offset()) * spacing, device)
     return BuiltSolid(spec.name, spec.shape.type, shape, pts, spec.measure, None, shape.volume())
 
 

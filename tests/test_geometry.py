@@ -116,19 +116,26 @@ def test_mesh_surface_sampling_is_even_at_the_spacing(d):
     nn = nearest(pts)
     assert nn.min() >= MESH_SAMPLE_RADIUS * d * (1 - 1e-9)
     assert nn.max() < 2 * MESH_SAMPLE_RADIUS * d
-    assert 0.75 < len(pts) * d * d / m.area() < 1.1  # about one particle per d² of area
+    assert 1.1 < len(pts) * d * d / m.area() < 1.6  # about 1.3 particles per d² of area
 
 
 def test_mesh_samples_moved_inward_sit_at_the_offset():
     d = 0.05
     s = MeshShape(as_mesh(mesh_files.icosphere(0.5, subdivisions=4)).checked())
     pts = s.sample_surface(d, -0.5 * d)
-    assert np.allclose(np.linalg.norm(pts, axis=1), 0.5 - 0.5 * d, atol=0.25 * d)
-    assert nearest(pts).min() >= MESH_SAMPLE_RADIUS * d * (1 - 1e-9)
+    assert np.allclose(np.linalg.norm(pts, axis=1), 0.5 - 0.5 * d, atol=0.02 * d)  # the tessellation's sag
+    # relaxed: neighbours about a spacing apart, no two much nearer, no hole much wider
+    nn = nearest(pts)
+    assert nn.min() > 0.6 * d and nn.max() < 1.2 * d
     # a box mesh: inward samples on the faces of the box shrunk by d/2, none left at its rims
     b = MeshShape(box_mesh((0, 0, 0), (1, 1, 1)))
     q = b.sample_surface(d, -0.5 * d)
-    assert np.allclose(Box((0.5 * d,) * 3, (1 - 0.5 * d,) * 3).surface_distance(q), 0.0, atol=0.25 * d)
+    assert np.allclose(Box((0.5 * d,) * 3, (1 - 0.5 * d,) * 3).surface_distance(q), 0.0, atol=1e-3 * d)
+    # outward: on the box grown by d/2, rounded at its edges and corners (no gap there for fluid to leak through)
+    out = b.sample_surface(d, 0.5 * d)
+    assert np.allclose(Box((0, 0, 0), (1, 1, 1)).signed_distance(out), 0.5 * d, atol=1e-3 * d)
+    corner = out[np.all(out > 1.0, axis=1)]  # the rounded corner: an eighth of a sphere of radius d/2
+    assert len(corner) >= 1
 
 
 @pytest.mark.parametrize("shape", [Box((0, 0, 0), (0.6, 0.4, 0.5)), Sphere((0, 0, 0), 0.4), Cylinder((0, 0, 0), 0.3, 0.6, "z")])

@@ -38,3 +38,73 @@ class MeshQuery:
         dist = wp.full(n, FAR, dtype=float, device=self.device)
         wp.launch(_inside_distance, n, inputs=[self.mesh.id, x, inside, dist], device=self.device)
         return inside.numpy().astype(bool), dist.numpy().astype(np.float64)
+
+
+@wp.kernel
+def _to_offset(mesh: wp.uint64, x: wp.array(dtype=wp.vec3), shift: float, out: wp.array(dtype=wp.vec3), ok: wp.array(dtype=wp.int32)):
+    # onto the offset surface: from the nearest point q of the mesh, |shift| along q → x, on shift's side. Moved
+    # inward near a convex edge, the point can land nearer the other face: a few rounds settle it
+    i = wp.tid()
+    p = x[i]
+    good = int(1)
+    for _round in range(4):
+        q = wp.mesh_query_point_sign_winding_number(mesh, p, FAR, 2.0, 0.5)
+        if q.result:
+            c = wp.mesh_eval_position(mesh, q.face, q.u, q.v)
+            d = p - c
+            n = wp.length(d)
+            side = q.sign * shift  # > 0: x lies on the side the offset goes to
+            if n > 0.05 * wp.abs(shift) and side > 0.0:
+                p = c + d * (wp.abs(shift) / n)
+            else:
+                good = 0
+        else:
+            good = 0
+    if good == 1:
+        out[i] = p
+        ok[i] = 1
+
+
+@wp.kernel
+def _repel(grid: wp.uint64, x: wp.array(dtype=wp.vec3), radius: float, step: float, out: wp.array(dtype=wp.vec3)):
+    i = wp.tid()
+    p = x[i]
+    push = wp.vec3()
+    for j in wp.hash_grid_query(grid, p, radius):
+        if j != i:
+            d = p - x[j]
+            n = wp.length(d)
+            if n < radius and n > 0.0:
+                push += d * ((radius - n) / n)
+    out[i] = p + push * step
+
+
+def offset_points(q: MeshQuery, points: np.ndarray, shift: float) -> tuple[np.ndarray, np.ndarray]:
+    """Points moved onto the surface offset by `shift` along the outward normal (rounded at edges and corners):
+    (moved points, which of the input could be moved)."""
+    n = len(points)
+    x = wp.array((np.asarray(points) - q.origin).astype(np.float32), dtype=wp.vec3, device=q.device)
+    out = wp.zeros(n, dtype=wp.vec3, device=q.device)
+    ok = wp.zeros(n, dtype=wp.int32, device=q.device)
+    wp.launch(_to_offset, n, inputs=[q.mesh.id, x, float(shift), out, ok], device=q.device)
+    good = ok.numpy().astype(bool)
+    return out.numpy().astype(np.float64)[good] + q.origin, good
+
+
+def relax_on_offset(q: MeshQuery, points: np.ndarray, shift: float, radius: float, iterations: int = 8) -> np.ndarray:
+    """Points pushed apart by neighbours nearer than `radius` and put back on the offset surface, a few times:
+    evens out the holes of a Poisson-disk set."""
+    dev = q.device
+    n = len(points)
+    x = wp.array((np.asarray(points) - q.origin).astype(np.float32), dtype=wp.vec3, device=dev)
+    tmp = wp.empty_like(x)
+    ok = wp.zeros(n, dtype=wp.int32, device=dev)
+    span = np.ptp(points, axis=0) if n else np.ones(3)
+    dims = np.clip(np.ceil(span / radius).astype(int) + 1, 1, 128)
+    grid = wp.HashGrid(int(dims[0]), int(dims[1]), int(dims[2]), device=dev)
+    for _ in range(iterations):
+        grid.build(x, radius)
+        wp.launch(_repel, n, inputs=[grid.id, x, float(radius), 0.25, tmp], device=dev)
+        ok.zero_()
+        wp.launch(_to_offset, n, inputs=[q.mesh.id, tmp, float(shift), x, ok], device=dev)
+    return x.numpy().astype(np.float64) + q.origin

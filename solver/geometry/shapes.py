@@ -7,12 +7,16 @@ import math
 import numpy as np
 
 from .mesh import TriangleMesh, box_mesh
-from .query import MeshQuery
-from .sampling import poisson_surface, poisson_thin
+from .query import MeshQuery, offset_points, relax_on_offset
+from .sampling import OVERSAMPLE, SEED, poisson_surface, poisson_thin, random_surface_points
 
-# Poisson-disk radius of a mesh's boundary sampling, in spacings: about one particle per d² of area
-# (a maximal Poisson-disk set of radius r has ~0.7 points per r²), no hole wider than 2r.
-MESH_SAMPLE_RADIUS = 0.82
+# A mesh's boundary sampling: a Poisson-disk set of this radius [spacings] (about 1.3 particles per d²), relaxed
+# with neighbours nearer than RELAX_RADIUS pushing each other apart, RELAX_ITERATIONS times. On an R = 3.75 d
+# icosphere the density the boundary lends the first fluid layer then varies by ±6 % (the Fibonacci sphere's
+# by ±15 %, an unrelaxed Poisson set's by -40 %, holes the fluid leaks through): docs/scenes.md.
+MESH_SAMPLE_RADIUS = 0.65
+RELAX_RADIUS = 1.1
+RELAX_ITERATIONS = 20
 
 
 def lattice_points(lo, hi, spacing: float, origin, whole_cells: bool = False) -> np.ndarray:
@@ -232,18 +236,19 @@ class MeshShape(Shape):
 
     def sample_surface(self, spacing, shift, device="cpu"):
         r = MESH_SAMPLE_RADIUS * spacing
-        pts, face = poisson_surface(self.mesh.triangles, r)
         if shift == 0.0:
-            return pts
-        moved = pts + shift * self.mesh.face_normals[face]
-        # near an edge, samples moved off one face land too close to the neighbouring face (a convex edge when
-        # moved inward, a concave one when moved out): drop those, then thin the rest again, best-placed first
-        inside, dist = self.inside_distance(moved, device)
-        side = ~inside if shift > 0 else inside
-        err = np.abs(dist - abs(shift))
-        keep = side & (err < 0.25 * spacing)
-        moved, err = moved[keep], err[keep]
-        return moved[poisson_thin(moved, r, priority=err)]
+            return poisson_surface(self.mesh.triangles, r)[0]
+        # candidates spread about the surface and moved onto the offset surface (which is rounded at the edges
+        # it moves away from), then thinned to a Poisson-disk set of it, then relaxed so no hole is much wider
+        # than the spacing (a Poisson-disk set alone leaves holes the fluid leaks through)
+        q = self.query(device)
+        rng = np.random.default_rng(SEED)
+        pts, _ = random_surface_points(self.mesh.triangles, OVERSAMPLE / (r * r), rng)
+        spread = rng.normal(size=pts.shape)
+        spread *= (1.5 * abs(shift) * rng.random(len(pts)) ** (1 / 3) / np.linalg.norm(spread, axis=1))[:, None]
+        moved, _ = offset_points(q, pts + spread, shift)
+        kept = moved[poisson_thin(moved, r)]
+        return relax_on_offset(q, kept, shift, RELAX_RADIUS * spacing, RELAX_ITERATIONS)
 
     def to_mesh(self):
         return self.mesh

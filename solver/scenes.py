@@ -84,11 +84,11 @@ def estimate_counts(scene) -> tuple[int, int]:
 
 
 def _estimate_description(desc: SceneDescription) -> tuple[int, int]:
-    # volumes over d³ and areas over d²: the lattice holds one particle per d³, a sampled surface about one per d²
+    # upper bounds for the memory check: the blocks' volumes over d³ (solids not taken out), the surfaces' areas
+    # over d² (a mesh's sampling holds about 1.3 particles per d²)
     d = float(desc.spacing)
     fluid = sum(f.shape.shape().volume() for f in desc.fluids) / d**3
-    fluid -= sum(s.shape.shape().volume() for s in desc.solids) / d**3
-    boundary = sum(x.shape().to_mesh().area() for x in [desc.container] + [s.shape for s in desc.solids]) / d**2
+    boundary = 1.5 * sum(x.shape().to_mesh().area() for x in [desc.container] + [s.shape for s in desc.solids]) / d**2
     cap = 1e18
     return int(min(max(fluid, 0), cap)), int(min(boundary, cap))
 

@@ -6,12 +6,16 @@ const seriesPlots = (() => {
   // each chart: a title and the columns it draws (those present in the job's rows)
   function chartDefs(columns) {
     const forces = columns.filter((c) => /^force_.*_y$/.test(c));
+    const sideways = columns.filter((c) => /^force_.*_[xz]$/.test(c));
+    const torques = columns.filter((c) => /^torque_.*_[xyz]$/.test(c));
     const defs = [
       { title: "ms per step", cols: ["ms_total", "wall_ms"] },
       { title: "solver iterations per step", cols: ["density_iterations", "divergence_iterations"] },
       { title: "density error (fraction of ρ0)", cols: ["density_error", "divergence_error"], exp: true },
     ];
     if (forces.length) defs.push({ title: "force F_y [N]", cols: forces });
+    if (sideways.length) defs.push({ title: "force F_x, F_z [N]", cols: sideways });
+    if (torques.length) defs.push({ title: "torque about each solid's centre [N·m]", cols: torques });
     return defs.map((d) => ({ ...d, cols: d.cols.filter((c) => columns.includes(c)) })).filter((d) => d.cols.length);
   }
   class JobCharts {

@@ -158,3 +158,13 @@ def test_buoyancy_of_an_immersed_box_cylinder_and_mesh_sphere(tmp_path):
         assert out[name]["buoyancy"] == pytest.approx(1000 * 9.81 * v, rel=1e-9)
         assert abs(out[name]["force_y_over_buoyancy"] - 1.0) < 0.02, (name, out[name]["force_y_over_buoyancy"])
     assert all(r.lost == 0 for r in recs)
+
+
+def test_the_column_example_is_a_valid_job_whose_column_is_measured():
+    from server.specs import build_spec
+
+    spec = build_spec("examples/dam_break_column.yaml", ["scene.spacing=0.05"], steps=2)
+    sim = Simulation(spec, device="cpu")
+    rec = [sim.step() for _ in range(2)][-1]
+    assert set(rec.forces) == {"column"} and rec.front_x is not None
+    assert sim.summary([rec])["setup"]["inside"] == 0  # the water starts clear of the column

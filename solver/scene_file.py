@@ -142,8 +142,11 @@ class SceneDescription(_Strict):
 
     kind: Literal["custom"] = "custom"
     spacing: float = Field(0.05, gt=0.0, description="particle spacing d = 2r [m]")
-    container: VolumeShape = Field(description="the closed tank the fluid stays in (a box, or a closed mesh)")
-    fluids: list[FluidBlock] = Field(min_length=1, max_length=64, description="fluid blocks; where they overlap, the lattice is filled once")
+    container: VolumeShape = Field(BoxShape(lo=(0.0, 0.0, 0.0), hi=(1.0, 1.0, 1.0)),
+                                   description="the closed tank the fluid stays in (a box, or a closed mesh)")
+    fluids: list[FluidBlock] = Field(
+        [FluidBlock(shape=BoxShape(lo=(0.0, 0.0, 0.0), hi=(1.0, 0.5, 1.0)))], min_length=1, max_length=64,
+        description="fluid blocks; where they overlap, the lattice is filled once")
     solids: list[SolidSpec] = Field(default_factory=list, max_length=64, description="static solids in the fluid")
     clearance: float = Field(
         0.25, ge=0.0, le=2.0, description="fluid lattice points nearer than this to a wall or solid surface are left out [spacings]"

@@ -72,6 +72,12 @@ const schemaForm = (() => {
       const parts = t.prefixItems.map((it, k) => scalarInput(resolve(root, it), `${name}.${k}`, value ? value[k] : undefined));
       input = el("span", { class: "tuple" }, ...parts.map((p) => p[0]));
       get = () => { const v = parts.map((p) => p[1]()); return v.some((x) => x === undefined) ? undefined : v; };
+    } else if (t.type === "array") {
+      // a list of objects (a scene's fluid blocks and solids): JSON, sent as typed if it does not parse (the API says why)
+      const ta = el("textarea", { name, rows: "4", placeholder: "JSON list" });
+      if (value !== undefined && value !== null) ta.value = JSON.stringify(value);
+      input = ta;
+      get = () => { const v = ta.value.trim(); if (v === "") return undefined; try { return JSON.parse(v); } catch (e) { return v; } };
     } else if (t.type === "object") {
       [input, get] = mapInput(name, s.description || "key = value, value");
     } else {

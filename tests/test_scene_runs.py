@@ -168,3 +168,24 @@ def test_the_column_example_is_a_valid_job_whose_column_is_measured():
     rec = [sim.step() for _ in range(2)][-1]
     assert set(rec.forces) == {"column"} and rec.front_x is not None
     assert sim.summary([rec])["setup"]["inside"] == 0  # the water starts clear of the column
+
+
+def test_an_experiment_sweeps_a_scene_description_and_tabulates_each_solid(tmp_path):
+    from server.experiments import expand
+    from server.jobs import Invalid
+
+    base = {"scene": custom(solids=[POST, CAN]), "steps": 2}
+    specs = expand(base, {"scene.spacing": [0.1, 0.05]}, 1, 8)
+    assert [s.scene.spacing for _, s in specs] == [0.1, 0.05] and all(len(s.scene.solids) == 2 for _, s in specs)
+    with pytest.raises(Invalid, match="reaches outside the container"):
+        expand(base, {"scene.container": [{"type": "box", "lo": [0, 0, 0], "hi": [0.25, 0.8, 0.4]}]}, 1, 8)
+    app = create_app(tmp_path / "data", device="cpu", max_particles=20_000)
+    with TestClient(app) as client:
+        small = custom(spacing=0.1, solids=[POST, CAN])
+        r = client.post("/experiments", json={"base": {"scene": small, "steps": 2}, "sweep": {"params.dt": [0.002, 0.003]}})
+        assert r.status_code in (200, 201), r.text
+        exp = r.json()["id"]
+        from tests.server_util import wait_for
+
+        rows = wait_for(lambda: client.get(f"/experiments/{exp}").json(), lambda e: e["done"], timeout=120)["rows"]
+        assert all({"force_post_y_mean", "force_can_y_over_buoyancy"} <= set(row) for row in rows)

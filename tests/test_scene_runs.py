@@ -189,3 +189,19 @@ def test_an_experiment_sweeps_a_scene_description_and_tabulates_each_solid(tmp_p
 
         rows = wait_for(lambda: client.get(f"/experiments/{exp}").json(), lambda e: e["done"], timeout=120)["rows"]
         assert all({"force_post_y_mean", "force_can_y_over_buoyancy"} <= set(row) for row in rows)
+
+
+def test_fluid_does_not_leak_through_a_thin_mesh_shelf(tmp_path):
+    # a shelf 1.2 spacings thick (an STL box, sampled as a mesh) across the whole tank; water dropped onto it stays above
+    shelf = mesh_files.write(mesh_files.box((0, 0.3, 0), (0.6, 0.36, 0.3)), tmp_path / "shelf.stl")
+    scene = custom(container={"type": "box", "lo": [0, 0, 0], "hi": [0.6, 0.8, 0.3]},
+                   fluids=[{"shape": {"type": "box", "lo": [0, 0.4, 0], "hi": [0.6, 0.65, 0.3]}}],
+                   solids=[{"name": "shelf", "shape": {"type": "mesh", "path": shelf}}])
+    sim = Simulation(JobSpec(scene=scene, params={"dt": 0.003}), device="cpu")
+    recs = [sim.step() for _ in range(120)]
+    y = sim.snapshot()["x"][:, 1]
+    assert recs[-1].lost == 0 and len(y) == sim.initial_fluid
+    assert y.min() > 0.33  # nobody under the shelf, nor past its middle (its top layer sits at 0.36 − 0.475 d)
+    # the shelf carries the water's weight once it has landed
+    weight = sim.initial_fluid * sim.model.mass * 9.81
+    assert np.mean([r.forces["shelf"][1] for r in recs[-30:]]) == pytest.approx(-weight, rel=0.1)

@@ -25,11 +25,18 @@ def _cells(lo: np.ndarray, hi: np.ndarray, origin: np.ndarray, cell: float) -> t
     ix = a[tri, 0] + k % nt[:, 0]
     iy = a[tri, 1] + (k // nt[:, 0]) % nt[:, 1]
     iz = a[tri, 2] + k // (nt[:, 0] * nt[:, 1])
-    return tri, (ix * (1 << 21) + iy) * (1 << 21) + iz
+    return tri, _key(ix, iy, iz)
 
 
-def candidate_pairs(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """(k, 2) unique pairs (i in A, j in B) whose bounding boxes overlap."""
+def _key(ix, iy, iz):
+    return (ix * (1 << 21) + iy) * (1 << 21) + iz
+
+
+JOIN_CHUNK = 2_000_000  # (triangle, triangle) entries joined at once
+
+
+def candidate_pairs(A: np.ndarray, B: np.ndarray, same: bool = False) -> np.ndarray:
+    """(k, 2) unique pairs (i in A, j in B) whose bounding boxes overlap (with `same`, A is B: pairs i < j)."""
     alo, ahi, blo, bhi = A.min(1), A.max(1), B.min(1), B.max(1)
     lo = np.minimum(alo.min(0), blo.min(0))
     hi = np.maximum(ahi.max(0), bhi.max(0))
@@ -41,14 +48,28 @@ def candidate_pairs(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     ob = np.argsort(kb, kind="stable")
     tb, kb = tb[ob], kb[ob]
     start = np.searchsorted(kb, ka, "left")
-    stop = np.searchsorted(kb, ka, "right")
-    cnt = stop - start
-    i = np.repeat(ta, cnt)
-    j = tb[np.repeat(start, cnt) + np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt)]
-    key = np.unique(i * np.int64(len(B)) + j)
-    i, j = key // len(B), key % len(B)
-    keep = np.all((alo[i] <= bhi[j]) & (blo[j] <= ahi[i]), axis=1)
-    return np.stack([i[keep], j[keep]], axis=1)
+    cnt = np.searchsorted(kb, ka, "right") - start
+    out = []
+    csum = np.cumsum(cnt)
+    first = 0
+    while first < len(ta):  # entries of A in chunks whose joins stay near JOIN_CHUNK pairs
+        done = int(csum[first - 1]) if first else 0
+        last = max(int(np.searchsorted(csum, done + JOIN_CHUNK, "right")), first + 1)
+        sl = slice(first, min(last, len(ta)))
+        first = sl.stop
+        c = cnt[sl]
+        i = np.repeat(ta[sl], c)
+        cell_key = np.repeat(ka[sl], c)
+        j = tb[np.repeat(start[sl], c) + np.arange(c.sum()) - np.repeat(np.cumsum(c) - c, c)]
+        keep = i < j if same else np.ones(len(i), dtype=bool)
+        i, j, cell_key = i[keep], j[keep], cell_key[keep]
+        # a pair is kept in one cell only: the one holding the lower corner of the two boxes' overlap
+        corner = np.floor((np.maximum(alo[i], blo[j]) - lo) / cell).astype(np.int64)
+        home = _key(corner[:, 0], corner[:, 1], corner[:, 2]) == cell_key
+        i, j = i[home], j[home]
+        overlap = np.all((alo[i] <= bhi[j]) & (blo[j] <= ahi[i]), axis=1)
+        out.append(np.stack([i[overlap], j[overlap]], axis=1))
+    return np.concatenate(out) if out else np.zeros((0, 2), dtype=np.int64)
 
 
 def _orient(a, b, c, d):
@@ -79,9 +100,8 @@ def intersecting_pairs(A: np.ndarray, B: np.ndarray, faces: np.ndarray | None = 
     A, B = np.asarray(A, dtype=np.float64), np.asarray(B, dtype=np.float64)
     if len(A) == 0 or len(B) == 0:
         return np.zeros((0, 2), dtype=np.int64)
-    pairs = candidate_pairs(A, B)
+    pairs = candidate_pairs(A, B, same=faces is not None)
     if faces is not None:
-        pairs = pairs[pairs[:, 0] < pairs[:, 1]]
         fa, fb = faces[pairs[:, 0]], faces[pairs[:, 1]]
         shared = (fa[:, :, None] == fb[:, None, :]).any(axis=(1, 2))
         pairs = pairs[~shared]

@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from pydantic_core import to_jsonable_python
 
 from . import config
 from .boundary import Solid
@@ -100,7 +101,7 @@ def describe() -> dict:
         out[kind] = {
             "doc": (model.__doc__ or "").strip(),
             "fields": {
-                name: {"default": f.default, "description": f.description or ""}
+                name: {"default": to_jsonable_python(f.get_default(call_default_factory=True)), "description": f.description or ""}
                 for name, f in model.model_fields.items()
                 if name != "kind"
             },

@@ -155,7 +155,6 @@ class SceneDescription(_Strict):
     settle_damping: float = Field(0.0, ge=0.0, lt=1.0, description="fraction of the velocity removed each step of the settling phase")
     track_front: bool = Field(False, description="record the fluid's largest x each step (the dam break's front)")
     keep_fluid_out: bool = Field(False, description="every step, put fluid particles that crossed a sphere's shell back out")
-    remove_trapped: bool = Field(False, description="at the end of the settling phase, take out fluid particles inside a sphere's shell")
 
     @model_validator(mode="after")
     def _consistent(self) -> SceneDescription:

@@ -38,7 +38,7 @@ def setup_rows(device: str, spacing: float) -> list[tuple[str, float, str]]:
     tmp = Path(tempfile.mkdtemp())
     faces = torus_obj(tmp / "torus.obj", 0.3, 0.1, (250, 200))  # 100 000 triangles
     scene = {"kind": "custom", "spacing": spacing, "container": {"type": "box", "lo": [0, 0, 0], "hi": [2.0, 1.0, 1.0]},
-             "fluids": [{"shape": {"type": "box", "lo": [0, 0, 0], "hi": [2.0, 0.5, 1.0]}}],
+             "fluids": [{"shape": {"type": "box", "lo": [0, 0, 0], "hi": [2.0, 0.53, 1.0]}}],  # 1.0 M particles at d = 0.01
              "solids": [{"name": "torus", "shape": {"type": "mesh", "path": str(tmp / "torus.obj"), "translate": [1.0, 0.25, 0.5]}}]}
     t0 = time.perf_counter()
     spec = JobSpec(scene=scene, params=PINNED, steps=1)  # reads and checks the mesh (closed, oriented, no self-crossing), the layout

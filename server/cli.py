@@ -143,7 +143,7 @@ def build_parser() -> argparse.ArgumentParser:
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("-v", "--verbose", action="store_true", help="show Warp's kernel-cache banner and module load lines")
     r = sub.add_parser("run", parents=[common], help="run one scene to the end: summary.json, series.csv and particle snapshots")
-    r.add_argument("scene", help="scene or preset name (see `dfsph scenes`)")
+    r.add_argument("scene", help="preset name (see `dfsph scenes`), or a scene file FILE.yaml|json (docs/scenes.md)")
     r.add_argument("--set", action="append", metavar="NAME=VALUE", help="dotted job-spec setting, e.g. params.warm_start=off")
     g = r.add_mutually_exclusive_group()
     g.add_argument("--steps", type=int, help="number of steps")

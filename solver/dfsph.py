@@ -73,7 +73,8 @@ class DFSPHSolver:
         self.go_on = {k: wp.zeros(1, dtype=wp.int32, device=dev) for k in ("density", "divergence")}
         self.error = {k: wp.zeros(1, dtype=wp.float64, device=dev) for k in ("density", "divergence")}
         self.overflow = wp.zeros(2, dtype=wp.int32, device=dev)  # largest list count beyond its slots: [0] fluid, [1] boundary
-        self.force = wp.zeros(max(1, model.n_probed), dtype=wp.vec3d, device=dev)  # [N] per probed solid
+        # per probed solid s: [2s] its force [N], [2s + 1] its torque about the origin [N·m]
+        self.force = wp.zeros(2 * max(1, model.n_probed), dtype=wp.vec3d, device=dev)
         self.Stats = make_stats_struct(model.n_probed)
         self.stats = wp.zeros(1, dtype=self.Stats, device=dev)
         self.nb = self._neighborhood()

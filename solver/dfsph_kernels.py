@@ -318,7 +318,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, n_probed: int, viscous: bool, 
         # Data out:
         v: wp.array(dtype=vvec),
         kappa: wp.array(dtype=dtype),  # Σ kr over the solve: the warm-start store
-        force: wp.array(dtype=wp.vec3d),  # per solid; only probed solids have index ≥ 0
+        force: wp.array(dtype=wp.vec3d),  # per probed solid s: [2s] force, [2s + 1] torque about the origin
     ):
         i = wp.tid()
         if i >= n_active[0]:
@@ -348,6 +348,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, n_probed: int, viscous: bool, 
             if ki != zero:
                 mi = mass_of(xi, mass)
                 fb = vec3()
+                tb = vec3()
                 sid = int(-1)
                 for c in range(NRB):
                     rg = boundary_range(nb, i, ci, c)
@@ -361,14 +362,19 @@ def make_dfsph_kernels(dtype, has_boundary: bool, n_probed: int, viscous: bool, 
                                 s = bsolid[b]
                                 if s >= 0:
                                     if s != sid and sid >= 0:
-                                        wp.atomic_add(force, sid, wp.vec3d(fb * mi))
+                                        wp.atomic_add(force, 2 * sid, wp.vec3d(fb * mi))
+                                        wp.atomic_add(force, 2 * sid + 1, wp.vec3d(tb * mi))
                                         fb = vec3()
+                                        tb = vec3()
                                     sid = s
                                     fb += gb
+                                    # the pair's force lies along x_i − x_b: its moment about the origin, at x_b
+                                    tb += wp.cross(bx[b], gb)
                 if wp.static(probe):
                     if sid >= 0:
                         # reaction on the solid: the opposite of the fluid's momentum change / Δt
-                        wp.atomic_add(force, sid, wp.vec3d(fb * mi))
+                        wp.atomic_add(force, 2 * sid, wp.vec3d(fb * mi))
+                        wp.atomic_add(force, 2 * sid + 1, wp.vec3d(tb * mi))
         vo = v[i]
         v[i] = with_vel(vo, vel(vo) - dv * dt)
         kappa[i] = kappa[i] + ki
@@ -640,7 +646,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, n_probed: int, viscous: bool, 
         it_divergence: wp.array(dtype=wp.int32),
         err_density: wp.array(dtype=wp.float64),
         err_divergence: wp.array(dtype=wp.float64),
-        force: wp.array(dtype=wp.vec3d),
+        force: wp.array(dtype=wp.vec3d),  # per probed solid: force, torque about the origin
         n_force: int,
         # Data out: the step's one host read
         stats: wp.array(dtype=Stats),
@@ -664,12 +670,15 @@ def make_dfsph_kernels(dtype, has_boundary: bool, n_probed: int, viscous: bool, 
             s.ejected = flags[EJECTED]
             s.returned = flags[RETURNED]
             f = s.forces
+            t = s.torques
             for k in range(n_force):
-                fk = force[k]
-                f[k, 0] = fk[0]
-                f[k, 1] = fk[1]
-                f[k, 2] = fk[2]
+                fk = force[2 * k]
+                tk = force[2 * k + 1]
+                for c in range(3):
+                    f[k, c] = fk[c]
+                    t[k, c] = tk[c]
             s.forces = f
+            s.torques = t
             stats[0] = s
 
     @cg.kernel

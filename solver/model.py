@@ -26,12 +26,13 @@ class SolidInfo:
     index: int  # force slot, -1 if not probed
     center: tuple | None
     radius: float | None
-    buoyancy: float | None  # ρ0 g V for an immersed solid [N]
+    buoyancy: float | None  # ρ0 g V of a closed solid [N]: the force on it when fully immersed at rest
     shell_radius: float | None = None  # a sphere's: the distance of its particles from its centre [m]
+    volume: float | None = None  # its closed volume [m³]
 
     def as_dict(self) -> dict:
-        return {"name": self.name, "kind": self.kind, "buoyancy": self.buoyancy, "center": self.center, "radius": self.radius,
-                "shell_radius": self.shell_radius}
+        return {"name": self.name, "kind": self.kind, "measured": self.index >= 0, "buoyancy": self.buoyancy, "volume": self.volume,
+                "center": self.center, "radius": self.radius, "shell_radius": self.shell_radius}
 
 
 class Model:
@@ -72,7 +73,7 @@ class Model:
             vol = solid.displaced_volume()
             shell = float(np.linalg.norm(solid.points - np.asarray(solid.center), axis=1).mean()) if solid.kind == "sphere" else None
             self.solids.append(SolidInfo(solid.name, solid.kind, index, solid.center, solid.radius,
-                                         self.rho0 * g * vol if vol else None, shell))
+                                         self.rho0 * g * vol if vol else None, shell, vol))
         self.n_probed = slot  # solids whose force is measured
         self.has_boundary = bool(pts)
         if self.has_boundary:

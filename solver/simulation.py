@@ -54,7 +54,7 @@ def estimate_memory(spec: JobSpec) -> dict:
     bf, bb = bytes_per_particle(spec)
     b = spec.backend
     try:
-        grid = Grid.around((0, 0, 0), spec.scene.box, 2 * spec.scene.spacing, b.curve, table=b.curve_table)
+        grid = Grid.around(*scenes.domain(spec.scene), 2 * spec.scene.spacing, b.curve, table=b.curve_table)
     except ValueError as e:
         raise ConfigError(str(e)) from None
     # fluid and boundary cell ranges by key (4 arrays), and the key table
@@ -137,7 +137,7 @@ class Simulation:
                 f"scene needs about {est['bytes'] / 2**30:.2f} GiB on {self.device} "
                 f"({est['fluid']:,} fluid particles) but only {free / 2**30:.2f} GiB is free"
             )
-        self.setup = scenes.build(self.spec.scene)
+        self.setup = scenes.build(self.spec.scene, self.device)
         self._params = scenes.with_derived_params(self.spec, self.setup)
         self._pending: dict = {}
         self.step_index = 0
@@ -299,10 +299,17 @@ class Simulation:
             fluid=n_active, lost=self.initial_fluid - n_active, max_speed=vmax,
             front_x=float(st["front_x"]) if self.setup.track_front else None,
             forces={s.name: tuple(float(c) for c in forces[s.index]) for s in self.model.solids if s.index >= 0},
+            torques={s.name: self._torque(st, s) for s in self.model.solids if s.index >= 0},
             settling=settling, ejected=int(st["ejected"]), returned=int(st["returned"]),
         )
         self._check(rec, int(st["nonfinite"]), int(st["fluid_overflow"]), int(st["boundary_overflow"]))
         return rec
+
+    @staticmethod
+    def _torque(st, s: SolidInfo) -> tuple[float, float, float]:
+        # the kernels sum moments about the origin; about the solid's centre c: τ_c = τ_0 − c × F
+        f, t0 = np.asarray(st["forces"][s.index], dtype=np.float64), np.asarray(st["torques"][s.index], dtype=np.float64)
+        return tuple(float(v) for v in t0 - np.cross(np.asarray(s.center, dtype=np.float64), f))
 
     def _check(self, rec: StepRecord, nonfinite: int, fluid_overflow: int, boundary_overflow: int):
         f = self.spec.failure
@@ -408,5 +415,6 @@ class Simulation:
             "particles": {"fluid": last.fluid if last else self.capacity, "boundary": self.model.n_boundary,
                           "lost": last.lost if last else 0, "ejected": last.ejected if last else 0,
                           "returned": last.returned if last else 0},
+            "setup": self.setup.info.get("setup", {}),
         })
         return s

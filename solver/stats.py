@@ -21,7 +21,7 @@ _STRUCTS: dict = {}
 
 
 def make_stats_struct(n_force: int):
-    """`StepStats` with room for `n_force` probed solids' forces (at least one row)."""
+    """`StepStats` with room for `n_force` probed solids' forces and torques (at least one row)."""
     n_force = max(1, n_force)
     if n_force in _STRUCTS:
         return _STRUCTS[n_force]
@@ -42,6 +42,7 @@ def make_stats_struct(n_force: int):
         ejected: wp.int32  # so far in the run
         returned: wp.int32  # so far in the run
         forces: forces_t  # [N] on each probed solid, row = its force slot
+        torques: forces_t  # [N·m] about the origin, on each probed solid
 
     _STRUCTS[n_force] = StepStats
     return StepStats

@@ -88,11 +88,14 @@ def test_readme_table_and_results_page_match_the_committed_rows():
 
 
 def test_every_readme_figure_names_its_row_and_card():
-    table = report.readme_table([r for r in rows.read_all() if r.size == "paper"])
-    body = table.splitlines()[2:]
-    assert len(body) == len(report.TABLE)
-    for line in body:
+    paper_rows = [r for r in rows.read_all() if r.size == "paper"]
+    short = [line for line in report.readme_table(paper_rows).splitlines()[2:] if line.startswith("|")]
+    full = report.full_table(paper_rows).splitlines()[2:]
+    assert (len(short), len(full)) == (len(report.SHORT), len(report.TABLE))
+    for line in short + full:
         assert "H100" in line.split("|")[-2]  # the card of the rows behind the figures
+    for line in full:
+        assert "benchmarks/results/" in line.split("|")[-2]  # and the committed file they come from
 
 
 def test_gpu_parts_fit_one_device_call_each():

@@ -135,7 +135,7 @@ class FailurePolicy(_Strict):
 
     max_speed: float = Field(100.0, gt=0.0, description="a particle faster than this [m/s] means the run exploded (but see max_ejected)")
     max_ejected: int = Field(
-        0, ge=0, le=10**9, description="particles faster than max_speed taken out and counted before the run fails (0: none)")
+        10, ge=0, le=10**9, description="particles faster than max_speed taken out and counted before the run fails (0: the first fails it)")
 
 
 class Box(_Strict):

@@ -104,10 +104,11 @@ def test_skipping_the_capped_iterations_source_pass_changes_nothing_but_the_repo
     assert first[False] == pytest.approx(first[True], rel=1e-6) and first[True] > 0
 
 
-def _kicked(max_ejected: int, n_kick: int, speed: float = 40.0):
-    """The tank at rest with its `n_kick` highest particles thrown upwards at `speed`, beyond max_speed = 20 m/s."""
-    sim = Simulation(JobSpec(scene=tiny_hydrostatic(settle_time=0.0), params={"warm_start": "off"},
-                             failure={"max_speed": 20.0, "max_ejected": max_ejected}), device="cpu")
+def _kicked(max_ejected: int | None, n_kick: int, speed: float = 40.0):
+    """The tank at rest with its `n_kick` highest particles thrown upwards at `speed`, beyond max_speed = 20 m/s
+    (max_ejected None: the failure policy's default)."""
+    failure = {"max_speed": 20.0} | ({} if max_ejected is None else {"max_ejected": max_ejected})
+    sim = Simulation(JobSpec(scene=tiny_hydrostatic(settle_time=0.0), params={"warm_start": "off"}, failure=failure), device="cpu")
     x, v, n = sim.state.x.numpy(), sim.state.v.numpy(), sim.capacity
     top = np.argsort(x[:n, 1])[-n_kick:]
     v[top, :3] = 0.0
@@ -117,7 +118,7 @@ def _kicked(max_ejected: int, n_kick: int, speed: float = 40.0):
 
 
 def test_a_particle_thrown_past_max_speed_is_ejected_and_counted_when_allowed():
-    with pytest.raises(SimulationFailed, match="a particle reached"):  # the default: the first one fails the run
+    with pytest.raises(SimulationFailed, match="a particle reached"):  # max_ejected 0: the first one fails the run
         _kicked(0, 1)[0].step()
     sim, ids = _kicked(1, 1)
     recs = [sim.step() for _ in range(5)]
@@ -127,6 +128,16 @@ def test_a_particle_thrown_past_max_speed_is_ejected_and_counted_when_allowed():
     assert max(r.max_speed for r in recs) < 1.0  # the rest of the tank stays at rest: the thrown one is not in the maximum
     with pytest.raises(SimulationFailed, match="2 particles thrown faster than 20 m/s"):
         _kicked(1, 2)[0].step()
+
+
+def test_by_default_a_run_does_not_fail_on_a_few_splash_particles_and_says_how_many_were_taken_out():
+    sim, _ = _kicked(None, 1)
+    recs = [sim.step() for _ in range(3)]
+    assert sim.summary(recs)["particles"]["ejected"] == 1
+    limit = sim.spec.failure.max_ejected
+    assert limit >= 1
+    with pytest.raises(SimulationFailed, match=f"{limit + 1} particles thrown"):  # a real explosion still fails
+        _kicked(None, limit + 1)[0].step()
 
 
 def test_the_ejected_count_survives_a_checkpoint_so_max_ejected_bounds_the_whole_run():

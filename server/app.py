@@ -61,10 +61,20 @@ def _job_view(manager: JobManager, job: dict) -> dict:
 def create_app(data_dir: str | Path = "data", device: str | None = None, token: str | None = None,
                max_particles: int = DEFAULT_MAX_PARTICLES, max_steps: int | None = None,
                max_body_bytes: int = DEFAULT_MAX_BODY_BYTES, max_sweep_jobs: int = experiments.DEFAULT_MAX_SWEEP_JOBS,
-               max_series_rows: int = 100_000, start_worker: bool = True) -> FastAPI:
-    """The app with its own store (in `data_dir`) and worker; the worker runs from start-up to shut-down."""
+               max_series_rows: int = 100_000, start_worker: bool = True, ray_address: str | None = None,
+               ray_options: dict | None = None) -> FastAPI:
+    """The app with its own store (in `data_dir`) and worker; the worker runs from start-up to shut-down.
+
+    `ray_address` ("local", "auto", "HOST:PORT") runs the jobs on a Ray cluster instead of the embedded
+    worker (server/ray_dispatch.py; `ray_options` are RayJobManager's settings)."""
     store = Store(data_dir)
-    manager = JobManager(store, device=device, max_particles=max_particles, max_steps=max_steps)
+    if ray_address is None:
+        manager = JobManager(store, device=device, max_particles=max_particles, max_steps=max_steps)
+    else:
+        from .ray_dispatch import RayJobManager
+
+        manager = RayJobManager(store, address=ray_address, device=device, max_particles=max_particles, max_steps=max_steps,
+                                **(ray_options or {}))
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
@@ -203,6 +213,7 @@ def create_app(data_dir: str | Path = "data", device: str | None = None, token: 
     @app.get("/health")
     def health(request: Request):
         return {"status": "ok", "version": __version__, "device": manager.device, "queue_length": manager.queue_length(),
-                "running_job": manager.running_job(), "viewer": getattr(request.app.state, "viewer_url", None)}
+                "running_job": manager.running_job(), "running_jobs": manager.running_jobs(),
+                "viewer": getattr(request.app.state, "viewer_url", None)}
 
     return app

@@ -189,13 +189,17 @@ class JobManager:
         too_long = list_index_limit(spec, est["fluid"])
         if too_long:
             raise TooLarge(too_long)
-        with self._cv:
-            held = self._active.estimated_bytes if self._active else 0
-        free = free_memory(self.device) + held  # the running job's memory is free again by the time this one starts
-        if est["bytes"] > 0.9 * free:
+        free = self._device_free_bytes()
+        if free is not None and est["bytes"] > 0.9 * free:
             raise TooLarge(f"scene needs about {est['bytes'] / 2**30:.2f} GiB on {self.device} "
                            f"({est['fluid']:,} fluid particles) but only {free / 2**30:.2f} GiB is free")
         return est
+
+    def _device_free_bytes(self) -> int | None:
+        """Device memory a new job may take; None where the head cannot see the device (a Ray worker checks it)."""
+        with self._cv:
+            held = self._active.estimated_bytes if self._active else 0
+        return free_memory(self.device) + held  # the running job's memory is free again by the time this one starts
 
     def submit(self, spec: JobSpec, snapshot_interval: int = 0, checkpoint_interval: int = DEFAULT_CHECKPOINT_INTERVAL,
                experiment_id: int | None = None) -> int:
@@ -315,6 +319,11 @@ class JobManager:
     def running_job(self) -> int | None:
         with self._cv:
             return self._active.job_id if self._active else None
+
+    def running_jobs(self) -> list[int]:
+        """Every job a worker holds (one here; as many as the cluster runs with Ray)."""
+        job = self.running_job()
+        return [] if job is None else [job]
 
     # ------------------------------------------------------------------ the worker
     def _work(self) -> None:

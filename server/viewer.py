@@ -103,7 +103,7 @@ class Viewer:
     def job_started(self, job_id, sim) -> None:
         with self._lock:
             self._job, self._sim = job_id, sim
-            self._gatherer = FrameGatherer(sim, self.max_points)
+            self._gatherer = _gatherer(sim, self.max_points)
             self._full_gatherer = None
             self._sent, self._pending, self._last_dt = None, None, None
             self._last_step_time = time.monotonic()
@@ -236,7 +236,7 @@ class Viewer:
         sim = self._sim
         with self._gather_lock:
             if self._full_gatherer is None:
-                self._full_gatherer = FrameGatherer(sim, FULL)
+                self._full_gatherer = _gatherer(sim, FULL)
             with wp.ScopedDevice(sim.device):
                 frame = self._full_gatherer.gather(self._gui["color"].value, self._last_dt)
             self.frames_gathered += 1
@@ -289,6 +289,12 @@ class Viewer:
                                        f"{len(frame.points):,} points{' (all)' if frame.full else ''} · step {frame.step}")
         if self._ended is None:
             self._status("paused" if time.monotonic() - self._last_step_time >= self.idle_s else "running")
+
+
+def _gatherer(sim, max_points: int):
+    """A simulation in a Ray worker brings its own gatherer (frames pulled from the worker); a local one is gathered here."""
+    make = getattr(sim, "frame_gatherer", None)
+    return make(max_points) if make is not None else FrameGatherer(sim, max_points)
 
 
 def _box_edges(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:

@@ -1,0 +1,573 @@
+"""The job queue on a Ray cluster: `RayJobManager`, the JobManager whose jobs run in Ray actors.
+
+`dfsph serve --ray [ADDRESS]` (or DFSPH_RAY_ADDRESS) picks it at start-up instead of the embedded
+worker; the commands, the store and the listeners are the same, so the REST routes and the viewer do
+not know where a job runs.
+
+- **Slots.** A job runs in a `JobWorker` actor (server/ray_worker.py) that holds `num_gpus` of a GPU —
+  `gpus_per_job`, or `small_job_gpus` for a job with fewer than `small_job_particles` fluid particles —
+  or one CPU on a cluster without GPUs. Workers are reused from job to job (their Warp kernels stay
+  loaded); as many run at once as the cluster's GPUs (CPUs) allow, the rest of the queue waits in
+  the store in id order.
+- **The head writes.** One dispatcher thread polls every worker (`poll_interval`), writes the rows,
+  parameter changes, checkpoints and snapshots it pulled into the store and the data directory,
+  then acknowledges them (see the outbox in server/ray_worker.py). Remote nodes need no access to
+  the data directory.
+- **Faults.** A worker whose process or node dies (RayActorError) leaves its job `interrupted`; the
+  job is queued again (at most `auto_resume` times) and resumes from its last checkpoint on another
+  worker; the rows after the checkpoint are computed again, so the series stays contiguous.
+- **Head restarts.** Workers are named, detached actors in a namespace of the data directory: a new
+  head finds them, adopts the jobs they still run (the events they hold since the last
+  acknowledgement are pulled again) and adopts the idle ones. A head that stops cleanly checkpoints
+  its jobs (`interrupted`, resumable) and ends its workers; an idle worker no head polls exits by
+  itself after ORPHAN_TIMEOUT_S.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import math
+import time
+import uuid
+from dataclasses import dataclass, field
+from types import SimpleNamespace
+
+import numpy as np
+
+from solver import JobSpec, SolverParams
+from solver.simulation import estimate_memory
+
+from . import results
+from .jobs import Conflict, Invalid, JobManager
+from .ray_worker import ORPHAN_TIMEOUT_S, JobWorker
+from .store import FINISHED
+
+log = logging.getLogger("dfsph.ray")
+
+CALL_TIMEOUT_S = 30.0  # a command to a worker (pause, PATCH, …) that takes longer finds it lost
+
+
+@dataclass
+class _Worker:
+    handle: object
+    name: str
+    amount: float  # GPUs (or CPUs) the actor holds
+    job_id: int | None = None
+    pid: int | None = None
+
+
+@dataclass
+class _Remote:
+    """A job held by a worker, as the head knows it."""
+
+    job_id: int
+    worker: _Worker
+    spec: JobSpec
+    total: int | None
+    start_ref: object | None = None  # the start call, until it returned
+    ack: int = 0  # the last event written to the store
+    live: dict = field(default_factory=dict)
+    sim: RemoteSim | None = None
+    time: float = 0.0  # simulated time of the last stored row
+    unconfirmed: list = field(default_factory=list)  # (step, changes) accepted by the worker, not yet pulled as applied
+
+
+class RemoteSim:
+    """What the viewer reads of a simulation, for one that runs in a worker: the scene, the live
+    parameters and step, and frame gatherers that pull their frames from the worker."""
+
+    device = "cpu"  # frames arrive as host arrays
+
+    def __init__(self, remote: _Remote, scene: dict):
+        self._remote = remote
+        self.setup = SimpleNamespace(box_lo=scene["box_lo"], box_hi=scene["box_hi"], spacing=scene["spacing"])
+        self.capacity = scene["capacity"]
+        self.initial_fluid = scene["initial_fluid"]
+        self._solids = scene["solids"]
+
+    def solids_info(self) -> list[dict]:
+        return self._solids
+
+    @property
+    def params(self) -> SolverParams:
+        return SolverParams.model_validate(self._remote.live.get("params") or self._remote.spec.params.model_dump())
+
+    @property
+    def step_index(self) -> int:
+        return int(self._remote.live.get("step", 0))
+
+    def frame_gatherer(self, max_points: int) -> RemoteGatherer:
+        return RemoteGatherer(self, max_points)
+
+
+class RemoteGatherer:
+    def __init__(self, sim: RemoteSim, max_points: int):
+        n_ids = max(int(sim.initial_fluid), int(sim.capacity))
+        self.sim, self.max_points = sim, int(max_points)
+        self.n = min(n_ids, self.max_points)
+        self.full = self.n == n_ids
+
+    def gather(self, mode: str = "speed", dt: float | None = None):
+        import ray
+
+        from .viewer_frames import Frame
+
+        frame = ray.get(self.sim._remote.worker.handle.frame.remote(mode, self.max_points, dt), timeout=CALL_TIMEOUT_S)
+        if frame is None:  # the job ended between the request and the gather
+            return Frame(points=np.zeros((0, 3), np.float16), scalar=np.zeros(0, np.float32), step=self.sim.step_index, full=self.full)
+        return frame
+
+
+def namespace_of(store) -> str:
+    """The Ray namespace of a data directory: its workers are found again by a head on the same directory."""
+    return "dfsph-" + hashlib.sha1(str(store.root).encode()).hexdigest()[:12]
+
+
+class RayJobManager(JobManager):
+    def __init__(self, store, address: str = "local", device: str | None = None, gpus_per_job: float = 1.0,
+                 small_job_gpus: float | None = None, small_job_particles: int = 20_000, auto_resume: int = 3,
+                 poll_interval: float = 0.1, orphan_timeout_s: float = ORPHAN_TIMEOUT_S, **kw):
+        # the head may have no GPU: the base class resolves the CPU, the workers their own device
+        super().__init__(store, device="cpu", **kw)
+        self.address = address
+        self.worker_device = device
+        self.device = f"ray:{device or 'auto'}"
+        if not 0 < gpus_per_job <= 1 and not float(gpus_per_job).is_integer():
+            raise ValueError("gpus_per_job must be a fraction of one GPU or a whole number of GPUs")
+        self.gpus_per_job = float(gpus_per_job)
+        self.small_job_gpus = float(small_job_gpus) if small_job_gpus else self.gpus_per_job
+        self.small_job_particles = int(small_job_particles)
+        self.auto_resume = int(auto_resume)
+        self.poll_interval = float(poll_interval)
+        self.orphan_timeout_s = float(orphan_timeout_s)
+        self.namespace = namespace_of(store)
+        self._workers: dict[str, _Worker] = {}
+        self._remote: dict[int, _Remote] = {}
+        self._resumed: dict[int, int] = {}  # job id -> how often it was queued again after losing its worker
+        self.lost_workers: list[tuple[int, str]] = []  # (job id, reason) of each worker lost mid-job
+        self._owns_ray = False
+        self._kind: str | None = None  # "GPU" or "CPU": what a slot holds
+        self._capacity = 0.0
+        self._capacity_at = 0.0
+
+    # ------------------------------------------------------------------ the cluster
+    def _connect(self) -> None:
+        import ray
+
+        if not ray.is_initialized():
+            kw = {"namespace": self.namespace, "log_to_driver": False}
+            if self.address in (None, "", "local"):
+                ray.init(**kw)  # a Ray instance of this host (or $RAY_ADDRESS)
+            else:
+                ray.init(address=self.address, **kw)
+            self._owns_ray = True
+        self._actor_cls = ray.remote(JobWorker)
+        self._refresh_capacity(force=True)
+
+    def _refresh_capacity(self, force: bool = False) -> None:
+        import ray
+
+        now = time.monotonic()
+        if force or now - self._capacity_at > 5.0:  # nodes join and leave: look again every few seconds
+            res = ray.cluster_resources()
+            self._kind = "GPU" if res.get("GPU", 0) > 0 else "CPU"
+            self._capacity = float(res.get(self._kind, 0))
+            self._capacity_at = now
+
+    def _amount(self, job: dict) -> float:
+        if self._kind == "CPU":
+            return 1.0
+        try:
+            fluid = estimate_memory(JobSpec.model_validate(job["spec"]))["fluid"]
+        except Exception:  # the worker reports why the spec cannot run
+            fluid = math.inf
+        return self.small_job_gpus if fluid < self.small_job_particles else self.gpus_per_job
+
+    def _new_worker(self, amount: float) -> _Worker:
+        name = f"worker-{uuid.uuid4().hex[:10]}"
+        res = {"num_gpus": amount, "num_cpus": 0} if self._kind == "GPU" else {"num_cpus": amount}
+        handle = self._actor_cls.options(name=name, namespace=self.namespace, lifetime="detached", max_concurrency=16,
+                                         max_restarts=0, **res).remote(self.worker_device, self.max_particles,
+                                                                        self.orphan_timeout_s, amount)
+        w = _Worker(handle, name, amount)
+        self._workers[name] = w
+        return w
+
+    def _kill(self, w: _Worker) -> None:
+        import ray
+
+        self._workers.pop(w.name, None)
+        try:
+            ray.kill(w.handle, no_restart=True)
+        except Exception:
+            pass
+
+    def _take_worker(self, amount: float) -> _Worker | None:
+        """An idle worker of this size, a new one if the cluster has room, else None (after freeing an idle one of another size)."""
+        for w in self._workers.values():
+            if w.job_id is None and math.isclose(w.amount, amount):
+                return w
+        self._refresh_capacity()
+        used = sum(w.amount for w in self._workers.values())
+        if used + amount <= self._capacity + 1e-9:
+            return self._new_worker(amount)
+        idle = [w for w in self._workers.values() if w.job_id is None]
+        if idle:
+            self._kill(idle[0])  # its share goes to the next round
+        return None
+
+    def _adopt(self) -> None:
+        """At start: the workers a previous head left in this namespace — jobs they still run are taken back."""
+        import ray
+
+        try:
+            names = [a["name"] for a in ray.util.list_named_actors(all_namespaces=True) if a["namespace"] == self.namespace]
+        except Exception:
+            log.exception("listing the cluster's workers failed")
+            return
+        for name in names:
+            try:
+                handle = ray.get_actor(name, namespace=self.namespace)
+                info = ray.get(handle.info.remote(), timeout=CALL_TIMEOUT_S)
+            except Exception:
+                continue
+            w = _Worker(handle, name, float(info.get("amount") or self.gpus_per_job))
+            job_id, state = info["job_id"], info["state"]
+            job = self.store.get_job(job_id) if job_id is not None else None
+            self._workers[name] = w
+            if job_id is None or state == "idle":
+                continue
+            if job is None or job["status"] in FINISHED:  # its end was written: an idle worker again
+                handle.release.remote()
+                continue
+            w.job_id = job_id
+            r = _Remote(job_id, w, JobSpec.model_validate(job["spec"]), job["total_steps"])
+            self._remote[job_id] = r
+            self.store.update_job(job_id, status="paused" if state == "paused" else "running")
+            log.info("job %s: found again on worker %s (%s)", job_id, name, state)
+            try:
+                scene = ray.get(handle.scene.remote(), timeout=CALL_TIMEOUT_S)
+                if scene is not None:
+                    r.sim = RemoteSim(r, scene)
+                    self._notify("job_started", job_id, r.sim)
+            except Exception:
+                pass
+
+    # ------------------------------------------------------------------ worker control
+    def start(self) -> None:
+        if self._thread is None:
+            self._connect()
+            with self._cv:
+                self._adopt()
+        super().start()
+
+    def stop(self, timeout: float = 30.0) -> None:
+        """Checkpoint every running job (`interrupted`, resumable), end the workers, disconnect."""
+        import ray
+
+        super().stop(timeout)  # the dispatcher thread ends
+        if not ray.is_initialized():
+            return
+        with self._cv:
+            remotes = list(self._remote.values())
+        for r in remotes:
+            try:
+                r.worker.handle.interrupt.remote()
+            except Exception:
+                pass
+        deadline = time.monotonic() + timeout
+        while self._remote and time.monotonic() < deadline:
+            self._poll_all(timeout=min(2.0, max(0.1, deadline - time.monotonic())))
+        for r in list(self._remote.values()):  # did not answer in time: it resumes from its last stored checkpoint
+            self.store.update_job(r.job_id, status="interrupted")
+            self._remote.pop(r.job_id, None)
+        for w in list(self._workers.values()):
+            self._kill(w)
+        if self._owns_ray:
+            ray.shutdown()
+            self._owns_ray = False
+
+    def _work(self) -> None:  # the dispatcher thread (replaces the embedded worker's loop)
+        while True:
+            with self._cv:
+                if self._stop:
+                    return
+            try:
+                self._schedule()
+                self._poll_all(timeout=2.0)
+            except Exception:
+                log.exception("ray dispatcher")
+            with self._cv:
+                if not self._stop:
+                    self._cv.wait(self.poll_interval)
+
+    # ------------------------------------------------------------------ scheduling
+    def _schedule(self) -> None:
+        while True:
+            with self._cv:
+                if self._stop:
+                    return
+                job_id = self.store.next_queued()
+                if job_id is None:
+                    return
+                job = self.store.get_job(job_id)
+                w = self._take_worker(self._amount(job))
+                if w is None:
+                    return  # the cluster is full: the queue waits
+                if not self.store.set_status_if(job_id, ("queued",), "running"):
+                    continue
+                w.job_id = job_id
+                r = _Remote(job_id, w, JobSpec.model_validate(job["spec"]), job["total_steps"])
+                r.live = {"step": job["checkpoint_step"], "params": job["params"]}
+                self._remote[job_id] = r
+                r.start_ref = w.handle.start.remote(self._payload(job))
+
+    def _payload(self, job: dict) -> dict:
+        job_id = job["id"]
+        job_dir = self.store.job_dir(job_id)
+        ckpt = results.load_checkpoint(job_dir) if job["checkpoint_step"] > 0 else None
+        start = int(ckpt["step"]) if ckpt else 0
+        self.store.drop_series_after(job_id, start)
+        scheduled: dict[int, dict] = {}  # recorded after the checkpoint: applied again at their steps
+        for c in self.store.param_changes(job_id, after_step=start):
+            scheduled[c["step"]] = scheduled.get(c["step"], {}) | c["changes"]
+        return {"job_id": job_id, "spec": job["spec"], "checkpoint": ckpt, "start_step": start, "scheduled": scheduled,
+                "params": job["params"], "total": job["total_steps"], "snapshot_interval": job["snapshot_interval"],
+                "checkpoint_interval": job["checkpoint_interval"], "snapshot_steps": results.snapshot_steps(job_dir)}
+
+    # ------------------------------------------------------------------ polling and writing
+    def _poll_all(self, timeout: float) -> None:
+        import ray
+        from ray.exceptions import GetTimeoutError, RayActorError
+
+        with self._cv:
+            remotes = list(self._remote.values())
+        refs = {}
+        for r in remotes:
+            if r.start_ref is not None:
+                ready, _ = ray.wait([r.start_ref], timeout=0)
+                if not ready:
+                    continue  # a new worker is still starting
+                try:
+                    r.worker.pid = ray.get(r.start_ref)
+                    r.start_ref = None
+                except (RayActorError, GetTimeoutError) as e:
+                    self._lost(r, e)
+                    continue
+                except Exception as e:  # the worker refused the job (busy): try again with another
+                    log.exception("job %s: start refused", r.job_id)
+                    self._lost(r, e)
+                    continue
+            refs[r.worker.handle.poll.remote(r.ack)] = r
+        if not refs:
+            return
+        ready, _ = ray.wait(list(refs), num_returns=len(refs), timeout=timeout)
+        for ref in ready:
+            r = refs[ref]
+            try:
+                res = ray.get(ref)
+            except RayActorError as e:
+                self._lost(r, e)
+                continue
+            self._apply(r, res)
+
+    def _apply(self, r: _Remote, res: dict) -> None:
+        import ray
+
+        job_id = r.job_id
+        job_dir = self.store.job_dir(job_id)
+        rows: list[dict] = []
+        ended = None
+
+        def write_rows():
+            if rows:
+                self.store.add_series(job_id, rows)
+                rows.clear()
+
+        for seq, kind, payload in res["events"]:
+            if seq <= r.ack:
+                continue
+            if kind == "row":
+                rows.append(payload)
+            elif kind == "started":
+                job = self.store.get_job(job_id)
+                self.store.update_job(job_id, started=job["started"] or time.time(), params=payload["params"])
+                r.live["params"] = payload["params"]
+                if payload.get("scene"):
+                    r.sim = RemoteSim(r, payload["scene"])
+                    self._notify("job_started", job_id, r.sim)
+            elif kind == "param_change":
+                write_rows()
+                with self._cv:
+                    r.unconfirmed = [(st, c) for st, c in r.unconfirmed if st != payload["step"]]
+                self._record_change(job_id, payload["step"], payload["changes"])
+            elif kind == "snapshot":
+                results.save_snapshot(job_dir, payload["step"], payload["time"], payload["arrays"])
+            elif kind == "checkpoint":
+                write_rows()  # the rows up to the checkpoint are stored before it counts
+                results.save_checkpoint(job_dir, payload["data"])
+                self.store.update_job(job_id, checkpoint_step=int(payload["step"]))
+            elif kind == "ended":
+                ended = payload
+            r.ack = seq
+        listened = list(rows) if self._listeners else []
+        if rows:
+            r.time = float(rows[-1]["time"])
+        write_rows()
+        live = {k: res[k] for k in ("step", "params", "pending_params", "pending_from_step", "ms_per_step")}
+        with self._cv:
+            r.live = live
+        if res["events"]:
+            self.store.update_job(job_id, step=live["step"], params=live["params"], progress=self._progress(r, live["step"]))
+        for row in listened:
+            self._notify("step_done", job_id, r.sim, row)
+        if ended is None:
+            return
+        status = ended["status"]
+        summary = None
+        if status != "interrupted" and r.sim is not None:
+            try:
+                summary = ray.get(r.worker.handle.summary.remote(self.store.series(job_id)), timeout=120)
+            except Exception:
+                log.exception("job %s: summary", job_id)
+            if summary is not None:
+                summary["status"] = status
+        with self._cv:
+            self._finish(job_id, status, reason=ended["reason"], step=ended["step"], summary=summary)
+            self._remote.pop(job_id, None)
+            r.worker.job_id = None
+        try:
+            r.worker.handle.release.remote()
+        except Exception:
+            pass
+        self._notify("job_ended", job_id, status)
+
+    def _record_change(self, job_id: int, step: int, changes: dict) -> None:
+        """Once: an event pulled again after a head restart, or a change both pulled and remembered, is not doubled."""
+        known = self.store.param_changes(job_id, after_step=step - 1)
+        if not any(c["step"] == step and all(c["changes"].get(k) == v for k, v in changes.items()) for c in known):
+            self.store.add_param_change(job_id, step, changes)
+
+    def _progress(self, r: _Remote, step: int) -> float:
+        if r.total:
+            return min(1.0, step / r.total)
+        return min(1.0, r.time / r.spec.time)
+
+    def _lost(self, r: _Remote, exc: Exception) -> None:
+        """The worker died (process or node): the job is `interrupted` and, within `auto_resume`, queued again."""
+        job_id = r.job_id
+        log.warning("job %s: worker %s lost (%s): interrupted", job_id, r.worker.name, type(exc).__name__)
+        with self._cv:
+            self._remote.pop(job_id, None)
+            self._workers.pop(r.worker.name, None)
+            merged: dict[int, dict] = {}
+            for st, c in r.unconfirmed:  # accepted, not known as applied: they apply at their announced steps after the resume
+                merged[st] = merged.get(st, {}) | c
+            for st, c in sorted(merged.items()):
+                self._record_change(job_id, st, c)
+            was = (self.store.get_job(job_id) or {}).get("status")
+            self.store.update_job(job_id, status="interrupted")
+            self.lost_workers.append((job_id, f"{type(exc).__name__}: {exc}"[:300]))
+            n = self._resumed.get(job_id, 0)
+            if was == "running" and n < self.auto_resume:
+                self._resumed[job_id] = n + 1
+                self.store.set_status_if(job_id, ("interrupted",), "queued")
+            self._cv.notify_all()
+        self._notify("job_ended", job_id, "interrupted")
+
+    # ------------------------------------------------------------------ commands
+    def _call(self, r: _Remote, name: str, *args):
+        import ray
+        from ray.exceptions import GetTimeoutError, RayActorError
+
+        try:
+            if r.start_ref is not None:  # a command sent before the job's start could overtake it
+                ray.get(r.start_ref, timeout=CALL_TIMEOUT_S)
+            return ray.get(getattr(r.worker.handle, name).remote(*args), timeout=CALL_TIMEOUT_S)
+        except (RayActorError, GetTimeoutError) as e:
+            raise Conflict(f"job {r.job_id}: its worker does not answer ({type(e).__name__}); "
+                           "it resumes from its last checkpoint") from None
+
+    def _held(self, job_id: int) -> _Remote | None:
+        with self._cv:
+            return self._remote.get(job_id)
+
+    def _device_free_bytes(self) -> int | None:
+        return None  # the cluster's devices are not seen from the head: the worker checks a job's memory
+
+    def cancel(self, job_id: int) -> str:
+        with self._cv:
+            r = self._remote.get(job_id)
+            if r is None:
+                return super().cancel(job_id)
+        self._call(r, "cancel")
+        return "cancelling"
+
+    def pause(self, job_id: int) -> str:
+        with self._cv:
+            r = self._remote.get(job_id)
+            if r is None:
+                return super().pause(job_id)
+        if self._call(r, "pause") == "cancelling":
+            raise Conflict(f"job {job_id} is being cancelled")
+        self.store.set_status_if(job_id, ("running",), "paused")
+        return "paused"
+
+    def resume(self, job_id: int) -> str:
+        with self._cv:
+            r = self._remote.get(job_id)
+            if r is None:
+                return super().resume(job_id)
+        self._call(r, "resume")
+        self.store.set_status_if(job_id, ("paused",), "running")
+        return "running"
+
+    def change_params(self, job_id: int, changes: dict) -> int:
+        if not changes:
+            raise Invalid("no parameter given")
+        unknown = set(changes) - set(SolverParams.model_fields)
+        if unknown:
+            raise Invalid(f"unknown parameter(s): {', '.join(sorted(unknown))}")
+        with self._cv:
+            r = self._remote.get(job_id)
+            if r is None:
+                return super().change_params(job_id, changes)
+        res = self._call(r, "change_params", dict(changes))
+        if "error" in res:
+            raise Invalid(res["error"])
+        with self._cv:
+            if self._remote.get(job_id) is r:
+                r.unconfirmed.append((int(res["step"]), dict(changes)))
+            else:  # the worker was lost meanwhile: the resumed run applies the change at its step
+                self._record_change(job_id, int(res["step"]), dict(changes))
+        return int(res["step"])
+
+    def live(self, job_id: int) -> dict | None:
+        with self._cv:
+            r = self._remote.get(job_id)
+            if r is None or not r.live:
+                return None
+            live = dict(r.live)
+        live.setdefault("pending_params", None)
+        live.setdefault("pending_from_step", None)
+        live.setdefault("ms_per_step", None)
+        eta = None
+        if r.total is not None and live["ms_per_step"] is not None and self.store.get_job(job_id)["status"] == "running":
+            eta = max(0, r.total - live["step"]) * live["ms_per_step"] / 1000.0
+        live["eta_s"] = eta
+        live["worker"] = r.worker.name
+        return live
+
+    def running_jobs(self) -> list[int]:
+        with self._cv:
+            return sorted(self._remote)
+
+    def running_job(self) -> int | None:
+        jobs = self.running_jobs()
+        return jobs[0] if jobs else None
+
+    def worker_pid(self, job_id: int) -> int | None:
+        """The process id of the worker that runs the job (on its node); None until it started."""
+        r = self._held(job_id)
+        return r.worker.pid if r else None

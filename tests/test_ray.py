@@ -1,0 +1,114 @@
+"""Jobs on a Ray cluster (`dfsph serve --ray`): a local cluster of 2 CPUs and 2 logical GPUs, so each
+job holds a "GPU" slot of its own while the solver runs on the CPU.
+
+Skipped where Ray is not installed (it is the optional extra `ray`; CI installs it)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+import pytest
+
+ray = pytest.importorskip("ray")
+
+from fastapi.testclient import TestClient  # noqa: E402
+
+from server.app import create_app  # noqa: E402
+from tests.server_util import job, tiny, wait_for, wait_status  # noqa: E402
+
+pytestmark = pytest.mark.timeout(240)
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    ray.init(num_cpus=2, num_gpus=2, include_dashboard=False, log_to_driver=False,
+             runtime_env={"env_vars": {"PYTHONPATH": os.getcwd()}})
+    yield ray.cluster_resources()
+    ray.shutdown()
+
+
+@pytest.fixture
+def lab(cluster, tmp_path):
+    app = create_app(tmp_path / "data", device="cpu", ray_address="local", ray_options={"poll_interval": 0.05})
+    with TestClient(app) as client:
+        yield client, app.state.manager
+
+
+def series_steps(client, job_id):
+    return [r["step"] for r in client.get(f"/jobs/{job_id}/series").json()]
+
+
+def test_experiment_runs_over_two_workers_to_the_end(lab):
+    client, manager = lab
+    r = client.post("/experiments", json={"base": tiny(500), "sweep": {"params.viscosity": [0.01, 0.02]}, "checkpoint_interval": 50})
+    assert r.status_code == 201, r.text
+    ids = r.json()["jobs"]
+    # both run at once: each on a worker of its own (2 logical GPUs, one per job)
+    both = wait_for(lambda: [job(client, i) for i in ids], lambda js: all(j["status"] in ("running", "done") for j in js), 90)
+    workers = wait_for(lambda: {i: (manager.live(i) or {}).get("worker") for i in ids}, lambda w: all(w.values()) or
+                       any(j["status"] == "done" for j in [job(client, i) for i in ids]), 90)
+    done = [wait_status(client, i, "done", 120) for i in ids]
+    assert all(v is not None for v in workers.values()) and len(set(workers.values())) == 2, workers
+    assert both and max(j["started"] for j in done) < min(j["ended"] for j in done)  # the two overlapped in time
+    for j in done:
+        assert series_steps(client, j["id"]) == list(range(1, 501))
+        assert j["summary"]["steps"] == 500 and j["summary"]["status"] == "done"
+        assert j["checkpoint_step"] == 500
+    viscosities = [client.get(f"/jobs/{i}/series?from_step=500").json()[0]["param_viscosity"] for i in ids]
+    assert viscosities == [0.01, 0.02]
+    table = client.get(f"/experiments/{r.json()['id']}").json()
+    assert table["done"] and [row["done"] for row in table["rows"]] == [1, 1]
+    assert all(row["ms_per_step"] > 0 for row in table["rows"])
+    exported = client.get(f"/jobs/{ids[0]}/export?format=npz")  # the final snapshot, written by the head
+    assert exported.status_code == 200 and len(exported.content) > 1000
+
+
+def test_patch_pause_resume_cancel_on_a_worker(lab):
+    client, manager = lab
+    a = client.post("/jobs", json=tiny(100_000)).json()["id"]
+    wait_for(lambda: job(client, a), lambda j: j["status"] == "running" and j["step"] > 5, 90)
+    r = client.patch(f"/jobs/{a}/params", json={"viscosity": 0.05})
+    assert r.status_code == 200, r.text
+    at = r.json()["step"]
+    wait_for(lambda: job(client, a), lambda j: j["step"] > at + 3, 60)
+    rows = {row["step"]: row for row in client.get(f"/jobs/{a}/series?from_step={at - 1}&limit=3").json()}
+    assert rows[at]["params_changed"] == 1 and rows[at]["param_viscosity"] == 0.05
+    assert rows[at - 1]["param_viscosity"] != 0.05 and rows[at - 1]["params_changed"] == 0
+    assert client.get(f"/jobs/{a}/params/changes").json()[-1] == {**client.get(f"/jobs/{a}/params/changes").json()[-1],
+                                                                   "step": at, "changes": {"viscosity": 0.05}}
+    bad = client.patch(f"/jobs/{a}/params", json={"viscosity": -1.0})
+    assert bad.status_code == 422
+
+    assert client.post(f"/jobs/{a}/pause").json()["status"] == "paused"
+    time.sleep(0.5)
+    held = job(client, a)["step"]
+    time.sleep(0.7)
+    assert job(client, a)["step"] == held and job(client, a)["status"] == "paused"
+    assert client.post(f"/jobs/{a}/resume").json()["status"] == "running"
+    wait_for(lambda: job(client, a), lambda j: j["step"] > held + 5, 60)
+    assert client.delete(f"/jobs/{a}").json()["status"] == "cancelling"
+    ended = wait_status(client, a, "cancelled", 60)
+    steps = series_steps(client, a)
+    assert steps == list(range(1, len(steps) + 1)) and ended["summary"]["steps"] == len(steps)
+
+
+def test_killed_worker_interrupts_its_job_which_resumes_contiguous(lab):
+    client, manager = lab
+    n = 1500
+    a = client.post("/jobs", json={**tiny(n), "checkpoint_interval": 100}).json()["id"]
+    wait_for(lambda: job(client, a), lambda j: j["checkpoint_step"] >= 100 and j["step"] > j["checkpoint_step"] + 30, 120)
+    r = client.patch(f"/jobs/{a}/params", json={"viscosity": 0.03})
+    at = r.json()["step"]
+    pid = manager.worker_pid(a)
+    assert pid
+    before = job(client, a)
+    os.kill(pid, signal.SIGKILL)  # the worker's process dies mid-job (on this host: its node is this machine)
+    wait_for(lambda: manager.lost_workers, lambda lost: any(j == a for j, _ in lost), 60)
+    done = wait_status(client, a, "done", 180)
+    assert manager.worker_pid(a) is None
+    assert series_steps(client, a) == list(range(1, n + 1))  # not a row lost nor doubled
+    assert done["summary"]["steps"] == n
+    rows = client.get(f"/jobs/{a}/series?from_step={at - 1}&limit=2").json()
+    assert [row["param_viscosity"] for row in rows] == [before["params"]["viscosity"], 0.03]  # the change survived the loss

@@ -38,10 +38,9 @@ import numpy as np
 from solver import JobSpec, SolverParams
 from solver.simulation import estimate_memory
 
-from . import results
-from .jobs import Conflict, Invalid, JobManager
-from .ray_worker import ORPHAN_TIMEOUT_S, JobWorker
-from .store import FINISHED
+from .jobs import PURGE_EVERY_S, Conflict, Invalid, JobManager
+from .ray_worker import ORPHAN_TIMEOUT_S, WRITES, JobWorker
+from .store import FINISHED, StorageError
 
 log = logging.getLogger("dfsph.ray")
 
@@ -69,8 +68,6 @@ class _Remote:
     ack: int = 0  # the last event written to the store
     live: dict = field(default_factory=dict)
     sim: RemoteSim | None = None
-    time: float = 0.0  # simulated time of the last stored row
-    unconfirmed: list = field(default_factory=list)  # (step, changes) accepted by the worker, not yet pulled as applied
 
 
 class RemoteSim:
@@ -189,7 +186,7 @@ class RayJobManager(JobManager):
         res = {"num_gpus": amount, "num_cpus": 0} if self._kind == "GPU" else {"num_cpus": amount}
         handle = self._actor_cls.options(name=name, namespace=self.namespace, lifetime="detached", max_concurrency=16,
                                          max_restarts=0, **res).remote(self.worker_device, self.max_particles,
-                                                                        self.orphan_timeout_s, amount)
+                                                                        self.orphan_timeout_s, amount, self.flush_interval)
         w = _Worker(handle, name, amount)
         self._workers[name] = w
         return w
@@ -294,10 +291,18 @@ class RayJobManager(JobManager):
                 if self._stop:
                     return
             try:
-                self._schedule()
+                if self._settle():  # the store writes: new jobs may start
+                    if time.monotonic() - self._last_purge > PURGE_EVERY_S:
+                        self._last_purge = time.monotonic()
+                        self.store.purge(self.keep_days, self.keep_jobs)
+                    self._schedule()
                 self._poll_all(timeout=2.0)
-            except Exception:
+                with self._cv:
+                    n = len(self._remote)
+                self.worker_state = f"{n} job(s) on {len(self._workers)} Ray worker(s)" if n else "idle"
+            except Exception as e:
                 log.exception("ray dispatcher")
+                self.worker_error = f"{type(e).__name__}: {e}"
             with self._cv:
                 if not self._stop:
                     self._cv.wait(self.poll_interval)
@@ -320,21 +325,17 @@ class RayJobManager(JobManager):
                 w.job_id = job_id
                 r = _Remote(job_id, w, JobSpec.model_validate(job["spec"]), job["total_steps"])
                 r.live = {"step": job["checkpoint_step"], "params": job["params"]}
+                self.worker_state = f"starting job {job_id}"
                 self._remote[job_id] = r
                 r.start_ref = w.handle.start.remote(self._payload(job))
 
     def _payload(self, job: dict) -> dict:
+        """What the loop reads from the store, read here: the worker's sink answers from it (server/ray_worker.py)."""
         job_id = job["id"]
-        job_dir = self.store.job_dir(job_id)
-        ckpt = results.load_checkpoint(job_dir) if job["checkpoint_step"] > 0 else None
-        start = int(ckpt["step"]) if ckpt else 0
-        self.store.drop_series_after(job_id, start)
-        scheduled: dict[int, dict] = {}  # recorded after the checkpoint: applied again at their steps
-        for c in self.store.param_changes(job_id, after_step=start):
-            scheduled[c["step"]] = scheduled.get(c["step"], {}) | c["changes"]
-        return {"job_id": job_id, "spec": job["spec"], "checkpoint": ckpt, "start_step": start, "scheduled": scheduled,
-                "params": job["params"], "total": job["total_steps"], "snapshot_interval": job["snapshot_interval"],
-                "checkpoint_interval": job["checkpoint_interval"], "snapshot_steps": results.snapshot_steps(job_dir)}
+        step = int(job["checkpoint_step"] or 0)
+        return {"job": job, "checkpoint": self.store.load_checkpoint(job_id, step) if step > 0 else None,
+                "param_changes": self.store.param_changes(job_id), "last_series_step": self.store.last_series_step(job_id),
+                "snapshot_steps": self.store.snapshot_steps(job_id)}
 
     # ------------------------------------------------------------------ polling and writing
     def _poll_all(self, timeout: float) -> None:
@@ -373,86 +374,70 @@ class RayJobManager(JobManager):
             self._apply(r, res)
 
     def _apply(self, r: _Remote, res: dict) -> None:
+        """Replay the pulled events on the store, in order; what the store cannot take now is pulled again later."""
         import ray
 
         job_id = r.job_id
-        job_dir = self.store.job_dir(job_id)
         rows: list[dict] = []
         ended = None
-
-        def write_rows():
-            if rows:
-                self.store.add_series(job_id, rows)
-                rows.clear()
-
-        for seq, kind, payload in res["events"]:
-            if seq <= r.ack:
-                continue
-            if kind == "row":
-                rows.append(payload)
-            elif kind == "started":
-                job = self.store.get_job(job_id)
-                self.store.update_job(job_id, started=job["started"] or time.time(), params=payload["params"])
-                r.live["params"] = payload["params"]
-                if payload.get("scene"):
-                    r.sim = RemoteSim(r, payload["scene"])
-                    self._notify("job_started", job_id, r.sim)
-            elif kind == "param_change":
-                write_rows()
-                with self._cv:
-                    r.unconfirmed = [(st, c) for st, c in r.unconfirmed if st != payload["step"]]
-                self._record_change(job_id, payload["step"], payload["changes"])
-            elif kind == "snapshot":
-                results.save_snapshot(job_dir, payload["step"], payload["time"], payload["arrays"])
-            elif kind == "checkpoint":
-                write_rows()  # the rows up to the checkpoint are stored before it counts
-                results.save_checkpoint(job_dir, payload["data"])
-                self.store.update_job(job_id, checkpoint_step=int(payload["step"]))
-            elif kind == "ended":
-                ended = payload
-            r.ack = seq
-        listened = list(rows) if self._listeners else []
-        if rows:
-            r.time = float(rows[-1]["time"])
-        write_rows()
+        try:
+            for seq, kind, payload in res["events"]:
+                if seq <= r.ack:
+                    continue
+                if kind == "write":
+                    name, args, kw = payload
+                    if name not in WRITES:
+                        raise ValueError(f"worker asked for {name!r}")
+                    getattr(self.store, name)(*args, **kw)
+                    if name == "add_series":
+                        rows.extend(args[1])
+                elif kind == "started":
+                    if payload.get("scene"):
+                        r.sim = RemoteSim(r, payload["scene"])
+                        self._notify("job_started", job_id, r.sim)
+                elif kind == "param_change":
+                    self._record_change(job_id, payload["step"], payload["changes"])
+                elif kind == "ended":
+                    ended = payload
+                r.ack = seq
+        except StorageError as e:
+            log.error("job %s: the store cannot take the worker's writes (%s): pulled again later", job_id, e)
+            self.worker_error = f"store: {e}"
+            ended = None
         live = {k: res[k] for k in ("step", "params", "pending_params", "pending_from_step", "ms_per_step")}
         with self._cv:
             r.live = live
-        if res["events"]:
-            self.store.update_job(job_id, step=live["step"], params=live["params"], progress=self._progress(r, live["step"]))
-        for row in listened:
-            self._notify("step_done", job_id, r.sim, row)
+        if self._listeners:
+            for row in rows:
+                self._notify("step_done", job_id, r.sim, row)
         if ended is None:
             return
-        status = ended["status"]
-        summary = None
-        if status != "interrupted" and r.sim is not None:
+        outcome = dict(ended)
+        if outcome["status"] != "interrupted" and r.sim is not None:
             try:
                 summary = ray.get(r.worker.handle.summary.remote(self.store.series(job_id)), timeout=120)
+                if summary is not None:
+                    outcome["summary"] = summary | {"status": outcome["status"]}
             except Exception:
                 log.exception("job %s: summary", job_id)
-            if summary is not None:
-                summary["status"] = status
+        self._record_outcome(job_id, outcome)
         with self._cv:
-            self._finish(job_id, status, reason=ended["reason"], step=ended["step"], summary=summary)
             self._remote.pop(job_id, None)
             r.worker.job_id = None
         try:
             r.worker.handle.release.remote()
         except Exception:
             pass
-        self._notify("job_ended", job_id, status)
+        self._notify("job_ended", job_id, outcome["status"])
 
     def _record_change(self, job_id: int, step: int, changes: dict) -> None:
         """Once: an event pulled again after a head restart, or a change both pulled and remembered, is not doubled."""
-        known = self.store.param_changes(job_id, after_step=step - 1)
-        if not any(c["step"] == step and all(c["changes"].get(k) == v for k, v in changes.items()) for c in known):
+        known: dict = {}
+        for c in self.store.param_changes(job_id, after_step=step - 1):
+            if c["step"] == step:
+                known |= c["changes"]
+        if any(known.get(k, object()) != v for k, v in changes.items()):
             self.store.add_param_change(job_id, step, changes)
-
-    def _progress(self, r: _Remote, step: int) -> float:
-        if r.total:
-            return min(1.0, step / r.total)
-        return min(1.0, r.time / r.spec.time)
 
     def _lost(self, r: _Remote, exc: Exception) -> None:
         """The worker died (process or node): the job is `interrupted` and, within `auto_resume`, queued again."""
@@ -461,11 +446,6 @@ class RayJobManager(JobManager):
         with self._cv:
             self._remote.pop(job_id, None)
             self._workers.pop(r.worker.name, None)
-            merged: dict[int, dict] = {}
-            for st, c in r.unconfirmed:  # accepted, not known as applied: they apply at their announced steps after the resume
-                merged[st] = merged.get(st, {}) | c
-            for st, c in sorted(merged.items()):
-                self._record_change(job_id, st, c)
             was = (self.store.get_job(job_id) or {}).get("status")
             self.store.update_job(job_id, status="interrupted")
             self.lost_workers.append((job_id, f"{type(exc).__name__}: {exc}"[:300]))
@@ -536,11 +516,8 @@ class RayJobManager(JobManager):
         res = self._call(r, "change_params", dict(changes))
         if "error" in res:
             raise Invalid(res["error"])
-        with self._cv:
-            if self._remote.get(job_id) is r:
-                r.unconfirmed.append((int(res["step"]), dict(changes)))
-            else:  # the worker was lost meanwhile: the resumed run applies the change at its step
-                self._record_change(job_id, int(res["step"]), dict(changes))
+        # durable before the answer: a worker lost after this point replays it at its step on resume
+        self.store.add_param_change(job_id, int(res["step"]), dict(changes))
         return int(res["step"])
 
     def live(self, job_id: int) -> dict | None:

@@ -1,28 +1,30 @@
-"""The job loop inside a Ray actor: one `JobWorker` per slot of the cluster (a GPU or a share of one).
+"""One job at a time inside a Ray actor: `JobWorker` runs `server.run_loop.JobRun` — the loop the
+embedded worker runs — with a sink and a control of its own.
 
-A remote node cannot reach the head's SQLite file, so the worker keeps no state of its own beyond its
-job: everything the embedded worker would write to the store (series rows, live parameter changes,
-checkpoints, snapshots, the end) becomes an *event* in an outbox, numbered in order. The head pulls
-them with `poll(ack)`; an event stays in the outbox until a later poll acknowledges its number, so a
-head that dies between a pull and its write gets the same events again (their writes are idempotent).
+A remote node cannot reach the head's SQLite file, so the sink (`_OutboxSink`) answers the loop's
+reads from what the head sent with the job (its checkpoint, its recorded parameter changes, its last
+stored step) and turns every write (series rows with the job's fields, checkpoint files, snapshots,
+updates) into an *event* in an outbox, numbered in order. The head pulls them with `poll(ack)` and
+replays each write on its store, in the same order and with the same transactions; an event stays in
+the outbox until a later poll acknowledges its number, so a head that dies between a pull and its
+write gets the same events again (the writes are idempotent). The commands (cancel, pause, resume,
+parameter changes, the head's shutdown) reach the loop at its step boundaries through `_ActorControl`.
 
-The loop mirrors `JobManager._run`: commands (cancel, pause, parameter changes) take effect at the
-next step boundary, live changes are recorded with the step at which they apply, the scheduled
-changes recorded after the checkpoint are applied again at their steps. This module imports no Ray:
-`server.ray_dispatch` wraps the class with `ray.remote`.
+This module imports no Ray: `server.ray_dispatch` wraps `JobWorker` with `ray.remote`.
 """
 
 from __future__ import annotations
 
 import logging
+import os
 import threading
 import time
 
 from pydantic import ValidationError
 
-from solver import JobSpec, Simulation, SolverParams
-from solver.errors import SimulationFailed, SolverError
+from solver import SolverParams
 
+from .run_loop import JobRun, record_from_row
 from .specs import validation_message
 
 log = logging.getLogger("dfsph.ray_worker")
@@ -30,16 +32,135 @@ log = logging.getLogger("dfsph.ray_worker")
 # an idle worker that no head has polled for this long exits: a head that died for good leaks no GPU
 ORPHAN_TIMEOUT_S = 600.0
 
+# the Store methods the loop writes through; the head replays exactly these
+WRITES = ("add_series", "drop_series_after", "update_job", "save_checkpoint", "prune_checkpoints", "save_snapshot")
 
-def params_row(params: dict) -> dict:
-    return {f"param_{k}": v for k, v in params.items()}
+
+class _OutboxSink:
+    """The loop's sink on a worker: reads from the job's payload, writes into the outbox."""
+
+    def __init__(self, worker: JobWorker, payload: dict):
+        self.w = worker
+        self._changes = payload["param_changes"]
+        self._last_step = int(payload["last_series_step"])
+        self._ckpt = payload.get("checkpoint")
+        self._snapshots = set(payload["snapshot_steps"])
+
+    def _write(self, name: str, *args, **kw):
+        self.w._emit("write", (name, args, kw))
+
+    # reads
+    def param_changes(self, job_id: int, after_step: int = -1) -> list[dict]:
+        return [c for c in self._changes if c["step"] > after_step]
+
+    def last_series_step(self, job_id: int) -> int:
+        return self._last_step
+
+    def load_checkpoint(self, job_id: int, step: int) -> dict | None:
+        return self._ckpt if self._ckpt is not None and int(self._ckpt["step"]) == int(step) else None
+
+    def snapshot_steps(self, job_id: int) -> list[int]:
+        return sorted(self._snapshots)
+
+    def series(self, job_id: int) -> list[dict]:
+        raise NotImplementedError("the head computes the summary over the stored rows")
+
+    # writes
+    def add_series(self, job_id: int, rows: list[dict], **job_fields) -> None:
+        if rows or job_fields:
+            self._write("add_series", job_id, list(rows), **job_fields)
+
+    def drop_series_after(self, job_id: int, step: int) -> None:
+        self._write("drop_series_after", job_id, step)
+
+    def update_job(self, job_id: int, **fields) -> None:
+        self._write("update_job", job_id, **fields)
+
+    def save_checkpoint(self, job_id: int, ckpt: dict) -> int:
+        self._write("save_checkpoint", job_id, ckpt)
+        return int(ckpt["step"])
+
+    def prune_checkpoints(self, job_id: int, keep: set[int]) -> None:
+        self._write("prune_checkpoints", job_id, set(keep))
+
+    def save_snapshot(self, job_id: int, step: int, time_: float, snap: dict) -> None:
+        self._snapshots.add(int(step))
+        self._write("save_snapshot", job_id, step, time_, snap)
+
+
+class _ActorControl:
+    """The loop's control on a worker: the flags and pending changes the head's commands set."""
+
+    def __init__(self, worker: JobWorker):
+        self.w = worker
+
+    def started(self, start_step: int, params: dict, estimated_bytes: int) -> None:
+        w = self.w
+        with w._cv:
+            w.params, w.applied_through, w.step = dict(params), start_step, start_step
+            w.state = "paused" if w.pause_requested else "running"
+
+    def boundary(self, step: int) -> tuple[str, dict]:
+        w = self.w
+        with w._cv:
+            if w.interrupt_requested:
+                return "stop", {}
+            if w.cancel_requested:
+                return "cancel", {}
+            if w.pause_requested:
+                return "pause", {}
+            live = {}
+            for c in w.pending:
+                live |= c
+            w.pending = []
+            w.applied_through = step
+            if live:  # the head recorded it when it answered; this is the copy for a head that restarted in between
+                w._emit("param_change", {"step": step, "changes": live})
+            return "go", live
+
+    def wait_paused(self) -> None:
+        w = self.w
+        with w._cv:
+            w.state = "paused"
+            while w.pause_requested and not w.cancel_requested and not w.interrupt_requested:
+                w._serve_frames()
+                w._cv.wait(1.0)
+            w.state = "running"
+
+    def stepped(self, step: int, wall_ms: float) -> None:
+        w = self.w
+        with w._cv:
+            w.step = step
+            w.ms_per_step = wall_ms if w.ms_per_step is None else 0.9 * w.ms_per_step + 0.1 * wall_ms
+
+    def params_changed(self, params: dict) -> None:
+        with self.w._cv:
+            self.w.params = dict(params)
+
+    def job_started(self, sim) -> None:
+        w = self.w
+        with w._sim_lock:
+            w._sim = sim
+        w._emit("started", {"device": sim.device, "scene": w.scene()})
+
+    def step_done(self, sim, record) -> None:
+        if self.w._frame_requests:
+            with self.w._cv:
+                self.w._serve_frames()
+
+
+class _WorkerRun(JobRun):
+    """The loop, less its summary: the rows of earlier segments are on the head, which asks `JobWorker.summary`."""
+
+    def _summary(self, sim, status: str, quiet: bool = False):
+        return None
 
 
 class JobWorker:
     """Runs one job at a time in a thread of the actor; every other method is a short command."""
 
     def __init__(self, device: str | None = None, max_particles: int | None = None, orphan_timeout_s: float = ORPHAN_TIMEOUT_S,
-                 amount: float | None = None):
+                 amount: float | None = None, flush_interval: float = 0.25):
         import warp as wp
 
         wp.config.quiet = True
@@ -47,14 +168,15 @@ class JobWorker:
         self.max_particles = max_particles
         self.orphan_timeout_s = orphan_timeout_s
         self.amount = amount  # the share of a GPU (or the CPUs) this actor holds, for a head that adopts it
+        self.flush_interval = flush_interval
         self._cv = threading.Condition()
-        self._sim_lock = threading.Lock()  # a step and a frame gather never overlap (both use the sim's arrays)
+        self._sim_lock = threading.Lock()  # guards the reference to the simulation the frames read
         self._job_id: int | None = None
-        self._sim: Simulation | None = None
-        self._thread: threading.Thread | None = None
+        self._sim = None
         self._outbox: list[tuple[int, str, object]] = []
         self._seq = 0
         self._gatherers: dict = {}
+        self._frame_requests: list[dict] = []
         self._last_poll = time.monotonic()
         self._reset_state()
         threading.Thread(target=self._watch_orphan, name="orphan-watch", daemon=True).start()
@@ -73,8 +195,6 @@ class JobWorker:
     # ------------------------------------------------------------------ outbox
     def _emit(self, kind: str, payload) -> None:
         with self._cv:
-            if kind == "checkpoint":  # only the newest checkpoint matters: drop an older one not yet pulled
-                self._outbox = [e for e in self._outbox if e[1] != "checkpoint"]
             self._seq += 1
             self._outbox.append((self._seq, kind, payload))
 
@@ -91,8 +211,6 @@ class JobWorker:
                     "pending_from_step": self.applied_through + 1 if pending else None, "ms_per_step": self.ms_per_step}
 
     def _watch_orphan(self) -> None:
-        import os
-
         while True:
             time.sleep(min(30.0, self.orphan_timeout_s / 4))
             with self._cv:
@@ -103,23 +221,21 @@ class JobWorker:
                 os._exit(0)
 
     # ------------------------------------------------------------------ commands (the head calls these)
-    def start(self, job: dict) -> int:
-        """Take a job: {job_id, spec, checkpoint, scheduled {step: changes}, params, total, snapshot_interval,
-        checkpoint_interval, snapshot_steps}; returns this worker's pid (so a test can kill the process)."""
-        import os
-
+    def start(self, payload: dict) -> int:
+        """Take a job: {job (the store's record), checkpoint, param_changes, last_series_step, snapshot_steps};
+        returns this worker's process id."""
+        job = payload["job"]
         with self._cv:
             if self.state not in ("idle", "ended"):
                 raise RuntimeError(f"worker busy with job {self._job_id}")
             self._release_locked()
             self._reset_state()
-            self._job_id = int(job["job_id"])
+            self._job_id = int(job["id"])
             self.state = "building"
             self.params = dict(job["params"] or job["spec"].get("params", {}))
-            self.applied_through = self.step = int(job["start_step"])
+            self.applied_through = self.step = int(job["checkpoint_step"] or 0)
             self._outbox, self._seq = [], 0
-        self._thread = threading.Thread(target=self._run_guarded, args=(job,), name=f"job-{job['job_id']}", daemon=True)
-        self._thread.start()
+        threading.Thread(target=self._run, args=(payload,), name=f"job-{job['id']}", daemon=True).start()
         return os.getpid()
 
     def info(self) -> dict:
@@ -177,8 +293,33 @@ class JobWorker:
                 "spacing": float(sim.setup.spacing), "capacity": int(sim.capacity),
                 "initial_fluid": int(getattr(sim, "initial_fluid", sim.capacity)), "solids": sim.solids_info()}
 
-    def frame(self, mode: str, max_points: int, dt: float | None = None):
-        """A viewer frame of the running job, gathered between two steps (None when no job is held)."""
+    def frame(self, mode: str, max_points: int, dt: float | None = None, timeout: float = 10.0):
+        """A viewer frame of the job (None when none is held). The loop's thread gathers it between two
+        steps (or while paused), as the embedded viewer does: never during a step or a graph capture."""
+        req = {"args": (mode, int(max_points), dt), "done": threading.Event(), "frame": None}
+        with self._cv:
+            if self._sim is None:
+                return None
+            if self.state == "ended":  # no loop any more: the arrays are still
+                return self._gather(*req["args"])
+            self._frame_requests.append(req)
+            self._cv.notify_all()
+        req["done"].wait(timeout)
+        return req["frame"]
+
+    def _serve_frames(self) -> None:
+        """On the loop's thread, with `_cv` held."""
+        while self._frame_requests:
+            req = self._frame_requests.pop(0)
+            try:
+                req["frame"] = self._gather(*req["args"])
+            except Exception:
+                log.exception("frame")
+            req["done"].set()
+
+    def _gather(self, mode: str, max_points: int, dt: float | None):
+        import warp as wp
+
         from .viewer_frames import FrameGatherer
 
         with self._sim_lock:
@@ -188,12 +329,11 @@ class JobWorker:
             g = self._gatherers.get(max_points)
             if g is None or g.sim is not sim:
                 g = self._gatherers[max_points] = FrameGatherer(sim, max_points)
-            return g.gather(mode, dt)
+            with wp.ScopedDevice(sim.device):
+                return g.gather(mode, dt)
 
     def summary(self, rows: list[dict]) -> dict | None:
         """The job's summary over every stored row (also those of earlier segments, which only the head has)."""
-        from .jobs import record_from_row
-
         sim = self._sim
         if sim is None:
             return None
@@ -213,95 +353,18 @@ class JobWorker:
             self._sim = None
             self._gatherers = {}
 
-    # ------------------------------------------------------------------ the job loop (its own thread)
-    def _run_guarded(self, job: dict) -> None:
+    # ------------------------------------------------------------------ the job (its own thread)
+    def _run(self, payload: dict) -> None:
+        job = payload["job"]
         try:
-            status, reason, step = self._run(job)
+            run = _WorkerRun(job, _OutboxSink(self, payload), _ActorControl(self), device=self.device,
+                             max_particles=self.max_particles, flush_interval=self.flush_interval)
+            outcome = run.run()
         except Exception as e:  # a bug ends the job as failed, never the worker
-            log.exception("job %s failed", job["job_id"])
-            status, reason, step = "failed", f"internal error: {type(e).__name__}: {e}", self.step + 1
+            log.exception("job %s failed", job["id"])
+            outcome = {"status": "failed", "ended": time.time(), "failure_reason": f"internal error: {type(e).__name__}: {e}",
+                       "failure_step": None}
         with self._cv:
-            self._emit("ended", {"status": status, "reason": reason, "step": step})
+            self._emit("ended", outcome)
             self.state = "ended"
-
-    def _run(self, job: dict) -> tuple[str, str | None, int | None]:
-        start = int(job["start_step"])
-        scheduled = {int(k): v for k, v in (job.get("scheduled") or {}).items()}
-        try:
-            spec = JobSpec.model_validate(job["spec"])
-            kw = {} if self.max_particles is None else {"max_particles": self.max_particles}
-            sim = Simulation(spec, device=self.device, checkpoint=job.get("checkpoint"), **kw)
-        except (SolverError, ValidationError) as e:
-            return "failed", validation_message(e) if isinstance(e, ValidationError) else str(e), start + 1
-        with self._sim_lock:
-            self._sim = sim
-        total = job.get("total")
-        with self._cv:
-            self.params = sim.params.model_dump()
-            self.state = "paused" if self.pause_requested else "running"
-        self._emit("started", {"params": self.params, "step": start, "device": sim.device, "scene": self.scene()})
-        live_row = params_row(self.params)
-        snapshot_every, checkpoint_every = job.get("snapshot_interval") or 0, job.get("checkpoint_interval") or 0
-        have_snapshots = set(job.get("snapshot_steps") or ())
-
-        def finished() -> bool:
-            if total is not None:
-                return sim.step_index >= total
-            return sim.time >= spec.time - 1e-12
-
-        try:
-            while not finished():
-                with self._cv:
-                    if self.interrupt_requested:
-                        self._checkpoint(sim)
-                        return "interrupted", None, None
-                    if self.cancel_requested:
-                        break
-                    if self.pause_requested:
-                        self.state = "paused"
-                        while self.pause_requested and not self.cancel_requested and not self.interrupt_requested:
-                            self._cv.wait(1.0)
-                        self.state = "running"
-                        continue
-                    s = sim.step_index + 1
-                    changes = scheduled.pop(s, {})
-                    live_changes = {}
-                    for c in self.pending:
-                        live_changes |= c
-                    self.pending = []
-                    self.applied_through = s
-                if changes or live_changes:
-                    sim.set_params(changes | live_changes)
-                    if live_changes:
-                        self._emit("param_change", {"step": s, "changes": live_changes})
-                    with self._cv:
-                        self.params = sim.params.model_dump()
-                    live_row = params_row(self.params)
-                with self._sim_lock:
-                    t0 = time.perf_counter()
-                    rec = sim.step()
-                    wall_ms = 1000.0 * (time.perf_counter() - t0)
-                row = rec.to_row()
-                row["wall_ms"] = wall_ms
-                row["params_changed"] = int(bool(changes or live_changes))
-                row.update(live_row)
-                self._emit("row", row)
-                with self._cv:
-                    self.step = rec.step
-                    self.ms_per_step = wall_ms if self.ms_per_step is None else 0.9 * self.ms_per_step + 0.1 * wall_ms
-                if snapshot_every and rec.step % snapshot_every == 0:
-                    self._emit("snapshot", {"step": rec.step, "time": rec.time, "arrays": sim.snapshot()})
-                    have_snapshots.add(rec.step)
-                if checkpoint_every and rec.step % checkpoint_every == 0:
-                    self._checkpoint(sim)
-        except SimulationFailed as e:
-            return "failed", e.reason, e.step
-        except Exception as e:
-            log.exception("job %s failed at step %s", job["job_id"], sim.step_index + 1)
-            return "failed", f"{type(e).__name__}: {e}", sim.step_index + 1
-        if sim.step_index > 0 and sim.step_index not in have_snapshots:  # the final state, for export
-            self._emit("snapshot", {"step": sim.step_index, "time": sim.time, "arrays": sim.snapshot()})
-        return ("cancelled" if self.cancel_requested else "done"), None, None
-
-    def _checkpoint(self, sim: Simulation) -> None:
-        self._emit("checkpoint", {"step": sim.step_index, "data": sim.checkpoint()})
+            self._serve_frames()  # requests that came during the last step

@@ -72,8 +72,8 @@ def test_patch_pause_resume_cancel_on_a_worker(lab):
     r = client.patch(f"/jobs/{a}/params", json={"viscosity": 0.05})
     assert r.status_code == 200, r.text
     at = r.json()["step"]
-    wait_for(lambda: job(client, a), lambda j: j["step"] > at + 3, 60)
-    rows = {row["step"]: row for row in client.get(f"/jobs/{a}/series?from_step={at - 1}&limit=3").json()}
+    got = wait_for(lambda: client.get(f"/jobs/{a}/series?from_step={at - 1}&limit=3").json(), lambda rows: len(rows) == 3, 60)
+    rows = {row["step"]: row for row in got}
     assert rows[at]["params_changed"] == 1 and rows[at]["param_viscosity"] == 0.05
     assert rows[at - 1]["param_viscosity"] != 0.05 and rows[at - 1]["params_changed"] == 0
     assert client.get(f"/jobs/{a}/params/changes").json()[-1] == {**client.get(f"/jobs/{a}/params/changes").json()[-1],

@@ -47,8 +47,20 @@ def _cmd_serve(args) -> int:
         print(f"dfsph: binding {args.host} (not loopback) needs a token: --token or DFSPH_TOKEN", file=sys.stderr)
         return 2
     kw = {} if args.max_particles is None else {"max_particles": args.max_particles}
+    ray_address = args.ray if args.ray is not None else (os.environ.get("DFSPH_RAY_ADDRESS") or None)
+    if ray_address is not None:
+        try:
+            import ray  # noqa: F401
+        except ImportError:
+            print("dfsph: --ray needs Ray: pip install 'dfsph-lab[ray]'", file=sys.stderr)
+            return 2
+        kw["ray_address"] = ray_address
+        kw["ray_options"] = {"gpus_per_job": args.ray_gpus_per_job, "small_job_gpus": args.ray_small_job_gpus,
+                             "small_job_particles": args.ray_small_job_particles}
     app = create_app(args.data, device=args.device, token=token, max_steps=args.max_steps,
                      keep_days=args.keep_days, keep_jobs=args.keep_jobs, **kw)
+    if ray_address is not None:
+        print(f"dfsph: jobs run on the Ray cluster at {ray_address} (docs/ray.md)", file=sys.stderr)
     if app.state.store.write_error:
         print(f"dfsph: the store in {os.path.abspath(args.data)} cannot write ({app.state.store.write_error}): "
               "jobs and results can be read, but nothing can be queued, changed or run until it can (see /health)",
@@ -108,6 +120,15 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--viewer-host", default="127.0.0.1", help="address of the 3D viewer (viser; no authentication: keep it on loopback)")
     v.add_argument("--viewer-port", type=int, default=8080, help="port of the 3D viewer (the next free one if taken)")
     v.add_argument("--no-viewer", action="store_true", help="do not start the 3D viewer")
+    v.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
+                   help="run the jobs on a Ray cluster: 'auto' (the one `ray start` runs here), HOST:PORT, or none given: "
+                        "a Ray instance of this host (default: $DFSPH_RAY_ADDRESS, else the embedded worker)")
+    v.add_argument("--ray-gpus-per-job", type=float, default=float(os.environ.get("DFSPH_RAY_GPUS_PER_JOB", 1.0)),
+                   help="GPUs a job holds on the cluster (default 1; $DFSPH_RAY_GPUS_PER_JOB)")
+    v.add_argument("--ray-small-job-gpus", type=float, default=float(os.environ.get("DFSPH_RAY_SMALL_JOB_GPUS", 0) or 0) or None,
+                   help="the share of a GPU a small job holds, e.g. 0.25 (default: as --ray-gpus-per-job; $DFSPH_RAY_SMALL_JOB_GPUS)")
+    v.add_argument("--ray-small-job-particles", type=int, default=int(os.environ.get("DFSPH_RAY_SMALL_JOB_PARTICLES", 20_000)),
+                   help="a job with fewer fluid particles than this is small (default 20000)")
     v.add_argument("--log-level", default="info", choices=["critical", "error", "warning", "info", "debug"])
     v.set_defaults(func=_cmd_serve)
     return p

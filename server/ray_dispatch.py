@@ -229,7 +229,7 @@ class RayJobManager(JobManager):
                 info = ray.get(handle.info.remote(), timeout=CALL_TIMEOUT_S)
             except Exception:
                 continue
-            w = _Worker(handle, name, float(info.get("amount") or self.gpus_per_job))
+            w = _Worker(handle, name, float(info.get("amount") or self.gpus_per_job), pid=info.get("pid"))
             job_id, state = info["job_id"], info["state"]
             job = self.store.get_job(job_id) if job_id is not None else None
             self._workers[name] = w

@@ -241,7 +241,7 @@ class JobWorker:
     def info(self) -> dict:
         """For a head that restarts: which job this worker holds, and in which state."""
         with self._cv:
-            return {"job_id": self._job_id, "state": self.state, "amount": self.amount}
+            return {"job_id": self._job_id, "state": self.state, "amount": self.amount, "pid": os.getpid()}
 
     def cancel(self) -> str:
         with self._cv:

@@ -5,10 +5,12 @@ Skipped where Ray is not installed (it is the optional extra `ray`; CI installs 
 
 from __future__ import annotations
 
+import io
 import os
 import signal
 import time
 
+import numpy as np
 import pytest
 
 ray = pytest.importorskip("ray")
@@ -16,6 +18,10 @@ ray = pytest.importorskip("ray")
 from fastapi.testclient import TestClient  # noqa: E402
 
 from server.app import create_app  # noqa: E402
+from server.export import snapshot_npz  # noqa: E402
+from server.jobs import JobManager  # noqa: E402
+from server.viewer import Viewer  # noqa: E402
+from solver import JobSpec  # noqa: E402
 from tests.server_util import job, tiny, wait_for, wait_status  # noqa: E402
 
 pytestmark = pytest.mark.timeout(240)
@@ -112,3 +118,47 @@ def test_killed_worker_interrupts_its_job_which_resumes_contiguous(lab):
     assert done["summary"]["steps"] == n
     rows = client.get(f"/jobs/{a}/series?from_step={at - 1}&limit=2").json()
     assert [row["param_viscosity"] for row in rows] == [before["params"]["viscosity"], 0.03]  # the change survived the loss
+
+
+def test_viewer_streams_the_job_from_its_worker(cluster, tmp_path):
+    app = create_app(tmp_path / "data", device="cpu", ray_address="local", ray_options={"poll_interval": 0.05})
+    manager = app.state.manager
+    viewer = Viewer(port=0).attach(manager)
+    viewer._clients = 1  # as if a browser watched: frames are pulled from the worker at the viewer's rate
+    with TestClient(app) as client:
+        try:
+            a = client.post("/jobs", json=tiny(100_000)).json()["id"]
+            wait_for(lambda: viewer.frames_gathered, lambda n: n >= 3, 90)
+            assert {"/container", "/fluid"} <= set(viewer.server.scene._handle_from_node_name)
+            assert client.post(f"/jobs/{a}/pause").json()["status"] == "paused"
+            time.sleep(0.5)
+            full = viewer._gather_full()  # every particle, in id order, of the paused state
+            assert client.delete(f"/jobs/{a}").json()["status"] == "cancelling"
+            ended = wait_status(client, a, "cancelled", 60)
+            assert full.full and full.step == ended["step"]
+            with np.load(io.BytesIO(snapshot_npz(manager.store.job_dir(a), ended["step"]))) as z:
+                x = z["x"]
+            np.testing.assert_allclose(full.points.astype(np.float32), x, atol=2e-3)
+            assert len(viewer._gui["plots"].history) == ended["step"]  # the plots got every row
+        finally:
+            viewer.close()
+
+
+def test_a_restarted_head_finds_its_running_job_again(cluster, tmp_path):
+    n = 1200
+    first = create_app(tmp_path / "data", device="cpu", ray_address="local", ray_options={"poll_interval": 0.05})
+    m1 = first.state.manager
+    m1.start()
+    a = m1.submit(JobSpec.model_validate(tiny(n)), checkpoint_interval=200)
+    wait_for(lambda: m1.store.get_job(a), lambda j: j["step"] > 300, 90)
+    JobManager.stop(m1)  # the head dies: its dispatcher ends, the detached worker runs on
+    pid = m1.worker_pid(a)
+    time.sleep(0.5)
+    second = create_app(tmp_path / "data", device="cpu", ray_address="local", ray_options={"poll_interval": 0.05})
+    m2 = second.state.manager
+    assert m2.interrupted_at_start == [a]
+    with TestClient(second) as client:
+        wait_for(lambda: job(client, a), lambda j: j["status"] == "running", 30)
+        assert m2.worker_pid(a) == pid  # the same worker process: the job was adopted, not restarted
+        done = wait_status(client, a, "done", 180)
+        assert series_steps(client, a) == list(range(1, n + 1)) and done["summary"]["steps"] == n

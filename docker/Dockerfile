@@ -18,10 +18,10 @@ WORKDIR /app
 COPY . /app
 
 # The same install as the Makefile's $(STAMP) recipe (a venv, pip upgraded, the project installed
-# editable from the source tree), without the test and bench extras. tests/test_docker.py checks it.
+# editable from the source tree) with the ray extra (compose's profile "ray"), without the test and bench extras. tests/test_docker.py checks it.
 RUN python -m venv $VENV \
  && $VENV/bin/pip install -q --upgrade pip \
- && $VENV/bin/pip install -q -e '.'
+ && $VENV/bin/pip install -q -e '.[ray]'
 
 RUN useradd --create-home --uid 1000 --shell /usr/sbin/nologin dfsph \
  && mkdir -p /data /home/dfsph/.cache/warp \

@@ -18,7 +18,23 @@ if [ "$#" -eq 0 ]; then
     set -- dfsph serve --host 0.0.0.0 --port 8000 --data /data --viewer-host 0.0.0.0
 fi
 
-if [ "$1" = "dfsph" ] && [ "${2:-}" = "serve" ]; then
+ray_head=0
+if [ "$1" = "dfsph" ] && [ "${2:-}" = "serve" ] && [ "${DFSPH_RAY_HEAD:-0}" = "1" ]; then
+    # The lab as the Ray head (compose profile "ray", docs/ray.md): it schedules and writes, the
+    # workers' GPUs run the jobs, so the head offers no GPU of its own and the workers pick their device.
+    ray_head=1
+    case " $* " in
+        *" --ray"*) ;;
+        *) set -- "$@" --ray auto ;;
+    esac
+    if [ -z "${DFSPH_DEVICE:-}" ]; then
+        DFSPH_DEVICE=auto
+    fi
+fi
+
+if [ "$1" = "dfsph" ] && [ "${2:-}" = "serve" ] && [ "${DFSPH_DEVICE:-}" = "auto" ]; then
+    log "DFSPH_DEVICE=auto: each Ray worker runs on the best device it has"
+elif [ "$1" = "dfsph" ] && [ "${2:-}" = "serve" ]; then
     has_device=0
     for arg in "$@"; do
         case "$arg" in
@@ -52,8 +68,17 @@ if [ "$1" = "dfsph" ] && [ "${2:-}" = "serve" ]; then
     esac
 fi
 
+# Ray's ports (GCS 6379, the dashboard) stay on the compose network; the dashboard binds loopback.
+RAY_HEAD_CMD="ray start --head --port=${DFSPH_RAY_PORT:-6379} --num-gpus=0 --dashboard-host=127.0.0.1 --disable-usage-stats"
 if [ "${DFSPH_DRY_RUN:-0}" = "1" ]; then
-    echo "$*"
+    if [ "$ray_head" -eq 1 ]; then
+        echo "$RAY_HEAD_CMD && $*"
+    else
+        echo "$*"
+    fi
     exit 0
+fi
+if [ "$ray_head" -eq 1 ]; then
+    $RAY_HEAD_CMD >&2
 fi
 exec "$@"

@@ -101,8 +101,9 @@ def compose() -> dict:
 
 def service() -> dict:
     services = compose()["services"]
-    assert len(services) == 1, "one service: the lab"
-    return next(iter(services.values()))
+    default = {name: s for name, s in services.items() if not s.get("profiles")}
+    assert list(default) == ["lab"], "one service without a profile: the lab"
+    return default["lab"]
 
 
 def cmd() -> list[str]:
@@ -409,3 +410,32 @@ def test_server_cli_accepts_the_command_the_image_runs():
     # container (either following --host or through its own option) on the port compose publishes
     assert getattr(args, "viewer_host", None) in (None, "0.0.0.0"), "the viewer would bind the container's loopback only"
     assert int(getattr(args, "viewer_port", None) or 8080) == 8080
+
+
+# ---------------------------------------------------------------- profile "ray": the lab as a Ray head, GPU workers
+
+def test_ray_profile_workers_join_the_lab_on_the_compose_network_only():
+    services = compose()["services"]
+    workers = {n: s for n, s in services.items() if "ray" in (s.get("profiles") or [])}
+    assert workers, "a service in profile ray"
+    port = None
+    for s in workers.values():
+        start = " ".join(s.get("entrypoint") or []) + " " + " ".join(s.get("command") or [])
+        m = re.search(r"--address=lab:(\d+)", start)
+        assert m and "--block" in start, start
+        port = int(m.group(1))
+        assert "ports" not in s, "Ray's ports are not published on the host"
+        devices = s["deploy"]["resources"]["reservations"]["devices"]
+        assert any(d.get("driver") == "nvidia" and d.get("count") == "all" for d in devices)
+        env = s["environment"]
+        assert env["RAY_AUTH_MODE"] == "token" and "DFSPH_RAY_TOKEN" in env["RAY_AUTH_TOKEN"]
+    assert service()["environment"]["RAY_AUTH_MODE"] == "token"
+    # the head the entrypoint starts listens on the port the workers dial, dashboard on loopback
+    r = _entrypoint(cmd(), env_extra={"DFSPH_RAY_HEAD": "1"})
+    head, _, serve = r.stdout.strip().partition(" && ")
+    assert f"--port={port}" in head.split() and "--dashboard-host=127.0.0.1" in head.split() and "--head" in head.split()
+    assert serve.split() == cmd() + ["--ray", "auto"]  # no --device: each worker picks its own
+    from server.cli import build_parser
+
+    args = build_parser().parse_args(serve.split()[1:])
+    assert args.ray == "auto" and args.device is None

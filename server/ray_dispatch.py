@@ -68,6 +68,7 @@ class _Remote:
     ack: int = 0  # the last event written to the store
     live: dict = field(default_factory=dict)
     sim: RemoteSim | None = None
+    poll_ref: object | None = None  # the long poll in flight
 
 
 class RemoteSim:
@@ -137,6 +138,7 @@ class RayJobManager(JobManager):
         self.small_job_particles = int(small_job_particles)
         self.auto_resume = int(auto_resume)
         self.poll_interval = float(poll_interval)
+        self.long_poll_s = 0.5  # a worker answers a poll at its next event, at the latest after this
         self.orphan_timeout_s = float(orphan_timeout_s)
         self.namespace = namespace_of(store)
         self._workers: dict[str, _Worker] = {}
@@ -296,16 +298,18 @@ class RayJobManager(JobManager):
                         self._last_purge = time.monotonic()
                         self.store.purge(self.keep_days, self.keep_jobs)
                     self._schedule()
-                self._poll_all(timeout=2.0)
                 with self._cv:
                     n = len(self._remote)
                 self.worker_state = f"{n} job(s) on {len(self._workers)} Ray worker(s)" if n else "idle"
+                if n:
+                    self._poll_all(timeout=self.poll_interval)  # returns as soon as a worker has news
+                    continue
             except Exception as e:
                 log.exception("ray dispatcher")
                 self.worker_error = f"{type(e).__name__}: {e}"
             with self._cv:
                 if not self._stop:
-                    self._cv.wait(self.poll_interval)
+                    self._cv.wait(self.poll_interval)  # a submit wakes it
 
     # ------------------------------------------------------------------ scheduling
     def _schedule(self) -> None:
@@ -338,40 +342,50 @@ class RayJobManager(JobManager):
                 "snapshot_steps": self.store.snapshot_steps(job_id)}
 
     # ------------------------------------------------------------------ polling and writing
-    def _poll_all(self, timeout: float) -> None:
+    def _poll_all(self, timeout: float) -> bool:
+        """Wait up to `timeout` for any worker's long poll, write what came; True when something came."""
         import ray
         from ray.exceptions import GetTimeoutError, RayActorError
 
         with self._cv:
             remotes = list(self._remote.values())
-        refs = {}
+        refs, starting = {}, []
         for r in remotes:
             if r.start_ref is not None:
                 ready, _ = ray.wait([r.start_ref], timeout=0)
                 if not ready:
-                    continue  # a new worker is still starting
+                    starting.append(r.start_ref)  # a new worker is still starting
+                    continue
                 try:
                     r.worker.pid = ray.get(r.start_ref)
                     r.start_ref = None
                 except (RayActorError, GetTimeoutError) as e:
                     self._lost(r, e)
                     continue
-                except Exception as e:  # the worker refused the job (busy): try again with another
+                except Exception as e:  # the worker refused the job (busy): it is queued again
                     log.exception("job %s: start refused", r.job_id)
                     self._lost(r, e)
                     continue
-            refs[r.worker.handle.poll.remote(r.ack)] = r
+            if r.poll_ref is None:
+                r.poll_ref = r.worker.handle.poll.remote(r.ack, self.long_poll_s)
+            refs[r.poll_ref] = r
         if not refs:
-            return
-        ready, _ = ray.wait(list(refs), num_returns=len(refs), timeout=timeout)
+            if starting:
+                ray.wait(starting, num_returns=1, timeout=timeout)
+            return False
+        ready, _ = ray.wait(list(refs), num_returns=1, timeout=timeout)
+        if ready:
+            ready, _ = ray.wait(list(refs), num_returns=len(refs), timeout=0)
         for ref in ready:
             r = refs[ref]
+            r.poll_ref = None
             try:
                 res = ray.get(ref)
             except RayActorError as e:
                 self._lost(r, e)
                 continue
             self._apply(r, res)
+        return bool(ready)
 
     def _apply(self, r: _Remote, res: dict) -> None:
         """Replay the pulled events on the store, in order; what the store cannot take now is pulled again later."""

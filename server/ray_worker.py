@@ -197,12 +197,17 @@ class JobWorker:
         with self._cv:
             self._seq += 1
             self._outbox.append((self._seq, kind, payload))
+            self._cv.notify_all()  # a long poll answers now
 
-    def poll(self, ack: int = 0) -> dict:
-        """Events after `ack` (those up to it are dropped) and what only the worker knows: step, params, pending, speed."""
+    def poll(self, ack: int = 0, wait_s: float = 0.0) -> dict:
+        """Events after `ack` (those up to it are dropped) and what only the worker knows: step, params, pending, speed.
+        With `wait_s`, a long poll: it answers as soon as there is an event after `ack`, or after `wait_s`."""
         with self._cv:
             self._last_poll = time.monotonic()
             self._outbox = [e for e in self._outbox if e[0] > ack]
+            if wait_s > 0 and not self._outbox:
+                self._cv.wait_for(lambda: bool(self._outbox), timeout=wait_s)
+                self._last_poll = time.monotonic()
             pending = {}
             for c in self.pending:
                 pending |= c

@@ -259,6 +259,9 @@ class RayJobManager(JobManager):
             self._connect()
             with self._cv:
                 self._adopt()
+                if not self._workers and self._capacity >= self.gpus_per_job:
+                    # one worker starts with the lab: the first job does not wait for a process, Warp and CUDA
+                    self._new_worker(self.gpus_per_job if self._kind == "GPU" else 1.0)
         super().start()
 
     def stop(self, timeout: float = 30.0) -> None:

@@ -163,7 +163,10 @@ class JobWorker:
                  amount: float | None = None, flush_interval: float = 0.25):
         import warp as wp
 
+        import solver.simulation  # noqa: F401  (imported and initialised now, not when the first job waits)
+
         wp.config.quiet = True
+        wp.init()
         self.device = device
         self.max_particles = max_particles
         self.orphan_timeout_s = orphan_timeout_s

@@ -61,7 +61,7 @@ def run_mode(mode: str, device: str, posts: list[tuple[str, dict]], timeout: flo
         per_job = []
         for j in jobs:
             rows = c.get(f"/jobs/{j['id']}/series").json()
-            per_job.append({"id": j["id"], "status": j["status"], "steps": len(rows), "solve_s": sum(r["wall_ms"] for r in rows) / 1000,
+            per_job.append({"id": j["id"], "status": j["status"], "steps": len(rows), "started": j["started"] - t0, "ended": j["ended"] - t0, "solve_s": sum(r["wall_ms"] for r in rows) / 1000,
                             "span_s": j["ended"] - j["started"], "ms_per_step_median": (j["summary"] or {}).get("ms_per_step_median")})
     wall = t1 - t0
     solve = sum(p["solve_s"] for p in per_job)

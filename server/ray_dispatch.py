@@ -28,6 +28,8 @@ from __future__ import annotations
 import hashlib
 import logging
 import math
+import signal
+import threading
 import time
 import uuid
 from dataclasses import dataclass, field
@@ -156,10 +158,17 @@ class RayJobManager(JobManager):
 
         if not ray.is_initialized():
             kw = {"namespace": self.namespace, "log_to_driver": False}
+            # ray.init replaces the process's SIGTERM handler with one that exits at once; the server's own
+            # (uvicorn: a graceful stop, which checkpoints the running jobs) must stay
+            saved = {sig: signal.getsignal(sig) for sig in (signal.SIGTERM, signal.SIGINT)}
             if self.address in (None, "", "local"):
                 ray.init(**kw)  # a Ray instance of this host (or $RAY_ADDRESS)
             else:
                 ray.init(address=self.address, **kw)
+            if threading.current_thread() is threading.main_thread():
+                for sig, handler in saved.items():
+                    if handler is not None:
+                        signal.signal(sig, handler)
             self._owns_ray = True
         self._actor_cls = ray.remote(JobWorker)
         self._refresh_capacity(force=True)

@@ -9,6 +9,7 @@ import io
 import os
 import signal
 import time
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -20,6 +21,7 @@ from fastapi.testclient import TestClient  # noqa: E402
 from server.app import create_app  # noqa: E402
 from server.export import snapshot_npz  # noqa: E402
 from server.jobs import JobManager  # noqa: E402
+from server.ray_dispatch import namespace_of  # noqa: E402
 from server.viewer import Viewer  # noqa: E402
 from solver import JobSpec  # noqa: E402
 from tests.server_util import job, tiny, wait_for, wait_status  # noqa: E402
@@ -162,3 +164,47 @@ def test_a_restarted_head_finds_its_running_job_again(cluster, tmp_path):
         assert m2.worker_pid(a) == pid  # the same worker process: the job was adopted, not restarted
         done = wait_status(client, a, "done", 180)
         assert series_steps(client, a) == list(range(1, n + 1)) and done["summary"]["steps"] == n
+
+
+def test_dfsph_serve_ray_runs_jobs_on_the_cluster_at_an_address(cluster, tmp_path):
+    """The command line: `dfsph serve --ray ADDRESS` joins the running cluster and its queue runs there."""
+    import subprocess
+    import sys
+
+    import httpx
+
+    from tests.test_server_process import free_port
+
+    address = ray.get_runtime_context().gcs_address
+    port = free_port()
+    log = tmp_path / "serve.log"
+    env = os.environ | {"PYTHONPATH": os.getcwd()}
+    with open(log, "wb") as out:
+        proc = subprocess.Popen([sys.executable, "-m", "server.cli", "serve", "--ray", address, "--port", str(port), "--data",
+                                 str(tmp_path / "data"), "--device", "cpu", "--no-viewer", "--log-level", "warning"],
+                                env=env, stdout=out, stderr=out)
+    try:
+        c = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=10)
+
+        def health():
+            assert proc.poll() is None, log.read_text()[-3000:]
+            try:
+                return c.get("/health").json()
+            except httpx.TransportError:
+                return None
+
+        h = wait_for(health, lambda h: h is not None, 90)
+        assert h["device"] == "ray:cpu" and h["worker"]["alive"]
+        a = c.post("/jobs", json=tiny(200)).json()["id"]
+        done = wait_for(lambda: c.get(f"/jobs/{a}").json(), lambda j: j["status"] == "done", 120)
+        assert done["summary"]["steps"] == 200 and series_steps(c, a) == list(range(1, 201))
+        ns = namespace_of(SimpleNamespace(root=(tmp_path / "data").resolve()))
+        assert [a for a in ray.util.list_named_actors(all_namespaces=True) if a["namespace"] == ns]  # its worker, on the cluster
+        proc.terminate()  # a clean stop: the head ends its workers (uvicorn re-raises the signal once it has stopped)
+        assert proc.wait(60) in (0, -signal.SIGTERM), log.read_text()[-3000:]
+        assert "Traceback" not in log.read_text(), log.read_text()[-3000:]
+        assert not [a for a in ray.util.list_named_actors(all_namespaces=True) if a["namespace"] == ns]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(10)

@@ -62,9 +62,12 @@ def _cmd_serve(args) -> int:
     if ray_address is not None:
         print(f"dfsph: jobs run on the Ray cluster at {ray_address} (docs/ray.md)", file=sys.stderr)
     if app.state.store.write_error:
-        print(f"dfsph: the store in {os.path.abspath(args.data)} cannot write ({app.state.store.write_error}): "
-              "jobs and results can be read, but nothing can be queued, changed or run until it can (see /health)",
-              file=sys.stderr)
+        try:  # stderr may be a file on the same full disk
+            print(f"dfsph: the store in {os.path.abspath(args.data)} cannot write ({app.state.store.write_error}): "
+                  "jobs and results can be read, but nothing can be queued, changed or run until it can (see /health)",
+                  file=sys.stderr, flush=True)
+        except OSError:
+            pass
     if args.demo:
         spec = build_spec(DEMO_JOB["scene"], steps=DEMO_JOB["steps"])
         job_id = app.state.manager.submit(spec, snapshot_interval=DEMO_JOB["snapshot_interval"])

@@ -58,7 +58,7 @@ from pydantic import ValidationError
 from solver import JobSpec, SolverParams
 from solver.simulation import DEFAULT_MAX_PARTICLES, estimate_memory, free_memory, list_index_limit, resolve_device
 
-from .run_loop import JobRun, params_row, record_from_row  # noqa: F401  (re-exported: older imports)
+from .run_loop import JobRun
 from .specs import validation_message
 from .store import FINISHED, StorageError, Store
 
@@ -293,6 +293,8 @@ class JobManager:
         job = self.store.get_job(job_id)
         if job is None:
             raise NotFound(f"no job {job_id}")
+        if not self._recovered:  # the jobs that were running are not marked interrupted yet: nothing can change
+            raise StorageError(self.store.write_error or self.worker_error)
         if job_id in self._unrecorded:
             raise Conflict(f"job {job_id} is {self._unrecorded[job_id]['status']} (not yet in the store, which cannot "
                            f"write: {self.store.write_error})")

@@ -24,6 +24,7 @@ import sqlite3
 import threading
 import time
 import zlib
+from collections import OrderedDict
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -36,6 +37,7 @@ STATUSES = ("queued", "running", "paused", "done", "failed", "cancelled", "inter
 FINISHED = ("done", "failed", "cancelled")
 BUSY_TIMEOUT_MS = 30_000
 MIN_CHUNK_ROWS = 128  # a series chunk smaller than this takes the next batch in (better compression)
+CHUNK_CACHE_BYTES = 64 * 2**20  # decompressed chunks kept for pollers of the same series (least recently used go)
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS jobs (
@@ -87,6 +89,8 @@ CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT) WITHOUT ROWID
 """
 
 _JSON_COLUMNS = ("spec", "params", "summary")
+# what a write can meet besides a bug: a full disk, an I/O error, a read-only file, a refused constraint
+_WRITE_ERRORS = (sqlite3.OperationalError, sqlite3.IntegrityError, sqlite3.DataError, OSError)
 
 
 class StorageError(Exception):
@@ -127,7 +131,11 @@ class Store:
         self._all: list[sqlite3.Connection] = []
         self._all_lock = threading.Lock()
         self._closed = False
-        self._uri: str | None = None  # set when the file could only be opened read-only
+        self._cache: OrderedDict[tuple, list[bytes]] = OrderedDict()
+        self._cache_bytes = 0
+        self._cache_lock = threading.Lock()
+        self._read_only: sqlite3.Connection | None = None  # the one connection when the file cannot be written
+        self._read_lock = threading.Lock()
         self.write_error: str | None = None
         try:
             db = self._conn()
@@ -143,15 +151,12 @@ class Store:
 
     # ------------------------------------------------------------------ connections
     def _connect(self) -> sqlite3.Connection:
-        if self._uri:
-            db = sqlite3.connect(self._uri, uri=True, isolation_level=None, check_same_thread=False)
-        else:
-            db = sqlite3.connect(self.path, isolation_level=None, check_same_thread=False, timeout=BUSY_TIMEOUT_MS / 1000)
-            db.execute(f"PRAGMA busy_timeout={BUSY_TIMEOUT_MS}")
-            db.execute("PRAGMA synchronous=NORMAL")  # WAL: a commit survives a process crash; fast per commit
-        db.row_factory = sqlite3.Row
+        db = sqlite3.connect(self.path, isolation_level=None, check_same_thread=False, timeout=BUSY_TIMEOUT_MS / 1000)
         with self._all_lock:
-            self._all.append(db)
+            self._all.append(db)  # first: a connection that fails below must still be closed (it may hold a lock)
+        db.execute(f"PRAGMA busy_timeout={BUSY_TIMEOUT_MS}")
+        db.execute("PRAGMA synchronous=NORMAL")  # WAL: a commit survives a process crash; fast per commit
+        db.row_factory = sqlite3.Row
         return db
 
     def _conn(self) -> sqlite3.Connection:
@@ -165,23 +170,25 @@ class Store:
         return db
 
     def _open_read_only(self, err: Exception) -> None:
-        """The file cannot be written (full disk, read-only mount): serve reads, say why writes fail."""
-        self.write_error = f"{type(err).__name__}: {err}"
-        log.error("the store in %s cannot write (%s): it serves reads only", self.root, self.write_error)
+        """The file cannot be written (full disk): serve reads, and say why nothing can be written.
+
+        A fresh process cannot even set up WAL's shared-memory index on a full disk; in exclusive
+        locking mode SQLite keeps that index in the heap, so one connection (used under a lock)
+        still reads every committed transaction, the WAL's included."""
+        self.write_error = f"{type(err).__name__}: {err} (opened read-only: restart once the disk has room)"
+        log.error("the store in %s cannot write (%s): it serves reads only", self.root, err)
+        self.close()
+        self._closed = False
+        try:
+            db = sqlite3.connect(self.path, isolation_level=None, check_same_thread=False)
+            db.execute("PRAGMA locking_mode=EXCLUSIVE")
+            db.row_factory = sqlite3.Row
+            db.execute("SELECT COUNT(*) FROM jobs").fetchone()
+        except sqlite3.Error as e:
+            raise StorageError(f"the store in {self.root} can be neither written nor read: {err}; {e}") from e
+        self._read_only = db
         with self._all_lock:
-            for db in self._all:
-                db.close()
-            self._all.clear()
-        self._local = threading.local()
-        for query in ("mode=ro", "immutable=1"):
-            self._uri = f"{self.path.as_uri()}?{query}"
-            try:
-                self._conn().execute("SELECT COUNT(*) FROM jobs").fetchone()
-                return
-            except sqlite3.Error:
-                self._local = threading.local()
-        self._uri = None
-        raise StorageError(f"the store in {self.root} can be neither written nor read: {self.write_error}")
+            self._all.append(db)
 
     def close(self) -> None:
         self._closed = True
@@ -196,6 +203,8 @@ class Store:
     @contextmanager
     def transaction(self) -> Iterator[sqlite3.Connection]:
         """BEGIN IMMEDIATE … COMMIT on this thread's connection; nested uses join the outer one."""
+        if self._read_only is not None:
+            raise StorageError(self.write_error)
         db = self._conn()
         if self._local.depth:
             self._local.depth += 1
@@ -215,7 +224,7 @@ class Store:
         except BaseException as e:
             if db.in_transaction:
                 db.execute("ROLLBACK")
-            if isinstance(e, sqlite3.OperationalError | OSError):
+            if isinstance(e, _WRITE_ERRORS):
                 self._write_failed(e)
             raise
         finally:
@@ -226,11 +235,21 @@ class Store:
         self.write_error = f"{type(e).__name__}: {e}"
         raise StorageError(self.write_error) from e
 
-    def _read(self, sql: str, args=()) -> list[sqlite3.Row]:
+    @contextmanager
+    def _reader(self) -> Iterator[sqlite3.Connection]:
+        """A connection to read with: this thread's own, or the one read-only connection under its lock."""
         try:
-            return self._conn().execute(sql, args).fetchall()
+            if self._read_only is not None:
+                with self._read_lock:
+                    yield self._read_only
+            else:
+                yield self._conn()
         except sqlite3.OperationalError as e:
             raise StorageError(f"{type(e).__name__}: {e}") from e
+
+    def _read(self, sql: str, args=()) -> list[sqlite3.Row]:
+        with self._reader() as db:
+            return db.execute(sql, args).fetchall()
 
     def probe_write(self) -> bool:
         """Try a real write (one row of `meta`); True when the store can write."""
@@ -240,15 +259,11 @@ class Store:
             return True
         except StorageError:
             return False
-        except sqlite3.Error as e:  # read-only connection
-            self.write_error = self.write_error or f"{type(e).__name__}: {e}"
-            return False
 
     def health(self) -> dict:
-        if self.write_error is not None and not self._uri:
+        if self.write_error is not None and self._read_only is None:
             self.probe_write()  # the disk may have room again
-        return {"writable": self.write_error is None, "error": self.write_error,
-                "read_only": bool(self._uri)}
+        return {"writable": self.write_error is None, "error": self.write_error, "read_only": self._read_only is not None}
 
     def _migrate(self, db: sqlite3.Connection) -> None:
         """Stores written before series chunks (one JSON row per step) or before `purged`: converted once."""
@@ -413,21 +428,36 @@ class Store:
                 db.execute(f"UPDATE jobs SET {cols} WHERE id=?", (*values, job_id))
 
     def _series_lines(self, job_id: int, from_step: int, limit: int | None) -> list[bytes]:
-        # one read transaction: the chunks seen are one committed state
-        db = self._conn()
+        # one statement, so one read transaction: the chunks seen are one committed state
         out: list[bytes] = []
-        try:
+        with self._reader() as db:
             cur = db.execute("SELECT first_step, data FROM series_chunks WHERE job_id=? AND last_step>=? ORDER BY first_step",
                              (job_id, from_step))
             for first, blob in cur:
-                lines = _unpack(blob)
-                out.extend(lines[max(0, from_step - first):])
+                out.extend(self._chunk_lines(job_id, first, blob)[max(0, from_step - first):])
                 if limit is not None and len(out) >= limit:
                     cur.close()
                     return out[:limit]
-        except sqlite3.OperationalError as e:
-            raise StorageError(f"{type(e).__name__}: {e}") from e
         return out
+
+    def _chunk_lines(self, job_id: int, first: int, blob: bytes) -> list[bytes]:
+        """A chunk's rows; 20 clients polling one long series decompress each chunk once, not 20 times."""
+        key = (job_id, first, len(blob), zlib.crc32(blob))  # the content, not just the steps: a re-run differs
+        with self._cache_lock:
+            lines = self._cache.get(key)
+            if lines is not None:
+                self._cache.move_to_end(key)
+                return lines
+        lines = _unpack(blob)
+        size = sum(map(len, lines)) + 40 * len(lines)
+        with self._cache_lock:
+            if key not in self._cache:
+                self._cache[key] = lines
+                self._cache_bytes += size
+            while self._cache_bytes > CHUNK_CACHE_BYTES and len(self._cache) > 1:
+                _, old = self._cache.popitem(last=False)
+                self._cache_bytes -= sum(map(len, old)) + 40 * len(old)
+        return lines
 
     def series(self, job_id: int, from_step: int = 0, limit: int | None = None) -> list[dict]:
         return [json.loads(line) for line in self._series_lines(job_id, from_step, limit)]
@@ -489,14 +519,14 @@ class Store:
             beyond = keep_jobs is not None and int(r["id"]) not in keep_recent
             if old or beyond:
                 ids.append(int(r["id"]))
-        for job_id in ids:
+        for job_id in ids:  # files first: `purged` is set only when nothing of the job is left to remove
+            results.remove_results(self.job_dir(job_id))
             with self.transaction() as db:
                 db.execute("DELETE FROM series_chunks WHERE job_id=?", (job_id,))
                 db.execute("UPDATE jobs SET purged=? WHERE id=?", (now, job_id))
-            results.remove_results(self.job_dir(job_id))
         if ids:
             try:
-                self._conn().execute("PRAGMA incremental_vacuum")
+                self._conn().execute("PRAGMA incremental_vacuum").fetchall()
             except sqlite3.OperationalError as e:
                 log.warning("incremental vacuum failed: %s", e)
         return ids

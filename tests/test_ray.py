@@ -119,7 +119,8 @@ def test_killed_worker_interrupts_its_job_which_resumes_contiguous(lab):
     assert series_steps(client, a) == list(range(1, n + 1))  # not a row lost nor doubled
     assert done["summary"]["steps"] == n
     rows = client.get(f"/jobs/{a}/series?from_step={at - 1}&limit=2").json()
-    assert [row["param_viscosity"] for row in rows] == [before["params"]["viscosity"], 0.03]  # the change survived the loss
+    first = before["spec"]["params"]["viscosity"]
+    assert first != 0.03 and [row["param_viscosity"] for row in rows] == [first, 0.03]  # the change survived the loss
 
 
 def test_viewer_streams_the_job_from_its_worker(cluster, tmp_path):

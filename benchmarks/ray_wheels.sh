@@ -8,7 +8,7 @@
 # that is there already); later calls on the same machine need only PYTHONPATH=/tmp/site:$PWD.
 #
 # usage (from the project root): bash benchmarks/ray_wheels.sh [EXTRA_PACKAGE==VERSION ...]
-# Extra packages (e.g. fastapi httpx for the benchmark's TestClient) go with the second half.
+# Extra packages go with the second half: benchmarks/ray_overhead.py needs `fastapi httpx meshio` beside warp.
 # Needs: pip, split. PY / RAY_VERSION override the target Python (3.12) and Ray's version (pyproject's pin).
 set -euo pipefail
 root=$(git rev-parse --show-toplevel)

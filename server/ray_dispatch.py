@@ -471,7 +471,8 @@ class RayJobManager(JobManager):
         log.warning("job %s: worker %s lost (%s): interrupted", job_id, r.worker.name, type(exc).__name__)
         with self._cv:
             self._remote.pop(job_id, None)
-            self._workers.pop(r.worker.name, None)
+            # an actor only unreachable for a while (ActorUnavailableError) must not run the job beside its resumed copy
+            self._kill(r.worker)
             was = (self.store.get_job(job_id) or {}).get("status")
             self.store.update_job(job_id, status="interrupted")
             self.lost_workers.append((job_id, f"{type(exc).__name__}: {exc}"[:300]))

@@ -23,6 +23,10 @@ if [ "$1" = "dfsph" ] && [ "${2:-}" = "serve" ] && [ "${DFSPH_RAY_HEAD:-0}" = "1
     # The lab as the Ray head (compose profile "ray", docs/ray.md): it schedules and writes, the
     # workers' GPUs run the jobs, so the head offers no GPU of its own and the workers pick their device.
     ray_head=1
+    if [ "${RAY_AUTH_MODE:-}" = "token" ] && [ -z "${RAY_AUTH_TOKEN:-}" ]; then
+        log "DFSPH_RAY_HEAD=1 needs the cluster's token: set DFSPH_RAY_TOKEN (compose passes it as RAY_AUTH_TOKEN)"
+        exit 2
+    fi
     case " $* " in
         *" --ray"*) ;;
         *) set -- "$@" --ray auto ;;

@@ -133,7 +133,7 @@ class RayJobManager(JobManager):
         self.address = address
         self.worker_device = device
         self.device = f"ray:{device or 'auto'}"
-        if not 0 < gpus_per_job <= 1 and not float(gpus_per_job).is_integer():
+        if gpus_per_job <= 0 or (gpus_per_job > 1 and not float(gpus_per_job).is_integer()):
             raise ValueError("gpus_per_job must be a fraction of one GPU or a whole number of GPUs")
         self.gpus_per_job = float(gpus_per_job)
         self.small_job_gpus = float(small_job_gpus) if small_job_gpus else self.gpus_per_job
@@ -439,7 +439,7 @@ class RayJobManager(JobManager):
         if ended is None:
             return
         outcome = dict(ended)
-        if outcome["status"] != "interrupted" and r.sim is not None:
+        if outcome["status"] != "interrupted":  # None where the job never got a simulation (a spec that cannot run)
             try:
                 summary = ray.get(r.worker.handle.summary.remote(self.store.series(job_id)), timeout=120)
                 if summary is not None:

@@ -431,7 +431,9 @@ def test_ray_profile_workers_join_the_lab_on_the_compose_network_only():
         assert env["RAY_AUTH_MODE"] == "token" and "DFSPH_RAY_TOKEN" in env["RAY_AUTH_TOKEN"]
     assert service()["environment"]["RAY_AUTH_MODE"] == "token"
     # the head the entrypoint starts listens on the port the workers dial, dashboard on loopback
-    r = _entrypoint(cmd(), env_extra={"DFSPH_RAY_HEAD": "1"})
+    refused = _entrypoint(cmd(), env_extra={"DFSPH_RAY_HEAD": "1", "RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN": ""})
+    assert refused.returncode == 2 and "DFSPH_RAY_TOKEN" in refused.stderr  # workers could not join a head without it
+    r = _entrypoint(cmd(), env_extra={"DFSPH_RAY_HEAD": "1", "RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN": "s3cret"})
     head, _, serve = r.stdout.strip().partition(" && ")
     assert f"--port={port}" in head.split() and "--dashboard-host=127.0.0.1" in head.split() and "--head" in head.split()
     assert serve.split() == cmd() + ["--ray", "auto"]  # no --device: each worker picks its own

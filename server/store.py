@@ -23,6 +23,7 @@ import math
 import sqlite3
 import threading
 import time
+import weakref
 import zlib
 from collections import OrderedDict
 from collections.abc import Iterator
@@ -36,7 +37,7 @@ log = logging.getLogger("dfsph.store")
 STATUSES = ("queued", "running", "paused", "done", "failed", "cancelled", "interrupted")
 FINISHED = ("done", "failed", "cancelled")
 BUSY_TIMEOUT_MS = 30_000
-MIN_CHUNK_ROWS = 128  # a series chunk smaller than this takes the next batch in (better compression)
+MIN_CHUNK_ROWS = 32  # a chunk smaller than this takes the next batch in (a checkpoint every step writes 1-row batches)
 CHUNK_CACHE_BYTES = 64 * 2**20  # decompressed chunks kept for pollers of the same series (least recently used go)
 
 SCHEMA = """
@@ -114,11 +115,29 @@ def _dumps(value) -> str:
 
 
 def _pack(lines: list[bytes]) -> bytes:
-    return zlib.compress(b"\n".join(lines), 6)
+    # level 3: ~5 µs a row (level 6: ~13 µs) for ~10 % more bytes; the worker pays it at every flush
+    return zlib.compress(b"\n".join(lines), 3)
 
 
 def _unpack(blob: bytes) -> list[bytes]:
     return zlib.decompress(blob).split(b"\n")
+
+
+class _Connection:
+    """A thread's connection: closed when the thread's locals go (the thread ended) or by `Store.close`."""
+
+    __slots__ = ("db", "__weakref__")
+
+    def __init__(self, db: sqlite3.Connection):
+        self.db = db
+
+    def close(self) -> None:
+        try:
+            self.db.close()
+        except sqlite3.Error:
+            pass
+
+    __del__ = close
 
 
 class Store:
@@ -128,8 +147,7 @@ class Store:
         (self.root / "jobs").mkdir(exist_ok=True)
         self.path = self.root / "lab.sqlite3"
         self._local = threading.local()
-        self._all: list[sqlite3.Connection] = []
-        self._all_lock = threading.Lock()
+        self._holders: weakref.WeakSet[_Connection] = weakref.WeakSet()
         self._closed = False
         self._cache: OrderedDict[tuple, list[bytes]] = OrderedDict()
         self._cache_bytes = 0
@@ -152,22 +170,26 @@ class Store:
     # ------------------------------------------------------------------ connections
     def _connect(self) -> sqlite3.Connection:
         db = sqlite3.connect(self.path, isolation_level=None, check_same_thread=False, timeout=BUSY_TIMEOUT_MS / 1000)
-        with self._all_lock:
-            self._all.append(db)  # first: a connection that fails below must still be closed (it may hold a lock)
-        db.execute(f"PRAGMA busy_timeout={BUSY_TIMEOUT_MS}")
-        db.execute("PRAGMA synchronous=NORMAL")  # WAL: a commit survives a process crash; fast per commit
+        try:
+            db.execute(f"PRAGMA busy_timeout={BUSY_TIMEOUT_MS}")
+            db.execute("PRAGMA synchronous=NORMAL")  # WAL: a commit survives a process crash; fast per commit
+        except sqlite3.Error:
+            db.close()  # it may hold a lock already
+            raise
         db.row_factory = sqlite3.Row
         return db
 
     def _conn(self) -> sqlite3.Connection:
-        """This thread's connection (never shared: check_same_thread is off only so close() can reach it)."""
+        """This thread's connection, never shared. It closes when its thread ends (the server's pool threads come
+        and go) or with the store; check_same_thread is off only so that either may close it."""
         if self._closed:
             raise StorageError("the store is closed")
-        db = getattr(self._local, "db", None)
-        if db is None:
-            db = self._local.db = self._connect()
+        holder = getattr(self._local, "holder", None)
+        if holder is None:
+            holder = self._local.holder = _Connection(self._connect())
             self._local.depth = 0
-        return db
+            self._holders.add(holder)
+        return holder.db
 
     def _open_read_only(self, err: Exception) -> None:
         """The file cannot be written (full disk): serve reads, and say why nothing can be written.
@@ -179,6 +201,7 @@ class Store:
         log.error("the store in %s cannot write (%s): it serves reads only", self.root, err)
         self.close()
         self._closed = False
+        self._local = threading.local()
         try:
             db = sqlite3.connect(self.path, isolation_level=None, check_same_thread=False)
             db.execute("PRAGMA locking_mode=EXCLUSIVE")
@@ -187,18 +210,13 @@ class Store:
         except sqlite3.Error as e:
             raise StorageError(f"the store in {self.root} can be neither written nor read: {err}; {e}") from e
         self._read_only = db
-        with self._all_lock:
-            self._all.append(db)
 
     def close(self) -> None:
         self._closed = True
-        with self._all_lock:
-            for db in self._all:
-                try:
-                    db.close()
-                except sqlite3.Error:
-                    pass
-            self._all.clear()
+        for holder in list(self._holders):
+            holder.close()
+        if self._read_only is not None:
+            self._read_only.close()
 
     @contextmanager
     def transaction(self) -> Iterator[sqlite3.Connection]:
@@ -409,9 +427,10 @@ class Store:
 
     def _truncate_series(self, db, job_id: int, step: int) -> None:
         db.execute("DELETE FROM series_chunks WHERE job_id=? AND first_step>?", (job_id, step))
-        cut = db.execute("SELECT first_step, data FROM series_chunks WHERE job_id=? AND first_step<=? AND last_step>?",
-                         (job_id, step, step)).fetchone()
-        if cut:
+        # the one chunk that may straddle the cut: a seek on (job_id, first_step), not a scan of every chunk
+        cut = db.execute("SELECT first_step, last_step, data FROM series_chunks WHERE job_id=? AND first_step<=? "
+                         "ORDER BY first_step DESC LIMIT 1", (job_id, step)).fetchone()
+        if cut and cut["last_step"] > step:
             keep = _unpack(cut["data"])[:step - cut["first_step"] + 1]
             db.execute("UPDATE series_chunks SET last_step=?, data=? WHERE job_id=? AND first_step=?",
                        (step, _pack(keep), job_id, cut["first_step"]))
@@ -431,8 +450,10 @@ class Store:
         # one statement, so one read transaction: the chunks seen are one committed state
         out: list[bytes] = []
         with self._reader() as db:
-            cur = db.execute("SELECT first_step, data FROM series_chunks WHERE job_id=? AND last_step>=? ORDER BY first_step",
-                             (job_id, from_step))
+            # seek to the chunk holding from_step (the greatest first_step <= from_step): no scan of earlier chunks
+            cur = db.execute("SELECT first_step, data FROM series_chunks WHERE job_id=?1 AND first_step>=COALESCE("
+                             "(SELECT MAX(first_step) FROM series_chunks WHERE job_id=?1 AND first_step<=?2), 0) "
+                             "ORDER BY first_step", (job_id, from_step))
             for first, blob in cur:
                 out.extend(self._chunk_lines(job_id, first, blob)[max(0, from_step - first):])
                 if limit is not None and len(out) >= limit:
@@ -467,8 +488,8 @@ class Store:
         return b"[" + b",".join(self._series_lines(job_id, from_step, limit)) + b"]"
 
     def last_series_step(self, job_id: int) -> int:
-        rows = self._read("SELECT MAX(last_step) FROM series_chunks WHERE job_id=?", (job_id,))
-        return int(rows[0][0] or 0)
+        rows = self._read("SELECT last_step FROM series_chunks WHERE job_id=? ORDER BY first_step DESC LIMIT 1", (job_id,))
+        return int(rows[0][0]) if rows else 0
 
     def drop_series_after(self, job_id: int, step: int) -> None:
         """Before resuming from a checkpoint: the steps after it will be computed again."""

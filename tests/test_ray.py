@@ -71,6 +71,10 @@ def test_experiment_runs_over_two_workers_to_the_end(lab):
     assert all(row["ms_per_step"] > 0 for row in table["rows"])
     exported = client.get(f"/jobs/{ids[0]}/export?format=npz")  # the final snapshot, written by the head
     assert exported.status_code == 200 and len(exported.content) > 1000
+    with np.load(io.BytesIO(exported.content)) as z:
+        assert len(z["x"]) == done[0]["summary"]["particles"]["fluid"]
+    for fmt in ("json", "csv", "vtk", "ply", "zip"):  # every export, from what the head stored
+        assert client.get(f"/jobs/{ids[1]}/export?format={fmt}").status_code == 200, fmt
 
 
 def test_patch_pause_resume_cancel_on_a_worker(lab):

@@ -38,6 +38,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from solver import JobSpec, SolverParams
+from solver.errors import ConfigError
 from solver.simulation import estimate_memory
 
 from .jobs import PURGE_EVERY_S, Conflict, Invalid, JobManager
@@ -129,6 +130,8 @@ class RayJobManager(JobManager):
                  small_job_gpus: float | None = None, small_job_particles: int = 20_000, auto_resume: int = 3,
                  poll_interval: float = 0.1, orphan_timeout_s: float = ORPHAN_TIMEOUT_S, **kw):
         # the head may have no GPU: the base class resolves the CPU, the workers their own device
+        if device and device.startswith("cuda:"):
+            raise ConfigError(f"--device {device}: on Ray each worker uses the GPU Ray assigns it; give cuda, cpu or nothing")
         super().__init__(store, device="cpu", **kw)
         self.address = address
         self.worker_device = device

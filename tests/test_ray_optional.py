@@ -37,3 +37,16 @@ def test_serve_ray_without_ray_says_how_to_install_it(tmp_path):
     r = _run(f"from server.cli import main; sys.exit(main(['serve', '--ray', '--data', {str(tmp_path)!r}, '--no-viewer']))")
     assert r.returncode == 2
     assert "pip install 'dfsph-lab[ray]'" in r.stderr
+
+
+def test_a_numbered_gpu_is_refused_on_ray(tmp_path):
+    """Ray gives each worker its GPU (as cuda:0 of that process): a numbered one would name another card or none."""
+    import pytest
+
+    from server.app import create_app
+    from solver.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="GPU Ray assigns"):
+        create_app(tmp_path / "data", device="cuda:1", ray_address="local")
+    with pytest.raises(ValueError, match="gpus_per_job"):
+        create_app(tmp_path / "data", device="cpu", ray_address="local", ray_options={"gpus_per_job": 1.5})

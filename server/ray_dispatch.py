@@ -28,6 +28,7 @@ from __future__ import annotations
 import hashlib
 import logging
 import math
+import os
 import signal
 import threading
 import time
@@ -164,6 +165,7 @@ class RayJobManager(JobManager):
             # ray.init replaces the process's SIGTERM handler with one that exits at once; the server's own
             # (uvicorn: a graceful stop, which checkpoints the running jobs) must stay
             saved = {sig: signal.getsignal(sig) for sig in (signal.SIGTERM, signal.SIGINT)}
+            os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # the lab reports nothing outside
             if self.address in (None, "", "local"):
                 ray.init(**kw)  # a Ray instance of this host (or $RAY_ADDRESS)
             else:

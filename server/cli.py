@@ -1,4 +1,4 @@
-"""`dfsph`: run a scene (`dfsph run`), list the scenes (`dfsph scenes`), serve the lab (`dfsph serve`)."""
+"""`dfsph`: run a scene (`dfsph run`), list the scenes (`dfsph scenes`), serve the lab (`dfsph serve`), benchmark (`dfsph bench`)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,9 @@ import os
 import sys
 from pathlib import Path
 
-from solver.errors import SolverError
+from solver.errors import ConfigError, SolverError
+
+from .limits import CEILING_STEPS, DEFAULT_MAX_RUN_HOURS, DEFAULT_MAX_SIM_TIME, DEFAULT_MAX_STEPS, worst_case_steps
 
 
 def _cmd_run(args) -> int:
@@ -16,6 +18,8 @@ def _cmd_run(args) -> int:
     from .specs import build_spec
 
     spec = build_spec(args.scene, args.set or [], steps=args.steps, time=args.time)
+    if worst_case_steps(spec) > CEILING_STEPS:  # time / dt past any run (and past an int: OverflowError)
+        raise ConfigError(f"time {spec.time:g} s takes more than {CEILING_STEPS:.0e} steps")
     summary = run_job(spec, args.device, Path(args.out), progress=not args.quiet)
     brief = {k: summary.get(k) for k in ("status", "steps", "ms_per_step_median", "density_error_mean", "particles")}
     print(json.dumps(brief, default=float))
@@ -35,6 +39,25 @@ def _cmd_scenes(args) -> int:
 DEMO_JOB = {"scene": "dam_break_small", "steps": 400, "snapshot_interval": 20}
 
 
+def _token(args) -> str | None:
+    """The bearer token: --token (visible to every user in `ps`, so warned about), --token-file or $DFSPH_TOKEN_FILE,
+    or $DFSPH_TOKEN."""
+    if args.token:
+        print("dfsph: warning: --token puts the secret in the process list (ps, /proc); prefer DFSPH_TOKEN or --token-file",
+              file=sys.stderr)
+        return args.token
+    token_file = args.token_file or os.environ.get("DFSPH_TOKEN_FILE")  # e.g. a Docker secret, /run/secrets/...
+    if token_file:
+        path = Path(token_file)
+        token = path.read_text().strip()
+        if not token:
+            raise ValueError(f"token file {path} is empty")
+        if os.name == "posix" and path.stat().st_mode & 0o077:
+            print(f"dfsph: warning: token file {path} is readable by other users (chmod 600 it)", file=sys.stderr)
+        return token
+    return os.environ.get("DFSPH_TOKEN") or None
+
+
 def _cmd_serve(args) -> int:
     import uvicorn
 
@@ -42,10 +65,16 @@ def _cmd_serve(args) -> int:
     from .security import is_loopback
     from .specs import build_spec
 
-    token = args.token or os.environ.get("DFSPH_TOKEN") or None
-    if not is_loopback(args.host) and not token:
-        print(f"dfsph: binding {args.host} (not loopback) needs a token: --token or DFSPH_TOKEN", file=sys.stderr)
+    try:
+        token = _token(args)
+    except (OSError, ValueError) as e:
+        print(f"dfsph: {e}", file=sys.stderr)
         return 2
+    if not is_loopback(args.host) and not token:
+        print(f"dfsph: binding {args.host} (not loopback) needs a token: DFSPH_TOKEN, --token-file or DFSPH_TOKEN_FILE",
+              file=sys.stderr)
+        return 2
+    origins = [*(args.allow_origin or []), *os.environ.get("DFSPH_ALLOWED_ORIGINS", "").replace(",", " ").split()]
     kw = {} if args.max_particles is None else {"max_particles": args.max_particles}
     ray_address = args.ray if args.ray is not None else (os.environ.get("DFSPH_RAY_ADDRESS") or None)
     if ray_address is not None:
@@ -57,8 +86,16 @@ def _cmd_serve(args) -> int:
         kw["ray_address"] = ray_address
         kw["ray_options"] = {"gpus_per_job": args.ray_gpus_per_job, "small_job_gpus": args.ray_small_job_gpus,
                              "small_job_particles": args.ray_small_job_particles}
-    app = create_app(args.data, device=args.device, token=token, max_steps=args.max_steps,
-                     keep_days=args.keep_days, keep_jobs=args.keep_jobs, **kw)
+    try:
+        app = create_app(args.data, device=args.device, token=token, max_steps=args.max_steps, max_sim_time=args.max_sim_time,
+                         max_run_hours=args.max_run_hours, allowed_origins=tuple(origins),
+                         loopback_host_only=is_loopback(args.host), keep_days=args.keep_days, keep_jobs=args.keep_jobs, **kw)
+    except ValueError as e:  # a cap out of range, from a flag or the environment
+        print(f"dfsph: {e}", file=sys.stderr)
+        return 2
+    limits = app.state.manager.limits
+    print(f"dfsph: refusing jobs over {limits.max_steps:,} steps, {limits.max_sim_time:g} s simulated or about "
+          f"{limits.max_run_hours:g} h of run time (--max-steps, --max-sim-time, --max-run-hours)", file=sys.stderr)
     if ray_address is not None:
         print(f"dfsph: jobs run on the Ray cluster at {ray_address} (docs/ray.md)", file=sys.stderr)
     if app.state.store.write_error:
@@ -108,14 +145,24 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("scenes", help="list the scenes, presets and their parameters")
     s.set_defaults(func=_cmd_scenes)
     v = sub.add_parser("serve", help="serve the lab: REST API and the worker that runs queued jobs")
-    v.add_argument("--host", default="127.0.0.1", help="address to bind (not loopback: needs --token)")
+    v.add_argument("--host", default="127.0.0.1", help="address to bind (not loopback: needs a token)")
     v.add_argument("--port", type=int, default=8000)
     v.add_argument("--data", default="data", help="data directory: SQLite store and result files (default ./data)")
     v.add_argument("--device", default=None, help="cpu, cuda or cuda:N (default: the best present)")
-    v.add_argument("--token", default=None, help="bearer token for every mutating route (default: $DFSPH_TOKEN)")
+    t = v.add_mutually_exclusive_group()
+    t.add_argument("--token-file", default=None,
+                   help="file holding the bearer token for every mutating route (default: $DFSPH_TOKEN_FILE, else $DFSPH_TOKEN itself)")
+    t.add_argument("--token", default=None, help="the bearer token itself (shows in `ps`: prefer DFSPH_TOKEN or --token-file)")
+    v.add_argument("--allow-origin", action="append", metavar="ORIGIN",
+                   help="another origin (e.g. http://127.0.0.1:3000) whose pages may change state here; also $DFSPH_ALLOWED_ORIGINS")
     v.add_argument("--demo", action="store_true", help="queue a small demo dam break at start")
     v.add_argument("--max-particles", type=int, default=None, help="refuse jobs with more fluid particles than this")
-    v.add_argument("--max-steps", type=int, default=None, help="refuse jobs with more steps than this")
+    v.add_argument("--max-steps", type=int, default=None,
+                   help=f"refuse jobs that may take more steps than this (default: $DFSPH_MAX_STEPS or {DEFAULT_MAX_STEPS:,})")
+    v.add_argument("--max-sim-time", type=float, default=None,
+                   help=f"refuse jobs of more simulated seconds than this (default: $DFSPH_MAX_SIM_TIME or {DEFAULT_MAX_SIM_TIME:g})")
+    v.add_argument("--max-run-hours", type=float, default=None,
+                   help=f"refuse jobs estimated to run longer than this (default: $DFSPH_MAX_RUN_HOURS or {DEFAULT_MAX_RUN_HOURS:g})")
     v.add_argument("--keep-days", type=float, default=None,
                    help="retention: delete the series and files of jobs that ended more than N days ago")
     v.add_argument("--keep-jobs", type=int, default=None,
@@ -134,10 +181,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a job with fewer fluid particles than this is small (default 20000)")
     v.add_argument("--log-level", default="info", choices=["critical", "error", "warning", "info", "debug"])
     v.set_defaults(func=_cmd_serve)
+    sub.add_parser("bench", help="run a benchmark suite: `dfsph bench SUITE …` (see `dfsph bench --help`)", add_help=False)
     return p
 
 
 def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["bench"]:  # the benchmark suites have their own arguments: `dfsph bench SUITE …` is `python -m benchmarks SUITE …`
+        from benchmarks.cli import main as bench
+
+        return bench(argv[1:])
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)

@@ -56,8 +56,10 @@ from dataclasses import dataclass, field
 from pydantic import ValidationError
 
 from solver import JobSpec, SolverParams
+from solver.errors import SolverError
 from solver.simulation import DEFAULT_MAX_PARTICLES, estimate_memory, free_memory, list_index_limit, resolve_device
 
+from .limits import Limits
 from .run_loop import JobRun
 from .specs import validation_message
 from .store import FINISHED, StorageError, Store
@@ -161,12 +163,12 @@ class _LocalControl:
 
 class JobManager:
     def __init__(self, store: Store, device: str | None = None, max_particles: int = DEFAULT_MAX_PARTICLES,
-                 max_steps: int | None = None, flush_interval: float = 0.25,
+                 limits: Limits | None = None, flush_interval: float = 0.25,
                  keep_days: float | None = None, keep_jobs: int | None = None):
         self.store = store
         self.device = resolve_device(device)
         self.max_particles = max_particles
-        self.max_steps = max_steps
+        self.limits = limits or Limits()
         self.flush_interval = flush_interval  # seconds between series writes: polling sees rows this fresh
         self.keep_days, self.keep_jobs = keep_days, keep_jobs  # retention (None: keep everything)
         self._cv = threading.Condition()
@@ -241,11 +243,6 @@ class JobManager:
     # ------------------------------------------------------------------ commands
     def check_spec(self, spec: JobSpec) -> dict:
         """Refuse, before queueing, a job that cannot run here: too long, too many particles, too big for the device."""
-        n = spec.n_steps()
-        if self.max_steps is not None:
-            worst = n if n is not None else math.ceil(spec.time / spec.params.dt_min)
-            if worst > self.max_steps:
-                raise TooLarge(f"job has up to {worst:,} steps, more than this server's limit of {self.max_steps:,}")
         try:
             est = estimate_memory(spec)
         except (ArithmeticError, ValueError, MemoryError) as e:
@@ -254,6 +251,9 @@ class JobManager:
             raise Invalid("the scene holds no fluid particle")
         if est["fluid"] > self.max_particles:
             raise TooLarge(f"scene has {est['fluid']:,} fluid particles, more than this server's limit of {self.max_particles:,}")
+        over = self.limits.exceeded(spec, est["fluid"], self.device)
+        if over:
+            raise TooLarge(over)
         too_long = list_index_limit(spec, est["fluid"])
         if too_long:
             raise TooLarge(too_long)
@@ -367,6 +367,7 @@ class JobManager:
                 for c in a.pending:
                     base = base | c
                 self._validate(base | changes)
+                self._check_live_limits(job_id, base | changes)
                 step = a.applied_through + 1
                 # durable before the answer; the worker cannot pass the boundary of `step` while we hold the lock
                 self.store.add_param_change(job_id, step, dict(changes))
@@ -381,8 +382,23 @@ class JobManager:
             for c in self.store.param_changes(job_id, after_step=job["checkpoint_step"]):
                 base |= c["changes"]
             self._validate(base | changes)
+            self._check_live_limits(job_id, base | changes)
             self.store.add_param_change(job_id, step, dict(changes))
             return step
+
+    def _check_live_limits(self, job_id: int, params: dict) -> None:
+        # a change may not take the job past a cap either: a smaller dt_min under adaptive Δt, many more iterations
+        job = self._job(job_id)
+        data = job["spec"] | {"params": params}
+        if job["total_steps"] is not None:
+            data["steps"] = job["total_steps"]  # fixed when queued: a new dt changes the time simulated, not the steps
+        try:
+            spec = JobSpec.model_validate(data)
+            over = self.limits.exceeded(spec, estimate_memory(spec)["fluid"], self.device)
+        except (ValidationError, SolverError) as e:
+            raise Invalid(validation_message(e) if isinstance(e, ValidationError) else str(e)) from None
+        if over:
+            raise TooLarge(f"with this change the {over}")
 
     @staticmethod
     def _validate(params: dict) -> None:
@@ -479,6 +495,7 @@ class JobManager:
         outcome = None
         try:
             run = JobRun(job, self.store, _LocalControl(self, a), device=self.device, max_particles=self.max_particles,
+                         max_steps=self.limits.max_steps,
                          flush_interval=self.flush_interval)
             outcome = run.run()
         except Exception as e:  # a bug (or the store failing before the first step) ends this job, never the worker

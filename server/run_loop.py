@@ -97,13 +97,14 @@ def _failed(reason: str, step: int | None, summary: dict | None = None) -> dict:
 
 class JobRun:
     def __init__(self, job: dict, sink, control: RunControl, device: str, max_particles: int,
-                 flush_interval: float = 0.25):
+                 flush_interval: float = 0.25, max_steps: int | None = None):
         self.job = job
         self.job_id = int(job["id"])
         self.sink = sink
         self.control = control
         self.device = device
         self.max_particles = max_particles
+        self.max_steps = max_steps  # the server's step cap: holds a time-based job however Δt adapts
         self.flush_interval = flush_interval  # seconds between series writes: polling sees rows this fresh
         self.buffer: list[dict] = []
         self.step = 0  # the last step with a row (a failing step advances the solver but leaves none)
@@ -164,6 +165,9 @@ class JobRun:
                     return {"status": "interrupted"}
                 if command == "cancel":
                     break
+                if total is None and self.max_steps is not None and sim.step_index >= self.max_steps:
+                    raise SimulationFailed(f"reached this server's limit of {self.max_steps:,} steps before "
+                                           f"the simulated time {spec.time:g} s", s)
                 if command == "pause":
                     self._flush()
                     self.control.wait_paused()

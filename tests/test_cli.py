@@ -49,6 +49,8 @@ def test_sphere_summary_has_solid_force(tmp_path):
     (["run", "hydrostatic", "--set", "params.no_such_thing=1"], "unknown parameter"),
     (["run", "dam_break", "--set", "scene.spacing=0.004"], "particles"),
     (["run", "hydrostatic", "--set", "params.min_density_iterations=50", "--set", "params.max_density_iterations=10"], "min_density"),
+    (["run", "hydrostatic", "--time", "1e308"], "steps"),  # time / dt overflowed the step count: a traceback
+    (["run", "hydrostatic", "--time", "Infinity"], "finite"),
 ])
 def test_bad_input_is_one_clear_line_and_writes_nothing(tmp_path, args, needle):
     out = tmp_path / "out"
@@ -61,8 +63,8 @@ def test_bad_input_is_one_clear_line_and_writes_nothing(tmp_path, args, needle):
 
 def test_memory_estimate_refuses_before_allocating(tmp_path):
     # 6×6×4 m at 1.45 cm: ~47 M particles, ~26 GB in fp64 with 44 + 40 list slots: more than this machine has, refused before allocating
-    p = dfsph("run", "dam_break", "--set", "scene.spacing=0.0145", "--set", "numerics.precision=fp64", "--set", "numerics.boundary_storage=lists",
-              "--set", "numerics.max_fluid_neighbors=44", "--set", "numerics.max_boundary_neighbors=40",
+    p = dfsph("run", "dam_break", "--set", "scene.spacing=0.0145", "--set", "backend.precision=fp64", "--set", "backend.boundary_storage=lists",
+              "--set", "backend.max_fluid_neighbors=44", "--set", "backend.max_boundary_neighbors=40",
               "--device", "cpu", "--out", str(tmp_path / "o"))
     assert p.returncode == 2 and "GiB" in p.stderr and not (tmp_path / "o").exists()
 

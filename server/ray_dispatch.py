@@ -110,12 +110,12 @@ class RemoteGatherer:
         self.n = min(n_ids, self.max_points)
         self.full = self.n == n_ids
 
-    def gather(self, mode: str = "speed", dt: float | None = None):
+    def gather(self, mode: str = "speed"):
         import ray
 
         from .viewer_frames import Frame
 
-        frame = ray.get(self.sim._remote.worker.handle.frame.remote(mode, self.max_points, dt), timeout=CALL_TIMEOUT_S)
+        frame = ray.get(self.sim._remote.worker.handle.frame.remote(mode, self.max_points), timeout=CALL_TIMEOUT_S)
         if frame is None:  # the job ended between the request and the gather
             return Frame(points=np.zeros((0, 3), np.float16), scalar=np.zeros(0, np.float32), step=self.sim.step_index, full=self.full)
         return frame
@@ -356,7 +356,7 @@ class RayJobManager(JobManager):
         step = int(job["checkpoint_step"] or 0)
         return {"job": job, "checkpoint": self.store.load_checkpoint(job_id, step) if step > 0 else None,
                 "param_changes": self.store.param_changes(job_id), "last_series_step": self.store.last_series_step(job_id),
-                "snapshot_steps": self.store.snapshot_steps(job_id)}
+                "snapshot_steps": self.store.snapshot_steps(job_id), "max_steps": self.limits.max_steps}
 
     # ------------------------------------------------------------------ polling and writing
     def _poll_all(self, timeout: float) -> bool:

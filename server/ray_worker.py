@@ -230,7 +230,8 @@ class JobWorker:
 
     # ------------------------------------------------------------------ commands (the head calls these)
     def start(self, payload: dict) -> int:
-        """Take a job: {job (the store's record), checkpoint, param_changes, last_series_step, snapshot_steps};
+        """Take a job: {job (the store's record), checkpoint, param_changes, last_series_step, snapshot_steps,
+        max_steps (the head's step cap)};
         returns this worker's process id."""
         job = payload["job"]
         with self._cv:
@@ -301,10 +302,10 @@ class JobWorker:
                 "spacing": float(sim.setup.spacing), "capacity": int(sim.capacity),
                 "initial_fluid": int(getattr(sim, "initial_fluid", sim.capacity)), "solids": sim.solids_info()}
 
-    def frame(self, mode: str, max_points: int, dt: float | None = None, timeout: float = 10.0):
+    def frame(self, mode: str, max_points: int, timeout: float = 10.0):
         """A viewer frame of the job (None when none is held). The loop's thread gathers it between two
         steps (or while paused), as the embedded viewer does: never during a step or a graph capture."""
-        req = {"args": (mode, int(max_points), dt), "done": threading.Event(), "frame": None}
+        req = {"args": (mode, int(max_points)), "done": threading.Event(), "frame": None}
         with self._cv:
             if self._sim is None:
                 return None
@@ -325,7 +326,7 @@ class JobWorker:
                 log.exception("frame")
             req["done"].set()
 
-    def _gather(self, mode: str, max_points: int, dt: float | None):
+    def _gather(self, mode: str, max_points: int):
         import warp as wp
 
         from .viewer_frames import FrameGatherer
@@ -338,7 +339,7 @@ class JobWorker:
             if g is None or g.sim is not sim:
                 g = self._gatherers[max_points] = FrameGatherer(sim, max_points)
             with wp.ScopedDevice(sim.device):
-                return g.gather(mode, dt)
+                return g.gather(mode)
 
     def summary(self, rows: list[dict]) -> dict | None:
         """The job's summary over every stored row (also those of earlier segments, which only the head has)."""
@@ -366,7 +367,8 @@ class JobWorker:
         job = payload["job"]
         try:
             run = _WorkerRun(job, _OutboxSink(self, payload), _ActorControl(self), device=self.device,
-                             max_particles=self.max_particles, flush_interval=self.flush_interval)
+                             max_particles=self.max_particles, flush_interval=self.flush_interval,
+                             max_steps=payload.get("max_steps"))
             outcome = run.run()
         except Exception as e:  # a bug ends the job as failed, never the worker
             log.exception("job %s failed", job["id"])

@@ -21,10 +21,11 @@ from fastapi.testclient import TestClient  # noqa: E402
 from server.app import create_app  # noqa: E402
 from server.export import snapshot_npz  # noqa: E402
 from server.jobs import JobManager  # noqa: E402
+from server.limits import Limits  # noqa: E402
 from server.ray_dispatch import namespace_of  # noqa: E402
 from server.viewer import Viewer  # noqa: E402
 from solver import JobSpec  # noqa: E402
-from tests.server_util import job, tiny, wait_for, wait_status  # noqa: E402
+from tests.server_util import TINY, job, tiny, wait_for, wait_status  # noqa: E402
 
 pytestmark = pytest.mark.timeout(240)
 
@@ -51,7 +52,7 @@ def series_steps(client, job_id):
 
 def test_experiment_runs_over_two_workers_to_the_end(lab):
     client, manager = lab
-    r = client.post("/experiments", json={"base": tiny(500), "sweep": {"params.viscosity": [0.01, 0.02]}, "checkpoint_interval": 50})
+    r = client.post("/experiments", json={"base": tiny(500), "sweep": {"params.density_threshold": [2e-4, 5e-4]}, "checkpoint_interval": 50})
     assert r.status_code == 201, r.text
     ids = r.json()["jobs"]
     # both run at once: each on a worker of its own (2 logical GPUs, one per job)
@@ -65,8 +66,8 @@ def test_experiment_runs_over_two_workers_to_the_end(lab):
         assert series_steps(client, j["id"]) == list(range(1, 501))
         assert j["summary"]["steps"] == 500 and j["summary"]["status"] == "done"
         assert j["checkpoint_step"] == 500
-    viscosities = [client.get(f"/jobs/{i}/series?from_step=500").json()[0]["param_viscosity"] for i in ids]
-    assert viscosities == [0.01, 0.02]
+    thresholds = [client.get(f"/jobs/{i}/series?from_step=500").json()[0]["param_density_threshold"] for i in ids]
+    assert thresholds == [2e-4, 5e-4]
     table = client.get(f"/experiments/{r.json()['id']}").json()
     assert table["done"] and [row["done"] for row in table["rows"]] == [1, 1]
     assert all(row["ms_per_step"] > 0 for row in table["rows"])
@@ -82,16 +83,16 @@ def test_patch_pause_resume_cancel_on_a_worker(lab):
     client, manager = lab
     a = client.post("/jobs", json=tiny(100_000)).json()["id"]
     wait_for(lambda: job(client, a), lambda j: j["status"] == "running" and j["step"] > 5, 90)
-    r = client.patch(f"/jobs/{a}/params", json={"viscosity": 0.05})
+    r = client.patch(f"/jobs/{a}/params", json={"density_threshold": 5e-4})
     assert r.status_code == 200, r.text
     at = r.json()["step"]
     got = wait_for(lambda: client.get(f"/jobs/{a}/series?from_step={at - 1}&limit=3").json(), lambda rows: len(rows) == 3, 60)
     rows = {row["step"]: row for row in got}
-    assert rows[at]["params_changed"] == 1 and rows[at]["param_viscosity"] == 0.05
-    assert rows[at - 1]["param_viscosity"] != 0.05 and rows[at - 1]["params_changed"] == 0
+    assert rows[at]["params_changed"] == 1 and rows[at]["param_density_threshold"] == 5e-4
+    assert rows[at - 1]["param_density_threshold"] != 5e-4 and rows[at - 1]["params_changed"] == 0
     assert client.get(f"/jobs/{a}/params/changes").json()[-1] == {**client.get(f"/jobs/{a}/params/changes").json()[-1],
-                                                                   "step": at, "changes": {"viscosity": 0.05}}
-    bad = client.patch(f"/jobs/{a}/params", json={"viscosity": -1.0})
+                                                                   "step": at, "changes": {"density_threshold": 5e-4}}
+    bad = client.patch(f"/jobs/{a}/params", json={"density_threshold": -1.0})
     assert bad.status_code == 422
 
     assert client.post(f"/jobs/{a}/pause").json()["status"] == "paused"
@@ -112,7 +113,8 @@ def test_killed_worker_interrupts_its_job_which_resumes_contiguous(lab):
     n = 1500
     a = client.post("/jobs", json={**tiny(n), "checkpoint_interval": 100}).json()["id"]
     wait_for(lambda: job(client, a), lambda j: j["checkpoint_step"] >= 100 and j["step"] > j["checkpoint_step"] + 30, 120)
-    r = client.patch(f"/jobs/{a}/params", json={"viscosity": 0.03})
+    r = client.patch(f"/jobs/{a}/params", json={"density_threshold": 3e-4})
+    assert r.status_code == 200, r.text
     at = r.json()["step"]
     pid = manager.worker_pid(a)
     assert pid
@@ -124,8 +126,20 @@ def test_killed_worker_interrupts_its_job_which_resumes_contiguous(lab):
     assert series_steps(client, a) == list(range(1, n + 1))  # not a row lost nor doubled
     assert done["summary"]["steps"] == n
     rows = client.get(f"/jobs/{a}/series?from_step={at - 1}&limit=2").json()
-    first = before["spec"]["params"]["viscosity"]
-    assert first != 0.03 and [row["param_viscosity"] for row in rows] == [first, 0.03]  # the change survived the loss
+    first = before["spec"]["params"]["density_threshold"]
+    assert first != 3e-4 and [row["param_density_threshold"] for row in rows] == [first, 3e-4]  # the change survived the loss
+
+
+def test_the_worker_stops_a_time_job_at_the_heads_step_cap(lab):
+    """The head's --max-steps reaches the worker's loop: a job given as a time never takes more steps than the cap."""
+    client, manager = lab
+    manager.limits = Limits(max_steps=5)
+    # queued around the admission check, as if the cap was lowered after it was queued
+    spec = JobSpec.model_validate(TINY | {"time": 1.0, "params": {"adaptive_dt": True}})
+    jid = manager.store.add_job(spec.model_dump(mode="json"), None, 0, 0, None)
+    j = wait_status(client, jid, ("failed", "done"), 90)
+    assert j["status"] == "failed" and "limit of 5 steps" in j["failure"]["reason"] and j["step"] == 5
+    assert series_steps(client, jid) == [1, 2, 3, 4, 5]
 
 
 def test_viewer_streams_the_job_from_its_worker(cluster, tmp_path):

@@ -73,16 +73,24 @@ def create_app(data_dir: str | Path = "data", device: str | None = None, token: 
                max_run_hours: float | None = None, max_body_bytes: int = DEFAULT_MAX_BODY_BYTES,
                max_sweep_jobs: int = experiments.DEFAULT_MAX_SWEEP_JOBS, max_series_rows: int = 100_000,
                allowed_origins: tuple[str, ...] = (), loopback_host_only: bool = False, start_worker: bool = True,
-               keep_days: float | None = None, keep_jobs: int | None = None) -> FastAPI:
+               keep_days: float | None = None, keep_jobs: int | None = None, ray_address: str | None = None,
+               ray_options: dict | None = None) -> FastAPI:
     """The app with its own store (in `data_dir`) and worker; the worker runs from start-up to shut-down.
 
     A cap left None comes from the environment (DFSPH_MAX_STEPS, ...) or its default (server/limits.py).
     `keep_days` / `keep_jobs`: retention, the series and files of finished jobs older than that many
-    days, or beyond that many most recent finished jobs, are deleted (their rows and summaries stay)."""
+    days, or beyond that many most recent finished jobs, are deleted (their rows and summaries stay).
+    `ray_address` ("local", "auto", "HOST:PORT") runs the jobs on a Ray cluster instead of the embedded
+    worker (server/ray_dispatch.py; `ray_options` are RayJobManager's settings)."""
     limits = Limits.from_env(max_steps=max_steps, max_sim_time=max_sim_time, max_run_hours=max_run_hours)
     store = Store(data_dir)
-    manager = JobManager(store, device=device, max_particles=max_particles, limits=limits,
-                         keep_days=keep_days, keep_jobs=keep_jobs)
+    kw = {"device": device, "max_particles": max_particles, "limits": limits, "keep_days": keep_days, "keep_jobs": keep_jobs}
+    if ray_address is None:
+        manager = JobManager(store, **kw)
+    else:
+        from .ray_dispatch import RayJobManager
+
+        manager = RayJobManager(store, address=ray_address, **kw, **(ray_options or {}))
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
@@ -243,6 +251,7 @@ def create_app(data_dir: str | Path = "data", device: str | None = None, token: 
         body = {"status": "ok" if ok else "degraded", "detail": "; ".join(problems) or None, "version": __version__,
                 "device": manager.device,
                 "queue_length": manager.queue_length(), "running_job": manager.running_job(),
+                "running_jobs": manager.running_jobs(),
                 "viewer": getattr(request.app.state, "viewer_url", None), "worker": worker, "store": storage}
         return JSONResponse(body, status_code=200 if ok else 503)
 

@@ -105,7 +105,7 @@ class Viewer:
     def job_started(self, job_id, sim) -> None:
         with self._lock:
             self._job, self._sim = job_id, sim
-            self._gatherer = FrameGatherer(sim, self.max_points)
+            self._gatherer = _gatherer(sim, self.max_points)
             self._full_gatherer = None
             self._sent, self._pending, self._last_dt = None, None, None
             self._steps_seen = 0
@@ -274,7 +274,7 @@ class Viewer:
         sim = self._sim
         with self._gather_lock:
             if self._full_gatherer is None:
-                self._full_gatherer = FrameGatherer(sim, FULL)
+                self._full_gatherer = _gatherer(sim, FULL)
             with wp.ScopedDevice(sim.device):
                 frame = self._full_gatherer.gather(self._gui["color"].value)
             self.frames_gathered += 1
@@ -326,6 +326,12 @@ class Viewer:
         sc = self._gui["scale"][mode]
         self._gui["legend"].content = (f"{mode}: {sc.lo:.3g} … {sc.hi:.3g} {UNITS[mode]} · "
                                        f"{len(frame.points):,} points{' (all)' if frame.full else ''} · step {frame.step}")
+
+
+def _gatherer(sim, max_points: int):
+    """A simulation in a Ray worker brings its own gatherer (frames pulled from the worker); a local one is gathered here."""
+    make = getattr(sim, "frame_gatherer", None)
+    return make(max_points) if make is not None else FrameGatherer(sim, max_points)
 
 
 def _box_edges(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:

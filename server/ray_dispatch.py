@@ -87,9 +87,13 @@ class RemoteSim:
         self.capacity = scene["capacity"]
         self.initial_fluid = scene["initial_fluid"]
         self._solids = scene["solids"]
+        self._meshes = scene.get("meshes", [])
 
     def solids_info(self) -> list[dict]:
         return self._solids
+
+    def solid_meshes(self) -> list[dict]:
+        return self._meshes
 
     @property
     def params(self) -> SolverParams:

@@ -303,7 +303,8 @@ class JobWorker:
             return None
         return {"box_lo": [float(v) for v in sim.setup.box_lo], "box_hi": [float(v) for v in sim.setup.box_hi],
                 "spacing": float(sim.setup.spacing), "capacity": int(sim.capacity),
-                "initial_fluid": int(getattr(sim, "initial_fluid", sim.capacity)), "solids": sim.solids_info()}
+                "initial_fluid": int(getattr(sim, "initial_fluid", sim.capacity)), "solids": sim.solids_info(),
+                "meshes": sim.solid_meshes()}
 
     def frame(self, mode: str, max_points: int, timeout: float = 10.0):
         """A viewer frame of the job (None when none is held). The loop's thread gathers it between two

@@ -174,11 +174,8 @@ class Viewer:
             if s["kind"] == "sphere" and s.get("center") is not None:
                 scene.add_icosphere(f"/solids/{s['name']}", radius=float(s["radius"]), color=(220, 120, 60),
                                     subdivisions=3, position=tuple(s["center"]))
-        for solid in sim.setup.solids[1:]:  # boxes, cylinders and meshes drawn as their triangles
-            if solid.kind != "sphere" and solid.shape is not None:
-                m = solid.shape.to_mesh()
-                scene.add_mesh_simple(f"/solids/{solid.name}", vertices=m.vertices.astype(np.float32), faces=m.faces.astype(np.uint32),
-                                      color=(220, 120, 60), flat_shading=True)
+        for m in sim.solid_meshes():  # boxes, cylinders and meshes drawn as their triangles
+            scene.add_mesh_simple(f"/solids/{m['name']}", vertices=m["vertices"], faces=m["faces"], color=(220, 120, 60), flat_shading=True)
         # viser's point_size is about half the drawn diameter (its shader leaves out the frustum's
         # factor 2): 0.5·spacing draws particles touching; a decimated cloud draws bigger points so
         # it still looks like a filled volume

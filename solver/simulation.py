@@ -400,6 +400,15 @@ class Simulation:
     def solids_info(self) -> list[dict]:
         return [s.as_dict() for s in self.model.solids]
 
+    def solid_meshes(self) -> list[dict]:
+        """The triangles of every solid that is not a sphere (boxes, cylinders, meshes), for drawing: name, vertices, faces."""
+        out = []
+        for solid in self.setup.solids[1:]:  # [0] is the container
+            if solid.kind != "sphere" and getattr(solid, "shape", None) is not None:
+                m = solid.shape.to_mesh()
+                out.append({"name": solid.name, "vertices": np.asarray(m.vertices, np.float32), "faces": np.asarray(m.faces, np.uint32)})
+        return out
+
     def summary(self, records: list[StepRecord]) -> dict:
         s = summarize(records, [x.as_dict() for x in self.model.solids if x.index >= 0])
         last = records[-1] if records else None

@@ -130,7 +130,8 @@ def test_a_warm_start_masked_everywhere_is_no_warm_start_bit_for_bit():
 
 def _violent_tank(params, steps):
     tank = {"kind": "hydrostatic", "box": [0.8, 1.0, 0.8], "fluid_height": 0.5, "spacing": 0.04, "settle_time": 0.0}
-    sim = Simulation(JobSpec(scene=tank, params=params), device="cpu")
+    # the strict failure rule (no thrown particle taken out): an explosion shows as a failure, not as ejected particles
+    sim = Simulation(JobSpec(scene=tank, params=params, failure={"max_ejected": 0}), device="cpu")
     v = sim.state.v.numpy()
     v[:, :3] = np.random.default_rng(7).normal(0.0, 10.0, (sim.capacity, 3))  # σ = 10 m/s, the stress test's violent kick
     sim.state.v.assign(v)

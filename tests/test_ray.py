@@ -110,7 +110,7 @@ def test_patch_pause_resume_cancel_on_a_worker(lab):
 
 def test_killed_worker_interrupts_its_job_which_resumes_contiguous(lab):
     client, manager = lab
-    n = 1500
+    n = 4000  # long enough (~8 s here) that the kill lands mid-job on a loaded machine
     a = client.post("/jobs", json={**tiny(n), "checkpoint_interval": 100}).json()["id"]
     wait_for(lambda: job(client, a), lambda j: j["checkpoint_step"] >= 100 and j["step"] > j["checkpoint_step"] + 30, 120)
     r = client.patch(f"/jobs/{a}/params", json={"density_threshold": 3e-4})

@@ -106,6 +106,12 @@ class RemoteSim:
     def frame_gatherer(self, max_points: int) -> RemoteGatherer:
         return RemoteGatherer(self, max_points)
 
+    def remote_frame(self, mode: str, max_points: int):
+        """A frame gathered by the worker between two of its steps (None once the job has ended)."""
+        import ray
+
+        return ray.get(self._remote.worker.handle.frame.remote(mode, max_points), timeout=CALL_TIMEOUT_S)
+
 
 class RemoteGatherer:
     def __init__(self, sim: RemoteSim, max_points: int):
@@ -115,11 +121,9 @@ class RemoteGatherer:
         self.full = self.n == n_ids
 
     def gather(self, mode: str = "speed"):
-        import ray
-
         from .viewer_frames import Frame
 
-        frame = ray.get(self.sim._remote.worker.handle.frame.remote(mode, self.max_points), timeout=CALL_TIMEOUT_S)
+        frame = self.sim.remote_frame(mode, self.max_points)
         if frame is None:  # the job ended between the request and the gather
             return Frame(points=np.zeros((0, 3), np.float16), scalar=np.zeros(0, np.float32), step=self.sim.step_index, full=self.full)
         return frame

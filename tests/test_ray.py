@@ -112,7 +112,8 @@ def test_killed_worker_interrupts_its_job_which_resumes_contiguous(lab):
     client, manager = lab
     n = 4000  # long enough (~8 s here) that the kill lands mid-job on a loaded machine
     a = client.post("/jobs", json={**tiny(n), "checkpoint_interval": 100}).json()["id"]
-    wait_for(lambda: job(client, a), lambda j: j["checkpoint_step"] >= 100 and j["step"] > j["checkpoint_step"] + 30, 120)
+    # running past its first checkpoint (the head may see the step only at checkpoints: rows travel in batches)
+    wait_for(lambda: job(client, a), lambda j: j["status"] == "running" and j["checkpoint_step"] >= 100, 120)
     r = client.patch(f"/jobs/{a}/params", json={"density_threshold": 3e-4})
     assert r.status_code == 200, r.text
     at = r.json()["step"]

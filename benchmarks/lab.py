@@ -19,6 +19,7 @@ import sys
 import tempfile
 import threading
 import time
+from pathlib import Path
 
 from solver import JobSpec, Simulation
 
@@ -32,12 +33,13 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _serve(data: str, port: int, device: str) -> subprocess.Popen:
+def serve(root: Path, data: Path, port: int, device: str = "cpu") -> subprocess.Popen:
+    """`dfsph serve` of the checkout at `root` (this one, or an older one measured beside it), once /health answers."""
     import httpx
 
-    env = os.environ | {"PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    proc = subprocess.Popen([sys.executable, "-m", "server.cli", "serve", "--port", str(port), "--data", data, "--device", device,
-                             "--no-viewer", "--log-level", "warning"], cwd=ROOT, env=env)
+    env = os.environ | {"PYTHONPATH": str(root) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    proc = subprocess.Popen([sys.executable, "-m", "server.cli", "serve", "--port", str(port), "--data", str(data), "--device", device,
+                             "--no-viewer", "--log-level", "warning"], cwd=root, env=env)
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:
         try:
@@ -89,7 +91,7 @@ def server_polling(spec: dict, s: dict, ctx: Context) -> list[Metric]:
     port = _free_port()
     base = f"http://127.0.0.1:{port}"
     with tempfile.TemporaryDirectory(prefix="dfsph-bench-") as data:
-        server = _serve(data, port, ctx.device)
+        server = serve(ROOT, Path(data), port, ctx.device)
         try:
             runs = [_job(base, job, n, s.get("hz", 10.0), s.get("warmup", 100)) for n in (0, s["clients"], 0)]
         finally:

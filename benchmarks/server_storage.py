@@ -41,6 +41,7 @@ import httpx
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from benchmarks.lab import serve  # noqa: E402
 from server.store import Store  # noqa: E402
 
 NOISY = ("ms_", "wall_ms", "density_error", "divergence_error", "max_speed")
@@ -128,22 +129,6 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
-
-
-def serve(root: Path, data: Path, port: int) -> subprocess.Popen:
-    env = os.environ | {"PYTHONPATH": str(root)}
-    proc = subprocess.Popen([sys.executable, "-m", "server.cli", "serve", "--port", str(port), "--data", str(data),
-                             "--device", "cpu", "--no-viewer", "--log-level", "warning"], cwd=root, env=env,
-                            stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline:
-        try:
-            if httpx.get(f"http://127.0.0.1:{port}/health", timeout=2).status_code == 200:
-                return proc
-        except httpx.TransportError:
-            time.sleep(0.2)
-    proc.kill()
-    raise SystemExit("server did not come up")
 
 
 def poll(base: str, path: str, params: dict, clients: int, rounds: int) -> list[float]:

@@ -33,6 +33,18 @@ async def send_json(send, status: int, detail: str, headers: tuple = ()) -> None
     await send({"type": "http.response.body", "body": body})
 
 
+class _TrackedSend:
+    """An ASGI `send` that remembers whether the response has started (after that, no error answer can be sent)."""
+
+    def __init__(self, send):
+        self.send, self.started = send, False
+
+    async def __call__(self, message):
+        if message["type"] == "http.response.start":
+            self.started = True
+        await self.send(message)
+
+
 class LastResort:
     """A bug in a route answers 500 with a one-line detail instead of reaching the ASGI server, which would also
     close the client's keep-alive connection. Bad input never gets here: the routes' validation answers 4xx."""
@@ -43,21 +55,14 @@ class LastResort:
     async def __call__(self, scope, receive, send):
         if scope["type"] != "http":
             return await self.app(scope, receive, send)
-        started = False
-
-        async def tracked_send(message):
-            nonlocal started
-            if message["type"] == "http.response.start":
-                started = True
-            await send(message)
-
+        tracked = _TrackedSend(send)
         try:
-            await self.app(scope, receive, tracked_send)
+            await self.app(scope, receive, tracked)
         except StarletteHTTPException:
             raise  # BodySizeLimit's 413, raised inside the body read, is answered further out
         except Exception as e:
             log.exception("%s %s failed", scope.get("method"), scope.get("path"))
-            if started:
+            if tracked.started:
                 raise
             await send_json(send, 500, f"internal error: {type(e).__name__} (see the server log)")
 
@@ -95,18 +100,11 @@ class BodySizeLimit:
                     raise HTTPException(413, f"request body larger than {self.max_bytes} bytes")
             return message
 
-        started = False
-
-        async def tracked_send(message):
-            nonlocal started
-            if message["type"] == "http.response.start":
-                started = True
-            await send(message)
-
+        tracked = _TrackedSend(send)
         try:
-            await self.app(scope, counted_receive, tracked_send)
+            await self.app(scope, counted_receive, tracked)
         except HTTPException:
-            if not started:
+            if not tracked.started:
                 await self._reject(send)
 
 

@@ -228,12 +228,14 @@ def create_app(data_dir: str | Path = "data", device: str | None = None, token: 
         exp = store.get_experiment(exp_id)
         if exp is None:
             raise StarletteHTTPException(404, f"no experiment {exp_id}")
-        rows = experiments.table(store, exp)
+        # one read of the jobs for both the rows and `done`, so a job ending in between cannot make them disagree
+        jobs = {i: store.get_job(i) for i in exp["job_ids"]}
+        rows = experiments.table(store, exp, jobs)
         if format == "csv":
             return PlainTextResponse(experiments.table_csv(rows), media_type="text/csv")
         if format == "md":
             return PlainTextResponse(experiments.table_md(rows), media_type="text/markdown")
-        statuses = [store.get_job(i)["status"] for i in exp["job_ids"]]
+        statuses = [jobs[i]["status"] for i in exp["job_ids"]]
         return {"id": exp_id, "sweep": exp["sweep"], "repeats": exp["repeats"], "jobs": exp["job_ids"],
                 "done": all(s in ("done", "failed", "cancelled") for s in statuses), "rows": rows}
 

@@ -65,7 +65,7 @@ def _std(values: list[float]) -> float | None:
     return math.sqrt(sum((v - m) ** 2 for v in values) / (len(values) - 1))
 
 
-def table(store, exp: dict) -> list[dict]:
+def table(store, exp: dict, jobs: dict[int, dict] | None = None) -> list[dict]:
     """One row per configuration: its settings, how many of its jobs are done, and the mean over them of
     ms per step (median within a run), iterations of each solver, density error, and the vertical force
     on each probed solid (mean and standard deviation over the run's steps after settling)."""
@@ -73,13 +73,13 @@ def table(store, exp: dict) -> list[dict]:
     rows = []
     for k, config in enumerate(exp["configs"]):
         ids = exp["job_ids"][k * repeats:(k + 1) * repeats]
-        jobs = [store.get_job(i) for i in ids]
-        done = [j for j in jobs if j and j["status"] == "done" and j["summary"]]
+        jobs_of_config = [jobs[i] if jobs is not None else store.get_job(i) for i in ids]
+        done = [j for j in jobs_of_config if j and j["status"] == "done" and j["summary"]]
         s = [j["summary"] for j in done]
         row = dict(config)
         row |= {
             "jobs": len(ids), "done": len(done),
-            "failed": sum(1 for j in jobs if j and j["status"] == "failed"),
+            "failed": sum(1 for j in jobs_of_config if j and j["status"] == "failed"),
             "ms_per_step": _mean([x.get("ms_per_step_median") for x in s]),
             "ms_per_step_std": _std([x.get("ms_per_step_median") for x in s]),
             "density_iterations": _mean([x.get("iterations", {}).get("density_mean") for x in s]),

@@ -18,7 +18,6 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, PlainTextResponse, Response
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from solver.config import SCENE_MODELS
 from solver.errors import SolverError
 from solver.simulation import DEFAULT_MAX_PARTICLES
 
@@ -29,7 +28,9 @@ from .experiment_plots import add_plot_route
 from .jobs import JobError, JobManager
 from .launch import add_launch_routes
 from .limits import Limits
+from .meshes import MeshFolder, MeshPathsConfined, add_mesh_routes, mesh_folder
 from .security import DEFAULT_MAX_BODY_BYTES, BodySizeLimit, LastResort, LoopbackHostOnly, SameOriginOnly, token_checker
+from .specs import error_location
 from .static_files import mount_static
 from .store import STATUSES, StorageError, Store
 
@@ -44,8 +45,8 @@ MAX_MESSAGE_CHARS, MAX_MESSAGES = 300, 20
 def _validation_detail(errors) -> str:
     parts = []
     for e in errors:
-        # "body" and the scene's discriminator tag ("hydrostatic") say nothing the user needs
-        loc = ".".join(str(p) for p in e.get("loc", ()) if p != "body" and p not in SCENE_MODELS)
+        # "body" and the unions' tags (the scene's "hydrostatic", a shape's "mesh") say nothing the user needs
+        loc = error_location(tuple(p for p in e.get("loc", ()) if p != "body"))
         part = f"{loc}: {e.get('msg')}" if loc else str(e.get("msg"))
         # pydantic quotes the input and the keys: a huge string is not echoed back whole
         parts.append(part if len(part) <= MAX_MESSAGE_CHARS else part[:MAX_MESSAGE_CHARS] + "…")
@@ -74,16 +75,18 @@ def create_app(data_dir: str | Path = "data", device: str | None = None, token: 
                max_sweep_jobs: int = experiments.DEFAULT_MAX_SWEEP_JOBS, max_series_rows: int = 100_000,
                allowed_origins: tuple[str, ...] = (), loopback_host_only: bool = False, start_worker: bool = True,
                keep_days: float | None = None, keep_jobs: int | None = None, ray_address: str | None = None,
-               ray_options: dict | None = None) -> FastAPI:
+               ray_options: dict | None = None, mesh_dir: str | Path | None = None) -> FastAPI:
     """The app with its own store (in `data_dir`) and worker; the worker runs from start-up to shut-down.
 
     A cap left None comes from the environment (DFSPH_MAX_STEPS, ...) or its default (server/limits.py).
     `keep_days` / `keep_jobs`: retention, the series and files of finished jobs older than that many
     days, or beyond that many most recent finished jobs, are deleted (their rows and summaries stay).
     `ray_address` ("local", "auto", "HOST:PORT") runs the jobs on a Ray cluster instead of the embedded
-    worker (server/ray_dispatch.py; `ray_options` are RayJobManager's settings)."""
+    worker (server/ray_dispatch.py; `ray_options` are RayJobManager's settings). `mesh_dir`: the only folder a
+    client's mesh `path` may name a file in (default $DFSPH_MESH_DIR, else `<data_dir>/meshes`; server/meshes.py)."""
     limits = Limits.from_env(max_steps=max_steps, max_sim_time=max_sim_time, max_run_hours=max_run_hours)
     store = Store(data_dir)
+    meshes = MeshFolder(mesh_folder(data_dir, mesh_dir))
     kw = {"device": device, "max_particles": max_particles, "limits": limits, "keep_days": keep_days, "keep_jobs": keep_jobs}
     if ray_address is None:
         manager = JobManager(store, **kw)
@@ -106,10 +109,12 @@ def create_app(data_dir: str | Path = "data", device: str | None = None, token: 
                   description="Queue DFSPH simulations, steer their parameters live, run parameter sweeps and export results.")
     app.state.store = store
     app.state.manager = manager
+    app.state.meshes = meshes
     mount_static(app)  # the dashboard at /
     mount_docs(app)  # /docs and /redoc, offline
     app.state.viewer_url = None  # the viewer sets this when it serves (see server/viewer.py)
-    app.add_middleware(LastResort)  # innermost: a bug answers 500 with a detail and keeps the connection
+    app.add_middleware(MeshPathsConfined, folder=meshes)  # every spec validated in a request: paths only into the folder
+    app.add_middleware(LastResort)  # a bug answers 500 with a detail and keeps the connection
     app.add_middleware(BodySizeLimit, max_bytes=max_body_bytes)
     app.add_middleware(SameOriginOnly, allowed_origins=allowed_origins)  # refused before the body is read
     if loopback_host_only:
@@ -241,6 +246,7 @@ def create_app(data_dir: str | Path = "data", device: str | None = None, token: 
 
     add_launch_routes(app, manager, max_sweep_jobs)  # /presets, /jobs/estimate, /experiments/estimate
     add_plot_route(app, store)  # /experiments/{id}/plot
+    add_mesh_routes(app, meshes, mutating)  # GET /meshes, PUT /meshes/{name}
 
     # ------------------------------------------------------------------ health
     @app.get("/health", summary="ok (200) when the worker is alive and the store can write; 503 and why otherwise")

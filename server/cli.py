@@ -109,13 +109,16 @@ def _cmd_serve(args) -> int:
     try:
         app = create_app(args.data, device=args.device, token=token, max_steps=args.max_steps, max_sim_time=args.max_sim_time,
                          max_run_hours=args.max_run_hours, allowed_origins=tuple(origins),
-                         loopback_host_only=is_loopback(args.host), keep_days=args.keep_days, keep_jobs=args.keep_jobs, **kw)
+                         loopback_host_only=is_loopback(args.host), keep_days=args.keep_days, keep_jobs=args.keep_jobs,
+                         mesh_dir=args.mesh_dir, **kw)
     except ValueError as e:  # a cap out of range, from a flag or the environment
         print(f"dfsph: {e}", file=sys.stderr)
         return 2
     limits = app.state.manager.limits
     print(f"dfsph: refusing jobs over {limits.max_steps:,} steps, {limits.max_sim_time:g} s simulated or about "
           f"{limits.max_run_hours:g} h of run time (--max-steps, --max-sim-time, --max-run-hours)", file=sys.stderr)
+    print(f"dfsph: scenes name mesh files only in {app.state.meshes.folder} (--mesh-dir; PUT /meshes/NAME uploads one)",
+          file=sys.stderr)
     if ray_address is not None:
         print(f"dfsph: jobs run on the Ray cluster at {ray_address} (docs/ray.md)", file=sys.stderr)
     if app.state.store.write_error:
@@ -175,6 +178,9 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--port", type=int, default=8000)
     v.add_argument("--data", default="data", help="data directory: SQLite store and result files (default ./data)")
     v.add_argument("--device", default=None, help="cpu, cuda or cuda:N (default: the best present)")
+    v.add_argument("--mesh-dir", default=None, metavar="DIR",
+                   help="the only folder whose mesh files a client's scene may name by path; PUT /meshes/NAME uploads "
+                        "into it (default: $DFSPH_MESH_DIR, else DATA/meshes)")
     t = v.add_mutually_exclusive_group()
     t.add_argument("--token-file", default=None,
                    help="file holding the bearer token for every mutating route (default: $DFSPH_TOKEN_FILE, else $DFSPH_TOKEN itself)")

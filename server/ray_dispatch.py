@@ -43,6 +43,7 @@ from solver.errors import ConfigError
 from solver.simulation import estimate_memory
 
 from .jobs import PURGE_EVERY_S, Conflict, Invalid, JobManager
+from .meshes import inline_mesh_files
 from .ray_worker import ORPHAN_TIMEOUT_S, WRITES, JobWorker
 from .store import FINISHED, StorageError
 
@@ -362,6 +363,8 @@ class RayJobManager(JobManager):
         """What the loop reads from the store, read here: the worker's sink answers from it (server/ray_worker.py)."""
         job_id = job["id"]
         step = int(job["checkpoint_step"] or 0)
+        # the worker's node may not have this host's files: mesh files travel as their triangles
+        job = job | {"spec": inline_mesh_files(job["spec"])}
         return {"job": job, "checkpoint": self.store.load_checkpoint(job_id, step) if step > 0 else None,
                 "param_changes": self.store.param_changes(job_id), "last_series_step": self.store.last_series_step(job_id),
                 "snapshot_steps": self.store.snapshot_steps(job_id), "max_steps": self.limits.max_steps}
@@ -456,7 +459,8 @@ class RayJobManager(JobManager):
             try:
                 summary = ray.get(r.worker.handle.summary.remote(self.store.series(job_id)), timeout=120)
                 if summary is not None:
-                    outcome["summary"] = summary | {"status": outcome["status"]}
+                    # the scene as queued (mesh paths), not as sent (the meshes' triangles inline)
+                    outcome["summary"] = summary | {"status": outcome["status"], "scene": r.spec.scene.model_dump()}
             except Exception:
                 log.exception("job %s: summary", job_id)
         self._record_outcome(job_id, outcome)

@@ -8,7 +8,7 @@ from pydantic import ValidationError
 
 from solver.config import PRESETS, SCENE_MODELS, JobSpec
 from solver.errors import ConfigError
-from solver.scene_file import read_scene_file
+from solver.scene_file import SHAPE_TYPES, read_scene_file
 
 
 def parse_value(text: str):
@@ -31,10 +31,21 @@ def set_dotted(target: dict, dotted: str, value) -> None:
     node[keys[-1]] = value
 
 
+def error_location(loc: tuple) -> str:
+    """A validation error's place in the body as dotted keys (`scene.solids.0.shape.path`), without the tags pydantic
+    adds for a tagged union (the scene's kind, a shape's type), which are not keys of the body."""
+    keys: list = []
+    for p in loc:
+        tag = isinstance(p, str) and (p in SCENE_MODELS or (p in SHAPE_TYPES and keys and keys[-1] in ("shape", "container")))
+        if not tag:
+            keys.append(p)
+    return ".".join(map(str, keys))
+
+
 def validation_message(err: ValidationError) -> str:
     parts = []
     for e in err.errors():
-        loc = ".".join(str(p) for p in e["loc"] if not (isinstance(p, str) and p in SCENE_MODELS))
+        loc = error_location(e["loc"])
         msg = e["msg"].removeprefix("Value error, ")
         if e["type"] == "extra_forbidden":
             msg = "unknown parameter"

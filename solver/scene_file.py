@@ -10,12 +10,15 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from contextvars import ContextVar
 from functools import lru_cache
 from pathlib import Path
 from typing import Annotated, Literal, Union
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from .errors import ConfigError
 from .geometry import Box, Cylinder, GeometryError, MeshShape, Shape, Sphere, TriangleMesh, load_mesh
@@ -69,15 +72,38 @@ class CylinderShape(_Strict):
         return Cylinder(self.center, self.radius, self.height, self.axis)
 
 
+# a rule every mesh `path` goes through before it is opened (None: any path, as for `dfsph run`); a server sets one
+# around the validation of a client's spec so that a path cannot name a file outside its mesh folder
+_mesh_path_rule: ContextVar[Callable[[str], str] | None] = ContextVar("mesh_path_rule", default=None)
+
+
+@contextmanager
+def mesh_path_rule(rule: Callable[[str], str]) -> Iterator[None]:
+    """While inside, every `MeshFile.path` validated is replaced by `rule(path)`, which raises (a ValueError or
+    a pydantic error) to refuse it; the file is opened only after."""
+    token = _mesh_path_rule.set(rule)
+    try:
+        yield
+    finally:
+        _mesh_path_rule.reset(token)
+
+
 class MeshFile(_Strict):
     """A closed triangle mesh: read from an OBJ/STL/PLY file, or given inline as vertices and faces."""
 
     type: Literal["mesh"] = "mesh"
-    path: str | None = Field(None, description="mesh file (OBJ, STL, PLY, OFF); relative paths are relative to the scene file")
+    path: str | None = Field(None, description="mesh file (OBJ, STL, PLY, OFF); relative paths are relative to the scene file "
+                             "(on a server: to its mesh folder)")
     vertices: list[Vec3] | None = Field(None, description="inline mesh: vertex positions [m] (instead of path)")
     faces: list[tuple[int, int, int]] | None = Field(None, description="inline mesh: triangles as vertex indices")
     scale: float = Field(1.0, gt=0.0, description="factor applied to the mesh's coordinates")
     translate: Vec3 = Field((0.0, 0.0, 0.0), description="offset added after scaling [m]")
+
+    @field_validator("path")
+    @classmethod
+    def _allowed(cls, path: str | None) -> str | None:
+        rule = _mesh_path_rule.get()
+        return path if path is None or rule is None else rule(path)
 
     @model_validator(mode="after")
     def _readable(self) -> MeshFile:
@@ -111,6 +137,7 @@ def _mesh_shape(path, inline, scale, translate) -> MeshShape:
     return _mesh_shape_cached(mesh, float(scale), tuple(translate))
 
 
+SHAPE_TYPES = frozenset(m.model_fields["type"].default for m in (BoxShape, SphereShape, CylinderShape, MeshFile))
 AnyShape = Annotated[Union[BoxShape, SphereShape, CylinderShape, MeshFile], Field(discriminator="type")]
 VolumeShape = Annotated[Union[BoxShape, MeshFile], Field(discriminator="type")]
 

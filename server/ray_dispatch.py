@@ -13,9 +13,10 @@ not know where a job runs.
   parameter changes, checkpoints and snapshots it pulled into the store and the data directory,
   then acknowledges them (see the outbox in server/ray_worker.py). Remote nodes need no access to
   the data directory.
-- **Faults.** A worker whose process or node dies (RayActorError) leaves its job `interrupted`; the
-  job is queued again (at most `auto_resume` times) and resumes from its last checkpoint on another
-  worker; the rows after the checkpoint are computed again, so the series stays contiguous.
+- **Faults.** A worker whose process or node dies (`worker_lost_errors`: the actor, its node or a
+  result stored on that node is gone) leaves its job `interrupted`; the job is queued again (at most
+  `auto_resume` times) and resumes from its last checkpoint on another worker; the rows after the
+  checkpoint are computed again, so the series stays contiguous.
 - **Head restarts.** Workers are named, detached actors in a namespace of the data directory: a new
   head finds them, adopts the jobs they still run (the events they hold since the last
   acknowledgement are pulled again) and adopts the idle ones. A head that stops cleanly checkpoints
@@ -49,6 +50,14 @@ from .store import FINISHED, StorageError
 log = logging.getLogger("dfsph.ray")
 
 CALL_TIMEOUT_S = 30.0  # a command to a worker (pause, PATCH, …) that takes longer finds it lost
+
+
+def worker_lost_errors() -> tuple[type[Exception], ...]:
+    """What a call to a worker raises once its process or node is gone: the actor died or is unreachable
+    (ActorDiedError, ActorUnavailableError), or the node holding the call's result died with it."""
+    from ray.exceptions import NodeDiedError, ObjectLostError, RayActorError, WorkerCrashedError
+
+    return RayActorError, ObjectLostError, NodeDiedError, WorkerCrashedError
 
 
 @dataclass
@@ -370,8 +379,9 @@ class RayJobManager(JobManager):
     def _poll_all(self, timeout: float) -> bool:
         """Wait up to `timeout` for any worker's long poll, write what came; True when something came."""
         import ray
-        from ray.exceptions import GetTimeoutError, RayActorError
+        from ray.exceptions import GetTimeoutError
 
+        lost = worker_lost_errors()
         with self._cv:
             remotes = list(self._remote.values())
         refs, starting = {}, []
@@ -384,7 +394,7 @@ class RayJobManager(JobManager):
                 try:
                     r.worker.pid = ray.get(r.start_ref)
                     r.start_ref = None
-                except (RayActorError, GetTimeoutError) as e:
+                except (*lost, GetTimeoutError) as e:
                     self._lost(r, e)
                     continue
                 except Exception as e:  # the worker refused the job (busy): it is queued again
@@ -406,7 +416,7 @@ class RayJobManager(JobManager):
             r.poll_ref = None
             try:
                 res = ray.get(ref)
-            except RayActorError as e:
+            except lost as e:
                 self._lost(r, e)
                 continue
             self._apply(r, res)
@@ -499,13 +509,13 @@ class RayJobManager(JobManager):
     # ------------------------------------------------------------------ commands
     def _call(self, r: _Remote, name: str, *args):
         import ray
-        from ray.exceptions import GetTimeoutError, RayActorError
+        from ray.exceptions import GetTimeoutError
 
         try:
             if r.start_ref is not None:  # a command sent before the job's start could overtake it
                 ray.get(r.start_ref, timeout=CALL_TIMEOUT_S)
             return ray.get(getattr(r.worker.handle, name).remote(*args), timeout=CALL_TIMEOUT_S)
-        except (RayActorError, GetTimeoutError) as e:
+        except (*worker_lost_errors(), GetTimeoutError) as e:
             raise Conflict(f"job {r.job_id}: its worker does not answer ({type(e).__name__}); "
                            "it resumes from its last checkpoint") from None
 

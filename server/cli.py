@@ -105,7 +105,7 @@ def _cmd_serve(args) -> int:
             return 2
         kw["ray_address"] = ray_address
         kw["ray_options"] = {"gpus_per_job": args.ray_gpus_per_job, "small_job_gpus": args.ray_small_job_gpus,
-                             "small_job_particles": args.ray_small_job_particles}
+                             "small_job_particles": args.ray_small_job_particles, "open_ports": args.ray_open_ports}
     try:
         app = create_app(args.data, device=args.device, token=token, max_steps=args.max_steps, max_sim_time=args.max_sim_time,
                          max_run_hours=args.max_run_hours, allowed_origins=tuple(origins),
@@ -118,6 +118,9 @@ def _cmd_serve(args) -> int:
           f"{limits.max_run_hours:g} h of run time (--max-steps, --max-sim-time, --max-run-hours)", file=sys.stderr)
     if ray_address is not None:
         print(f"dfsph: jobs run on the Ray cluster at {ray_address} (docs/ray.md)", file=sys.stderr)
+        if args.ray_open_ports and ray_address != "local":
+            print(f"dfsph: --ray-open-ports opens only a Ray the lab starts; the cluster at {ray_address} keeps the ports "
+                  "its `ray start` chose", file=sys.stderr)
     if app.state.store.write_error:
         try:  # stderr may be a file on the same full disk
             print(f"dfsph: the store in {os.path.abspath(args.data)} cannot write ({app.state.store.write_error}): "
@@ -205,6 +208,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the share of a GPU a small job holds, e.g. 0.25 (default: as --ray-gpus-per-job; $DFSPH_RAY_SMALL_JOB_GPUS)")
     v.add_argument("--ray-small-job-particles", type=int, default=int(os.environ.get("DFSPH_RAY_SMALL_JOB_PARTICLES", 20_000)),
                    help="a job with fewer fluid particles than this is small (default 20000)")
+    v.add_argument("--ray-open-ports", action="store_true", default=os.environ.get("DFSPH_RAY_OPEN_PORTS", "0") not in ("", "0"),
+                   help="the Ray instance `--ray` starts here listens on every interface, its dashboard too, so other hosts "
+                        "can join it (default: loopback only; $DFSPH_RAY_OPEN_PORTS=1)")
     v.add_argument("--log-level", default="info", choices=["critical", "error", "warning", "info", "debug"])
     v.set_defaults(func=_cmd_serve)
     sub.add_parser("bench", help="run a benchmark suite: `dfsph bench SUITE …` (see `dfsph bench --help`)", add_help=False)

@@ -22,6 +22,8 @@ not know where a job runs.
   acknowledgement are pulled again) and adopts the idle ones. A head that stops cleanly checkpoints
   its jobs (`interrupted`, resumable) and ends its workers; an idle worker no head polls exits by
   itself after ORPHAN_TIMEOUT_S.
+- **Ports.** A Ray instance the lab starts itself (address "local") is a node on 127.0.0.1, whose
+  servers listen on loopback only, unless `open_ports` (see `loopback_node`).
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ import signal
 import threading
 import time
 import uuid
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from types import SimpleNamespace
 
@@ -58,6 +61,25 @@ def worker_lost_errors() -> tuple[type[Exception], ...]:
     from ray.exceptions import NodeDiedError, ObjectLostError, RayActorError, WorkerCrashedError
 
     return RayActorError, ObjectLostError, NodeDiedError, WorkerCrashedError
+
+
+@contextmanager
+def loopback_node():
+    """While `ray.init` starts a local instance: its node gets the address 127.0.0.1.
+
+    Ray's servers (GCS, raylet, object manager, workers, agents) bind loopback only on a node whose
+    address is 127.0.0.1, and ray.init replaces that address by the host's own unless Ray runs in
+    its single-host mode (its default on macOS and Windows), which this turns on for the call."""
+    from ray._private import ray_constants
+
+    if not hasattr(ray_constants, "ENABLE_RAY_CLUSTER"):  # another Ray than pyproject.toml pins: fail closed
+        raise ConfigError("this Ray version cannot be kept on loopback by the lab; pass --ray-open-ports to start it anyway")
+    saved = ray_constants.ENABLE_RAY_CLUSTER
+    ray_constants.ENABLE_RAY_CLUSTER = False
+    try:
+        yield
+    finally:
+        ray_constants.ENABLE_RAY_CLUSTER = saved
 
 
 @dataclass
@@ -146,7 +168,7 @@ def namespace_of(store) -> str:
 class RayJobManager(JobManager):
     def __init__(self, store, address: str = "local", device: str | None = None, gpus_per_job: float = 1.0,
                  small_job_gpus: float | None = None, small_job_particles: int = 20_000, auto_resume: int = 3,
-                 poll_interval: float = 0.1, orphan_timeout_s: float = ORPHAN_TIMEOUT_S, **kw):
+                 poll_interval: float = 0.1, orphan_timeout_s: float = ORPHAN_TIMEOUT_S, open_ports: bool = False, **kw):
         # the head may have no GPU: the base class resolves the CPU, the workers their own device
         if device and device.startswith("cuda:"):
             raise ConfigError(f"--device {device}: on Ray each worker uses the GPU Ray assigns it; give cuda, cpu or nothing")
@@ -163,6 +185,7 @@ class RayJobManager(JobManager):
         self.poll_interval = float(poll_interval)
         self.long_poll_s = 0.5  # a worker answers a poll at its next event, at the latest after this
         self.orphan_timeout_s = float(orphan_timeout_s)
+        self.open_ports = bool(open_ports)  # a local Ray instance listens on every interface (other hosts may join it)
         self.namespace = namespace_of(store)
         self._workers: dict[str, _Worker] = {}
         self._remote: dict[int, _Remote] = {}
@@ -183,8 +206,16 @@ class RayJobManager(JobManager):
             # (uvicorn: a graceful stop, which checkpoints the running jobs) must stay
             saved = {sig: signal.getsignal(sig) for sig in (signal.SIGTERM, signal.SIGINT)}
             os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # the lab reports nothing outside
-            if self.address in (None, "", "local"):
-                ray.init(**kw)  # a Ray instance of this host (or $RAY_ADDRESS)
+            if self.address in (None, "", "local") and os.environ.get("RAY_ADDRESS"):
+                ray.init(**kw)  # the cluster at $RAY_ADDRESS: its own `ray start` chose its ports
+            elif self.address in (None, "", "local"):
+                if self.open_ports:
+                    ray.init(dashboard_host="0.0.0.0", **kw)
+                    log.warning("Ray listens on every interface (open ports): other hosts join it with "
+                                "`ray start --address=%s` and its token", ray.get_runtime_context().gcs_address)
+                else:
+                    with loopback_node():
+                        ray.init(_node_ip_address="127.0.0.1", dashboard_host="127.0.0.1", **kw)
             else:
                 ray.init(address=self.address, **kw)
             if threading.current_thread() is threading.main_thread():

@@ -135,7 +135,7 @@ def sphere_force(spec: dict, s: dict, ctx: Context) -> list[Metric]:
     """From the settled state, `steps` steps with the case's parameters: the vertical force on the sphere against ρ0gV."""
     ckpt = settled_checkpoint(spec, ctx)
     sim = Simulation(job(spec), device=ctx.device, checkpoint=ckpt)
-    sim.set_params(spec.get("params", {}))
+    sim.set_params(job(spec).params.model_dump())  # the case's params as its job has them, scene defaults included
     buoyancy = next(x["buoyancy"] for x in sim.solids_info() if x.get("buoyancy"))
     try:
         recs = sim.advance(s.get("steps", 300))
@@ -147,6 +147,30 @@ def sphere_force(spec: dict, s: dict, ctx: Context) -> list[Metric]:
             ("fy_std_N", float(fy.std()), "N", "lower"), ("ms_per_step", Measured(statistics.median(r.ms_total for r in recs)), "ms", "lower"),
             ("density_iterations", statistics.mean(r.density_iterations for r in recs), "", ""),
             ("divergence_iterations", statistics.mean(r.divergence_iterations for r in recs), "", ""), ("failed", 0, "", "lower")]
+
+
+def as_run(spec: dict, s: dict, ctx: Context) -> list[Metric]:
+    """The job as `dfsph run` runs it, its settling phase included with its own settings, to `t_end`: statistics over
+    the steps after the settling (less `discard`): density error, iterations, step time, and a measured solid's F_y."""
+    sim = Simulation(job(spec), device=ctx.device)
+    try:
+        recs = run_until(sim, s["t_end"])
+    except SimulationFailed as e:
+        return [("failed", 1, "", "lower"), ("failed_at_step", e.step, "", "")]
+    settle = float(spec["scene"].get("settle_time", 0.0) or 0.0)
+    recs = [r for r in recs if r.time > settle + 1e-9][s.get("discard", 0):]
+    out = [("density_error_mean", float(np.mean([r.density_error for r in recs])), "", "lower"),
+           ("density_iterations", statistics.mean(r.density_iterations for r in recs), "", "lower"),
+           ("divergence_iterations", statistics.mean(r.divergence_iterations for r in recs), "", "lower"),
+           ("ms_per_step", Measured(statistics.median(r.ms_total for r in recs)), "ms", "lower"),
+           ("ejected", recs[-1].ejected, "particles", "lower"), ("failed", 0, "", "lower")]
+    buoyancy = next((x["buoyancy"] for x in sim.solids_info() if x.get("buoyancy")), None)
+    if buoyancy:
+        name = next(x["name"] for x in sim.solids_info() if x.get("buoyancy"))
+        fy = np.array([r.forces[name][1] for r in recs])
+        out += [("fy_std_over_buoyancy", float(fy.std() / buoyancy), "", "lower"),
+                ("fy_mean_over_buoyancy", float(fy.mean() / buoyancy), "", "")]
+    return out
 
 
 # ------------------------------------------------------------------ the dam break's error
@@ -295,6 +319,6 @@ def hydrostatic_profile(spec: dict, s: dict, ctx: Context) -> list[Metric]:
     return out
 
 
-MEASURES = {"step_time": step_time, "whole_run": whole_run, "sphere_force": sphere_force, "dam_error": dam_error,
+MEASURES = {"step_time": step_time, "whole_run": whole_run, "sphere_force": sphere_force, "as_run": as_run, "dam_error": dam_error,
             "max_stable_dt": max_stable_dt, "kick": kick, "largest_fit": largest_fit, "surge_front": surge_front,
             "hydrostatic_profile": hydrostatic_profile}

@@ -162,13 +162,37 @@ ACCURACY = [
           params={"warm_start": "off", "density_threshold": 1e-4, "divergence_threshold": 1e-3}, settings=SPHERE_ROW,
           small=SPHERE_SMALL_ROW, estimate_s=8.0, about="the sphere's mean F_y over ρ0gV against R/d") for rd in (4, 6, 10)]
 
-SUITES: dict[str, list[Case]] = {"paper": PAPER, "pareto": PARETO, "stress": STRESS, "scale": SCALE, "lab": LAB, "accuracy": ACCURACY}
+# ---------------------------------------------------------------- defaults: a job that sets nothing, against the former default
+FORMER_DEFAULT = {"warm_start": "splishsplash", "settle_warm_start": "same"}  # before the scene-derived defaults
+SPHERE_CPU = {"kind": "immersed_sphere", "box": [1.8, 2.0, 1.8], "fluid_height": 1.8, "radius": 0.5, "spacing": 0.1, "settle_time": 1.2}
+DEFAULT_SCENES = {  # name: (scene, end time [s], the CI size's scene and end time)
+    "sphere": (SPHERE, 4.0, SPHERE_SMALL, 0.13),
+    "sphere_cpu": (SPHERE_CPU, 2.1, SPHERE_SMALL, 0.13),
+    "dam_small": ({"kind": "dam_break", "box": [1.6, 0.8, 0.4], "fluid": [0.6, 0.6, 0.4], "spacing": 0.04}, 1.0, DAM_SMALL, 0.012),
+    "sphere_small": (SPHERE_SMALL, 0.6, SPHERE_SMALL, 0.13),
+    "tank_small": (TANK_SMALL, 0.5, TANK_SMALL, 0.05),
+}
+DEFAULTS = (
+    [Case(f"{name}_{mode}", "as_run", scene, params=params, settings={"t_end": t_end, "discard": 10},
+          small={"scene": small, "settings": {"t_end": small_end, "discard": 0}}, estimate_s=12.0 if name == "sphere" else 2.0,
+          about="the job as `dfsph run` runs it (settling included): density error, iterations, F_y on the sphere")
+     for name, (scene, t_end, small, small_end) in DEFAULT_SCENES.items()
+     for mode, params in (("default", {}), ("former", FORMER_DEFAULT))]
+    + [Case(f"dam_288k_5s_{mode}", "whole_run", DAM_288K, params=params, settings={"t_end": 5.0, "repeats": 3, "batch": 50},
+            small={"scene": DAM_SMALL, "settings": {"t_end": 0.012, "repeats": 1}}, estimate_s=15.0,
+            about="`dfsph run dam_break_288k --time 5`: finished runs and wall time")
+       for mode, params in (("default", {}), ("former", FORMER_DEFAULT))]
+)
+
+SUITES: dict[str, list[Case]] = {"paper": PAPER, "pareto": PARETO, "stress": STRESS, "scale": SCALE, "lab": LAB, "accuracy": ACCURACY,
+                                 "defaults": DEFAULTS}
 ABOUT = {
     "paper": "the seed paper's Tables 1–7 and Fig. 3 (the dam break pinned to 12 + 2 iterations; the sphere at rest)",
     "pareto": "run time against error on the sphere and the dam break, per warm start and threshold",
     "stress": "the largest stable Δt, long runs, thrown particles, violent initial velocities",
     "scale": "0.1 M to the largest dam break that fits: ms/step, ns and device bytes per particle",
     "lab": "the server's worker under REST pollers and viewer clients",
+    "defaults": "a job that sets nothing (the scene-derived defaults) against the former default, settling included",
     "accuracy": "the dam break against Martin & Moyce / Koshizuka & Oka, the hydrostatic column, the sphere's force against R/d",
 }
 

@@ -11,6 +11,7 @@ from typing import Annotated, Literal, Union
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from . import scene_defaults
 from .scene_file import SceneDescription
 
 Vec3 = tuple[float, float, float]
@@ -33,7 +34,7 @@ class Physics(_Strict):
 class SolverParams(_Strict):
     """Live parameters: they may change between any two steps of a running simulation.
 
-    A scene may derive defaults for fields the user leaves unset (`scenes.derived_params`); see docs/solver.md.
+    A job's scene may fill in fields the job leaves unset (solver/scene_defaults.py; docs/solver.md).
     """
 
     dt: float = Field(0.003, gt=0.0, le=0.1, description="time step Δt [s] (the initial one when adaptive_dt is on)")
@@ -41,20 +42,24 @@ class SolverParams(_Strict):
         1e-4, gt=0.0, lt=1.0, description="η: mean compression the density solver accepts, fraction of ρ0 (1e-4 = 0.01 %)")
     divergence_threshold: float = Field(
         1e-3, gt=0.0, lt=1.0, description="η^v: mean density change rate × Δt the divergence solver accepts, fraction of ρ0")
-    min_density_iterations: int = Field(2, ge=0, le=10000, description="density solver: minimum iterations")
+    min_density_iterations: int = Field(
+        2, ge=0, le=10000, description="density solver: minimum iterations (filtered warm start in a tank at rest: from its depth)")
     max_density_iterations: int = Field(100, ge=1, le=10000, description="density solver: maximum iterations")
     min_divergence_iterations: int = Field(1, ge=0, le=10000, description="divergence solver: minimum iterations")
     max_divergence_iterations: int = Field(100, ge=1, le=10000, description="divergence solver: maximum iterations")
     warm_start: Literal["off", "splishsplash", "paper", "projected", "filtered"] = Field(
-        "splishsplash", description="initial κ of both solvers, from the previous steps' (modes: docs/solver.md)")
+        "filtered", description="initial κ of both solvers, from the previous steps' (modes: docs/solver.md)")
+    settle_warm_start: Literal["off", "same"] = Field(
+        "off", description="warm start during the scene's settling phase: none, or the same as after it")
     warm_start_min_density: float = Field(
         0.0, ge=0.0, le=10.0, description="warm-start only particles at least this dense (fraction of ρ0; 0: everywhere)")
     filter_blend: float = Field(
-        0.1, gt=0.0, le=1.0, description="filtered warm start: weight of the newest step's κ in the stored average")
+        0.1, gt=0.0, le=1.0, description="filtered warm start: weight of the newest step's κ in the stored average "
+        "(a tank at rest: derived from its depth)")
     filter_scale: float = Field(
         0.9, gt=0.0, le=1.0, description="filtered warm start: fraction of the stored average a solve starts from")
     warm_start_clamp: float = Field(
-        0.0, ge=0.0, le=1e6, description="cap on the stored κ, × SPlisHSPlasH 2.x's clamps (0: the mode's own)")
+        0.0, ge=0.0, le=1e6, description="cap on the stored κ, × SPlisHSPlasH 2.x's clamps (0: the mode's own; filtered: 1 when unset)")
     divergence_solver: bool = Field(True, description="run the divergence-free solver each step")
     adaptive_thresholds: bool = Field(
         False, description="scale both thresholds by clip(v_max / adaptive_speed, *adaptive_range)")
@@ -301,6 +306,17 @@ class JobSpec(_Strict):
     def _length(self) -> JobSpec:
         if self.steps is None and self.time is None:
             self.steps = 100
+        return self
+
+    @model_validator(mode="after")
+    def _scene_defaults(self) -> JobSpec:
+        # filled in here, not when the run starts, so the stored spec holds them and a resume reads the same;
+        # they stay out of `model_fields_set`, so a sweep over this spec derives them again for each job
+        unset = set(SolverParams.model_fields) - self.params.model_fields_set
+        derived = scene_defaults.derived_params(self, unset) if unset else {}
+        if any(getattr(self.params, k) != v for k, v in derived.items()):
+            checked = SolverParams.model_validate(self.params.model_dump() | derived)
+            self.params = SolverParams.model_construct(_fields_set=self.params.model_fields_set, **dict(checked))
         return self
 
     def n_steps(self) -> int | None:

@@ -105,6 +105,8 @@ class DFSPHSolver:
     # ---------------------------------------------------------------- the step
     def enqueue_step(self, p: SolverParams, dt: float, settling: bool, timer: Timer = Timer()) -> None:
         """Every launch of one step, in order, with no host read: what a CUDA graph captures."""
+        if settling and p.settle_warm_start == "off":
+            p = p.model_copy(update={"warm_start": "off"})
         ws = warm_start_for(p)
         self.force.zero_()
         self.speed_front.zero_()

@@ -106,20 +106,3 @@ def describe() -> dict:
             },
         }
     return {"kinds": out, "presets": config.PRESETS}
-
-
-def derived_params(scene, setup: Setup) -> dict:
-    """`SolverParams` values a scene derives from its own geometry (depth H, spacing d, ...), keyed by field name.
-
-    The hook for scene-dependent defaults (docs/solver.md, "Scene-derived defaults"): they apply only to fields
-    the job leaves unset, so an explicit setting always wins. No scene derives any today.
-    """
-    return {}
-
-
-def with_derived_params(spec, setup: Setup):
-    """The job's live parameters with the scene's derived values filled into the fields the job left unset."""
-    derived = {k: v for k, v in derived_params(spec.scene, setup).items() if k not in spec.params.model_fields_set}
-    if not derived:
-        return spec.params.model_copy()
-    return type(spec.params).model_validate(spec.params.model_dump() | derived)

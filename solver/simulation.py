@@ -138,7 +138,7 @@ class Simulation:
                 f"({est['fluid']:,} fluid particles) but only {free / 2**30:.2f} GiB is free"
             )
         self.setup = scenes.build(self.spec.scene, self.device)
-        self._params = scenes.with_derived_params(self.spec, self.setup)
+        self._params = self.spec.params.model_copy()
         self._pending: dict = {}
         self.step_index = 0
         self.time = 0.0

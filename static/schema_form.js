@@ -86,6 +86,13 @@ const schemaForm = (() => {
     } else {
       [input, get] = scalarInput(t, name, value);
     }
+    // a value left at the schema's default is not sent: the server then fills in what the scene derives
+    // (a tank at rest gets its own warm-start settings), as for a REST call that leaves the field out
+    const dflt = s.default ?? t.default;
+    if (dflt !== undefined) {
+      const read = get;
+      get = () => { const v = read(); return JSON.stringify(v) === JSON.stringify(dflt) ? undefined : v; };
+    }
     row.append(el("label", { for: name, title: s.description || t.description || "" }, label), input);
     const help = s.description || t.description;
     if (help) row.append(el("div", { class: "help" }, help));

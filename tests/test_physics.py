@@ -141,10 +141,11 @@ def _violent_tank(params, steps):
 
 
 def test_clamping_the_filtered_store_survives_a_violent_kick():
-    """Unclamped, filtered carries impact pressure into torn-apart particles and explodes; SPlisHSPlasH's clamp prevents it."""
+    """Unclamped, filtered carries impact pressure into torn-apart particles and explodes; SPlisHSPlasH's clamp (its
+    default) prevents it."""
     with pytest.raises(SimulationFailed, match="exploded"):
-        _violent_tank({"warm_start": "filtered"}, 30)
-    sim = _violent_tank({"warm_start": "filtered", "warm_start_clamp": 1.0}, 30)
+        _violent_tank({"warm_start": "filtered", "warm_start_clamp": 0.0}, 30)
+    sim = _violent_tank({"warm_start": "filtered"}, 30)
     assert np.isfinite(sim.snapshot()["x"]).all()
 
 
@@ -153,7 +154,8 @@ def test_filtered_with_no_average_and_no_deficit_is_the_papers_warm_start_bit_fo
     The default filter (an average, started at 0.9 of it) must then differ from it."""
     scene = {"kind": "dam_break", "box": [1.2, 0.8, 0.4], "fluid": [0.4, 0.4, 0.4], "spacing": 0.05}
     runs = {}
-    for name, params in (("paper", {"warm_start": "paper"}), ("unfiltered", {"warm_start": "filtered", "filter_blend": 1.0, "filter_scale": 1.0}),
+    for name, params in (("paper", {"warm_start": "paper"}), ("unfiltered", {"warm_start": "filtered", "filter_blend": 1.0, "filter_scale": 1.0,
+                                                                            "warm_start_clamp": 0.0}),
                          ("filtered", {"warm_start": "filtered"})):
         sim, recs = _run(JobSpec(scene=scene, params=params), 12)
         runs[name] = (sim.snapshot()["x"], [r.density_iterations for r in recs])

@@ -1,0 +1,73 @@
+"""Defaults a job takes from its scene: the warm start's settings that depend on the tank (docs/solver.md,
+"Scene-derived defaults").
+
+They are filled in when a `JobSpec` is validated, into the `params` fields the job left unset, so the
+stored spec and the summary hold the values the run used and a value the user sets always wins. A spec
+read back from the store has every field set and is left as it is.
+
+The filtered warm start averages κ over steps so that the pressure field's ringing, a sound wave in
+the tank with a period of about 4H/(n·d) steps (H the fluid's depth, n the density iterations a step,
+d the spacing), does not carry from step to step. In a tank at rest (a scene with a settling phase):
+
+- the minimum density iterations n = ⌈H / h⌉ (h = 2d, the support radius): a Jacobi-like iteration
+  moves pressure information about one support radius, so n iterations reach the bottom from the free
+  surface within one step, and the hydrostatic load is carried by each solve rather than by the store;
+- the blend b = 1 / (FILTER_PERIODS · 4H/(n·d)): the store's time constant 1/b steps spans
+  FILTER_PERIODS ringing periods, which the average then attenuates.
+
+A moving scene (no settling phase, such as the dam break) keeps the fields' own defaults: its pressure
+changes on the time scale of the flow, which a long average would follow late.
+"""
+
+from __future__ import annotations
+
+import math
+
+# the store's time constant in ringing periods: an exponential average over k periods passes a
+# sinusoid of that period with a gain of about 1/(2πk) (k = 10: 1.6 %)
+FILTER_PERIODS = 10
+# warm_start_clamp for the filtered warm start: SPlisHSPlasH's own clamps, which keep a thrown
+# particle's stored κ from re-injecting energy (docs/solver.md)
+FILTERED_CLAMP = 1.0
+
+
+def fluid_depth(scene) -> float:
+    """H: from the container's floor to the highest fluid block's top, along y [m]."""
+    desc = scene if scene.kind == "custom" else scene.description()
+    floor = float(desc.container.shape().bounds()[0][1])
+    top = max(float(f.shape.shape().bounds()[1][1]) for f in desc.fluids)
+    return max(top - floor, desc.spacing)
+
+
+def settles(scene) -> bool:
+    """Whether the scene is a tank at rest: it has a settling phase."""
+    return float(getattr(scene, "settle_time", 0.0)) > 0.0
+
+
+def at_rest_iterations(depth: float, spacing: float) -> int:
+    """n = ⌈H / h⌉, h = 2d."""
+    return max(1, math.ceil(depth / (2.0 * spacing) - 1e-9))
+
+
+def at_rest_blend(depth: float, spacing: float, iterations: int) -> float:
+    """b = n·d / (FILTER_PERIODS · 4H), at most 1."""
+    return min(1.0, iterations * spacing / (FILTER_PERIODS * 4.0 * depth))
+
+
+def derived_params(spec, unset: set[str]) -> dict:
+    """The `params` values the scene of `spec` gives the fields named in `unset`."""
+    p = spec.params
+    if p.warm_start != "filtered":
+        return {}
+    out = {}
+    if "warm_start_clamp" in unset:
+        out["warm_start_clamp"] = FILTERED_CLAMP
+    if settles(spec.scene):
+        depth, d = fluid_depth(spec.scene), spec.scene.spacing
+        n = p.min_density_iterations
+        if "min_density_iterations" in unset:
+            n = min(at_rest_iterations(depth, d), p.max_density_iterations)
+            out["min_density_iterations"] = n
+        if "filter_blend" in unset:
+            out["filter_blend"] = at_rest_blend(depth, d, max(n, 1))
+    return out

@@ -1,0 +1,97 @@
+"""Scene-derived defaults (solver/scene_defaults.py): a job that sets nothing gets the warm start's settings
+from its scene, fills them into its spec (so the store and a resume hold them), and an explicit value wins."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from server.app import create_app
+from solver import JobSpec, Simulation
+from solver.config import PRESETS
+from solver.scene_defaults import fluid_depth
+
+SPHERE_SMALL = {"kind": "immersed_sphere", "spacing": 0.1, "box": [1.0, 1.0, 1.0], "fluid_height": 0.9, "radius": 0.25,
+                "settle_time": 0.03}
+
+
+def params(scene: dict, **set_params):
+    return JobSpec.model_validate({"scene": scene, "params": set_params, "steps": 3}).params
+
+
+def test_a_tank_at_rest_gets_iterations_across_its_depth_and_a_filter_of_ten_ringing_periods():
+    for scene in (PRESETS["immersed_sphere"], PRESETS["hydrostatic"], SPHERE_SMALL):
+        spec = JobSpec.model_validate({"scene": scene})
+        depth, d = fluid_depth(spec.scene), spec.scene.spacing
+        p = spec.params
+        assert p.warm_start == "filtered" and p.warm_start_clamp == 1.0
+        assert p.min_density_iterations == math.ceil(depth / (2 * d) - 1e-9)
+        period = 4 * depth / (p.min_density_iterations * d)  # steps
+        assert 1 / p.filter_blend == pytest.approx(10 * period)
+    assert params(PRESETS["immersed_sphere"]).min_density_iterations == 25  # H = 2.5 m, h = 0.1 m
+
+
+def test_a_moving_scene_keeps_the_fields_own_defaults_but_the_clamp():
+    for name in ("dam_break", "dam_break_288k", "dam_break_small"):
+        p = params(PRESETS[name])
+        assert (p.warm_start, p.min_density_iterations, p.min_divergence_iterations, p.filter_blend) == ("filtered", 2, 1, 0.1)
+        assert p.warm_start_clamp == 1.0
+
+
+def test_a_value_the_job_sets_wins_and_the_rest_follow_from_it():
+    p = params(PRESETS["immersed_sphere"], min_density_iterations=5)
+    assert p.min_density_iterations == 5 and p.filter_blend == pytest.approx(5 * 0.05 / (40 * 2.5))
+    p = params(PRESETS["immersed_sphere"], filter_blend=0.2, warm_start_clamp=0.0)
+    assert (p.filter_blend, p.warm_start_clamp, p.min_density_iterations) == (0.2, 0.0, 25)
+    for mode in ("off", "splishsplash", "paper", "projected"):  # the paper's tables' modes: nothing derived
+        p = params(PRESETS["immersed_sphere"], warm_start=mode)
+        assert (p.min_density_iterations, p.filter_blend, p.warm_start_clamp) == (2, 0.1, 0.0)
+
+
+def test_the_derived_values_survive_the_store_and_a_deeper_tank_derives_more_iterations():
+    spec = JobSpec.model_validate({"scene": PRESETS["immersed_sphere"]})
+    again = JobSpec.model_validate(spec.model_dump(mode="json"))  # as the store and a resume read it
+    assert again.params == spec.params
+    # the stored spec of a shallower tank does not change when read back, even though its own scene would derive less
+    shallow = spec.model_dump(mode="json")
+    shallow["scene"]["fluid_height"] = 1.0
+    assert JobSpec.model_validate(shallow).params.min_density_iterations == 25
+    shallow["params"] = {}
+    assert JobSpec.model_validate(shallow).params.min_density_iterations == 10
+
+
+def test_an_experiment_derives_each_jobs_defaults_from_its_own_configuration(tmp_path):
+    app = create_app(tmp_path / "data", device="cpu", start_worker=False)
+    base = {"scene": SPHERE_SMALL, "steps": 3}
+    sweep = {"params.warm_start": ["off", "filtered"], "scene.fluid_height": [0.5, 0.9]}
+    with TestClient(app) as client:
+        r = client.post("/experiments", json={"base": base, "sweep": sweep})
+        assert r.status_code == 201, r.text
+        specs = [client.get(f"/jobs/{i}").json()["spec"] for i in r.json()["jobs"]]
+    got = {(s["params"]["warm_start"], s["scene"]["fluid_height"]): s["params"]["min_density_iterations"] for s in specs}
+    assert got == {("off", 0.5): 2, ("off", 0.9): 2, ("filtered", 0.5): 3, ("filtered", 0.9): 5}
+
+
+def _settling_records(warm_start: str, settle_warm_start: str, steps: int = 12):
+    spec = {"scene": SPHERE_SMALL, "steps": steps,
+            "params": {"warm_start": warm_start, "settle_warm_start": settle_warm_start, "min_density_iterations": 2,
+                       "filter_blend": 0.1}}
+    sim = Simulation(spec, device="cpu")
+    return [sim.step() for _ in range(steps)]
+
+
+def test_the_settling_phase_runs_without_warm_start_by_default_and_with_it_when_asked():
+    settle_steps = round(SPHERE_SMALL["settle_time"] / 0.003)  # 10 steps settle, then the job's own warm start
+    off = _settling_records("off", "off")
+    default = _settling_records("filtered", "off")
+    same = _settling_records("filtered", "same")
+    its = lambda recs: [(r.density_iterations, r.divergence_iterations, r.density_error) for r in recs]  # noqa: E731
+    assert its(default[:settle_steps]) == its(off[:settle_steps])  # the same solves, iteration for iteration
+    assert its(same[:settle_steps]) != its(off[:settle_steps])  # the warm start acts from the second step on
+    assert sum(r.density_iterations for r in same[:settle_steps]) < sum(r.density_iterations for r in off[:settle_steps])
+    # after the settling the job's warm start starts from the store the unwarmed solves left: fewer iterations
+    after = slice(settle_steps + 1, None)
+    assert np.mean([r.density_iterations for r in default[after]]) < np.mean([r.density_iterations for r in off[after]])

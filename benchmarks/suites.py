@@ -162,8 +162,7 @@ ACCURACY = [
           params={"warm_start": "off", "density_threshold": 1e-4, "divergence_threshold": 1e-3}, settings=SPHERE_ROW,
           small=SPHERE_SMALL_ROW, estimate_s=8.0, about="the sphere's mean F_y over ρ0gV against R/d") for rd in (4, 6, 10)]
 
-# ---------------------------------------------------------------- defaults: a job that sets nothing, against the former default
-FORMER_DEFAULT = {"warm_start": "splishsplash", "settle_warm_start": "same"}  # before the scene-derived defaults
+# ---------------------------------------------------------------- defaults: a job that sets nothing, against filtered with its derived settings
 SPHERE_CPU = {"kind": "immersed_sphere", "box": [1.8, 2.0, 1.8], "fluid_height": 1.8, "radius": 0.5, "spacing": 0.1, "settle_time": 1.2}
 DEFAULT_SCENES = {  # name: (scene, end time [s], the CI size's scene and end time)
     "sphere": (SPHERE, 4.0, SPHERE_SMALL, 0.13),
@@ -177,11 +176,11 @@ DEFAULTS = (
           small={"scene": small, "settings": {"t_end": small_end, "discard": 0}}, estimate_s=12.0 if name == "sphere" else 2.0,
           about="the job as `dfsph run` runs it (settling included): density error, iterations, F_y on the sphere")
      for name, (scene, t_end, small, small_end) in DEFAULT_SCENES.items()
-     for mode, params in (("default", {}), ("former", FORMER_DEFAULT))]
+     for mode, params in (("default", {}), ("filtered", {"warm_start": "filtered"}))]
     + [Case(f"dam_288k_5s_{mode}", "whole_run", DAM_288K, params=params, settings={"t_end": 5.0, "repeats": 3, "batch": 50},
             small={"scene": DAM_SMALL, "settings": {"t_end": 0.012, "repeats": 1}}, estimate_s=15.0,
             about="`dfsph run dam_break_288k --time 5`: finished runs and wall time")
-       for mode, params in (("default", {}), ("former", FORMER_DEFAULT))]
+       for mode, params in (("default", {}), ("filtered", {"warm_start": "filtered"}))]
 )
 
 SUITES: dict[str, list[Case]] = {"paper": PAPER, "pareto": PARETO, "stress": STRESS, "scale": SCALE, "lab": LAB, "accuracy": ACCURACY,
@@ -192,7 +191,7 @@ ABOUT = {
     "stress": "the largest stable Δt, long runs, thrown particles, violent initial velocities",
     "scale": "0.1 M to the largest dam break that fits: ms/step, ns and device bytes per particle",
     "lab": "the server's worker under REST pollers and viewer clients",
-    "defaults": "a job that sets nothing (the scene-derived defaults) against the former default, settling included",
+    "defaults": "a job that sets nothing against `filtered` with its scene-derived settings, settling included",
     "accuracy": "the dam break against Martin & Moyce / Koshizuka & Oka, the hydrostatic column, the sphere's force against R/d",
 }
 

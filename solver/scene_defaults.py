@@ -7,7 +7,8 @@ read back from the store has every field set and is left as it is.
 
 The filtered warm start averages κ over steps so that the pressure field's ringing, a sound wave in
 the tank with a period of about 4H/(n·d) steps (H the fluid's depth, n the density iterations a step,
-d the spacing), does not carry from step to step. In a tank at rest (a scene with a settling phase):
+d the spacing), does not carry from step to step. A job that asks for it gets SPlisHSPlasH's clamps, and
+in a tank at rest (a scene with a settling phase):
 
 - the minimum density iterations n = ⌈H / h⌉ (h = 2d, the support radius): a Jacobi-like iteration
   moves pressure information about one support radius, so n iterations reach the bottom from the free
@@ -15,8 +16,8 @@ d the spacing), does not carry from step to step. In a tank at rest (a scene wit
 - the blend b = 1 / (FILTER_PERIODS · 4H/(n·d)): the store's time constant 1/b steps spans
   FILTER_PERIODS ringing periods, which the average then attenuates.
 
-A moving scene (no settling phase, such as the dam break) keeps the fields' own defaults: its pressure
-changes on the time scale of the flow, which a long average would follow late.
+A moving scene keeps the fields' own minimum and blend: its pressure changes on the time scale of the flow,
+which a long average would follow late.
 """
 
 from __future__ import annotations

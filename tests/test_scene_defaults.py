@@ -1,5 +1,5 @@
-"""Scene-derived defaults (solver/scene_defaults.py): a job that sets nothing gets the warm start's settings
-from its scene, fills them into its spec (so the store and a resume hold them), and an explicit value wins."""
+"""Scene-derived defaults (solver/scene_defaults.py): a job that asks for the filtered warm start gets its settings
+from its scene, filled into its spec (so the store and a resume hold them), and an explicit value wins."""
 
 from __future__ import annotations
 
@@ -22,29 +22,35 @@ def params(scene: dict, **set_params):
     return JobSpec.model_validate({"scene": scene, "params": set_params, "steps": 3}).params
 
 
-def test_a_tank_at_rest_gets_iterations_across_its_depth_and_a_filter_of_ten_ringing_periods():
+def test_filtered_in_a_tank_at_rest_gets_iterations_across_its_depth_and_a_filter_of_ten_ringing_periods():
     for scene in (PRESETS["immersed_sphere"], PRESETS["hydrostatic"], SPHERE_SMALL):
-        spec = JobSpec.model_validate({"scene": scene})
+        spec = JobSpec.model_validate({"scene": scene, "params": {"warm_start": "filtered"}})
         depth, d = fluid_depth(spec.scene), spec.scene.spacing
         p = spec.params
-        assert p.warm_start == "filtered" and p.warm_start_clamp == 1.0
+        assert p.warm_start_clamp == 1.0
         assert p.min_density_iterations == math.ceil(depth / (2 * d) - 1e-9)
         period = 4 * depth / (p.min_density_iterations * d)  # steps
         assert 1 / p.filter_blend == pytest.approx(10 * period)
-    assert params(PRESETS["immersed_sphere"]).min_density_iterations == 25  # H = 2.5 m, h = 0.1 m
+    assert params(PRESETS["immersed_sphere"], warm_start="filtered").min_density_iterations == 25  # H = 2.5 m, h = 0.1 m
 
 
-def test_a_moving_scene_keeps_the_fields_own_defaults_but_the_clamp():
+def test_a_job_that_names_no_warm_start_gets_splishsplash_and_nothing_derived():
+    for scene in (PRESETS["immersed_sphere"], PRESETS["hydrostatic"], SPHERE_SMALL, PRESETS["dam_break"]):
+        p = params(scene)
+        assert (p.warm_start, p.warm_start_clamp, p.min_density_iterations, p.filter_blend) == ("splishsplash", 0.0, 2, 0.1)
+
+
+def test_filtered_in_a_moving_scene_keeps_the_fields_own_minimum_and_blend_and_gets_the_clamp():
     for name in ("dam_break", "dam_break_288k", "dam_break_small"):
-        p = params(PRESETS[name])
-        assert (p.warm_start, p.min_density_iterations, p.min_divergence_iterations, p.filter_blend) == ("filtered", 2, 1, 0.1)
-        assert p.warm_start_clamp == 1.0
+        p = params(PRESETS[name], warm_start="filtered")
+        assert (p.min_density_iterations, p.min_divergence_iterations, p.filter_blend, p.warm_start_clamp) == (2, 1, 0.1, 1.0)
+        assert params(PRESETS[name]).warm_start == "splishsplash"
 
 
 def test_a_value_the_job_sets_wins_and_the_rest_follow_from_it():
-    p = params(PRESETS["immersed_sphere"], min_density_iterations=5)
+    p = params(PRESETS["immersed_sphere"], warm_start="filtered", min_density_iterations=5)
     assert p.min_density_iterations == 5 and p.filter_blend == pytest.approx(5 * 0.05 / (40 * 2.5))
-    p = params(PRESETS["immersed_sphere"], filter_blend=0.2, warm_start_clamp=0.0)
+    p = params(PRESETS["immersed_sphere"], warm_start="filtered", filter_blend=0.2, warm_start_clamp=0.0)
     assert (p.filter_blend, p.warm_start_clamp, p.min_density_iterations) == (0.2, 0.0, 25)
     for mode in ("off", "splishsplash", "paper", "projected"):  # the paper's tables' modes: nothing derived
         p = params(PRESETS["immersed_sphere"], warm_start=mode)
@@ -52,14 +58,14 @@ def test_a_value_the_job_sets_wins_and_the_rest_follow_from_it():
 
 
 def test_the_derived_values_survive_the_store_and_a_deeper_tank_derives_more_iterations():
-    spec = JobSpec.model_validate({"scene": PRESETS["immersed_sphere"]})
+    spec = JobSpec.model_validate({"scene": PRESETS["immersed_sphere"], "params": {"warm_start": "filtered"}})
     again = JobSpec.model_validate(spec.model_dump(mode="json"))  # as the store and a resume read it
     assert again.params == spec.params
     # the stored spec of a shallower tank does not change when read back, even though its own scene would derive less
     shallow = spec.model_dump(mode="json")
     shallow["scene"]["fluid_height"] = 1.0
     assert JobSpec.model_validate(shallow).params.min_density_iterations == 25
-    shallow["params"] = {}
+    shallow["params"] = {"warm_start": "filtered"}
     assert JobSpec.model_validate(shallow).params.min_density_iterations == 10
 
 
@@ -83,7 +89,7 @@ def _settling_records(warm_start: str, settle_warm_start: str, steps: int = 12):
     return [sim.step() for _ in range(steps)]
 
 
-def test_the_settling_phase_runs_without_warm_start_by_default_and_with_it_when_asked():
+def test_the_settling_phase_runs_without_warm_start_when_asked():
     settle_steps = round(SPHERE_SMALL["settle_time"] / 0.003)  # 10 steps settle, then the job's own warm start
     off = _settling_records("off", "off")
     default = _settling_records("filtered", "off")

@@ -30,10 +30,32 @@ def flipped_face(**kw) -> trimesh.Trimesh:
     return trimesh.Trimesh(m.vertices, f, process=False)
 
 
+def shells(*meshes: trimesh.Trimesh) -> trimesh.Trimesh:
+    """One mesh of several closed shells, their vertices kept apart (no vertex shared between shells)."""
+    offsets = np.cumsum([0] + [len(m.vertices) for m in meshes[:-1]])
+    return trimesh.Trimesh(np.concatenate([m.vertices for m in meshes]),
+                           np.concatenate([m.faces + o for m, o in zip(meshes, offsets)]), process=False)
+
+
 def two_overlapping_spheres() -> trimesh.Trimesh:
     """Closed and consistently oriented, but the two shells cross each other."""
-    a, b = icosphere(0.5), icosphere(0.5, center=(0.4, 0.07, 0.03))  # not a mirror image: crossings inside faces
-    return trimesh.Trimesh(np.concatenate([a.vertices, b.vertices]), np.concatenate([a.faces, b.faces + len(a.vertices)]), process=False)
+    return shells(icosphere(0.5), icosphere(0.5, center=(0.4, 0.07, 0.03)))  # not a mirror image: crossings inside faces
+
+
+def mirrored_spheres() -> trimesh.Trimesh:
+    """Two icospheres, mirror images across the plane x = 0.15: the shells cross only at their triangles' edges."""
+    return shells(icosphere(0.25), icosphere(0.25, center=(0.3, 0.0, 0.0)))
+
+
+def stacked_cubes(size=0.2) -> trimesh.Trimesh:
+    """Two cubes, the upper one's bottom lying on the lower one's top shifted by half a face: the shells share no
+    volume, but their faces overlap in one plane (half a face)."""
+    return shells(box((-size, 0, 0), (0, size, size)), box((-0.5 * size, size, 0), (0.5 * size, 2 * size, size)))
+
+
+def overlapping_cubes(size=0.2) -> trimesh.Trimesh:
+    """Two cubes, one shifted by half a face: four faces of each overlap the other's in a plane, the rest cross."""
+    return shells(box((0, 0, 0), (size, size, size)), box((0.5 * size, 0, 0), (1.5 * size, size, size)))
 
 
 def box(lo, hi) -> trimesh.Trimesh:
@@ -41,3 +63,25 @@ def box(lo, hi) -> trimesh.Trimesh:
     m = trimesh.creation.box(extents=hi - lo)
     m.apply_translation(0.5 * (lo + hi))
     return m
+
+
+def grid_box(lo, hi, n: int) -> trimesh.Trimesh:
+    """The box [lo, hi] with each face an n x n grid of squares split in two: 12 n² coplanar-in-sixes triangles."""
+    lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+    s = np.linspace(0.0, 1.0, n + 1)
+    u, v = (a.ravel() for a in np.meshgrid(s, s, indexing="ij"))
+    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    k = (i * (n + 1) + j).ravel()
+    quads = np.stack([k, k + n + 1, k + n + 2, k + 1], axis=1)  # counter-clockwise in (u, v)
+    grid = np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]])
+    verts, faces = [], []
+    for axis in range(3):
+        a, b = (axis + 1) % 3, (axis + 2) % 3  # (a, b, axis) is right-handed: (u, v) faces look along +axis
+        for side in (0.0, 1.0):
+            p = np.zeros((len(u), 3))
+            p[:, a], p[:, b], p[:, axis] = u, v, side
+            f = grid if side else grid[:, ::-1]
+            faces.append(f + sum(len(x) for x in verts))
+            verts.append(lo + p * (hi - lo))
+    # process=True merges the faces' shared border vertices, so the grids join into one closed surface
+    return trimesh.Trimesh(np.concatenate(verts), np.concatenate(faces), process=True)

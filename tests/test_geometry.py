@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+import trimesh
 
 from solver.geometry import Box, Cylinder, GeometryError, MeshShape, Sphere, TriangleMesh, box_mesh, load_mesh
 from solver.geometry.intersect import intersecting_pairs
@@ -44,6 +45,9 @@ def test_inward_oriented_mesh_is_turned_outward():
     (mesh_files.open_sphere, "not closed: 3 edges"),
     (mesh_files.flipped_face, "not consistently oriented: 3 edges"),
     (mesh_files.two_overlapping_spheres, "intersects itself"),
+    (mesh_files.mirrored_spheres, "intersects itself"),
+    (mesh_files.stacked_cubes, "intersects itself: .* overlap in one plane"),
+    (mesh_files.overlapping_cubes, "intersects itself"),
 ])
 def test_bad_meshes_are_refused_with_the_reason(bad, words):
     with pytest.raises(GeometryError, match=words):
@@ -56,6 +60,27 @@ def test_two_disjoint_shells_do_not_count_as_intersecting():
     assert len(m.self_intersections()) == 0
 
 
+@pytest.mark.parametrize("make", [
+    lambda: mesh_files.box((0, 0, 0), (1, 2, 3)),
+    lambda: mesh_files.grid_box((0, 0, 0), (1, 2, 3), 12),  # 144 coplanar triangles a face
+    lambda: mesh_files.box((0, 0, 0), (1, 2, 3)).subdivide().subdivide(),
+    lambda: mesh_files.icosphere(0.5, subdivisions=4),
+    lambda: trimesh.creation.torus(major_radius=0.3, minor_radius=0.1),
+    lambda: mesh_files.shells(mesh_files.box((0, 0, 0), (1, 1, 1)), mesh_files.box((1, 1, 0), (2, 2, 1))),  # an edge in common
+])
+def test_flat_and_curved_closed_meshes_pass(make):
+    m = make()
+    assert len(as_mesh(m).checked().self_intersections()) == 0
+    assert as_mesh(m).checked().signed_volume() == pytest.approx(abs(m.volume), rel=1e-9)
+
+
+def test_shells_meeting_face_to_face_are_refused_but_count_as_touching_between_solids():
+    a, b = mesh_files.box((0, 0, 0), (1, 1, 1)), mesh_files.box((1, 0.5, 0), (2, 1.5, 1))
+    with pytest.raises(GeometryError, match="overlap in one plane"):
+        as_mesh(mesh_files.shells(a, b)).checked()
+    assert len(intersecting_pairs(as_mesh(a).triangles, as_mesh(b).triangles)) == 0
+
+
 def test_triangle_pairs_cross_only_when_they_pass_through_each_other():
     t = np.array([[[0, 0, 0], [1, 0, 0], [0, 1, 0]]], dtype=float)
     through = np.array([[[0.2, 0.2, -0.5], [0.2, 0.2, 0.5], [0.3, 0.9, 0.0]]])
@@ -64,6 +89,23 @@ def test_triangle_pairs_cross_only_when_they_pass_through_each_other():
     assert len(intersecting_pairs(t, through)) == 1
     assert len(intersecting_pairs(t, above)) == 0
     assert len(intersecting_pairs(t, touching)) == 0
+    # through t's hypotenuse exactly: the cuts share (0.1, 0.1)-(0.5, 0.5), but no edge pierces an interior
+    at_edge = np.array([[[0.5, 0.5, -0.5], [0.5, 0.5, 0.5], [0.1, 0.1, 0.0]]])
+    edge_to_edge = np.array([[[0.5, 0.5, -0.5], [0.5, 0.5, 0.5], [0.9, 0.9, 0.0]]])  # the cuts meet at a point
+    assert len(intersecting_pairs(t, at_edge)) == 1
+    assert len(intersecting_pairs(t, edge_to_edge)) == 0
+
+
+def test_coplanar_triangles_count_when_their_interiors_overlap():
+    t = np.array([[[0, 0, 0], [1, 0, 0], [0, 1, 0]]], dtype=float)
+    inside = np.array([[[0.1, 0.1, 0], [0.6, 0.1, 0], [0.1, 0.6, 0]]])
+    crossing_edges = np.array([[[0.6, 0.6, 0], [-0.2, 0.3, 0], [0.3, -0.2, 0]]])
+    along_an_edge = np.array([[[1, 0, 0], [0, 1, 0], [1, 1, 0]]])
+    at_a_corner = np.array([[[1, 0, 0], [2, 0, 0], [1.5, 1, 0]]])
+    apart = inside + [0, 0, 1e-3]
+    for other, count in ((inside, 1), (crossing_edges, 1), (along_an_edge, 0), (at_a_corner, 0), (apart, 0)):
+        assert len(intersecting_pairs(t, other, coplanar=True)) == count
+        assert len(intersecting_pairs(t, other)) == 0  # without `coplanar`: touching
 
 
 def test_files_are_read_and_stl_vertices_merged(tmp_path):

@@ -51,6 +51,7 @@ def test_unreadable_scene_files_are_refused(tmp_path):
     (mesh_files.open_sphere, "is not closed"),
     (mesh_files.flipped_face, "not consistently oriented"),
     (mesh_files.two_overlapping_spheres, "intersects itself"),
+    (mesh_files.stacked_cubes, "intersects itself"),
 ])
 def test_bad_meshes_are_refused(tmp_path, make, words):
     m = make()

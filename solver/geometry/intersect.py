@@ -1,8 +1,10 @@
-"""Which triangles of two sets cross each other: a uniform-grid broad phase, then exact-sign narrow tests.
+"""Which triangles of two sets cross each other: a uniform-grid broad phase, then sign-based narrow tests.
 
-Two triangles in general position intersect iff an edge of one passes through the other, so the
-narrow phase is six segment–triangle tests on orientation signs. Contacts (a vertex or an edge on
-the other triangle, coplanar overlap) are not crossings: surfaces that only touch pass.
+Two triangles in different planes cross iff each has vertices strictly on both sides of the other's plane and
+the two cuts (each triangle's chord on the planes' common line) overlap along a stretch of positive length;
+that also sees crossings that pass exactly through an edge or a vertex. Touching (a vertex or an edge on the
+other triangle) is not crossing: surfaces that only touch pass. Coplanar pairs are projected onto their plane
+and, when asked for, count when their interiors overlap with positive area (six separating-edge tests).
 """
 
 from __future__ import annotations
@@ -35,9 +37,10 @@ def _key(ix, iy, iz):
 JOIN_CHUNK = 2_000_000  # (triangle, triangle) entries joined at once
 
 
-def candidate_pairs(A: np.ndarray, B: np.ndarray, same: bool = False) -> np.ndarray:
-    """(k, 2) unique pairs (i in A, j in B) whose bounding boxes overlap (with `same`, A is B: pairs i < j)."""
-    alo, ahi, blo, bhi = A.min(1), A.max(1), B.min(1), B.max(1)
+def candidate_pairs(A: np.ndarray, B: np.ndarray, same: bool = False, pad: float = 0.0) -> np.ndarray:
+    """(k, 2) unique pairs (i in A, j in B) whose bounding boxes, grown by `pad`, overlap (with `same`, A is B:
+    pairs i < j). The pad keeps faces that lie in one plane up to rounding (flat boxes) from missing each other."""
+    alo, ahi, blo, bhi = A.min(1) - pad, A.max(1) + pad, B.min(1) - pad, B.max(1) + pad
     lo = np.minimum(alo.min(0), blo.min(0))
     hi = np.maximum(ahi.max(0), bhi.max(0))
     ext = np.concatenate([ahi - alo, bhi - blo]).max(1)
@@ -72,41 +75,102 @@ def candidate_pairs(A: np.ndarray, B: np.ndarray, same: bool = False) -> np.ndar
     return np.concatenate(out) if out else np.zeros((0, 2), dtype=np.int64)
 
 
-def _orient(a, b, c, d):
-    return np.einsum("ij,ij->i", b - a, np.cross(c - a, d - a))
+def _normals(T: np.ndarray) -> np.ndarray:
+    """Unnormalised normals (twice the area): orientation volumes against them are _orient's."""
+    return np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0])
 
 
-def _segment_crosses(p, q, t, eps):
-    """Does segment pq pass through the interior of triangle t (strictly, beyond eps)?"""
-    a, b, c = t[:, 0], t[:, 1], t[:, 2]
-    sp, sq = _orient(a, b, c, p), _orient(a, b, c, q)
-    straddle = ((sp > eps) & (sq < -eps)) | ((sp < -eps) & (sq > eps))
-    o1, o2, o3 = _orient(p, q, a, b), _orient(p, q, b, c), _orient(p, q, c, a)
-    inside = ((o1 > eps) & (o2 > eps) & (o3 > eps)) | ((o1 < -eps) & (o2 < -eps) & (o3 < -eps))
-    return straddle & inside
+def _sides(T: np.ndarray, n: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """(k, 3) orientation volumes of P's vertices against the planes of T (normals n)."""
+    return np.einsum("pkj,pj->pk", P - T[:, :1], n)
 
 
-def crossing(T1: np.ndarray, T2: np.ndarray, eps: float) -> np.ndarray:
-    out = np.zeros(len(T1), dtype=bool)
-    for s, t in ((T1, T2), (T2, T1)):
+def _straddles(s: np.ndarray) -> np.ndarray:
+    return (s > 0).any(1) & (s < 0).any(1)
+
+
+def _cut(T: np.ndarray, d: np.ndarray, s: np.ndarray, D: np.ndarray, ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) along D of the chord the other plane cuts from T (T straddles it): its vertices on the plane
+    and its edges' crossing points, interpolated in the vertices' projections (projection is linear)."""
+    q = np.einsum("pkj,pj->pk", T - ref[:, None], D)
+    lo = np.where(s == 0, q, np.inf).min(1)
+    hi = np.where(s == 0, q, -np.inf).max(1)
+    for i in range(3):
+        j = (i + 1) % 3
+        cuts = s[:, i] * s[:, j] < 0
+        w = d[:, i] / np.where(cuts, d[:, i] - d[:, j], 1.0)
+        x = q[:, i] + (q[:, j] - q[:, i]) * w
+        lo = np.minimum(lo, np.where(cuts, x, np.inf))
+        hi = np.maximum(hi, np.where(cuts, x, -np.inf))
+    return lo, hi
+
+
+def _orient2(a, b, c):
+    return (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
+
+
+def _coplanar_overlap(T1: np.ndarray, T2: np.ndarray, n: np.ndarray, eps2: float) -> np.ndarray:
+    """Do coplanar triangles' interiors overlap with positive area? Projected on the plane's dominant axis; two
+    convex polygons' interiors are disjoint iff an edge line of one has the other wholly on its outer side."""
+    axis = np.argmax(np.abs(n), axis=1)
+    keep = np.stack([(axis + 1) % 3, (axis + 2) % 3], axis=1)[:, None, :]
+    ref = T1[:, :1]
+    P1 = np.take_along_axis(T1 - ref, keep, axis=2)
+    P2 = np.take_along_axis(T2 - ref, keep, axis=2)
+    separated = np.zeros(len(T1), dtype=bool)
+    for S, O in ((P1, P2), (P2, P1)):
         for e in range(3):
-            out |= _segment_crosses(s[:, e], s[:, (e + 1) % 3], t, eps)
+            a, b = S[:, e], S[:, (e + 1) % 3]
+            inner = np.sign(_orient2(a, b, S[:, (e + 2) % 3]))
+            out = np.ones(len(T1), dtype=bool)
+            for k in range(3):
+                out &= _orient2(a, b, O[:, k]) * inner <= eps2
+            separated |= out
+    return ~separated
+
+
+def crossing(T1: np.ndarray, T2: np.ndarray, n1: np.ndarray, n2: np.ndarray, eps: float, tol: float,
+             coplanar: bool = False) -> np.ndarray:
+    """Which pairs (T1[k], T2[k]) cross (n1, n2 their _normals; eps for volumes, tol for lengths); with
+    `coplanar`, coplanar pairs whose interiors overlap count too."""
+    d1, d2 = _sides(T2, n2, T1), _sides(T1, n1, T2)  # T1's vertices against T2's plane, and T2's against T1's
+    s1 = np.sign(d1) * (np.abs(d1) > eps)
+    s2 = np.sign(d2) * (np.abs(d2) > eps)
+    out = np.zeros(len(T1), dtype=bool)
+    k = np.flatnonzero(_straddles(s1) & _straddles(s2))
+    if len(k):
+        D = np.cross(n1[k], n2[k])  # the direction of the planes' common line
+        ref = T1[k, 0]
+        lo1, hi1 = _cut(T1[k], d1[k], s1[k], D, ref)
+        lo2, hi2 = _cut(T2[k], d2[k], s2[k], D, ref)
+        out[k] = np.minimum(hi1, hi2) - np.maximum(lo1, lo2) > tol * np.linalg.norm(D, axis=1)
+    if coplanar:
+        k = np.flatnonzero(~s1.any(1) | ~s2.any(1))
+        if len(k):
+            n = np.where((~s2[k].any(1))[:, None], n1[k], n2[k])  # the plane the other triangle lies in
+            out[k] = _coplanar_overlap(T1[k], T2[k], n, tol * tol)
     return out
 
 
-def intersecting_pairs(A: np.ndarray, B: np.ndarray, faces: np.ndarray | None = None) -> np.ndarray:
+def intersecting_pairs(A: np.ndarray, B: np.ndarray, faces: np.ndarray | None = None,
+                       coplanar: bool = False) -> np.ndarray:
     """Pairs (i, j) of triangles A[i], B[j] that cross. With `faces` (A and B the same mesh), pairs
-    i < j that share no vertex, so neighbours meeting at an edge or a corner are not reported."""
+    i < j that share no vertex, so neighbours meeting at an edge or a corner are not reported. With
+    `coplanar`, also pairs lying in one plane whose interiors overlap (between two solids that is touching)."""
     A, B = np.asarray(A, dtype=np.float64), np.asarray(B, dtype=np.float64)
     if len(A) == 0 or len(B) == 0:
         return np.zeros((0, 2), dtype=np.int64)
-    pairs = candidate_pairs(A, B, same=faces is not None)
+    size = float(np.median(np.concatenate([A.max(1) - A.min(1), B.max(1) - B.min(1)]).max(1))) + 1e-300
+    eps = 1e-9 * size**3  # orientation volumes below this are treated as zero (touching, not crossing)
+    tol = 1e-9 * size  # the same for lengths; tol² for the projected areas of coplanar tests
+    pairs = candidate_pairs(A, B, same=faces is not None, pad=tol)
     if faces is not None:
         fa, fb = faces[pairs[:, 0]], faces[pairs[:, 1]]
         shared = (fa[:, :, None] == fb[:, None, :]).any(axis=(1, 2))
         pairs = pairs[~shared]
-    size = float(np.median(np.concatenate([A.max(1) - A.min(1), B.max(1) - B.min(1)]).max(1))) + 1e-300
-    eps = 1e-9 * size**3  # orientation volumes below this are treated as zero (touching, not crossing)
-    hits = [pairs[k: k + CHUNK][crossing(A[pairs[k: k + CHUNK, 0]], B[pairs[k: k + CHUNK, 1]], eps)]
-            for k in range(0, len(pairs), CHUNK)]
+    nA, nB = _normals(A), _normals(B)
+    hits = []
+    for k in range(0, len(pairs), CHUNK):
+        i, j = pairs[k: k + CHUNK, 0], pairs[k: k + CHUNK, 1]
+        hits.append(pairs[k: k + CHUNK][crossing(A[i], B[j], nA[i], nB[j], eps, tol, coplanar)])
     return np.concatenate(hits) if hits else np.zeros((0, 2), dtype=np.int64)

@@ -64,8 +64,8 @@ class TriangleMesh:
         return int(((cnt == 2) & (fwd != 1)).sum())
 
     def self_intersections(self) -> np.ndarray:
-        """(k, 2) pairs of faces sharing no vertex whose triangles cross each other."""
-        return intersecting_pairs(self.triangles, self.triangles, self.faces)
+        """(k, 2) pairs of faces sharing no vertex whose triangles cross each other or overlap in one plane."""
+        return intersecting_pairs(self.triangles, self.triangles, self.faces, coplanar=True)
 
     def transformed(self, scale: float = 1.0, translate=(0.0, 0.0, 0.0)) -> TriangleMesh:
         return TriangleMesh(self.vertices * scale + np.asarray(translate, dtype=np.float64), self.faces, self.name)
@@ -85,7 +85,8 @@ class TriangleMesh:
         pairs = self.self_intersections()
         if len(pairs):
             f0, f1 = pairs[0]
-            raise GeometryError(f"mesh {self.name} intersects itself: {len(pairs)} pairs of faces cross (e.g. faces {f0} and {f1})")
+            raise GeometryError(f"mesh {self.name} intersects itself: {len(pairs)} pairs of faces cross or overlap in one plane"
+                                f" (e.g. faces {f0} and {f1})")
         vol = self.signed_volume()
         if vol < 0:  # consistently oriented inward: the same surface with its normals flipped
             return TriangleMesh(self.vertices, self.faces[:, ::-1].copy(), self.name)

@@ -1,7 +1,7 @@
 """CPU timing of a closed mesh's self-intersection check (TriangleMesh.self_intersections) on ~100 k triangles.
 
 Prints `name value unit` lines: the median of --repeats runs on a torus (curved, few coplanar pairs) and on a
-subdivided box (flat faces, every candidate pair coplanar or touching). docs/scenes.md quotes them.
+box whose faces are 91 x 91 grids (flat: every candidate pair coplanar or touching). docs/scenes.md quotes them.
 
     python benchmarks/self_intersection_time.py
 """

@@ -147,6 +147,22 @@ LAB = [
 ]
 
 # ---------------------------------------------------------------- accuracy: against experiments and theory
+# A box solid fully immersed in a tank at rest, `gap` spacings of fluid on every side and above it (2 d of air over
+# the fluid): sizes other than the 6 d cube BOX_SHELL_OFFSET was fitted on (solver/scene_file.py, docs/scenes.md)
+BOX_D, BOX_GAP, BOX_SETTLE, BOX_WINDOW = 0.04, 5, 1.0, 0.4  # spacing [m], gap [spacings], settling and statistics [s]
+BOX_EDGES = {"box_4d": (4, 4, 4), "box_6d": (6, 6, 6), "box_8d": (8, 8, 8), "box_10d": (10, 10, 10), "box_8x4x6d": (8, 4, 6)}
+
+
+def immersed_box(edges, d=BOX_D, gap=BOX_GAP, settle=BOX_SETTLE) -> dict:
+    """A custom scene: the box of `edges` spacings (x, y, z) `gap` spacings from the walls, the floor and the free surface."""
+    tank = [(e + 2 * gap) * d for e in edges]
+    lo = [gap * d] * 3
+    return {"kind": "custom", "spacing": d, "settle_time": settle,
+            "container": {"type": "box", "lo": [0, 0, 0], "hi": [tank[0], tank[1] + 2 * d, tank[2]]},
+            "fluids": [{"name": "water", "shape": {"type": "box", "lo": [0, 0, 0], "hi": tank}}],
+            "solids": [{"name": "box", "shape": {"type": "box", "lo": lo, "hi": [a + e * d for a, e in zip(lo, edges)]}}]}
+
+
 ACCURACY = [
     Case("surge_martin_moyce", "surge_front", DAM_MM, params={"adaptive_dt": True, "dt": 0.001},
          settings={"spacings": [0.02, 0.01, 0.005], "t_end": 0.55},
@@ -158,6 +174,11 @@ ACCURACY = [
     Case("hydrostatic_profile", "hydrostatic_profile", TANK, params={"warm_start": "off"}, settings={"layers": 4},
          small={"scene": TANK_SMALL, "settings": {"layers": 2, "t_end": 0.03}}, estimate_s=20.0,
          about="the settled column's density by depth"),
+] + [Case(name, "as_run", immersed_box(edges), params={"warm_start": "off", "dt": 0.002},
+          settings={"t_end": BOX_SETTLE + BOX_WINDOW, "discard": 10},
+          small={"scene": immersed_box((2, 2, 2), d=0.1, gap=1, settle=0.02), "settings": {"t_end": 0.05, "discard": 0}},
+          estimate_s=20.0, about="a box solid's mean F_y over ρ0gV with the default shell_offset (settled 1 s, mean over 0.4 s)")
+   for name, edges in BOX_EDGES.items()
 ] + [Case(f"sphere_R{rd}d", "sphere_force", SPHERE | {"radius": rd * 0.05, "box": [2.5, 3.0, 2.5]},
           params={"warm_start": "off", "density_threshold": 1e-4, "divergence_threshold": 1e-3}, settings=SPHERE_ROW,
           small=SPHERE_SMALL_ROW, estimate_s=8.0, about="the sphere's mean F_y over ρ0gV against R/d") for rd in (4, 6, 10)]
@@ -193,7 +214,7 @@ ABOUT = {
     "scale": "0.1 M to the largest dam break that fits: ms/step, ns and device bytes per particle",
     "lab": "the server's worker under REST pollers and viewer clients",
     "defaults": "a job that sets nothing (the scene-derived defaults) against the former default, settling included",
-    "accuracy": "the dam break against Martin & Moyce / Koshizuka & Oka, the hydrostatic column, the sphere's force against R/d",
+    "accuracy": "the dam break against Martin & Moyce / Koshizuka & Oka, the hydrostatic column, the sphere's and a box's force against size",
 }
 
 

@@ -67,6 +67,7 @@ def run_suite(suite: str, cases: list[Case], size: str, device: str | None, out:
     machine = Machine.of(device)
     run = run_name(size, machine) + suffix
     path = out if out and out.suffix == ".jsonl" else (out or RESULTS / suite) / f"{run}.jsonl"
+    run = path.stem  # a row's run names its file, which the results page links to (rows.py)
     command = "python -m benchmarks " + " ".join(shlex.quote(a) for a in argv)
     stamp = commit()
     ctx = measures.Context(device)

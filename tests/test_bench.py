@@ -28,6 +28,7 @@ def test_a_small_case_of_each_suite_writes_complete_rows(suite, tmp_path, capsys
         assert d["metric"].startswith(f"{suite}.{ONE_CASE[suite]}.")
         assert isinstance(d["value"], float) and math.isfinite(d["value"])
         assert d["size"] == "small" and d["device"] == "cpu" and d["command"].startswith("python -m benchmarks")
+        assert d["run"] == out.stem  # the file the results page links the row to
     names = {d["metric"].rsplit(".", 1)[1] for d in lines}
     assert "error" not in names and "case_seconds" in names
     printed = capsys.readouterr().out

@@ -26,7 +26,7 @@ from .geometry.intersect import intersecting_pairs
 
 Vec3 = tuple[float, float, float]
 CURVED_SHELL_OFFSET = 0.06  # as ImmersedSphere.shell_offset
-BOX_SHELL_OFFSET = 0.025  # a 6 d cube: 0.970 ρ0gV at 0, 1.046 at 0.06 (docs/scenes.md)
+BOX_SHELL_OFFSET = 0.025  # interpolated on one cube; how it holds on other sizes: docs/scenes.md
 
 
 class _Strict(BaseModel):

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The GPU call this session prepared and could not run (no machine came): the rebuilt solver against 8241214 side by
-# side (issue 15's "must not change"), the GPU tests (issue 17), a second pair, then the defaults probe (issue 15 item 1).
+# side (issue 15's "must not change"), the GPU tests (issue 17), a second pair, then the defaults suite (issue 15 item 1).
 #
 # Here, first:   bash benchmarks/device-wheels.sh tqdm pytest pluggy iniconfig packaging
 #                mkdir -p gpucmp/old && git archive 8241214 solver server | tar -x -C gpucmp/old \
@@ -23,6 +23,6 @@ timeout 170 python3 -m pytest -q -p no:cacheprovider -m gpu tests/test_gpu.py --
 tail -15 $OUT/gpu-tests.txt
 [[ $(left) -gt 150 ]] && pair
 t=$(( $(left) - 10 ))
-[[ $t -gt 30 ]] && timeout $t python3 benchmarks/studies/defaults_probe.py --device cuda:0 --out $OUT/defaults \
-   --only sphere.recipe_selfsettled,sphere.recipe_offsettled,sphere.default,dam288k.filtered_clamp 2>&1 | grep "^{" | tee $OUT/probe.log
+[[ $t -gt 30 ]] && timeout $t python3 -m benchmarks defaults --device cuda:0 --case sphere_default --case sphere_filtered \
+   --case dam_288k_5s_default --case dam_288k_5s_filtered --out $OUT/defaults.jsonl 2>&1 | grep "^defaults\." | tee $OUT/defaults.log
 echo "elapsed $(( $(date +%s) - start )) s"

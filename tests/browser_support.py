@@ -53,14 +53,14 @@ def _free_port() -> int:
 class LiveServer:
     """create_app + the dashboard + the viewer, served by uvicorn in a thread of this process."""
 
-    def __init__(self, **viewer_options):
+    def __init__(self, app_options: dict | None = None, **viewer_options):
         import uvicorn
 
         from server.app import create_app
         from server.viewer import start_viewer
 
         self.dir = tempfile.mkdtemp(prefix="dfsph-browser-")
-        self.app = create_app(self.dir, device="cpu")
+        self.app = create_app(self.dir, device="cpu", **(app_options or {}))
         self.viewer = start_viewer(self.app, port=0, **viewer_options)
         self.port = _free_port()
         self.url = f"http://127.0.0.1:{self.port}"

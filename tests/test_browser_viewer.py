@@ -16,7 +16,8 @@ MAX_POINTS = 100  # fewer than the scene's fluid particles, so running frames ar
 
 @pytest.fixture(scope="module")
 def live():
-    s = LiveServer(max_points=MAX_POINTS, rate_hz=10.0)
+    # a run-time cap the endless job stays under when a test slows its steps to a second
+    s = LiveServer(app_options={"max_run_hours": 1000.0}, max_points=MAX_POINTS, rate_hz=10.0)
     with s.client() as c:
         r = c.post("/jobs", json={"scene": TINY_SCENE, "steps": 1_000_000, "checkpoint_interval": 0})
         assert r.status_code == 201, r.text
@@ -109,6 +110,22 @@ def test_status_is_the_jobs_state_not_the_time_since_a_step(live, page):
         time.sleep(0.1)
     assert seen == {f"job {job_id} · running"}, seen
     with live.client() as c:
+        # steps over a second apart (every iteration the solvers may do), as a large job's: the old guess read "paused"
+        slow = {"min_density_iterations": 10000, "max_density_iterations": 10000,
+                "min_divergence_iterations": 10000, "max_divergence_iterations": 10000}
+        r = c.patch(f"/jobs/{job_id}/params", json=slow)
+        assert r.status_code == 200, r.text
+        wait_for(lambda: (lambda j: j["params"]["min_density_iterations"] == 10000 and not j["pending_params"])(_job(live)), 30,
+                 what="the slow steps")
+        time.sleep(0.5)
+        step, seen = live.manager.live(job_id)["step"], set()
+        for _ in range(20):
+            seen.add(_status_line(page, job_id))
+            time.sleep(0.1)
+        assert live.manager.live(job_id)["step"] - step <= 2, "the steps were not slow: the check below proves nothing"
+        assert seen == {f"job {job_id} · running"}, seen
+        fast = {"min_density_iterations": 2, "max_density_iterations": 100, "min_divergence_iterations": 1, "max_divergence_iterations": 100}
+        assert c.patch(f"/jobs/{job_id}/params", json=fast).status_code == 200
         c.post(f"/jobs/{job_id}/pause")
         wait_for(lambda: _status_line(page, job_id) == f"job {job_id} · paused", 10, what="paused")
         c.post(f"/jobs/{job_id}/resume")

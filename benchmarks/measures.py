@@ -151,19 +151,26 @@ def sphere_force(spec: dict, s: dict, ctx: Context) -> list[Metric]:
 
 def as_run(spec: dict, s: dict, ctx: Context) -> list[Metric]:
     """The job as `dfsph run` runs it, its settling phase included with its own settings, to `t_end`: statistics over
-    the steps after the settling (less `discard`): density error, iterations, step time, and a measured solid's F_y."""
+    the steps after the settling (less `discard`): density error, iterations, step time, a measured solid's F_y, and
+    for a tank at rest how much the fluid's mean height changed over them (an over-pressured fluid rises, and its
+    density error, which counts compression only, does not show it)."""
     sim = Simulation(job(spec), device=ctx.device)
+    settle = float(spec["scene"].get("settle_time", 0.0) or 0.0)
+    start = settle + s.get("discard", 0) * sim.params.dt
     try:
-        recs = run_until(sim, s["t_end"])
+        recs = run_until(sim, start) if settle > 0 else []
+        height0 = float(sim.snapshot()["x"][:, 1].mean())
+        recs += run_until(sim, s["t_end"])
     except SimulationFailed as e:
         return [("failed", 1, "", "lower"), ("failed_at_step", e.step, "", "")]
-    settle = float(spec["scene"].get("settle_time", 0.0) or 0.0)
-    recs = [r for r in recs if r.time > settle + 1e-9][s.get("discard", 0):]
+    recs = [r for r in recs if r.time > start + 1e-9]
     out = [("density_error_mean", float(np.mean([r.density_error for r in recs])), "", "lower"),
            ("density_iterations", statistics.mean(r.density_iterations for r in recs), "", "lower"),
            ("divergence_iterations", statistics.mean(r.divergence_iterations for r in recs), "", "lower"),
            ("ms_per_step", Measured(statistics.median(r.ms_total for r in recs)), "ms", "lower"),
            ("ejected", recs[-1].ejected, "particles", "lower"), ("failed", 0, "", "lower")]
+    if settle > 0:
+        out.append(("fluid_mean_height_change", float(sim.snapshot()["x"][:, 1].mean()) / height0 - 1.0, "", ""))
     buoyancy = next((x["buoyancy"] for x in sim.solids_info() if x.get("buoyancy")), None)
     if buoyancy:
         name = next(x["name"] for x in sim.solids_info() if x.get("buoyancy"))

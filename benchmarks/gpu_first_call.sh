@@ -23,6 +23,6 @@ timeout 170 python3 -m pytest -q -p no:cacheprovider -m gpu tests/test_gpu.py --
 tail -15 $OUT/gpu-tests.txt
 [[ $(left) -gt 150 ]] && pair
 t=$(( $(left) - 10 ))
-[[ $t -gt 30 ]] && timeout $t python3 -m benchmarks defaults --device cuda:0 --case sphere_default --case sphere_filtered \
-   --case dam_288k_5s_default --case dam_288k_5s_filtered --out $OUT/defaults.jsonl 2>&1 | grep "^defaults\." | tee $OUT/defaults.log
+[[ $t -gt 30 ]] && timeout $t python3 -m benchmarks defaults --device cuda:0 --case sphere_default --case sphere_filtered --case sphere_filtered_compressed \
+   --case dam_288k_5s_default --case dam_288k_5s_filtered --case dam_288k_5s_filtered_compressed --out $OUT/defaults.jsonl 2>&1 | grep "^defaults\." | tee $OUT/defaults.log
 echo "elapsed $(( $(date +%s) - start )) s"

@@ -185,6 +185,8 @@ ACCURACY = [
 
 # ---------------------------------------------------------------- defaults: a job that sets nothing, against filtered with its derived settings
 SPHERE_CPU = {"kind": "immersed_sphere", "box": [1.8, 2.0, 1.8], "fluid_height": 1.8, "radius": 0.5, "spacing": 0.1, "settle_time": 1.2}
+DEFAULT_MODES = (("default", {}), ("filtered", {"warm_start": "filtered"}),
+                 ("filtered_compressed", {"warm_start": "filtered", "warm_start_where": "compressed"}))
 DEFAULT_SCENES = {  # name: (scene, end time [s], the CI size's scene and end time)
     "sphere": (SPHERE, 4.0, SPHERE_SMALL, 0.13),
     "sphere_cpu": (SPHERE_CPU, 2.1, SPHERE_SMALL, 0.13),
@@ -197,11 +199,11 @@ DEFAULTS = (
           small={"scene": small, "settings": {"t_end": small_end, "discard": 0}}, estimate_s=12.0 if name == "sphere" else 2.0,
           about="the job as `dfsph run` runs it (settling included): density error, iterations, F_y on the sphere")
      for name, (scene, t_end, small, small_end) in DEFAULT_SCENES.items()
-     for mode, params in (("default", {}), ("filtered", {"warm_start": "filtered"}))]
+     for mode, params in DEFAULT_MODES]
     + [Case(f"dam_288k_5s_{mode}", "whole_run", DAM_288K, params=params, settings={"t_end": 5.0, "repeats": 3, "batch": 50},
             small={"scene": DAM_SMALL, "settings": {"t_end": 0.012, "repeats": 1}}, estimate_s=15.0,
             about="`dfsph run dam_break_288k --time 5`: finished runs and wall time")
-       for mode, params in (("default", {}), ("filtered", {"warm_start": "filtered"}))]
+       for mode, params in DEFAULT_MODES]
 )
 
 SUITES: dict[str, list[Case]] = {"paper": PAPER, "pareto": PARETO, "stress": STRESS, "scale": SCALE, "lab": LAB, "accuracy": ACCURACY,

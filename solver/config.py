@@ -51,6 +51,8 @@ class SolverParams(_Strict):
         "splishsplash", description="initial κ of both solvers, from the previous steps' (modes: docs/solver.md)")
     settle_warm_start: Literal["same", "off"] = Field(
         "same", description="warm start during the scene's settling phase: the same as after it, or none")
+    warm_start_where: Literal["mode", "compressed", "everywhere"] = Field(
+        "mode", description="which particles start from the store: the mode's own rule, only compressed (resp. diverging) ones, all")
     warm_start_min_density: float = Field(
         0.0, ge=0.0, le=10.0, description="warm-start only particles at least this dense (fraction of ρ0; 0: everywhere)")
     filter_blend: float = Field(

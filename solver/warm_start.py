@@ -7,7 +7,7 @@ mode allows it (docs/solver.md compares the modes, docs/algorithm.md says where 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from .config import SolverParams
 
@@ -74,6 +74,13 @@ class Filtered(WarmStart):
 
 
 def warm_start_for(p: SolverParams) -> WarmStart:
+    ws = _mode(p)
+    if p.warm_start_where == "mode" or not ws.enabled:
+        return ws
+    return replace(ws, only_compressed=p.warm_start_where == "compressed")
+
+
+def _mode(p: SolverParams) -> WarmStart:
     c = p.warm_start_clamp
     if p.warm_start == "off":
         return Off(clamp_multiple=c)

@@ -101,3 +101,26 @@ def test_the_settling_phase_runs_without_warm_start_when_asked():
     # after the settling the job's warm start starts from the store the unwarmed solves left: fewer iterations
     after = slice(settle_steps + 1, None)
     assert np.mean([r.density_iterations for r in default[after]]) < np.mean([r.density_iterations for r in off[after]])
+
+
+def _column_rise(params) -> float:
+    """The tests' 0.5 m column at rest: relative change of its mean height from 0.3 s to 0.9 s."""
+    from tests.small_scenes import tiny_hydrostatic
+
+    sim = Simulation(JobSpec(scene=tiny_hydrostatic(settle_time=0.3), params=params), device="cpu")
+    heights = []
+    for k in range(300):
+        sim.step()
+        if k in (99, 299):
+            heights.append(sim.snapshot()["x"][:, 1].mean())
+    return heights[1] / heights[0] - 1.0
+
+
+def test_filtered_warm_starting_only_compressed_particles_holds_a_column_at_rest_where_everywhere_lifts_it():
+    """Warm-starting particles that are not compressed over-pressures a small tank at rest (docs/solver.md): with the
+    filter's store applied everywhere the column rises; started only where compressed, it settles like without warm start."""
+    everywhere = _column_rise({"warm_start": "filtered"})
+    compressed = _column_rise({"warm_start": "filtered", "warm_start_where": "compressed"})
+    off = _column_rise({"warm_start": "off"})
+    assert everywhere > 0.01  # risen by over 1 %
+    assert compressed < 0 and abs(compressed - off) < 0.005  # still compacting, as without warm start

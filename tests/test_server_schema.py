@@ -15,11 +15,12 @@ import json
 import math
 import tempfile
 
+# Both imported here, at a shallow stack: schemathesis loads them lazily deep inside test collection (the regex
+# strategies for a pattern in the schema: a mesh file's name), where pytest's assertion rewriting of the (plugin)
+# module hit CPython 3.11's "AST constructor recursion depth mismatch" on fresh installs (a module is parsed only
+# when no .pyc exists yet).
+import hypothesis.strategies._internal.regex  # noqa: F401
 import schemathesis
-
-# Imported here, at a shallow stack: schemathesis loads it lazily deep inside test collection, where
-# pytest's assertion rewriting of the (plugin) module hit CPython 3.11's "AST constructor recursion
-# depth mismatch" on one of six fresh CI installs (the module is parsed only when no .pyc exists yet).
 import schemathesis.specs.openapi.coverage._operation  # noqa: F401
 from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st

@@ -91,9 +91,10 @@ def test_launch_form_runs_a_job(live, page):
     page.click("details[data-name='params'] > summary")  # the solver parameters start folded
     page.select_option("select[name='scene.kind']", "hydrostatic")
     for name, value in [("scene.spacing", "0.1"), ("scene.box.0", "0.5"), ("scene.box.1", "1"), ("scene.box.2", "0.5"),
-                        ("scene.fluid_height", "0.5"), ("scene.settle_time", "0"), ("steps", "40"),
+                        ("scene.fluid_height", "0.5"), ("scene.settle_time", "0.03"), ("steps", "40"),
                         ("params.density_threshold", "0.0005")]:
         page.fill(f"[name='{name}']", value)
+    page.select_option("select[name='params.warm_start']", "filtered")
     page.click("#launch-submit")
     page.wait_for_function("() => /job \\d+ queued/.test(document.querySelector('#launch-result').textContent)", timeout=15000)
     job_id = int(page.inner_text("#launch-result").split()[1])
@@ -103,6 +104,9 @@ def test_launch_form_runs_a_job(live, page):
     # what the form sent is what ran: the threshold typed in, the scene chosen
     assert job["params"]["density_threshold"] == pytest.approx(5e-4)
     assert job["spec"]["scene"]["kind"] == "hydrostatic" and job["spec"]["scene"]["box"] == [0.5, 1.0, 0.5]
+    # the fields left at the schema's defaults were not sent, so the scene derived them as for a REST call: filtered
+    # in a tank at rest 0.5 m deep at d = 0.1 m takes ceil(H/2d) = 3 minimum iterations and SPlisHSPlasH's clamps
+    assert (job["spec"]["params"]["min_density_iterations"], job["spec"]["params"]["warm_start_clamp"]) == (3, 1.0)
     screenshot(page, "dashboard_launched")
 
 

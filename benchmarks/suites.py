@@ -193,13 +193,19 @@ DEFAULT_SCENES = {  # name: (scene, end time [s], the CI size's scene and end ti
     "dam_small": ({"kind": "dam_break", "box": [1.6, 0.8, 0.4], "fluid": [0.6, 0.6, 0.4], "spacing": 0.04}, 1.0, DAM_SMALL, 0.012),
     "sphere_small": (SPHERE_SMALL, 0.6, SPHERE_SMALL, 0.13),
     "tank_small": (TANK_SMALL, 0.5, TANK_SMALL, 0.05),
+    "column": ({"kind": "hydrostatic", "box": [0.5, 1.0, 0.5], "fluid_height": 0.5, "spacing": 0.05, "settle_time": 0.3}, 0.9,
+               TANK_SMALL, 0.05),  # the tests' column (tests/small_scenes.py), settled 0.3 s
 }
+# what was tried against filtered's excess pressure at rest (docs/solver.md), on the CPU scenes only
+AT_REST_VARIANTS = (("filtered_settle_off", {"warm_start": "filtered", "settle_warm_start": "off"}),
+                    ("filtered_min_density_1", {"warm_start": "filtered", "warm_start_min_density": 1.0}),
+                    ("filtered_scale_0.7", {"warm_start": "filtered", "filter_scale": 0.7}))
 DEFAULTS = (
     [Case(f"{name}_{mode}", "as_run", scene, params=params, settings={"t_end": t_end, "discard": 10},
           small={"scene": small, "settings": {"t_end": small_end, "discard": 0}}, estimate_s=12.0 if name == "sphere" else 2.0,
           about="the job as `dfsph run` runs it (settling included): density error, iterations, F_y on the sphere")
      for name, (scene, t_end, small, small_end) in DEFAULT_SCENES.items()
-     for mode, params in DEFAULT_MODES]
+     for mode, params in DEFAULT_MODES + (AT_REST_VARIANTS if name in ("column", "sphere_cpu", "dam_small") else ())]
     + [Case(f"dam_288k_5s_{mode}", "whole_run", DAM_288K, params=params, settings={"t_end": 5.0, "repeats": 3, "batch": 50},
             small={"scene": DAM_SMALL, "settings": {"t_end": 0.012, "repeats": 1}}, estimate_s=15.0,
             about="`dfsph run dam_break_288k --time 5`: finished runs and wall time")

@@ -134,8 +134,9 @@ def settled_checkpoint(spec: dict, ctx: Context) -> dict:
 def sphere_force(spec: dict, s: dict, ctx: Context) -> list[Metric]:
     """From the settled state, `steps` steps with the case's parameters: the vertical force on the sphere against ρ0gV."""
     ckpt = settled_checkpoint(spec, ctx)
-    sim = Simulation(job(spec), device=ctx.device, checkpoint=ckpt)
-    sim.set_params(job(spec).params.model_dump())  # the case's params as its job has them, scene defaults included
+    case = job(spec)
+    sim = Simulation(case, device=ctx.device, checkpoint=ckpt)
+    sim.set_params(case.params.model_dump())  # the case's params as its job has them, scene defaults included
     buoyancy = next(x["buoyancy"] for x in sim.solids_info() if x.get("buoyancy"))
     try:
         recs = sim.advance(s.get("steps", 300))

@@ -3,24 +3,20 @@
 Prints `name value unit` lines: the median of --repeats runs on a torus (curved, few coplanar pairs) and on a
 box whose faces are 91 x 91 grids (flat: every candidate pair coplanar or touching). docs/scenes.md quotes them.
 
-    python benchmarks/self_intersection_time.py
+    python -m benchmarks.self_intersection_time
 """
 
 from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import trimesh
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from solver.geometry import TriangleMesh  # noqa: E402
-from tests import mesh_files  # noqa: E402
+from solver.geometry import TriangleMesh
+from tests import mesh_files
 
 
 def torus() -> TriangleMesh:

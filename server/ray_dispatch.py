@@ -207,18 +207,17 @@ class RayJobManager(JobManager):
             # (uvicorn: a graceful stop, which checkpoints the running jobs) must stay
             saved = {sig: signal.getsignal(sig) for sig in (signal.SIGTERM, signal.SIGINT)}
             os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # the lab reports nothing outside
-            if self.address in (None, "", "local") and os.environ.get("RAY_ADDRESS"):
-                ray.init(**kw)  # the cluster at $RAY_ADDRESS: its own `ray start` chose its ports
-            elif self.address in (None, "", "local"):
-                if self.open_ports:
-                    ray.init(dashboard_host="0.0.0.0", **kw)
-                    log.warning("Ray listens on every interface (open ports): other hosts join it with "
-                                "`ray start --address=%s` and its token", ray.get_runtime_context().gcs_address)
-                else:
-                    with loopback_node():
-                        ray.init(_node_ip_address="127.0.0.1", dashboard_host="127.0.0.1", **kw)
-            else:
+            if self.address not in (None, "", "local"):
                 ray.init(address=self.address, **kw)
+            elif os.environ.get("RAY_ADDRESS"):
+                ray.init(**kw)  # the cluster at $RAY_ADDRESS: its own `ray start` chose its ports
+            elif self.open_ports:
+                ray.init(dashboard_host="0.0.0.0", **kw)
+                log.warning("Ray listens on every interface (open ports): other hosts join it with "
+                            "`ray start --address=%s` and its token", ray.get_runtime_context().gcs_address)
+            else:
+                with loopback_node():
+                    ray.init(_node_ip_address="127.0.0.1", dashboard_host="127.0.0.1", **kw)
             if threading.current_thread() is threading.main_thread():
                 for sig, handler in saved.items():
                     if handler is not None:

@@ -316,6 +316,7 @@ class JobSpec(_Strict):
         # they stay out of `model_fields_set`, so a sweep over this spec derives them again for each job
         unset = set(SolverParams.model_fields) - self.params.model_fields_set
         derived = scene_defaults.derived_params(self, unset) if unset else {}
+        # only when something changes: the assignment below validates this model again (validate_assignment)
         if any(getattr(self.params, k) != v for k, v in derived.items()):
             checked = SolverParams.model_validate(self.params.model_dump() | derived)
             self.params = SolverParams.model_construct(_fields_set=self.params.model_fields_set, **dict(checked))

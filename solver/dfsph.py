@@ -101,7 +101,7 @@ class DFSPHSolver:
     def fused_divergence_mask(self, p: SolverParams) -> bool:
         """Whether the density/α pass also computes the splishsplash divergence warm start's mask."""
         return (self.backend.codegen.fuse_divergence_mask and p.divergence_solver and p.warm_start == "splishsplash"
-                and p.warm_start_where != "everywhere")
+                and warm_start_for(p).only_compressed)
 
     # ---------------------------------------------------------------- the step
     def enqueue_step(self, p: SolverParams, dt: float, settling: bool, timer: Timer = Timer()) -> None:

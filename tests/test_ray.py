@@ -189,32 +189,14 @@ def test_a_restarted_head_finds_its_running_job_again(cluster, tmp_path):
 
 def test_dfsph_serve_ray_runs_jobs_on_the_cluster_at_an_address(cluster, tmp_path):
     """The command line: `dfsph serve --ray ADDRESS` joins the running cluster and its queue runs there."""
-    import subprocess
-    import sys
-
-    import httpx
-
-    from tests.test_server_process import free_port
+    from tests.test_server_process import free_port, start_server
 
     address = ray.get_runtime_context().gcs_address
-    port = free_port()
     log = tmp_path / "serve.log"
-    env = os.environ | {"PYTHONPATH": os.getcwd()}
-    with open(log, "wb") as out:
-        proc = subprocess.Popen([sys.executable, "-m", "server.cli", "serve", "--ray", address, "--port", str(port), "--data",
-                                 str(tmp_path / "data"), "--device", "cpu", "--no-viewer", "--log-level", "warning"],
-                                env=env, stdout=out, stderr=out)
+    proc = start_server(tmp_path / "data", free_port(), log, "--ray", address, timeout=90)
     try:
-        c = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=10)
-
-        def health():
-            assert proc.poll() is None, log.read_text()[-3000:]
-            try:
-                return c.get("/health").json()
-            except httpx.TransportError:
-                return None
-
-        h = wait_for(health, lambda h: h is not None, 90)
+        c = proc.client
+        h = c.get("/health").json()
         assert h["device"] == "ray:cpu" and h["worker"]["alive"]
         a = c.post("/jobs", json=tiny(200)).json()["id"]
         done = wait_for(lambda: c.get(f"/jobs/{a}").json(), lambda j: j["status"] == "done", 120)

@@ -7,21 +7,18 @@ Skipped where Ray is not installed (it is the optional extra `ray`; CI installs 
 from __future__ import annotations
 
 import ipaddress
-import os
 import signal
 import subprocess
-import sys
 from contextlib import contextmanager
 
 import pytest
 
 ray = pytest.importorskip("ray")
 
-import httpx  # noqa: E402
 import psutil  # noqa: E402  (Ray ships it)
 
 from tests.server_util import tiny, wait_for  # noqa: E402
-from tests.test_server_process import free_port  # noqa: E402
+from tests.test_server_process import free_port, start_server  # noqa: E402
 
 pytestmark = pytest.mark.timeout(180)
 
@@ -30,32 +27,19 @@ pytestmark = pytest.mark.timeout(180)
 def lab_with_local_ray(tmp_path, *extra: str, env: dict | None = None):
     """A `dfsph serve --ray` process that started its own Ray instance and ran one job on it (so a job worker
     is up); yields the server's process and the lab's port."""
-    port = free_port()
-    log = tmp_path / "serve.log"
-    env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"} | {"PYTHONPATH": os.getcwd()} | (env or {})
-    with open(log, "wb") as out:
-        proc = subprocess.Popen([sys.executable, "-m", "server.cli", "serve", "--ray", "--port", str(port), "--data",
-                                 str(tmp_path / "data"), "--device", "cpu", "--no-viewer", "--log-level", "warning", *extra],
-                                env=env, stdout=out, stderr=out)
+    port, log = free_port(), tmp_path / "serve.log"
+    proc = start_server(tmp_path / "data", port, log, "--ray", *extra, env={"RAY_ADDRESS": None} | (env or {}), timeout=90)
+    ray_processes = []
     try:
-        c = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=10)
-
-        def health():
-            assert proc.poll() is None, log.read_text()[-3000:]
-            try:
-                return c.get("/health").json()
-            except httpx.TransportError:
-                return None
-
-        wait_for(health, lambda h: h is not None, 90, interval=0.2)
+        c = proc.client
         a = c.post("/jobs", json=tiny(20)).json()["id"]
         wait_for(lambda: c.get(f"/jobs/{a}").json(), lambda j: j["status"] == "done", 90, interval=0.2)
         yield proc, port
         proc.terminate()  # a clean stop: the lab shuts its Ray instance down
         assert proc.wait(60) in (0, -signal.SIGTERM), log.read_text()[-3000:]
     finally:
-        ray_processes = psutil.Process(proc.pid).children(recursive=True) if proc.poll() is None else []
         if proc.poll() is None:
+            ray_processes = psutil.Process(proc.pid).children(recursive=True)
             proc.kill()
             proc.wait(10)
         _, left = psutil.wait_procs(ray_processes, timeout=10)  # a server killed leaves its Ray instance behind

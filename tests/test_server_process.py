@@ -31,10 +31,12 @@ def free_port() -> int:
 
 
 def start_server(data: Path, port: int, log: Path, *extra_args: str, env: dict | None = None, healthy: bool = True,
-                 preexec_fn=None, extra: tuple[str, ...] = ()) -> subprocess.Popen:
+                 preexec_fn=None, extra: tuple[str, ...] = (), timeout: float = 60.0) -> subprocess.Popen:
     """`dfsph serve` on `port`; waits until /health answers (200, or any status when not `healthy`).
-    With a `preexec_fn` (resource limits) its output goes to a pipe: a limited process may not grow a file."""
+    With a `preexec_fn` (resource limits) its output goes to a pipe: a limited process may not grow a file.
+    A variable that `env` sets to None is left out of the server's environment."""
     env = os.environ | {"PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")} | (env or {})
+    env = {k: v for k, v in env.items() if v is not None}
     out = subprocess.PIPE if preexec_fn else open(log, "ab")
     proc = subprocess.Popen([sys.executable, "-m", "server.cli", "serve", "--port", str(port), "--data", str(data),
                              "--device", "cpu", "--log-level", "warning", "--no-viewer", *extra_args, *extra], cwd=ROOT, env=env,
@@ -51,7 +53,13 @@ def start_server(data: Path, port: int, log: Path, *extra_args: str, env: dict |
         except httpx.TransportError:
             return False
 
-    wait_for(up, bool, timeout=60, interval=0.1)
+    try:
+        wait_for(up, bool, timeout=timeout, interval=0.1)
+    except BaseException:  # a server that never came up is not left running
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(10)
+        raise
     proc.client = client
     return proc
 

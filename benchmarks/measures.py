@@ -327,6 +327,42 @@ def hydrostatic_profile(spec: dict, s: dict, ctx: Context) -> list[Metric]:
     return out
 
 
-MEASURES = {"step_time": step_time, "whole_run": whole_run, "sphere_force": sphere_force, "as_run": as_run, "dam_error": dam_error,
+# ------------------------------------------------------------------ set-up
+def torus_obj(path, major: float, minor: float, sections: list[int]) -> int:
+    """A closed torus lying in the xz plane, written as OBJ; returns its triangle count."""
+    import trimesh
+
+    m = trimesh.creation.torus(major_radius=major, minor_radius=minor, major_sections=sections[0], minor_sections=sections[1])
+    m.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
+    m.export(str(path))
+    return len(m.faces)
+
+
+def mesh_setup(spec: dict, s: dict, ctx: Context) -> list[Metric]:
+    """The wall time of reading and checking a torus mesh (`sections` → triangles), building the scene around it, and its
+    first step (kernel compilation); then the scene's median step."""
+    import tempfile
+    from pathlib import Path
+
+    path = Path(tempfile.mkdtemp()) / "torus.obj"
+    faces = torus_obj(path, s["major"], s["minor"], s["sections"])
+    spec = merged(spec, {"scene": {"solids": [{"name": "torus", "shape": {"type": "mesh", "path": str(path), "translate": s["at"]}}]}})
+    t0 = time.perf_counter()
+    js = job(spec)  # reads and checks the mesh (closed, oriented, no self-crossing) and the layout
+    t1 = time.perf_counter()
+    sim = Simulation(js, device=ctx.device)  # fills, carves, samples the mesh, Akinci volumes, the model on the device
+    t2 = time.perf_counter()
+    sim.step()
+    t3 = time.perf_counter()
+    t = time_steps(sim, ctx.device, s.get("steps", 10), s.get("warmup", 2), s.get("repeats", 2))
+    info = sim.summary([])
+    return [("mesh_triangles", faces, "", ""), ("fluid_particles", info["particles"]["fluid"], "", ""),
+            ("boundary_particles", info["particles"]["boundary"], "", ""),
+            ("removed_inside", info["setup"]["inside"], "", ""), ("removed_too_close", info["setup"]["too_close"], "", ""),
+            ("validate_s", t1 - t0, "s", "lower"), ("build_s", t2 - t1, "s", "lower"), ("first_step_s", t3 - t2, "s", "lower"),
+            ("setup_s", t2 - t0, "s", "lower"), ("ms_per_step", t.ms_per_step, "ms", "lower")]
+
+
+MEASURES = {"step_time": step_time, "mesh_setup": mesh_setup, "whole_run": whole_run, "sphere_force": sphere_force, "as_run": as_run, "dam_error": dam_error,
             "max_stable_dt": max_stable_dt, "kick": kick, "largest_fit": largest_fit, "surge_front": surge_front,
             "hydrostatic_profile": hydrostatic_profile}

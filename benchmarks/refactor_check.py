@@ -74,9 +74,14 @@ def whole_run(device: str, sim_time: float, warm_start: str, coarse: float) -> t
     return time.perf_counter() - t0, status
 
 
+# every setting the newer scene-derived defaults would fill in, set, so that both checkouts run the same solve
+SPHERE_PARAMS = {"min_density_iterations": 2, "filter_blend": 0.1, "warm_start_clamp": 1.0}
+
+
 def sphere_step(device: str, steps: int, warm_start: str, coarse: float) -> float:
     gc.collect()
-    spec = {"scene": {"kind": "immersed_sphere", "settle_time": 0.03, "spacing": 0.05 * coarse}, "params": {"warm_start": warm_start}}
+    spec = {"scene": {"kind": "immersed_sphere", "settle_time": 0.03, "spacing": 0.05 * coarse},
+            "params": SPHERE_PARAMS | {"warm_start": warm_start}}
     sim = Simulation(JobSpec.model_validate(spec), device=device)
     while sim.time < 0.03 + 1e-9:
         sim.step()

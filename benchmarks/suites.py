@@ -6,7 +6,7 @@ included), from the committed runs its figures replace; the GPU runner packs cas
 
 from __future__ import annotations
 
-from .cases import Case
+from .cases import Case, merged
 
 # The paper's normalisation: every step exactly 12 density and 2 divergence iterations (min = max).
 PINNED = {"min_density_iterations": 12, "max_density_iterations": 12, "min_divergence_iterations": 2, "max_divergence_iterations": 2}
@@ -126,6 +126,10 @@ STRESS = (
 )
 
 # ---------------------------------------------------------------- scale
+# a tank 2 × 0.53 × 1 m of fluid (1.0 M particles at d = 0.01), a mesh solid added by the case (benchmarks/measures.py)
+MESH_TANK = {"kind": "custom", "spacing": 0.01, "container": {"type": "box", "lo": [0, 0, 0], "hi": [2.0, 1.0, 1.0]},
+             "fluids": [{"shape": {"type": "box", "lo": [0, 0, 0], "hi": [2.0, 0.53, 1.0]}}]}
+MESH_TANK_SMALL = merged(MESH_TANK, {"spacing": 0.05})
 SCALE = (
     [timing("dam_288k", DAM_288K, memory=True, per_particle=True, about="the paper's 288 k dam break pinned: the step, the memory")]
     + [timing(f"dam_x{f:g}", {"kind": "dam_break", "spacing": 0.05 * f}, memory=True, per_particle=True, estimate_s=12.0 if f >= 1 else 30.0,
@@ -134,6 +138,11 @@ SCALE = (
     + [Case("largest", "largest_fit", DAM_1M, params=PINNED, settings={"factors": [0.44, 0.4, 0.37, 0.34, 0.32, 0.3]},
             small={"scene": DAM_SMALL, "settings": {"factors": [1.0, 0.9], "steps": 1, "warmup": 1}}, estimate_s=180.0,
             about="the finest dam break that builds on the card")]
+    + [Case("mesh_100k_1M", "mesh_setup", MESH_TANK, params=PINNED,
+            settings={"major": 0.3, "minor": 0.1, "sections": [250, 200], "at": [1.0, 0.25, 0.5]},
+            small={"scene": MESH_TANK_SMALL, "settings": {"major": 0.3, "minor": 0.1, "sections": [24, 12], "at": [1.0, 0.25, 0.5],
+                                                          "steps": 1, "warmup": 1, "repeats": 1}},
+            estimate_s=90.0, about="set-up of a 1 M-particle tank around a 100 k-triangle torus: mesh checks, build, first step")]
 )
 
 # ---------------------------------------------------------------- lab: the server under load
@@ -181,7 +190,7 @@ ACCURACY = [
    for name, edges in BOX_EDGES.items()
 ] + [Case(f"sphere_R{rd}d", "sphere_force", SPHERE | {"radius": rd * 0.05, "box": [2.5, 3.0, 2.5]},
           params={"warm_start": "off", "density_threshold": 1e-4, "divergence_threshold": 1e-3}, settings=SPHERE_ROW,
-          small=SPHERE_SMALL_ROW, estimate_s=8.0, about="the sphere's mean F_y over ρ0gV against R/d") for rd in (4, 6, 10)]
+          small=SPHERE_SMALL_ROW, estimate_s=8.0, about="the sphere's mean F_y over ρ0gV against R/d") for rd in (3, 4, 5, 6, 7, 8, 10, 12, 15)]
 
 # ---------------------------------------------------------------- defaults: a job that sets nothing, against filtered with its derived settings
 SPHERE_CPU = {"kind": "immersed_sphere", "box": [1.8, 2.0, 1.8], "fluid_height": 1.8, "radius": 0.5, "spacing": 0.1, "settle_time": 1.2}
@@ -196,7 +205,7 @@ DEFAULT_SCENES = {  # name: (scene, end time [s], the CI size's scene and end ti
     "column": ({"kind": "hydrostatic", "box": [0.5, 1.0, 0.5], "fluid_height": 0.5, "spacing": 0.05, "settle_time": 0.3}, 0.9,
                TANK_SMALL, 0.05),  # the tests' column (tests/small_scenes.py), settled 0.3 s
 }
-# what was tried against filtered's excess pressure at rest (docs/solver.md), on the CPU scenes only
+# what was tried against filtered's excess pressure at rest (docs/solver.md)
 AT_REST_VARIANTS = (("filtered_settle_off", {"warm_start": "filtered", "settle_warm_start": "off"}),
                     ("filtered_min_density_1", {"warm_start": "filtered", "warm_start_min_density": 1.0}),
                     ("filtered_scale_0.7", {"warm_start": "filtered", "filter_scale": 0.7}))
@@ -205,11 +214,11 @@ DEFAULTS = (
           small={"scene": small, "settings": {"t_end": small_end, "discard": 0}}, estimate_s=12.0 if name == "sphere" else 2.0,
           about="the job as `dfsph run` runs it (settling included): density error, iterations, F_y on the sphere")
      for name, (scene, t_end, small, small_end) in DEFAULT_SCENES.items()
-     for mode, params in DEFAULT_MODES + (AT_REST_VARIANTS if name in ("column", "sphere_cpu", "dam_small") else ())]
+     for mode, params in DEFAULT_MODES + (AT_REST_VARIANTS if name in ("column", "sphere_cpu", "dam_small", "sphere") else ())]
     + [Case(f"dam_288k_5s_{mode}", "whole_run", DAM_288K, params=params, settings={"t_end": 5.0, "repeats": 3, "batch": 50},
             small={"scene": DAM_SMALL, "settings": {"t_end": 0.012, "repeats": 1}}, estimate_s=15.0,
             about="`dfsph run dam_break_288k --time 5`: finished runs and wall time")
-       for mode, params in DEFAULT_MODES]
+       for mode, params in DEFAULT_MODES + AT_REST_VARIANTS[2:]]
 )
 
 SUITES: dict[str, list[Case]] = {"paper": PAPER, "pareto": PARETO, "stress": STRESS, "scale": SCALE, "lab": LAB, "accuracy": ACCURACY,

@@ -32,14 +32,15 @@ class SolveSpec:
 
     name: str  # "density" or "divergence"
     store: str  # the State array of its warm-start store
+    kappa: str  # the State array it sums its κ/ρ in
     clamp: float  # SPlisHSPlasH's warm-start clamp, in the store's units
     threshold: str  # the SolverParams fields of its stop test
     min_iterations: str
     max_iterations: str
 
 
-DENSITY = SolveSpec("density", "ks", WARM_CLAMP_DENSITY, "density_threshold", "min_density_iterations", "max_density_iterations")
-DIVERGENCE = SolveSpec("divergence", "kvs", WARM_CLAMP_DIVERGENCE, "divergence_threshold", "min_divergence_iterations",
+DENSITY = SolveSpec("density", "ks", "kappa", WARM_CLAMP_DENSITY, "density_threshold", "min_density_iterations", "max_density_iterations")
+DIVERGENCE = SolveSpec("divergence", "kvs", "kappa_divergence", WARM_CLAMP_DIVERGENCE, "divergence_threshold", "min_divergence_iterations",
                        "max_divergence_iterations")
 
 
@@ -174,6 +175,7 @@ class DFSPHSolver:
         else:
             self.iterations["divergence"].zero_()
             self.error["divergence"].zero_()
+            self.state.kappa_divergence.zero_()  # the sort wrote its buffer; the read-out adds it
 
     def non_pressure_forces(self, dt: float, settling: bool) -> None:
         """Gravity and XSPH viscosity (and the settling phase's damping) into the velocities."""
@@ -217,13 +219,14 @@ class DFSPHSolver:
                      force=self.force, n_force=self.model.n_probed, stats=self.stats)
 
     def pressure_field(self):
-        """p [Pa] of every slot after the step, from the density solve's Σ κ/ρ = p/ρ² (Shepard-averaged over the
-        fluid neighbours of the step's lists or cells; docs/algorithm.md, "Pressure")."""
+        """p [Pa] of every slot after the step, from both solves' Σ κ/ρ = p/ρ² (Shepard-averaged over the fluid
+        neighbours of the step's lists or cells; docs/algorithm.md, "Pressure")."""
         m, s = self.model, self.state
         if getattr(self, "_pressure", None) is None:  # allocated on the first read: the step does not need it
             self._pressure = wp.zeros(s.capacity, dtype=m.dtype, device=self.device)
         T = m.dtype
-        self._launch("pressure_of", mass=T(m.mass), h=T(m.h), x=s.x, rho=s.rho, kappa=s.kappa, n_active=s.n_active, nb=self.nb,
+        self._launch("pressure_of", mass=T(m.mass), h=T(m.h), x=s.x, rho=s.rho, kappa=s.kappa,
+                     kappa_divergence=s.kappa_divergence, n_active=s.n_active, nb=self.nb,
                      p=self._pressure)
         return self._pressure
 
@@ -234,6 +237,7 @@ class DFSPHSolver:
         rho0 = m.rho0
         density = which is DENSITY
         store = getattr(s, which.store)
+        kappa = getattr(s, which.kappa)
         # the store is Δt-independent: κ/ρ · ρ0Δt² (density) resp. κ/ρ · ρ0Δt (divergence)
         scale = rho0 * dt * dt if density else rho0 * dt
         conv = 1.0 / rho0 if density else dt / rho0  # the mean source in the threshold's units
@@ -244,7 +248,7 @@ class DFSPHSolver:
         stale_at_cap = 0 if self.backend.verify_at_cap else 1
         two_sided = int(ws.two_sided)
         common = dict(mass=T(m.mass), h=T(m.h), bx=m.bx, bpsi=m.bpsi, x=s.x, v=s.v, a=s.a, n_active=s.n_active, nb=self.nb,
-                      dt=T(dt), kappa=s.kappa, two_sided=two_sided, it=it, src=s.src, kr=s.kr, err_sum=self.err_sum)
+                      dt=T(dt), kappa=kappa, two_sided=two_sided, it=it, src=s.src, kr=s.kr, err_sum=self.err_sum)
         if density:
             src_kernel, src_args = "density_source", dict(common, rho0=T(rho0), rho=s.rho)
         else:
@@ -255,7 +259,7 @@ class DFSPHSolver:
 
         def pressure():
             self._launch("apply_pressure", mass=T(m.mass), h=T(m.h), bx=m.bx, bpsi=m.bpsi, bsolid=m.bsolid, x=s.x, kr=s.kr,
-                         n_active=s.n_active, nb=self.nb, dt=T(dt), v=s.v, kappa=s.kappa, force=self.force)
+                         n_active=s.n_active, nb=self.nb, dt=T(dt), v=s.v, kappa=kappa, force=self.force)
 
         def condition(advance: int):
             launch_tiled(self.kernels["solver_condition"], [1], dev, REDUCE_BLOCK,
@@ -274,12 +278,12 @@ class DFSPHSolver:
         if ws.enabled:
             self._launch("warm_start_kr", src=s.src, store=store, n_active=s.n_active, clamp=T(ws.cap(which.clamp)),
                          scale=T(1.0 / scale), factor=T(ws.factor), only_compressed=int(ws.only_compressed), rho=s.rho,
-                         rho_min=T(p.warm_start_min_density * rho0), kr=s.kr, kappa=s.kappa, x=s.x)
+                         rho_min=T(p.warm_start_min_density * rho0), kr=s.kr, kappa=kappa, x=s.x)
             pressure()
             self.err_sum.zero_()
             source()
         else:
-            self._launch("zero_kappa", n_active=s.n_active, kappa=s.kappa)
+            self._launch("zero_kappa", n_active=s.n_active, kappa=kappa)
         it.zero_()
         condition(0)
 
@@ -289,4 +293,4 @@ class DFSPHSolver:
             condition(1)
 
         wp.capture_while(cond, body)
-        self._launch("store_kappa", n_active=s.n_active, kappa=s.kappa, scale=T(scale), blend=T(ws.blend), store=store)
+        self._launch("store_kappa", n_active=s.n_active, kappa=kappa, scale=T(scale), blend=T(ws.blend), store=store)

@@ -687,15 +687,17 @@ def make_dfsph_kernels(dtype, has_boundary: bool, n_probed: int, viscous: bool, 
         h: dtype,
         x: wp.array(dtype=xvec),
         rho: wp.array(dtype=dtype),
-        kappa: wp.array(dtype=dtype),  # Σ κ/ρ = p/ρ² of the last density solve
+        kappa: wp.array(dtype=dtype),  # Σ κ/ρ of the last density solve
+        kappa_divergence: wp.array(dtype=dtype),  # Σ κ/ρ of the last divergence solve (zero when it did not run)
         n_active: wp.array(dtype=wp.int32),
         nb: S,
         # Data out:
         p: wp.array(dtype=dtype),  # [Pa]
     ):
-        # The solvers' κ/ρ is p/ρ² (their velocity update is the SPH pressure force Σ m (p_i/ρ_i² + p_j/ρ_j²) ∇W), so
-        # p_i = κ_i ρ_i; read out as its Shepard average over the fluid neighbours, Σ V_j p_j W_ij / Σ V_j W_ij, which
-        # removes the odd–even layering of h = 2d (docs/algorithm.md, "Pressure")
+        # The solvers' κ/ρ is p/ρ² (their velocity update is the SPH pressure force Σ m (p_i/ρ_i² + p_j/ρ_j²) ∇W), and
+        # both solves apply theirs over the same Δt, so p_i = (κ_i + κ^v_i)/ρ_i · ρ_i²; read out as its Shepard
+        # average over the fluid neighbours, Σ V_j p_j W_ij / Σ V_j W_ij, which removes the odd–even layering of
+        # h = 2d (docs/algorithm.md, "Pressure")
         i = wp.tid()
         if i >= n_active[0]:
             return
@@ -703,7 +705,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, n_probed: int, viscous: bool, 
         q = pos(xi)
         ri = rho[i]
         w = mass_of(xi, mass) / ri * W(zero, h, nb.ktab)
-        num = w * kappa[i] * ri * ri
+        num = w * (kappa[i] + kappa_divergence[i]) * ri * ri
         den = w
         ci = query_cell(q, nb)
         for c in range(NR):
@@ -715,7 +717,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, n_probed: int, viscous: bool, 
                 if fluid_ok(nb, i, j, wp.dot(d, d)):
                     rj = rho[j]
                     wj = mass_of(xj, mass) / rj * W(wp.length(d), h, nb.ktab)
-                    num += wj * kappa[j] * rj * rj
+                    num += wj * (kappa[j] + kappa_divergence[j]) * rj * rj
                     den += wj
         p[i] = num / den
 

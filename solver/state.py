@@ -37,7 +37,7 @@ class State:
         self.a = wp.zeros(n, dtype=dt, device=dev)  # α/ρ = 1/(|Σ m∇W|² + Σ |m∇W|²) [m⁸/kg²]
         self.src = wp.zeros(n, dtype=dt, device=dev)  # solver source: max(ρ* − ρ0, 0) [kg/m³] or max(Dρ/Dt, 0) [kg/(m³ s)]
         self.kr = wp.zeros(n, dtype=dt, device=dev)  # this iteration's κ/ρ = p/ρ² increment [m⁵/(kg s²)]
-        self.kappa = wp.zeros(n, dtype=dt, device=dev)  # Σ κ/ρ over the current solve [m⁵/(kg s²)]
+        self.kappa = wp.zeros(n, dtype=dt, device=dev)  # Σ κ/ρ over the density solve [m⁵/(kg s²)]
         self.keys = wp.zeros(n, dtype=wp.int32, device=dev)  # cell key of the slot this step (n_keys: outside the grid)
         self.rank = wp.zeros(n, dtype=wp.int32, device=dev)  # rank within its cell (counting sort)
         self.perm = wp.zeros(n, dtype=wp.int32, device=dev)  # cell ranges index this permutation of the slots
@@ -53,6 +53,9 @@ class State:
         # the sort's gather buffers, one per travelling array (`rank` serves the keys; `sorted["v"]` is also the
         # non-pressure pass's output, so no array is allocated twice)
         self.sorted = {name: wp.empty_like(getattr(self, name)) for name in TRAVELLING if name != "keys"}
+        # Σ κ/ρ of this step's divergence solve [m⁵/(kg s²)], kept for the pressure read-out: it is the gather
+        # buffer of `kvs`, which the sort uses only before the divergence solve of the same step
+        self.kappa_divergence = self.sorted["kvs"]
 
     @classmethod
     def initial(cls, model, layout: str, fluid: np.ndarray) -> State:

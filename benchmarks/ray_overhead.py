@@ -31,7 +31,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent / "studies"))  # paper_experiments.py, frozen there
 
 from fastapi.testclient import TestClient  # noqa: E402
 from paper_experiments import LEVELS, SCALES, experiments  # noqa: E402

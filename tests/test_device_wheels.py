@@ -13,7 +13,7 @@ ROOT = Path(__file__).resolve().parents[1]
 # stands in for `python3 -m pip download`: one small importable wheel per requirement (and numpy, which the
 # script must leave out); every other python3 call goes to the real interpreter
 FAKE_DOWNLOAD = textwrap.dedent('''
-    import sys, zipfile
+    import os, random, sys, zipfile
     from pathlib import Path
     args, dest, specs = sys.argv[1:], None, []
     valued = {"-d", "--python-version", "--implementation", "--platform"}
@@ -32,6 +32,8 @@ FAKE_DOWNLOAD = textwrap.dedent('''
         with zipfile.ZipFile(whl, "w") as z:
             z.writestr(f"{mod}/__init__.py", f"__version__ = '{version}'\\n")
             z.writestr(f"{mod}/tests/big.bin", "x" * 4096)
+            if name in ("ray", "warp-lang"):  # FAKE_BIG_BYTES of incompressible data, for the cut between the halves
+                z.writestr(f"{mod}/payload.bin", random.randbytes(int(os.environ.get("FAKE_BIG_BYTES", "0"))))
             info = f"{dist}-{version}.dist-info"
             z.writestr(f"{info}/METADATA", f"Metadata-Version: 2.1\\nName: {name}\\nVersion: {version}\\n")
             z.writestr(f"{info}/WHEEL", "Wheel-Version: 1.0\\nGenerator: fake\\nRoot-Is-Purelib: true\\nTag: py3-none-any\\n")
@@ -93,3 +95,13 @@ def test_unknown_options_are_refused_with_the_usage(scratch):
     repo, env = scratch
     r = sh("bash benchmarks/device-wheels.sh --rays", repo, env)
     assert r.returncode == 2 and "--package ray" in r.stderr
+
+
+def test_the_halves_are_cut_so_that_both_calls_carry_about_the_same(scratch):
+    repo, env = scratch
+    r = sh("bash benchmarks/device-wheels.sh --package ray fastapi", repo, env, FAKE_BIG_BYTES=str(200_000))
+    assert r.returncode == 0, r.stderr
+    one, two = repo / ".device" / "ray1", repo / ".device" / "ray2"
+    first = (one / "part00").stat().st_size
+    second = (two / "part01").stat().st_size + sum(w.stat().st_size for w in (two / "wheels").iterdir())
+    assert first > (two / "part01").stat().st_size and abs(first - second) <= 1

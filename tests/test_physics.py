@@ -166,8 +166,8 @@ def test_filtered_with_no_average_and_no_deficit_is_the_papers_warm_start_bit_fo
 
 def test_sphere_offset_gives_the_buoyancy_on_a_radius_it_was_not_fitted_on():
     """shell_offset = 0.06 was fitted on R = 4, 6 and 10 d; on R = 5 d the mean F_y is the buoyancy within 1 %
-    (R = 3 d gives 0.983 and R = 8 d 0.990 on the CPU: docs/solver.md, "The sphere's surface"; GPU radii:
-    benchmarks/sphere_radii.py)."""
+    (R = 3 d gives 0.983 and R = 8 d 0.990 on the CPU: docs/solver.md, "The sphere's surface"; 3–15 d at the paper's
+    spacing: the accuracy suite's sphere_R* cases)."""
     d, R = 0.1, 0.5  # 5 spacings, 4 spacings of fluid around it: 5 208 fluid particles
     side = 2 * R + 8 * d
     scene = {"kind": "immersed_sphere", "box": [side, side + 2 * d, side], "fluid_height": side, "radius": R, "spacing": d,

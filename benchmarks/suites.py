@@ -194,7 +194,9 @@ ACCURACY = [
 
 # ---------------------------------------------------------------- defaults: a job that sets nothing, against filtered with its derived settings
 SPHERE_CPU = {"kind": "immersed_sphere", "box": [1.8, 2.0, 1.8], "fluid_height": 1.8, "radius": 0.5, "spacing": 0.1, "settle_time": 1.2}
-DEFAULT_MODES = (("default", {}), ("filtered", {"warm_start": "filtered"}),
+EVERYWHERE = {"warm_start": "filtered", "warm_start_where": "everywhere"}
+# the job that sets nothing, the former default, and filtered started everywhere or (as by default) where compressed
+DEFAULT_MODES = (("default", {}), ("splishsplash", {"warm_start": "splishsplash"}), ("filtered", EVERYWHERE),
                  ("filtered_compressed", {"warm_start": "filtered", "warm_start_where": "compressed"}))
 DEFAULT_SCENES = {  # name: (scene, end time [s], the CI size's scene and end time)
     "sphere": (SPHERE, 4.0, SPHERE_SMALL, 0.13),
@@ -206,9 +208,9 @@ DEFAULT_SCENES = {  # name: (scene, end time [s], the CI size's scene and end ti
                TANK_SMALL, 0.05),  # the tests' column (tests/small_scenes.py), settled 0.3 s
 }
 # what was tried against filtered's excess pressure at rest (docs/solver.md)
-AT_REST_VARIANTS = (("filtered_settle_off", {"warm_start": "filtered", "settle_warm_start": "off"}),
-                    ("filtered_min_density_1", {"warm_start": "filtered", "warm_start_min_density": 1.0}),
-                    ("filtered_scale_0.7", {"warm_start": "filtered", "filter_scale": 0.7}))
+AT_REST_VARIANTS = (("filtered_settle_off", EVERYWHERE | {"settle_warm_start": "off"}),
+                    ("filtered_min_density_1", EVERYWHERE | {"warm_start_min_density": 1.0}),
+                    ("filtered_scale_0.7", EVERYWHERE | {"filter_scale": 0.7}))
 DEFAULTS = (
     [Case(f"{name}_{mode}", "as_run", scene, params=params, settings={"t_end": t_end, "discard": 10},
           small={"scene": small, "settings": {"t_end": small_end, "discard": 0}}, estimate_s=12.0 if name == "sphere" else 2.0,
@@ -229,7 +231,7 @@ ABOUT = {
     "stress": "the largest stable Δt, long runs, thrown particles, violent initial velocities",
     "scale": "0.1 M to the largest dam break that fits: ms/step, ns and device bytes per particle",
     "lab": "the server's worker under REST pollers and viewer clients",
-    "defaults": "a job that sets nothing against `filtered` with its scene-derived settings, settling included",
+    "defaults": "a job that sets nothing against the former default and filtered started everywhere, settling included",
     "accuracy": "the dam break against Martin & Moyce / Koshizuka & Oka, the hydrostatic column, the sphere's and a box's force against size",
 }
 

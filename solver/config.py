@@ -48,11 +48,12 @@ class SolverParams(_Strict):
     min_divergence_iterations: int = Field(1, ge=0, le=10000, description="divergence solver: minimum iterations")
     max_divergence_iterations: int = Field(100, ge=1, le=10000, description="divergence solver: maximum iterations")
     warm_start: Literal["off", "splishsplash", "paper", "projected", "filtered"] = Field(
-        "splishsplash", description="initial κ of both solvers, from the previous steps' (modes: docs/solver.md)")
+        "filtered", description="initial κ of both solvers, from the previous steps' (modes: docs/solver.md)")
     settle_warm_start: Literal["same", "off"] = Field(
         "same", description="warm start during the scene's settling phase: the same as after it, or none")
     warm_start_where: Literal["mode", "compressed", "everywhere"] = Field(
-        "mode", description="which particles start from the store: the mode's own rule, only compressed (resp. diverging) ones, all")
+        "mode", description="which particles start from the store: the mode's own rule, only compressed (resp. diverging) ones, all "
+        "(filtered: compressed when unset)")
     warm_start_min_density: float = Field(
         0.0, ge=0.0, le=10.0, description="warm-start only particles at least this dense (fraction of ρ0; 0: everywhere)")
     filter_blend: float = Field(

@@ -7,8 +7,10 @@ read back from the store has every field set and is left as it is.
 
 The filtered warm start averages κ over steps so that the pressure field's ringing, a sound wave in
 the tank with a period of about 4H/(n·d) steps (H the fluid's depth, n the density iterations a step,
-d the spacing), does not carry from step to step. A job that asks for it gets SPlisHSPlasH's clamps, and
-in a tank at rest (a scene with a settling phase):
+d the spacing), does not carry from step to step. A job that asks for it (every job that names no warm
+start) gets SPlisHSPlasH's clamps, the store applied only where the solve itself would press (compressed
+particles in the density solve, particles whose density grows in the divergence solve), and in a tank at
+rest (a scene with a settling phase):
 
 - the minimum density iterations n = ⌈H / h⌉ (h = 2d, the support radius): a Jacobi-like iteration
   moves pressure information about one support radius, so n iterations reach the bottom from the free
@@ -30,6 +32,9 @@ FILTER_PERIODS = 10
 # warm_start_clamp for the filtered warm start: SPlisHSPlasH's own clamps, which keep a thrown
 # particle's stored κ from re-injecting energy (docs/solver.md)
 FILTERED_CLAMP = 1.0
+# the filtered warm start starts only the particles the solve itself would press: both solves' sources are
+# one-sided (compression, resp. a density increase), so a start elsewhere is pressure no iteration can take back
+FILTERED_WHERE = "compressed"
 
 
 def fluid_depth(scene) -> float:
@@ -63,6 +68,8 @@ def derived_params(spec, unset: set[str]) -> dict:
     out = {}
     if "warm_start_clamp" in unset:
         out["warm_start_clamp"] = FILTERED_CLAMP
+    if "warm_start_where" in unset:
+        out["warm_start_where"] = FILTERED_WHERE
     if settles(spec.scene):
         depth, d = fluid_depth(spec.scene), spec.scene.spacing
         n = p.min_density_iterations

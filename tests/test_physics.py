@@ -141,21 +141,24 @@ def _violent_tank(params, steps):
 
 
 def test_clamping_the_filtered_store_survives_a_violent_kick():
-    """Unclamped, filtered carries impact pressure into torn-apart particles and explodes; SPlisHSPlasH's clamp (its
-    default) prevents it."""
+    """Unclamped and started everywhere, filtered carries impact pressure into torn-apart particles and explodes;
+    SPlisHSPlasH's clamp prevents it, and so does its scene-derived default (the clamp, started only where compressed)."""
+    everywhere = {"warm_start": "filtered", "warm_start_where": "everywhere"}
     with pytest.raises(SimulationFailed, match="exploded"):
-        _violent_tank({"warm_start": "filtered", "warm_start_clamp": 0.0}, 30)
-    sim = _violent_tank({"warm_start": "filtered"}, 30)
-    assert np.isfinite(sim.snapshot()["x"]).all()
+        _violent_tank(everywhere | {"warm_start_clamp": 0.0}, 30)
+    for params in (everywhere, {"warm_start": "filtered"}):
+        sim = _violent_tank(params, 30)
+        assert np.isfinite(sim.snapshot()["x"]).all()
 
 
 def test_filtered_with_no_average_and_no_deficit_is_the_papers_warm_start_bit_for_bit():
-    """filter_blend = 1 keeps only the newest κ and filter_scale = 1 starts from all of it: the seed paper's warm start.
+    """filter_blend = 1 keeps only the newest κ and filter_scale = 1 starts from all of it (everywhere, unclamped): the seed
+    paper's warm start.
     The default filter (an average, started at 0.9 of it) must then differ from it."""
     scene = {"kind": "dam_break", "box": [1.2, 0.8, 0.4], "fluid": [0.4, 0.4, 0.4], "spacing": 0.05}
     runs = {}
     for name, params in (("paper", {"warm_start": "paper"}), ("unfiltered", {"warm_start": "filtered", "filter_blend": 1.0, "filter_scale": 1.0,
-                                                                            "warm_start_clamp": 0.0}),
+                                                                            "warm_start_clamp": 0.0, "warm_start_where": "everywhere"}),
                          ("filtered", {"warm_start": "filtered"})):
         sim, recs = _run(JobSpec(scene=scene, params=params), 12)
         runs[name] = (sim.snapshot()["x"], [r.density_iterations for r in recs])
@@ -216,7 +219,7 @@ def test_a_fluid_particle_that_crosses_the_sphere_shell_is_put_back_out_and_coun
 def test_exported_pressure_is_in_pascal_and_hydrostatic():
     """`Simulation.pressure` (the viewer's and the exports' pressure) grows with depth at ρ0·g within 3 % in a column at rest,
     away from the walls, whose first fluid layer reads ~2× under the one-layer boundary model (docs/algorithm.md, "Pressure")."""
-    sim = Simulation(JobSpec(scene=tiny_hydrostatic(settle_time=0.3)), device="cpu")  # the default job: splishsplash
+    sim = Simulation(JobSpec(scene=tiny_hydrostatic(settle_time=0.3)), device="cpu")  # the default job
     d, h = 0.05, 0.1
     walls = sim.model.boundary_points
     xs, ps = [], []
@@ -233,4 +236,4 @@ def test_exported_pressure_is_in_pascal_and_hydrostatic():
     bulk = (wall_distance >= h) & (depth > d)  # no boundary neighbour, below the top layer
     slope, _ = np.polyfit(depth[bulk], p[bulk], 1)
     assert abs(slope / (1000.0 * 9.81) - 1.0) < 0.03, slope
-    assert 0.5 * 1000 * 9.81 * 0.5 < p.max() < 3 * 1000 * 9.81 * 0.5  # pascal, not κ's units
+    assert 0.5 * 1000 * 9.81 * 0.5 < p[bulk].max() < 1.5 * 1000 * 9.81 * 0.5  # pascal, not κ's units

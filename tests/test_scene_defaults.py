@@ -34,17 +34,22 @@ def test_filtered_in_a_tank_at_rest_gets_iterations_across_its_depth_and_a_filte
     assert params(PRESETS["immersed_sphere"], warm_start="filtered").min_density_iterations == 25  # H = 2.5 m, h = 0.1 m
 
 
-def test_a_job_that_names_no_warm_start_gets_splishsplash_and_nothing_derived():
+def test_a_job_that_names_no_warm_start_gets_filtered_with_what_its_scene_derives():
     for scene in (PRESETS["immersed_sphere"], PRESETS["hydrostatic"], SPHERE_SMALL, PRESETS["dam_break"]):
         p = params(scene)
-        assert (p.warm_start, p.warm_start_clamp, p.min_density_iterations, p.filter_blend) == ("splishsplash", 0.0, 2, 0.1)
+        assert p == params(scene, warm_start="filtered")
+        assert (p.warm_start, p.warm_start_where, p.warm_start_clamp) == ("filtered", "compressed", 1.0)
+    assert params(PRESETS["immersed_sphere"]).min_density_iterations == 25
+    # a place the job names wins
+    assert params(PRESETS["dam_break"], warm_start_where="everywhere").warm_start_where == "everywhere"
+    assert params(PRESETS["dam_break"], warm_start="splishsplash").warm_start_where == "mode"
 
 
 def test_filtered_in_a_moving_scene_keeps_the_fields_own_minimum_and_blend_and_gets_the_clamp():
     for name in ("dam_break", "dam_break_288k", "dam_break_small"):
         p = params(PRESETS[name], warm_start="filtered")
         assert (p.min_density_iterations, p.min_divergence_iterations, p.filter_blend, p.warm_start_clamp) == (2, 1, 0.1, 1.0)
-        assert params(PRESETS[name]).warm_start == "splishsplash"
+        assert params(PRESETS[name]).warm_start == "filtered"
 
 
 def test_a_value_the_job_sets_wins_and_the_rest_follow_from_it():
@@ -119,8 +124,8 @@ def _column_rise(params) -> float:
 def test_filtered_warm_starting_only_compressed_particles_holds_a_column_at_rest_where_everywhere_lifts_it():
     """Warm-starting particles that are not compressed over-pressures a small tank at rest (docs/solver.md): with the
     filter's store applied everywhere the column rises; started only where compressed, it settles like without warm start."""
-    everywhere = _column_rise({"warm_start": "filtered"})
-    compressed = _column_rise({"warm_start": "filtered", "warm_start_where": "compressed"})
+    everywhere = _column_rise({"warm_start": "filtered", "warm_start_where": "everywhere"})
+    compressed = _column_rise({})  # the default job: filtered, started where compressed
     off = _column_rise({"warm_start": "off"})
     assert everywhere > 0.01  # risen by over 1 %
     assert compressed < 0 and abs(compressed - off) < 0.005  # still compacting, as without warm start

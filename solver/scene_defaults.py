@@ -25,6 +25,7 @@ which a long average would follow late.
 from __future__ import annotations
 
 import math
+import sys
 
 # the store's time constant in ringing periods: an exponential average over k periods passes a
 # sinusoid of that period with a gain of about 1/(2πk) (k = 10: 1.6 %)
@@ -50,14 +51,14 @@ def settles(scene) -> bool:
     return float(getattr(scene, "settle_time", 0.0)) > 0.0
 
 
-def at_rest_iterations(depth: float, spacing: float) -> int:
-    """n = ⌈H / h⌉, h = 2d."""
-    return max(1, math.ceil(depth / (2.0 * spacing) - 1e-9))
+def at_rest_iterations(depth: float, spacing: float, cap: int) -> int:
+    """n = ⌈H / h⌉, h = 2d, at most `cap` (the job's maximum: a tank too deep for it cannot ask more)."""
+    return max(1, min(cap, math.ceil(min(depth / (2.0 * spacing), cap) - 1e-9)))
 
 
 def at_rest_blend(depth: float, spacing: float, iterations: int) -> float:
-    """b = n·d / (FILTER_PERIODS · 4H), at most 1."""
-    return min(1.0, iterations * spacing / (FILTER_PERIODS * 4.0 * depth))
+    """b = n·d / (FILTER_PERIODS · 4H), at most 1 and above 0."""
+    return max(sys.float_info.min, min(1.0, iterations * spacing / (FILTER_PERIODS * 4.0 * depth)))
 
 
 def derived_params(spec, unset: set[str]) -> dict:
@@ -74,7 +75,7 @@ def derived_params(spec, unset: set[str]) -> dict:
         depth, d = fluid_depth(spec.scene), spec.scene.spacing
         n = p.min_density_iterations
         if "min_density_iterations" in unset:
-            n = min(at_rest_iterations(depth, d), p.max_density_iterations)
+            n = at_rest_iterations(depth, d, p.max_density_iterations)
             out["min_density_iterations"] = n
         if "filter_blend" in unset:
             out["filter_blend"] = at_rest_blend(depth, d, max(n, 1))

@@ -129,3 +129,12 @@ def test_filtered_warm_starting_only_compressed_particles_holds_a_column_at_rest
     off = _column_rise({"warm_start": "off"})
     assert everywhere > 0.01  # risen by over 1 %
     assert compressed < 0 and abs(compressed - off) < 0.005  # still compacting, as without warm start
+
+
+def test_a_tank_deeper_than_the_iteration_cap_derives_the_cap_and_a_positive_blend():
+    """A depth of 10²⁹⁹ spacings asks more iterations than the job allows: the derivation stops at its maximum
+    instead of overflowing, and the blend stays a valid weight."""
+    p = params(PRESETS["hydrostatic"] | {"spacing": 1e-300})
+    assert p.min_density_iterations == p.max_density_iterations == 100
+    assert 0.0 < p.filter_blend <= 1.0
+    assert params(PRESETS["hydrostatic"] | {"spacing": 1e-300}, max_density_iterations=7).min_density_iterations == 7

@@ -29,7 +29,7 @@ import warp as wp  # noqa: E402
 from solver import JobSpec, Simulation  # noqa: E402
 from solver.errors import SimulationFailed  # noqa: E402
 
-PINNED = {"min_density_iterations": 12, "max_density_iterations": 12, "min_divergence_iterations": 2, "max_divergence_iterations": 2}
+PINNED = {"warm_start": "splishsplash", "min_density_iterations": 12, "max_density_iterations": 12, "min_divergence_iterations": 2, "max_divergence_iterations": 2}
 
 
 def used_bytes(device: str) -> int:
@@ -54,12 +54,22 @@ def pinned_step(device: str, steps: int, coarse: float) -> tuple[float, float]:
     return ms, per_particle
 
 
+def as_before(params: dict) -> dict:
+    """`params` with the fields a newer checkout derives for `filtered` set to what an older one runs (the store
+    applied everywhere), where the checkout has them."""
+    from solver.config import SolverParams
+
+    if params.get("warm_start") == "filtered" and "warm_start_where" in SolverParams.model_fields:
+        return params | {"warm_start_where": "everywhere"}
+    return params
+
+
 WHOLE_RUN = {"filtered": {"warm_start": "filtered", "warm_start_clamp": 1.0}, "splishsplash": {"warm_start": "splishsplash"}}
 
 
 def whole_run(device: str, sim_time: float, warm_start: str, coarse: float) -> tuple[float, str]:
     gc.collect()
-    spec = {"scene": {"kind": "dam_break", "spacing": 0.0794 * coarse}, "params": WHOLE_RUN[warm_start], "numerics": {"max_ejected": 10},
+    spec = {"scene": {"kind": "dam_break", "spacing": 0.0794 * coarse}, "params": as_before(WHOLE_RUN[warm_start]), "numerics": {"max_ejected": 10},
             "time": sim_time}
     t0 = time.perf_counter()
     sim = Simulation(JobSpec.model_validate(spec), device=device)
@@ -81,7 +91,7 @@ SPHERE_PARAMS = {"min_density_iterations": 2, "filter_blend": 0.1, "warm_start_c
 def sphere_step(device: str, steps: int, warm_start: str, coarse: float) -> float:
     gc.collect()
     spec = {"scene": {"kind": "immersed_sphere", "settle_time": 0.03, "spacing": 0.05 * coarse},
-            "params": SPHERE_PARAMS | {"warm_start": warm_start}}
+            "params": as_before(SPHERE_PARAMS | {"warm_start": warm_start})}
     sim = Simulation(JobSpec.model_validate(spec), device=device)
     while sim.time < 0.03 + 1e-9:
         sim.step()

@@ -8,8 +8,9 @@ from __future__ import annotations
 
 from .cases import Case, merged
 
-# The paper's normalisation: every step exactly 12 density and 2 divergence iterations (min = max).
-PINNED = {"min_density_iterations": 12, "max_density_iterations": 12, "min_divergence_iterations": 2, "max_divergence_iterations": 2}
+# The paper's normalisation: every step exactly 12 density and 2 divergence iterations (min = max), with the warm start
+# its committed rows were taken with (the default before filtered)
+PINNED = {"warm_start": "splishsplash", "min_density_iterations": 12, "max_density_iterations": 12, "min_divergence_iterations": 2, "max_divergence_iterations": 2}
 P = 0.01  # the paper's thresholds are percentages: 0.1 means 0.1 % = 1e-3
 
 DAM_1M = {"kind": "dam_break", "spacing": 0.05}  # 1.1 M fluid + ~420 k boundary particles

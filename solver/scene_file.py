@@ -25,6 +25,7 @@ from .geometry import Box, Cylinder, GeometryError, MeshShape, Shape, Sphere, Tr
 from .geometry.intersect import intersecting_pairs
 
 Vec3 = tuple[float, float, float]
+VertexIndex = Annotated[int, Field(ge=0, lt=2**31)]  # the solver indexes vertices as int32
 CURVED_SHELL_OFFSET = 0.06  # as ImmersedSphere.shell_offset
 BOX_SHELL_OFFSET = 0.025  # interpolated on one cube; how it holds on other sizes: docs/scenes.md
 
@@ -95,7 +96,7 @@ class MeshFile(_Strict):
     path: str | None = Field(None, description="mesh file (OBJ, STL, PLY, OFF); relative paths are relative to the scene file "
                              "(on a server: to its mesh folder)")
     vertices: list[Vec3] | None = Field(None, description="inline mesh: vertex positions [m] (instead of path)")
-    faces: list[tuple[int, int, int]] | None = Field(None, description="inline mesh: triangles as vertex indices")
+    faces: list[tuple[VertexIndex, VertexIndex, VertexIndex]] | None = Field(None, description="inline mesh: triangles as vertex indices")
     scale: float = Field(1.0, gt=0.0, description="factor applied to the mesh's coordinates")
     translate: Vec3 = Field((0.0, 0.0, 0.0), description="offset added after scaling [m]")
 

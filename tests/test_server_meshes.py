@@ -172,6 +172,16 @@ def test_inline_meshes_are_still_accepted(lab):
     assert r.status_code == 201, r.text
 
 
+def test_an_inline_face_index_past_int32_or_negative_is_a_422_naming_the_field(lab):
+    client, _ = lab
+    faces = BALL.faces.tolist()
+    for bad in (2**63, 2**31, -1):
+        inline = {"type": "mesh", "vertices": BALL.vertices.tolist(), "faces": [[0, 1, bad]] + faces}
+        r = client.post("/jobs/estimate", json={"scene": scene_with("x") | {"solids": [{"name": "ball", "shape": inline}]}})
+        assert r.status_code == 422, (bad, r.text)
+        assert "faces" in r.text
+
+
 def test_a_ray_worker_gets_the_meshes_triangles_not_a_path_on_the_head(tmp_path):
     # what RayJobManager sends: a worker on another node has none of the head's files
     path = mesh_files.write(BALL, tmp_path / "ball.obj")

@@ -173,6 +173,16 @@ def immersed_box(edges, d=BOX_D, gap=BOX_GAP, settle=BOX_SETTLE) -> dict:
             "solids": [{"name": "box", "shape": {"type": "box", "lo": lo, "hi": [a + e * d for a, e in zip(lo, edges)]}}]}
 
 
+# A sphere of R = rd spacings at d = 0.1 m with 4 spacings of fluid around it, settled 1.2 s, statistics over 1.2 s
+SPHERE_CPU_D, SPHERE_CPU_MARGIN, SPHERE_CPU_SETTLE, SPHERE_CPU_WINDOW = 0.1, 4, 1.2, 1.2
+
+
+def sphere_in_tank(rd: float, d: float = SPHERE_CPU_D, margin: float = SPHERE_CPU_MARGIN) -> dict:
+    side = 2 * rd * d + 2 * margin * d
+    return {"kind": "immersed_sphere", "box": [side, side + 2 * d, side], "fluid_height": side, "radius": rd * d, "spacing": d,
+            "settle_time": SPHERE_CPU_SETTLE}
+
+
 ACCURACY = [
     Case("surge_martin_moyce", "surge_front", DAM_MM, params={"adaptive_dt": True, "dt": 0.001},
          settings={"spacings": [0.02, 0.01, 0.005], "t_end": 0.55},
@@ -191,7 +201,11 @@ ACCURACY = [
    for name, edges in BOX_EDGES.items()
 ] + [Case(f"sphere_R{rd}d", "sphere_force", SPHERE | {"radius": rd * 0.05, "box": [2.5, 3.0, 2.5]},
           params={"warm_start": "off", "density_threshold": 1e-4, "divergence_threshold": 1e-3}, settings=SPHERE_ROW,
-          small=SPHERE_SMALL_ROW, estimate_s=8.0, about="the sphere's mean F_y over ρ0gV against R/d") for rd in (3, 4, 5, 6, 7, 8, 10, 12, 15)]
+          small=SPHERE_SMALL_ROW, estimate_s=8.0, about="the sphere's mean F_y over ρ0gV against R/d") for rd in (3, 4, 5, 6, 7, 8, 10, 12, 15)
+] + [Case(f"sphere_cpu_R{rd}d", "as_run", sphere_in_tank(rd), settings={"t_end": SPHERE_CPU_SETTLE + SPHERE_CPU_WINDOW, "discard": 10},
+          small={"scene": SPHERE_SMALL, "settings": {"t_end": 0.13, "discard": 0}}, estimate_s=10.0,
+          about="the default job's mean F_y over ρ0gV on radii shell_offset was not fitted on, at the CPU's spacing")
+     for rd in (3, 5, 8)]
 
 # ---------------------------------------------------------------- defaults: a job that sets nothing, against filtered with its derived settings
 SPHERE_CPU = {"kind": "immersed_sphere", "box": [1.8, 2.0, 1.8], "fluid_height": 1.8, "radius": 0.5, "spacing": 0.1, "settle_time": 1.2}

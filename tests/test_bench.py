@@ -155,3 +155,13 @@ def test_the_accuracy_page_tables_each_resolution_and_the_convergence(tmp_path):
     assert 0.0 < by["r0_height_over_initial_T3"] < by["r0_height_over_initial_T1"] <= 1.05  # the column falls
     page = "\n".join(report.convergence({r.metric: r for r in got}))
     assert "## Convergence: surge_martin_moyce" in page and "| 0.033 |" in page and "observed order" in page
+
+
+def test_the_mesh_setup_case_times_checks_build_and_first_step_of_a_tank_around_a_torus(tmp_path):
+    out = tmp_path / "scale.jsonl"
+    assert cli.main(["scale", "--size", "small", "--device", "cpu", "--case", "mesh_100k_1M", "--out", str(out)]) == 0
+    got = {json.loads(x)["metric"].rsplit(".", 1)[1]: json.loads(x)["value"] for x in out.read_text().splitlines()}
+    assert got["mesh_triangles"] == 2 * 24 * 12  # the small case's torus: 24 × 12 sections, two triangles each
+    assert got["removed_inside"] > 0 and got["boundary_particles"] > 0  # the torus was carved out of the fluid and sampled
+    assert got["setup_s"] == pytest.approx(got["validate_s"] + got["build_s"])
+    assert min(got["validate_s"], got["build_s"], got["first_step_s"], got["ms_per_step"]) > 0

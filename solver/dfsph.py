@@ -57,6 +57,7 @@ class Timer:
 class DFSPHSolver:
     def __init__(self, spec: JobSpec, model, state, setup):
         self.spec, self.model, self.state, self.setup = spec, model, state, setup
+        self.stepped = False  # whether a step has been enqueued: the pressure read-out needs one
         self.backend = b = spec.backend
         self.device = dev = model.device
         self.block_dim = b.codegen.block_dim
@@ -110,6 +111,7 @@ class DFSPHSolver:
         if settling and p.settle_warm_start == "off":
             p = p.model_copy(update={"warm_start": "off"})
         ws = warm_start_for(p)
+        self.stepped = True
         self.force.zero_()
         self.speed_front.zero_()
         timer.start()
@@ -224,6 +226,9 @@ class DFSPHSolver:
         m, s = self.model, self.state
         if getattr(self, "_pressure", None) is None:  # allocated on the first read: the step does not need it
             self._pressure = wp.zeros(s.capacity, dtype=m.dtype, device=self.device)
+        if not self.stepped:  # no solve has run since the build (or the resume): no density, no pressure yet
+            self._pressure.zero_()
+            return self._pressure
         T = m.dtype
         self._launch("pressure_of", mass=T(m.mass), h=T(m.h), x=s.x, rho=s.rho, kappa=s.kappa,
                      kappa_divergence=s.kappa_divergence, n_active=s.n_active, nb=self.nb,

@@ -237,3 +237,16 @@ def test_exported_pressure_is_in_pascal_and_hydrostatic():
     slope, _ = np.polyfit(depth[bulk], p[bulk], 1)
     assert abs(slope / (1000.0 * 9.81) - 1.0) < 0.03, slope
     assert 0.5 * 1000 * 9.81 * 0.5 < p[bulk].max() < 1.5 * 1000 * 9.81 * 0.5  # pascal, not κ's units
+
+
+def test_pressure_before_the_first_step_is_zero_not_nan_and_a_resume_reads_it_again_after_one_step():
+    sim = Simulation(JobSpec(scene=tiny_hydrostatic(settle_time=0.0)), device="cpu")
+    assert np.array_equal(sim.pressure()["p"], np.zeros(sim.initial_fluid))
+    for _ in range(5):
+        sim.step()
+    p = sim.pressure()["p"]
+    assert np.isfinite(p).all() and p.max() > 0
+    resumed = Simulation(sim.spec, device="cpu", checkpoint=sim.checkpoint())
+    assert not resumed.pressure()["p"].any()
+    resumed.step()
+    assert np.isfinite(resumed.pressure()["p"]).all()

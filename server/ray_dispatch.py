@@ -212,12 +212,13 @@ class RayJobManager(JobManager):
             elif os.environ.get("RAY_ADDRESS"):
                 ray.init(**kw)  # the cluster at $RAY_ADDRESS: its own `ray start` chose its ports
             elif self.open_ports:
-                ray.init(dashboard_host="0.0.0.0", **kw)
+                # "local": a new instance of its own, never a `ray start` cluster found on this host
+                ray.init(address="local", dashboard_host="0.0.0.0", **kw)
                 log.warning("Ray listens on every interface (open ports): other hosts join it with "
                             "`ray start --address=%s` and its token", ray.get_runtime_context().gcs_address)
             else:
                 with loopback_node():
-                    ray.init(_node_ip_address="127.0.0.1", dashboard_host="127.0.0.1", **kw)
+                    ray.init(address="local", _node_ip_address="127.0.0.1", dashboard_host="127.0.0.1", **kw)
             if threading.current_thread() is threading.main_thread():
                 for sig, handler in saved.items():
                     if handler is not None:

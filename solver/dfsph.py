@@ -221,7 +221,7 @@ class DFSPHSolver:
                      force=self.force, n_force=self.model.n_probed, stats=self.stats)
 
     def pressure_field(self):
-        """p [Pa] of every slot after the step, from both solves' Σ κ/ρ = p/ρ² (Shepard-averaged over the fluid
+        """p [Pa] of every slot after the step (zero before the first), from both solves' Σ κ/ρ = p/ρ² (Shepard-averaged over the fluid
         neighbours of the step's lists or cells; docs/algorithm.md, "Pressure")."""
         m, s = self.model, self.state
         if getattr(self, "_pressure", None) is None:  # allocated on the first read: the step does not need it

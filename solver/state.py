@@ -56,7 +56,6 @@ class State:
         # Σ κ/ρ of this step's divergence solve [m⁵/(kg s²)], kept for the pressure read-out: it is the gather
         # buffer of `kvs`, which the sort uses only before the divergence solve of the same step
         self.kappa_divergence = self.sorted["kvs"]
-        self.kappa_divergence.zero_()  # a read-out before the first step finds no pressure, not uninitialised memory
 
     @classmethod
     def initial(cls, model, layout: str, fluid: np.ndarray) -> State:

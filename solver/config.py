@@ -12,7 +12,7 @@ from typing import Annotated, Literal, Union
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from . import scene_defaults
-from .scene_file import SceneDescription
+from .scene_file import CURVED_SHELL_OFFSET, SceneDescription
 
 Vec3 = tuple[float, float, float]
 
@@ -185,7 +185,8 @@ class ImmersedSphere(_Strict):
     settle_damping: float = Field(
         0.0, ge=0.0, lt=1.0, description="fraction of the velocity removed each step of the settling phase (0: free settling)")
     shell_offset: float = Field(
-        0.06, ge=-0.5, lt=0.5, description="the sphere's particles sit at R − (½ − shell_offset)·d (derivation: docs/solver.md)")
+        CURVED_SHELL_OFFSET, ge=-0.5, lt=0.5,
+        description="the sphere's particles sit at R − (½ − shell_offset)·d (derivation: docs/solver.md)")
     keep_fluid_out: bool = Field(
         True, description="mirror fluid that crossed the sphere's shell back out each step (counted as `returned`)")
 

@@ -26,7 +26,8 @@ from .geometry.intersect import intersecting_pairs
 
 Vec3 = tuple[float, float, float]
 VertexIndex = Annotated[int, Field(ge=0, lt=2**31)]  # the solver indexes vertices as int32
-CURVED_SHELL_OFFSET = 0.06  # as ImmersedSphere.shell_offset
+# the mean of 13 measured deficits of a sphere's effective radius, R = 3–8 d on the CPU: docs/solver.md
+CURVED_SHELL_OFFSET = 0.067
 BOX_SHELL_OFFSET = 0.025  # interpolated on one cube; how it holds on other sizes: docs/scenes.md
 
 
@@ -154,7 +155,7 @@ class SolidSpec(_Strict):
     measure: bool = Field(True, description="measure the force and torque the fluid exerts on it, every step")
     shell_offset: float | None = Field(
         None, ge=-0.5, lt=0.5, description="its boundary particles sit (½ − shell_offset)·d inside its surface [spacings]; "
-        "default 0.025 for a box, 0.06 for curved shapes (docs/scenes.md)"
+        f"default {BOX_SHELL_OFFSET} for a box, {CURVED_SHELL_OFFSET} for curved shapes (docs/scenes.md)"
     )
 
     def offset(self) -> float:

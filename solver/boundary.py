@@ -5,7 +5,7 @@ container's walls, inside a sphere's surface), so the fluid's effective surface 
 one and a sphere of radius R displaces the volume of radius R (the paper places the sphere's
 particles "tangent to the surface on the inside"; SPlisHSPlasH's on-surface sampling makes a
 0.5 m sphere feel the buoyancy of one about half a spacing larger). On a sphere, half a spacing
-leaves the fluid acting on one ~0.067 d smaller, so scenes place its particles `offset` spacings
+leaves the fluid acting on one ~0.066 d smaller, so scenes place its particles `offset` spacings
 further out (`ImmersedSphere.shell_offset`, measured in benchmarks/NOTES.md).
 
 Volumes: V_b = γ / Σ_k W_bk over the particles k of the same solid. Akinci's form has γ = 1; with

@@ -26,8 +26,8 @@ from .geometry.intersect import intersecting_pairs
 
 Vec3 = tuple[float, float, float]
 VertexIndex = Annotated[int, Field(ge=0, lt=2**31)]  # the solver indexes vertices as int32
-# the mean of 13 measured deficits of a sphere's effective radius, R = 3–8 d on the CPU: docs/solver.md
-CURVED_SHELL_OFFSET = 0.067
+# the mean deficit of a sphere's effective radius over 13 CPU runs, R = 3–8 d (0.0664 d): docs/solver.md
+CURVED_SHELL_OFFSET = 0.066
 BOX_SHELL_OFFSET = 0.025  # interpolated on one cube; how it holds on other sizes: docs/scenes.md
 
 

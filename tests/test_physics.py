@@ -75,7 +75,7 @@ def test_explosion_is_reported_as_a_failure_not_garbage():
 
 def test_immersed_sphere_mean_vertical_force_is_the_buoyancy():
     # coarse: R = 6 spacings (the paper's sphere is 10); free settling, then the mean over 0.4 s. With the sphere's particles
-    # at the paper's R − d/2 (shell_offset 0) the mean at R = 6 d is ~3 % low, 0.067 d further out (the default) within 1.5 %
+    # at the paper's R − d/2 (shell_offset 0) the mean at R = 6 d is ~3 % low, 0.066 d further out (the default) within 1.5 %
     # (benchmarks/results/sphere_putbacks_cpu: 0.967 with offset 0 and 0.993 with 0.06, at d = 0.1)
     scene = {"kind": "immersed_sphere", "box": [1.6, 1.6, 1.6], "fluid_height": 1.4, "radius": 0.4, "spacing": 1.6 / 24, "settle_time": 1.2}
     spec = JobSpec(scene=scene, params={"dt": 0.004, "warm_start": "splishsplash"})
@@ -168,7 +168,7 @@ def test_filtered_with_no_average_and_no_deficit_is_the_papers_warm_start_bit_fo
 
 
 def test_sphere_offset_gives_the_buoyancy_with_another_warm_start_and_window():
-    """The default shell_offset (0.067: docs/solver.md, "The sphere's surface") gives the buoyancy within 1 % at
+    """The default shell_offset (0.066: docs/solver.md, "The sphere's surface") gives the buoyancy within 1 % at
     R = 5 d with the SPlisHSPlasH warm start over a 0.4 s window, a job unlike the default-job rows the constant was taken
     from (the accuracy suite's sphere_cpu_R* cases; 3–15 d at the paper's spacing: its sphere_R* cases)."""
     d, R = 0.1, 0.5  # 5 spacings, 4 spacings of fluid around it: 5 208 fluid particles

@@ -158,7 +158,7 @@ LAB = [
 
 # ---------------------------------------------------------------- accuracy: against experiments and theory
 # A box solid fully immersed in a tank at rest, `gap` spacings of fluid on every side and above it (2 d of air over
-# the fluid): sizes other than the 6 d cube BOX_SHELL_OFFSET was fitted on (solver/scene_file.py, docs/scenes.md)
+# the fluid): sizes other than the 6 d cube LATTICE_SHELL_OFFSET was fitted on (solver/scene_file.py, docs/scenes.md)
 BOX_D, BOX_GAP, BOX_SETTLE, BOX_WINDOW = 0.04, 5, 1.0, 0.4  # spacing [m], gap [spacings], settling and statistics [s]
 BOX_EDGES = {"box_4d": (4, 4, 4), "box_6d": (6, 6, 6), "box_8d": (8, 8, 8), "box_10d": (10, 10, 10), "box_8x4x6d": (8, 4, 6)}
 
@@ -171,6 +171,21 @@ def immersed_box(edges, d=BOX_D, gap=BOX_GAP, settle=BOX_SETTLE) -> dict:
             "container": {"type": "box", "lo": [0, 0, 0], "hi": [tank[0], tank[1] + 2 * d, tank[2]]},
             "fluids": [{"name": "water", "shape": {"type": "box", "lo": [0, 0, 0], "hi": tank}}],
             "solids": [{"name": "box", "shape": {"type": "box", "lo": lo, "hi": [a + e * d for a, e in zip(lo, edges)]}}]}
+
+
+# A cylinder alone in such a tank (its sampling and default offset: docs/scenes.md), at the default job's settings
+CYLINDERS = {"cylinder_R3d_H6d": (3, 6, "y"), "cylinder_R5d_H4d_x": (5, 4, "x")}  # radius, height [spacings], axis
+
+
+def immersed_cylinder(radius, height, axis, d=BOX_D, gap=BOX_GAP, settle=BOX_SETTLE) -> dict:
+    edges = [2 * radius] * 3
+    edges["xyz".index(axis)] = height
+    scene = immersed_box(edges, d, gap, settle)
+    lo, hi = scene["solids"][0]["shape"]["lo"], scene["solids"][0]["shape"]["hi"]
+    center = [0.5 * (a + b) for a, b in zip(lo, hi)]
+    scene["solids"] = [{"name": "cylinder", "shape": {"type": "cylinder", "center": center, "radius": radius * d,
+                                                      "height": height * d, "axis": axis}}]
+    return scene
 
 
 # A sphere of R = rd spacings at d = 0.1 m with 4 spacings of fluid around it, settled 1.2 s, statistics over 1.2 s
@@ -199,6 +214,10 @@ ACCURACY = [
           small={"scene": immersed_box((2, 2, 2), d=0.1, gap=1, settle=0.02), "settings": {"t_end": 0.05, "discard": 0}},
           estimate_s=20.0, about="a box solid's mean F_y over ρ0gV with the default shell_offset (settled 1 s, mean over 0.4 s)")
    for name, edges in BOX_EDGES.items()
+] + [Case(name, "as_run", immersed_cylinder(*dims), params={"warm_start": "off", "dt": 0.002}, settings={"t_end": 2 * BOX_SETTLE + 2 * BOX_WINDOW, "discard": 10},
+          small={"scene": immersed_cylinder(2, 2, "y", d=0.1, gap=1, settle=0.02), "settings": {"t_end": 0.05, "discard": 0}},
+          estimate_s=20.0, about="a cylinder's mean F_y over ρ0gV with the default shell_offset (settled 2 s, mean over 0.8 s)")
+     for name, dims in CYLINDERS.items()
 ] + [Case(f"sphere_R{rd}d", "sphere_force", SPHERE | {"radius": rd * 0.05, "box": [2.5, 3.0, 2.5]},
           params={"warm_start": "off", "density_threshold": 1e-4, "divergence_threshold": 1e-3}, settings=SPHERE_ROW,
           small=SPHERE_SMALL_ROW, estimate_s=8.0, about="the sphere's mean F_y over ρ0gV against R/d") for rd in (3, 4, 5, 6, 7, 8, 10, 12, 15)

@@ -28,7 +28,8 @@ Vec3 = tuple[float, float, float]
 VertexIndex = Annotated[int, Field(ge=0, lt=2**31)]  # the solver indexes vertices as int32
 # the mean deficit of a sphere's effective radius over 13 CPU runs, R = 3–8 d (0.0664 d): docs/solver.md
 CURVED_SHELL_OFFSET = 0.066
-BOX_SHELL_OFFSET = 0.025  # interpolated on one cube; how it holds on other sizes: docs/scenes.md
+# boxes and cylinders are sampled as lattices (rows, rings a spacing apart); interpolated on one cube: docs/scenes.md
+LATTICE_SHELL_OFFSET = 0.025
 
 
 class _Strict(BaseModel):
@@ -155,15 +156,15 @@ class SolidSpec(_Strict):
     measure: bool = Field(True, description="measure the force and torque the fluid exerts on it, every step")
     shell_offset: float | None = Field(
         None, ge=-0.5, lt=0.5, description="its boundary particles sit (½ − shell_offset)·d inside its surface [spacings]; "
-        f"default {BOX_SHELL_OFFSET} for a box, {CURVED_SHELL_OFFSET} for curved shapes (docs/scenes.md)"
+        f"default {LATTICE_SHELL_OFFSET} for a box or cylinder, {CURVED_SHELL_OFFSET} for a sphere or mesh (docs/scenes.md)"
     )
 
     def offset(self) -> float:
-        # with the walls' placement (offset 0) solids act a little small: by their edges for a box, their curvature
-        # for the rest (the immersed sphere's finding); measured defaults in docs/scenes.md
+        # with the walls' placement (offset 0) solids act a little small: by their edges for a box or cylinder, by their
+        # curved, scattered sampling for a sphere or mesh (the immersed sphere's finding); measured in docs/scenes.md
         if self.shell_offset is not None:
             return self.shell_offset
-        return BOX_SHELL_OFFSET if self.shape.type == "box" else CURVED_SHELL_OFFSET
+        return LATTICE_SHELL_OFFSET if self.shape.type in ("box", "cylinder") else CURVED_SHELL_OFFSET
 
 
 class SceneDescription(_Strict):

@@ -27,17 +27,18 @@ def custom(**over) -> dict:
 
 def test_two_solids_each_report_force_and_torque():
     spec = JobSpec(scene=custom(solids=[POST, CAN, {"name": "rock", "measure": False,
-                                                       "shape": {"type": "sphere", "center": [0.4, 0.7, 0.2], "radius": 0.08}}]), steps=5)
+                                                       "shape": {"type": "sphere", "center": [0.4, 0.7, 0.2], "radius": 0.08}}]), steps=20)
     sim = Simulation(spec, device="cpu")
-    recs = [sim.step() for _ in range(5)]
+    recs = [sim.step() for _ in range(20)]
     assert set(recs[-1].forces) == {"post", "can"} == set(recs[-1].torques)  # the unmeasured rock has none
     assert sim.model.n_probed == 2
     row = recs[-1].to_row()
     assert {"force_post_y", "force_can_y", "torque_post_z", "torque_can_x"} <= set(row)
     # both feel the fluid from the first steps: the post is pushed down and sideways by the water around it, the can up
+    # once the fluid that fell onto its top at the start has been met by the pressure from below (about 6 steps)
     summary = {s["name"]: s for s in sim.summary(recs)["solids"]}
     assert summary["can"]["buoyancy"] == pytest.approx(1000 * 9.81 * np.pi * 0.01 * 0.2)
-    assert recs[-1].forces["can"][1] > 0 and np.linalg.norm(recs[-1].forces["post"]) > 0
+    assert np.mean([r.forces["can"][1] for r in recs[10:]]) > 0 and np.linalg.norm(recs[-1].forces["post"]) > 0
     info = {s["name"]: s for s in sim.solids_info()}
     assert info["rock"]["measured"] is False and info["rock"]["volume"] == pytest.approx(4 / 3 * np.pi * 0.08**3)
 
@@ -140,7 +141,8 @@ def test_rest_accepts_a_scene_description_and_refuses_a_bad_one(tmp_path):
 
 def test_buoyancy_of_an_immersed_box_cylinder_and_mesh_sphere(tmp_path):
     # three closed solids in one tank at rest (d = 0.08: the cube is 6 d wide, the can's radius 3.1 d, the icosphere's
-    # 3.75 d); free settling for 1 s, then the mean vertical force over 0.3 s against ρ0·g·V of each
+    # 3.75 d); free settling for 1 s, then the mean vertical force over 1 s against ρ0·g·V of each, and no fluid inside
+    # any of them (fluid that got through the can's former sunflower caps weighed on it: −9 % by 4 s)
     ball = mesh_files.write(mesh_files.icosphere(0.3, center=(2.0, 0.6, 0.52), subdivisions=3), tmp_path / "ball.obj")
     solids = [{"name": "cube", "shape": {"type": "box", "lo": [0.16, 0.36, 0.28], "hi": [0.64, 0.84, 0.76]}},
               {"name": "can", "shape": {"type": "cylinder", "center": [1.2, 0.6, 0.52], "radius": 0.25, "height": 0.5}},
@@ -149,10 +151,14 @@ def test_buoyancy_of_an_immersed_box_cylinder_and_mesh_sphere(tmp_path):
              "fluids": [{"shape": {"type": "box", "lo": [0, 0, 0], "hi": [2.4, 1.28, 1.04]}}], "solids": solids, "settle_time": 1.0}
     sim = Simulation(JobSpec(scene=scene, params={"dt": 0.004}), device="cpu")
     recs = []
-    while sim.time < 1.3 - 1e-9:
+    while sim.time < 2.0 - 1e-9:
         recs.append(sim.step())
     out = {s["name"]: s for s in sim.summary(recs)["solids"]}
     volumes = {"cube": 0.48**3, "can": np.pi * 0.25**2 * 0.5, "ball": sim.setup.solids[3].volume}
+    x = sim.snapshot()["x"].astype(np.float64)
+    for solid in sim.setup.solids[1:]:
+        inside, depth = solid.shape.inside_distance(x)
+        assert not np.any(inside & (depth > 0.08)), (solid.name, int(np.sum(inside & (depth > 0.08))))
     assert volumes["ball"] == pytest.approx(4 / 3 * np.pi * 0.3**3, rel=0.02)  # the icosphere's own volume, a little less
     for name, v in volumes.items():
         assert out[name]["buoyancy"] == pytest.approx(1000 * 9.81 * v, rel=1e-9)

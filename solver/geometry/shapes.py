@@ -45,13 +45,19 @@ def fibonacci_sphere(center, radius: float, spacing: float) -> np.ndarray:
     return np.asarray(center, dtype=np.float64) + radius * pts
 
 
-def sunflower_disk(radius: float, spacing: float) -> np.ndarray:
-    """About one point per d² on the disk of this radius, (n, 2)."""
-    n = max(1, int(round(math.pi * radius * radius / (spacing * spacing))))
-    k = np.arange(n) + 0.5
-    r = radius * np.sqrt(k / n)
-    t = math.pi * (3.0 - 5.0**0.5) * k
-    return np.stack([r * np.cos(t), r * np.sin(t)], axis=1)
+def ring_disk(rim: float, spacing: float) -> np.ndarray:
+    """The disk inside a rim ring of this radius as concentric rings about a spacing apart, each staggered by half a
+    step against the one outside it, down to one point at the centre; (n, 2). The rim ring itself is not included.
+    Its widest gap is about a square lattice's, narrower than a sunflower disk's (docs/scenes.md, cylinder caps)."""
+    rings = max(1, int(round(rim / spacing)))
+    step = rim / rings
+    out = []
+    for j in range(1, rings + 1):
+        r = rim - j * step
+        n = max(1, int(round(2.0 * math.pi * r / spacing))) if j < rings else 1
+        t = 2.0 * math.pi * (np.arange(n) + 0.5 * (j % 2)) / n
+        out.append(np.stack([r * np.cos(t), r * np.sin(t)], axis=1))
+    return np.concatenate(out)
 
 
 class Shape:
@@ -181,13 +187,13 @@ class Cylinder(Shape):
         rb, hb = self.radius + shift, self.height + 2.0 * shift
         if rb <= 0 or hb <= 0:
             raise ValueError("cylinder radius and half height must exceed the boundary's inward shift")
-        # the side: rings about a spacing apart, the end rings on the rims; the caps: sunflower disks inside the rims
+        # the side: rings about a spacing apart, the end rings on the rims; the caps: concentric rings inside the rims
         nt = max(6, int(round(2.0 * math.pi * rb / spacing)))
         nh = max(1, int(round(hb / spacing)))
         t = 2.0 * math.pi * (np.arange(nt) + 0.5 * (np.arange(nh + 1)[:, None] % 2)) / nt  # rings staggered by half a step
         z = np.broadcast_to(np.linspace(-0.5 * hb, 0.5 * hb, nh + 1)[:, None], t.shape)
         side = self._frame(rb * np.stack([np.cos(t.ravel()), np.sin(t.ravel())], 1), z.ravel())
-        disk = sunflower_disk(rb - 0.5 * spacing, spacing) if rb > 0.5 * spacing else np.zeros((0, 2))
+        disk = ring_disk(rb, spacing)
         caps = [self._frame(disk, np.full(len(disk), s * 0.5 * hb)) for s in (-1.0, 1.0)]
         return np.concatenate([side, *caps])
 

@@ -9,7 +9,7 @@ import trimesh
 from solver.geometry import Box, Cylinder, GeometryError, MeshShape, Sphere, TriangleMesh, box_mesh, load_mesh
 from solver.geometry.intersect import intersecting_pairs
 from solver.geometry.sampling import poisson_thin, random_surface_points
-from solver.geometry.shapes import MESH_SAMPLE_RADIUS
+from solver.geometry.shapes import MESH_SAMPLE_RADIUS, ring_disk
 from tests import mesh_files
 
 
@@ -198,3 +198,18 @@ def test_filling_a_mesh_volume_gives_its_volume_in_cells():
     assert np.all(np.linalg.norm(f, axis=1) < 0.5)
     # the lattice is origin + (i + ½)·d
     assert np.allclose(np.mod(f / d - 0.5, 1.0) * (np.mod(f / d - 0.5, 1.0) < 0.5), 0.0, atol=1e-9)
+
+
+@pytest.mark.parametrize("rim", [1.2, 2.0, 2.69, 4.4, 10.2])
+def test_a_cylinder_cap_has_no_gap_wider_than_a_square_lattice(rim):
+    # the largest empty circle of the cap (its rings and the side's rim ring) against a square lattice's d/√2 (+5 %);
+    # the former sunflower caps had 0.76–0.85 d, and fluid came through (docs/scenes.md, the cylinder's caps)
+    d = 1.0
+    cap = ring_disk(rim, d)
+    nt = max(6, round(2 * np.pi * rim / d))
+    t = 2 * np.pi * np.arange(nt) / nt
+    points = np.concatenate([cap, rim * np.stack([np.cos(t), np.sin(t)], 1)])
+    g = np.stack(np.meshgrid(np.linspace(-rim, rim, 161), np.linspace(-rim, rim, 161)), -1).reshape(-1, 2)
+    g = g[np.linalg.norm(g, axis=1) < rim]
+    widest = np.sqrt(((g[:, None, :] - points[None]) ** 2).sum(-1)).min(1).max()
+    assert widest < 0.74 * d, widest

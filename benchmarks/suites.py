@@ -224,7 +224,7 @@ ACCURACY = [
 ] + [Case(f"sphere_cpu_R{rd}d", "as_run", sphere_in_tank(rd), settings={"t_end": SPHERE_CPU_SETTLE + SPHERE_CPU_WINDOW, "discard": 10},
           small={"scene": SPHERE_SMALL, "settings": {"t_end": 0.13, "discard": 0}}, estimate_s=10.0,
           about="the default job's mean F_y over ρ0gV against R/d at the CPU's spacing (settled 1.2 s, mean over 1.2 s)")
-     for rd in (3, 4, 5, 6, 7, 8, 10)]
+     for rd in (3, 4, 5, 6, 7, 8, 9, 10, 12)]
 
 # ---------------------------------------------------------------- defaults: a job that sets nothing, against filtered with its derived settings
 SPHERE_CPU = {"kind": "immersed_sphere", "box": [1.8, 2.0, 1.8], "fluid_height": 1.8, "radius": 0.5, "spacing": 0.1, "settle_time": 1.2}

@@ -90,7 +90,8 @@ SPHERE_PARAMS = {"min_density_iterations": 2, "filter_blend": 0.1, "warm_start_c
 
 def sphere_step(device: str, steps: int, warm_start: str, coarse: float) -> float:
     gc.collect()
-    spec = {"scene": {"kind": "immersed_sphere", "settle_time": 0.03, "spacing": 0.05 * coarse},
+    # the shell where the older checkout puts it (its default), so both step over the same boundary particles
+    spec = {"scene": {"kind": "immersed_sphere", "settle_time": 0.03, "spacing": 0.05 * coarse, "shell_offset": 0.06},
             "params": as_before(SPHERE_PARAMS | {"warm_start": warm_start})}
     sim = Simulation(JobSpec.model_validate(spec), device=device)
     while sim.time < 0.03 + 1e-9:

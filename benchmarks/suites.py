@@ -266,7 +266,7 @@ ABOUT = {
     "scale": "0.1 M to the largest dam break that fits: ms/step, ns and device bytes per particle",
     "lab": "the server's worker under REST pollers and viewer clients",
     "defaults": "a job that sets nothing against the former default and filtered started everywhere, settling included",
-    "accuracy": "the dam break against Martin & Moyce / Koshizuka & Oka, the hydrostatic column, the sphere's and a box's force against size",
+    "accuracy": "the dam break against Martin & Moyce / Koshizuka & Oka, the hydrostatic column, the force on a sphere, a box and a cylinder against size",
 }
 
 

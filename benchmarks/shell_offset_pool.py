@@ -10,6 +10,7 @@ placement at R − d/2; the constant is the mean δ over the pool.
 """
 
 import dataclasses
+import re
 import statistics
 import sys
 from pathlib import Path
@@ -26,10 +27,13 @@ def case_name(rd: int, offset: float, window: float) -> str:
     return f"shell_pool_R{rd}d_offset{offset:g}_window{window:g}"
 
 
-def run(offset: float, radii: list[int], window: float = SPHERE_CPU_WINDOW) -> None:
+CASE_NAME = re.compile(r"shell_pool_R(\d+)d_offset([-\d.e]+)_window([\d.e]+)")  # case_name's inverse
+
+
+def run(offset: float, radii: list[int], window: float = SPHERE_CPU_WINDOW, out: Path = POOL) -> None:
     cases = [dataclasses.replace(TEMPLATE, name=case_name(rd, offset, window), scene=sphere_in_tank(rd) | {"shell_offset": offset},
                                  settings=TEMPLATE.settings | {"t_end": SPHERE_CPU_SETTLE + window}) for rd in radii]
-    run_suite("accuracy", cases, "paper", "cpu", POOL, ["shell_offset_pool", "run", str(offset), ",".join(map(str, radii)), str(window)])
+    run_suite("accuracy", cases, "paper", "cpu", out, ["shell_offset_pool", "run", str(offset), ",".join(map(str, radii)), str(window)])
 
 
 def deficits(path: Path = POOL) -> list[tuple[str, float]]:
@@ -37,10 +41,8 @@ def deficits(path: Path = POOL) -> list[tuple[str, float]]:
     out = []
     for row in read(path):
         if row.metric.endswith(".fy_mean_over_buoyancy"):
-            name = row.case
-            rd = int(name.split("_R", 1)[1].split("d_", 1)[0])
-            offset = float(name.split("_offset", 1)[1].split("_", 1)[0])
-            out.append((name, offset + rd * (1.0 - row.value ** (1.0 / 3.0))))
+            rd, offset, _ = CASE_NAME.fullmatch(row.case).groups()
+            out.append((row.case, float(offset) + int(rd) * (1.0 - row.value ** (1.0 / 3.0))))
     return out
 
 

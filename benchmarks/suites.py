@@ -163,29 +163,31 @@ BOX_D, BOX_GAP, BOX_SETTLE, BOX_WINDOW = 0.04, 5, 1.0, 0.4  # spacing [m], gap [
 BOX_EDGES = {"box_4d": (4, 4, 4), "box_6d": (6, 6, 6), "box_8d": (8, 8, 8), "box_10d": (10, 10, 10), "box_8x4x6d": (8, 4, 6)}
 
 
-def immersed_box(edges, d=BOX_D, gap=BOX_GAP, settle=BOX_SETTLE) -> dict:
-    """A custom scene: the box of `edges` spacings (x, y, z) `gap` spacings from the walls, the floor and the free surface."""
+def immersed(edges, solid, d=BOX_D, gap=BOX_GAP, settle=BOX_SETTLE) -> dict:
+    """A custom scene: one solid, `solid(lo, hi)` for its bounding box of `edges` spacings (x, y, z), `gap` spacings
+    from the walls, the floor and the free surface."""
     tank = [(e + 2 * gap) * d for e in edges]
     lo = [gap * d] * 3
     return {"kind": "custom", "spacing": d, "settle_time": settle,
             "container": {"type": "box", "lo": [0, 0, 0], "hi": [tank[0], tank[1] + 2 * d, tank[2]]},
             "fluids": [{"name": "water", "shape": {"type": "box", "lo": [0, 0, 0], "hi": tank}}],
-            "solids": [{"name": "box", "shape": {"type": "box", "lo": lo, "hi": [a + e * d for a, e in zip(lo, edges)]}}]}
+            "solids": [solid(lo, [a + e * d for a, e in zip(lo, edges)])]}
 
 
-# A cylinder alone in such a tank (its sampling and default offset: docs/scenes.md), at the default job's settings
+def immersed_box(edges, d=BOX_D, gap=BOX_GAP, settle=BOX_SETTLE) -> dict:
+    return immersed(edges, lambda lo, hi: {"name": "box", "shape": {"type": "box", "lo": lo, "hi": hi}}, d, gap, settle)
+
+
+# A cylinder alone in such a tank, at the box cases' settings (its sampling and default offset: docs/scenes.md)
 CYLINDERS = {"cylinder_R3d_H6d": (3, 6, "y"), "cylinder_R5d_H4d_x": (5, 4, "x")}  # radius, height [spacings], axis
 
 
 def immersed_cylinder(radius, height, axis, d=BOX_D, gap=BOX_GAP, settle=BOX_SETTLE) -> dict:
     edges = [2 * radius] * 3
     edges["xyz".index(axis)] = height
-    scene = immersed_box(edges, d, gap, settle)
-    lo, hi = scene["solids"][0]["shape"]["lo"], scene["solids"][0]["shape"]["hi"]
-    center = [0.5 * (a + b) for a, b in zip(lo, hi)]
-    scene["solids"] = [{"name": "cylinder", "shape": {"type": "cylinder", "center": center, "radius": radius * d,
-                                                      "height": height * d, "axis": axis}}]
-    return scene
+    return immersed(edges, lambda lo, hi: {"name": "cylinder", "shape": {
+        "type": "cylinder", "center": [0.5 * (a + b) for a, b in zip(lo, hi)], "radius": radius * d, "height": height * d,
+        "axis": axis}}, d, gap, settle)
 
 
 # A sphere of R = rd spacings at d = 0.1 m with 4 spacings of fluid around it, settled 1.2 s, statistics over 1.2 s
@@ -216,7 +218,7 @@ ACCURACY = [
    for name, edges in BOX_EDGES.items()
 ] + [Case(name, "as_run", immersed_cylinder(*dims), params={"warm_start": "off", "dt": 0.002}, settings={"t_end": 2 * BOX_SETTLE + 2 * BOX_WINDOW, "discard": 10},
           small={"scene": immersed_cylinder(2, 2, "y", d=0.1, gap=1, settle=0.02), "settings": {"t_end": 0.05, "discard": 0}},
-          estimate_s=20.0, about="a cylinder's mean F_y over ρ0gV with the default shell_offset (settled 2 s, mean over 0.8 s)")
+          estimate_s=20.0, about="a cylinder's mean F_y over ρ0gV with the default shell_offset (settled 1 s, mean over 1.8 s)")
      for name, dims in CYLINDERS.items()
 ] + [Case(f"sphere_R{rd}d", "sphere_force", SPHERE | {"radius": rd * 0.05, "box": [2.5, 3.0, 2.5]},
           params={"warm_start": "off", "density_threshold": 1e-4, "divergence_threshold": 1e-3}, settings=SPHERE_ROW,

@@ -6,7 +6,7 @@ one and a sphere of radius R displaces the volume of radius R (the paper places 
 particles "tangent to the surface on the inside"; SPlisHSPlasH's on-surface sampling makes a
 0.5 m sphere feel the buoyancy of one about half a spacing larger). On a sphere, half a spacing
 leaves the fluid acting on one ~0.066 d smaller, so scenes place its particles `offset` spacings
-further out (`ImmersedSphere.shell_offset`, measured in benchmarks/NOTES.md).
+further out (`ImmersedSphere.shell_offset`, derived in docs/solver.md).
 
 Volumes: V_b = γ / Σ_k W_bk over the particles k of the same solid. Akinci's form has γ = 1; with
 one layer that over-counts the wall: fluid on a regular grid one spacing from a flat wall starts

@@ -15,7 +15,7 @@ from contextlib import contextmanager
 from contextvars import ContextVar
 from functools import lru_cache
 from pathlib import Path
-from typing import Annotated, Literal, Union
+from typing import Annotated, ClassVar, Literal, Union
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
@@ -42,6 +42,7 @@ Name = Annotated[str, Field(pattern=r"^[A-Za-z0-9_][A-Za-z0-9_.-]{0,39}$", descr
 
 class BoxShape(_Strict):
     type: Literal["box"] = "box"
+    default_shell_offset: ClassVar[float] = LATTICE_SHELL_OFFSET
     lo: Vec3 = Field(description="lower corner [m]")
     hi: Vec3 = Field(description="upper corner [m]")
 
@@ -57,6 +58,7 @@ class BoxShape(_Strict):
 
 class SphereShape(_Strict):
     type: Literal["sphere"] = "sphere"
+    default_shell_offset: ClassVar[float] = CURVED_SHELL_OFFSET
     center: Vec3 = Field(description="centre [m]")
     radius: float = Field(gt=0.0, description="radius [m]")
 
@@ -66,6 +68,7 @@ class SphereShape(_Strict):
 
 class CylinderShape(_Strict):
     type: Literal["cylinder"] = "cylinder"
+    default_shell_offset: ClassVar[float] = LATTICE_SHELL_OFFSET
     center: Vec3 = Field(description="centre [m]")
     radius: float = Field(gt=0.0, description="radius [m]")
     height: float = Field(gt=0.0, description="length along its axis [m]")
@@ -95,6 +98,7 @@ class MeshFile(_Strict):
     """A closed triangle mesh: read from an OBJ/STL/PLY file, or given inline as vertices and faces."""
 
     type: Literal["mesh"] = "mesh"
+    default_shell_offset: ClassVar[float] = CURVED_SHELL_OFFSET
     path: str | None = Field(None, description="mesh file (OBJ, STL, PLY, OFF); relative paths are relative to the scene file "
                              "(on a server: to its mesh folder)")
     vertices: list[Vec3] | None = Field(None, description="inline mesh: vertex positions [m] (instead of path)")
@@ -162,9 +166,7 @@ class SolidSpec(_Strict):
     def offset(self) -> float:
         # with the walls' placement (offset 0) solids act a little small: by their edges for a box or cylinder, by their
         # curved, scattered sampling for a sphere or mesh (the immersed sphere's finding); measured in docs/scenes.md
-        if self.shell_offset is not None:
-            return self.shell_offset
-        return LATTICE_SHELL_OFFSET if self.shape.type in ("box", "cylinder") else CURVED_SHELL_OFFSET
+        return self.shape.default_shell_offset if self.shell_offset is None else self.shell_offset
 
 
 class SceneDescription(_Strict):

@@ -202,14 +202,13 @@ def test_filling_a_mesh_volume_gives_its_volume_in_cells():
 
 @pytest.mark.parametrize("rim", [1.2, 2.0, 2.69, 4.4, 10.2])
 def test_a_cylinder_cap_has_no_gap_wider_than_a_square_lattice(rim):
-    # the largest empty circle of the cap (its rings and the side's rim ring) against a square lattice's d/√2 (+5 %);
-    # the former sunflower caps had 0.76–0.85 d, and fluid came through (docs/scenes.md, the cylinder's caps)
+    # the largest empty circle of the top cap as sampled (its rings and the side's rim ring) against a square lattice's
+    # d/√2 (+5 %); the former sunflower caps had 0.76–0.85 d, and fluid came through (docs/scenes.md, the cylinder's caps)
     d = 1.0
-    cap = ring_disk(rim, d)
-    nt = max(6, round(2 * np.pi * rim / d))
-    t = 2 * np.pi * np.arange(nt) / nt
-    points = np.concatenate([cap, rim * np.stack([np.cos(t), np.sin(t)], 1)])
+    points = Cylinder((0, 0, 0), rim, 4.0, "y").sample_surface(d, 0.0)
+    cap = points[np.isclose(points[:, 1], 2.0)][:, [0, 2]]
+    assert len(cap) > len(ring_disk(rim, d))  # the rim ring is in it
     g = np.stack(np.meshgrid(np.linspace(-rim, rim, 161), np.linspace(-rim, rim, 161)), -1).reshape(-1, 2)
     g = g[np.linalg.norm(g, axis=1) < rim]
-    widest = np.sqrt(((g[:, None, :] - points[None]) ** 2).sum(-1)).min(1).max()
+    widest = np.sqrt(((g[:, None, :] - cap[None]) ** 2).sum(-1)).min(1).max()
     assert widest < 0.74 * d, widest

@@ -17,7 +17,7 @@ pair() {
     t=$(( $(left) - 20 )); [[ $t -gt 40 ]] || return
     label=$([[ $tree == . ]] && echo new || echo old)
     (cd "$tree" && PYTHONPATH=/tmp/site:$PWD timeout $((t < 150 ? t : 150)) python3 benchmarks/refactor_check.py --label $label --time 5 2>&1 \
-      | grep "^$label\." | tee -a "$OUT/pair.log")
+      | tee -a "$OUT/pair-full.txt" | grep "^$label\." | tee -a "$OUT/pair.log")
   done
 }
 for stage in "$@"; do
@@ -28,7 +28,7 @@ for stage in "$@"; do
                  tests/test_gpu.py --junitxml="$OUT/gpu-tests.xml" > "$OUT/gpu-tests.txt" 2>&1; tail -5 "$OUT/gpu-tests.txt" ;;
     *:*) suite=${stage%%:*}; t=$(( $(left) - 10 ))
          [[ $t -gt 30 ]] && timeout $t python3 -m benchmarks "$suite" --device cuda:0 $(echo "${stage#*:}" | tr , '\n' | sed 's/^/--case /') \
-           --out "$OUT/$suite.jsonl" 2>&1 | grep "^$suite\." | tee -a "$OUT/$suite.log" ;;
+           --out "$OUT/$suite.jsonl" 2>&1 | grep "^$suite\." ;;
     *) echo "gpu_checks.sh: unknown stage $stage" >&2 ;;
   esac
 done

@@ -13,8 +13,8 @@ Part `sharing`: `--small-jobs` small jobs (the `tiny` sphere of paper_experiment
 one after another (embedded; Ray with a whole GPU each) against Ray with `--share` of a GPU each
 (1/share of them at once on the card).
 
-    python benchmarks/ray_overhead.py --part tables --device cuda:0 --out benchmarks/results/ray_overhead_h100
-    python benchmarks/ray_overhead.py --part sharing --device cuda:0 --out benchmarks/results/ray_overhead_h100
+    python benchmarks/ray_overhead.py --part tables --device cuda --out benchmarks/results/ray_overhead_h100
+    python benchmarks/ray_overhead.py --part sharing --device cuda --out benchmarks/results/ray_overhead_h100
     python benchmarks/ray_overhead.py --part tables --scale tiny --only table5_off --device cpu --out /tmp/ro   # smoke run
 
 Each part writes <part>.json and <part>.md into --out and prints the table.
@@ -97,7 +97,7 @@ def table(results: list[dict], base: dict) -> list[str]:
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--part", choices=["tables", "sharing"], required=True)
-    ap.add_argument("--device", default="cuda:0")
+    ap.add_argument("--device", default="cuda", help="cuda (on Ray each worker takes the GPU Ray assigns it) or cpu")
     ap.add_argument("--scale", choices=sorted(SCALES), default="paper", help="the Tables' scene (paper_experiments.py)")
     ap.add_argument("--measure", type=float, default=1.0, help="simulated seconds after settling")
     ap.add_argument("--only", default="table5_6,table5_off,table7", help="which of paper_experiments.py's experiments")

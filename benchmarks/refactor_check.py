@@ -59,36 +59,39 @@ def as_before(params: dict) -> dict:
     applied everywhere), where the checkout has them."""
     from solver.config import SolverParams
 
-    if params.get("warm_start") == "filtered" and "warm_start_where" in SolverParams.model_fields:
-        return params | {"warm_start_where": "everywhere"}
+    fields = SolverParams.model_fields
+    if params.get("warm_start") == "filtered" and "warm_start_where" in fields:
+        params = params | {"warm_start_where": "everywhere"}
+    if params.get("warm_start") == "filtered" and "warm_start_min_density" in fields:
+        params = params | {"warm_start_min_density": 0.0}
     return params
 
 
 WHOLE_RUN = {"filtered": {"warm_start": "filtered", "warm_start_clamp": 1.0}, "splishsplash": {"warm_start": "splishsplash"}}
 
 
-def whole_run(device: str, sim_time: float, warm_start: str, coarse: float) -> tuple[float, str]:
+def whole_run(device: str, sim_time: float, warm_start: str, coarse: float) -> tuple[float, str, float]:
     gc.collect()
     spec = {"scene": {"kind": "dam_break", "spacing": 0.0794 * coarse}, "params": as_before(WHOLE_RUN[warm_start]), "numerics": {"max_ejected": 10},
             "time": sim_time}
     t0 = time.perf_counter()
     sim = Simulation(JobSpec.model_validate(spec), device=device)
-    status = "finished"
+    status, its = "finished", []
     try:
         while sim.time < sim_time - 1e-9:
             left = max(1, round((sim_time - sim.time) / sim.params.dt))
-            sim.advance(min(50, left))
+            its += [r.density_iterations for r in sim.advance(min(50, left))]
     except SimulationFailed as e:
         status = f"failed_at_{e.step}"
     wp.synchronize_device(device)
-    return time.perf_counter() - t0, status
+    return time.perf_counter() - t0, status, statistics.mean(its) if its else 0.0
 
 
 # every setting the newer scene-derived defaults would fill in, set, so that both checkouts run the same solve
 SPHERE_PARAMS = {"min_density_iterations": 2, "filter_blend": 0.1, "warm_start_clamp": 1.0}
 
 
-def sphere_step(device: str, steps: int, warm_start: str, coarse: float) -> float:
+def sphere_step(device: str, steps: int, warm_start: str, coarse: float) -> tuple[float, float]:
     gc.collect()
     # the shell where the older checkout puts it (its default), so both step over the same boundary particles
     spec = {"scene": {"kind": "immersed_sphere", "settle_time": 0.03, "spacing": 0.05 * coarse, "shell_offset": 0.06},
@@ -98,7 +101,8 @@ def sphere_step(device: str, steps: int, warm_start: str, coarse: float) -> floa
         sim.step()
     for _ in range(5):
         sim.step()
-    return statistics.median(sim.step().ms_total for _ in range(steps))
+    recs = [sim.step() for _ in range(steps)]
+    return statistics.median(r.ms_total for r in recs), statistics.mean(r.density_iterations for r in recs)
 
 
 def main():
@@ -109,15 +113,19 @@ def main():
     ap.add_argument("--label", default="", help="prefix of every printed name (e.g. main / branch)")
     ap.add_argument("--coarse", type=float, default=1.0, help="every spacing × this (a quick CPU check: 4)")
     a = ap.parse_args()
+    wp.init()  # the memory probe may be the first call into warp
     pre = f"{a.label}." if a.label else ""
     ms, bpp = pinned_step(a.device, a.steps, a.coarse)
     print(f"{pre}pinned_1.1M_step {ms:.4f} ms", flush=True)
     print(f"{pre}device_memory_per_particle {bpp:.1f} B", flush=True)
     for ws in ("filtered", "splishsplash"):
-        wall, status = whole_run(a.device, a.time, ws, a.coarse)
+        wall, status, its = whole_run(a.device, a.time, ws, a.coarse)
         print(f"{pre}whole_288k_{ws}_{a.time:g}s {wall:.3f} s_wall ({status})", flush=True)
+        print(f"{pre}whole_288k_{ws}_density_iterations {its:.3f}", flush=True)
     for ws in ("filtered", "splishsplash"):
-        print(f"{pre}sphere_step_{ws} {sphere_step(a.device, a.steps, ws, a.coarse):.4f} ms", flush=True)
+        ms, its = sphere_step(a.device, a.steps, ws, a.coarse)
+        print(f"{pre}sphere_step_{ws} {ms:.4f} ms", flush=True)
+        print(f"{pre}sphere_density_iterations_{ws} {its:.2f}", flush=True)  # a step's time follows its iterations
 
 
 if __name__ == "__main__":

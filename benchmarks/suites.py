@@ -220,13 +220,18 @@ ACCURACY = [
           small={"scene": immersed_cylinder(2, 2, "y", d=0.1, gap=1, settle=0.02), "settings": {"t_end": 0.05, "discard": 0}},
           estimate_s=20.0, about="a cylinder's mean F_y over ρ0gV with the default shell_offset (settled 1 s, mean over 1.8 s)")
      for name, dims in CYLINDERS.items()
-] + [Case(f"sphere_R{rd}d", "sphere_force", SPHERE | {"radius": rd * 0.05, "box": [2.5, 3.0, 2.5]},
-          params={"warm_start": "off", "density_threshold": 1e-4, "divergence_threshold": 1e-3}, settings=SPHERE_ROW,
-          small=SPHERE_SMALL_ROW, estimate_s=8.0, about="the sphere's mean F_y over ρ0gV against R/d") for rd in (3, 4, 5, 6, 7, 8, 10, 12, 15)
+] + [Case(f"sphere_R{rd}d", "as_run", SPHERE | {"radius": rd * 0.05}, settings={"t_end": SPHERE["settle_time"] + 2.0, "discard": 10},
+          small={"scene": SPHERE_SMALL, "settings": {"t_end": 0.13, "discard": 0}}, estimate_s=12.0,
+          about="the default job's mean F_y over ρ0gV against R/d at the paper's spacing (settled 2 s, mean over 2 s)")
+     for rd in (3, 4, 5, 6, 7, 8, 10, 12, 15)
 ] + [Case(f"sphere_cpu_R{rd}d", "as_run", sphere_in_tank(rd), settings={"t_end": SPHERE_CPU_SETTLE + SPHERE_CPU_WINDOW, "discard": 10},
           small={"scene": SPHERE_SMALL, "settings": {"t_end": 0.13, "discard": 0}}, estimate_s=10.0,
           about="the default job's mean F_y over ρ0gV against R/d at the CPU's spacing (settled 1.2 s, mean over 1.2 s)")
-     for rd in (3, 4, 5, 6, 7, 8, 9, 10, 12)]
+     for rd in (3, 4, 5, 6, 7, 8, 9, 10, 12)
+] + [Case(f"sphere_d005_R{rd}d", "as_run", sphere_in_tank(rd, d=0.05), settings={"t_end": SPHERE_CPU_SETTLE + SPHERE_CPU_WINDOW, "discard": 10},
+          small={"scene": SPHERE_SMALL, "settings": {"t_end": 0.13, "discard": 0}}, estimate_s=6.0,
+          about="the default job's mean F_y over ρ0gV against R/d in the CPU cases' tank (4 d of fluid around), at the paper's spacing")
+     for rd in (3, 4, 5, 6, 7, 8, 10, 12, 15)]
 
 # ---------------------------------------------------------------- defaults: a job that sets nothing, against filtered with its derived settings
 SPHERE_CPU = {"kind": "immersed_sphere", "box": [1.8, 2.0, 1.8], "fluid_height": 1.8, "radius": 0.5, "spacing": 0.1, "settle_time": 1.2}

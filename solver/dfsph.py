@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import warp as wp
 
 from .config import JobSpec, SolverParams
-from .dfsph_kernels import PARTIALS, SKIP_NEVER, make_dfsph_kernels
+from .dfsph_kernels import FORCE_SLOTS, PARTIALS, SKIP_NEVER, make_dfsph_kernels
 from .launch import launch, launch_tiled
 from .neighbors import make_nb_struct, make_neighbor_kernels
 from .stats import make_stats_struct
@@ -75,8 +75,8 @@ class DFSPHSolver:
         self.go_on = {k: wp.zeros(1, dtype=wp.int32, device=dev) for k in ("density", "divergence")}
         self.error = {k: wp.zeros(1, dtype=wp.float64, device=dev) for k in ("density", "divergence")}
         self.overflow = wp.zeros(2, dtype=wp.int32, device=dev)  # largest list count beyond its slots: [0] fluid, [1] boundary
-        # per probed solid s: [2s] its force [N], [2s + 1] its torque about the origin [N·m]
-        self.force = wp.zeros(2 * max(1, model.n_probed), dtype=wp.vec3d, device=dev)
+        # per probed solid s: FORCE_SLOTS partial sums of its force [N], then as many of its torque about the origin [N·m]
+        self.force = wp.zeros(2 * max(1, model.n_probed) * FORCE_SLOTS, dtype=wp.vec3d, device=dev)
         self.Stats = make_stats_struct(model.n_probed)
         self.stats = wp.zeros(1, dtype=self.Stats, device=dev)
         self.nb = self._neighborhood()

@@ -25,6 +25,9 @@ MIN_DIVERGENCE_NEIGHBORS = 20
 # Sums and maxima over all particles go to PARTIALS slots (thread i → slot i % PARTIALS) instead of
 # one address: a million same-address atomics serialise (~1 ms a pass on an H100), spread ones don't.
 PARTIALS = 2048
+# A solid's force and torque go to FORCE_SLOTS partial sums each (fluid particle i → slot i % FORCE_SLOTS), for the same
+# reason: every particle touching the solid adds to them in every solver iteration.
+FORCE_SLOTS = 64
 # Two-sided (projected) updates are under-relaxed both ways: a full Jacobi step both ways overshoots.
 RELAX_TWO_SIDED = 0.5
 # the source kernels' skip_from when no iteration may skip its source pass (above any iteration cap)
@@ -212,6 +215,14 @@ def make_dfsph_kernels(dtype, has_boundary: bool, n_probed: int, viscous: bool, 
         return density_alpha
 
     @wp.func
+    def add_force(force: wp.array(dtype=wp.vec3d), solid: int, i: int, at: vec3, f: vec3):
+        # the force a fluid particle at `at` exerts on a solid, and its moment about the origin: each pair's force lies
+        # along x_i − x_b, so Σ_b x_b × f_b = x_i × Σ_b f_b
+        slot = i % FORCE_SLOTS
+        wp.atomic_add(force, 2 * solid * FORCE_SLOTS + slot, wp.vec3d(f))
+        wp.atomic_add(force, (2 * solid + 1) * FORCE_SLOTS + slot, wp.vec3d(wp.cross(at, f)))
+
+    @wp.func
     def projected_correction(c: dtype, gain: dtype, kappa: dtype, two_sided: int):
         # One Jacobi update of κ/ρ from the constraint value c (compression, or compression rate).
         # One-sided (DFSPH): only c > 0 is corrected. Two-sided (the `projected` warm start): where
@@ -318,7 +329,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, n_probed: int, viscous: bool, 
         # Data out:
         v: wp.array(dtype=vvec),
         kappa: wp.array(dtype=dtype),  # Σ kr over the solve: the warm-start store
-        force: wp.array(dtype=wp.vec3d),  # per probed solid s: [2s] force, [2s + 1] torque about the origin
+        force: wp.array(dtype=wp.vec3d),  # per probed solid s: FORCE_SLOTS partial forces, then as many torques
     ):
         i = wp.tid()
         if i >= n_active[0]:
@@ -348,7 +359,6 @@ def make_dfsph_kernels(dtype, has_boundary: bool, n_probed: int, viscous: bool, 
             if ki != zero:
                 mi = mass_of(xi, mass)
                 fb = vec3()
-                tb = vec3()
                 sid = int(-1)
                 for c in range(NRB):
                     rg = boundary_range(nb, i, ci, c)
@@ -362,19 +372,14 @@ def make_dfsph_kernels(dtype, has_boundary: bool, n_probed: int, viscous: bool, 
                                 s = bsolid[b]
                                 if s >= 0:
                                     if s != sid and sid >= 0:
-                                        wp.atomic_add(force, 2 * sid, wp.vec3d(fb * mi))
-                                        wp.atomic_add(force, 2 * sid + 1, wp.vec3d(tb * mi))
+                                        add_force(force, sid, i, p, fb * mi)
                                         fb = vec3()
-                                        tb = vec3()
                                     sid = s
                                     fb += gb
-                                    # the pair's force lies along x_i − x_b: its moment about the origin, at x_b
-                                    tb += wp.cross(bx[b], gb)
                 if wp.static(probe):
                     if sid >= 0:
                         # reaction on the solid: the opposite of the fluid's momentum change / Δt
-                        wp.atomic_add(force, 2 * sid, wp.vec3d(fb * mi))
-                        wp.atomic_add(force, 2 * sid + 1, wp.vec3d(tb * mi))
+                        add_force(force, sid, i, p, fb * mi)
         vo = v[i]
         v[i] = with_vel(vo, vel(vo) - dv * dt)
         kappa[i] = kappa[i] + ki
@@ -646,7 +651,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, n_probed: int, viscous: bool, 
         it_divergence: wp.array(dtype=wp.int32),
         err_density: wp.array(dtype=wp.float64),
         err_divergence: wp.array(dtype=wp.float64),
-        force: wp.array(dtype=wp.vec3d),  # per probed solid: force, torque about the origin
+        force: wp.array(dtype=wp.vec3d),  # per probed solid: partial forces and torques about the origin (apply_pressure)
         n_force: int,
         # Data out: the step's one host read
         stats: wp.array(dtype=Stats),
@@ -672,8 +677,11 @@ def make_dfsph_kernels(dtype, has_boundary: bool, n_probed: int, viscous: bool, 
             f = s.forces
             t = s.torques
             for k in range(n_force):
-                fk = force[2 * k]
-                tk = force[2 * k + 1]
+                fk = wp.vec3d()
+                tk = wp.vec3d()
+                for slot in range(FORCE_SLOTS):
+                    fk += force[2 * k * FORCE_SLOTS + slot]
+                    tk += force[(2 * k + 1) * FORCE_SLOTS + slot]
                 for c in range(3):
                     f[k, c] = fk[c]
                     t[k, c] = tk[c]

@@ -12,6 +12,9 @@ start) gets SPlisHSPlasH's clamps, the store applied only where the solve itself
 particles in the density solve, particles whose density grows in the divergence solve), and in a tank at
 rest (a scene with a settling phase):
 
+- the store applied to every particle at least SURFACE_DENSITY · ρ0 dense (all but those short of neighbours):
+  at rest the compressed set changes from step to step, and masking the average with it rings;
+
 - the minimum density iterations n = ⌈H / h⌉ (h = 2d, the support radius): a Jacobi-like iteration
   moves pressure information about one support radius, so n iterations reach the bottom from the free
   surface within one step, and the hydrostatic load is carried by each solve rather than by the store;
@@ -36,6 +39,11 @@ FILTERED_CLAMP = 1.0
 # the filtered warm start starts only the particles the solve itself would press: both solves' sources are
 # one-sided (compression, resp. a density increase), so a start elsewhere is pressure no iteration can take back
 FILTERED_WHERE = "compressed"
+# In a tank at rest the store starts every particle but those short of neighbours, so the average's smooth pressure
+# is not masked step by step: a particle more than 1 % below ρ0 is at the free surface or a solid's edge, while a full
+# neighbourhood at rest stays within a few per mille of ρ0, and a bound that close to ρ0 flickers (docs/solver.md)
+AT_REST_WHERE = "everywhere"
+SURFACE_DENSITY = 0.99
 
 
 def fluid_depth(scene) -> float:
@@ -69,9 +77,12 @@ def derived_params(spec, unset: set[str]) -> dict:
     out = {}
     if "warm_start_clamp" in unset:
         out["warm_start_clamp"] = FILTERED_CLAMP
+    at_rest = settles(spec.scene)
     if "warm_start_where" in unset:
-        out["warm_start_where"] = FILTERED_WHERE
-    if settles(spec.scene):
+        out["warm_start_where"] = AT_REST_WHERE if at_rest else FILTERED_WHERE
+    if at_rest and "warm_start_min_density" in unset:
+        out["warm_start_min_density"] = SURFACE_DENSITY
+    if at_rest:
         depth, d = fluid_depth(spec.scene), spec.scene.spacing
         n = p.min_density_iterations
         if "min_density_iterations" in unset:

@@ -12,7 +12,7 @@ from fastapi.testclient import TestClient
 from server.app import create_app
 from solver import JobSpec, Simulation
 from solver.config import PRESETS
-from solver.scene_defaults import fluid_depth
+from solver.scene_defaults import fluid_depth, settles
 
 SPHERE_SMALL = {"kind": "immersed_sphere", "spacing": 0.1, "box": [1.0, 1.0, 1.0], "fluid_height": 0.9, "radius": 0.25,
                 "settle_time": 0.03}
@@ -38,7 +38,9 @@ def test_a_job_that_names_no_warm_start_gets_filtered_with_what_its_scene_derive
     for scene in (PRESETS["immersed_sphere"], PRESETS["hydrostatic"], SPHERE_SMALL, PRESETS["dam_break"]):
         p = params(scene)
         assert p == params(scene, warm_start="filtered")
-        assert (p.warm_start, p.warm_start_where, p.warm_start_clamp) == ("filtered", "compressed", 1.0)
+        at_rest = settles(JobSpec.model_validate({"scene": scene}).scene)  # tanks: all but the free surface start
+        assert (p.warm_start, p.warm_start_where, p.warm_start_clamp, p.warm_start_min_density) == (
+            ("filtered", "everywhere", 1.0, 0.99) if at_rest else ("filtered", "compressed", 1.0, 0.0))
     assert params(PRESETS["immersed_sphere"]).min_density_iterations == 25
     # a place the job names wins
     assert params(PRESETS["dam_break"], warm_start_where="everywhere").warm_start_where == "everywhere"
@@ -121,14 +123,18 @@ def _column_rise(params) -> float:
     return heights[1] / heights[0] - 1.0
 
 
-def test_filtered_warm_starting_only_compressed_particles_holds_a_column_at_rest_where_everywhere_lifts_it():
+def test_filtered_left_off_the_free_surface_holds_a_column_at_rest_where_everywhere_lifts_it():
     """Warm-starting particles that are not compressed over-pressures a small tank at rest (docs/solver.md): with the
-    filter's store applied everywhere the column rises; started only where compressed, it settles like without warm start."""
-    everywhere = _column_rise({"warm_start": "filtered", "warm_start_where": "everywhere"})
-    compressed = _column_rise({})  # the default job: filtered, started where compressed
+    filter's store applied to every particle the column rises; the default job leaves the free surface's particles
+    out (and any other short of neighbours), and started only where compressed it also holds: both settle like without
+    warm start."""
+    everywhere = _column_rise({"warm_start": "filtered", "warm_start_where": "everywhere", "warm_start_min_density": 0.0})
+    default = _column_rise({})  # filtered, every particle at least SURFACE_DENSITY · ρ0 dense
+    compressed = _column_rise({"warm_start_where": "compressed", "warm_start_min_density": 0.0})
     off = _column_rise({"warm_start": "off"})
     assert everywhere > 0.01  # risen by over 1 %
-    assert compressed < 0 and abs(compressed - off) < 0.005  # still compacting, as without warm start
+    for rise in (default, compressed):
+        assert rise < 0 and abs(rise - off) < 0.005  # still compacting, as without warm start
 
 
 def test_a_tank_deeper_than_the_iteration_cap_derives_the_cap_and_a_positive_blend():

@@ -53,9 +53,9 @@ class SolverParams(_Strict):
         "same", description="warm start during the scene's settling phase: the same as after it, or none")
     warm_start_where: Literal["mode", "compressed", "everywhere"] = Field(
         "mode", description="which particles start from the store: the mode's own rule, only compressed (resp. diverging) ones, all "
-        "(filtered: compressed when unset)")
+        "(filtered: compressed when unset, everywhere in a tank at rest)")
     warm_start_min_density: float = Field(
-        0.0, ge=0.0, le=10.0, description="warm-start only particles at least this dense (fraction of ρ0; 0: everywhere)")
+        0.0, ge=0.0, le=10.0, description="warm-start only particles at least this dense (fraction of ρ0; 0: all; filtered at rest: 0.99 when unset)")
     filter_blend: float = Field(
         0.1, gt=0.0, le=1.0, description="filtered warm start: weight of the newest step's κ in the stored average "
         "(a tank at rest: derived from its depth)")

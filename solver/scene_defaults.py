@@ -8,13 +8,13 @@ read back from the store has every field set and is left as it is.
 The filtered warm start averages κ over steps so that the pressure field's ringing, a sound wave in
 the tank with a period of about 4H/(n·d) steps (H the fluid's depth, n the density iterations a step,
 d the spacing), does not carry from step to step. A job that asks for it (every job that names no warm
-start) gets SPlisHSPlasH's clamps, the store applied only where the solve itself would press (compressed
-particles in the density solve, particles whose density grows in the divergence solve), and in a tank at
-rest (a scene with a settling phase):
+start) gets SPlisHSPlasH's clamps, and
 
-- the store applied to every particle at least SURFACE_DENSITY · ρ0 dense (all but those short of neighbours):
-  at rest the compressed set changes from step to step, and masking the average with it rings;
-
+- in a moving scene, the store applied only where the solve itself would press (compressed particles in the
+  density solve, particles whose density grows in the divergence solve);
+- in a tank at rest (a scene with a settling phase), the store applied to every particle at least
+  SURFACE_DENSITY · ρ0 dense (all but those short of neighbours: at rest the compressed set changes from step
+  to step, and masking the average with it rings), and
 - the minimum density iterations n = ⌈H / h⌉ (h = 2d, the support radius): a Jacobi-like iteration
   moves pressure information about one support radius, so n iterations reach the bottom from the free
   surface within one step, and the hydrostatic load is carried by each solve rather than by the store;

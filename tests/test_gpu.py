@@ -4,8 +4,9 @@ the constant-memory kernel table, the padded vec4 loads, fp64 on the GPU against
     pytest -m gpu        (skipped where no CUDA device is present)
 
 Each compares the CUDA path with a reference on the same scene: the CPU run, or the launch-by-launch step. Warp's
-neighbour search counts particles per cell with atomics, so two runs need not sum in the same order; fp32 comparisons
-are bounds well below a spacing, not bit equality.
+neighbour search counts particles per cell with atomics, so two runs need not sum in the same order, and the order's
+rounding grows with the steps (docs/findings.md, "Reproducibility"): a step or two are compared to rounding, longer
+runs by bounds a fraction of a spacing wide and by what the flow as a whole does.
 """
 
 from __future__ import annotations

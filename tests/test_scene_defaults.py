@@ -144,3 +144,29 @@ def test_a_tank_deeper_than_the_iteration_cap_derives_the_cap_and_a_positive_ble
     assert p.min_density_iterations == p.max_density_iterations == 100
     assert 0.0 < p.filter_blend <= 1.0
     assert params(PRESETS["hydrostatic"] | {"spacing": 1e-300}, max_density_iterations=7).min_density_iterations == 7
+
+
+def _sphere_force(params) -> tuple[float, float]:
+    """The CPU sphere (R = 5 d at d = 0.1 m, 4 d of fluid around it) settled 1.2 s with the job's own settings: mean and
+    per-step std of F_y over the next 0.45 s, over ρ0gV."""
+    d, R = 0.1, 0.5
+    side = 2 * R + 8 * d
+    scene = {"kind": "immersed_sphere", "box": [side, side + 2 * d, side], "fluid_height": side, "radius": R, "spacing": d,
+             "settle_time": 1.2}
+    sim = Simulation(JobSpec(scene=scene, params=params), device="cpu")
+    fy = []
+    while sim.time < 1.65 - 1e-9:
+        r = sim.step()
+        if not r.settling:
+            fy.append(r.forces["sphere"][1])
+    buoyancy = next(x["buoyancy"] for x in sim.solids_info() if x.get("buoyancy"))
+    return float(np.mean(fy)) / buoyancy, float(np.std(fy)) / buoyancy
+
+
+def test_at_rest_the_default_start_holds_the_force_on_a_sphere_steadier_than_the_compressed_one():
+    """Masking the filter's average with the compressed set, which changes from step to step at rest, makes the force
+    ring (docs/solver.md, "The at-rest warm start"); the default starts every particle but those short of neighbours."""
+    mean, std = _sphere_force({})
+    mean_c, std_c = _sphere_force({"warm_start_where": "compressed", "warm_start_min_density": 0.0})
+    assert std < 0.5 * std_c, (std, std_c)
+    assert abs(mean - 1.0) < 0.015 and abs(mean_c - 1.0) < 0.03, (mean, mean_c)

@@ -235,10 +235,11 @@ ACCURACY = [
 
 # ---------------------------------------------------------------- defaults: a job that sets nothing, against filtered with its derived settings
 SPHERE_CPU = {"kind": "immersed_sphere", "box": [1.8, 2.0, 1.8], "fluid_height": 1.8, "radius": 0.5, "spacing": 0.1, "settle_time": 1.2}
-EVERYWHERE = {"warm_start": "filtered", "warm_start_where": "everywhere"}
+# the store started everywhere, or where compressed, with no density bound (a tank at rest would derive 0.99)
+EVERYWHERE = {"warm_start": "filtered", "warm_start_where": "everywhere", "warm_start_min_density": 0.0}
 # the job that sets nothing, the former default, and filtered started everywhere or (as by default) where compressed
 DEFAULT_MODES = (("default", {}), ("splishsplash", {"warm_start": "splishsplash"}), ("filtered", EVERYWHERE),
-                 ("filtered_compressed", {"warm_start": "filtered", "warm_start_where": "compressed"}))
+                 ("filtered_compressed", {"warm_start": "filtered", "warm_start_where": "compressed", "warm_start_min_density": 0.0}))
 DEFAULT_SCENES = {  # name: (scene, end time [s], the CI size's scene and end time)
     "sphere": (SPHERE, 4.0, SPHERE_SMALL, 0.13),
     "sphere_cpu": (SPHERE_CPU, 2.1, SPHERE_SMALL, 0.13),
@@ -252,12 +253,15 @@ DEFAULT_SCENES = {  # name: (scene, end time [s], the CI size's scene and end ti
 AT_REST_VARIANTS = (("filtered_settle_off", EVERYWHERE | {"settle_warm_start": "off"}),
                     ("filtered_min_density_1", EVERYWHERE | {"warm_start_min_density": 1.0}),
                     ("filtered_scale_0.7", EVERYWHERE | {"filter_scale": 0.7}))
+# the at-rest default's density bound against others (docs/solver.md, "The at-rest warm start")
+AT_REST_BOUNDS = tuple((f"filtered_min_density_{b:g}", EVERYWHERE | {"warm_start_min_density": b}) for b in (0.95, 0.98, 0.995, 0.999))
 DEFAULTS = (
     [Case(f"{name}_{mode}", "as_run", scene, params=params, settings={"t_end": t_end, "discard": 10},
           small={"scene": small, "settings": {"t_end": small_end, "discard": 0}}, estimate_s=12.0 if name == "sphere" else 2.0,
           about="the job as `dfsph run` runs it (settling included): density error, iterations, F_y on the sphere")
      for name, (scene, t_end, small, small_end) in DEFAULT_SCENES.items()
-     for mode, params in DEFAULT_MODES + (AT_REST_VARIANTS if name in ("column", "sphere_cpu", "dam_small", "sphere") else ())]
+     for mode, params in DEFAULT_MODES + (AT_REST_VARIANTS if name in ("column", "sphere_cpu", "dam_small", "sphere") else ())
+     + (AT_REST_BOUNDS if name in ("sphere_cpu", "sphere") else ())]
     + [Case(f"dam_288k_5s_{mode}", "whole_run", DAM_288K, params=params, settings={"t_end": 5.0, "repeats": 3, "batch": 50},
             small={"scene": DAM_SMALL, "settings": {"t_end": 0.012, "repeats": 1}}, estimate_s=15.0,
             about="`dfsph run dam_break_288k --time 5`: finished runs and wall time")

@@ -19,11 +19,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 from benchmarks.measures import Context, as_run  # noqa: E402
 from benchmarks.suites import SPHERE  # noqa: E402
 
-EVERY = {"warm_start": "filtered", "warm_start_where": "everywhere"}
+# every setting spelled out that the scene would now derive: the rows of 2026-12-21 ran before the at-rest bound existed
+EVERY = {"warm_start": "filtered", "warm_start_where": "everywhere", "warm_start_min_density": 0.0}
+COMPRESSED = {"warm_start": "filtered", "warm_start_where": "compressed", "warm_start_min_density": 0.0}
 OFF_SETTLE = {"settle_warm_start": "off"}
 VARIANTS = {
-    "compressed": {},
-    "compressed_settle_off": OFF_SETTLE,
+    "compressed": COMPRESSED,
+    "compressed_settle_off": COMPRESSED | OFF_SETTLE,
     "everywhere": EVERY,
     "everywhere_settle_off": EVERY | OFF_SETTLE,
     "everywhere_md099": EVERY | {"warm_start_min_density": 0.99},

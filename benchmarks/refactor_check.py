@@ -59,12 +59,10 @@ def as_before(params: dict) -> dict:
     applied everywhere), where the checkout has them."""
     from solver.config import SolverParams
 
-    fields = SolverParams.model_fields
-    if params.get("warm_start") == "filtered" and "warm_start_where" in fields:
-        params = params | {"warm_start_where": "everywhere"}
-    if params.get("warm_start") == "filtered" and "warm_start_min_density" in fields:
-        params = params | {"warm_start_min_density": 0.0}
-    return params
+    if params.get("warm_start") != "filtered":
+        return params
+    older = {"warm_start_where": "everywhere", "warm_start_min_density": 0.0}
+    return params | {k: v for k, v in older.items() if k in SolverParams.model_fields}
 
 
 WHOLE_RUN = {"filtered": {"warm_start": "filtered", "warm_start_clamp": 1.0}, "splishsplash": {"warm_start": "splishsplash"}}

@@ -237,9 +237,10 @@ ACCURACY = [
 SPHERE_CPU = {"kind": "immersed_sphere", "box": [1.8, 2.0, 1.8], "fluid_height": 1.8, "radius": 0.5, "spacing": 0.1, "settle_time": 1.2}
 # the store started everywhere, or where compressed, with no density bound (a tank at rest would derive 0.99)
 EVERYWHERE = {"warm_start": "filtered", "warm_start_where": "everywhere", "warm_start_min_density": 0.0}
+COMPRESSED = {"warm_start": "filtered", "warm_start_where": "compressed", "warm_start_min_density": 0.0}
 # the job that sets nothing, the former default, and filtered started everywhere or (as by default) where compressed
 DEFAULT_MODES = (("default", {}), ("splishsplash", {"warm_start": "splishsplash"}), ("filtered", EVERYWHERE),
-                 ("filtered_compressed", {"warm_start": "filtered", "warm_start_where": "compressed", "warm_start_min_density": 0.0}))
+                 ("filtered_compressed", COMPRESSED))
 DEFAULT_SCENES = {  # name: (scene, end time [s], the CI size's scene and end time)
     "sphere": (SPHERE, 4.0, SPHERE_SMALL, 0.13),
     "sphere_cpu": (SPHERE_CPU, 2.1, SPHERE_SMALL, 0.13),

@@ -39,9 +39,9 @@ FILTERED_CLAMP = 1.0
 # the filtered warm start starts only the particles the solve itself would press: both solves' sources are
 # one-sided (compression, resp. a density increase), so a start elsewhere is pressure no iteration can take back
 FILTERED_WHERE = "compressed"
-# In a tank at rest the store starts every particle but those short of neighbours, so the average's smooth pressure
-# is not masked step by step: a particle more than 1 % below ρ0 is at the free surface or a solid's edge, while a full
-# neighbourhood at rest stays within a few per mille of ρ0, and a bound that close to ρ0 flickers (docs/solver.md)
+# a tank at rest starts the store everywhere but on particles less dense than SURFACE_DENSITY · ρ0 (the top layers
+# are): 0.95–0.99 measured alike on the paper's sphere, 0.995 and above cut into the bulk and ring, and of 0.95, 0.98
+# and 0.99 only the last two hold the three-solid test tank within 2 % (docs/solver.md, "The at-rest warm start")
 AT_REST_WHERE = "everywhere"
 SURFACE_DENSITY = 0.99
 
@@ -80,9 +80,9 @@ def derived_params(spec, unset: set[str]) -> dict:
     at_rest = settles(spec.scene)
     if "warm_start_where" in unset:
         out["warm_start_where"] = AT_REST_WHERE if at_rest else FILTERED_WHERE
-    if at_rest and "warm_start_min_density" in unset:
-        out["warm_start_min_density"] = SURFACE_DENSITY
     if at_rest:
+        if "warm_start_min_density" in unset:
+            out["warm_start_min_density"] = SURFACE_DENSITY
         depth, d = fluid_depth(spec.scene), spec.scene.spacing
         n = p.min_density_iterations
         if "min_density_iterations" in unset:

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
+from benchmarks.suites import sphere_in_tank
 from server.app import create_app
 from solver import JobSpec, Simulation
 from solver.config import PRESETS
@@ -149,11 +150,7 @@ def test_a_tank_deeper_than_the_iteration_cap_derives_the_cap_and_a_positive_ble
 def _sphere_force(params) -> tuple[float, float]:
     """The CPU sphere (R = 5 d at d = 0.1 m, 4 d of fluid around it) settled 1.2 s with the job's own settings: mean and
     per-step std of F_y over the next 0.45 s, over ρ0gV."""
-    d, R = 0.1, 0.5
-    side = 2 * R + 8 * d
-    scene = {"kind": "immersed_sphere", "box": [side, side + 2 * d, side], "fluid_height": side, "radius": R, "spacing": d,
-             "settle_time": 1.2}
-    sim = Simulation(JobSpec(scene=scene, params=params), device="cpu")
+    sim = Simulation(JobSpec(scene=sphere_in_tank(5), params=params), device="cpu")
     fy = []
     while sim.time < 1.65 - 1e-9:
         r = sim.step()

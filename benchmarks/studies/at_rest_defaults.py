@@ -17,11 +17,10 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from benchmarks.measures import Context, as_run  # noqa: E402
-from benchmarks.suites import SPHERE  # noqa: E402
+from benchmarks.suites import COMPRESSED, SPHERE  # noqa: E402
+from benchmarks.suites import EVERYWHERE as EVERY  # noqa: E402
 
-# every setting spelled out that the scene would now derive: the rows of 2026-12-21 ran before the at-rest bound existed
-EVERY = {"warm_start": "filtered", "warm_start_where": "everywhere", "warm_start_min_density": 0.0}
-COMPRESSED = {"warm_start": "filtered", "warm_start_where": "compressed", "warm_start_min_density": 0.0}
+# EVERY and COMPRESSED spell out the bound a scene at rest now derives: the rows of 2026-12-21 ran before it existed
 OFF_SETTLE = {"settle_warm_start": "off"}
 VARIANTS = {
     "compressed": COMPRESSED,

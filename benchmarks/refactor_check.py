@@ -68,21 +68,27 @@ def as_before(params: dict) -> dict:
 WHOLE_RUN = {"filtered": {"warm_start": "filtered", "warm_start_clamp": 1.0}, "splishsplash": {"warm_start": "splishsplash"}}
 
 
-def whole_run(device: str, sim_time: float, warm_start: str, coarse: float) -> tuple[float, str, float]:
+def whole_run(device: str, sim_time: float, warm_start: str, coarse: float) -> dict:
+    """The run's wall time with set-up, split into the set-up, the steps' wall time and their GPU time (the sum of
+    the steps' own timings), so that a difference between two checkouts can be placed."""
     gc.collect()
     spec = {"scene": {"kind": "dam_break", "spacing": 0.0794 * coarse}, "params": as_before(WHOLE_RUN[warm_start]), "numerics": {"max_ejected": 10},
             "time": sim_time}
     t0 = time.perf_counter()
     sim = Simulation(JobSpec.model_validate(spec), device=device)
-    status, its = "finished", []
+    wp.synchronize_device(device)
+    t_setup = time.perf_counter()
+    status, recs = "finished", []
     try:
         while sim.time < sim_time - 1e-9:
             left = max(1, round((sim_time - sim.time) / sim.params.dt))
-            its += [r.density_iterations for r in sim.advance(min(50, left))]
+            recs += sim.advance(min(50, left))
     except SimulationFailed as e:
         status = f"failed_at_{e.step}"
     wp.synchronize_device(device)
-    return time.perf_counter() - t0, status, statistics.mean(its) if its else 0.0
+    t_end = time.perf_counter()
+    return {"wall": t_end - t0, "status": status, "setup": t_setup - t0, "steps_wall": t_end - t_setup, "steps": len(recs),
+            "steps_gpu": sum(r.ms_total for r in recs) / 1000, "its": statistics.mean(r.density_iterations for r in recs) if recs else 0.0}
 
 
 # every setting the newer scene-derived defaults would fill in, set, so that both checkouts run the same solve
@@ -117,9 +123,12 @@ def main():
     print(f"{pre}pinned_1.1M_step {ms:.4f} ms", flush=True)
     print(f"{pre}device_memory_per_particle {bpp:.1f} B", flush=True)
     for ws in ("filtered", "splishsplash"):
-        wall, status, its = whole_run(a.device, a.time, ws, a.coarse)
-        print(f"{pre}whole_288k_{ws}_{a.time:g}s {wall:.3f} s_wall ({status})", flush=True)
-        print(f"{pre}whole_288k_{ws}_density_iterations {its:.3f}", flush=True)
+        w = whole_run(a.device, a.time, ws, a.coarse)
+        print(f"{pre}whole_288k_{ws}_{a.time:g}s {w['wall']:.3f} s_wall ({w['status']})", flush=True)
+        print(f"{pre}whole_288k_{ws}_setup {w['setup']:.3f} s", flush=True)
+        print(f"{pre}whole_288k_{ws}_steps_wall {w['steps_wall']:.3f} s ({w['steps']} steps)", flush=True)
+        print(f"{pre}whole_288k_{ws}_steps_gpu {w['steps_gpu']:.3f} s", flush=True)
+        print(f"{pre}whole_288k_{ws}_density_iterations {w['its']:.3f}", flush=True)
     for ws in ("filtered", "splishsplash"):
         ms, its = sphere_step(a.device, a.steps, ws, a.coarse)
         print(f"{pre}sphere_step_{ws} {ms:.4f} ms", flush=True)

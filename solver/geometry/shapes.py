@@ -108,6 +108,20 @@ class Box(Shape):
     def bounds(self):
         return self.lo.copy(), self.hi.copy()
 
+    def inside_distance(self, points, device="cpu"):
+        # the nearest face's distance, exact inside; the general formula only for the few points outside (the
+        # lattice of a tank lies inside it, and this runs on every fluid particle at set-up)
+        p = np.asarray(points, dtype=np.float64)
+        depth = None
+        for axis, column in enumerate(p.T):  # column by column: numpy reduces a 3-wide axis slowly
+            gap = np.minimum(column - self.lo[axis], self.hi[axis] - column)
+            depth = gap if depth is None else np.minimum(depth, gap, out=depth)
+        inside = depth > 0.0
+        outside = ~inside
+        if outside.any():
+            depth[outside] = np.abs(self.signed_distance(p[outside]))
+        return inside, depth
+
     def signed_distance(self, points):
         c, half = 0.5 * (self.lo + self.hi), 0.5 * (self.hi - self.lo)
         q = np.abs(np.asarray(points, dtype=np.float64) - c) - half

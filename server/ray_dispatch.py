@@ -327,6 +327,20 @@ class RayJobManager(JobManager):
                     self._new_worker(self.gpus_per_job if self._kind == "GPU" else 1.0)
         super().start()
 
+    def wait_ready(self, timeout: float = 120.0) -> float:
+        """Wait until every worker started so far answers (the one that starts with the lab has imported Warp and
+        initialised CUDA); the seconds waited. Raises TimeoutError after `timeout`."""
+        import ray
+
+        t0 = time.monotonic()
+        with self._cv:
+            handles = [w.handle for w in self._workers.values()]
+        try:
+            ray.get([h.info.remote() for h in handles], timeout=timeout)
+        except ray.exceptions.GetTimeoutError as e:
+            raise TimeoutError(f"the Ray workers did not answer within {timeout:.0f} s") from e
+        return time.monotonic() - t0
+
     def stop(self, timeout: float = 30.0) -> None:
         """Checkpoint every running job (`interrupted`, resumable), end the workers, disconnect."""
         import ray

@@ -15,6 +15,14 @@ from .stats import Counters
 TRAVELLING = ("x", "v", "ks", "kvs", "pid", "keys")
 
 
+def with_w(xyz: np.ndarray, w: float, dtype) -> np.ndarray:
+    """(n, 4) rows (x, y, z, w) already in the arrays' precision, so that the upload converts nothing."""
+    out = np.empty((len(xyz), 4), dtype=wp.dtype_to_numpy(dtype))
+    out[:, :3] = xyz
+    out[:, 3] = w
+    return out
+
+
 class State:
     """Arrays of one fluid (see each attribute's comment: unit, shape)."""
 
@@ -24,8 +32,8 @@ class State:
         n = self.capacity = len(x0)
         if layout != "vec3":  # x.w: the mass (vec4) or κ/ρ (vec4_kappa); v.w: the density, written by density_alpha
             self.xvec = self.vvec = wp.types.vector(4, dt)
-            x0 = np.concatenate([x0, np.full((n, 1), model.mass if layout == "vec4" else 0.0)], axis=1)
-            v0 = np.concatenate([v0, np.zeros((n, 1))], axis=1)
+            x0 = with_w(x0, model.mass if layout == "vec4" else 0.0, dt)
+            v0 = with_w(v0, 0.0, dt)
         else:
             self.xvec = self.vvec = model.vec3
         self.x = wp.array(x0, dtype=self.xvec, device=dev)  # position [m] (.w: see the module docstring)

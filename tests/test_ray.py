@@ -79,6 +79,16 @@ def test_experiment_runs_over_two_workers_to_the_end(lab):
         assert client.get(f"/jobs/{ids[1]}/export?format={fmt}").status_code == 200, fmt
 
 
+def test_the_worker_started_with_the_head_answers_before_the_first_job(lab):
+    client, manager = lab
+    waited = manager.wait_ready(timeout=90)  # raises TimeoutError if the worker never answers
+    assert 0.0 <= waited < 90.0
+    i = client.post("/jobs", json=tiny(20)).json()["id"]
+    done = wait_status(client, i, "done", 120)
+    assert done["summary"]["steps"] == 20 and series_steps(client, i) == list(range(1, 21))
+    assert manager.wait_ready(timeout=5) < 5.0  # the same worker, idle again, answers at once
+
+
 def test_patch_pause_resume_cancel_on_a_worker(lab):
     client, manager = lab
     a = client.post("/jobs", json=tiny(100_000)).json()["id"]

@@ -67,8 +67,7 @@ TABLE = [
      "states, mean {r[paper.rest_calm_free*.fy_mean_over_buoyancy]:.3f} ρ0gV, **{v[paper.rest_calm_free1.ms_per_step]:.2f} ms/step** "
      "against SPlisHSPlasH's {v[paper.rest_splishsplash_free1.ms_per_step]:.2f} ms ({p[paper.rest_splishsplash_free*.fy_std_over_buoyancy]:.0f} % "
      "in the same states); from a damped state {p[paper.rest_calm_damped1.fy_std_over_buoyancy]:.2f} %"),
-    ("**sphere at rest, a job that sets nothing** (`dfsph run immersed_sphere`, settling included; these rows at the "
-     "at-rest bound 0.95, today's 0.99 measures alike: docs/solver.md)", "—",
+    ("**sphere at rest, a job that sets nothing** (`dfsph run immersed_sphere`, settling included)", "—",
      "**{p[defaults.sphere_default.fy_std_over_buoyancy]:.2f} %**, mean {v[defaults.sphere_default.fy_mean_over_buoyancy]:.3f} "
      "ρ0gV, **{v[defaults.sphere_default.ms_per_step]:.2f} ms/step** against SPlisHSPlasH's "
      "{v[defaults.sphere_splishsplash.ms_per_step]:.2f} ms ({p[defaults.sphere_splishsplash.fy_std_over_buoyancy]:.1f} %)"),
@@ -102,7 +101,7 @@ SHORT = [
     ("sphere at rest, std F_y, no warm start", "4 N", "{p[paper.rest_off_free*.fy_std_over_buoyancy]:.2f} % of ρ0gV"),
     ("sphere at rest, std F_y, SPlisHSPlasH warm start", "2512 N (≈ 50 %)",
      "{p[paper.t7_splishsplash_eta0.01_etav0.1_mindiv1.fy_std_over_buoyancy]:.1f} %"),
-    ("sphere at rest, std F_y, a job that sets nothing (row at the at-rest bound 0.95; today 0.99)", "—",
+    ("sphere at rest, std F_y, a job that sets nothing", "—",
      "**{p[defaults.sphere_default.fy_std_over_buoyancy]:.2f} %** at {v[defaults.sphere_default.ms_per_step]:.2f} ms/step"),
     ("sphere at rest, std F_y, `filtered` (blend 0.01, 20 + 8 iterations)", "—",
      "**{p[paper.rest_calm_free*.fy_std_over_buoyancy]:.2f} %** at {v[paper.rest_calm_free1.ms_per_step]:.2f} ms/step"),

@@ -130,6 +130,20 @@ def test_mesh_inside_and_distance_agree_with_the_sphere_it_tessellates():
     assert np.allclose(dist, np.abs(r - 0.5), atol=0.003)
 
 
+def test_box_inside_distance_is_the_distance_to_its_surface():
+    box = Box((0.0, -1.0, 0.5), (1.0, 2.0, 3.0))
+    p = np.random.default_rng(2).uniform(-1.0, 4.0, (20000, 3))
+    p[:3] = [[0.0, 0.5, 1.0], [0.5, 2.0, 1.0], [0.5, 0.5, 1.75]]  # on two faces, and the centre
+    ins, dist = box.inside_distance(p)
+    # the brute-force distance to the box's surface: inside, to the nearest face; outside, to the nearest point
+    nearest_face = np.min(np.concatenate([p - box.lo, box.hi - p], axis=1), axis=1)
+    outside_gap = np.linalg.norm(np.maximum(np.maximum(box.lo - p, p - box.hi), 0.0), axis=1)
+    inside = np.all((p > box.lo) & (p < box.hi), axis=1)
+    assert np.array_equal(ins, inside) and 0.03 < inside.mean() < 0.5
+    np.testing.assert_allclose(dist, np.where(inside, nearest_face, outside_gap), rtol=0, atol=1e-12)
+    assert list(ins[:3]) == [False, False, True] and dist[0] == dist[1] == 0.0 and dist[2] == pytest.approx(0.5)
+
+
 def test_primitive_inside_and_volume():
     p = np.array([[0.5, 0.5, 0.5], [1.1, 0.5, 0.5], [0.0, 0.9, 0.0], [0.25, 0.0, 0.25]])
     assert list(Box((0, 0, 0), (1, 1, 1)).inside(p)) == [True, False, False, False]

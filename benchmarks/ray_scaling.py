@@ -2,7 +2,7 @@
 GPU's utilisation over the run, and the overhead per job.
 
 For each GPU count N a Ray head of the first N GPUs is started (`ray start --head --num-gpus N`, with
-CUDA_VISIBLE_DEVICES showing it those) and the lab joined to it as a user joins one (`dfsph serve --ray ADDRESS
+CUDA_VISIBLE_DEVICES showing it those) and the lab joined to it as a user joins one (`dfsph serve --ray auto
 --no-viewer`, a subprocess), warmed up with N short jobs at
 once (so N workers are up and their kernels compiled, as in a lab that has been up a while), and given the jobs over
 REST: the paper's Tables 5–7 (34 jobs, `POST /experiments`, benchmarks/studies/paper_experiments.py) and the Pareto
@@ -72,7 +72,7 @@ def pareto_jobs(scale: str) -> list[dict]:
 class Lab:
     """A Ray head of `n` GPUs (`ray start`; on the CPU, of `n` CPUs), and `dfsph serve --ray` joined to it."""
 
-    def __init__(self, n: int, device: str, data: str):
+    def __init__(self, n: int, device: str, data: str, log: Path):
         root = Path(__file__).resolve().parents[1]
         env = os.environ.copy()
         env["PYTHONPATH"] = os.pathsep.join([str(root)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
@@ -83,11 +83,11 @@ class Lab:
         self.ray_port, self.port, self.env = free_port(), free_port(), env
         resources = ["--num-gpus", str(n), "--num-cpus", str(os.cpu_count())] if gpu else ["--num-gpus", "0", "--num-cpus", str(n)]
         subprocess.run([sys.executable, "-m", "ray.scripts.scripts", "start", "--head", "--port", str(self.ray_port),
-                        "--node-ip-address", "127.0.0.1", "--include-dashboard", "false", *resources],
-                       env=env, check=True, capture_output=True)
-        cmd = [sys.executable, "-m", "server.cli", "serve", "--ray", f"127.0.0.1:{self.ray_port}", "--no-viewer",
+                        "--include-dashboard", "false", *resources], env=env, check=True, capture_output=True)
+        # "auto": the cluster this host runs (the head just started), at whichever address Ray gave its node
+        cmd = [sys.executable, "-m", "server.cli", "serve", "--ray", "auto", "--no-viewer",
                "--port", str(self.port), "--data", data, "--device", "cuda" if gpu else "cpu", "--log-level", "warning"]
-        self.log = open(Path(data) / "serve.log", "w")
+        self.log = open(log, "w")
         self.proc = subprocess.Popen(cmd, env=env, stdout=self.log, stderr=subprocess.STDOUT, cwd=root)
         self.client = httpx.Client(base_url=f"http://127.0.0.1:{self.port}", timeout=60)
 
@@ -159,7 +159,7 @@ class GpuSampler(threading.Thread):
 
 def run_n(n: int, args, posts: list[tuple[str, dict]], warm_job: dict) -> dict:
     with tempfile.TemporaryDirectory() as data:
-        lab = Lab(n, args.device, data)
+        lab = Lab(n, args.device, data, Path(args.out) / f"serve-{n}.log")
         try:
             start_s = lab.wait_healthy()
             warm = [i for _ in range(n) for i in lab.post("jobs", warm_job)]  # N at once: N workers start and compile
@@ -222,7 +222,8 @@ def main():
         results.append(run_n(n, a, posts, warm_job))
         print(json.dumps(results[-1]), flush=True)
     card = os.popen("nvidia-smi --query-gpu=name --format=csv,noheader 2>/dev/null").read().strip().splitlines()
-    lines = [f"# Experiments over several GPUs through `dfsph serve --ray` — {card[0] if card else a.device} ×{len(card) or '?'}", "",
+    where = f"{card[0]} ×{len(card)} on the host" if card else a.device
+    lines = [f"# Experiments over several GPUs through `dfsph serve --ray` — {where}", "",
              f"Command: `python benchmarks/ray_scaling.py {' '.join(sys.argv[1:])}`. Jobs: {a.parts} ({a.only} at {json.dumps(scene)}, "
              f"{a.measure} s measured after settling; the pareto suite's cases). Wall: the first POST to the last job's end; "
              "efficiency: wall(first) · GPUs(first) / (wall · GPUs); overhead per job: (GPUs · wall − Σ step time) / jobs.", ""] + table(results)

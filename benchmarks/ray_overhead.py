@@ -40,6 +40,26 @@ from paper_experiments import LEVELS, SCALES, experiments  # noqa: E402
 from server.app import create_app  # noqa: E402
 
 
+def table_posts(scene: dict, measure: float, only: str) -> list[tuple[str, dict]]:
+    """The paper's Tables 5–7 as POST /experiments bodies: `only` (comma-separated names of paper_experiments.py's
+    experiments) over `scene`, each job settled and then `measure` simulated seconds."""
+    base = {"scene": scene, "time": scene["settle_time"] + measure}
+    return [("experiments", {"base": base, "sweep": sweep, "repeats": 1})
+            for name, sweep in experiments(LEVELS).items() if name in only.split(",")]
+
+
+def wait_finished(client, ids: list[int], timeout: float, what: str = "jobs") -> list[dict]:
+    """The jobs `ids` once every one has ended (done, failed or cancelled), polled over REST."""
+    deadline = time.monotonic() + timeout
+    while True:
+        jobs = [client.get(f"/jobs/{i}").json() for i in ids]
+        if all(j["status"] in ("done", "failed", "cancelled") for j in jobs):
+            return jobs
+        if time.monotonic() > deadline:
+            raise SystemExit(f"{what}: not done after {timeout:.0f} s: {[j['status'] for j in jobs]}")
+        time.sleep(0.2)
+
+
 def run_mode(mode: str, device: str, posts: list[tuple[str, dict]], timeout: float, ray_options: dict | None = None) -> dict:
     """Post every experiment (or job), wait for all to end; wall time, per-job times, solve time."""
     kw = {} if mode == "embedded" else {"ray_address": "local", "ray_options": ray_options or {}}
@@ -52,14 +72,7 @@ def run_mode(mode: str, device: str, posts: list[tuple[str, dict]], timeout: flo
             r = c.post(f"/{kind}", json=body)
             r.raise_for_status()
             ids += r.json()["jobs"] if kind == "experiments" else [r.json()["id"]]
-        deadline = time.monotonic() + timeout
-        while True:
-            jobs = [c.get(f"/jobs/{i}").json() for i in ids]
-            if all(j["status"] in ("done", "failed", "cancelled") for j in jobs):
-                break
-            if time.monotonic() > deadline:
-                raise SystemExit(f"{mode}: not done after {timeout:.0f} s")
-            time.sleep(0.2)
+        jobs = wait_finished(c, ids, timeout, mode)
         t1 = max(j["ended"] for j in jobs)
         per_job = []
         for j in jobs:
@@ -117,9 +130,7 @@ def main():
     results = []
     if a.part == "tables":
         scene = SCALES[a.scale]
-        base = {"scene": scene, "time": scene["settle_time"] + a.measure}
-        posts = [("experiments", {"base": base, "sweep": sweep, "repeats": 1})
-                 for name, sweep in experiments(LEVELS).items() if name in a.only.split(",")]
+        posts = table_posts(scene, a.measure, a.only)
         _warm_up(a.device, scene)
         results.append(run_mode("embedded", a.device, posts, a.timeout))
         print(json.dumps({k: v for k, v in results[-1].items() if k != "per_job"}), flush=True)

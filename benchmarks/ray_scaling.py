@@ -36,15 +36,16 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent / "studies"))
 
 import httpx  # noqa: E402
-from paper_experiments import LEVELS, SCALES, experiments  # noqa: E402
+from paper_experiments import SCALES  # noqa: E402
+from ray_overhead import table_posts, wait_finished  # noqa: E402
 
 from benchmarks.suites import PARETO  # noqa: E402
 
-FINISHED = ("done", "failed", "cancelled")
-PARETO_MEASURE_S = {"sphere_force": 0.3, "dam_error": None}  # seconds after settling; None: the case's own t_end
+SPHERE_MEASURE_S = 0.3  # the pareto sphere cases: simulated seconds after settling (the dam break keeps its t_end)
 
 
 def free_port() -> int:
@@ -62,7 +63,7 @@ def pareto_jobs(scale: str) -> list[dict]:
         settings = spec.pop("settings")
         scene = spec["scene"]
         if case.measure == "sphere_force":
-            t = float(scene.get("settle_time", 0.0)) + PARETO_MEASURE_S["sphere_force"]
+            t = float(scene.get("settle_time", 0.0)) + SPHERE_MEASURE_S
         else:
             t = float(settings.get("t_end", 0.4))
         jobs.append({k: v for k, v in spec.items() if v} | {"scene": scene, "time": t, "checkpoint_interval": 0})
@@ -110,16 +111,6 @@ class Lab:
             raise SystemExit(f"POST /{kind}: {r.status_code} {r.text}")
         return r.json()["jobs"] if kind == "experiments" else [r.json()["id"]]
 
-    def wait_done(self, ids: list[int], timeout: float) -> list[dict]:
-        deadline = time.monotonic() + timeout
-        while True:
-            jobs = [self.client.get(f"/jobs/{i}").json() for i in ids]
-            if all(j["status"] in FINISHED for j in jobs):
-                return jobs
-            if time.monotonic() > deadline:
-                raise SystemExit(f"not done after {timeout:.0f} s: {[j['status'] for j in jobs]}")
-            time.sleep(0.5)
-
     def stop(self) -> None:
         self.client.close()
         self.proc.send_signal(signal.SIGINT)  # a graceful stop: the head ends its workers
@@ -136,20 +127,20 @@ class GpuSampler(threading.Thread):
 
     def __init__(self, ms: int):
         super().__init__(daemon=True)
-        self.ms, self.samples, self._stop = ms, [], threading.Event()
+        self.ms, self.samples, self._done = ms, [], threading.Event()
 
     def run(self) -> None:
-        while not self._stop.is_set():
+        while not self._done.is_set():
             out = subprocess.run(["nvidia-smi", "--query-gpu=index,utilization.gpu", "--format=csv,noheader,nounits"],
                                  capture_output=True, text=True).stdout
             now = time.time()
             for line in out.strip().splitlines():
                 index, util = (int(v) for v in line.split(","))
                 self.samples.append((now, index, util))
-            self._stop.wait(self.ms / 1000)
+            self._done.wait(self.ms / 1000)
 
     def stop(self) -> None:
-        self._stop.set()
+        self._done.set()
         self.join(timeout=5)
 
     def mean_by_gpu(self, t0: float, t1: float, n: int) -> list[float]:
@@ -163,13 +154,13 @@ def run_n(n: int, args, posts: list[tuple[str, dict]], warm_job: dict) -> dict:
         try:
             start_s = lab.wait_healthy()
             warm = [i for _ in range(n) for i in lab.post("jobs", warm_job)]  # N at once: N workers start and compile
-            lab.wait_done(warm, args.timeout)
+            wait_finished(lab.client, warm, args.timeout)
             sampler = GpuSampler(args.sample_ms) if args.device.startswith("cuda") else None
             if sampler:
                 sampler.start()
             t0 = time.time()
             ids = [i for kind, body in posts for i in lab.post(kind, body)]
-            jobs = lab.wait_done(ids, args.timeout)
+            jobs = wait_finished(lab.client, ids, args.timeout)
             t1 = max(j["ended"] for j in jobs)
             if sampler:
                 sampler.stop()
@@ -211,9 +202,7 @@ def main():
     scene = SCALES[a.scale]
     posts: list[tuple[str, dict]] = []
     if "tables" in a.parts:
-        base = {"scene": scene, "time": scene["settle_time"] + a.measure}
-        posts += [("experiments", {"base": base, "sweep": sweep, "repeats": 1})
-                  for name, sweep in experiments(LEVELS).items() if name in a.only.split(",")]
+        posts += table_posts(scene, a.measure, a.only)
     if "pareto" in a.parts:
         posts += [("jobs", spec) for spec in pareto_jobs(a.scale)]
     warm_job = {"scene": SCALES["tiny"], "steps": 20, "checkpoint_interval": 0}

@@ -76,7 +76,7 @@ def carve(fluid: np.ndarray, tank: Shape, solids: list[Shape], gap: float, devic
     keep = ~inside & ~close
     counts["inside"] = int(inside.sum())
     counts["too_close"] = int((close & ~inside).sum())
-    return fluid if counts["inside"] + counts["too_close"] == 0 else fluid[keep]
+    return fluid if keep.all() else fluid[keep]
 
 
 def build_scene(desc, device: str = "cpu") -> BuiltScene:

@@ -17,14 +17,14 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from benchmarks.measures import Context, as_run  # noqa: E402
-from benchmarks.suites import SPHERE_CPU_MARGIN, SPHERE_CPU_SETTLE, SPHERE_CPU_WINDOW  # noqa: E402
+from benchmarks.suites import SPHERE_CPU_SETTLE, SPHERE_CPU_WINDOW, sphere_in_tank  # noqa: E402
 
 
 def scene(rd: float, depth_d: float, d: float) -> dict:
-    side = 2 * rd * d + 2 * SPHERE_CPU_MARGIN * d
-    height = 2 * depth_d * d
-    return {"kind": "immersed_sphere", "box": [side, height + 2 * d, side], "fluid_height": height, "radius": rd * d,
-            "spacing": d, "settle_time": SPHERE_CPU_SETTLE}
+    """The accuracy suite's sphere tank (4 d of fluid beside the sphere), its column 2 · depth_d spacings tall."""
+    base = sphere_in_tank(rd, d)
+    side, height = base["box"][0], 2 * depth_d * d
+    return base | {"box": [side, height + 2 * d, side], "fluid_height": height}
 
 
 def main():

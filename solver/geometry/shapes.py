@@ -112,10 +112,9 @@ class Box(Shape):
         # the nearest face's distance, exact inside; the general formula only for the few points outside (the
         # lattice of a tank lies inside it, and this runs on every fluid particle at set-up)
         p = np.asarray(points, dtype=np.float64)
-        depth = None
-        for axis, column in enumerate(p.T):  # column by column: numpy reduces a 3-wide axis slowly
-            gap = np.minimum(column - self.lo[axis], self.hi[axis] - column)
-            depth = gap if depth is None else np.minimum(depth, gap, out=depth)
+        # column by column: numpy reduces a 3-wide axis slowly
+        x, y, z = (np.minimum(column - lo, hi - column) for column, lo, hi in zip(p.T, self.lo, self.hi))
+        depth = np.minimum(np.minimum(x, y), z)
         inside = depth > 0.0
         outside = ~inside
         if outside.any():

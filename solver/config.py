@@ -9,18 +9,16 @@ from __future__ import annotations
 
 from typing import Annotated, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import ConfigDict, Field, model_validator
 
 from . import scene_defaults
 from .scene_file import CURVED_SHELL_OFFSET, SceneDescription
+from .strict import Strict
 
 Vec3 = tuple[float, float, float]
 
 
-class _Strict(BaseModel):
-    # Unknown fields are errors, not silently dropped: a typo in `--set` or a JSON body must fail.
-    # NaN and ±Infinity are refused in every float (JSON bodies may carry them as literals).
-    model_config = ConfigDict(extra="forbid", validate_assignment=True, allow_inf_nan=False)
+_Strict = Strict
 
 
 class Physics(_Strict):
@@ -172,6 +170,9 @@ class DamBreak(_Strict):
         return SceneDescription(spacing=self.spacing, container=_box(self.box), fluids=[{"shape": _box(self.fluid)}], track_front=True)
 
 
+FORMER_SPHERE_FIELDS = {"remove_trapped", "keep_fluid_out"}
+
+
 class ImmersedSphere(_Strict):
     """A static sphere fully immersed in fluid at rest; the force on it should be the buoyancy."""
 
@@ -187,15 +188,15 @@ class ImmersedSphere(_Strict):
     shell_offset: float = Field(
         CURVED_SHELL_OFFSET, ge=-0.5, lt=0.5,
         description="the sphere's particles sit at R − (½ − shell_offset)·d (derivation: docs/solver.md)")
-    keep_fluid_out: bool = Field(
-        True, description="mirror fluid that crossed the sphere's shell back out each step (counted as `returned`)")
 
     @model_validator(mode="before")
     @classmethod
     def _former_fields(cls, data):
-        # remove_trapped (taking out fluid inside the shell when settling ends) was dropped: keep_fluid_out leaves none there
-        if isinstance(data, dict) and "remove_trapped" in data:
-            data = {k: v for k, v in data.items() if k != "remove_trapped"}
+        # dropped switches, accepted so stored specs still load: remove_trapped (taking out fluid inside the shell when
+        # settling ends) and keep_fluid_out (mirroring fluid back out of the shell): every solid now keeps fluid out of
+        # its declared surface (solver/containment.py)
+        if isinstance(data, dict) and FORMER_SPHERE_FIELDS & set(data):
+            data = {k: v for k, v in data.items() if k not in FORMER_SPHERE_FIELDS}
         return data
 
     @model_validator(mode="after")
@@ -215,7 +216,7 @@ class ImmersedSphere(_Strict):
         sphere = {"name": "sphere", "shape": {"type": "sphere", "center": c, "radius": self.radius}, "shell_offset": self.shell_offset}
         return SceneDescription(
             spacing=self.spacing, container=_box(self.box), fluids=[{"shape": _box((self.box[0], self.fluid_height, self.box[2]))}],
-            solids=[sphere], settle_time=self.settle_time, settle_damping=self.settle_damping, keep_fluid_out=self.keep_fluid_out)
+            solids=[sphere], settle_time=self.settle_time, settle_damping=self.settle_damping)
 
 
 class Hydrostatic(_Strict):

@@ -3,7 +3,7 @@
 `enqueue_step` launches, in order and with no host read (what a CUDA graph captures):
 
     find_neighbors → density_and_alpha → solve_divergence → non_pressure_forces → solve_density → integrate
-    → keep_fluid_out → gather_stats
+    → contain → gather_stats
 
 Each solve is `warm start → loop { apply pressure, source and error, stop test on the device }` (`_solve`).
 """
@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import warp as wp
 
 from .config import JobSpec, SolverParams
+from .containment import Containment
 from .dfsph_kernels import FORCE_SLOTS, PARTIALS, SKIP_NEVER, make_dfsph_kernels
 from .launch import launch, launch_tiled
 from .neighbors import make_nb_struct, make_neighbor_kernels
@@ -24,6 +25,8 @@ from .warm_start import WARM_CLAMP_DENSITY, WARM_CLAMP_DIVERGENCE, WarmStart, wa
 
 # threads of the one-block reductions (the solver's stop test, the step's stats)
 REDUCE_BLOCK = 256
+# the start of the front's maximum: below every coordinate (float32's lowest); a step with no fluid reports it as none
+FRONT_START = -3.0e38
 
 
 @dataclass(frozen=True)
@@ -70,6 +73,9 @@ class DFSPHSolver:
                                         b.neighbor_order == "sorted", b.codegen)
         # the solvers' scratch: partial sums and maxima, per-solve counters, the measured forces and the step's stats
         self.speed_front = wp.zeros(2 * PARTIALS, dtype=wp.float32, device=dev)
+        # the front's partial maxima start below any coordinate (a scene may lie at negative x)
+        self.front_partials = self.speed_front[PARTIALS:]
+        self.containment = Containment(model.barriers, model.dtype, b.layout, model.features, b.codegen, dev)
         self.err_sum = wp.zeros(PARTIALS, dtype=wp.float64, device=dev)
         self.iterations = {k: wp.zeros(1, dtype=wp.int32, device=dev) for k in ("density", "divergence")}
         self.go_on = {k: wp.zeros(1, dtype=wp.int32, device=dev) for k in ("density", "divergence")}
@@ -98,7 +104,10 @@ class DFSPHSolver:
         return nb
 
     def _launch(self, name: str, **args):
-        launch(self.kernels[name], self.state.capacity, self.device, self.block_dim, **args)
+        self._launch_kernel(self.kernels[name], **args)
+
+    def _launch_kernel(self, kernel, **args):
+        launch(kernel, self.state.capacity, self.device, self.block_dim, **args)
 
     def fused_divergence_mask(self, p: SolverParams) -> bool:
         """Whether the density/α pass also computes the splishsplash divergence warm start's mask."""
@@ -114,6 +123,8 @@ class DFSPHSolver:
         self.stepped = True
         self.force.zero_()
         self.speed_front.zero_()
+        self.front_partials.fill_(FRONT_START)
+        self.containment.reset()
         timer.start()
         self.find_neighbors()
         timer.mark(0)
@@ -126,7 +137,7 @@ class DFSPHSolver:
         self.solve_density(p, ws, dt)
         timer.mark(4)
         self.integrate(dt)
-        self.keep_fluid_out()
+        self.contain(dt)
         timer.mark(5)
         self.gather_stats()
 
@@ -201,16 +212,12 @@ class DFSPHSolver:
         self._launch("integrate", v=s.v, n_active=s.n_active, nb=self.nb, dt=T(dt), eject_speed=T(eject),
                      x=s.x, speed_front=self.speed_front, flags=s.flags)
 
-    def keep_fluid_out(self) -> None:
-        """Mirror fluid that crossed a sphere's shell back out (ImmersedSphere.keep_fluid_out)."""
-        if not self.setup.keep_out_of_spheres:
-            return
-        m, s = self.model, self.state
-        T = m.dtype
-        for solid in m.solids:
-            if solid.kind == "sphere":
-                self._launch("keep_out_of_sphere", n_active=s.n_active, nb=self.nb, center=m.vec3(*solid.center),
-                             shell=T(solid.shell_radius), half_d=T(0.5 * self.setup.spacing), x=s.x, v=s.v, flags=s.flags)
+    def contain(self, dt: float) -> None:
+        """Put fluid found beyond a declared surface back (solver/containment.py): inside the container, out of every solid."""
+        s, c = self.state, self.containment
+        self._launch_kernel(c.kernel, n_active=s.n_active, nb=self.nb, dt=self.model.dtype(dt), x=s.x, v=s.v,
+                            speed_front=self.speed_front, flags=s.flags, **c.args())
+
 
     def gather_stats(self) -> None:
         s = self.state
@@ -218,7 +225,8 @@ class DFSPHSolver:
                      n_active=s.n_active, flags=s.flags, overflow=self.overflow, speed_front=self.speed_front,
                      it_density=self.iterations["density"], it_divergence=self.iterations["divergence"],
                      err_density=self.error["density"], err_divergence=self.error["divergence"],
-                     force=self.force, n_force=self.model.n_probed, stats=self.stats)
+                     force=self.force, n_force=self.model.n_probed, contained=self.containment.counts,
+                     penetration=self.containment.penetration, stats=self.stats)
 
     def pressure_field(self):
         """p [Pa] of every slot after the step (zero before the first), from both solves' Σ κ/ρ = p/ρ² (Shepard-averaged over the fluid

@@ -476,7 +476,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, n_probed: int, viscous: bool, 
         dt: dtype,
         eject_speed: dtype,  # a particle faster than this is taken out of the fluid (FailurePolicy.max_ejected > 0; else out of reach)
         x: wp.array(dtype=xvec),
-        speed_front: wp.array(dtype=wp.float32),  # partial maxima: [slot]: |v|, [PARTIALS + slot]: x (surge front)
+        speed_front: wp.array(dtype=wp.float32),  # partial maxima: [slot]: |v| (containment.contain writes the front)
         flags: wp.array(dtype=wp.int32),  # Counters: NONFINITE_V, EJECTED
     ):
         i = wp.tid()
@@ -500,41 +500,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, n_probed: int, viscous: bool, 
         x[i] = with_pos(xo, p)
         k = i % PARTIALS
         wp.atomic_max(speed_front, k, wp.float32(speed))
-        wp.atomic_max(speed_front, PARTIALS + k, wp.float32(p[0]))
 
-    @cg.kernel
-    def keep_out_of_sphere(
-        n_active: wp.array(dtype=wp.int32),
-        nb: S,
-        center: vec3,
-        shell: dtype,  # the distance of the sphere's particles from its centre
-        half_d: dtype,
-        x: wp.array(dtype=xvec),
-        v: wp.array(dtype=vvec),
-        flags: wp.array(dtype=wp.int32),  # Counters.RETURNED: put-backs so far
-    ):
-        # A fluid particle that crossed the sphere's one-layer shell is mirrored back across it (by at most half a spacing)
-        # and loses its inward velocity: inside, with only boundary neighbours, it would rattle and push on the sphere from
-        # within (CPU middle sphere: such a particle, at 1.2–5.9 m/s, was the fastest in the tank at rest)
-        i = wp.tid()
-        if i >= n_active[0]:
-            return
-        if lost(nb, i):
-            return
-        xo = x[i]
-        r = pos(xo) - center
-        dist = wp.length(r)
-        if dist >= shell:
-            return
-        n = vec3(zero, dtype(1.0), zero)
-        if dist > dtype(1e-6) * shell:
-            n = r / dist
-        x[i] = with_pos(xo, center + n * (shell + wp.min(shell - dist, half_d)))
-        vi = vel(v[i])
-        vn = wp.dot(vi, n)
-        if vn < zero:
-            v[i] = with_vel(v[i], vi - vn * n)
-        wp.atomic_add(flags, RETURNED, 1)
 
     @cg.kernel
     def solver_condition(
@@ -653,6 +619,8 @@ def make_dfsph_kernels(dtype, has_boundary: bool, n_probed: int, viscous: bool, 
         err_divergence: wp.array(dtype=wp.float64),
         force: wp.array(dtype=wp.vec3d),  # per probed solid: partial forces and torques about the origin (apply_pressure)
         n_force: int,
+        contained: wp.array(dtype=wp.int32),  # the put-backs of this step (containment.PAST_WALLS, INSIDE_SOLIDS)
+        penetration: wp.array(dtype=wp.float32),  # their partial maximum depths [m] (PARTIALS slots)
         # Data out: the step's one host read
         stats: wp.array(dtype=Stats),
     ):
@@ -660,6 +628,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, n_probed: int, viscous: bool, 
         _blk, lane = wp.tid()
         vmax = wp.tile_max(wp.tile_load(speed_front, shape=PARTIALS))[0]
         front = wp.tile_max(wp.tile_load(speed_front, shape=PARTIALS, offset=PARTIALS))[0]
+        deepest = wp.tile_max(wp.tile_load(penetration, shape=PARTIALS))[0]
         if lane == 0:
             s = Stats()
             s.inside = n_active[1]
@@ -674,6 +643,9 @@ def make_dfsph_kernels(dtype, has_boundary: bool, n_probed: int, viscous: bool, 
             s.divergence_error = err_divergence[0]
             s.ejected = flags[EJECTED]
             s.returned = flags[RETURNED]
+            s.past_walls = contained[0]
+            s.inside_solids = contained[1]
+            s.penetration = wp.float64(deepest)
             f = s.forces
             t = s.torques
             for k in range(n_force):
@@ -744,7 +716,6 @@ def make_dfsph_kernels(dtype, has_boundary: bool, n_probed: int, viscous: bool, 
         store_kappa=store_kappa,
         non_pressure=non_pressure,
         integrate=integrate,
-        keep_out_of_sphere=keep_out_of_sphere,
         solver_condition=solver_condition,
     )
     _CACHE[key] = kernels

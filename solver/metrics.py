@@ -29,7 +29,10 @@ class StepRecord:
     torques: dict[str, tuple[float, float, float]] = field(default_factory=dict)  # about each measured solid's centre [N·m]
     settling: bool = False
     ejected: int = 0  # of the lost: particles taken out for being faster than Numerics.max_speed (with max_ejected > 0)
-    returned: int = 0  # put-backs of fluid particles out of a sphere so far (ImmersedSphere.keep_fluid_out): events, not particles
+    returned: int = 0  # put-backs of fluid particles out of solids so far in the run (solver/containment.py): events, not particles
+    past_walls: int = 0  # fluid particles found beyond the container's declared surface after this step's move, put back
+    inside_solids: int = 0  # fluid particles found inside a solid's declared surface after this step's move, put back
+    penetration: float = 0.0  # the deepest of those beyond its surface before the put-back [m]
 
     def to_row(self) -> dict:
         """Flat dict of scalars (one CSV row / one series entry)."""
@@ -69,6 +72,14 @@ def summarize(records: list[StepRecord], solids: list[dict]) -> dict:
         "divergence_error_mean": float(np.mean([r.divergence_error for r in records])),
         "max_speed": float(max(r.max_speed for r in records)),
         "settling_steps": sum(r.settling for r in records),
+        "containment": {
+            "lost": int(records[-1].lost),
+            "past_walls_total": int(sum(r.past_walls for r in records)),
+            "past_walls_max": int(max(r.past_walls for r in records)),
+            "inside_solids_total": int(sum(r.inside_solids for r in records)),
+            "inside_solids_max": int(max(r.inside_solids for r in records)),
+            "penetration_max": float(max(r.penetration for r in records)),
+        },
         "solids": [],
     }
     for s in solids:

@@ -13,6 +13,7 @@ import warp as wp
 
 from .boundary import boundary_volumes
 from .config import JobSpec
+from .containment import Barriers
 from .dfsph_kernels import Features
 from .kernels import reference_tables
 from .neighbors import Grid, static_cells
@@ -58,6 +59,7 @@ class Model:
         ktab = reference_tables() if backend.kernel_eval == "table" else np.zeros(1)
         self.ktab = wp.array(ktab, dtype=self.dtype, device=device)
         self._build_boundary(setup)
+        self.barriers = Barriers.of(setup.solids, d, self.h, device)  # the declared surfaces the fluid is kept behind
 
     def _build_boundary(self, s: Setup) -> None:
         dev = self.device

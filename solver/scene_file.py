@@ -18,11 +18,12 @@ from pathlib import Path
 from typing import Annotated, ClassVar, Literal, Union
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import Field, field_validator, model_validator
 
 from .errors import ConfigError
 from .geometry import Box, Cylinder, GeometryError, MeshShape, Shape, Sphere, TriangleMesh, load_mesh
 from .geometry.intersect import intersecting_pairs
+from .strict import Strict
 
 Vec3 = tuple[float, float, float]
 VertexIndex = Annotated[int, Field(ge=0, lt=2**31)]  # the solver indexes vertices as int32
@@ -32,9 +33,7 @@ CURVED_SHELL_OFFSET = 0.066
 LATTICE_SHELL_OFFSET = 0.025
 
 
-class _Strict(BaseModel):
-    # as config._Strict (config imports this module, so it cannot be imported from there): unknown fields are errors
-    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+_Strict = Strict
 
 
 Name = Annotated[str, Field(pattern=r"^[A-Za-z0-9_][A-Za-z0-9_.-]{0,39}$", description="a name: letters, digits, _ . - (at most 40)")]
@@ -186,7 +185,14 @@ class SceneDescription(_Strict):
     settle_time: float = Field(0.0, ge=0.0, description="settling phase [s] before force statistics start")
     settle_damping: float = Field(0.0, ge=0.0, lt=1.0, description="fraction of the velocity removed each step of the settling phase")
     track_front: bool = Field(False, description="record the fluid's largest x each step (the dam break's front)")
-    keep_fluid_out: bool = Field(False, description="every step, put fluid particles that crossed a sphere's shell back out")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _former_fields(cls, data):
+        # keep_fluid_out (mirroring fluid back out of a sphere's shell) was dropped: every solid keeps fluid out now
+        if isinstance(data, dict) and "keep_fluid_out" in data:
+            data = {k: v for k, v in data.items() if k != "keep_fluid_out"}
+        return data
 
     @model_validator(mode="after")
     def _consistent(self) -> SceneDescription:

@@ -31,7 +31,6 @@ class Setup:
     settle_time: float = 0.0
     settle_damping: float = 0.0
     track_front: bool = False
-    keep_out_of_spheres: bool = False  # put back fluid particles that cross a sphere's shell, every step
     info: dict = field(default_factory=dict)
 
 
@@ -51,7 +50,7 @@ def build(scene, device: str = "cpu") -> Setup:
     b = build_scene(desc, device)
     return Setup(b.fluid, [_solid(b.container)] + [_solid(s) for s in b.solids], b.box_lo, b.box_hi, desc.spacing,
                  settle_time=desc.settle_time, settle_damping=desc.settle_damping, track_front=desc.track_front,
-                 keep_out_of_spheres=desc.keep_fluid_out, info={"setup": b.counts})
+                 info={"setup": b.counts})
 
 
 def domain(scene) -> tuple[tuple, tuple]:

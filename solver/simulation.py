@@ -297,10 +297,11 @@ class Simulation:
             density_iterations=int(st["density_iterations"]), divergence_iterations=int(st["divergence_iterations"]),
             density_error=float(st["density_error"]), divergence_error=float(st["divergence_error"]),
             fluid=n_active, lost=self.initial_fluid - n_active, max_speed=vmax,
-            front_x=float(st["front_x"]) if self.setup.track_front else None,
+            front_x=float(st["front_x"]) if self.setup.track_front and n_active > 0 else None,
             forces={s.name: tuple(float(c) for c in forces[s.index]) for s in self.model.solids if s.index >= 0},
             torques={s.name: self._torque(st, s) for s in self.model.solids if s.index >= 0},
             settling=settling, ejected=int(st["ejected"]), returned=int(st["returned"]),
+            past_walls=int(st["past_walls"]), inside_solids=int(st["inside_solids"]), penetration=float(st["penetration"]),
         )
         self._check(rec, int(st["nonfinite"]), int(st["fluid_overflow"]), int(st["boundary_overflow"]))
         return rec

@@ -13,7 +13,7 @@ class Counters:
     NONFINITE_X = 0  # a non-finite position seen by the index pass (this step)
     NONFINITE_V = 1  # a non-finite velocity seen by the integration (this step)
     EJECTED = 2  # particles thrown out for exceeding max_speed, so far in the run (a checkpoint carries it)
-    RETURNED = 3  # put-backs of fluid out of a sphere's shell, so far in the run (a checkpoint carries it)
+    RETURNED = 3  # put-backs of fluid out of a solid's declared surface, so far in the run (a checkpoint carries it)
     SIZE = 4
 
 
@@ -41,6 +41,9 @@ def make_stats_struct(n_force: int):
         divergence_error: wp.float64  # mean density change rate × Δt left, fraction of ρ0
         ejected: wp.int32  # so far in the run
         returned: wp.int32  # so far in the run
+        past_walls: wp.int32  # fluid particles put back inside the container's declared surface this step (solver/containment.py)
+        inside_solids: wp.int32  # fluid particles put back out of a solid's declared surface this step
+        penetration: wp.float64  # the deepest of them beyond the surface before the put-back [m]
         forces: forces_t  # [N] on each probed solid, row = its force slot
         torques: forces_t  # [N·m] about the origin, on each probed solid
 

@@ -183,37 +183,40 @@ def test_sphere_offset_gives_the_buoyancy_with_another_warm_start_and_window():
     assert abs(sphere["force_y_over_buoyancy"] - 1.0) < 0.01, sphere
 
 
-def _sphere_with_a_particle_falling_in(keep_out: bool, backend=None):
+def _sphere_with_a_particle_falling_in(backend=None, scene_over=None):
     scene = {"kind": "immersed_sphere", "box": [0.6, 0.6, 0.6], "fluid_height": 0.5, "radius": 0.12, "spacing": 0.05,
-             "settle_time": 0.0, "keep_fluid_out": keep_out}
+             "settle_time": 0.0} | (scene_over or {})
     sim = Simulation(JobSpec(scene=scene, params={"dt": 0.003}, backend=backend or {}), device="cpu")
-    c, shell = np.asarray(sim.solids[1].center), sim.solids[1].shell_radius
+    c, radius = np.asarray(sim.solids[1].center), sim.solids[1].radius
     x, v = sim.state.x.numpy(), sim.state.v.numpy()
-    x[0, :3] = c + (0.0, 0.8 * shell, 0.0)  # just crossed the shell from above, still moving in
+    x[0, :3] = c + (0.0, radius - 0.2 * 0.05, 0.0)  # just crossed the declared surface from above, still moving in
     v[0, :3] = (0.3, -1.0, 0.0)
     sim.state.x.assign(x)
     sim.state.v.assign(v)
-    return sim, int(sim.state.pid.numpy()[0]), c, shell
+    return sim, int(sim.state.pid.numpy()[0]), c, radius
 
 
 @pytest.mark.parametrize("backend", [{}, {"precision": "fp64", "layout": "vec3"}])  # the default vec4 fp32, and the other branch
-def test_a_fluid_particle_that_crosses_the_sphere_shell_is_put_back_out_and_counted(backend):
-    sim, pid, c, shell = _sphere_with_a_particle_falling_in(True, backend)
+def test_a_fluid_particle_that_crosses_the_spheres_surface_is_put_back_out_and_counted(backend):
+    sim, pid, c, radius = _sphere_with_a_particle_falling_in(backend)
     rec = sim.step()
     s = sim.snapshot()
     r = s["x"] - c
     dist = np.linalg.norm(r, axis=1)
-    assert dist.min() >= shell * (1 - 1e-6)  # nobody inside after the step
+    assert dist.min() >= radius * (1 - 1e-6)  # nobody inside after the step
     k = np.flatnonzero(s["id"] == pid)[0]
-    assert dist[k] <= shell + 0.5 * 0.05 + 1e-6  # mirrored back by at most half a spacing, not flung away
+    assert dist[k] <= radius + 0.01 * 0.05  # put onto the surface, not flung away
     assert np.dot(s["v"][k], r[k] / dist[k]) >= -1e-6  # its inward velocity is gone
-    assert rec.returned == 1 and sim.summary([rec])["particles"]["returned"] == 1
+    assert rec.returned >= 1 and rec.inside_solids >= 1 and sim.summary([rec])["particles"]["returned"] == rec.returned
     resumed = Simulation(sim.spec, device="cpu", checkpoint=sim.checkpoint())
-    assert resumed.step().returned >= 1  # the count is the run's, across a resume
-    inside, pid, c, shell = _sphere_with_a_particle_falling_in(False)
-    inside.step()
-    s = inside.snapshot()
-    assert np.linalg.norm(s["x"][s["id"] == pid][0] - c) < shell  # without it the particle goes on inward
+    assert resumed.step().returned >= rec.returned  # the count is the run's, across a resume
+
+
+def test_the_former_keep_fluid_out_switch_is_accepted_and_the_fluid_is_kept_out_all_the_same():
+    sim, pid, c, radius = _sphere_with_a_particle_falling_in(scene_over={"keep_fluid_out": False})
+    sim.step()
+    s = sim.snapshot()
+    assert np.linalg.norm(s["x"][s["id"] == pid][0] - c) >= radius
 
 
 def test_exported_pressure_is_in_pascal_and_hydrostatic():

@@ -129,8 +129,7 @@ def test_built_in_scenes_as_descriptions_build_the_same_particles(preset):
     else:
         assert np.array_equal(new.solids[1].points, sphere) and new.solids[1].probed
         assert new.solids[1].displaced_volume() == pytest.approx(4 / 3 * np.pi * spec.scene.radius**3, rel=1e-12)
-    old_flags = (spec.scene.kind == "dam_break", getattr(spec.scene, "settle_time", 0.0), getattr(spec.scene, "keep_fluid_out", False))
-    assert (new.track_front, new.settle_time, new.keep_out_of_spheres) == old_flags
+    assert (new.track_front, new.settle_time) == (spec.scene.kind == "dam_break", getattr(spec.scene, "settle_time", 0.0))
 
 
 def test_fluid_overlapping_a_solid_is_carved_out_and_counted():

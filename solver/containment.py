@@ -1,0 +1,300 @@
+"""Keeping the fluid where the scene puts it: inside the container's declared surface, outside every solid's.
+
+The declared surface is the one the scene names: a box's faces, a sphere's or cylinder's radius, a mesh's
+triangles. Boundary particles sit half a spacing behind it (outside a container, inside a solid: solver/boundary.py),
+so the fluid's particle centres at rest stand half a spacing in front of it. The pressure term alone does not hold
+every particle there (a one-layer boundary is passed by particles hitting it fast), so after each position update
+(`contain`) a particle found beyond the declared surface is put back onto it, `INSET` spacings on the fluid's side
+(so the precision's rounding cannot leave it beyond), and loses the velocity component that carried it there.
+
+A mesh can be thinner than a particle moves in a step: there the segment from the particle's previous position to
+its new one is traced against the triangles, and a crossing stops it at the face it crossed. Analytic solids (sphere,
+box, cylinder) are tested at the end position, with their signed distance.
+
+Each step counts the put-backs (`past_walls`, `inside_solids`) and the deepest position beyond a surface before the
+put-back (`penetration`, in metres): docs/algorithm.md, "Declared surfaces".
+"""
+
+# no `from __future__ import annotations`: Warp evaluates the kernels' annotations from the closure
+
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from .dfsph_kernels import PARTIALS
+from .neighbors import make_layout_funcs, make_nb_funcs
+from .stats import Counters
+
+# a put-back lands this many spacings inside the fluid's side of the surface: far above fp32 rounding at scene scales
+# (1e-6 m at 16 m), far below anything the solver resolves
+INSET = 1.0e-3
+SPHERE, BOX, CYLINDER = 0, 1, 2
+RETURNED = Counters.RETURNED
+# slots of the step's put-back counters
+PAST_WALLS, INSIDE_SOLIDS = 0, 1
+# partial maxima of the penetration depth (thread i → slot i % PENETRATION_SLOTS), as for the step's other maxima
+PENETRATION_SLOTS = PARTIALS
+
+
+@dataclass
+class Barriers:
+    """The declared surfaces of one scene on one device: what `contain` reads (the Model's part of it)."""
+
+    box_container: bool  # the container is an axis-aligned box (clamped); else a mesh (traced)
+    box_lo: tuple
+    box_hi: tuple
+    analytic: np.ndarray  # (k, 8): kind, centre (3), extent (3), axis; extent: sphere (R, ·, ·), box half sizes, cylinder (R, H/2, ·)
+    meshes: list  # (MeshQuery, inside_required) of the mesh container and of every mesh solid
+    inset: float  # [m]
+    reach: float  # [m]: a mesh's inside test looks this far from its surface (one support radius)
+
+    @staticmethod
+    def of(solids, spacing: float, h: float, device: str) -> "Barriers":
+        """From the setup's solids (the container first, as `scenes.build` orders them)."""
+        from .geometry import Box, Cylinder, MeshShape, Sphere
+
+        container, rest = solids[0], solids[1:]
+        shape = container.shape
+        box_container = shape is None or isinstance(shape, Box)
+        meshes = []
+        if box_container:
+            lo, hi = (shape.lo, shape.hi) if shape is not None else (np.min(container.points, 0) + 0.5 * spacing,
+                                                                      np.max(container.points, 0) - 0.5 * spacing)
+        else:
+            lo, hi = shape.bounds()
+            meshes.append((shape.query(device), True))
+        rows = []
+        for s in rest:
+            sh = s.shape
+            if isinstance(sh, Sphere):
+                rows.append([SPHERE, *sh.center, sh.radius, 0.0, 0.0, 0])
+            elif isinstance(sh, Box):
+                rows.append([BOX, *(0.5 * (sh.lo + sh.hi)), *(0.5 * (sh.hi - sh.lo)), 0])
+            elif isinstance(sh, Cylinder):
+                rows.append([CYLINDER, *sh.center, sh.radius, 0.5 * sh.height, 0.0, sh.k])
+            elif isinstance(sh, MeshShape):
+                meshes.append((sh.query(device), False))
+            elif s.kind == "sphere" and s.center is not None:  # a Solid built without its shape (tests, older callers)
+                rows.append([SPHERE, *s.center, s.radius, 0.0, 0.0, 0])
+        analytic = np.asarray(rows, dtype=np.float64).reshape(-1, 8)
+        return Barriers(box_container, tuple(float(v) for v in lo), tuple(float(v) for v in hi), analytic, meshes,
+                        INSET * spacing, h)
+
+
+_KERNELS: dict = {}
+
+
+def make_contain_kernel(dtype, layout: str, features, cg, box_container: bool, n_analytic: int, n_meshes: int):
+    """The put-back pass for one configuration; what a scene lacks is compiled out."""
+    key = (dtype, layout, features, cg, box_container, n_analytic > 0, n_meshes > 0)
+    if key in _KERNELS:
+        return _KERNELS[key]
+    vec3 = wp.types.vector(3, dtype)
+    xvec, vvec, L = make_layout_funcs(dtype, layout)
+    pos, with_pos, vel, with_vel = L["pos"], L["with_pos"], L["vel"], L["with_vel"]
+    N = make_nb_funcs(dtype, features.curve, features.table, features.perm, features.cells, cg.row_ranges, features.bcells,
+                      features.bshared)
+    S, lost = N["S"], N["lost"]
+    has_analytic, has_meshes = n_analytic > 0, n_meshes > 0
+    zero, one = dtype(0.0), dtype(1.0)
+
+    @wp.func
+    def without_along(v: vec3, n: vec3, sign: dtype):
+        # drop the velocity component along n whose sign is `sign` (+1: along n, −1: against it)
+        vn = wp.dot(v, n)
+        if vn * sign > zero:
+            return v - vn * n
+        return v
+
+    @wp.func
+    def out_of_analytic(p: vec3, kind: int, c: vec3, e: vec3, axis: int):
+        # (depth inside, the surface's outward normal there); depth ≤ 0: outside
+        r = p - c
+        if kind == 0:  # sphere
+            dist = wp.length(r)
+            n = vec3(zero, one, zero)
+            if dist > dtype(1e-12):
+                n = r / dist
+            return e[0] - dist, n
+        if kind == 1:  # box: the nearest face
+            best = dtype(1e30)
+            n = vec3()
+            for k in range(3):
+                gap = e[k] - wp.abs(r[k])
+                if gap < best:
+                    best = gap
+                    n = vec3()
+                    n[k] = wp.sign(r[k]) if r[k] != zero else one
+            return best, n
+        # cylinder along `axis`: the side or the nearer cap
+        a = r[axis]
+        radial = r - vec3()
+        radial[axis] = zero
+        rho = wp.length(radial)
+        side = e[0] - rho
+        cap = e[1] - wp.abs(a)
+        if side < cap:
+            n = vec3(zero, one, zero)
+            if rho > dtype(1e-12):
+                n = radial / rho
+            return side, n
+        n = vec3()
+        n[axis] = wp.sign(a) if a != zero else one
+        return cap, n
+
+    @cg.kernel
+    def contain(
+        # Model:
+        box_lo: vec3,
+        box_hi: vec3,
+        analytic: wp.array2d(dtype=dtype),  # Barriers.analytic
+        n_analytic: int,
+        meshes: wp.array(dtype=wp.uint64),
+        mesh_origin: wp.array(dtype=wp.vec3d),  # each mesh's coordinates are about this point (MeshQuery.origin)
+        mesh_inside: wp.array(dtype=wp.int32),  # 1: the fluid must stay inside it (a mesh container), 0: outside
+        n_meshes: int,
+        inset: dtype,
+        reach: float,
+        # State in:
+        n_active: wp.array(dtype=wp.int32),
+        nb: S,
+        dt: dtype,
+        # Out:
+        x: wp.array(dtype=xvec),
+        v: wp.array(dtype=vvec),
+        counts: wp.array(dtype=wp.int32),  # [PAST_WALLS], [INSIDE_SOLIDS]: put-backs this step
+        penetration: wp.array(dtype=wp.float32),  # partial maxima of the depth beyond a surface before its put-back [m]
+        speed_front: wp.array(dtype=wp.float32),  # [PARTIALS + slot]: partial maxima of x after the put-back (the surge front)
+        flags: wp.array(dtype=wp.int32),  # Counters.RETURNED: put-backs out of solids so far in the run
+    ):
+        i = wp.tid()
+        if i >= n_active[0]:
+            return
+        if lost(nb, i):
+            return
+        xo = x[i]
+        vo = v[i]
+        p = pos(xo)
+        vi = vel(vo)
+        below = nb.origin - vec3(dtype(0.5) / nb.inv_cell)
+        if p[0] < below[0] and p[1] < below[1] and p[2] < below[2]:
+            return  # thrown out by `integrate` (FailurePolicy.max_ejected): it leaves the fluid at the next index pass
+        walls = int(0)
+        solids = int(0)
+        deepest = zero
+        if wp.static(box_container):
+            for k in range(3):
+                lo = box_lo[k] + inset
+                hi = box_hi[k] - inset
+                if p[k] < lo:
+                    deepest = wp.max(deepest, box_lo[k] - p[k])
+                    p[k] = lo
+                    vi[k] = wp.max(vi[k], zero)
+                    walls = 1
+                elif p[k] > hi:
+                    deepest = wp.max(deepest, p[k] - box_hi[k])
+                    p[k] = hi
+                    vi[k] = wp.min(vi[k], zero)
+                    walls = 1
+        if wp.static(has_analytic):
+            for s in range(n_analytic):
+                c = vec3(analytic[s, 1], analytic[s, 2], analytic[s, 3])
+                e = vec3(analytic[s, 4], analytic[s, 5], analytic[s, 6])
+                kind = int(analytic[s, 0])
+                axis = int(analytic[s, 7])
+                depth, n = out_of_analytic(p, kind, c, e, axis)
+                if depth > zero:
+                    deepest = wp.max(deepest, depth)
+                    p = p + n * (depth + inset)
+                    vi = without_along(vi, n, -one)
+                    solids = 1
+        if wp.static(has_meshes):
+            for s in range(n_meshes):
+                o = mesh_origin[s]
+                keep_inside = mesh_inside[s] == 1
+                side = dtype(1.0)  # +1: the fluid belongs outside the mesh
+                if keep_inside:
+                    side = dtype(-1.0)
+                end = wp.vec3(float(p[0] - dtype(o[0])), float(p[1] - dtype(o[1])), float(p[2] - dtype(o[2])))
+                step = wp.vec3(float(vi[0] * dt), float(vi[1] * dt), float(vi[2] * dt))
+                start = end - step
+                hit = False
+                span = wp.length(step)
+                if span > 0.0:
+                    ray = wp.mesh_query_ray(meshes[s], start, step / span, span)
+                    # crossed into the forbidden side: the face's normal points to the allowed side as seen from the start
+                    if ray.result and wp.dot(step, ray.normal) * float(side) < 0.0:
+                        t = wp.max(ray.t - float(inset), 0.0)
+                        q = start + step / span * t
+                        n = vec3(dtype(ray.normal[0]), dtype(ray.normal[1]), dtype(ray.normal[2])) * side
+                        p = vec3(dtype(q[0]) + dtype(o[0]), dtype(q[1]) + dtype(o[1]), dtype(q[2]) + dtype(o[2]))
+                        deepest = wp.max(deepest, dtype(span - ray.t) * wp.abs(dtype(wp.dot(step / span, ray.normal))))
+                        vi = without_along(vi, n, -one)
+                        hit = True
+                if not hit:
+                    qp = wp.mesh_query_point_sign_winding_number(meshes[s], end, reach, 2.0, 0.5)
+                    if qp.result:
+                        inside = qp.sign < 0.0
+                        if inside != keep_inside:
+                            c = wp.mesh_eval_position(meshes[s], qp.face, qp.u, qp.v)
+                            gap = c - end
+                            g = wp.length(gap)
+                            n = vec3(dtype(gap[0]), dtype(gap[1]), dtype(gap[2]))
+                            if g > 0.0:
+                                n = n / dtype(g)
+                            else:
+                                fn = wp.mesh_eval_face_normal(meshes[s], qp.face)
+                                n = vec3(dtype(fn[0]), dtype(fn[1]), dtype(fn[2])) * side
+                            deepest = wp.max(deepest, dtype(g))
+                            p = vec3(dtype(c[0]) + dtype(o[0]), dtype(c[1]) + dtype(o[1]), dtype(c[2]) + dtype(o[2])) + n * inset
+                            vi = without_along(vi, n, -one)
+                            hit = True
+                if hit:
+                    if keep_inside:
+                        walls = 1
+                    else:
+                        solids = 1
+        wp.atomic_max(speed_front, PARTIALS + i % PARTIALS, wp.float32(p[0]))
+        if walls + solids == 0:
+            return
+        x[i] = with_pos(xo, p)
+        v[i] = with_vel(vo, vi)
+        if walls > 0:
+            wp.atomic_add(counts, PAST_WALLS, 1)
+        if solids > 0:
+            wp.atomic_add(counts, INSIDE_SOLIDS, 1)
+            wp.atomic_add(flags, RETURNED, 1)
+        wp.atomic_max(penetration, i % PENETRATION_SLOTS, wp.float32(deepest))
+
+    _KERNELS[key] = contain
+    return contain
+
+
+class Containment:
+    """The put-back pass of one simulation: its kernel, the declared surfaces on the device, the step's counters."""
+
+    def __init__(self, barriers: Barriers, dtype, layout: str, features, cg, device: str):
+        self.barriers, self.dtype, self.device = barriers, dtype, device
+        b = barriers
+        self.kernel = make_contain_kernel(dtype, layout, features, cg, b.box_container, len(b.analytic), len(b.meshes))
+        vec3 = wp.types.vector(3, dtype)
+        self.box_lo, self.box_hi = vec3(*b.box_lo), vec3(*b.box_hi)
+        rows = b.analytic if len(b.analytic) else np.zeros((1, 8))
+        self.analytic = wp.array(rows, dtype=dtype, device=device)
+        self.mesh_ids = wp.array([q.mesh.id for q, _ in b.meshes] or [0], dtype=wp.uint64, device=device)
+        self.mesh_origin = wp.array([q.origin for q, _ in b.meshes] or [(0.0, 0.0, 0.0)], dtype=wp.vec3d, device=device)
+        self.mesh_inside = wp.array([int(inside) for _, inside in b.meshes] or [0], dtype=wp.int32, device=device)
+        self.counts = wp.zeros(2, dtype=wp.int32, device=device)
+        self.penetration = wp.zeros(PENETRATION_SLOTS, dtype=wp.float32, device=device)
+
+    def reset(self) -> None:
+        """Zero the step's counters (a step's first launches)."""
+        self.counts.zero_()
+        self.penetration.zero_()
+
+    def args(self) -> dict:
+        b, T = self.barriers, self.dtype
+        return dict(box_lo=self.box_lo, box_hi=self.box_hi, analytic=self.analytic, n_analytic=len(b.analytic),
+                    meshes=self.mesh_ids, mesh_origin=self.mesh_origin, mesh_inside=self.mesh_inside, n_meshes=len(b.meshes),
+                    inset=T(b.inset), reach=float(b.reach), counts=self.counts, penetration=self.penetration)

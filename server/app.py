@@ -40,6 +40,8 @@ JobId = Annotated[int, PathParam(ge=1, le=2**62, description="job id")]
 ExpId = Annotated[int, PathParam(ge=1, le=2**62, description="experiment id")]
 Step = Annotated[int, Query(ge=0, le=2**62)]
 MAX_MESSAGE_CHARS, MAX_MESSAGES = 300, 20
+# the lab's own messages (value errors: a mesh's defects with where and how to repair them) quote no input whole
+MAX_OWN_MESSAGE_CHARS = 2000
 
 
 def _validation_detail(errors) -> str:
@@ -47,9 +49,11 @@ def _validation_detail(errors) -> str:
     for e in errors:
         # "body" and the unions' tags (the scene's "hydrostatic", a shape's "mesh") say nothing the user needs
         loc = error_location(tuple(p for p in e.get("loc", ()) if p != "body"))
-        part = f"{loc}: {e.get('msg')}" if loc else str(e.get("msg"))
+        msg = str(e.get("msg")).removeprefix("Value error, ")
+        part = f"{loc}: {msg}" if loc else msg
         # pydantic quotes the input and the keys: a huge string is not echoed back whole
-        parts.append(part if len(part) <= MAX_MESSAGE_CHARS else part[:MAX_MESSAGE_CHARS] + "…")
+        cap = MAX_OWN_MESSAGE_CHARS if e.get("type") == "value_error" else MAX_MESSAGE_CHARS
+        parts.append(part if len(part) <= cap else part[:cap] + "…")
     more = f"; and {len(parts) - MAX_MESSAGES} more" if len(parts) > MAX_MESSAGES else ""
     return "; ".join(parts[:MAX_MESSAGES]) + more or "invalid request"
 

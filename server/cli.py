@@ -15,12 +15,16 @@ from .limits import CEILING_STEPS, DEFAULT_MAX_RUN_HOURS, DEFAULT_MAX_SIM_TIME, 
 
 
 def _cmd_run(args) -> int:
+    from solver.scene_setup import scene_warnings
+
     from .runner import run_job
     from .specs import build_spec
 
     spec = build_spec(args.scene, args.set or [], steps=args.steps, time=args.time)
     if worst_case_steps(spec) > CEILING_STEPS:  # time / dt past any run (and past an int: OverflowError)
         raise ConfigError(f"time {spec.time:g} s takes more than {CEILING_STEPS:.0e} steps")
+    for warning in scene_warnings(spec.scene):  # meshes run with their defects (repair: warn); also in summary.json
+        print(f"dfsph: warning: {warning}", file=sys.stderr)
     # stdout carries the one JSON line: what Warp prints while running (its -v lines) goes to stderr
     with contextlib.redirect_stdout(sys.stderr):
         summary = run_job(spec, args.device, Path(args.out), progress=not args.quiet, snapshot_every=args.snapshot_every,

@@ -16,18 +16,22 @@ import tempfile
 from pathlib import Path
 from typing import Annotated
 
-from fastapi import FastAPI, Request
+from fastapi import FastAPI, Query, Request
 from fastapi import Path as PathParam
 from pydantic_core import PydanticCustomError
 from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException
 
 from solver.geometry import GeometryError, load_mesh
-from solver.scene_file import mesh_path_rule
+from solver.geometry.mesh import MeshDefectError
+from solver.scene_file import Repair, mesh_path_rule
 
 from .store import StorageError
 
 MESH_DIR_ENV = "DFSPH_MESH_DIR"
+REPAIR_QUERY = ("'none': a mesh with defects (holes, edges of more than two faces, inconsistent orientation, "
+                "self-intersections) is refused, the answer naming where each is; 'warn': kept, its defects answered as "
+                "`warnings` (a scene naming it needs the mesh's repair: warn too)")
 NAME_PATTERN = r"^[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}\.(obj|stl|ply|off)$"
 MeshName = Annotated[str, PathParam(pattern=NAME_PATTERN, description="file name: letters, digits, _ . - and a mesh "
                                                                         "extension (obj, stl, ply, off)")]
@@ -76,9 +80,10 @@ class MeshFolder:
                 continue
         return entries
 
-    def put(self, name: str, data: bytes) -> dict:
-        """Keep `data` as `name` if it reads as a closed mesh (the checks a scene's mesh gets); a taken name is
-        refused, so a queued or resumed job never finds another file under the path it was given."""
+    def put(self, name: str, data: bytes, repair: Repair = "none") -> dict:
+        """Keep `data` as `name` if it reads as a closed mesh (the checks a scene's mesh gets), or with repair="warn"
+        as any mesh it reads as (its defects answered as warnings); a taken name is refused, so a queued or resumed
+        job never finds another file under the path it was given."""
         dest = self.folder / name
         if os.path.lexists(dest):
             raise HTTPException(409, f"mesh {name} exists already: upload under another name")
@@ -93,7 +98,10 @@ class MeshFolder:
             except OSError as e:
                 raise StorageError(str(e)) from None
             try:
-                load_mesh(tmp)
+                mesh = load_mesh(tmp, repair)
+            except MeshDefectError as e:
+                hint = "or upload it with ?repair=warn to keep it as it is (and give the scene's mesh repair: warn)"
+                raise HTTPException(422, f"refused: {e.message(hint)}") from None
             except GeometryError as e:
                 raise HTTPException(422, f"mesh {name} refused: {str(e).replace(str(tmp), name)}") from None
             try:
@@ -104,7 +112,7 @@ class MeshFolder:
                 raise StorageError(str(e)) from None
         finally:
             shutil.rmtree(scratch, ignore_errors=True)
-        return {"name": name, "bytes": len(data)}
+        return {"name": name, "bytes": len(data)} | ({"warnings": list(mesh.warnings)} if mesh.warnings else {})
 
 
 class MeshPathsConfined:
@@ -130,12 +138,13 @@ def add_mesh_routes(app: FastAPI, folder: MeshFolder, mutating: list) -> None:
 
     @app.put("/meshes/{name}", status_code=201, dependencies=mutating,
              summary="upload a mesh file (the raw bytes as the body, at most the server's body limit); kept only if it "
-                     "is a closed mesh", openapi_extra={"requestBody": {"content": {"application/octet-stream": {}}}})
-    async def put_mesh(name: MeshName, request: Request):
+                     "is a closed mesh, or with ?repair=warn if it reads as a mesh at all",
+             openapi_extra={"requestBody": {"content": {"application/octet-stream": {}}}})
+    async def put_mesh(name: MeshName, request: Request, repair: Annotated[Repair, Query(description=REPAIR_QUERY)] = "none"):
         data = await request.body()
         if not data:
             raise HTTPException(422, "the body is empty: send the mesh file's bytes")
-        return await run_in_threadpool(folder.put, name, data)  # the checks take a while on a large mesh
+        return await run_in_threadpool(folder.put, name, data, repair)  # the checks take a while on a large mesh
 
 
 def inline_mesh_files(node):
@@ -149,7 +158,7 @@ def inline_mesh_files(node):
     out = {k: inline_mesh_files(v) for k, v in node.items()}
     if out.get("type") == "mesh" and isinstance(out.get("path"), str):
         try:
-            mesh = load_mesh(out["path"])
+            mesh = load_mesh(out["path"], out.get("repair", "none"))
         except GeometryError:
             return out
         out.pop("path")

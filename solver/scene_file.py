@@ -2,8 +2,9 @@
 
 A `SceneDescription` is a pydantic model like every other setting. Everything that can be checked
 before a run is checked when it is validated: mesh files found, readable, closed, consistently
-oriented and not self-intersecting; every fluid block and solid inside the container; no two
-solids overlapping. Meshes are read once per file version (cached), so validating a spec again is cheap.
+oriented and not self-intersecting (or let through with their defects by `repair: warn`); every
+fluid block and solid inside the container; no two solids overlapping. Meshes are read once per
+file version (cached), so validating a spec again is cheap.
 """
 
 from __future__ import annotations
@@ -18,11 +19,12 @@ from pathlib import Path
 from typing import Annotated, ClassVar, Literal, Union
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
 
 from .errors import ConfigError
-from .geometry import Box, Cylinder, GeometryError, MeshShape, Shape, Sphere, TriangleMesh, load_mesh
+from .geometry import Box, Cylinder, MeshShape, Shape, Sphere, TriangleMesh, load_mesh
 from .geometry.intersect import intersecting_pairs
+from .geometry.mesh import checked_once
 
 Vec3 = tuple[float, float, float]
 VertexIndex = Annotated[int, Field(ge=0, lt=2**31)]  # the solver indexes vertices as int32
@@ -94,11 +96,21 @@ def mesh_path_rule(rule: Callable[[str], str]) -> Iterator[None]:
         _mesh_path_rule.reset(token)
 
 
+Repair = Literal["none", "warn"]
+
+
 class MeshFile(_Strict):
-    """A closed triangle mesh: read from an OBJ/STL/PLY file, or given inline as vertices and faces."""
+    """A closed triangle mesh (or, with `repair: warn`, one with defects): read from an OBJ/STL/PLY/OFF file, or
+    given inline as vertices and faces."""
 
     type: Literal["mesh"] = "mesh"
     default_shell_offset: ClassVar[float] = CURVED_SHELL_OFFSET
+    # before path and faces: their validators read the mesh, and need it (pydantic validates fields in order)
+    repair: Repair = Field(
+        "none", description="a mesh with defects (holes, edges of more than two faces, inconsistent orientation, "
+        "self-intersections, zero-area faces): 'none' refuses it, the message naming where each defect is and how to "
+        "repair it; 'warn' uses it as it is, each defect listed in the job summary's setup.warnings (fluid can pass "
+        "through a hole, and the volume, from the faces, is approximate where the surface is open)")
     path: str | None = Field(None, description="mesh file (OBJ, STL, PLY, OFF); relative paths are relative to the scene file "
                              "(on a server: to its mesh folder)")
     vertices: list[Vec3] | None = Field(None, description="inline mesh: vertex positions [m] (instead of path)")
@@ -108,30 +120,48 @@ class MeshFile(_Strict):
 
     @field_validator("path")
     @classmethod
-    def _allowed(cls, path: str | None) -> str | None:
+    def _allowed_and_readable(cls, path: str | None, info: ValidationInfo) -> str | None:
+        if path is None:
+            return None
         rule = _mesh_path_rule.get()
-        return path if path is None or rule is None else rule(path)
+        path = path if rule is None else rule(path)
+        if "repair" in info.data:  # read and check now: a bad mesh is refused before anything runs, naming `path`
+            load_mesh(path, info.data["repair"])
+        return path
+
+    @field_validator("faces")
+    @classmethod
+    def _inline_readable(cls, faces, info: ValidationInfo):
+        if faces is not None and info.data.get("vertices") is not None and "repair" in info.data:
+            _inline_mesh(_inline_key(info.data["vertices"], faces), info.data["repair"])
+        return faces
 
     @model_validator(mode="after")
-    def _readable(self) -> MeshFile:
+    def _complete(self) -> MeshFile:
         if (self.path is None) == (self.vertices is None):
             raise ValueError("a mesh needs either path or vertices and faces")
         if (self.vertices is None) != (self.faces is None):
             raise ValueError("an inline mesh needs both vertices and faces")
-        self.shape()  # read and check now: a bad mesh is refused before anything runs
+        self.shape()  # read already by the validators above, but not after an assignment of `repair` alone
         return self
 
     def shape(self) -> Shape:
-        return _mesh_shape(self.path, None if self.vertices is None else json.dumps([self.vertices, self.faces]), self.scale, self.translate)
+        inline = None if self.vertices is None else _inline_key(self.vertices, self.faces)
+        return _mesh_shape(self.path, inline, self.scale, self.translate, self.repair)
+
+
+def _inline_key(vertices, faces) -> str:
+    return json.dumps([vertices, faces])
 
 
 @lru_cache(maxsize=64)
-def _inline_mesh(data: str) -> TriangleMesh:
+def _inline_read(data: str) -> TriangleMesh:
     v, f = json.loads(data)
-    v, f = np.asarray(v, dtype=np.float64).reshape(-1, 3), np.asarray(f, dtype=np.int64).reshape(-1, 3)
-    if len(f) and (f.min() < 0 or f.max() >= len(v)):
-        raise GeometryError("inline mesh: a face refers to a vertex that does not exist")
-    return TriangleMesh(v, f, "inline mesh").checked()
+    return TriangleMesh.welded(v, f, "given inline")
+
+
+def _inline_mesh(data: str, repair: str) -> TriangleMesh:
+    return checked_once(_inline_read(data), repair)
 
 
 @lru_cache(maxsize=64)
@@ -139,8 +169,8 @@ def _mesh_shape_cached(mesh: TriangleMesh, scale: float, translate: tuple) -> Me
     return MeshShape(mesh.transformed(scale, translate))
 
 
-def _mesh_shape(path, inline, scale, translate) -> MeshShape:
-    mesh = load_mesh(path) if path is not None else _inline_mesh(inline)
+def _mesh_shape(path, inline, scale, translate, repair) -> MeshShape:
+    mesh = load_mesh(path, repair) if path is not None else _inline_mesh(inline, repair)
     return _mesh_shape_cached(mesh, float(scale), tuple(translate))
 
 

@@ -4,6 +4,7 @@ Fluid fills every block on one lattice, origin + (i + ½)·d from the container'
 fluid against a box wall starts one spacing from its particles, as in the built-in scenes). Lattice
 points inside a solid or outside the container are left out, and so are those nearer a surface than
 `clearance` spacings (a particle overlapping a boundary starts with a spurious pressure): both counted.
+The defects a mesh was let through with (`repair: warn`) are listed with the counts, as `warnings`.
 """
 
 from __future__ import annotations
@@ -13,7 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .boundary import box_cell_volume, sample_box_container
-from .geometry import Box, Shape, Sphere
+from .geometry import Box, GeometryError, Shape, Sphere
+from .scene_file import SceneDescription
 
 
 @dataclass
@@ -43,7 +45,7 @@ class BuiltScene:
     solids: list[BuiltSolid]
     box_lo: tuple[float, float, float]
     box_hi: tuple[float, float, float]
-    counts: dict  # lattice, merged (blocks overlapping), inside (solids or outside the tank), too_close
+    counts: dict  # lattice, merged (blocks overlapping), inside (solids or outside the tank), too_close; warnings
 
 
 def build_container(shape: Shape, spacing: float, device: str) -> BuiltSolid:
@@ -56,10 +58,29 @@ def build_container(shape: Shape, spacing: float, device: str) -> BuiltSolid:
     return BuiltSolid("container", "mesh", shape, pts, False, None, shape.volume())
 
 
-def build_solid(spec, spacing: float, device: str) -> BuiltSolid:
+def build_solid(spec, spacing: float, device: str, field: str = "solid") -> BuiltSolid:
+    """`field` names the solid's shape in the job (`scene.solids.0.shape`) for the message a refusal gives."""
     shape = spec.shape.shape()
-    pts = shape.sample_surface(spacing, -(0.5 - spec.offset()) * spacing, device)
+    depth = 0.5 - spec.offset()  # [spacings] behind the surface
+    try:
+        pts = shape.sample_surface(spacing, -depth * spacing, device)
+    except ValueError as e:  # a primitive smaller than the shift
+        raise GeometryError(f"{field}: {e}") from None
+    if len(pts) == 0:  # the inward offset surface is empty: nowhere is the solid 2·depth thick
+        raise GeometryError(
+            f"{field}: solid '{spec.name}' gets no boundary particles: they sit {depth:.3g} d = {depth * spacing:.3g} m "
+            f"inside its surface, and it is nowhere thicker than twice that ({2 * depth * spacing:.3g} m); make it "
+            f"thicker, use a smaller spacing, or a larger shell_offset (up to 0.5: the particles nearer the surface)")
     return BuiltSolid(spec.name, spec.shape.type, shape, pts, spec.measure, None, shape.volume())
+
+
+def scene_warnings(desc) -> list[str]:
+    """Each defect a mesh of the scene was let through with (repair: warn), prefixed with the field naming the mesh."""
+    if not isinstance(desc, SceneDescription):  # a built-in scene's own kind: no mesh
+        return []
+    shapes = [("scene.container", desc.container)] + [(f"scene.fluids.{i}.shape", f.shape) for i, f in enumerate(desc.fluids)]
+    shapes += [(f"scene.solids.{i}.shape", s.shape) for i, s in enumerate(desc.solids)]
+    return [f"{field}: {w}" for field, model in shapes for w in model.shape().warnings]
 
 
 def carve(fluid: np.ndarray, tank: Shape, solids: list[Shape], gap: float, device: str, counts: dict) -> np.ndarray:
@@ -90,9 +111,10 @@ def build_scene(desc, device: str = "cpu") -> BuiltScene:
         # overlapping blocks share lattice points (the same integer indices give the same floats): fill once
         fluid = np.unique(fluid, axis=0)
     counts["merged"] = counts["lattice"] - len(fluid)
-    solids = [build_solid(s, d, device) for s in desc.solids]
+    solids = [build_solid(s, d, device, f"scene.solids.{i}.shape") for i, s in enumerate(desc.solids)]
     fluid = carve(fluid, tank, [s.shape for s in solids], desc.clearance * d, device, counts)
     container = build_container(tank, d, device)
+    counts["warnings"] = scene_warnings(desc)
     return BuiltScene(fluid, container, solids, tuple(float(v) for v in lo), tuple(float(v) for v in hi), counts)
 
 

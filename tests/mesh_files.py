@@ -85,3 +85,91 @@ def grid_box(lo, hi, n: int) -> trimesh.Trimesh:
             verts.append(lo + p * (hi - lo))
     # process=True merges the faces' shared border vertices, so the grids join into one closed surface
     return trimesh.Trimesh(np.concatenate(verts), np.concatenate(faces), process=True)
+
+
+# A 1 × 2 × 3 box written as a modeller writes it: 8 positions, texture coordinates and a normal per face, quads
+# whose corners index all three (`f v/vt/vn`). A reader pairing (v, vt, vn) splits it into 24 vertices.
+BOX_OBJ = """\
+# box (0, 0, 0)-(1, 2, 3)
+v 0 0 0
+v 1 0 0
+v 1 2 0
+v 0 2 0
+v 0 0 3
+v 1 0 3
+v 1 2 3
+v 0 2 3
+vt 0 0
+vt 1 0
+vt 1 1
+vt 0 1
+vn 0 0 -1
+vn 0 0 1
+vn 0 -1 0
+vn 0 1 0
+vn -1 0 0
+vn 1 0 0
+f 1/1/1 4/2/1 3/3/1 2/4/1
+f 5/1/2 6/2/2 7/3/2 8/4/2
+f 1/1/3 2/2/3 6/3/3 5/4/3
+f 4/1/4 8/2/4 7/3/4 3/4/4
+f 1/1/5 5/2/5 8/3/5 4/4/5
+f 2/1/6 3/2/6 7/3/6 6/4/6
+"""
+
+# The octahedron of the unit points on the axes (volume 4/3), triangles in the forms `f v/vt/vn` and `f v//vn`.
+OCTAHEDRON_OBJ = """\
+v 1 0 0
+v -1 0 0
+v 0 1 0
+v 0 -1 0
+v 0 0 1
+v 0 0 -1
+vt 0 0
+vt 1 0
+vt 0 1
+vn 0.57735 0.57735 0.57735
+vn -0.57735 0.57735 0.57735
+vn 0.57735 -0.57735 0.57735
+vn 0.57735 0.57735 -0.57735
+vn -0.57735 -0.57735 0.57735
+vn -0.57735 0.57735 -0.57735
+vn 0.57735 -0.57735 -0.57735
+vn -0.57735 -0.57735 -0.57735
+f 1/1/1 3/2/1 5/3/1
+f 2/1/2 5/2/2 3/3/2
+f 1/1/3 5/2/3 4/3/3
+f 1/1/4 6/2/4 3/3/4
+f 2//5 4//5 5//5
+f 2//6 3//6 6//6
+f 1//7 4//7 6//7
+f 2//8 6//8 4//8
+"""
+
+
+def obj_text(vertices, faces) -> str:
+    """An OBJ file of `v` and `f` lines (1-based), as a hand-written one: vertices that share a position stay two lines."""
+    lines = [f"v {x!r} {y!r} {z!r}" for x, y, z in np.asarray(vertices, dtype=float).tolist()]
+    return "\n".join(lines + [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in np.asarray(faces)]) + "\n"
+
+
+def _box_corners(lo, hi):
+    from solver.geometry import box_mesh
+
+    m = box_mesh(lo, hi)
+    return m.vertices, m.faces
+
+
+def cubes_sharing_an_edge() -> str:
+    """Two unit cubes, [0, 1]³ and [1, 2] × [1, 2] × [0, 1], meeting along the edge x = y = 1: once the positions
+    are merged, that edge has four faces (non-manifold); nothing else is wrong."""
+    va, fa = _box_corners((0, 0, 0), (1, 1, 1))
+    vb, fb = _box_corners((1, 1, 0), (2, 2, 1))
+    return obj_text(np.concatenate([va, vb]), np.concatenate([fa, fb + len(va)]))
+
+
+def box_without_its_top() -> str:
+    """The unit cube with its two faces at y = 1 left out: a hole whose four edges lie in the plane y = 1."""
+    v, f = _box_corners((0, 0, 0), (1, 1, 1))
+    top = np.all(v[f][:, :, 1] == 1.0, axis=1)
+    return obj_text(v, f[~top])

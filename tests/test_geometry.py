@@ -28,7 +28,7 @@ def nearest(a, b=None):
 
 def test_closed_sphere_passes_and_its_volume_is_the_tetrahedra_sum():
     m = as_mesh(mesh_files.icosphere(0.5, subdivisions=4)).checked()
-    assert m.open_edges() == 0 and m.misoriented_edges() == 0 and len(m.self_intersections()) == 0
+    assert m.defects == [] and len(m.self_intersections()) == 0
     # the inscribed polyhedron is a little smaller than the sphere
     assert 0.99 * 4 / 3 * math.pi * 0.125 < m.signed_volume() < 4 / 3 * math.pi * 0.125
     assert box_mesh((0, 0, 0), (1, 2, 3)).checked().signed_volume() == pytest.approx(6.0, rel=1e-12)

@@ -119,7 +119,28 @@ def test_cli_runs_a_scene_file_and_refuses_a_bad_one(tmp_path):
     mesh_files.write(mesh_files.open_sphere(radius=0.1, center=(0.6, 0.3, 0.2)), tmp_path / "open.obj")
     (tmp_path / "open.yaml").write_text(yaml.safe_dump(custom(solids=[{"name": "o", "shape": {"type": "mesh", "path": "open.obj"}}])))
     p = dfsph("run", str(tmp_path / "open.yaml"), "--steps", "3", "--device", "cpu", "--out", str(tmp_path / "o"), "--quiet")
-    assert p.returncode == 2 and "is not closed" in p.stderr and not (tmp_path / "o").exists()
+    assert p.returncode == 2 and "dfsph: scene.solids.0.shape.path: mesh open.obj is not closed: 3 edges" in p.stderr
+    assert "Traceback" not in p.stderr and not (tmp_path / "o").exists()
+
+
+def test_cli_runs_a_mesh_with_repair_warn_saying_so_and_refuses_a_solid_too_thin_to_sample(tmp_path):
+    (tmp_path / "cup.obj").write_text(mesh_files.box_without_its_top())
+    cup = {"name": "cup", "shape": {"type": "mesh", "path": "cup.obj", "scale": 0.2, "translate": [0.3, 0.1, 0.1],
+                                    "repair": "warn"}}
+    (tmp_path / "cup.yaml").write_text(yaml.safe_dump(custom(solids=[cup])))
+    out = tmp_path / "run"
+    p = dfsph("run", str(tmp_path / "cup.yaml"), "--steps", "2", "--device", "cpu", "--out", str(out), "--quiet")
+    assert p.returncode == 0, p.stderr
+    assert "dfsph: warning: scene.solids.0.shape: mesh cup.obj is not closed: 4 edges with one face only" in p.stderr
+    warnings = json.loads((out / "summary.json").read_text())["setup"]["warnings"]
+    assert len(warnings) == 1 and "cup.obj is not closed" in warnings[0]
+    # a slab 0.4 d thick as a solid: no place 0.43 d inside it for its boundary particles
+    mesh_files.write(mesh_files.box((0.2, 0.1, 0.1), (0.6, 0.12, 0.3)), tmp_path / "slab.stl")
+    (tmp_path / "slab.yaml").write_text(yaml.safe_dump(custom(solids=[{"name": "slab", "shape": {"type": "mesh", "path": "slab.stl"}}])))
+    p = dfsph("run", str(tmp_path / "slab.yaml"), "--steps", "2", "--device", "cpu", "--out", str(tmp_path / "s"), "--quiet")
+    lines = [line for line in p.stderr.splitlines() if line.startswith("dfsph:")]
+    assert p.returncode == 2 and "Traceback" not in p.stderr and not (tmp_path / "s").exists()
+    assert len(lines) == 1 and lines[0].startswith("dfsph: scene.solids.0.shape: solid 'slab' gets no boundary particles"), p.stderr
 
 
 def test_rest_accepts_a_scene_description_and_refuses_a_bad_one(tmp_path):

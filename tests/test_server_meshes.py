@@ -193,3 +193,49 @@ def test_a_ray_worker_gets_the_meshes_triangles_not_a_path_on_the_head(tmp_path)
     assert "path" not in shape and len(shape["faces"]) == len(BALL.faces)
     there = JobSpec.model_validate(sent).scene.solids[0].shape.shape().to_mesh()  # built without the file
     assert (here.vertices == there.vertices).all() and (here.faces == there.faces).all()
+
+
+def test_a_defective_upload_is_refused_saying_where_unless_kept_with_repair_warn_and_run_so(lab, tmp_path):
+    client, _ = lab
+    data = mesh_files.cubes_sharing_an_edge().encode()
+    r = client.put("/meshes/cubes.obj", content=data)
+    assert r.status_code == 422, r.text
+    detail = r.json()["detail"]
+    assert detail.startswith("refused: mesh cubes.obj is not manifold: 1 edge with more than two faces (up to 4), e.g. (1, 1, 0)–(1, 1, 1)")
+    assert "?repair=warn" in detail and client.get("/meshes").json() == []
+    r = client.put("/meshes/cubes.obj?repair=warn", content=data)
+    assert r.status_code == 201, r.text
+    assert len(r.json()["warnings"]) == 1 and "is not manifold" in r.json()["warnings"][0]
+    # a job naming it needs the mesh's repair: warn as well
+    shape = {"type": "mesh", "path": "cubes.obj", "scale": 0.15, "translate": [0.1, 0.05, 0.1]}
+    job = {"scene": scene_with("x") | {"solids": [{"name": "cubes", "shape": shape}]}, "steps": 2}
+    r = client.post("/jobs", json=job)
+    assert r.status_code == 422 and r.json()["detail"].startswith("scene.solids.0.shape.path: mesh cubes.obj is not manifold")
+    shape["repair"] = "warn"
+    r = client.post("/jobs", json=job)
+    assert r.status_code == 201, r.text
+
+
+def test_a_job_with_a_mesh_run_as_it_is_carries_the_warning_into_its_summary(tmp_path):
+    app = create_app(tmp_path / "data", device="cpu")
+    with TestClient(app) as client:
+        assert client.put("/meshes/cubes.obj?repair=warn", content=mesh_files.cubes_sharing_an_edge().encode()).status_code == 201
+        shape = {"type": "mesh", "path": "cubes.obj", "scale": 0.15, "translate": [0.1, 0.05, 0.1], "repair": "warn"}
+        r = client.post("/jobs", json={"scene": scene_with("x") | {"solids": [{"name": "cubes", "shape": shape}]}, "steps": 2})
+        assert r.status_code == 201, r.text
+        done = wait_status(client, r.json()["id"], ("done", "failed"), timeout=180)
+        assert done["status"] == "done", done["failure"]
+        warnings = done["summary"]["setup"]["warnings"]
+        assert len(warnings) == 1 and warnings[0].startswith("scene.solids.0.shape: mesh cubes.obj is not manifold: 1 edge")
+
+
+def test_a_solid_too_thin_to_sample_fails_its_job_with_the_field_named(tmp_path):
+    app = create_app(tmp_path / "data", device="cpu")
+    with TestClient(app) as client:
+        slab = mesh_files.box((0.1, 0.1, 0.1), (0.5, 0.13, 0.3)).export(file_type="stl")
+        assert client.put("/meshes/slab.stl", content=slab).status_code == 201
+        r = client.post("/jobs", json=job_with("slab.stl"))
+        assert r.status_code == 201, r.text
+        done = wait_status(client, r.json()["id"], ("done", "failed"), timeout=180)
+        assert done["status"] == "failed"
+        assert "scene.solids.0.shape: solid 'ball' gets no boundary particles" in str(done["failure"]), done["failure"]

@@ -1,4 +1,5 @@
-"""Closed triangle meshes: reading (OBJ, STL, … through trimesh), the checks a boundary needs, volume."""
+"""Closed triangle meshes: reading (OBJ, STL, PLY, OFF through trimesh), vertices merged by position, the checks a
+boundary needs (solver/geometry/defects.py), volume."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ from functools import cached_property, lru_cache
 
 import numpy as np
 
+from .defects import Defect, find_defects
 from .errors import GeometryError
 from .intersect import intersecting_pairs
 
@@ -17,6 +19,7 @@ class TriangleMesh:
     vertices: np.ndarray  # (V, 3) float64
     faces: np.ndarray  # (F, 3) int64, counter-clockwise seen from outside once `checked()`
     name: str = "mesh"
+    warnings: tuple[str, ...] = ()  # the defects `checked(repair="warn")` let through, one line each
 
     @property
     def triangles(self) -> np.ndarray:
@@ -44,53 +47,66 @@ class TriangleMesh:
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         return self.vertices.min(0), self.vertices.max(0)
 
-    def _edge_uses(self) -> tuple[np.ndarray, np.ndarray]:
-        """(count of faces on each undirected edge, count of each directed edge), per undirected edge."""
-        e = self.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
-        und = np.sort(e, axis=1)
-        _, inv, cnt = np.unique(und, axis=0, return_inverse=True, return_counts=True)
-        forward = (e[:, 0] < e[:, 1]).astype(np.int64)
-        fwd = np.bincount(inv.ravel(), weights=forward, minlength=len(cnt)).astype(np.int64)
-        return cnt, fwd
-
-    def open_edges(self) -> int:
-        """Edges not shared by exactly two faces (boundary or non-manifold edges): 0 for a closed surface."""
-        cnt, _ = self._edge_uses()
-        return int((cnt != 2).sum())
-
-    def misoriented_edges(self) -> int:
-        """Two-face edges both faces traverse the same way: 0 when the faces are consistently oriented."""
-        cnt, fwd = self._edge_uses()
-        return int(((cnt == 2) & (fwd != 1)).sum())
+    @cached_property
+    def defects(self) -> list[Defect]:
+        """Zero-area faces, holes, non-manifold edges, inconsistent orientation, self-intersections: with where."""
+        return find_defects(self.vertices, self.faces, self.face_areas)
 
     def self_intersections(self) -> np.ndarray:
         """(k, 2) pairs of faces sharing no vertex whose triangles cross each other or overlap in one plane."""
         return intersecting_pairs(self.triangles, self.triangles, self.faces, coplanar=True)
 
     def transformed(self, scale: float = 1.0, translate=(0.0, 0.0, 0.0)) -> TriangleMesh:
-        return TriangleMesh(self.vertices * scale + np.asarray(translate, dtype=np.float64), self.faces, self.name)
+        return TriangleMesh(self.vertices * scale + np.asarray(translate, dtype=np.float64), self.faces, self.name, self.warnings)
 
-    def checked(self) -> TriangleMesh:
-        """This mesh with outward normals, or a GeometryError saying why it cannot bound a volume."""
+    def checked(self, repair: str = "none") -> TriangleMesh:
+        """This mesh with outward normals, or a GeometryError saying why it cannot bound a volume. With
+        repair="warn" a mesh with defects is used as it is, each defect kept as one line of `warnings`."""
         if len(self.faces) < 4:
             raise GeometryError(f"mesh {self.name}: {len(self.faces)} faces cannot enclose a volume")
-        if np.any(self.face_areas <= 1e-14 * max(self.area(), 1e-300)):
-            raise GeometryError(f"mesh {self.name}: {int((self.face_areas <= 0).sum())} degenerate (zero-area) faces")
-        k = self.open_edges()
-        if k:
-            raise GeometryError(f"mesh {self.name} is not closed: {k} edges are not shared by exactly two faces")
-        k = self.misoriented_edges()
-        if k:
-            raise GeometryError(f"mesh {self.name} is not consistently oriented: {k} edges are traversed the same way by both faces")
-        pairs = self.self_intersections()
-        if len(pairs):
-            f0, f1 = pairs[0]
-            raise GeometryError(f"mesh {self.name} intersects itself: {len(pairs)} pairs of faces cross or overlap in one plane"
-                                f" (e.g. faces {f0} and {f1})")
-        vol = self.signed_volume()
-        if vol < 0:  # consistently oriented inward: the same surface with its normals flipped
-            return TriangleMesh(self.vertices, self.faces[:, ::-1].copy(), self.name)
-        return self
+        found = self.defects
+        if found and repair != "warn":
+            raise MeshDefectError(self.name, found)
+        warnings = tuple(f"mesh {self.name} {d.what}, e.g. {d.where} (used as it is: repair: warn)" for d in found)
+        # consistently oriented inward: the same surface with its normals flipped (the face sum decides where the
+        # orientation is mixed, which only repair="warn" lets through)
+        faces = self.faces[:, ::-1].copy() if self.signed_volume() < 0 else self.faces
+        return TriangleMesh(self.vertices, faces, self.name, warnings)
+
+    @classmethod
+    def welded(cls, vertices, faces, name: str = "mesh") -> TriangleMesh:
+        """The mesh with vertices at exactly the same position made one (each at its first occurrence, in order) and
+        those no face uses dropped: the faces of an STL file, or of an OBJ file whose faces also index texture
+        coordinates or normals, share their edges again. Exact equality: near but distinct points stay apart."""
+        v = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
+        f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+        if len(f) == 0:
+            raise GeometryError(f"mesh {name} holds no triangles")
+        if f.min() < 0 or f.max() >= len(v):
+            raise GeometryError(f"mesh {name}: a face refers to a vertex that does not exist")
+        used = np.unique(f)
+        if not np.isfinite(v[used]).all():
+            raise GeometryError(f"mesh {name}: {int((~np.isfinite(v[used])).any(1).sum())} vertices are not finite numbers")
+        # + 0.0 makes -0.0 and 0.0 one position
+        _, first, which = np.unique(v[used] + 0.0, axis=0, return_index=True, return_inverse=True)
+        order = np.argsort(first)
+        new_index = np.empty(len(order), dtype=np.int64)
+        new_index[order] = np.arange(len(order))
+        return cls(v[used][first[order]], new_index[which.ravel()][np.searchsorted(used, f)], name)
+
+
+class MeshDefectError(GeometryError):
+    """A mesh refused for its defects: the message names each, where it is and how to repair it."""
+
+    def __init__(self, name: str, defects: list[Defect], hint: str = "or give the mesh repair: warn to run it as it is"):
+        self.name, self.defects = name, defects
+        super().__init__(self.message(hint))
+
+    def message(self, hint: str) -> str:
+        return ". ".join(f"mesh {self.name} {d}" for d in self.defects) + f". Repair it, {hint}"
+
+    def __reduce__(self):  # pickled (to another process) as the plain error it reads as
+        return GeometryError, (str(self),)
 
 
 def box_mesh(lo, hi) -> TriangleMesh:
@@ -103,24 +119,36 @@ def box_mesh(lo, hi) -> TriangleMesh:
     return TriangleMesh(v, f, "box")
 
 
-@lru_cache(maxsize=32)
-def _load(path: str, mtime_ns: int, size: int) -> TriangleMesh:
+def read_mesh_file(path: str) -> TriangleMesh:
+    """The file's triangles, vertices merged by position (`TriangleMesh.welded`), not yet checked."""
     import trimesh
 
     try:
-        # process=True merges the duplicate vertices of STL's separate triangles, so edges can be matched
-        m = trimesh.load(path, force="mesh", process=True)
+        # process=False: trimesh's own merge keeps vertices apart that differ in texture coordinate or normal
+        m = trimesh.load(path, force="mesh", process=False)
     except Exception as e:  # trimesh raises many kinds for unreadable files
         raise GeometryError(f"cannot read mesh {path}: {e}") from None
     if not hasattr(m, "faces") or len(m.faces) == 0:
         raise GeometryError(f"mesh {path} holds no triangles")
-    return TriangleMesh(np.asarray(m.vertices, dtype=np.float64), np.asarray(m.faces, dtype=np.int64), os.path.basename(path)).checked()
+    return TriangleMesh.welded(m.vertices, m.faces, os.path.basename(path))
 
 
-def load_mesh(path: str | os.PathLike) -> TriangleMesh:
-    """Read and check a closed triangle mesh (cached by path, modification time and size)."""
+@lru_cache(maxsize=32)
+def _read(path: str, mtime_ns: int, size: int) -> TriangleMesh:
+    return read_mesh_file(path)
+
+
+@lru_cache(maxsize=64)
+def checked_once(mesh: TriangleMesh, repair: str) -> TriangleMesh:
+    """`mesh.checked(repair)`, kept per mesh object: the same file gives the same checked mesh, so caches keyed by
+    it (the shapes built from it) hold."""
+    return mesh.checked(repair)
+
+
+def load_mesh(path: str | os.PathLike, repair: str = "none") -> TriangleMesh:
+    """Read and check a closed triangle mesh (read once per path, modification time and size)."""
     p = os.path.abspath(os.fspath(path))
     if not os.path.isfile(p):
         raise GeometryError(f"mesh file not found: {path}")
     st = os.stat(p)
-    return _load(p, st.st_mtime_ns, st.st_size)
+    return checked_once(_read(p, st.st_mtime_ns, st.st_size), repair)

@@ -64,6 +64,7 @@ class Shape:
     """Base: shapes answer volume, inside, surface distance, bounds, surface sampling, fill and a mesh."""
 
     analytic = True
+    warnings: tuple[str, ...] = ()  # defects it was accepted with (a mesh's repair: warn)
 
     def volume(self) -> float:
         raise NotImplementedError
@@ -221,13 +222,20 @@ class Cylinder(Shape):
 
 
 class MeshShape(Shape):
-    """A closed, consistently oriented, non-self-intersecting triangle mesh (`TriangleMesh.checked()`)."""
+    """A closed, consistently oriented, non-self-intersecting triangle mesh (`TriangleMesh.checked()`), or one let
+    through with its defects (`checked(repair="warn")`): the winding number's inside test and the offset-surface
+    sampling need no closed surface (a hole lowers the winding number by the solid angle it is seen under over 4π),
+    so a defect disturbs them near it."""
 
     analytic = False
 
     def __init__(self, mesh: TriangleMesh):
         self.mesh = mesh
         self._queries: dict[str, MeshQuery] = {}
+
+    @property
+    def warnings(self) -> tuple[str, ...]:
+        return self.mesh.warnings
 
     def query(self, device: str) -> MeshQuery:
         if device not in self._queries:

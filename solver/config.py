@@ -27,6 +27,12 @@ class Physics(_Strict):
     rest_density: float = Field(1000.0, gt=0.0, description="ρ0 [kg/m³]")
     gravity: Vec3 = Field((0.0, -9.81, 0.0), description="gravitational acceleration [m/s²]")
     viscosity: float = Field(0.01, ge=0.0, le=1.0, description="XSPH viscosity coefficient c (dimensionless)")
+    boundary_pressure_weight: float = Field(
+        1.0, ge=1.0, le=2.0, description="w in the boundary's pressure term Ψ_b·w·(p_i/ρ_i²)·∇W_ib: 1 = the fluid particle's own "
+        "pressure once (Akinci 2012, SPlisHSPlasH), 2 = mirrored (the boundary particle carries p_i too); docs/algorithm.md")
+    boundary_hydrostatic: bool = Field(
+        False, description="the mirrored part of the boundary's pressure extrapolated from the fluid particle to the boundary "
+        "particle along gravity, p_b = p_i + ρ0·g·(x_b − x_i) (docs/algorithm.md)")
 
 
 class SolverParams(_Strict):

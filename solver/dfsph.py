@@ -16,7 +16,7 @@ import warp as wp
 
 from .config import JobSpec, SolverParams
 from .containment import Containment
-from .dfsph_kernels import FORCE_SLOTS, PARTIALS, SKIP_NEVER, make_dfsph_kernels
+from .dfsph_kernels import FORCE_SLOTS, PARTIALS, SKIP_NEVER, BoundaryPressure, make_dfsph_kernels
 from .launch import launch, launch_tiled
 from .neighbors import make_nb_struct, make_neighbor_kernels
 from .stats import make_stats_struct
@@ -68,7 +68,7 @@ class DFSPHSolver:
         n = state.capacity
         self.storage.allocate(n, dev)
         self.kernels = make_dfsph_kernels(model.dtype, model.has_boundary, model.n_probed, model.viscosity > 0.0, model.features,
-                                          b.codegen)
+                                          b.codegen, BoundaryPressure.of(spec.physics))
         self.nk = make_neighbor_kernels(model.dtype, b.curve, b.curve_table, model.features.perm, b.layout,
                                         b.neighbor_order == "sorted", b.codegen)
         # the solvers' scratch: partial sums and maxima, per-solve counters, the measured forces and the step's stats
@@ -197,7 +197,8 @@ class DFSPHSolver:
         v_out = s.sorted["v"]
         self._launch("non_pressure", mass=T(m.mass), h=T(m.h), x=s.x, v=s.v, rho=s.rho, n_active=s.n_active, nb=self.nb,
                      gravity=m.vec3(*m.gravity), visc=T(m.viscosity), dt=T(dt),
-                     damping=T(self.setup.settle_damping if settling else 0.0), v_out=v_out)
+                     damping=T(self.setup.settle_damping if settling else 0.0), rho0=T(m.rho0), bx=m.bx, bpsi=m.bpsi,
+                     bsolid=m.bsolid, v_out=v_out, force=self.force)
         wp.copy(s.v, v_out)
 
     def solve_density(self, p: SolverParams, ws: WarmStart, dt: float) -> None:

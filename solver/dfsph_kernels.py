@@ -35,6 +35,18 @@ SKIP_NEVER = 2**30
 
 
 @dataclass(frozen=True)
+class BoundaryPressure:
+    """How a boundary particle's pressure enters the fluid's pressure force (`Physics.boundary_*`)."""
+
+    weight: float = 1.0  # w: Ψ_b·w·(κ_i/ρ_i)·∇W_ib
+    hydrostatic: bool = False  # the mirrored part carries ρ0·g·(x_b − x_i) on top of p_i
+
+    @staticmethod
+    def of(physics) -> "BoundaryPressure":
+        return BoundaryPressure(float(physics.boundary_pressure_weight), bool(physics.boundary_hydrostatic))
+
+
+@dataclass(frozen=True)
 class Features:
     """The compile-time switches of `Backend` the kernels depend on."""
 
@@ -60,10 +72,11 @@ class Features:
 _CACHE: dict = {}
 
 
-def make_dfsph_kernels(dtype, has_boundary: bool, n_probed: int, viscous: bool, features: Features = Features(), cg: CodeGen | None = None):
+def make_dfsph_kernels(dtype, has_boundary: bool, n_probed: int, viscous: bool, features: Features = Features(), cg: CodeGen | None = None,
+                       boundary: BoundaryPressure = BoundaryPressure()):
     """The step's kernels; `n_probed` solids get their force measured (0: that code compiled out)."""
     cg = cg or CodeGen()
-    key = (dtype, has_boundary, n_probed, viscous, features, cg)
+    key = (dtype, has_boundary, n_probed, viscous, features, cg, boundary)
     if key in _CACHE:
         return _CACHE[key]
     probe = n_probed > 0
@@ -82,6 +95,10 @@ def make_dfsph_kernels(dtype, has_boundary: bool, n_probed: int, viscous: bool, 
     fluid_range, fluid_index, fluid_ok = N["fluid_range"], N["fluid_index"], N["fluid_ok"]
     boundary_range, boundary_index, boundary_ok = N["boundary_range"], N["boundary_index"], N["boundary_ok"]
     zero = dtype(0.0)
+    WB = dtype(boundary.weight)  # w
+    WB_EXTRA = dtype(boundary.weight - 1.0)  # w − 1: α's denominator is (G_f + G_b)·(G_f + w·G_b) + Σ|m∇W|²
+    mirrored = boundary.weight != 1.0  # the Akinci term (w = 1) compiles exactly as it always did
+    hydrostatic = has_boundary and boundary.hydrostatic and mirrored
 
     @wp.func
     def density_and_alpha(
@@ -115,6 +132,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, n_probed: int, viscous: bool, 
                     r += mj * W(l, h, nb.ktab)
                     g += gw
                     g2 += wp.dot(gw, gw)
+        gb = vec3()
         if wp.static(has_boundary):
             for c in range(NRB):
                 rg = boundary_range(nb, i, ci, c)
@@ -124,8 +142,15 @@ def make_dfsph_kernels(dtype, has_boundary: bool, n_probed: int, viscous: bool, 
                     if boundary_ok(nb, wp.dot(d, d)):
                         l = wp.length(d)
                         r += bpsi[b] * W(l, h, nb.ktab)
-                        g += gradW(d, l, h, nb.ktab) * bpsi[b]
-        den = wp.dot(g, g) + g2
+                        if wp.static(mirrored):
+                            gb += gradW(d, l, h, nb.ktab) * bpsi[b]
+                        else:
+                            g += gradW(d, l, h, nb.ktab) * bpsi[b]
+        if wp.static(mirrored):
+            g += gb
+            den = wp.dot(g, g + gb * WB_EXTRA) + g2
+        else:
+            den = wp.dot(g, g) + g2
         rho[i] = r
         if wp.static(vec4):
             v[i] = with_density(v[i], r)
@@ -367,6 +392,8 @@ def make_dfsph_kernels(dtype, has_boundary: bool, n_probed: int, viscous: bool, 
                         d = p - bx[b]
                         if boundary_ok(nb, wp.dot(d, d)):
                             gb = gradW(d, wp.length(d), h, nb.ktab) * (bpsi[b] * ki)
+                            if wp.static(mirrored):
+                                gb = gb * WB
                             dv += gb
                             if wp.static(probe):
                                 s = bsolid[b]
@@ -442,8 +469,13 @@ def make_dfsph_kernels(dtype, has_boundary: bool, n_probed: int, viscous: bool, 
         visc: dtype,
         dt: dtype,
         damping: dtype,
+        rho0: dtype,
+        bx: wp.array(dtype=vec3),
+        bpsi: wp.array(dtype=dtype),
+        bsolid: wp.array(dtype=wp.int32),
         # Data out:
         v_out: wp.array(dtype=vvec),
+        force: wp.array(dtype=wp.vec3d),  # per probed solid: the hydrostatic boundary term's reaction (with BoundaryPressure.hydrostatic)
     ):
         # gravity, and XSPH viscosity: v_i += c Σ_j (m/ρ_j)(v_j − v_i) W_ij (c dimensionless);
         # `damping` (settling phase only) removes that fraction of the velocity first.
@@ -452,6 +484,35 @@ def make_dfsph_kernels(dtype, has_boundary: bool, n_probed: int, viscous: bool, 
             return
         vo = v[i]
         vi = vel(vo) * (dtype(1.0) - damping)
+        dhyd = vec3()
+        if wp.static(hydrostatic):
+            # the mirrored boundary pressure's part beyond p_i: (w − 1) Ψ_b ρ0 g·(x_b − x_i)/ρ_i² ∇W_ib, a fixed push per
+            # configuration, applied once here (the solves then correct what is left)
+            xi = x[i]
+            p = pos(xi)
+            ci = query_cell(p, nb)
+            coef = WB_EXTRA * rho0 / (rho[i] * rho[i])
+            fb = vec3()
+            sid = int(-1)
+            for c in range(NRB):
+                rg = boundary_range(nb, i, ci, c)
+                for k in range(rg[0], rg[1]):
+                    b = boundary_index(nb, i, k)
+                    d = p - bx[b]
+                    if boundary_ok(nb, wp.dot(d, d)):
+                        gb = gradW(d, wp.length(d), h, nb.ktab) * (bpsi[b] * coef * wp.dot(gravity, bx[b] - p))
+                        dhyd += gb
+                        if wp.static(probe):
+                            s = bsolid[b]
+                            if s >= 0:
+                                if s != sid and sid >= 0:
+                                    add_force(force, sid, i, p, fb * mass_of(xi, mass))
+                                    fb = vec3()
+                                sid = s
+                                fb += gb
+            if wp.static(probe):
+                if sid >= 0:
+                    add_force(force, sid, i, p, fb * mass_of(xi, mass))
         dvis = vec3()
         if wp.static(viscous):
             p = pos(x[i])
@@ -466,7 +527,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, n_probed: int, viscous: bool, 
                         vj = load(v, j)
                         dvis += (vel(vj) * (dtype(1.0) - damping) - vi) * (
                             mass_of(xj, mass) / density_of(vj, rho, j) * W(wp.length(d), h, nb.ktab))
-        v_out[i] = with_vel(vo, vi + gravity * dt + dvis * visc)
+        v_out[i] = with_vel(vo, vi + gravity * dt + dvis * visc - dhyd * dt)
 
     @cg.kernel
     def integrate(

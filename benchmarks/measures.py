@@ -363,6 +363,37 @@ def mesh_setup(spec: dict, s: dict, ctx: Context) -> list[Metric]:
             ("setup_s", t2 - t0, "s", "lower"), ("ms_per_step", t.ms_per_step, "ms", "lower")]
 
 
-MEASURES = {"step_time": step_time, "mesh_setup": mesh_setup, "whole_run": whole_run, "sphere_force": sphere_force, "as_run": as_run, "dam_error": dam_error,
+# ------------------------------------------------------------------ keeping fluid behind the declared surfaces
+def containment(spec: dict, s: dict, ctx: Context) -> list[Metric]:
+    """The job to `t_end`, every `check_every` steps the fluid's positions tested on the host against the declared
+    surfaces (the container's inside, each solid's outside, by the shapes' own signed distances): the most beyond a
+    wall and inside a solid at one check (both 0 when the fluid is held), the deepest, the lost, and the pass's own counts."""
+    sim = Simulation(job(spec), device=ctx.device)
+    container, solids = sim.setup.solids[0].shape, [x.shape for x in sim.setup.solids[1:]]
+    beyond_max = inside_max = 0
+    deepest, recs = 0.0, []
+    try:
+        while sim.time < s["t_end"] - 1e-9:
+            recs += run_until(sim, min(s["t_end"], sim.time + s["check_every"] * sim.params.dt), batch=s["check_every"])
+            x = sim.snapshot()["x"].astype(np.float64)
+            out = container.signed_distance(x)
+            beyond_max = max(beyond_max, int((out > 0).sum()))
+            deepest = max(deepest, float(out.max(initial=0.0)))
+            depth_in = np.zeros(len(x))
+            for shape in solids:
+                depth_in = np.maximum(depth_in, -shape.signed_distance(x))
+            inside_max = max(inside_max, int((depth_in > 0).sum()))
+            deepest = max(deepest, float(depth_in.max(initial=0.0)))
+    except SimulationFailed as e:
+        return [("failed", 1, "", "lower"), ("failed_at_step", e.step, "", "")]
+    c = sim.summary(recs)["containment"]
+    return [("beyond_walls_max", beyond_max, "particles", "lower"), ("inside_solids_max", inside_max, "particles", "lower"),
+            ("deepest_beyond", deepest, "m", "lower"), ("lost", recs[-1].lost, "particles", "lower"),
+            ("ejected", recs[-1].ejected, "particles", "lower"), ("put_back_walls", c["past_walls_total"], "particles", ""),
+            ("put_back_solids", c["inside_solids_total"], "particles", ""), ("penetration_max", c["penetration_max"], "m", ""),
+            ("ms_per_step", Measured(statistics.median(r.ms_total for r in recs)), "ms", "lower"), ("failed", 0, "", "lower")]
+
+
+MEASURES = {"containment": containment, "step_time": step_time, "mesh_setup": mesh_setup, "whole_run": whole_run, "sphere_force": sphere_force, "as_run": as_run, "dam_error": dam_error,
             "max_stable_dt": max_stable_dt, "kick": kick, "largest_fit": largest_fit, "surge_front": surge_front,
             "hydrostatic_profile": hydrostatic_profile}

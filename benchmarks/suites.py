@@ -269,8 +269,79 @@ DEFAULTS = (
        for mode, params in DEFAULT_MODES + AT_REST_VARIANTS[2:]]
 )
 
+# ---------------------------------------------------------------- boundaries: a solid's force against depth, per boundary model
+# A solid with BOUNDARY_MARGIN spacings of fluid beside and below it and F spacings above its top, at the paper's spacing,
+# the default job: settled 1.2 s, statistics over the next 1.2 s (docs/scenes.md, "Forces on solids")
+BOUNDARY_D, BOUNDARY_MARGIN, BOUNDARY_SETTLE, BOUNDARY_WINDOW = 0.05, 4, 1.2, 1.2
+# the boundary pressure models compared: the physics fields and the shell offset each one is run at
+BOUNDARY_MODELS = {
+    "akinci": ({}, None),  # the default: κ_i once, the default shell offsets
+    "mirrored": ({"boundary_pressure_weight": 2.0, "boundary_hydrostatic": True}, 0.0),  # κ_i twice, extrapolated; particles at d/2
+}
+
+
+def solid_at_depth(solid: dict, edges, above: float, d: float = BOUNDARY_D, margin: float = BOUNDARY_MARGIN) -> dict:
+    """A custom scene: `solid` (its shape built by the caller in spacings of d from the tank's corner) with `margin`
+    spacings of fluid beside and below it and `above` spacings above its top."""
+    tank = [edges[0] + 2 * margin, margin + edges[1] + above, edges[2] + 2 * margin]
+    return {"kind": "custom", "spacing": d, "settle_time": BOUNDARY_SETTLE,
+            "container": {"type": "box", "lo": [0, 0, 0], "hi": [tank[0] * d, (tank[1] + 2) * d, tank[2] * d]},
+            "fluids": [{"name": "water", "shape": {"type": "box", "lo": [0, 0, 0], "hi": [t * d for t in tank]}}], "solids": [solid]}
+
+
+def boundary_solid(kind: str, size: float, offset, d: float = BOUNDARY_D, margin: float = BOUNDARY_MARGIN, wall_gap=None):
+    """(solid spec, its bounding edges in spacings): a sphere of radius `size`, a cube of edge `size`, an upright
+    cylinder of radius `size` and height 2·size; `wall_gap`: a sphere that many spacings from the x = 0 wall."""
+    e = 2 * size
+    lo = [(wall_gap if wall_gap is not None else margin) * d, margin * d, margin * d]
+    c = [a + size * d for a in lo]
+    shape = {"sphere": {"type": "sphere", "center": c, "radius": size * d},
+             "box": {"type": "box", "lo": lo, "hi": [a + size * d for a in lo]},
+             "cylinder": {"type": "cylinder", "center": c, "radius": size * d, "height": e * d, "axis": "y"}}[kind]
+    solid = {"name": kind, "shape": shape}
+    if offset is not None:
+        solid["shell_offset"] = offset
+    edges = (size, size, size) if kind == "box" else (e, e, e)
+    if wall_gap is not None:
+        edges = (e + wall_gap - margin, e, e)
+    return solid, edges
+
+
+def _boundary_cases() -> list[Case]:
+    out = []
+    shapes = [("sphere", r, f) for r in (4, 8, 15) for f in (2, 12, 40)] + [("box", 6, f) for f in (5, 30)] + [
+        ("cylinder", 3, f) for f in (5, 30)]
+    for model, (physics, offset) in BOUNDARY_MODELS.items():
+        for kind, size, above in shapes + [("sphere_wall1", 6, 5)]:
+            solid, edges = boundary_solid(kind.split("_")[0], size, offset, wall_gap=1 if kind.endswith("wall1") else None)
+            small_solid, small_edges = boundary_solid(kind.split("_")[0], 2, offset, d=0.1, margin=1)
+            out.append(Case(f"{kind}_{size}d_F{above}d_{model}", "as_run", solid_at_depth(solid, edges, above), groups={"physics": physics},
+                            settings={"t_end": BOUNDARY_SETTLE + BOUNDARY_WINDOW, "discard": 10},
+                            small={"scene": solid_at_depth(small_solid, small_edges, 1, d=0.1, margin=1) | {"settle_time": 0.02},
+                                   "settings": {"t_end": 0.05, "discard": 0}},
+                            estimate_s=4.0, about=f"mean F_y over ρ0gV of a {kind.split('_')[0]} at depth, {model} boundary pressure"))
+    return out
+
+
+# the fluid held behind the walls and out of solids, by the default job: the paper's dam breaks, one against a column
+COLUMN = {"kind": "custom", "spacing": 0.01, "container": {"type": "box", "lo": [0, 0, 0], "hi": [1.6, 0.75, 0.61]},
+          "fluids": [{"name": "water", "shape": {"type": "box", "lo": [0, 0, 0], "hi": [0.4, 0.3, 0.61]}}],
+          "solids": [{"name": "column", "shape": {"type": "box", "lo": [0.9, 0, 0.245], "hi": [1.02, 0.75, 0.365]}}]}
+CONTAINMENT = [
+    Case("contain_dam_288k_5s", "containment", DAM_288K, settings={"t_end": 5.0, "check_every": 50},
+         small={"scene": DAM_SMALL, "settings": {"t_end": 0.06, "check_every": 10}}, estimate_s=15.0,
+         about="the 288 k dam break for 5 s: fluid beyond the box at any check, lost"),
+    Case("contain_dam_1m_2s", "containment", {"kind": "dam_break"}, settings={"t_end": 2.0, "check_every": 50},
+         small={"scene": DAM_SMALL, "settings": {"t_end": 0.06, "check_every": 10}}, estimate_s=20.0,
+         about="the paper's 1.15 M dam break for 2 s: fluid beyond the box at any check, lost"),
+    Case("contain_column_1s", "containment", COLUMN, params={"dt": 0.001}, settings={"t_end": 1.0, "check_every": 50},
+         small={"scene": COLUMN | {"spacing": 0.04}, "settings": {"t_end": 0.05, "check_every": 10}}, estimate_s=15.0,
+         about="a dam break against a square column (examples/dam_break_column.yaml at 72 k particles): beyond the box, inside the column"),
+]
+BOUNDARY = CONTAINMENT + _boundary_cases()
+
 SUITES: dict[str, list[Case]] = {"paper": PAPER, "pareto": PARETO, "stress": STRESS, "scale": SCALE, "lab": LAB, "accuracy": ACCURACY,
-                                 "defaults": DEFAULTS}
+                                 "defaults": DEFAULTS, "boundary": BOUNDARY}
 ABOUT = {
     "paper": "the seed paper's Tables 1–7 and Fig. 3 (the dam break pinned to 12 + 2 iterations; the sphere at rest)",
     "pareto": "run time against error on the sphere and the dam break, per warm start and threshold",
@@ -279,6 +350,7 @@ ABOUT = {
     "lab": "the server's worker under REST pollers and viewer clients",
     "defaults": "a job that sets nothing against the former default and filtered started everywhere, settling included",
     "accuracy": "the dam break against Martin & Moyce / Koshizuka & Oka, the hydrostatic column, the force on a sphere, a box and a cylinder against size",
+    "boundary": "the force on a sphere, a cube and a cylinder from 2 to 40 spacings deep and one spacing from a wall, per boundary pressure model",
 }
 
 

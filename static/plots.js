@@ -16,6 +16,8 @@ const seriesPlots = (() => {
     if (forces.length) defs.push({ title: "force F_y [N]", cols: forces });
     if (sideways.length) defs.push({ title: "force F_x, F_z [N]", cols: sideways });
     if (torques.length) defs.push({ title: "torque about each solid's centre [N·m]", cols: torques });
+    defs.push({ title: "fluid put back per step (past walls, inside solids) and lost", cols: ["past_walls", "inside_solids", "lost"] });
+    defs.push({ title: "deepest put-back beyond a surface [m]", cols: ["penetration"] });
     return defs.map((d) => ({ ...d, cols: d.cols.filter((c) => columns.includes(c)) })).filter((d) => d.cols.length);
   }
   class JobCharts {

@@ -133,6 +133,11 @@ def test_series_plot_receives_data(live, page):
     with live.client() as c:
         series = c.get(f"/jobs/{job_id}/series").json()
     assert iters == [r["density_iterations"] for r in series]
+    # the fluid kept behind the walls: the put-backs per step and the lost, as the series has them
+    titles = page.evaluate("() => window.dashboard.charts.charts.map((c) => c.def.title)")
+    k = next(i for i, t in enumerate(titles) if t.startswith("fluid put back"))
+    kept = page.evaluate(f"() => window.dashboard.charts.charts[{k}].plot.data.slice(1)")
+    assert kept == [[r[col] for r in series] for col in ("past_walls", "inside_solids", "lost")]
     page.locator("#plots").scroll_into_view_if_needed()
     screenshot(page, "dashboard_series")
 

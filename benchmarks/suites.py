@@ -295,13 +295,24 @@ def boundary_solid(kind: str, size: float, offset, d: float = BOUNDARY_D, margin
     e = 2 * size
     lo = [(wall_gap if wall_gap is not None else margin) * d, margin * d, margin * d]
     c = [a + size * d for a in lo]
-    shape = {"sphere": {"type": "sphere", "center": c, "radius": size * d},
-             "box": {"type": "box", "lo": lo, "hi": [a + size * d for a in lo]},
-             "cylinder": {"type": "cylinder", "center": c, "radius": size * d, "height": e * d, "axis": "y"}}[kind]
+    hi = [a + size * d for a in lo]
+    if kind == "mesh_sphere":  # the sphere's twin as triangles (an icosphere of 1 280 faces with its vertices on R)
+        from solver.geometry import Sphere
+
+        m = Sphere(c, size * d).to_mesh(subdivisions=3)
+        shape = {"type": "mesh", "vertices": m.vertices.tolist(), "faces": m.faces.tolist()}
+    elif kind == "mesh_box":  # the cube's twin as 12 triangles
+        from solver.geometry.mesh import box_mesh
+
+        m = box_mesh(lo, hi)
+        shape = {"type": "mesh", "vertices": m.vertices.tolist(), "faces": m.faces.tolist()}
+    else:
+        shape = {"sphere": {"type": "sphere", "center": c, "radius": size * d}, "box": {"type": "box", "lo": lo, "hi": hi},
+                 "cylinder": {"type": "cylinder", "center": c, "radius": size * d, "height": e * d, "axis": "y"}}[kind]
     solid = {"name": kind, "shape": shape}
     if offset is not None:
         solid["shell_offset"] = offset
-    edges = (size, size, size) if kind == "box" else (e, e, e)
+    edges = (size, size, size) if kind in ("box", "mesh_box") else (e, e, e)
     if wall_gap is not None:
         edges = (e + wall_gap - margin, e, e)
     return solid, edges
@@ -312,14 +323,16 @@ def _boundary_cases() -> list[Case]:
     shapes = [("sphere", r, f) for r in (4, 8, 15) for f in (2, 12, 40)] + [("box", 6, f) for f in (5, 30)] + [
         ("cylinder", 3, f) for f in (5, 30)]
     for model, (physics, offset) in BOUNDARY_MODELS.items():
-        for kind, size, above in shapes + [("sphere_wall1", 6, 5)]:
-            solid, edges = boundary_solid(kind.split("_")[0], size, offset, wall_gap=1 if kind.endswith("wall1") else None)
-            small_solid, small_edges = boundary_solid(kind.split("_")[0], 2, offset, d=0.1, margin=1)
+        twins = [("sphere", 8, 5), ("mesh_sphere", 8, 5), ("mesh_box", 6, 5)] if model == "akinci" else []
+        for kind, size, above in shapes + [("sphere_wall1", 6, 5)] + twins:
+            base = kind.removesuffix("_wall1")
+            solid, edges = boundary_solid(base, size, offset, wall_gap=1 if kind.endswith("wall1") else None)
+            small_solid, small_edges = boundary_solid(base, 2, offset, d=0.1, margin=1)
             out.append(Case(f"{kind}_{size}d_F{above}d_{model}", "as_run", solid_at_depth(solid, edges, above), groups={"physics": physics},
                             settings={"t_end": BOUNDARY_SETTLE + BOUNDARY_WINDOW, "discard": 10},
                             small={"scene": solid_at_depth(small_solid, small_edges, 1, d=0.1, margin=1) | {"settle_time": 0.02},
                                    "settings": {"t_end": 0.05, "discard": 0}},
-                            estimate_s=4.0, about=f"mean F_y over ρ0gV of a {kind.split('_')[0]} at depth, {model} boundary pressure"))
+                            estimate_s=4.0, about=f"mean F_y over ρ0gV of a {base.replace('_', ' ')} at depth, {model} boundary pressure"))
     return out
 
 

@@ -47,6 +47,17 @@ def test_unreadable_scene_files_are_refused(tmp_path):
         read_scene_file(tmp_path / "bad.yaml")
 
 
+@pytest.mark.parametrize("field, text", [("container's hi", "hi: [1, .inf, 1]"), ("settle_time", "settle_time: .inf"),
+                                         ("spacing", "spacing: .nan")])
+def test_a_scene_file_refuses_nan_and_infinity_as_the_rest_api_does(tmp_path, field, text):
+    body = {"container's hi": "container: {type: box, lo: [0, 0, 0], %s}" % text}.get(field, text)
+    (tmp_path / "s.yaml").write_text(body + "\n")
+    with pytest.raises(ValidationError, match="finite number"):
+        SceneDescription.model_validate(read_scene_file(tmp_path / "s.yaml"))
+    with pytest.raises(ValidationError, match="finite number"):  # the same model as a job's REST body
+        config.JobSpec.model_validate({"scene": {"kind": "custom"} | read_scene_file(tmp_path / "s.yaml")})
+
+
 @pytest.mark.parametrize("make, words", [
     (mesh_files.open_sphere, "is not closed"),
     (mesh_files.flipped_face, "not consistently oriented"),

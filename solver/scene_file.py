@@ -313,20 +313,80 @@ def _resolve_paths(node, base: Path):
     return node
 
 
+# what a scene file may hold: its size on disk, and the values it expands to once YAML's aliases are followed (a
+# 1 KB file of nested aliases expands to billions); both far above any real scene, inline meshes included
+MAX_SCENE_FILE_BYTES = 64 * 2**20
+MAX_SCENE_VALUES = 5_000_000
+
+
+def _decoded(raw: bytes, path) -> str:
+    """The file's text: UTF-8 (with or without a byte-order mark), or UTF-16/32 with one."""
+    import codecs
+
+    for bom, codec in ((codecs.BOM_UTF32_LE, "utf-32"), (codecs.BOM_UTF32_BE, "utf-32"), (codecs.BOM_UTF8, "utf-8-sig"),
+                       (codecs.BOM_UTF16_LE, "utf-16"), (codecs.BOM_UTF16_BE, "utf-16")):
+        if raw.startswith(bom):
+            break
+    else:
+        codec = "utf-8"
+    try:
+        return raw.decode(codec)
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"cannot read {path}: not UTF-8 text (nor UTF-16/32 with a byte-order mark): byte {e.start}") from None
+
+
+def _expanded_values(root) -> int:
+    """How many values a composed YAML document holds with every alias followed (an alias shares its node, so
+    the count is memoised per node and never expands anything)."""
+    import yaml
+
+    sizes: dict[int, int] = {}
+    order, stack = [], [root]
+    while stack:  # nodes in an order where each comes before its children; sizes computed children first
+        n = stack.pop()
+        if id(n) in sizes:
+            continue
+        sizes[id(n)] = 0
+        order.append(n)
+        if isinstance(n, yaml.SequenceNode):
+            stack.extend(n.value)
+        elif isinstance(n, yaml.MappingNode):
+            stack.extend(v for kv in n.value for v in kv)
+    for n in reversed(order):
+        if isinstance(n, yaml.SequenceNode):
+            sizes[id(n)] = 1 + sum(sizes[id(c)] for c in n.value)
+        elif isinstance(n, yaml.MappingNode):
+            sizes[id(n)] = 1 + sum(sizes[id(k)] + sizes[id(v)] for k, v in n.value)
+        else:
+            sizes[id(n)] = 1
+        if sizes[id(n)] > MAX_SCENE_VALUES:
+            return sizes[id(n)]
+    return sizes[id(root)] if order else 0
+
+
 def read_scene_file(path: str | os.PathLike) -> dict:
     """The data of a JSON or YAML scene file, mesh paths made absolute: a scene description, or a whole job
     (a mapping with a `scene`)."""
     p = Path(path)
     if not p.is_file():
         raise ConfigError(f"scene file not found: {path}")
-    text = p.read_text()
+    if p.stat().st_size > MAX_SCENE_FILE_BYTES:
+        raise ConfigError(f"{path}: {p.stat().st_size:,} bytes, more than a scene file may hold ({MAX_SCENE_FILE_BYTES:,})")
+    text = _decoded(p.read_bytes(), path)
     try:
         if p.suffix.lower() in (".yaml", ".yml"):
             import yaml
 
+            root = yaml.compose(text, Loader=yaml.SafeLoader)
+            if root is not None and _expanded_values(root) > MAX_SCENE_VALUES:
+                raise ConfigError(f"{path}: expands to more than {MAX_SCENE_VALUES:,} values (YAML aliases nested in aliases)")
             data = yaml.safe_load(text)
         else:
             data = json.loads(text)
+    except ConfigError:
+        raise
+    except RecursionError:
+        raise ConfigError(f"cannot parse {path}: nested too deeply") from None
     except Exception as e:  # both parsers' errors name the line
         raise ConfigError(f"cannot parse {path}: {e}") from None
     if not isinstance(data, dict):

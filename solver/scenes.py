@@ -86,8 +86,10 @@ def _estimate_description(desc: SceneDescription) -> tuple[int, int]:
     # upper bounds for the memory check: the blocks' volumes over d³ (solids not taken out), the surfaces' areas
     # over d² (a mesh's sampling holds about 1.3 particles per d²)
     d = float(desc.spacing)
-    fluid = sum(f.shape.shape().volume() for f in desc.fluids) / d**3
-    boundary = 1.5 * sum(x.shape().to_mesh().area() for x in [desc.container] + [s.shape for s in desc.solids]) / d**2
+    # an absurd spacing's d³ underflows to 0: its count is then infinite, and refused as such
+    fluid = sum(f.shape.shape().volume() for f in desc.fluids) / d**3 if d**3 > 0 else math.inf
+    area = sum(x.shape().to_mesh().area() for x in [desc.container] + [s.shape for s in desc.solids])
+    boundary = 1.5 * area / d**2 if d**2 > 0 else math.inf
     cap = 1e18
     return int(min(max(fluid, 0), cap)), int(min(boundary, cap))
 

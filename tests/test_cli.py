@@ -160,3 +160,38 @@ def test_serve_log_has_no_warp_module_lines(tmp_path):
     text = log.read()
     assert "queued demo job 1" in text
     assert not [line for line in text.splitlines() if "Module" in line or "Kernel cache" in line], text
+
+
+def _laughs() -> str:
+    """A few hundred bytes of YAML whose aliases nest to 10^9 values (the billion laughs)."""
+    text, prev = 'a: &a ["lol","lol","lol","lol","lol","lol","lol","lol","lol","lol"]\n', "a"
+    for k in "bcdefghi":
+        text += f"{k}: &{k} [" + ",".join(["*" + prev] * 10) + "]\n"
+        prev = k
+    return text
+
+
+@pytest.mark.parametrize("name, body, needle", [
+    ("laughs.yaml", _laughs(), "expands to more than"),
+    ("tiny.yaml", "spacing: 1.0e-300\ncontainer: {type: box, lo: [0, 0, 0], hi: [1, 1, 1]}\n"
+                  "fluids: [{shape: {type: box, lo: [0, 0, 0], hi: [0.5, 0.5, 0.5]}}]\n", "particles"),
+    ("inf.yaml", "container: {type: box, lo: [0, 0, 0], hi: [1, .inf, 1]}\n", "finite"),
+    ("binary.yaml", b"spacing: 0.1\n\xff\xfe\x00garbage".decode("latin-1"), "not UTF-8"),
+])
+def test_a_bad_scene_file_is_one_line_and_exit_2_in_bounded_time(tmp_path, name, body, needle):
+    f = tmp_path / name
+    f.write_bytes(body.encode("latin-1") if name == "binary.yaml" else body.encode())
+    p = dfsph("run", str(f), "--steps", "1", "--device", "cpu", "--out", str(tmp_path / "o"))
+    assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
+    lines = [line for line in p.stderr.splitlines() if line.startswith("dfsph:")]
+    assert len(lines) == 1 and needle in lines[0], p.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_utf16_scene_file_runs(tmp_path):
+    f = tmp_path / "s.yaml"
+    f.write_text("spacing: 0.1\ncontainer: {type: box, lo: [0, 0, 0], hi: [0.5, 0.5, 0.5]}\n"
+                 "fluids: [{shape: {type: box, lo: [0, 0, 0], hi: [0.5, 0.3, 0.5]}}]\n", encoding="utf-16")
+    p = dfsph("run", str(f), "--steps", "1", "--device", "cpu", "--out", str(tmp_path / "o"), "--quiet")
+    assert p.returncode == 0, p.stderr
+    assert json.loads((tmp_path / "o" / "summary.json").read_text())["particles"]["fluid"] == 5 * 3 * 5

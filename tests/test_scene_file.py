@@ -50,7 +50,7 @@ def test_unreadable_scene_files_are_refused(tmp_path):
 @pytest.mark.parametrize("field, text", [("container's hi", "hi: [1, .inf, 1]"), ("settle_time", "settle_time: .inf"),
                                          ("spacing", "spacing: .nan")])
 def test_a_scene_file_refuses_nan_and_infinity_as_the_rest_api_does(tmp_path, field, text):
-    body = {"container's hi": "container: {type: box, lo: [0, 0, 0], %s}" % text}.get(field, text)
+    body = {"container's hi": f"container: {{type: box, lo: [0, 0, 0], {text}}}"}.get(field, text)
     (tmp_path / "s.yaml").write_text(body + "\n")
     with pytest.raises(ValidationError, match="finite number"):
         SceneDescription.model_validate(read_scene_file(tmp_path / "s.yaml"))

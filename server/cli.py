@@ -234,9 +234,12 @@ def main(argv=None) -> int:
 
         return bench(argv[1:])
     args = build_parser().parse_args(argv)
-    from .warp_log import set_warp_verbose
+    from .warp_log import init_warp, set_warp_verbose
 
-    set_warp_verbose(args.verbose)
+    if args.command in ("run", "serve"):  # `scenes` never starts Warp: no need to pay for its start-up
+        init_warp(args.verbose)
+    else:
+        set_warp_verbose(args.verbose)
     try:
         return args.func(args)
     except SolverError as e:

@@ -164,12 +164,11 @@ class JobWorker:
 
     def __init__(self, device: str | None = None, max_particles: int | None = None, orphan_timeout_s: float = ORPHAN_TIMEOUT_S,
                  amount: float | None = None, flush_interval: float = 0.25):
-        import warp as wp
-
         import solver.simulation  # noqa: F401  (imported and initialised now, not when the first job waits)
 
-        wp.config.quiet = True
-        wp.init()
+        from .warp_log import init_warp
+
+        init_warp(verbose=False)
         self.device = device
         self.max_particles = max_particles
         self.orphan_timeout_s = orphan_timeout_s

@@ -2,7 +2,8 @@
 
 import warp as _wp
 
-_wp.config.quiet = True  # no banner on stdout: the CLI prints JSON there
+# no banner on stdout: the CLI prints JSON there (warp 1.19 has no config.quiet any more; `-v` raises the level again)
+_wp.config.log_level = _wp.LOG_WARNING
 
 from . import scenes  # noqa: E402
 from .config import Backend, CodeGen, FailurePolicy, JobSpec, Physics, SolverParams

@@ -68,6 +68,32 @@ def test_run_writes_snapshots_every_k_steps_in_each_format(tmp_path):
     assert [f["time"] for f in index["files"]] == pytest.approx([3 * dt, 6 * dt, 7 * dt])
 
 
+def _cuda_driver_loads() -> bool:
+    import ctypes
+
+    for name in ("libcuda.so", "libcuda.so.1"):
+        try:
+            ctypes.CDLL(name)
+            return True
+        except OSError:
+            pass
+    return False
+
+
+def test_cpu_run_keeps_warps_cuda_driver_warning_off_stderr_unless_verbose(tmp_path):
+    from server.warp_log import CUDA_DRIVER_WARNING
+
+    quiet = dfsph("run", "dam_break_small", "--steps", "2", "--out", str(tmp_path / "quiet"), "--quiet")
+    assert quiet.returncode == 0, quiet.stderr
+    assert CUDA_DRIVER_WARNING not in quiet.stderr and "Warp" not in quiet.stderr, quiet.stderr
+    verbose = dfsph("run", "dam_break_small", "--steps", "2", "--out", str(tmp_path / "verbose"), "--quiet", "-v")
+    assert verbose.returncode == 0, verbose.stderr
+    assert "initialized:" in verbose.stderr, verbose.stderr  # Warp's banner, on stderr ...
+    assert json.loads(verbose.stdout)["steps"] == 2  # ... so stdout stays one JSON line
+    if not _cuda_driver_loads():  # -v keeps what Warp says about the missing driver
+        assert CUDA_DRIVER_WARNING in verbose.stderr, verbose.stderr
+
+
 def test_sphere_summary_has_solid_force(tmp_path):
     out = tmp_path / "sphere"
     p = dfsph("run", "immersed_sphere", "--set", "scene.box=[0.8,0.8,0.8]", "--set", "scene.fluid_height=0.8", "--set", "scene.radius=0.2",
@@ -160,3 +186,4 @@ def test_serve_log_has_no_warp_module_lines(tmp_path):
     text = log.read()
     assert "queued demo job 1" in text
     assert not [line for line in text.splitlines() if "Module" in line or "Kernel cache" in line], text
+    assert "CUDA driver" not in text, text

@@ -83,12 +83,17 @@ def _token(args) -> str | None:
 
 
 def _cmd_serve(args) -> int:
+    import logging.config
+
     import uvicorn
 
     from .app import create_app
     from .security import is_loopback
+    from .server_log import log_config
     from .specs import build_spec
 
+    # configured now, not in uvicorn.run: what the lab logs while it sets up (the demo job queued) shows too
+    logging.config.dictConfig(log_config(args.log_level))
     try:
         token = _token(args)
     except (OSError, ValueError) as e:
@@ -152,7 +157,8 @@ def _cmd_serve(args) -> int:
           file=sys.stderr)
     try:
         # one process, no reload: the worker thread inside owns the device
-        uvicorn.run(app, host=args.host, port=args.port, workers=1, reload=False, log_level=args.log_level)
+        uvicorn.run(app, host=args.host, port=args.port, workers=1, reload=False, log_level=args.log_level,
+                    log_config=None)
     finally:
         if viewer is not None:
             viewer.close()
@@ -221,7 +227,9 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--ray-open-ports", action="store_true", default=os.environ.get("DFSPH_RAY_OPEN_PORTS", "0") not in ("", "0"),
                    help="the Ray instance `--ray` starts here listens on every interface, its dashboard too, so other hosts "
                         "can join it (default: loopback only; $DFSPH_RAY_OPEN_PORTS=1)")
-    v.add_argument("--log-level", default="info", choices=["critical", "error", "warning", "info", "debug"])
+    v.add_argument("--log-level", default="info", choices=["critical", "error", "warning", "info", "debug"],
+                   help="info (default): jobs queued, started, ended, paused and their parameter changes, and every request "
+                        "but successful GETs (the dashboard's polls), which debug adds")
     v.set_defaults(func=_cmd_serve)
     sub.add_parser("bench", help="run a benchmark suite: `dfsph bench SUITE …` (see `dfsph bench --help`)", add_help=False)
     return p

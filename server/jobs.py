@@ -70,6 +70,25 @@ DEFAULT_CHECKPOINT_INTERVAL = 500
 PURGE_EVERY_S = 600.0  # how often the idle worker applies the retention settings
 
 
+def log_started(job_id: int, device: str | None, from_step: int = 0) -> None:
+    log.info("job %s started%s%s", job_id, f" on {device}" if device else "", f" from step {from_step}" if from_step else "")
+
+
+def log_outcome(job_id: int, fields: dict) -> None:
+    """One line per job end, as the store records it: a failure with its reason and step."""
+    status = fields["status"]
+    if status == "failed":
+        at = f" at step {fields['failure_step']}" if fields.get("failure_step") is not None else ""
+        log.warning("job %s failed%s: %s", job_id, at, fields.get("failure_reason"))
+        return
+    steps = (fields.get("summary") or {}).get("steps")
+    log.info("job %s %s%s", job_id, status, f" after {steps} steps" if steps is not None else "")
+
+
+def log_params_changed(job_id: int, changes: dict, step: int) -> None:
+    log.info("job %s: %s from step %s", job_id, ", ".join(f"{k}={v}" for k, v in changes.items()), step)
+
+
 class JobError(Exception):
     """A command the manager refuses; `status_code` is the HTTP status the routes answer with."""
 
@@ -154,6 +173,7 @@ class _LocalControl:
             self.a.params = dict(params)
 
     def job_started(self, sim) -> None:
+        log_started(self.a.job_id, sim.device, sim.step_index)
         self.m._notify("job_started", self.a.job_id, sim)
 
     def job_paused(self, sim) -> None:
@@ -277,6 +297,8 @@ class JobManager:
         self.check_spec(spec)
         job_id = self.store.add_job(spec.model_dump(mode="json"), spec.n_steps(), snapshot_interval, checkpoint_interval,
                                     experiment_id)
+        length = f"{spec.n_steps()} steps" if spec.n_steps() is not None else f"{spec.time:g} s"
+        log.info("job %s queued: %s, %s", job_id, spec.scene.kind, length)
         with self._cv:
             self._cv.notify_all()
         return job_id
@@ -288,6 +310,7 @@ class JobManager:
             self.check_spec(spec)
         jobs = [(spec.model_dump(mode="json"), spec.n_steps()) for spec in specs for _ in range(repeats)]
         exp_id, ids = self.store.add_experiment(base, sweep, repeats, configs, jobs, snapshot_interval, checkpoint_interval)
+        log.info("experiment %s queued: jobs %s to %s", exp_id, ids[0], ids[-1])
         with self._cv:
             self._cv.notify_all()
         return exp_id, ids
@@ -314,12 +337,14 @@ class JobManager:
             if a and a.job_id == job_id:
                 a.cancel = True
                 self._cv.notify_all()
+                log.info("job %s: cancel asked (it stops within a step)", job_id)
                 return "cancelling"
             job = self._job(job_id)
             if job["status"] in FINISHED:
                 raise Conflict(f"job {job_id} is already {job['status']}")
             done = self.store.set_status_if(job_id, ("queued", "paused", "interrupted"), "cancelled", ended=time.time())
             self._changed_or_conflict(job_id, done, "cancel")
+            log.info("job %s cancelled (it was %s)", job_id, job["status"])
             return "cancelled"
 
     def pause(self, job_id: int) -> str:
@@ -330,10 +355,12 @@ class JobManager:
                     raise Conflict(f"job {job_id} is being cancelled")
                 self.store.update_job(job_id, status="paused")  # first: a store that cannot write changes nothing
                 a.pause = True
+                log.info("job %s paused", job_id)
                 return "paused"
             job = self._job(job_id)
             if job["status"] in ("queued", "paused"):
                 self._changed_or_conflict(job_id, self.store.set_status_if(job_id, ("queued", "paused"), "paused"), "pause")
+                log.info("job %s paused (queued)", job_id)
                 return "paused"
             raise Conflict(f"job {job_id} is {job['status']}: only queued or running jobs can be paused")
 
@@ -345,12 +372,14 @@ class JobManager:
                     self.store.update_job(job_id, status="running")
                     a.pause = False
                     self._cv.notify_all()
+                    log.info("job %s resumed", job_id)
                 return "running"
             job = self._job(job_id)
             if job["status"] in ("paused", "interrupted"):
                 done = self.store.set_status_if(job_id, ("paused", "interrupted"), "queued")
                 self._changed_or_conflict(job_id, done, "resume")
                 self._cv.notify_all()
+                log.info("job %s queued again (it was %s)", job_id, job["status"])
                 return "queued"
             if job["status"] == "queued":
                 return "queued"
@@ -375,6 +404,7 @@ class JobManager:
                 # durable before the answer; the worker cannot pass the boundary of `step` while we hold the lock
                 self.store.add_param_change(job_id, step, dict(changes))
                 a.pending.append(dict(changes))
+                log_params_changed(job_id, changes, step)
                 return step
             job = self._job(job_id)
             if job["status"] in FINISHED:
@@ -387,6 +417,7 @@ class JobManager:
             self._validate(base | changes)
             self._check_live_limits(job_id, base | changes)
             self.store.add_param_change(job_id, step, dict(changes))
+            log_params_changed(job_id, changes, step)
             return step
 
     def _check_live_limits(self, job_id: int, params: dict) -> None:
@@ -514,6 +545,7 @@ class JobManager:
         return True
 
     def _record_outcome(self, job_id: int, fields: dict) -> None:
+        log_outcome(job_id, fields)
         try:
             self.store.update_job(job_id, **dict(fields))
         except StorageError as e:

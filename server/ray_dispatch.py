@@ -46,7 +46,7 @@ from solver import JobSpec, SolverParams
 from solver.errors import ConfigError
 from solver.simulation import estimate_memory
 
-from .jobs import PURGE_EVERY_S, Conflict, Invalid, JobManager
+from .jobs import PURGE_EVERY_S, Conflict, Invalid, JobManager, log_params_changed, log_started
 from .meshes import inline_mesh_files
 from .ray_worker import ORPHAN_TIMEOUT_S, WRITES, JobWorker
 from .store import FINISHED, StorageError
@@ -489,6 +489,7 @@ class RayJobManager(JobManager):
                     if name == "add_series":
                         rows.extend(args[1])
                 elif kind == "started":
+                    log_started(job_id, payload.get("device"))
                     if payload.get("scene"):
                         r.sim = RemoteSim(r, payload["scene"])
                         self._notify("job_started", job_id, r.sim)
@@ -581,6 +582,7 @@ class RayJobManager(JobManager):
             if r is None:
                 return super().cancel(job_id)
         self._call(r, "cancel")
+        log.info("job %s: cancel asked (it stops within a step)", job_id)
         return "cancelling"
 
     def pause(self, job_id: int) -> str:
@@ -591,6 +593,7 @@ class RayJobManager(JobManager):
         if self._call(r, "pause") == "cancelling":
             raise Conflict(f"job {job_id} is being cancelled")
         self.store.set_status_if(job_id, ("running",), "paused")
+        log.info("job %s paused", job_id)
         return "paused"
 
     def resume(self, job_id: int) -> str:
@@ -600,6 +603,7 @@ class RayJobManager(JobManager):
                 return super().resume(job_id)
         self._call(r, "resume")
         self.store.set_status_if(job_id, ("paused",), "running")
+        log.info("job %s resumed", job_id)
         return "running"
 
     def change_params(self, job_id: int, changes: dict) -> int:
@@ -617,6 +621,7 @@ class RayJobManager(JobManager):
             raise Invalid(res["error"])
         # durable before the answer: a worker lost after this point replays it at its step on resume
         self.store.add_param_change(job_id, int(res["step"]), dict(changes))
+        log_params_changed(job_id, changes, int(res["step"]))
         return int(res["step"])
 
     def live(self, job_id: int) -> dict | None:

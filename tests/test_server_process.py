@@ -19,7 +19,7 @@ import httpx
 import numpy as np
 import pytest
 
-from tests.server_util import tiny, wait_for
+from tests.server_util import UNSTABLE, tiny, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -143,3 +143,38 @@ def test_token_from_a_file_stays_out_of_the_process_list(tmp_path, servers):
     servers.append(server)
     assert server.client.post("/jobs", json=tiny(5), headers=auth).status_code == 201
     assert "warning: --token puts the secret in the process list" in log.read_text()
+
+
+def test_log_says_what_happened_without_a_line_per_poll(tmp_path, servers):
+    """At the default level the log has each job's start and end, its parameter changes and cancels, and the
+    requests that change something, but not the dashboard's polls: successful GETs are debug lines."""
+    log = tmp_path / "server.log"
+    server = start_server(tmp_path / "data", free_port(), log, "--log-level", "info")
+    servers.append(server)
+    c = server.client
+    ran = c.post("/jobs", json=tiny(300)).json()["id"]
+    assert c.patch(f"/jobs/{ran}/params", json={"density_threshold": 5e-4}).status_code == 200
+    cancelled = c.post("/jobs", json=tiny(100000)).json()["id"]
+    failed = c.post("/jobs", json=UNSTABLE).json()["id"]
+    polls = 0
+    for _ in range(20):
+        assert c.get(f"/jobs/{ran}").status_code == 200 and c.get("/jobs").status_code == 200
+        polls += 2
+    wait_for(lambda: c.get(f"/jobs/{ran}").json()["status"], lambda s: s == "done", timeout=120)
+    assert c.delete(f"/jobs/{cancelled}").status_code == 200
+    wait_for(lambda: c.get(f"/jobs/{failed}").json()["status"], lambda s: s in ("done", "failed"), timeout=120)
+    text = log.read_text()
+    lines = text.splitlines()
+    assert polls >= 40 and not [ln for ln in lines if '"GET ' in ln], text
+    assert [ln for ln in lines if '"POST /jobs HTTP' in ln], text  # a request that changes something keeps its line
+    for needle in (f"job {ran} queued: hydrostatic, 300 steps", f"job {ran} started on cpu", f"job {ran} done after 300 steps",
+                   f"job {ran}: density_threshold=0.0005 from step", f"job {cancelled} cancelled", f"job {failed} failed at step"):
+        assert needle in text, (needle, text)
+    server.kill()
+    server.wait(10)
+
+    debug_log = tmp_path / "debug.log"  # --log-level debug has them back
+    server = start_server(tmp_path / "data", free_port(), debug_log, "--log-level", "debug")
+    servers.append(server)
+    assert server.client.get("/jobs").status_code == 200
+    wait_for(lambda: debug_log.read_text(), lambda t: '"GET /jobs HTTP/1.1" 200' in t, timeout=10)

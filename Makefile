@@ -3,6 +3,9 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+# `make serve PORT=8001 VIEWER_PORT=8081`, or the same variables in the environment
+PORT ?= 8000
+VIEWER_PORT ?= 8080
 
 .PHONY: install test lint demo serve clean
 
@@ -24,7 +27,7 @@ demo: $(STAMP)
 	$(BIN)/dfsph run dam_break_small --time 0.5 --out runs/demo
 
 serve: $(STAMP)
-	$(BIN)/dfsph serve --demo
+	$(BIN)/dfsph serve --demo --port $(PORT) --viewer-port $(VIEWER_PORT)
 
 clean:
 	rm -rf $(VENV) runs

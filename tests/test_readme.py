@@ -222,6 +222,23 @@ def test_readme_make_targets_exist():
                 assert re.search(rf"^{re.escape(target)}\s*:", makefile, re.M), f"`make {target}`: no such target"
 
 
+def _make_serve_line(*args: str, env: dict | None = None) -> list[str]:
+    env = {k: v for k, v in os.environ.items() if k not in ("PORT", "VIEWER_PORT")} | (env or {})
+    r = subprocess.run(["make", "-n", "serve", *args], cwd=ROOT, env=env, capture_output=True, text=True, check=True)
+    return next(words(line) for line in r.stdout.splitlines() if " serve " in f"{line} ")
+
+
+@pytest.mark.parametrize("args, env, ports", [
+    ((), None, ("8000", "8080")),
+    (("PORT=8001", "VIEWER_PORT=8081"), None, ("8001", "8081")),
+    ((), {"PORT": "8002", "VIEWER_PORT": "8082"}, ("8002", "8082")),
+])
+def test_make_serve_takes_its_ports_from_make_or_the_environment(args, env, ports):
+    w = _make_serve_line(*args, env=env)
+    assert (w[w.index("--port") + 1], w[w.index("--viewer-port") + 1]) == ports, w
+    assert "make serve PORT=8001 VIEWER_PORT=8081" in README.read_text()
+
+
 def test_readme_docker_commands_name_real_files_and_services():
     docker_lines = [line for _, line in all_lines() if kind(line) == "docker"]
     assert docker_lines, "the README shows the GPU host with compose"

@@ -44,9 +44,26 @@ MAX_MESSAGE_CHARS, MAX_MESSAGES = 300, 20
 MAX_OWN_MESSAGE_CHARS = 2000
 
 
-def _validation_detail(errors) -> str:
+def _json_error(error: dict, doc) -> str:
+    """FastAPI's json_invalid error says only "JSON decode error" at a character offset: where, as an editor
+    counts (line and column), and what the parser expected there."""
+    pos = error["loc"][-1] if isinstance(error.get("loc", (None,))[-1], int) else None
+    what = str((error.get("ctx") or {}).get("error") or "not JSON")
+    if isinstance(doc, bytes):
+        doc = doc.decode("utf-8", "replace")
+    if pos is None or not isinstance(doc, str):
+        return f"body: invalid JSON: {what}"
+    line = doc.count("\n", 0, pos) + 1
+    column = pos - doc.rfind("\n", 0, pos)  # json's own colno: 1-based
+    return f"body: invalid JSON at line {line}, column {column}: {what}"
+
+
+def _validation_detail(errors, body=None) -> str:
     parts = []
     for e in errors:
+        if e.get("type") == "json_invalid":
+            parts.append(_json_error(e, body))
+            continue
         # "body" and the unions' tags (the scene's "hydrostatic", a shape's "mesh") say nothing the user needs
         loc = error_location(tuple(p for p in e.get("loc", ()) if p != "body"))
         msg = str(e.get("msg")).removeprefix("Value error, ")
@@ -144,7 +161,7 @@ def create_app(data_dir: str | Path = "data", device: str | None = None, token: 
 
     @app.exception_handler(RequestValidationError)
     async def _invalid(request: Request, exc: RequestValidationError):
-        return JSONResponse({"detail": _validation_detail(exc.errors())}, status_code=422)
+        return JSONResponse({"detail": _validation_detail(exc.errors(), exc.body)}, status_code=422)
 
     @app.exception_handler(StarletteHTTPException)
     async def _http(request: Request, exc: StarletteHTTPException):

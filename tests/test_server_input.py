@@ -60,6 +60,19 @@ def test_hostile_input_gets_a_4xx_with_a_short_detail(client, method, path, text
     assert detail and len(json.dumps(detail)) < 8000, len(json.dumps(detail))  # not the input echoed back
 
 
+@pytest.mark.parametrize("method, path, text, detail", [
+    ("post", "/jobs", '{"scene": {"kind": "hydrostatic", "spacing": 0.1}, "steps": 5 "x": 1}',
+     "body: invalid JSON at line 1, column 63: Expecting ',' delimiter"),
+    ("post", "/jobs", '{\n  "scene": {"kind": "hydrostatic"},\n  "steps": 5,\n}',
+     "body: invalid JSON at line 4, column 1: Expecting property name enclosed in double quotes"),
+    ("patch", "/jobs/1/params", "{'dt': 0.001}", "body: invalid JSON at line 1, column 2: Expecting property name enclosed in double quotes"),
+    ("post", "/experiments", "nul", "body: invalid JSON at line 1, column 1: Expecting value"),
+])
+def test_malformed_json_says_where_and_what_was_expected(client, method, path, text, detail):
+    r = client.request(method.upper(), path, content=text, headers={"content-type": "application/json"})
+    assert r.status_code == 422 and r.json() == {"detail": detail}, r.text
+
+
 def test_a_bug_answers_500_with_a_detail_and_the_connection_stays_open(tmp_path):
     """The last resort: a route that raises answers a JSON 500 instead of the exception reaching uvicorn, which
     closes the client's keep-alive connection; the causes found so far are fixed in validation (the tests above)."""

@@ -18,4 +18,8 @@ def mount_static(app: FastAPI, directory: Path = STATIC_DIR) -> None:
     def dashboard():
         return FileResponse(index, media_type="text/html")
 
+    @app.get("/favicon.ico", include_in_schema=False)
+    def favicon():  # what a browser asks for on pages that name no icon (a JSON answer, /health): the lab's SVG
+        return FileResponse(directory / "favicon.svg", media_type="image/svg+xml")
+
     app.mount("/static", StaticFiles(directory=directory), name="static")

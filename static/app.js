@@ -7,6 +7,11 @@ const $ = (sel) => document.querySelector(sel);
 const state = { selected: null, pinned: false, charts: null, openapi: null, getValue: null, viewerUrl: null, seriesBusy: false };
 window.dashboard = state; // for tests and the console
 
+// "1 job", "2 jobs", "1,000+ steps" (a lower bound is plural)
+function count(n, noun, { plural = `${noun}s`, atLeast = false } = {}) {
+  return `${n.toLocaleString("en")}${atLeast ? "+" : ""} ${n === 1 && !atLeast ? noun : plural}`;
+}
+
 function fmt(v, digits = 3) { return v === null || v === undefined ? "" : typeof v === "number" ? Number(v.toPrecision(digits)).toString() : String(v); }
 
 async function pollHealth() {
@@ -123,9 +128,9 @@ async function fetchEstimate() {
 }
 
 function estimateText(e) {
-  const jobs = e.jobs !== undefined ? `${e.jobs} jobs · ` : "";
-  return `${jobs}${e.fluid.toLocaleString("en")} fluid particles · ${fmtBytes(e.bytes)} · ${e.steps.toLocaleString("en")}` +
-    `${e.steps_exact ? "" : "+"} steps · about ${fmtSeconds(e.seconds)} on ${e.device}`;
+  const jobs = e.jobs !== undefined ? `${count(e.jobs, "job")} · ` : "";
+  return `${jobs}${count(e.fluid, "fluid particle")} · ${fmtBytes(e.bytes)} · ${count(e.steps, "step", { atLeast: !e.steps_exact })}` +
+    ` · about ${fmtSeconds(e.seconds)} on ${e.device}`;
 }
 
 let estimateTimer = null;
@@ -160,7 +165,7 @@ async function launch(ev) {
     const r = await api.post(path, state.getValue());
     out.className = "ok";
     if (path === "/experiments") {
-      out.textContent = `experiment ${r.id} queued (${(r.jobs || r.job_ids || []).length} jobs)`;
+      out.textContent = `experiment ${r.id} queued (${count((r.jobs || r.job_ids || []).length, "job")})`;
       rememberExperiment(r.id);
     } else {
       out.textContent = `job ${r.id} ${r.status}`;

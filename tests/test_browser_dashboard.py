@@ -86,6 +86,26 @@ def test_form_starts_small_on_the_cpu_and_asks_before_a_long_job(live, page):
     page.select_option("#launch-preset", "small dam break")
 
 
+def test_counts_read_in_the_singular_for_one(live, page):
+    # the page's own formatting of an estimate, and the form's estimate of an experiment of one job
+    one = page.evaluate("() => estimateText({jobs: 1, fluid: 1, bytes: 2 ** 20, steps: 1, steps_exact: true, seconds: 5, "
+                        "device: 'cpu'})")
+    assert one == "1 job · 1 fluid particle · 1.0 MiB · 1 step · about 5 s on cpu"
+    two = page.evaluate("() => estimateText({jobs: 2, fluid: 2, bytes: 2 ** 20, steps: 1, steps_exact: false, seconds: 5, "
+                        "device: 'cpu'})")
+    assert two.startswith("2 jobs · 2 fluid particles · 1.0 MiB · 1+ steps")
+    page.locator("input[name=mode][value=experiment]").check()
+    page.fill("[name='sweep']", "params.density_threshold = 0.001")
+    page.wait_for_function("() => /^1 job · /.test(document.querySelector('#launch-estimate').textContent)", timeout=15000)
+    page.fill("[name='sweep']", "params.density_threshold = 0.001, 0.0005")
+    page.wait_for_function("() => /^2 jobs · /.test(document.querySelector('#launch-estimate').textContent)", timeout=15000)
+    page.locator("input[name=mode][value=job]").check()
+    # the tab's icon is the lab's
+    icon = page.evaluate("async () => { const r = await fetch(document.querySelector('link[rel=icon]').href); "
+                         "return [r.status, r.headers.get('content-type')]; }")
+    assert icon == [200, "image/svg+xml"]
+
+
 def test_launch_form_runs_a_job(live, page):
     page.locator("input[name=mode][value=job]").check()
     page.click("details[data-name='params'] > summary")  # the solver parameters start folded

@@ -66,8 +66,8 @@ def test_redoc_renders_offline(live, offline_page):
                              ".map((e) => e.dataset.sectionId)).size")
     assert sections == _operation_count(live)
     assert page.get_by_text("/jobs/{job_id}/params").count() >= 1
-    # only ReDoc's "powered by" logo image is fetched from outside; nothing the page needs to work
-    assert [t for t, _ in page.blocked if t != "image"] == [], page.blocked
+    # nothing from outside, ReDoc's "API docs by Redocly" logo (on a CDN in its script) included
+    assert page.blocked == [], page.blocked
     screenshot(page, "redoc_offline")
 
 

@@ -66,6 +66,7 @@ class Viewer:
         self._paused = False  # the worker said it waits (job_paused) and no step came since: its arrays hold still
         self._status_text = ""
         self._last_status_check = 0.0
+        self._run_buttons_for = ""  # the job status the pause and resume buttons were last set for
         self._cloud = None
         self._publisher = threading.Thread(target=self._publish_loop, name="viewer-publisher", daemon=True)
         self._publisher.start()
@@ -154,6 +155,7 @@ class Viewer:
                 # last state at full resolution, while the worker still owns the arrays
                 self._pending = self._gather_full()
             self._status(f"**{status}**")
+            self._show_run_buttons(status)
             # drop the simulation: its device memory must be free for the next job
             self._sim, self._gatherer, self._full_gatherer = None, None, None
             self._ended = status
@@ -206,15 +208,27 @@ class Viewer:
         g["scale"] = {m: ColorScale(m) for m in COLOR_MODES}
         g["color"].on_update(lambda e: self._restyle())
         with gui.add_folder("Run"):
-            pause = gui.add_button("pause")
-            resume = gui.add_button("resume")
-            pause.on_click(lambda e: self._command("pause"))
-            resume.on_click(lambda e: self._command("resume"))
+            g["pause"] = gui.add_button("pause")
+            g["resume"] = gui.add_button("resume", disabled=True)
+            g["pause"].on_click(lambda e: self._command("pause"))
+            g["resume"].on_click(lambda e: self._command("resume"))
             g["message"] = gui.add_markdown("")
         with gui.add_folder("Solver parameters"):
             g["params"] = add_param_controls(gui, sim.params, self._change_params)
         g["plots"] = JobPlots(gui, sim.solids_info(), self.plot_points)
         self._gui = g
+        self._run_buttons_for = "running"
+
+    def _show_run_buttons(self, status: str) -> None:
+        """Pause while running, resume while paused; neither once the job has ended (or waits in the queue)."""
+        if "pause" not in self._gui or status == self._run_buttons_for:
+            return
+        self._run_buttons_for = status
+        live = status in ("running", "paused")
+        for name, usable_when in (("pause", "running"), ("resume", "paused")):
+            button = self._gui[name]
+            button.visible = live
+            button.disabled = status != usable_when
 
     def _status(self, text: str) -> None:
         if "status" in self._gui and text != self._status_text:
@@ -232,10 +246,11 @@ class Viewer:
         job = self.manager.store.get_job(self._job) if self.manager is not None else None
         if job is not None:
             status = job["status"]
-        if status == "running" and self._steps_seen == 0:
-            status = "running (first step: allocating, compiling kernels)"
         with self._lock:
             if self._ended is None:  # the job may have ended meanwhile: job_ended's text stays
+                self._show_run_buttons(status)
+                if status == "running" and self._steps_seen == 0:
+                    status = "running (first step: allocating, compiling kernels)"
                 self._status(status)
 
     def _restyle(self) -> None:

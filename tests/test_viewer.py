@@ -99,3 +99,34 @@ def test_nothing_is_copied_to_the_host_without_a_client():
         manager.stop()
         viewer.close()
         store.close()
+
+
+def test_pause_and_resume_show_only_while_the_job_can_take_them():
+    store = Store(tempfile.mkdtemp(prefix="dfsph-viewer-"))
+    manager = JobManager(store, device="cpu")
+    viewer = Viewer(port=0).attach(manager)
+    manager.start()
+
+    def buttons():
+        g = viewer._gui
+        return {name: (g[name].visible, not g[name].disabled) for name in ("pause", "resume")} if "pause" in g else None
+
+    try:
+        job = manager.submit(JobSpec.model_validate({"scene": TINY_SCENE, "steps": 100000}), checkpoint_interval=0)
+        wait_for(lambda: store.get_job(job)["status"] == "running" and viewer._steps_seen > 0, 60, what="the job to run")
+        # (visible, usable): running, only pause can be pressed
+        wait_for(lambda: buttons() == {"pause": (True, True), "resume": (True, False)}, 10, what="pause usable")
+        manager.pause(job)
+        wait_for(lambda: buttons() == {"pause": (True, False), "resume": (True, True)}, 10, what="resume usable")
+        manager.resume(job)
+        wait_for(lambda: buttons() == {"pause": (True, True), "resume": (True, False)}, 10, what="pause usable again")
+        manager.cancel(job)
+        wait_for(lambda: store.get_job(job)["status"] == "cancelled", 60, what="the job to end")
+        # ended: neither button is shown (the status line says the job is cancelled)
+        wait_for(lambda: buttons() == {"pause": (False, False), "resume": (False, False)}, 10, what="the buttons hidden")
+        viewer._refresh_status()
+        assert buttons() == {"pause": (False, False), "resume": (False, False)}
+    finally:
+        manager.stop()
+        viewer.close()
+        store.close()

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 
+import numpy as np
 import pytest
 
 from benchmarks import cli, gpu, report, rows, suites
@@ -166,3 +167,14 @@ def test_the_mesh_setup_case_times_checks_build_and_first_step_of_a_tank_around_
     assert got["removed_inside"] > 0 and got["boundary_particles"] > 0  # the torus was carved out of the fluid and sampled
     assert got["setup_s"] == pytest.approx(got["validate_s"] + got["build_s"])
     assert min(got["validate_s"], got["build_s"], got["first_step_s"], got["ms_per_step"]) > 0
+
+
+def test_the_readme_pictures_script_collects_and_renders(tmp_path):
+    from benchmarks import pictures
+
+    data = pictures.collect(tmp_path, "cpu", small=True)
+    d = np.load(data)
+    assert len(d["dam_x"]) > 100 and np.all(np.isfinite(d["sphere_fy_0"])) and d["sphere_settling_0"].any()
+    pngs = pictures.render(data, tmp_path / "images")
+    assert [p.name for p in pngs] == ["dam_break_gpu.png", "sphere_force_gpu.png"]
+    assert all(p.stat().st_size > 10_000 for p in pngs)

@@ -270,6 +270,10 @@ def _find_layout_problem(desc) -> str | None:
         if not contains(tank, f.shape.shape(), tol):
             return f"fluid block '{f.name}' reaches outside the container"
     shapes = [(s.name, s.shape.shape()) for s in desc.solids]
+    for i, (s, (name, sh)) in enumerate(zip(desc.solids, shapes)):
+        small = _too_small(sh, (0.5 - s.offset()) * desc.spacing)
+        if small:
+            return f"solids.{i} ('{name}'): {small}"
     for name, sh in shapes:
         if not contains(tank, sh, tol):
             return f"solid '{name}' reaches outside the container"
@@ -278,6 +282,25 @@ def _find_layout_problem(desc) -> str | None:
             if overlap(a, b, tol):
                 return f"solids '{na}' and '{nb}' overlap"
     return None
+
+
+def _too_small(shape: Shape, depth: float) -> str | None:
+    """What of a solid is too thin to hold boundary particles `depth` inside its surface (None: nothing); for a mesh
+    only what its bounds show (a mesh thin in places is refused when its particles are sampled)."""
+    if isinstance(shape, Sphere):
+        what, size = "radius", shape.radius
+    elif isinstance(shape, Cylinder):
+        what, size = "radius or half height", min(shape.radius, 0.5 * shape.height)
+    else:
+        lo, hi = shape.bounds()
+        extent = np.asarray(hi, dtype=np.float64) - np.asarray(lo, dtype=np.float64)
+        if not np.all(np.isfinite(extent)) or extent.min() <= 0.0:
+            return "its size is zero or not finite (check its scale)"
+        what, size = "half thickness", 0.5 * float(extent.min())
+    if size > depth:
+        return None
+    return (f"its {what} {size:.4g} m is not more than the depth of its boundary particles, (½ − shell_offset)·d = {depth:.4g} m: "
+            "make it larger, the spacing smaller or shell_offset larger (up to 0.5)")
 
 
 def check_layout(desc: SceneDescription) -> None:

@@ -65,6 +65,15 @@ def box(lo, hi) -> trimesh.Trimesh:
     return m
 
 
+def tilted_slab(center, size: float, thickness: float) -> trimesh.Trimesh:
+    """A square slab turned 45° about z and then about x: thin everywhere, though its bounds are thick on every axis."""
+    m = trimesh.creation.box(extents=(size, thickness, size))
+    m.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 4, (0, 0, 1)))
+    m.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 4, (1, 0, 0)))
+    m.apply_translation(center)
+    return m
+
+
 def grid_box(lo, hi, n: int) -> trimesh.Trimesh:
     """The box [lo, hi] with each face an n x n grid of squares split in two: 12 n² coplanar-in-sixes triangles."""
     lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)

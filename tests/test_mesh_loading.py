@@ -142,11 +142,16 @@ def test_self_intersection_is_refused_and_accepted_with_repair_warn():
 
 
 def test_a_mesh_solid_thinner_than_its_boundary_depth_is_refused_by_name(tmp_path):
-    # a slab 0.4 d thick: the particles' place 0.434 d inside its faces exists nowhere
-    slab = mesh_files.write(mesh_files.box((0.3, 0.1, 0.3), (0.7, 0.12, 0.7)), tmp_path / "slab.stl")
+    # a slab 0.4 d thick: the particles' place 0.434 d inside its faces exists nowhere. Lying flat, its bounds say so
+    # when the scene is validated; tilted, its bounds are thick and its sampling finds it empty when the scene is built
+    flat = mesh_files.write(mesh_files.box((0.3, 0.1, 0.3), (0.7, 0.12, 0.7)), tmp_path / "flat.stl")
+    slab = mesh_files.write(mesh_files.tilted_slab((0.5, 0.6, 0.5), 0.3, 0.02), tmp_path / "slab.stl")
     scene = {"spacing": 0.05, "container": {"type": "box", "lo": [0, 0, 0], "hi": [1, 1, 1]},
-             "fluids": [{"shape": {"type": "box", "lo": [0, 0.2, 0], "hi": [1, 0.5, 1]}}],
-             "solids": [{"name": "slab", "shape": {"type": "mesh", "path": slab}}]}
+             "fluids": [{"shape": {"type": "box", "lo": [0, 0.0, 0], "hi": [1, 0.3, 1]}}],
+             "solids": [{"name": "slab", "shape": {"type": "mesh", "path": flat}}]}
+    with pytest.raises(ValidationError, match=r"solids\.0 \('slab'\): its half thickness 0\.01 m is not more than the depth"):
+        SceneDescription.model_validate(scene)
+    scene["solids"][0]["shape"]["path"] = slab
     with pytest.raises(GeometryError, match=r"scene\.solids\.0\.shape: solid 'slab' gets no boundary particles: .*"
                                             r"nowhere thicker than twice that \(0\.0434 m\); make it thicker"):
         build_scene(SceneDescription.model_validate(scene))

@@ -182,3 +182,28 @@ def test_mesh_volume_block_and_mesh_container(tmp_path):
     outer = Box((-0.5 * d,) * 3, (1 + 0.5 * d,) * 3)
     assert np.allclose(outer.surface_distance(box.container.points), 0.0, atol=0.25 * d)
     assert box.container.volumes is None  # Akinci volumes, as for any sampled surface
+
+
+_TANK = {"kind": "custom", "spacing": 0.1, "container": {"type": "box", "lo": [0, 0, 0], "hi": [1, 1, 1]},
+         "fluids": [{"shape": {"type": "box", "lo": [0, 0, 0], "hi": [1, 0.8, 1]}}]}
+_TETRA = [[0.5, 0.3, 0.5], [0.6, 0.3, 0.5], [0.55, 0.3, 0.587], [0.55, 0.382, 0.529]]
+_TETRA_FACES = [[0, 2, 1], [0, 1, 3], [1, 2, 3], [2, 0, 3]]
+
+
+@pytest.mark.parametrize("solid, words", [
+    ({"shape": {"type": "sphere", "center": [0.5, 0.4, 0.5], "radius": 0.001}}, "its radius 0.001 m"),
+    ({"shape": {"type": "cylinder", "center": [0.5, 0.4, 0.5], "radius": 1e-6, "height": 0.3}}, "its radius or half height 1e-06 m"),
+    ({"shape": {"type": "sphere", "center": [0.5, 0.4, 0.5], "radius": 0.1}, "shell_offset": -0.5}, "its radius 0.1 m"),
+    ({"shape": {"type": "box", "lo": [0.5, 0.4, 0.5], "hi": [0.51, 0.41, 0.51]}}, "its half thickness 0.005 m"),
+    ({"shape": {"type": "mesh", "vertices": _TETRA, "faces": _TETRA_FACES}}, "its half thickness 0.041 m"),
+    ({"shape": {"type": "mesh", "vertices": [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], "faces": _TETRA_FACES, "scale": 1e-300,
+                "translate": [0.5, 0.4, 0.5]}}, "its size is zero or not finite"),
+])
+def test_a_solid_too_small_for_its_boundary_particles_is_refused_when_the_job_is_given(solid, words):
+    # what POST /jobs validates: refused there, naming the solid, instead of accepted and failing at set-up
+    with pytest.raises(ValidationError) as e:
+        config.JobSpec.model_validate({"scene": _TANK | {"solids": [{"name": "tiny"} | solid]}})
+    assert "solids.0 ('tiny')" in str(e.value) and words in str(e.value)
+    # the same solid large enough for the spacing is accepted
+    config.JobSpec.model_validate({"scene": _TANK | {"solids": [{"name": "ok", "shape": {"type": "sphere", "center": [0.5, 0.4, 0.5],
+                                                                                          "radius": 0.2}}]}})

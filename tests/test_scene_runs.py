@@ -134,8 +134,8 @@ def test_cli_runs_a_mesh_with_repair_warn_saying_so_and_refuses_a_solid_too_thin
     assert "dfsph: warning: scene.solids.0.shape: mesh cup.obj is not closed: 4 edges with one face only" in p.stderr
     warnings = json.loads((out / "summary.json").read_text())["setup"]["warnings"]
     assert len(warnings) == 1 and "cup.obj is not closed" in warnings[0]
-    # a slab 0.4 d thick as a solid: no place 0.43 d inside it for its boundary particles
-    mesh_files.write(mesh_files.box((0.2, 0.1, 0.1), (0.6, 0.12, 0.3)), tmp_path / "slab.stl")
+    # a slab 0.4 d thick, tilted so its bounds are thick: no place 0.43 d inside it for its boundary particles
+    mesh_files.write(mesh_files.tilted_slab((0.4, 0.3, 0.2), 0.15, 0.02), tmp_path / "slab.stl")
     (tmp_path / "slab.yaml").write_text(yaml.safe_dump(custom(solids=[{"name": "slab", "shape": {"type": "mesh", "path": "slab.stl"}}])))
     p = dfsph("run", str(tmp_path / "slab.yaml"), "--steps", "2", "--device", "cpu", "--out", str(tmp_path / "s"), "--quiet")
     lines = [line for line in p.stderr.splitlines() if line.startswith("dfsph:")]

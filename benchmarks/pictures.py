@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-DAM_TIME = 1.2  # [s] the surge has hit the far wall and is climbing it
+DAM_TIME = 1.2  # [s] the surge has reached the far wall and starts up it
 DAM_POINTS = 400_000  # particles kept for the picture (every k-th by id)
 SPHERE_TIME = 4.0  # [s] settling (2 s) and as long again
 WARM_STARTS = {"the default job": {}, "SPlisHSPlasH's warm start": {"warm_start": "splishsplash"}}
@@ -79,7 +79,7 @@ def render(path: Path, images: Path) -> list[Path]:
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_title(f"The paper's dam break at t = {dam['time']:.2f} s: {dam['particles']:,} particles "
-                 f"(every {max(1, dam['particles'] // len(x))}th drawn), {meta['device']}")
+                 f"(1 in {max(1, dam['particles'] // len(x))} drawn), {meta['device']}")
     fig.colorbar(sc, ax=ax, label="speed [m/s]", shrink=0.8)
     fig.tight_layout()
     dam_png = images / "dam_break_gpu.png"

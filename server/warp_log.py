@@ -33,7 +33,14 @@ def _native_stderr_without(line_start: str):
     except OSError:  # no fd 2 (a daemon): nothing to filter
         yield
         return
-    with tempfile.TemporaryFile() as caught:
+    try:
+        # in memory where the system allows (a server started on a full disk must still start), else a file
+        caught = os.fdopen(os.memfd_create("warp-stderr"), "w+b") if hasattr(os, "memfd_create") else tempfile.TemporaryFile()
+    except OSError:
+        os.close(saved)
+        yield
+        return
+    with caught:
         os.dup2(caught.fileno(), 2)
         try:
             yield

@@ -37,14 +37,17 @@ obstacle per step, both solvers' terms together: the lab's `force_obstacle_*`; S
 step's state with its own formula (the worker's docstring says why and how; `--momentum` checks it each step against
 the fluid's momentum balance). The impact window starts at the first step whose F_x exceeds `--impact-force`
 (default 1 % of the fluid's weight) and lasts `--window` seconds (default: to the end of the run); over it: mean
-and peak F_x, the peak of F_x averaged over `--smooth` seconds, mean F_y and F_z. At `--front-times` (default: a
-quarter, half, three quarters and the whole run): the front, and the fluid particles outside the container's
-nominal box and inside the obstacle's nominal shape (and deeper than d/2 in it).
+and peak F_x, the peak of F_x averaged over `--smooth` seconds, mean F_y and F_z. At `--front-times` (default: the
+case's): the front, and the fluid particles beyond the container's nominal walls and inside the obstacle's nominal
+shape, and those behind the code's own boundary particles (leaked through them; the lab's sit half a spacing
+behind its walls, so fluid between its walls and its particles is beyond the walls but has not leaked). Where each
+code's boundary particles lie (median distance behind the nominal surfaces, median spacing) is recorded too.
+`--lab-placement surface` runs the lab (peer `lab-surface`) with its boundary particles where SPlisHSPlasH's are.
 
-Each peer's run writes `benchmarks/results/peer/<case>-<peer>.jsonl` (one row per metric: `peer.<case>.<peer>.<metric>`,
-value, unit, the command, commit, date, machine; `--out` elsewhere) and `<case>-<peer>.series.csv` (per step: time,
-front, force); the table then puts every peer of the case found there side by side, in `name.metric value` lines and
-as markdown.
+Each peer's run writes `benchmarks/results/peer/<case>-r<radius>-<peer>.jsonl` (one row per metric:
+`peer.<case>.<peer>.<metric>`, value, unit, the command, commit, date, machine; `--out` elsewhere), `.series.csv`
+(per step: time, front, force) and `.scene.json` (the scene file or job it ran); the table then puts every peer of
+the case at that radius found there side by side, in `name.metric value` lines and as markdown.
 """
 
 from __future__ import annotations
@@ -92,6 +95,7 @@ class Case:
     radius: float = 0.03
     dt: float = 0.001
     time: float = 1.0
+    front_times: tuple = (0.25, 0.5, 0.75, 1.0)  # [s]: the front and the particle counts
 
     def container(self) -> tuple[np.ndarray, np.ndarray]:
         c, s = np.asarray(self.container_center, float), np.asarray(self.container_size, float)
@@ -102,11 +106,13 @@ CASES = {
     "column": Case("column", container_center=(-0.5, 2.0, 0.0), container_size=(2.5, 4.0, 1.0),
                    fluid_start=(-1.7, 0.0, -0.48), fluid_end=(-1.2, 1.5, 0.48), fluid_translation=(0.0, 0.05, 0.0),
                    fluid_scale=(1.0, 1.0, 1.0), obstacle_box=((-1.05, 1.0, 0.075), (0.2, 2.0, 0.85)),
-                   container_map=(25, 40, 20), obstacle_map=(20, 20, 20), radius=0.03, dt=0.001, time=1.0),
+                   container_map=(25, 40, 20), obstacle_map=(20, 20, 20), radius=0.03, dt=0.001, time=1.0,
+                   front_times=(0.2, 0.3, 0.4, 0.5, 1.0)),
     "dragon": Case("dragon", container_center=(0.0, 2.0, 0.0), container_size=(6.0, 4.0, 3.0),
                    fluid_start=(-0.5, 0.0, -0.5), fluid_end=(0.5, 1.0, 0.5), fluid_translation=(-2.45, 0.0, 0.0),
                    fluid_scale=(1.0, 2.0, 1.0), sphere=((1.5, 0.3, -0.75), 0.3, 3), mesh_translation=(1.5, 0.0, -0.75),
-                   container_map=(40, 30, 20), obstacle_map=(20, 20, 20), radius=0.04, dt=0.001, time=1.0),
+                   container_map=(40, 30, 20), obstacle_map=(20, 20, 20), radius=0.04, dt=0.001, time=1.0,
+                   front_times=(0.2, 0.4, 0.6, 0.8, 1.0)),
 }
 PEERS = ("lab", "lab-surface", "splishsplash-particles", "splishsplash-volume-maps")
 
@@ -364,14 +370,15 @@ def metrics(case: Case, s: Series, args, mesh_path: Path | None) -> dict[str, tu
     above = np.nonzero(fx > onset_force)[0]
     out: dict[str, tuple[float, str]] = {
         "fluid_particles": (s.meta["fluid_particles"], "1"),
-        "boundary_particles_container": (s.meta["boundary_particles_container"], "1"),
-        "boundary_particles_obstacle": (s.meta["boundary_particles_obstacle"], "1"),
         "density_iterations_mean": (s.meta["density_iterations_mean"], "1"),
         "divergence_iterations_mean": (s.meta["divergence_iterations_mean"], "1"),
         "wall_s": (s.meta["wall_s"], "s"),
         "fluid_weight": (weight, "N"),
         "impact_force_threshold": (onset_force, "N"),
     }
+    for what in ("container", "obstacle"):
+        if s.meta[f"boundary_particles_{what}"]:  # none with volume maps
+            out[f"boundary_particles_{what}"] = (s.meta[f"boundary_particles_{what}"], "1")
     if len(above):
         i0 = above[0]
         t_on = float(s.time[i0])
@@ -392,20 +399,9 @@ def metrics(case: Case, s: Series, args, mesh_path: Path | None) -> dict[str, tu
         })
     shape = obstacle_shape(case, mesh_path)
     lo, hi = case.container()
-    for step, x in sorted(s.snapshots.items()):
-        tag = f"{int(round(step * args.dt * 1000))}ms"
-        i = min(step, len(s.front)) - 1
-        out[f"front_at_{tag}"] = (float(s.front[i]), "m")
-        out[f"front_p99_at_{tag}"] = (float(s.front_p99[i]), "m")
-        x = np.asarray(x, np.float64)
-        outside = np.any((x < lo) | (x > hi), axis=1)
-        inside, depth = shape.inside_distance(x)
-        lost = s.meta.get("fluid_particles", len(x)) - len(x)  # the lab drops particles that leave its domain
-        out[f"outside_container_at_{tag}"] = (int(outside.sum()) + lost, "1")
-        out[f"inside_obstacle_at_{tag}"] = (int(inside.sum()), "1")
-        out[f"inside_obstacle_deeper_half_d_at_{tag}"] = (int((inside & (depth > 0.5 * d)).sum()), "1")
+    layer = {"obstacle": 0.0, "container": 0.0}  # how far behind the nominal surfaces each code's particles sit [m]
     for what, pts in (("obstacle", s.meta.get("obstacle_points")), ("container", s.meta.get("container_points"))):
-        if pts is None:
+        if pts is None or len(pts) == 0:
             continue
         pts = np.asarray(pts, np.float64)
         if what == "obstacle":
@@ -413,8 +409,23 @@ def metrics(case: Case, s: Series, args, mesh_path: Path | None) -> dict[str, tu
             behind = np.where(inside, dist, -dist)  # how far inside the obstacle's nominal surface
         else:
             behind = -box_depth(pts, lo, hi)  # how far outside the container's nominal walls
-        out[f"{what}_particles_behind_surface"] = (float(np.mean(behind)) / d, "d")
+        layer[what] = max(0.0, float(np.median(behind)))
+        out[f"{what}_particles_behind_surface"] = (float(np.median(behind)) / d, "d")
         out[f"{what}_particles_spacing"] = (float(np.median(nearest(pts, 1.5 * d))) / d, "d")
+    for step, x in sorted(s.snapshots.items()):
+        tag = f"{int(round(step * args.dt * 1000))}ms"
+        i = min(step, len(s.front)) - 1
+        out[f"front_at_{tag}"] = (float(s.front[i]), "m")
+        out[f"front_p99_at_{tag}"] = (float(s.front_p99[i]), "m")
+        x = np.asarray(x, np.float64)
+        lost = s.meta.get("fluid_particles", len(x)) - len(x)  # the lab drops particles that leave its domain
+        depth_in_tank = box_depth(x, lo, hi)
+        inside, depth = shape.inside_distance(x)
+        # beyond the nominal walls / behind the code's own wall particles (leaked), the same for the obstacle
+        out[f"beyond_walls_at_{tag}"] = (int((depth_in_tank < 0).sum()) + lost, "1")
+        out[f"through_walls_at_{tag}"] = (int((depth_in_tank < -layer["container"]).sum()) + lost, "1")
+        out[f"inside_obstacle_at_{tag}"] = (int(inside.sum()), "1")
+        out[f"through_obstacle_at_{tag}"] = (int((inside & (depth > layer["obstacle"])).sum()), "1")
     if "fx_divergence_share" in s.meta:
         out["fx_divergence_share"] = (s.meta["fx_divergence_share"], "1")
     if "momentum_residual_max_n" in s.meta:
@@ -450,7 +461,8 @@ def write_rows(case: Case, s: Series, figures: dict, args, out_dir: Path, comman
     from benchmarks.rows import Row, write
 
     out_dir.mkdir(parents=True, exist_ok=True)
-    path = out_dir / f"{case.name}-{s.peer}.jsonl"
+    stem = run_name(case.name, args.radius, s.peer)
+    path = out_dir / f"{stem}.jsonl"
     path.unlink(missing_ok=True)  # one file per run
     commit, date = harness.commit(), harness.now()
     machine = f"CPU ({os.cpu_count()} cores)"
@@ -460,28 +472,33 @@ def write_rows(case: Case, s: Series, figures: dict, args, out_dir: Path, comman
                 "lab_set": list(args.lab_set), "smooth": args.smooth, "window": args.window}
     if s.peer.startswith("lab"):
         settings["lab_placement"] = args.lab_placement
-    extra = {"machine": machine, "cpu": cpu, "settings": settings, "peer": s.peer,
-             **{k: v for k, v in s.meta.items() if k not in ("spec", "scene_file", "obstacle_points", "container_points")}}
+    keep = ("splishsplash", "boundary", "warm_start", "placement", "lost_final")
+    extra = {"machine": machine, "cpu": cpu, "settings": settings, "peer": s.peer, **{k: s.meta[k] for k in keep if k in s.meta}}
     rows = [Row(metric=f"peer.{case.name}.{s.peer}.{name}", value=float(v), unit=unit, card=machine, driver="none",
                 commit=commit, command=command, date=date, device="cpu", size=f"r{args.radius:g}", run=path.stem, extra=extra)
             for name, (v, unit) in figures.items()]
     write(rows, path)
-    with (out_dir / f"{case.name}-{s.peer}.series.csv").open("w") as f:
+    with (out_dir / f"{stem}.series.csv").open("w") as f:
         f.write("time,front,front_p99,fx,fy,fz\n")
         for t, a, b, (fx, fy, fz) in zip(s.time, s.front, s.front_p99, s.force):
             f.write(f"{t:.6g},{a:.6g},{b:.6g},{fx:.6g},{fy:.6g},{fz:.6g}\n")
     scene = s.meta.get("scene_file") or s.meta.get("spec")
-    (out_dir / f"{case.name}-{s.peer}.scene.json").write_text(json.dumps(scene, indent=1) + "\n")
+    (out_dir / f"{stem}.scene.json").write_text(json.dumps(scene, indent=1) + "\n")
     for r in rows:
         print(r.line())
     return path
 
 
-def load_rows(case: str, out_dir: Path) -> dict[str, dict]:
-    """Every peer's figures of `case` found in `out_dir`: peer -> {metric: row dict}."""
+def run_name(case: str, radius: float, peer: str) -> str:
+    """A run's files' stem: `<case>-r<radius>-<peer>`."""
+    return f"{case}-r{radius:g}-{peer}"
+
+
+def load_rows(case: str, radius: float, out_dir: Path) -> dict[str, dict]:
+    """Every peer's figures of `case` at `radius` found in `out_dir`: peer -> {metric: row dict}."""
     found = {}
     for peer in PEERS:
-        p = out_dir / f"{case}-{peer}.jsonl"
+        p = out_dir / f"{run_name(case, radius, peer)}.jsonl"
         if p.exists():
             rows = [json.loads(line) for line in p.read_text().splitlines() if line.strip()]
             found[peer] = {r["metric"].rsplit(".", 1)[1]: r for r in rows}
@@ -498,9 +515,9 @@ TABLE = [("fluid particles", "fluid_particles", "{:.0f}"),
          ("peak F_x, 10 ms mean [N]", "fx_peak_10ms", "{:.1f}"),
          ("mean F_y over the impact window [N]", "fy_mean", "{:.1f}"),
          ("mean F_z over the impact window [N]", "fz_mean", "{:.1f}"),
-         ("obstacle's particles: depth behind its surface / spacing [d]", ("obstacle_particles_behind_surface", "obstacle_particles_spacing"),
+         ("obstacle's particles: median depth behind its surface / spacing [d]", ("obstacle_particles_behind_surface", "obstacle_particles_spacing"),
           "{:.2f} / {:.2f}"),
-         ("container's particles: distance behind its walls / spacing [d]",
+         ("container's particles: median distance behind its walls / spacing [d]",
           ("container_particles_behind_surface", "container_particles_spacing"), "{:.2f} / {:.2f}"),
          ("mean density / divergence iterations", ("density_iterations_mean", "divergence_iterations_mean"), "{:.1f} / {:.1f}"),
          ("wall time [s]", "wall_s", "{:.0f}")]
@@ -529,9 +546,11 @@ def table(case: str, found: dict[str, dict]) -> str:
                                        "{:.3f}, {:.3f}, {:.3f}"))
     last = front_tags[-1] if front_tags else None
     if last:
-        items.append((f"fluid outside the container at {int(last[:-2]) / 1000:g} s", f"outside_container_at_{last}", "{:.0f}"))
-        items.append((f"fluid inside the obstacle (deeper than d/2) at {int(last[:-2]) / 1000:g} s",
-                      (f"inside_obstacle_at_{last}", f"inside_obstacle_deeper_half_d_at_{last}"), "{:.0f} ({:.0f})"))
+        at = f"{int(last[:-2]) / 1000:g} s"
+        items.append((f"fluid beyond the nominal walls / behind the wall particles at {at}",
+                      (f"beyond_walls_at_{last}", f"through_walls_at_{last}"), "{:.0f} / {:.0f}"))
+        items.append((f"fluid inside the obstacle's nominal shape / behind its particles at {at}",
+                      (f"inside_obstacle_at_{last}", f"through_obstacle_at_{last}"), "{:.0f} / {:.0f}"))
     for label, key, fmt in items:
         lines.append(f"| {label} | " + " | ".join(cell(p, key, fmt) for p in peers) + " |")
     settings = {p: found[p][next(iter(found[p]))]["extra"]["settings"] for p in peers}
@@ -542,7 +561,7 @@ def table(case: str, found: dict[str, dict]) -> str:
     return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> int:
+def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m benchmarks.peer_obstacle", description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("case", choices=sorted(CASES))
@@ -568,13 +587,24 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--timeout", type=float, default=3600.0, help="SPlisHSPlasH's subprocess [s]")
     ap.add_argument("--out", type=Path, default=RESULTS)
     ap.add_argument("--no-write", action="store_true", help="print only")
-    args = ap.parse_args(argv)
+    return ap
+
+
+def parse(argv: list[str] | None = None) -> argparse.Namespace:
+    """The command line, with the case's defaults filled in."""
+    args = parser().parse_args(argv)
     case = CASES[args.case]
     args.radius = args.radius or case.radius
     args.dt = args.dt or case.dt
     args.time = args.time or case.time
     args.front_times = ([float(v) for v in args.front_times.split(",")] if args.front_times
-                        else [args.time * q for q in (0.25, 0.5, 0.75, 1.0)])
+                        else [t for t in case.front_times if t <= args.time + 1e-9] or [args.time])
+    return args
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse(argv)
+    case = CASES[args.case]
     command = "python -m benchmarks.peer_obstacle " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
     with tempfile.TemporaryDirectory(prefix=f"peer-{case.name}-") as tmp:
         work = Path(tmp)
@@ -600,7 +630,7 @@ def main(argv: list[str] | None = None) -> int:
                 write_rows(case, s, figures, args, args.out, command)
     if not args.no_write:
         print()
-        print(table(case.name, load_rows(case.name, args.out)))
+        print(table(f"{case.name}, r = {args.radius:g} m", load_rows(case.name, args.radius, args.out)))
     return 0
 
 

@@ -53,6 +53,7 @@ the case at that radius found there side by side, in `name.metric value` lines a
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -111,8 +112,8 @@ CASES = {
     "dragon": Case("dragon", container_center=(0.0, 2.0, 0.0), container_size=(6.0, 4.0, 3.0),
                    fluid_start=(-0.5, 0.0, -0.5), fluid_end=(0.5, 1.0, 0.5), fluid_translation=(-2.45, 0.0, 0.0),
                    fluid_scale=(1.0, 2.0, 1.0), sphere=((1.5, 0.3, -0.75), 0.3, 3), mesh_translation=(1.5, 0.0, -0.75),
-                   container_map=(40, 30, 20), obstacle_map=(20, 20, 20), radius=0.04, dt=0.001, time=1.0,
-                   front_times=(0.2, 0.4, 0.6, 0.8, 1.0)),
+                   container_map=(40, 30, 20), obstacle_map=(20, 20, 20), radius=0.04, dt=0.001, time=2.0,
+                   front_times=(0.25, 0.5, 0.75, 1.0, 1.5, 2.0)),
 }
 PEERS = ("lab", "lab-surface", "splishsplash-particles", "splishsplash-volume-maps")
 
@@ -289,7 +290,8 @@ def run_splishsplash(case: Case, args, work: Path, mesh_path: Path | None) -> Se
             "boundary": args.boundary, "fx_divergence_share": _share(d["f_divergence"][:, 0], force[:, 0]),
             "scene_file": scene, "obstacle_bounds": d["boundary_bounds"][1].tolist() if "boundary_bounds" in d else None,
             "obstacle_points": d["obstacle_points"] if "obstacle_points" in d else None,
-            "container_points": d["container_points"] if "container_points" in d else None}
+            "container_points": d["container_points"] if "container_points" in d else None,
+            "x_initial": d["x_initial"], "rho_initial": d["rho_initial"] if "rho_initial" in d else None}
     if args.momentum:
         n, m = meta["fluid_particles"], float(d["mass"])
         weight = np.array([0.0, -G * m * n, 0.0])
@@ -336,6 +338,9 @@ def run_lab(case: Case, args, mesh_path: Path | None, progress: bool = True) -> 
         lost.append(rec.lost)
         it_d.append(rec.density_iterations)
         it_v.append(rec.divergence_iterations)
+        if k == 1:  # the densities the first step computed, at the initial positions
+            first = sim.snapshot()
+            x_initial, rho_initial = first["x"].copy(), first["rho"].copy()
         if k in snaps:
             snapshots[k] = x.copy()
         if progress and k % max(1, n // 10) == 0:
@@ -347,7 +352,8 @@ def run_lab(case: Case, args, mesh_path: Path | None, progress: bool = True) -> 
             "initial_centroid": [float(v) for v in sim.setup.fluid.mean(0)], "lost_final": int(lost[-1]),
             "obstacle_bounds": [solids[1].points.min(0).tolist(), solids[1].points.max(0).tolist()],
             "warm_start": spec.params.warm_start, "spec": spec.model_dump(mode="json"), "placement": args.lab_placement,
-            "obstacle_points": solids[1].points, "container_points": solids[0].points}
+            "obstacle_points": solids[1].points, "container_points": solids[0].points,
+            "x_initial": x_initial, "rho_initial": rho_initial}
     peer = "lab" if args.lab_placement == "nominal" else f"lab-{args.lab_placement}"
     return Series(peer, np.asarray(t), np.asarray(front), np.asarray(p99), np.asarray(force), snapshots, meta)
 
@@ -412,6 +418,11 @@ def metrics(case: Case, s: Series, args, mesh_path: Path | None) -> dict[str, tu
         layer[what] = max(0.0, float(np.median(behind)))
         out[f"{what}_particles_behind_surface"] = (float(np.median(behind)) / d, "d")
         out[f"{what}_particles_spacing"] = (float(np.median(nearest(pts, 1.5 * d))) / d, "d")
+    if s.meta.get("rho_initial") is not None:
+        rho, y0 = np.asarray(s.meta["rho_initial"], np.float64) / RHO0, np.asarray(s.meta["x_initial"])[:, 1]
+        out["initial_density_max"] = (float(rho.max()), "rho0")
+        out["initial_density_bottom_layer"] = (float(rho[y0 < y0.min() + 0.5 * d].mean()), "rho0")
+    floor_layer = lo[1] - layer["container"]  # the height of the code's floor particles
     for step, x in sorted(s.snapshots.items()):
         tag = f"{int(round(step * args.dt * 1000))}ms"
         i = min(step, len(s.front)) - 1
@@ -426,6 +437,9 @@ def metrics(case: Case, s: Series, args, mesh_path: Path | None) -> dict[str, tu
         out[f"through_walls_at_{tag}"] = (int((depth_in_tank < -layer["container"]).sum()) + lost, "1")
         out[f"inside_obstacle_at_{tag}"] = (int(inside.sum()), "1")
         out[f"through_obstacle_at_{tag}"] = (int((inside & (depth > layer["obstacle"])).sum()), "1")
+        above = x[:, 1][depth_in_tank > -layer["container"]] - floor_layer  # how far above the floor's particles
+        out[f"floor_gap_min_at_{tag}"] = (float(above.min()) / d, "d")
+        out[f"floor_gap_p1_at_{tag}"] = (float(np.quantile(above, 0.01)) / d, "d")
     if "fx_divergence_share" in s.meta:
         out["fx_divergence_share"] = (s.meta["fx_divergence_share"], "1")
     if "momentum_residual_max_n" in s.meta:
@@ -461,7 +475,7 @@ def write_rows(case: Case, s: Series, figures: dict, args, out_dir: Path, comman
     from benchmarks.rows import Row, write
 
     out_dir.mkdir(parents=True, exist_ok=True)
-    stem = run_name(case.name, args.radius, s.peer)
+    stem = run_name(case.name, args.radius, s.peer, args.fluid_lift)
     path = out_dir / f"{stem}.jsonl"
     path.unlink(missing_ok=True)  # one file per run
     commit, date = harness.commit(), harness.now()
@@ -469,7 +483,7 @@ def write_rows(case: Case, s: Series, figures: dict, args, out_dir: Path, comman
     cpu = harness._cpu_name()
     settings = {"radius": args.radius, "dt": args.dt, "time": args.time, "density_error_percent": args.density_error,
                 "divergence_error_percent": args.divergence_error, "xsph": XSPH, "mesh": args.mesh or ("icosphere" if case.sphere else None),
-                "lab_set": list(args.lab_set), "smooth": args.smooth, "window": args.window}
+                "lab_set": list(args.lab_set), "smooth": args.smooth, "window": args.window, "fluid_lift": args.fluid_lift}
     if s.peer.startswith("lab"):
         settings["lab_placement"] = args.lab_placement
     keep = ("splishsplash", "boundary", "warm_start", "placement", "lost_final")
@@ -489,16 +503,16 @@ def write_rows(case: Case, s: Series, figures: dict, args, out_dir: Path, comman
     return path
 
 
-def run_name(case: str, radius: float, peer: str) -> str:
-    """A run's files' stem: `<case>-r<radius>-<peer>`."""
-    return f"{case}-r{radius:g}-{peer}"
+def run_name(case: str, radius: float, peer: str, lift: float = 0.0) -> str:
+    """A run's files' stem: `<case>-r<radius>-<peer>`, `<case>-lift<lift>-r<radius>-<peer>` with the block raised."""
+    return f"{case}{f'-lift{lift:g}' if lift else ''}-r{radius:g}-{peer}"
 
 
-def load_rows(case: str, radius: float, out_dir: Path) -> dict[str, dict]:
-    """Every peer's figures of `case` at `radius` found in `out_dir`: peer -> {metric: row dict}."""
+def load_rows(case: str, radius: float, out_dir: Path, lift: float = 0.0) -> dict[str, dict]:
+    """Every peer's figures of `case` at `radius` (block raised by `lift`) found in `out_dir`: peer -> {metric: row}."""
     found = {}
     for peer in PEERS:
-        p = out_dir / f"{run_name(case, radius, peer)}.jsonl"
+        p = out_dir / f"{run_name(case, radius, peer, lift)}.jsonl"
         if p.exists():
             rows = [json.loads(line) for line in p.read_text().splitlines() if line.strip()]
             found[peer] = {r["metric"].rsplit(".", 1)[1]: r for r in rows}
@@ -519,6 +533,8 @@ TABLE = [("fluid particles", "fluid_particles", "{:.0f}"),
           "{:.2f} / {:.2f}"),
          ("container's particles: median distance behind its walls / spacing [d]",
           ("container_particles_behind_surface", "container_particles_spacing"), "{:.2f} / {:.2f}"),
+         ("initial density: max / mean of the bottom layer [ρ0]", ("initial_density_max", "initial_density_bottom_layer"),
+          "{:.3f} / {:.3f}"),
          ("mean density / divergence iterations", ("density_iterations_mean", "divergence_iterations_mean"), "{:.1f} / {:.1f}"),
          ("wall time [s]", "wall_s", "{:.0f}")]
 
@@ -549,6 +565,8 @@ def table(case: str, found: dict[str, dict]) -> str:
         at = f"{int(last[:-2]) / 1000:g} s"
         items.append((f"fluid beyond the nominal walls / behind the wall particles at {at}",
                       (f"beyond_walls_at_{last}", f"through_walls_at_{last}"), "{:.0f} / {:.0f}"))
+        items.append((f"fluid above the floor's particles: lowest / 1st percentile at {at} [d]",
+                      (f"floor_gap_min_at_{last}", f"floor_gap_p1_at_{last}"), "{:.2f} / {:.2f}"))
         items.append((f"fluid inside the obstacle's nominal shape / behind its particles at {at}",
                       (f"inside_obstacle_at_{last}", f"through_obstacle_at_{last}"), "{:.0f} / {:.0f}"))
     for label, key, fmt in items:
@@ -577,6 +595,8 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--window", type=float, default=0.0, help="length of the impact window [s] (0: to the end)")
     ap.add_argument("--smooth", type=float, default=0.01, help="averaging time of the smoothed peak [s]")
     ap.add_argument("--front-times", default=None, help="comma-separated times [s] of the front and the particle counts")
+    ap.add_argument("--fluid-lift", type=float, default=0.0,
+                    help="raise the fluid block by this much [m] in both codes (Obstacle.json's block is raised 0.05 m)")
     ap.add_argument("--mesh", default=None, help="the dragon case's obstacle from this mesh file instead of the icosphere")
     ap.add_argument("--lab-placement", choices=("nominal", "surface"), default="nominal",
                     help="the lab's boundary particles where the lab puts them (peer `lab`) or on SPlisHSPlasH's surfaces (`lab-surface`)")
@@ -593,7 +613,7 @@ def parser() -> argparse.ArgumentParser:
 def parse(argv: list[str] | None = None) -> argparse.Namespace:
     """The command line, with the case's defaults filled in."""
     args = parser().parse_args(argv)
-    case = CASES[args.case]
+    case = case_of(args)
     args.radius = args.radius or case.radius
     args.dt = args.dt or case.dt
     args.time = args.time or case.time
@@ -602,9 +622,18 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     return args
 
 
+def case_of(args) -> Case:
+    """The case, its fluid block raised by `--fluid-lift`."""
+    case = CASES[args.case]
+    if args.fluid_lift:
+        t = case.fluid_translation
+        case = dataclasses.replace(case, fluid_translation=(t[0], t[1] + args.fluid_lift, t[2]))
+    return case
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse(argv)
-    case = CASES[args.case]
+    case = case_of(args)
     command = "python -m benchmarks.peer_obstacle " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
     with tempfile.TemporaryDirectory(prefix=f"peer-{case.name}-") as tmp:
         work = Path(tmp)
@@ -630,7 +659,8 @@ def main(argv: list[str] | None = None) -> int:
                 write_rows(case, s, figures, args, args.out, command)
     if not args.no_write:
         print()
-        print(table(f"{case.name}, r = {args.radius:g} m", load_rows(case.name, args.radius, args.out)))
+        title = f"{case.name}{f', block raised {args.fluid_lift:g} m' if args.fluid_lift else ''}, r = {args.radius:g} m"
+        print(table(title, load_rows(case.name, args.radius, args.out, args.fluid_lift)))
     return 0
 
 

@@ -171,6 +171,8 @@ def main(argv: list[str] | None = None) -> int:
             kappa = prho2 + pvrho2
             rec["f_all"].append(sum(force_on(k, x_start, kappa) for k in range(len(ctx["bodies"]))))
             rec["momentum"].append(ctx["mass"] * (v - v_start).sum(0) / dt)
+        if len(rec["time"]) == 1:  # the densities the first step computed, from the initial positions
+            ctx["rho_initial"] = field(fm, "density", n).astype(np.float32)
         if len(rec["time"]) in snap_steps:
             snaps[f"x_{len(rec['time'])}"] = x.astype(np.float32)
         ctx["x"], ctx["v"], ctx["id"] = x, v, ids
@@ -194,6 +196,8 @@ def main(argv: list[str] | None = None) -> int:
     out["boundary_particles"] = np.array([len(p) if p is not None else 0 for p in ctx["bpos"]], np.int64)
     out["boundary_bounds"] = np.array([[p.min(0), p.max(0)] if p is not None else np.full((2, 3), np.nan) for p in ctx["bpos"]])
     out["x_initial"] = ctx["x_initial"]
+    if "rho_initial" in ctx:  # in x_initial's order: position0 is held in the particles' order, as the density is
+        out["rho_initial"] = ctx["rho_initial"]
     if ctx["bpos"][a.obstacle] is not None:
         out["obstacle_points"] = ctx["bpos"][a.obstacle].astype(np.float32)
         out["container_points"] = ctx["bpos"][0].astype(np.float32)

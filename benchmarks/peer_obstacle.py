@@ -326,7 +326,7 @@ def run_lab(case: Case, args, mesh_path: Path | None, progress: bool = True) -> 
         raise SystemExit(f"the lab's block holds {len(sim.setup.fluid)} particles, SPlisHSPlasH's {int(np.prod(counts))}")
     snaps = set(sample_steps(args.front_times, args.dt))
     n = spec.n_steps()
-    t, front, p99, force, lost, it_d, it_v = [], [], [], [], [], [], []
+    t, front, p99, force, lost, it_d, it_v, err = [], [], [], [], [], [], [], []
     snapshots = {}
     for k in range(1, n + 1):
         rec = sim.step()
@@ -338,6 +338,7 @@ def run_lab(case: Case, args, mesh_path: Path | None, progress: bool = True) -> 
         lost.append(rec.lost)
         it_d.append(rec.density_iterations)
         it_v.append(rec.divergence_iterations)
+        err.append(rec.density_error)
         if k == 1:  # the densities the first step computed, at the initial positions
             first = sim.snapshot()
             x_initial, rho_initial = first["x"].copy(), first["rho"].copy()
@@ -349,6 +350,7 @@ def run_lab(case: Case, args, mesh_path: Path | None, progress: bool = True) -> 
     meta = {"fluid_particles": len(sim.setup.fluid), "boundary_particles_container": len(solids[0].points),
             "boundary_particles_obstacle": len(solids[1].points), "wall_s": time.perf_counter() - t0,
             "density_iterations_mean": float(np.mean(it_d)), "divergence_iterations_mean": float(np.mean(it_v)),
+            "density_error_mean": float(np.mean(err)),
             "initial_centroid": [float(v) for v in sim.setup.fluid.mean(0)], "lost_final": int(lost[-1]),
             "obstacle_bounds": [solids[1].points.min(0).tolist(), solids[1].points.max(0).tolist()],
             "warm_start": spec.params.warm_start, "spec": spec.model_dump(mode="json"), "placement": args.lab_placement,
@@ -423,6 +425,7 @@ def metrics(case: Case, s: Series, args, mesh_path: Path | None) -> dict[str, tu
         out["initial_density_max"] = (float(rho.max()), "rho0")
         out["initial_density_bottom_layer"] = (float(rho[y0 < y0.min() + 0.5 * d].mean()), "rho0")
     floor_layer = lo[1] - layer["container"]  # the height of the code's floor particles
+    past = float(shape.bounds()[1][0])  # the obstacle's downstream end (nominal)
     for step, x in sorted(s.snapshots.items()):
         tag = f"{int(round(step * args.dt * 1000))}ms"
         i = min(step, len(s.front)) - 1
@@ -435,11 +438,14 @@ def metrics(case: Case, s: Series, args, mesh_path: Path | None) -> dict[str, tu
         # beyond the nominal walls / behind the code's own wall particles (leaked), the same for the obstacle
         out[f"beyond_walls_at_{tag}"] = (int((depth_in_tank < 0).sum()) + lost, "1")
         out[f"through_walls_at_{tag}"] = (int((depth_in_tank < -layer["container"]).sum()) + lost, "1")
+        out[f"past_obstacle_at_{tag}"] = (int((x[:, 0] > past).sum()), "1")
         out[f"inside_obstacle_at_{tag}"] = (int(inside.sum()), "1")
         out[f"through_obstacle_at_{tag}"] = (int((inside & (depth > layer["obstacle"])).sum()), "1")
         above = x[:, 1][depth_in_tank > -layer["container"]] - floor_layer  # how far above the floor's particles
         out[f"floor_gap_min_at_{tag}"] = (float(above.min()) / d, "d")
         out[f"floor_gap_p1_at_{tag}"] = (float(np.quantile(above, 0.01)) / d, "d")
+    if "density_error_mean" in s.meta:  # the lab's: the mean compression its density solve ended at, per step
+        out["density_error_mean"] = (s.meta["density_error_mean"], "1")
     if "fx_divergence_share" in s.meta:
         out["fx_divergence_share"] = (s.meta["fx_divergence_share"], "1")
     if "momentum_residual_max_n" in s.meta:
@@ -536,6 +542,7 @@ TABLE = [("fluid particles", "fluid_particles", "{:.0f}"),
          ("initial density: max / mean of the bottom layer [ρ0]", ("initial_density_max", "initial_density_bottom_layer"),
           "{:.3f} / {:.3f}"),
          ("mean density / divergence iterations", ("density_iterations_mean", "divergence_iterations_mean"), "{:.1f} / {:.1f}"),
+         ("the lab's mean density error at the end of its solve [ρ0]", "density_error_mean", "{:.1e}"),
          ("wall time [s]", "wall_s", "{:.0f}")]
 
 
@@ -558,7 +565,10 @@ def table(case: str, found: dict[str, dict]) -> str:
     for j, tag in enumerate(front_tags):
         items.insert(3 + j, (f"front (max x / 99th pct.) at {int(tag[:-2]) / 1000:g} s [m]", (f"front_at_{tag}", f"front_p99_at_{tag}"),
                          "{:.3f} / {:.3f}"))
-    items.insert(3 + len(front_tags), ("initial centroid x, y, z [m]", ("initial_centroid_x", "initial_centroid_y", "initial_centroid_z"),
+    for j, tag in enumerate(front_tags):
+        items.insert(3 + len(front_tags) + j, (f"fluid past the obstacle's downstream end at {int(tag[:-2]) / 1000:g} s",
+                                               f"past_obstacle_at_{tag}", "{:.0f}"))
+    items.insert(3 + 2 * len(front_tags), ("initial centroid x, y, z [m]", ("initial_centroid_x", "initial_centroid_y", "initial_centroid_z"),
                                        "{:.3f}, {:.3f}, {:.3f}"))
     last = front_tags[-1] if front_tags else None
     if last:

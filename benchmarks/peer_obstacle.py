@@ -581,7 +581,8 @@ def table(case: str, found: dict[str, dict]) -> str:
                       (f"inside_obstacle_at_{last}", f"through_obstacle_at_{last}"), "{:.0f} / {:.0f}"))
     for label, key, fmt in items:
         lines.append(f"| {label} | " + " | ".join(cell(p, key, fmt) for p in peers) + " |")
-    settings = {p: found[p][next(iter(found[p]))]["extra"]["settings"] for p in peers}
+    settings = {p: {k: v for k, v in found[p][next(iter(found[p]))]["extra"]["settings"].items() if k != "lab_placement"}
+                for p in peers}  # the placement is the column's own
     first = next(iter(settings.values()))
     if any(v != first for v in settings.values()):
         lines.append("")
@@ -617,6 +618,7 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--timeout", type=float, default=3600.0, help="SPlisHSPlasH's subprocess [s]")
     ap.add_argument("--out", type=Path, default=RESULTS)
     ap.add_argument("--no-write", action="store_true", help="print only")
+    ap.add_argument("--table", action="store_true", help="run nothing: print the table of the rows found in --out")
     return ap
 
 
@@ -644,6 +646,10 @@ def case_of(args) -> Case:
 def main(argv: list[str] | None = None) -> int:
     args = parse(argv)
     case = case_of(args)
+    title = f"{case.name}{f', block raised {args.fluid_lift:g} m' if args.fluid_lift else ''}, r = {args.radius:g} m"
+    if args.table:
+        print(table(title, load_rows(case.name, args.radius, args.out, args.fluid_lift)))
+        return 0
     command = "python -m benchmarks.peer_obstacle " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
     with tempfile.TemporaryDirectory(prefix=f"peer-{case.name}-") as tmp:
         work = Path(tmp)
@@ -669,7 +675,6 @@ def main(argv: list[str] | None = None) -> int:
                 write_rows(case, s, figures, args, args.out, command)
     if not args.no_write:
         print()
-        title = f"{case.name}{f', block raised {args.fluid_lift:g} m' if args.fluid_lift else ''}, r = {args.radius:g} m"
         print(table(title, load_rows(case.name, args.radius, args.out, args.fluid_lift)))
     return 0
 

@@ -203,7 +203,12 @@ def main(argv: list[str] | None = None) -> int:
         out["container_points"] = ctx["bpos"][0].astype(np.float32)
     out["x_final"] = field(fm, "position", int(fm.numActiveParticles())).astype(np.float32)
     out["wall_s"] = time.perf_counter() - t0
-    out["version"] = np.array(getattr(sph, "__version__", "2.19"))
+    try:
+        from importlib.metadata import version
+
+        out["version"] = np.array(version("pysplishsplash"))
+    except Exception:  # not installed as a distribution
+        out["version"] = np.array("unknown")
     np.savez_compressed(a.out, **out)
     print(f"splishsplash: {len(rec['time'])} steps, {out['fluid_particles']} fluid particles, {out['wall_s']:.1f} s", file=sys.stderr)
     return 0

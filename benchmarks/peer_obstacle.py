@@ -12,10 +12,10 @@ Cases (`--case` names; their geometry is SPlisHSPlasH's scene files', data/Scene
   against the far side wall (z ∈ [−0.35, 0.5]; the fluid passes it through the 0.15 m gap at z < −0.35), and
   a 0.5 × 1.5 × 0.96 m fluid block 5 cm in front of it, 5 cm above the floor.
 - `dragon`: DamBreakModelDragons.json with one obstacle, at the first dragon's place (x = 1.5, z = −0.75, on the
-  floor) in the 6 × 4 × 3 m tank, hit by a 1 × 2 × 1 m block. The dragon's OBJ does not load in the lab (its mesh
-  has 16 edges not shared by two faces), so by default the obstacle is an icosphere written by trimesh
-  (subdivisions 3, R = 0.3 m: about the dragon's volume, 0.109 m³), standing on the floor; `--mesh FILE`
-  takes another closed mesh (placed as the dragon is: translated by (1.5, 0, −0.75)).
+  floor) in the 6 × 4 × 3 m tank, hit by a 1 × 2 × 1 m block. By default the obstacle is an icosphere written by
+  trimesh (subdivisions 3, R = 0.3 m: about the dragon's volume, 0.109 m³), standing on the floor; `--mesh FILE`
+  takes a mesh file instead (placed as the dragon is: translated by (1.5, 0, −0.75)), run with `repair: warn` (the
+  dragon's OBJ has 16 edges with four faces, which SPlisHSPlasH also runs with).
 
 Each peer runs the same scene: SPlisHSPlasH (`--peer splishsplash`; DFSPH, fixed Δt, the cubic kernel, Akinci
 boundary particles or, with `--boundary volume-maps`, volume maps) in a subprocess with its own Python
@@ -167,7 +167,8 @@ def lab_obstacle(case: Case, mesh_path: Path | None) -> dict:
     if case.obstacle_box is not None and mesh_path is None:
         c, s = np.asarray(case.obstacle_box[0], float), np.asarray(case.obstacle_box[1], float)
         return {"type": "box", "lo": list(c - s / 2), "hi": list(c + s / 2)}
-    return {"type": "mesh", "path": str(mesh_path)}
+    # a shipped mesh may have defects SPlisHSPlasH runs with (the dragon: 16 edges with four faces): the lab runs it too, warning
+    return {"type": "mesh", "path": str(mesh_path), "repair": "warn"}
 
 
 SURFACE_SHELL_OFFSET = 0.49  # `lab-surface`: the obstacle's particles 0.01 d inside its surface (the field's bound is < 0.5)

@@ -71,7 +71,7 @@ def test_frame_rate_is_capped_independently_of_steps(live, page):
 
 
 def test_threshold_changed_in_viewer_gui_is_what_rest_reports(live, page):
-    box = page.get_by_label("density_threshold", exact=True)
+    box = page.get_by_label("density threshold (fraction of ρ0)", exact=True)
     box.fill("0.00005")
     box.press("Enter")
     job = wait_for(lambda: (j := _job(live))["params"]["density_threshold"] == pytest.approx(5e-5) and j, 20,

@@ -13,7 +13,7 @@ from browser_support import TINY_SCENE, wait_for
 from server.jobs import JobManager
 from server.store import Store
 from server.viewer import Viewer
-from server.viewer_controls import FIELDS, add_param_controls
+from server.viewer_controls import EXPERT, EXPERT_FOLDER, FIELDS, LABELS, add_param_controls
 from server.viewer_frames import FrameGatherer, choose_ids
 from server.viewer_plots import History
 from solver import JobSpec, Simulation, SolverParams
@@ -76,6 +76,29 @@ def test_controls_are_generated_from_solver_params():
         assert handles["divergence_solver"].value is True
         handles["density_threshold"].value = 2e-4  # set by the server: must not loop back as a change
         assert changes == []
+    finally:
+        server.stop()
+
+
+def test_controls_are_labelled_in_words_with_the_expert_ones_folded():
+    import viser
+    from viser._gui_handles import GuiFolderHandle
+
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        handles = add_param_controls(server.gui, SolverParams(), lambda changes: None)
+        assert set(LABELS) == set(FIELDS)  # every field has its label, none is left over
+        containers = server.gui._container_handle_from_uuid
+        for name, h in handles.items():
+            assert h.label == LABELS[name] and "_" not in h.label, (name, h.label)
+            assert h.hint.startswith(f"{name}: "), (name, h.hint)  # the tooltip names the field
+            parent = containers[h._impl.parent_container_id]
+            in_expert = isinstance(parent, GuiFolderHandle) and parent.label == EXPERT_FOLDER
+            assert in_expert == (name in EXPERT), name
+        folder = containers[handles["dt_min"]._impl.parent_container_id]
+        assert folder.expand_by_default is False
+        assert {"filter_blend", "warm_start_where", "dt_min"} <= EXPERT and "density_threshold" not in EXPERT
+        assert LABELS["dt_min"] == "Δt min [s]" and "ρ0" in LABELS["density_threshold"]
     finally:
         server.stop()
 

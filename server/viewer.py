@@ -197,12 +197,27 @@ class Viewer:
             client.camera.look_at = tuple(center)
 
     def _build_gui(self, job_id, sim) -> None:
-        gui = self.server.gui
-        gui.reset()
+        """The panel for a new job: made once, then reused. Viser's client applies a message batch's updates
+        after its removals, so removing controls the publisher had just updated (a gui.reset per job) makes
+        the browser log "Tried to update non-existent component"."""
         self._ended = None
-        g: dict = {}
-        g["status"] = gui.add_markdown(f"**job {job_id}** · running (first step)")
         self._status_text = ""
+        if not self._gui:
+            self._gui = self._make_gui(sim)
+        g = self._gui
+        g["status"].content = f"**job {job_id}** · running (first step)"
+        g["scale"] = {m: ColorScale(m) for m in COLOR_MODES}  # each job's colour ranges start afresh
+        g["legend"].content = ""
+        g["message"].content = ""
+        show_params(g["params"], sim.params)
+        g["plots"].start(sim.solids_info())
+        self._run_buttons_for = ""
+        self._show_run_buttons("running")
+
+    def _make_gui(self, sim) -> dict:
+        gui = self.server.gui
+        g: dict = {}
+        g["status"] = gui.add_markdown("")
         g["color"] = gui.add_dropdown("colour by", options=tuple(COLOR_MODES), initial_value="speed")
         g["legend"] = gui.add_markdown("")
         g["scale"] = {m: ColorScale(m) for m in COLOR_MODES}
@@ -215,9 +230,8 @@ class Viewer:
             g["message"] = gui.add_markdown("")
         with gui.add_folder("Solver parameters"):
             g["params"] = add_param_controls(gui, sim.params, self._change_params)
-        g["plots"] = JobPlots(gui, sim.solids_info(), self.plot_points)
-        self._gui = g
-        self._run_buttons_for = "running"
+        g["plots"] = JobPlots(gui, [], self.plot_points)
+        return g
 
     def _show_run_buttons(self, status: str) -> None:
         """Pause while running, resume while paused; neither once the job has ended (or waits in the queue)."""

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import time
 
 import pytest
 from browser_support import POINT_COUNT_JS, TINY_SCENE, LiveServer, browser_page, dismiss_webgl_notice, docs_screenshot, screenshot, wait_for
 
+from server.jobs import Conflict
 from solver import JobSpec, estimate_memory
 
 pytestmark = pytest.mark.browser
@@ -24,7 +26,8 @@ def live():
         s.job_id = r.json()["id"]
     wait_for(lambda: s.manager.running_job() == s.job_id and s.manager.live(s.job_id)["step"] > 2, 60, what="the job to run")
     yield s
-    s.manager.cancel(s.job_id)
+    with contextlib.suppress(Conflict):  # the last test cancels it to switch to other jobs
+        s.manager.cancel(s.job_id)
     s.close()
 
 
@@ -130,3 +133,33 @@ def test_status_is_the_jobs_state_not_the_time_since_a_step(live, page):
         wait_for(lambda: _status_line(page, job_id) == f"job {job_id} · paused", 10, what="paused")
         c.post(f"/jobs/{job_id}/resume")
         wait_for(lambda: _status_line(page, job_id) == f"job {job_id} · running", 10, what="running again")
+
+
+SPHERE_SCENE = {"kind": "immersed_sphere", "box": [0.5, 0.5, 0.5], "fluid_height": 0.5, "radius": 0.12, "spacing": 0.05,
+                "settle_time": 0.0}
+
+
+def test_switching_jobs_logs_no_error_in_the_page(live, page):
+    # last in this file: it cancels the module's job so that others run
+    errors = []
+    page.on("console", lambda message: errors.append(message.text) if message.type == "error" else None)
+    jobs, current = [], live.job_id
+    try:
+        with live.client() as c:
+            for scene in (SPHERE_SCENE, TINY_SCENE):  # a solid's plots shown, then hidden
+                page.wait_for_timeout(1500)  # frames, plots and the legend flowing to the page
+                job = c.post("/jobs", json={"scene": scene, "steps": 1_000_000, "checkpoint_interval": 0}).json()["id"]
+                jobs.append(job)
+                assert c.delete(f"/jobs/{current}").status_code == 200
+                wait_for(lambda job=job: live.manager.running_job() == job and live.manager.live(job)["step"] > 2, 60,
+                         what=f"job {job} to run")
+                wait_for(lambda job=job: _status_line(page, job) == f"job {job} · running", 15, what=f"the panel of job {job}")
+                wait_for(lambda: _points(page) == MAX_POINTS, 30, what="the new job's points")
+                current = job
+            page.wait_for_timeout(1500)  # what was sent last reaches the page and its console
+    finally:
+        with live.client() as c:
+            for job in jobs:
+                c.delete(f"/jobs/{job}")
+    stale = [e for e in errors if "non-existent component" in e]
+    assert not stale, f"{len(stale)} errors, the first: {stale[:3]}"

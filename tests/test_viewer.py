@@ -103,6 +103,41 @@ def test_controls_are_labelled_in_words_with_the_expert_ones_folded():
         server.stop()
 
 
+SPHERE_SCENE = {"kind": "immersed_sphere", "box": [0.5, 0.5, 0.5], "fluid_height": 0.5, "radius": 0.12, "spacing": 0.05,
+                "settle_time": 0.0}
+
+
+def test_a_new_job_reuses_the_panel():
+    # the browser applies a message batch's updates after its removals: a panel removed on a job switch
+    # would get updates it no longer has (tests/test_browser_viewer.py watches the console for them)
+    store = Store(tempfile.mkdtemp(prefix="dfsph-viewer-"))
+    manager = JobManager(store, device="cpu")
+    viewer = Viewer(port=0).attach(manager)
+    sent = []
+    queue = viewer.server.gui._websock_interface.queue_message
+    viewer.server.gui._websock_interface.queue_message = lambda message: (sent.append(message), queue(message))[1]
+    manager.start()
+    try:
+        panels, plots = [], []
+        for scene in (TINY_SCENE, SPHERE_SCENE, TINY_SCENE):
+            job = manager.submit(JobSpec.model_validate({"scene": scene, "steps": 5}), checkpoint_interval=0)
+            wait_for(lambda job=job: store.get_job(job)["status"] == "done", 60, what="the job to finish")
+            g = viewer._gui
+            panels.append({k: id(v) for k, v in g.items() if k not in ("scale", "params")} | {k: id(v) for k, v in g["params"].items()})
+            plots.append([(p.visible, p.title) for pair in g["plots"].solid_plots for p in pair])
+            assert f"**job {job}**" in g["status"].content
+        assert panels[0] == panels[1] == panels[2]  # the same handles
+        kinds = {type(m).__name__ for m in sent}
+        assert "GuiUpdateMessage" in kinds and "GuiRemoveMessage" not in kinds, kinds
+        # the sphere's plots are added for the second job, hidden for the third
+        assert plots[0] == [] and plots[1] == [(True, "force on sphere"), (True, "torque on sphere about its centre")], plots
+        assert [visible for visible, _ in plots[2]] == [False, False]
+    finally:
+        manager.stop()
+        viewer.close()
+        store.close()
+
+
 def test_nothing_is_copied_to_the_host_without_a_client():
     store = Store(tempfile.mkdtemp(prefix="dfsph-viewer-"))
     manager = JobManager(store, device="cpu")

@@ -16,8 +16,9 @@ function fmt(v, digits = 3) { return v === null || v === undefined ? "" : typeof
 
 async function pollHealth() {
   try {
-    const h = await api.get("/health");
-    $("#health").textContent = `${h.device} · queue ${h.queue_length} · running ${h.running_job ?? "none"} · v${h.version}`;
+    state.health = await api.get("/health");
+    state.healthError = null;
+    const h = state.health;
     if (h.viewer && h.viewer !== state.viewerUrl) {
       state.viewerUrl = h.viewer;
       $("#viewer").src = h.viewer;
@@ -25,7 +26,23 @@ async function pollHealth() {
     } else if (!h.viewer) {
       $("#viewer-link").textContent = "(no viewer on this server)";
     }
-  } catch (e) { $("#health").textContent = `server not healthy: ${e.message}`; }  // a 503 names what fails
+  } catch (e) { state.healthError = e.message; }  // a 503 names what fails
+  showHealth();
+}
+
+// the server's line: device and version from /health (every 5 s), the queue and the running jobs
+// from the jobs list (every second), so that they change when a job's row does
+function showHealth() {
+  const box = $("#health");
+  if (state.healthError) { box.textContent = `server not healthy: ${state.healthError}`; return; }
+  const h = state.health;
+  if (!h) return;
+  let queued = h.queue_length, running = h.running_job ?? "none";
+  if (state.jobs) {
+    queued = state.jobs.filter((j) => j.status === "queued").length;
+    running = state.jobs.filter((j) => j.status === "running").map((j) => j.id).join(", ") || "none";
+  }
+  box.textContent = `${h.device} · queue ${queued} · running ${running} · v${h.version}`;
 }
 
 async function jobAction(id, what) {
@@ -39,34 +56,87 @@ async function pollJobs() {
   let jobs;
   // the API lists the oldest first, 100 by default: ask for its most, so that new jobs show
   try { jobs = await api.get("/jobs?limit=1000"); } catch (e) { return; }
+  state.jobs = jobs;
   const tbody = $("#jobs tbody");
   const old = new Map([...tbody.children].map((tr) => [tr.dataset.id, tr]));
   for (const j of jobs) {
-    const pct = Math.round(100 * (j.progress || 0));
-    const failure = j.failure ? ` title="${j.failure.reason} (step ${j.failure.step})"` : "";
-    const buttons = [];
-    if (j.status === "running") buttons.push("pause");
-    if (j.status === "paused" || j.status === "interrupted") buttons.push("resume");
-    if (["queued", "running", "paused", "interrupted"].includes(j.status)) buttons.push("cancel");
-    const html = `<td>${j.id}</td>
-      <td>${(j.spec && j.spec.scene && j.spec.scene.kind) || ""}</td>
-      <td class="status status-${j.status}"${failure}>${j.status}</td>
-      <td class="progress"><span class="bar"><span style="width:${pct}%"></span></span> ${pct}%</td>
-      <td>${j.step ?? ""}${j.total_steps ? " / " + j.total_steps : ""}</td><td>${fmt(msPerStep(j))}</td>
-      <td class="actions">${buttons.map((b) => `<button type="button" data-action="${b}">${b}</button>`).join("")}</td>`;
-    // rows are kept and a row is redrawn only when it changed: what the pointer is on stays put between polls
     let tr = old.get(String(j.id));
     old.delete(String(j.id));
-    if (!tr) { tr = document.createElement("tr"); tr.dataset.id = j.id; tbody.append(tr); }
-    if (tr.dataset.html !== html) { tr.innerHTML = html; tr.dataset.html = html; }
+    if (!tr) { tr = newJobRow(j.id); tbody.append(tr); }
+    showJobRow(tr, j);
     tr.classList.toggle("selected", j.id === state.selected);
   }
   old.forEach((tr) => tr.remove());
+  showHealth();
+  showLaunched();
   if (!state.pinned) {
     const running = jobs.find((j) => j.status === "running");
     const follow = running || jobs[jobs.length - 1];
     if (follow) selectJob(follow.id, false);
   }
+}
+
+// A row is made once per job and its cells are written only where their text changed: a poll never
+// replaces the element under the pointer, so a click between two polls lands on what it aimed at.
+function newJobRow(id) {
+  const tr = document.createElement("tr");
+  tr.dataset.id = id;
+  tr.innerHTML = `<td></td><td></td><td class="status"></td>
+    <td class="progress"><span class="bar"><span></span></span> <span class="pct"></span></td>
+    <td></td><td></td><td class="actions"></td>`;
+  return tr;
+}
+
+function setText(el, text) { if (el.textContent !== text) el.textContent = text; }
+function setAttr(el, name, value) { if (el.getAttribute(name) !== value) el.setAttribute(name, value); }
+
+function jobButtons(j) {
+  const buttons = [];
+  if (j.status === "running") buttons.push("pause");
+  if (j.status === "paused" || j.status === "interrupted") buttons.push("resume");
+  if (["queued", "running", "paused", "interrupted"].includes(j.status)) buttons.push("cancel");
+  return buttons;
+}
+
+function showJobRow(tr, j) {
+  const [id, scene, status, progress, step, ms, actions] = tr.cells;
+  const pct = Math.round(100 * (j.progress || 0));
+  setText(id, String(j.id));
+  setText(scene, (j.spec && j.spec.scene && j.spec.scene.kind) || "");
+  setText(status, j.status);
+  setAttr(status, "class", `status status-${j.status}`);
+  setAttr(status, "title", j.failure ? `${j.failure.reason} (step ${j.failure.step})` : "");
+  setAttr(progress.querySelector(".bar > span"), "style", `width:${pct}%`);
+  setText(progress.querySelector(".pct"), `${pct}%`);
+  setText(step, `${j.step ?? ""}${j.total_steps ? " / " + j.total_steps : ""}`);
+  setText(ms, fmt(msPerStep(j)));
+  const buttons = jobButtons(j);
+  if (actions.dataset.buttons !== buttons.join(" ")) {  // the buttons change with the job's state, not every poll
+    actions.dataset.buttons = buttons.join(" ");
+    actions.replaceChildren(...buttons.map((b) => {
+      const button = document.createElement("button");
+      button.type = "button";
+      button.dataset.action = b;
+      button.textContent = b;
+      return button;
+    }));
+  }
+}
+
+// the launch's line follows what it queued: "job 7 running", then "job 7 done"
+function showLaunched() {
+  const l = state.launched, out = $("#launch-result");
+  if (!l || !state.jobs) return;
+  const byId = new Map(state.jobs.map((j) => [j.id, j]));
+  if (l.kind === "job") {
+    const j = byId.get(l.id);
+    if (j) { setText(out, `job ${l.id} ${j.status}`); out.className = j.status === "failed" ? "error" : "ok"; }
+    return;
+  }
+  const counts = {};
+  for (const id of l.jobs) { const j = byId.get(id); if (j) counts[j.status] = (counts[j.status] || 0) + 1; }
+  const parts = Object.entries(counts).map(([status, n]) => `${n} ${status}`).join(", ");
+  setText(out, `experiment ${l.id} (${count(l.jobs.length, "job")})${parts ? ": " + parts : ""}`);
 }
 
 // the live EMA while a job runs; its summary's median once it has ended
@@ -158,6 +228,7 @@ async function launch(ev) {
     if (e && !e.refused && e.seconds > CONFIRM_SECONDS &&
         !window.confirm(`Estimated ${fmtSeconds(e.seconds)} on ${e.device} (${estimateText(e)}). ` +
                         "The queue runs one job at a time and a step cannot be interrupted. Queue it anyway?")) {
+      state.launched = null;
       out.className = "error";
       out.textContent = "not queued";
       return;
@@ -165,13 +236,16 @@ async function launch(ev) {
     const r = await api.post(path, state.getValue());
     out.className = "ok";
     if (path === "/experiments") {
-      out.textContent = `experiment ${r.id} queued (${count((r.jobs || r.job_ids || []).length, "job")})`;
+      const jobs = r.jobs || r.job_ids || [];
+      state.launched = { kind: "experiment", id: r.id, jobs };
+      out.textContent = `experiment ${r.id} (${count(jobs.length, "job")}): ${jobs.length} queued`;
       rememberExperiment(r.id);
     } else {
+      state.launched = { kind: "job", id: r.id };
       out.textContent = `job ${r.id} ${r.status}`;
     }
     pollJobs();
-  } catch (e) { out.className = "error"; out.textContent = e.message; }
+  } catch (e) { state.launched = null; out.className = "error"; out.textContent = e.message; }
 }
 
 function rememberExperiment(id) {

@@ -116,10 +116,13 @@ def test_launch_form_runs_a_job(live, page):
         page.fill(f"[name='{name}']", value)
     page.select_option("select[name='params.warm_start']", "filtered")
     page.click("#launch-submit")
-    page.wait_for_function("() => /job \\d+ queued/.test(document.querySelector('#launch-result').textContent)", timeout=15000)
+    # the launch's line names the job and follows its state (queued, running, done)
+    page.wait_for_function("() => /^job \\d+ (queued|running|done)$/.test(document.querySelector('#launch-result').textContent)",
+                           timeout=15000)
     job_id = int(page.inner_text("#launch-result").split()[1])
     job = wait_for(lambda: (j := _job(live, job_id))["status"] in ("done", "failed") and j, 90, what="the launched job")
     assert job["status"] == "done", job
+    page.wait_for_function(f"() => document.querySelector('#launch-result').textContent === 'job {job_id} done'", timeout=15000)
     assert job["step"] == 40
     # what the form sent is what ran: the threshold typed in, the scene chosen
     assert job["params"]["density_threshold"] == pytest.approx(5e-4)
@@ -195,7 +198,7 @@ def test_series_follow_the_running_job_or_the_one_clicked(live, page):
         # the running job's buttons are whole, inside the jobs panel (no clipped "pause ca")
         page.wait_for_function(f"() => document.querySelectorAll(\"#jobs tr[data-id='{long_id}'] .actions button\").length === 2",
                                timeout=15000)
-        # measured in one go: the table is redrawn every second
+        # measured in one go: a poll may change the rows
         boxes = page.evaluate("""(ids) => {
           const panel = document.querySelector('#jobs-section').getBoundingClientRect();
           return ids.map((id) => [...document.querySelectorAll(`#jobs tr[data-id='${id}'] .actions button`)].map((b) => {
@@ -216,6 +219,47 @@ def test_series_follow_the_running_job_or_the_one_clicked(live, page):
         wait_for(lambda: _job(live, long_id)["status"] == "cancelled", 60, what="the long job to stop")
 
 
+def test_rows_change_in_place_and_the_status_texts_follow_the_jobs(live, page):
+    # sampled in the page every 100 ms: the header's running jobs against the rows' status cells
+    page.evaluate("""() => { window.samples = []; window.sampler = setInterval(() => {
+      const running = [...document.querySelectorAll('#jobs tbody tr')]
+        .filter((tr) => tr.cells[2].textContent === 'running').map((tr) => tr.dataset.id);
+      window.samples.push([document.querySelector('#health').textContent, running.join(', ') || 'none']);
+    }, 100); }""")
+    with live.client() as c:
+        job_id = c.post("/jobs", json={"scene": TINY_SCENE, "steps": 1_000_000, "checkpoint_interval": 0}).json()["id"]
+    row = f"#jobs tbody tr[data-id='{job_id}']"
+
+    def status_is(status):
+        page.wait_for_function(f"() => document.querySelector(\"{row} .status\")?.textContent === '{status}'", timeout=15000)
+
+    try:
+        status_is("running")
+        pause = f"{row} button[data-action='pause']"
+        # a mark on the element itself: a poll that redrew the row would bring a new, unmarked button
+        page.eval_on_selector(pause, "(b) => { b.keptAcrossPolls = true; }")
+        step_before = page.inner_text(f"{row} td:nth-child(5)")
+        page.wait_for_timeout(3500)  # three polls or more
+        assert page.inner_text(f"{row} td:nth-child(5)") != step_before, "the step should have moved on meanwhile"
+        assert page.eval_on_selector(pause, "(b) => b.keptAcrossPolls === true")
+        page.click(pause)
+        status_is("paused")
+        assert _job(live, job_id)["status"] == "paused"
+        page.click(f"{row} button[data-action='resume']")
+        status_is("running")
+        page.click(f"{row} button[data-action='cancel']")
+        status_is("cancelled")
+        page.wait_for_timeout(500)
+    finally:
+        with live.client() as c:
+            c.delete(f"/jobs/{job_id}")
+        wait_for(lambda: _job(live, job_id)["status"] == "cancelled", 60, what="the job to stop")
+    samples = page.evaluate("() => { clearInterval(window.sampler); return window.samples; }")
+    assert {rows for _, rows in samples} >= {str(job_id), "none"}, samples  # seen running, then not
+    stale = [(header, rows) for header, rows in samples if f" · running {rows} · " not in header]
+    assert not stale, stale[:5]
+
+
 def test_viewer_iframe_comes_from_health(live, page):
     with live.client() as c:
         url = c.get("/health").json()["viewer"]
@@ -231,7 +275,7 @@ def test_experiment_from_the_form_gives_its_table(live, page):
         page.fill(f"[name='{name}']", value)
     page.fill("[name='sweep']", "params.density_threshold = 0.001, 0.0005")
     page.click("#launch-submit")
-    page.wait_for_function("() => /experiment \\d+ queued \\(2 jobs\\)/.test(document.querySelector('#launch-result').textContent)",
+    page.wait_for_function("() => /^experiment \\d+ \\(2 jobs\\): /.test(document.querySelector('#launch-result').textContent)",
                            timeout=15000)
     exp_id = int(page.inner_text("#launch-result").split()[1])
     with live.client() as c:
@@ -243,6 +287,8 @@ def test_experiment_from_the_form_gives_its_table(live, page):
     assert table.locator("tbody tr").count() == len(rows) == 2
     header = table.locator("thead").inner_text()
     assert "density_threshold" in header
+    page.wait_for_function(f"() => document.querySelector('#launch-result').textContent === 'experiment {exp_id} (2 jobs): 2 done'",
+                           timeout=15000)
     # its picture, drawn by the server: run time against error (no solid here, so no force plot)
     plot_loaded = "(sel) => { const i = document.querySelector(sel); return i && i.complete && i.naturalWidth > 0; }"
     page.wait_for_function(plot_loaded, arg=f".experiment-plots[data-id='{exp_id}'] img[data-kind='cost_error']", timeout=15000)

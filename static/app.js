@@ -272,10 +272,11 @@ async function showExperiments() {
     try {
       const e = await api.get(`/experiments/${id}?format=json`);
       const cols = e.rows.length ? Object.keys(e.rows[0]) : [];
-      const head = cols.map((c) => `<th>${c}</th>`).join("");
+      // a long name may break after its underscores and dots (words, not mid-word)
+      const head = cols.map((c) => `<th title="${c}">${c.replace(/[_.]/g, "$&<wbr>")}</th>`).join("");
       const body = e.rows.map((r) => `<tr>${cols.map((c) => `<td>${fmt(r[c], 4)}</td>`).join("")}</tr>`).join("");
       parts.push(`<h3>experiment ${id} ${e.done ? "(done)" : "(running)"}</h3>
-        <table class="experiment" data-id="${id}"><thead><tr>${head}</tr></thead><tbody>${body}</tbody></table>
+        <div class="table-scroll"><table class="experiment" data-id="${id}"><thead><tr>${head}</tr></thead><tbody>${body}</tbody></table></div>
         <div class="experiment-plots" data-id="${id}">${experimentPlots(id, e)}</div>`);
     } catch (err) { parts.push(`<p class="error">experiment ${id}: ${err.message}</p>`); }
   }

@@ -282,13 +282,15 @@ def test_experiment_from_the_form_gives_its_table(live, page):
         wait_for(lambda: c.get(f"/experiments/{exp_id}").json()["done"], 90, what="the experiment's jobs")
         rows = c.get(f"/experiments/{exp_id}?format=json").json()["rows"]
     table = page.locator(f"table.experiment[data-id='{exp_id}']")
+    # the heading above the table's scroll box
     page.wait_for_function(f"() => /done/.test(document.querySelector(\"table.experiment[data-id='{exp_id}']\")"
-                           ".previousElementSibling.textContent)", timeout=15000)
+                           "?.parentElement.previousElementSibling.textContent)", timeout=15000)
     assert table.locator("tbody tr").count() == len(rows) == 2
-    header = table.locator("thead").inner_text()
-    assert "density_threshold" in header
+    header = table.locator("thead th").first.get_attribute("title")
+    assert header == "params.density_threshold"
     page.wait_for_function(f"() => document.querySelector('#launch-result').textContent === 'experiment {exp_id} (2 jobs): 2 done'",
                            timeout=15000)
+    _fits_its_panel(page, exp_id)
     # its picture, drawn by the server: run time against error (no solid here, so no force plot)
     plot_loaded = "(sel) => { const i = document.querySelector(sel); return i && i.complete && i.naturalWidth > 0; }"
     page.wait_for_function(plot_loaded, arg=f".experiment-plots[data-id='{exp_id}'] img[data-kind='cost_error']", timeout=15000)
@@ -311,5 +313,20 @@ def test_experiment_from_the_form_gives_its_table(live, page):
     shown = page.evaluate(f"""async () => {{ const i = document.querySelector(".experiment-plots[data-id='{sphere}'] img[data-kind='force']");
                                                return await (await fetch(i.src)).text(); }}""")
     assert shown == svg and "warm_start = splishsplash" in shown
+    _fits_its_panel(page, sphere)  # its force columns too
     page.locator(f".experiment-plots[data-id='{sphere}']").scroll_into_view_if_needed()
     docs_screenshot(page, "dashboard_experiment_plots")
+
+
+def _fits_its_panel(page, exp_id):
+    """The experiment's table box is no wider than its panel (a wide table scrolls inside it), and the panel
+    keeps the width of its grid column."""
+    m = page.evaluate("""(id) => {
+      const box = document.querySelector(`table.experiment[data-id='${id}']`).parentElement.getBoundingClientRect();
+      const section = document.querySelector('#experiments-section'), panel = section.getBoundingClientRect();
+      return {box: [box.left, box.right], panel: [panel.left, panel.right], scroll: [section.scrollWidth, section.clientWidth],
+              column: document.querySelector('#jobs-section').getBoundingClientRect().width};
+    }""", exp_id)
+    assert m["panel"][0] <= m["box"][0] and m["box"][1] <= m["panel"][1], m
+    assert m["scroll"][0] <= m["scroll"][1], m  # nothing sticks out of the panel
+    assert abs((m["panel"][1] - m["panel"][0]) - m["column"]) < 1, m

@@ -240,6 +240,9 @@ def main(argv=None) -> int:
     if argv[:1] == ["bench"]:  # the benchmark suites have their own arguments: `dfsph bench SUITE …` is `python -m benchmarks SUITE …`
         from benchmarks.cli import main as bench
 
+        from .warp_log import init_warp
+
+        init_warp(verbose=False)  # as `run` and `serve`: Warp's start-up quiet (the suites print their own lines)
         return bench(argv[1:])
     args = build_parser().parse_args(argv)
     from .warp_log import init_warp, set_warp_verbose

@@ -222,3 +222,9 @@ def test_a_utf16_scene_file_runs(tmp_path):
     p = dfsph("run", str(f), "--steps", "1", "--device", "cpu", "--out", str(tmp_path / "o"), "--quiet")
     assert p.returncode == 0, p.stderr
     assert json.loads((tmp_path / "o" / "summary.json").read_text())["particles"]["fluid"] == 5 * 3 * 5
+
+
+def test_dfsph_bench_keeps_warps_start_quiet_too(tmp_path):
+    p = dfsph("bench", "defaults", "--size", "small", "--device", "cpu", "--case", "tank_small_default", "--out", str(tmp_path / "r.jsonl"))
+    assert p.returncode == 0, p.stderr
+    assert "CUDA driver" not in p.stderr and (tmp_path / "r.jsonl").exists()

@@ -7,7 +7,12 @@ STAMP := $(VENV)/.installed
 PORT ?= 8000
 VIEWER_PORT ?= 8080
 
-.PHONY: install test lint demo serve clean
+# `make test` and `make check` spread the tests over this many pytest-xdist workers (CI has 2 cores)
+TEST_WORKERS ?= 2
+# tests of one xdist_group (tests/conftest.py) run on one worker: one Ray instance, one Chromium at a time
+PYTEST_PARALLEL = -n $(TEST_WORKERS) --dist loadgroup
+
+.PHONY: install test check pictures lint demo serve clean
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -20,8 +25,17 @@ install: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check .
 
+# the whole suite: what CI runs
 test: $(STAMP) lint
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q $(PYTEST_PARALLEL)
+
+# the edit-test loop: lint and the fast tests (no browser, Ray, server process, CLI process or long simulation)
+check: $(STAMP) lint
+	$(BIN)/python -m pytest -q $(PYTEST_PARALLEL) -m "not slow and not browser"
+
+# the README's pictures: the browser tests that take them, writing them into docs/images (commit what changed)
+pictures: $(STAMP)
+	DFSPH_DOCS_IMAGES=$(CURDIR)/docs/images $(BIN)/python -m pytest -q tests/test_browser_dashboard.py tests/test_browser_viewer.py
 
 demo: $(STAMP)
 	$(BIN)/dfsph run dam_break_small --time 0.5 --out runs/demo

@@ -33,7 +33,13 @@ def _native_stderr_without(line_start: str):
     except OSError:  # no fd 2 (a daemon): nothing to filter
         yield
         return
-    with tempfile.TemporaryFile() as caught:
+    try:
+        caught = tempfile.TemporaryFile()
+    except OSError:  # no file can be made or grow (a full disk): the warning passes unfiltered rather than the start failing
+        os.close(saved)
+        yield
+        return
+    with caught:
         os.dup2(caught.fileno(), 2)
         try:
             yield

@@ -14,8 +14,9 @@ from pathlib import Path
 
 import pytest
 
-ARTIFACTS = Path(__file__).resolve().parent.parent / "test-artifacts"
-DOCS_IMAGES = Path(__file__).resolve().parent.parent / "docs" / "images"  # the README's pictures, kept current by the tests
+ARTIFACTS = Path(__file__).resolve().parent.parent / "test-artifacts"  # git-ignored: a test run leaves the tree clean
+# The README's pictures are copied into this folder only when it is named (`make pictures` names docs/images)
+DOCS_IMAGES_VAR = "DFSPH_DOCS_IMAGES"
 CHROMIUM = os.environ.get("CHROMIUM", "/usr/bin/chromium")
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                  "--disable-background-networking", "--disable-component-update", "--disable-sync"]
@@ -88,14 +89,16 @@ class LiveServer:
 
 def launch_browser(playwright):
     """Headless Chromium, or a skip that says why it can't start (CI must install it)."""
+    # `make pictures` must not pass without taking them
+    give_up = pytest.fail if os.environ.get(DOCS_IMAGES_VAR) else pytest.skip
     if not Path(CHROMIUM).exists():
-        pytest.skip(f"chromium not found at {CHROMIUM} (apt-get install chromium)")
+        give_up(f"chromium not found at {CHROMIUM} (apt-get install chromium)")
     user_dir = tempfile.mkdtemp(prefix="dfsph-chromium-")
     try:
         context = playwright.chromium.launch_persistent_context(
             user_dir, executable_path=CHROMIUM, args=CHROMIUM_ARGS, headless=True, viewport={"width": 1400, "height": 900})
     except Exception as exc:  # a missing library, a sandbox refusal: the browser truly can't start here
-        pytest.skip(f"chromium can't start: {exc}")
+        give_up(f"chromium can't start: {exc}")
     return context, user_dir
 
 
@@ -115,10 +118,14 @@ def dismiss_webgl_notice(frame) -> None:
 
 
 def docs_screenshot(page, name: str) -> Path:
-    """A screenshot the README shows: written into docs/images/ (and test-artifacts/) each time the test runs."""
+    """A screenshot the README shows: written into test-artifacts/, and into $DFSPH_DOCS_IMAGES when that names a
+    folder (`make pictures`: docs/images/). A plain test run leaves the committed pictures as they are."""
     path = screenshot(page, name)
-    DOCS_IMAGES.mkdir(parents=True, exist_ok=True)
-    target = DOCS_IMAGES / f"{name}.png"
+    folder = os.environ.get(DOCS_IMAGES_VAR)
+    if not folder:
+        return path
+    target = Path(folder) / f"{name}.png"
+    target.parent.mkdir(parents=True, exist_ok=True)
     target.write_bytes(path.read_bytes())
     return target
 

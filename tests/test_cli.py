@@ -9,6 +9,8 @@ import meshio
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.slow  # each test runs `dfsph` in a Python of its own
+
 TINY = ["--set", "scene.box=[0.5,1,0.5]", "--set", "scene.fluid_height=0.5", "--set", "scene.spacing=0.1"]
 
 

@@ -156,6 +156,7 @@ def test_primitive_inside_and_volume():
     assert Sphere((0, 0, 0), 1.0).to_mesh().checked().signed_volume() == pytest.approx(4 / 3 * math.pi, rel=3e-3)
 
 
+@pytest.mark.slow
 def test_poisson_thinning_is_a_maximal_disk_set():
     tris = as_mesh(mesh_files.icosphere(0.5)).triangles
     pts, _ = random_surface_points(tris, 4000.0, np.random.default_rng(0))
@@ -175,6 +176,7 @@ def test_mesh_surface_sampling_is_even_at_the_spacing(d):
     assert 1.1 < len(pts) * d * d / m.area() < 1.6  # about 1.3 particles per d² of area
 
 
+@pytest.mark.slow
 def test_mesh_samples_moved_inward_sit_at_the_offset():
     d = 0.05
     s = MeshShape(as_mesh(mesh_files.icosphere(0.5, subdivisions=4)).checked())

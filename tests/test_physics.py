@@ -13,6 +13,7 @@ def _run(spec, steps):
     return sim, [sim.step() for _ in range(steps)]
 
 
+@pytest.mark.slow
 def test_hydrostatic_column_keeps_density_error_under_threshold_and_every_particle():
     spec = JobSpec(scene=tiny_hydrostatic(settle_time=0.06), params={"warm_start": "off"})
     sim, recs = _run(spec, 60)
@@ -30,6 +31,7 @@ def test_hydrostatic_column_keeps_density_error_under_threshold_and_every_partic
     assert snap["x"][:, 1].max() < 0.6 and snap["x"].min() > -0.01
 
 
+@pytest.mark.slow
 def test_fp32_and_fp64_agree():
     base = {"scene": {"kind": "dam_break", "box": [1.2, 0.8, 0.4], "fluid": [0.4, 0.4, 0.4], "spacing": 0.05}}
     out = {}
@@ -44,6 +46,7 @@ def test_fp32_and_fp64_agree():
     assert abs(r32[-1].front_x - r64[-1].front_x) < 1e-3
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mode", ["splishsplash", "filtered", "projected"])
 def test_warm_start_changes_iterations_not_the_physics(mode):
     res = {}
@@ -73,6 +76,7 @@ def test_explosion_is_reported_as_a_failure_not_garbage():
     assert "m/s" in e.value.reason and e.value.step >= 1
 
 
+@pytest.mark.slow
 def test_immersed_sphere_mean_vertical_force_is_the_buoyancy():
     # coarse: R = 6 spacings (the paper's sphere is 10); free settling, then the mean over 0.4 s. With the sphere's particles
     # at the paper's R − d/2 (shell_offset 0) the mean at R = 6 d is ~3 % low, 0.066 d further out (the default) within 1.5 %
@@ -91,6 +95,7 @@ def test_immersed_sphere_mean_vertical_force_is_the_buoyancy():
     assert all(r.lost == 0 for r in recs)
 
 
+@pytest.mark.slow
 def test_adaptive_thresholds_tighten_when_calm_and_loosen_when_violent():
     def mean_iterations(scene, adaptive, steps):
         sim = Simulation(JobSpec(scene=scene, params={"warm_start": "off", "adaptive_thresholds": adaptive}), device="cpu")
@@ -140,6 +145,7 @@ def _violent_tank(params, steps):
     return sim
 
 
+@pytest.mark.slow
 def test_clamping_the_filtered_store_survives_a_violent_kick():
     """Unclamped and started everywhere, filtered carries impact pressure into torn-apart particles and explodes;
     SPlisHSPlasH's clamp prevents it, and so does its scene-derived default (the clamp, started only where compressed)."""
@@ -167,6 +173,7 @@ def test_filtered_with_no_average_and_no_deficit_is_the_papers_warm_start_bit_fo
     assert not np.array_equal(runs["paper"][0], runs["filtered"][0])
 
 
+@pytest.mark.slow
 def test_sphere_offset_gives_the_buoyancy_with_another_warm_start_and_window():
     """The default shell_offset (0.066: docs/solver.md, "The sphere's surface") gives the buoyancy within 1.5 % at
     R = 5 d with the SPlisHSPlasH warm start over a 0.4 s window, a job unlike the default-job rows the constant was taken
@@ -220,6 +227,7 @@ def test_the_former_keep_fluid_out_switch_is_accepted_and_the_fluid_is_kept_out_
     assert np.linalg.norm(s["x"][s["id"] == pid][0] - c) >= radius
 
 
+@pytest.mark.slow
 def test_exported_pressure_is_in_pascal_and_hydrostatic():
     """`Simulation.pressure` (the viewer's and the exports' pressure) grows with depth at ρ0·g within 3 % in a column at rest,
     away from the walls, whose first fluid layer reads ~2× under the one-layer boundary model (docs/algorithm.md, "Pressure")."""

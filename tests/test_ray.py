@@ -27,7 +27,7 @@ from server.viewer import Viewer  # noqa: E402
 from solver import JobSpec  # noqa: E402
 from tests.server_util import TINY, job, tiny, wait_for, wait_status  # noqa: E402
 
-pytestmark = pytest.mark.timeout(240)
+pytestmark = [pytest.mark.timeout(240), pytest.mark.slow]
 
 
 @pytest.fixture(scope="module")

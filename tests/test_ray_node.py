@@ -19,7 +19,7 @@ from ray.cluster_utils import Cluster  # noqa: E402
 from server.app import create_app  # noqa: E402
 from tests.server_util import job, tiny, wait_for, wait_status  # noqa: E402
 
-pytestmark = pytest.mark.timeout(180)
+pytestmark = [pytest.mark.timeout(180), pytest.mark.slow]
 
 # the head declares a node dead after 3 missed health checks 0.5 s apart instead of Ray's 5 of 3 s
 FAST_HEALTH_CHECK = {"health_check_initial_delay_ms": 500, "health_check_period_ms": 500,

@@ -7,6 +7,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
+pytestmark = pytest.mark.slow  # each test starts a Python that imports the server
+
 ROOT = Path(__file__).resolve().parents[1]
 
 # a Python in which `import ray` fails, as in an install without the extra

@@ -20,7 +20,7 @@ import psutil  # noqa: E402  (Ray ships it)
 from tests.server_util import tiny, wait_for  # noqa: E402
 from tests.test_server_process import free_port, start_server  # noqa: E402
 
-pytestmark = pytest.mark.timeout(180)
+pytestmark = [pytest.mark.timeout(180), pytest.mark.slow]
 
 
 @contextmanager

@@ -7,7 +7,7 @@ nothing is installed):
 
 - lines starting with `docker` are checked, not run (no Docker engine on CI): the compose file they
   name exists and defines the service they name;
-- `make test` is skipped: it is the command that runs this test;
+- `make test`, `make check` and `make pictures` are skipped: they run the tests (this one among them);
 - `make serve` / `dfsph serve` are started in the background, `/health` must answer, then stopped;
 - blocks that call `curl` run as one bash script against a real `dfsph serve` started here (on a
   free port: `127.0.0.1:8000` is rewritten to it), with a token, as on the GPU host; what they
@@ -78,7 +78,7 @@ def kind(line: str) -> str:
     prog = Path(w[0]).name if w else ""
     if prog == "docker":
         return "docker"
-    if w[:2] == ["make", "test"]:
+    if w[:1] == ["make"] and w[1:2] in (["test"], ["check"], ["pictures"]):  # the test runs themselves
         return "make-test"
     if w[:2] == ["make", "serve"] or (prog == "dfsph" and w[1:2] == ["serve"]):
         return "serve"
@@ -255,6 +255,7 @@ def test_readme_docker_commands_name_real_files_and_services():
 
 # ---------------------------------------------------------------- running them
 
+@pytest.mark.slow
 def test_readme_plain_commands_run(clone):
     """Every line that is not docker, make test, a server or a curl block runs and exits 0."""
     dst, env = clone
@@ -272,6 +273,7 @@ def test_readme_plain_commands_run(clone):
     assert ran >= 1  # the token export of the GPU-host section
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not HAS_SERVER, reason=NO_SERVER)
 def test_readme_serve_commands_start_the_lab(clone):
     dst, env = clone
@@ -318,6 +320,7 @@ def api_server(clone):
     log.close()
 
 
+@pytest.mark.slow
 def test_readme_api_examples_run_against_a_real_server(clone, api_server):
     dst, env = clone
     port, proc, log = api_server
@@ -351,6 +354,7 @@ def test_readme_api_examples_run_against_a_real_server(clone, api_server):
             assert len(lines) > 1 and "step" in lines[0].split(",")
 
 
+@pytest.mark.slow
 def test_readme_api_examples_need_the_token_on_a_guarded_server(clone, api_server):
     """The examples' Authorization header is what makes them work on the GPU host; without it: 401."""
     port, _, _ = api_server

@@ -124,6 +124,7 @@ def _column_rise(params) -> float:
     return heights[1] / heights[0] - 1.0
 
 
+@pytest.mark.slow
 def test_filtered_left_off_the_free_surface_holds_a_column_at_rest_where_everywhere_lifts_it():
     """Warm-starting particles that are not compressed over-pressures a small tank at rest (docs/solver.md): with the
     filter's store applied to every particle the column rises; the default job leaves the free surface's particles
@@ -160,6 +161,7 @@ def _sphere_force(params) -> tuple[float, float]:
     return float(np.mean(fy)) / buoyancy, float(np.std(fy)) / buoyancy
 
 
+@pytest.mark.slow
 def test_at_rest_the_default_start_holds_the_force_on_a_sphere_steadier_than_the_compressed_one():
     """Masking the filter's average with the compressed set, which changes from step to step at rest, makes the force
     ring (docs/solver.md, "The at-rest warm start"); the default starts every particle but those short of neighbours."""

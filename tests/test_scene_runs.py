@@ -43,6 +43,7 @@ def test_two_solids_each_report_force_and_torque():
     assert info["rock"]["measured"] is False and info["rock"]["volume"] == pytest.approx(4 / 3 * np.pi * 0.08**3)
 
 
+@pytest.mark.slow
 def test_a_plate_holding_back_water_feels_the_hydrostatic_thrust_at_a_third_of_the_depth():
     # water 0.6 deep on the left of a plate standing on the floor: thrust ρ g H² W / 2 in +x, acting H/3 above the
     # floor, so about the plate's centre (0.4 m up) the torque is τ_z = −(H/3 − 0.4)·F_x
@@ -67,6 +68,7 @@ def test_no_solid_no_force_slot():
     assert not any(k.startswith(("force_", "torque_")) for k in rec.to_row())
 
 
+@pytest.mark.slow
 def test_mesh_box_container_holds_the_same_column_as_the_built_in_box(tmp_path):
     stl = mesh_files.write(mesh_files.box((0, 0, 0), (0.5, 1.0, 0.5)), tmp_path / "tank.stl")
     water = {"shape": {"type": "box", "lo": [0, 0, 0], "hi": [0.5, 0.5, 0.5]}}
@@ -93,6 +95,7 @@ def dfsph(*args):
     return subprocess.run([sys.executable, "-m", "server.cli", *args], capture_output=True, text=True, timeout=600)
 
 
+@pytest.mark.slow
 def test_cli_runs_a_scene_file_and_refuses_a_bad_one(tmp_path):
     mesh_files.write(mesh_files.icosphere(0.1, center=(0.6, 0.3, 0.2)), tmp_path / "ball.obj")
     scene = custom(solids=[POST, {"name": "ball", "shape": {"type": "mesh", "path": "ball.obj"}}])
@@ -123,6 +126,7 @@ def test_cli_runs_a_scene_file_and_refuses_a_bad_one(tmp_path):
     assert "Traceback" not in p.stderr and not (tmp_path / "o").exists()
 
 
+@pytest.mark.slow
 def test_cli_runs_a_mesh_with_repair_warn_saying_so_and_refuses_a_solid_too_thin_to_sample(tmp_path):
     (tmp_path / "cup.obj").write_text(mesh_files.box_without_its_top())
     cup = {"name": "cup", "shape": {"type": "mesh", "path": "cup.obj", "scale": 0.2, "translate": [0.3, 0.1, 0.1],
@@ -160,6 +164,7 @@ def test_rest_accepts_a_scene_description_and_refuses_a_bad_one(tmp_path):
         assert r.status_code == 422 and "not closed" in r.text
 
 
+@pytest.mark.slow
 def test_buoyancy_of_an_immersed_box_cylinder_and_mesh_sphere(tmp_path):
     # three closed solids in one tank at rest (d = 0.08: the cube is 6 d wide, the can's radius 3.1 d, the icosphere's
     # 3.75 d); free settling for 1 s, then the mean vertical force over 1 s against ρ0·g·V of each, and no fluid inside

@@ -24,6 +24,8 @@ from server.app import create_app
 from tests.server_util import tiny, wait_for, wait_status
 from tests.test_server_process import ROOT, free_port, servers, start_server  # noqa: F401  (fixture)
 
+pytestmark = pytest.mark.slow  # processes killed and restarted
+
 # a worker in its own process that SIGKILLs itself right after the checkpoint file of step KILL_AT is on disk
 KILL_AFTER_CHECKPOINT = textwrap.dedent("""
     import os, signal, sys, time

@@ -78,6 +78,7 @@ class FullDisk:
                 pass
 
 
+@pytest.mark.slow
 def test_worker_survives_a_full_disk_and_carries_on_when_there_is_room(tmp_path, monkeypatch):
     disk = FullDisk(monkeypatch)
     app = create_app(tmp_path / "d", device="cpu")
@@ -116,6 +117,7 @@ def db_bytes(path) -> int:
         db.close()
 
 
+@pytest.mark.slow
 def test_series_rows_are_stored_compactly_and_polled_incrementally(tmp_path):
     app = create_app(tmp_path / "d", device="cpu")
     path = tmp_path / "d" / "lab.sqlite3"
@@ -189,6 +191,7 @@ def test_reads_do_not_wait_behind_a_long_write(tmp_path, monkeypatch):
     assert max(waits) < 1.0, waits
 
 
+@pytest.mark.slow
 def test_stress_concurrent_submits_pollers_and_the_worker(tmp_path):
     """4 submitters, 8 pollers and the worker on one store for a bounded time: no error, every read consistent."""
     app = create_app(tmp_path / "d", device="cpu")
@@ -296,6 +299,7 @@ def test_a_data_directory_of_the_previous_layout_opens_and_resumes(tmp_path):
         assert not (job_dir / "checkpoint.npz").exists() and np.load(job_dir / "checkpoint_000000020.npz")["x"].shape[1] == 3
 
 
+@pytest.mark.slow
 def test_a_thread_that_ends_leaves_no_connection_open(tmp_path):
     """Request threads come and go (the server's pool retires idle ones): their connections must go with them."""
     import gc

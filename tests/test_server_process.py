@@ -21,6 +21,8 @@ import pytest
 
 from tests.server_util import UNSTABLE, tiny, wait_for
 
+pytestmark = pytest.mark.slow  # each test starts `dfsph serve`
+
 ROOT = Path(__file__).resolve().parents[1]
 
 

@@ -40,8 +40,12 @@ def _describe_or_placeholder(f):
 
 _hypothesis_lazy.get_pretty_function_description = _describe_or_placeholder
 
+import pytest
+
 from server.app import create_app
 from solver import JobSpec, SolverParams
+
+pytestmark = pytest.mark.slow  # about a minute of generated requests
 
 _data = tempfile.mkdtemp(prefix="dfsph-schema-")
 app = create_app(_data, device="cpu", max_particles=300, max_steps=30, max_sweep_jobs=4)

@@ -34,8 +34,10 @@ check: $(STAMP) lint
 	$(BIN)/python -m pytest -q $(PYTEST_PARALLEL) -m "not slow and not browser"
 
 # the README's pictures: the browser tests that take them, writing them into docs/images (commit what changed)
+# the browser's pictures; with PICTURES_DATA=DIR/pictures.npz (from `python -m benchmarks.pictures collect` on a GPU) the GPU ones too
 pictures: $(STAMP)
 	DFSPH_DOCS_IMAGES=$(CURDIR)/docs/images $(BIN)/python -m pytest -q tests/test_browser_dashboard.py tests/test_browser_viewer.py
+	if [ -n "$(PICTURES_DATA)" ]; then $(BIN)/python -m benchmarks.pictures render $(PICTURES_DATA) --images docs/images; fi
 
 demo: $(STAMP)
 	$(BIN)/dfsph run dam_break_small --time 0.5 --out runs/demo

@@ -44,12 +44,15 @@ def test_the_screenshot_folder_is_ignored_by_git():
 
 
 def test_make_pictures_takes_every_picture_the_readme_shows():
-    """Each docs/images/NAME.png in the README is a docs_screenshot(…, "NAME") of a test file `make pictures` runs."""
+    """Each docs/images/NAME.png in the README is a docs_screenshot(…, "NAME") of a test file `make pictures` runs, or
+    a picture `benchmarks.pictures render` writes (which the recipe runs on a GPU run's data)."""
     makefile = (ROOT / "Makefile").read_text()
     recipe = re.search(r"^pictures:.*\n((?:\t.*\n)+)", makefile, re.M)
     assert recipe, "no `pictures` target"
     assert "DFSPH_DOCS_IMAGES=" in recipe.group(1) and "docs/images" in recipe.group(1)
     files = re.findall(r"tests/\S+\.py", recipe.group(1))
     taken = {name for f in files for name in re.findall(r'docs_screenshot\(\w+, "(\w+)"\)', (ROOT / f).read_text())}
+    if "benchmarks.pictures render" in recipe.group(1):
+        taken |= set(re.findall(r'images / "(\w+)\.png"', (ROOT / "benchmarks" / "pictures.py").read_text()))
     shown = set(re.findall(r"\]\(docs/images/(\w+)\.png\)", (ROOT / "README.md").read_text()))
     assert shown and shown <= taken, (shown, taken)

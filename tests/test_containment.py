@@ -101,3 +101,20 @@ def test_the_front_is_the_fluids_largest_x_also_at_negative_coordinates():
         rec = sim.step()
     assert rec.front_x == pytest.approx(sim.snapshot()["x"][:, 0].max(), abs=1e-5)
     assert -1.8 < rec.front_x < -1.2
+
+
+def test_a_mesh_container_keeps_a_dam_break_inside():
+    # the tank as triangles: traced and tested as a mesh, not clamped as a box
+    box = (0.6, 0.6, 0.2)
+    m = box_mesh((0, 0, 0), box)
+    scene = {"kind": "custom", "spacing": D, "container": {"type": "mesh", "vertices": m.vertices.tolist(), "faces": m.faces.tolist()},
+             "fluids": [{"shape": {"type": "box", "lo": [0, 0, 0], "hi": [0.25, 0.55, 0.2]}}]}
+    sim = Simulation(JobSpec(scene=scene, params={"dt": 0.004}), device="cpu")
+    assert not sim.model.barriers.box_container
+    n0 = sim.capacity
+    recs = []
+    for _ in range(150):
+        recs.append(sim.step())
+        x = sim.snapshot()["x"]
+        assert len(x) == n0 and _beyond_box(x, (0, 0, 0), box).max() <= 1e-6
+    assert sum(r.past_walls for r in recs) > 0 and all(r.lost == 0 for r in recs)

@@ -249,17 +249,33 @@ def contains(outer: Shape, inner: Shape, tol: float) -> bool:
     return len(intersecting_pairs(m_in.triangles, m_out.triangles)) == 0
 
 
-def overlap(a: Shape, b: Shape, tol: float) -> bool:
-    """Do two solids share volume (touching allowed)?"""
+def _inner_points(m: TriangleMesh, limit: int = 64) -> np.ndarray:
+    """Points just inside a closed mesh: the centroids of up to `limit` of its faces moved a thousandth of its size
+    inward. Inside another solid only if the two share volume near that face (coincident solids included)."""
+    faces = np.linspace(0, len(m.faces) - 1, min(limit, len(m.faces))).astype(np.int64)
+    lo, hi = m.bounds()
+    eps = 1e-3 * float(np.max(hi - lo))
+    return m.triangles[faces].mean(1) - m.face_normals[faces] * eps
+
+
+def overlap(a: Shape, b: Shape, tol: float, meshes: dict | None = None) -> bool:
+    """Do two solids share volume (touching allowed)? `meshes`: each shape's mesh by id, made once per layout check."""
     la, ha = a.bounds()
     lb, hb = b.bounds()
     if np.any(la > hb - tol) or np.any(lb > ha - tol):
         return False
-    ma, mb = a.to_mesh(), b.to_mesh()
+    if isinstance(a, Sphere) and isinstance(b, Sphere):  # exact, no mesh
+        return float(np.linalg.norm(a.center - b.center)) < a.radius + b.radius - tol
+    if isinstance(a, Box) and isinstance(b, Box):  # the bounds overlap by more than tol on every axis
+        return True
+    meshes = {} if meshes is None else meshes
+    ma = meshes.setdefault(id(a), a.to_mesh())
+    mb = meshes.setdefault(id(b), b.to_mesh())
     for m, other in ((ma, b), (mb, a)):
-        ins, dist = other.inside_distance(m.vertices)
-        if np.any(ins & (dist > tol)):
-            return True
+        for pts in (m.vertices, _inner_points(m)):
+            ins, dist = other.inside_distance(pts)
+            if np.any(ins & (dist > tol)):
+                return True
     return len(intersecting_pairs(ma.triangles, mb.triangles)) > 0
 
 
@@ -277,9 +293,10 @@ def _find_layout_problem(desc) -> str | None:
     for name, sh in shapes:
         if not contains(tank, sh, tol):
             return f"solid '{name}' reaches outside the container"
+    meshes: dict = {}
     for i, (na, a) in enumerate(shapes):
         for nb, b in shapes[i + 1:]:
-            if overlap(a, b, tol):
+            if overlap(a, b, tol, meshes):
                 return f"solids '{na}' and '{nb}' overlap"
     return None
 

@@ -207,3 +207,39 @@ def test_a_solid_too_small_for_its_boundary_particles_is_refused_when_the_job_is
     # the same solid large enough for the spacing is accepted
     config.JobSpec.model_validate({"scene": _TANK | {"solids": [{"name": "ok", "shape": {"type": "sphere", "center": [0.5, 0.4, 0.5],
                                                                                           "radius": 0.2}}]}})
+
+
+def _two(solid_a, solid_b):
+    return {"spacing": 0.05, "container": {"type": "box", "lo": [0, 0, 0], "hi": [2, 2, 2]},
+            "fluids": [{"shape": {"type": "box", "lo": [0, 0, 0], "hi": [2, 1.8, 2]}}],
+            "solids": [{"name": "a", "shape": solid_a}, {"name": "b", "shape": solid_b}]}
+
+
+_CUBE = {"type": "mesh", "vertices": [[0.5 + (i & 1) * 0.3, 0.5 + (i >> 1 & 1) * 0.3, 0.5 + (i >> 2 & 1) * 0.3] for i in range(8)],
+         "faces": [[0, 2, 3], [0, 3, 1], [4, 5, 7], [4, 7, 6], [0, 1, 5], [0, 5, 4], [2, 6, 7], [2, 7, 3], [0, 4, 6], [0, 6, 2],
+                   [1, 3, 7], [1, 7, 5]]}
+
+
+@pytest.mark.parametrize("shape", [{"type": "sphere", "center": [1, 1, 1], "radius": 0.2}, _CUBE,
+                                   {"type": "cylinder", "center": [1, 1, 1], "radius": 0.2, "height": 0.4}])
+def test_coincident_solids_overlap(shape):
+    # (issue #33, item 3) two copies of one solid share all their volume, though no face of one crosses the other
+    with pytest.raises(ValidationError, match="solids 'a' and 'b' overlap"):
+        SceneDescription.model_validate(_two(shape, shape))
+
+
+def test_the_overlap_check_of_many_solids_is_quick():
+    import time
+
+    packed = [{"name": f"s{i}", "shape": {"type": "sphere", "center": [0.25 + 0.2 * (i % 8), 0.25 + 0.2 * (i // 8), 1.0], "radius": 0.09}}
+              for i in range(64)]
+    scene = _two(_CUBE, _CUBE) | {"solids": packed}
+    t = time.perf_counter()
+    SceneDescription.model_validate(scene)  # 2 016 pairs
+    assert time.perf_counter() - t < 5.0
+    # 64 in one place (every pair's bounds overlapping): refused as quickly (the former check took minutes)
+    scene["solids"] = [dict(s, name=f"c{i}", shape=s["shape"] | {"center": [1, 1, 1]}) for i, s in enumerate(packed)]
+    t = time.perf_counter()
+    with pytest.raises(ValidationError, match="overlap"):
+        SceneDescription.model_validate(scene)
+    assert time.perf_counter() - t < 5.0

@@ -21,7 +21,7 @@ import viser
 import warp as wp
 
 from .viewer_colors import ColorScale
-from .viewer_controls import add_param_controls, show_params
+from .viewer_controls import add_param_controls, label, show_params
 from .viewer_frames import COLOR_MODES, UNITS, Frame, FrameGatherer
 from .viewer_plots import JobPlots
 
@@ -289,7 +289,7 @@ class Viewer:
             return
         try:
             step = self.manager.change_params(job, changes)
-            self._gui["message"].content = f"{', '.join(f'{k} = {v}' for k, v in changes.items())} from step {step}"
+            self._gui["message"].content = f"{', '.join(f'{label(k)} = {v}' for k, v in changes.items())} from step {step}"
         except Exception as exc:
             self._gui["message"].content = f"rejected: {_message(exc)}"
             if sim is not None:

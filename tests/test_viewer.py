@@ -178,6 +178,9 @@ def test_pause_and_resume_show_only_while_the_job_can_take_them():
         wait_for(lambda: buttons() == {"pause": (True, False), "resume": (True, True)}, 10, what="resume usable")
         manager.resume(job)
         wait_for(lambda: buttons() == {"pause": (True, True), "resume": (True, False)}, 10, what="pause usable again")
+        # a change from the panel is confirmed in the controls' words, not the field's name
+        viewer._change_params({"density_threshold": 5e-4})
+        assert viewer._gui["message"].content.startswith("density threshold (fraction of ρ0) = 0.0005 from step ")
         manager.cancel(job)
         wait_for(lambda: store.get_job(job)["status"] == "cancelled", 60, what="the job to end")
         # ended: neither button is shown (the status line says the job is cancelled)

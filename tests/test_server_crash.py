@@ -180,6 +180,8 @@ def test_chaos_kill_restart_loop_leaves_a_contiguous_series(tmp_path, servers): 
         servers.append(server)
         c = server.client
         j = c.get(f"/jobs/{jid}").json()
+        if j["status"] == "done" and kills >= 2:  # it ended in the moment between the last look and the kill
+            break
         assert j["status"] == "interrupted", j["status"]
         steps = [r["step"] for r in c.get(f"/jobs/{jid}/series").json()]
         assert steps == list(range(1, len(steps) + 1)) and len(steps) >= j["checkpoint_step"]

@@ -161,7 +161,7 @@ def test_chaos_kill_restart_loop_leaves_a_contiguous_series(tmp_path, servers): 
     data, log = tmp_path / "data", tmp_path / "server.log"
     port = free_port()
     rng = random.Random(16)
-    total = 800
+    total = 4000  # steps: more than the loop's three kills leave it time to run, so it is never killed as it ends
     server = start_server(data, port, log)
     servers.append(server)
     jid = server.client.post("/jobs", json=tiny(total, checkpoint_interval=1)).json()["id"]

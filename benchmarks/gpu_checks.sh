@@ -16,7 +16,7 @@ pair() {
   for tree in gpucmp/old .; do
     t=$(( $(left) - 20 )); [[ $t -gt 40 ]] || return
     label=$([[ $tree == . ]] && echo new || echo old)
-    (cd "$tree" && PYTHONPATH=/tmp/site:$PWD timeout $((t < 150 ? t : 150)) python3 benchmarks/refactor_check.py --label $label --time 5 2>&1 \
+    (cd "$tree" && PYTHONPATH=/tmp/site:$PWD timeout $((t < 150 ? t : 150)) python3 -m benchmarks.refactor_check --label $label --time 5 2>&1 \
       | tee -a "$OUT/pair-full.txt" | grep "^$label\." | tee -a "$OUT/pair.log")
   done
 }

@@ -14,9 +14,9 @@ Part `sharing`: `--small-jobs` small jobs (the `tiny` sphere of paper_experiment
 one after another (embedded; Ray with a whole GPU each) against Ray with `--share` of a GPU each
 (1/share of them at once on the card).
 
-    python benchmarks/ray_overhead.py --part tables --device cuda --out benchmarks/results/ray_overhead_h100
-    python benchmarks/ray_overhead.py --part sharing --device cuda --out benchmarks/results/ray_overhead_h100
-    python benchmarks/ray_overhead.py --part tables --scale tiny --only table5_off --device cpu --out /tmp/ro   # smoke run
+    python -m benchmarks.ray_overhead --part tables --device cuda --out benchmarks/results/ray_overhead_h100
+    python -m benchmarks.ray_overhead --part sharing --device cuda --out benchmarks/results/ray_overhead_h100
+    python -m benchmarks.ray_overhead --part tables --scale tiny --only table5_off --device cpu --out /tmp/ro   # smoke run
 
 Each part writes <part>.json and <part>.md into --out and prints the table.
 """
@@ -31,13 +31,10 @@ import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-sys.path.insert(0, str(Path(__file__).resolve().parent / "studies"))  # paper_experiments.py, frozen there
+from fastapi.testclient import TestClient
 
-from fastapi.testclient import TestClient  # noqa: E402
-from paper_experiments import LEVELS, SCALES, experiments  # noqa: E402
-
-from server.app import create_app  # noqa: E402
+from benchmarks.studies.paper_experiments import LEVELS, SCALES, experiments  # a frozen study's experiment bodies
+from server.app import create_app
 
 
 def table_posts(scene: dict, measure: float, only: str) -> list[tuple[str, dict]]:
@@ -154,7 +151,7 @@ def main():
         what = f"{a.small_jobs} jobs of scene {json.dumps(scene)}, {a.small_measure} s measured after settling"
     card = os.popen("nvidia-smi --query-gpu=name --format=csv,noheader 2>/dev/null").read().strip() or a.device
     lines = [f"# Ray against the embedded worker — {a.part}, {card}", "",
-             f"Command: `python benchmarks/ray_overhead.py {' '.join(sys.argv[1:])}`. Jobs: {what}. "
+             f"Command: `python -m benchmarks.ray_overhead {' '.join(sys.argv[1:])}`. Jobs: {what}. "
              "Wall: first POST to the last job's end; Σ step time: every series row's `wall_ms`; overhead: the difference "
              "(building the simulations, the queue, the store; with Ray the head's pulls and any worker started for a job). "
              "Worker ready: with Ray, the wait after the head's start until the worker it starts answers (Warp imported, "

@@ -13,8 +13,8 @@ sweep (the `pareto` suite's 32 cases, one `POST /jobs` each). Wall: the first PO
   job holds a worker outside its steps (set-up, the queue, the head's pulls) and any GPU left idle;
 - utilisation: `nvidia-smi` sampled every `--sample-ms` over the run, mean per GPU (absent on the CPU).
 
-    python benchmarks/ray_scaling.py --gpus 1,2,4,8 --device cuda --out $OUT/scaling
-    python benchmarks/ray_scaling.py --gpus 1,2 --device cpu --scale tiny --parts tables --only table5_off --out /tmp/rs  # smoke run
+    python -m benchmarks.ray_scaling --gpus 1,2,4,8 --device cuda --out $OUT/scaling
+    python -m benchmarks.ray_scaling --gpus 1,2 --device cpu --scale tiny --parts tables --only table5_off --out /tmp/rs  # smoke run
 
 On the CPU the lab's Ray workers take one CPU each (no GPUs): N is then the number of CPUs the Ray head is given,
 which is what the smoke run scales over. `ray stop --force` ends each head, and with it any Ray on the host.
@@ -35,15 +35,11 @@ import threading
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-sys.path.insert(0, str(Path(__file__).resolve().parent / "studies"))
+import httpx
 
-import httpx  # noqa: E402
-from paper_experiments import SCALES  # noqa: E402
-from ray_overhead import table_posts, wait_finished  # noqa: E402
-
-from benchmarks.suites import PARETO  # noqa: E402
+from benchmarks.ray_overhead import table_posts, wait_finished
+from benchmarks.studies.paper_experiments import SCALES
+from benchmarks.suites import PARETO
 
 SPHERE_MEASURE_S = 0.3  # the pareto sphere cases: simulated seconds after settling (the dam break keeps its t_end)
 
@@ -213,7 +209,7 @@ def main():
     card = os.popen("nvidia-smi --query-gpu=name --format=csv,noheader 2>/dev/null").read().strip().splitlines()
     where = f"{card[0]} ×{len(card)} on the host" if card else a.device
     lines = [f"# Experiments over several GPUs through `dfsph serve --ray` — {where}", "",
-             f"Command: `python benchmarks/ray_scaling.py {' '.join(sys.argv[1:])}`. Jobs: {a.parts} ({a.only} at {json.dumps(scene)}, "
+             f"Command: `python -m benchmarks.ray_scaling {' '.join(sys.argv[1:])}`. Jobs: {a.parts} ({a.only} at {json.dumps(scene)}, "
              f"{a.measure} s measured after settling; the pareto suite's cases). Wall: the first POST to the last job's end; "
              "efficiency: wall(first) · GPUs(first) / (wall · GPUs); overhead per job: (GPUs · wall − Σ step time) / jobs.", ""] + table(results)
     (out / "scaling.md").write_text("\n".join(lines) + "\n")

@@ -6,7 +6,7 @@ finishes), the paper's sphere step (after a short settling phase) and device mem
 is written in the former `numerics` layout, which both the old and the new `JobSpec` accept, so the same command
 compares two checkouts side by side (copy this file into the other checkout's benchmarks/ first):
 
-    for tree in /path/to/main /path/to/branch; do (cd $tree && python benchmarks/refactor_check.py --label $(basename $tree)); done
+    for tree in /path/to/main /path/to/branch; do (cd $tree && python -m benchmarks.refactor_check --label $(basename $tree)); done
 
 `--coarse 4 --device cpu --time 0.05` is a CPU smoke test of the script (every spacing × 4).
 
@@ -18,16 +18,12 @@ from __future__ import annotations
 import argparse
 import gc
 import statistics
-import sys
 import time
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import warp as wp
 
-import warp as wp  # noqa: E402
-
-from solver import JobSpec, Simulation  # noqa: E402
-from solver.errors import SimulationFailed  # noqa: E402
+from solver import JobSpec, Simulation
+from solver.errors import SimulationFailed
 
 PINNED = {"warm_start": "splishsplash", "min_density_iterations": 12, "max_density_iterations": 12, "min_divergence_iterations": 2, "max_divergence_iterations": 2}
 

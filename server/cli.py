@@ -238,8 +238,14 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["bench"]:  # the benchmark suites have their own arguments: `dfsph bench SUITE …` is `python -m benchmarks SUITE …`
-        from benchmarks.cli import main as bench
+        # found through the entry point the benchmarks package declares (pyproject.toml), so server/ never imports it
+        from importlib.metadata import entry_points
 
+        found = entry_points(group="dfsph.commands", name="bench")
+        if not found:
+            print("dfsph: bench: the benchmarks package is not installed", file=sys.stderr)
+            return 2
+        bench = next(iter(found)).load()
         from .warp_log import init_warp
 
         init_warp(verbose=False)  # as `run` and `serve`: Warp's start-up quiet (the suites print their own lines)

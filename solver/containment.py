@@ -56,11 +56,10 @@ class Barriers:
 
         container, rest = solids[0], solids[1:]
         shape = container.shape
-        box_container = shape is None or isinstance(shape, Box)
+        box_container = isinstance(shape, Box)
         meshes = []
         if box_container:
-            lo, hi = (shape.lo, shape.hi) if shape is not None else (np.min(container.points, 0) + 0.5 * spacing,
-                                                                      np.max(container.points, 0) - 0.5 * spacing)
+            lo, hi = shape.lo, shape.hi
         else:
             lo, hi = shape.bounds()
             meshes.append((shape.query(device), True))
@@ -75,8 +74,6 @@ class Barriers:
                 rows.append([CYLINDER, *sh.center, sh.radius, 0.5 * sh.height, 0.0, sh.k])
             elif isinstance(sh, MeshShape):
                 meshes.append((sh.query(device), False))
-            elif s.kind == "sphere" and s.center is not None:  # a Solid built without its shape (tests, older callers)
-                rows.append([SPHERE, *s.center, s.radius, 0.0, 0.0, 0])
         analytic = np.asarray(rows, dtype=np.float64).reshape(-1, 8)
         return Barriers(box_container, tuple(float(v) for v in lo), tuple(float(v) for v in hi), analytic, meshes,
                         INSET * spacing, h)

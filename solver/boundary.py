@@ -53,6 +53,9 @@ class Solid:
     volumes: np.ndarray | None = None  # known per-particle volumes (lattice walls); else Akinci's
     volume: float | None = None  # the closed volume of a solid [m³]
     shape: object | None = None  # its `solver.geometry` shape (the viewer draws its mesh)
+    motion: object | None = None  # its prescribed path (`body_spec.Motion`), if it moves on one
+    body: object | None = None  # its `body_spec.BodySpec`, if the fluid moves it
+    depth: float | None = None  # how far its particles stand behind its surface [m]
 
     def displaced_volume(self) -> float | None:
         if self.volume is not None:

@@ -48,6 +48,8 @@ class Barriers:
     meshes: list  # (MeshQuery, inside_required) of the mesh container and of every mesh solid
     inset: float  # [m]
     reach: float  # [m]: a mesh's inside test looks this far from its surface (one support radius)
+    analytic_body: np.ndarray | None = None  # (k,) each analytic row's moving solid (-1: still); None: nothing moves
+    mesh_body: np.ndarray | None = None  # (len(meshes),) likewise for the meshes
 
     @staticmethod
     def of(solids, spacing: float, h: float, device: str) -> "Barriers":
@@ -55,7 +57,13 @@ class Barriers:
         from .geometry import Box, Cylinder, MeshShape, Sphere
 
         container, rest = solids[0], solids[1:]
+        moving = [s for s in solids if getattr(s, "motion", None) is not None or getattr(s, "body", None) is not None]
+
+        def body_of(s):
+            return next((k for k, m in enumerate(moving) if m is s), -1)
+
         shape = container.shape
+        rows_body, mesh_body = [], [-1] * (0 if isinstance(shape, Box) else 1)
         box_container = isinstance(shape, Box)
         meshes = []
         if box_container:
@@ -66,6 +74,10 @@ class Barriers:
         rows = []
         for s in rest:
             sh = s.shape
+            if isinstance(sh, MeshShape):
+                mesh_body.append(body_of(s))
+            else:
+                rows_body.append(body_of(s))
             if isinstance(sh, Sphere):
                 rows.append([SPHERE, *sh.center, sh.radius, 0.0, 0.0, 0])
             elif isinstance(sh, Box):
@@ -76,15 +88,17 @@ class Barriers:
                 meshes.append((sh.query(device), False))
         analytic = np.asarray(rows, dtype=np.float64).reshape(-1, 8)
         return Barriers(box_container, tuple(float(v) for v in lo), tuple(float(v) for v in hi), analytic, meshes,
-                        INSET * spacing, h)
+                        INSET * spacing, h, np.asarray(rows_body, dtype=np.int32) if moving else None,
+                        np.asarray(mesh_body, dtype=np.int32) if moving else None)
 
 
 _KERNELS: dict = {}
 
 
-def make_contain_kernel(dtype, layout: str, features, cg, box_container: bool, n_analytic: int, n_meshes: int):
-    """The put-back pass for one configuration; what a scene lacks is compiled out."""
-    key = (dtype, layout, features, cg, box_container, n_analytic > 0, n_meshes > 0)
+def make_contain_kernel(dtype, layout: str, features, cg, box_container: bool, n_analytic: int, n_meshes: int, moving: bool = False):
+    """The put-back pass for one configuration; what a scene lacks is compiled out. `moving`: a solid may move, and is
+    tested in its declared frame (where its row or mesh is given), the velocity taken relative to its surface's."""
+    key = (dtype, layout, features, cg, box_container, n_analytic > 0, n_meshes > 0, moving)
     if key in _KERNELS:
         return _KERNELS[key]
     vec3 = wp.types.vector(3, dtype)
@@ -140,6 +154,25 @@ def make_contain_kernel(dtype, layout: str, features, cg, box_container: bool, n
         n[axis] = wp.sign(a) if a != zero else one
         return cap, n
 
+    @wp.func
+    def to_local(p: vec3, v: vec3, k: int, bpos: wp.array(dtype=wp.vec3d), brot: wp.array(dtype=wp.mat33d),
+                 bvel: wp.array(dtype=wp.vec3d), bomega: wp.array(dtype=wp.vec3d), bc0: wp.array(dtype=wp.vec3d)):
+        # a world point and velocity in moving solid k's declared frame, the velocity relative to its surface there
+        r = wp.vec3d(wp.float64(p[0]), wp.float64(p[1]), wp.float64(p[2])) - bpos[k]
+        u = bvel[k] + wp.cross(bomega[k], r)
+        rt = wp.transpose(brot[k])
+        q = rt * r + bc0[k]
+        w = rt * (wp.vec3d(wp.float64(v[0]), wp.float64(v[1]), wp.float64(v[2])) - u)
+        return vec3(dtype(q[0]), dtype(q[1]), dtype(q[2])), vec3(dtype(w[0]), dtype(w[1]), dtype(w[2]))
+
+    @wp.func
+    def to_world(q: vec3, w: vec3, k: int, bpos: wp.array(dtype=wp.vec3d), brot: wp.array(dtype=wp.mat33d),
+                 bvel: wp.array(dtype=wp.vec3d), bomega: wp.array(dtype=wp.vec3d), bc0: wp.array(dtype=wp.vec3d)):
+        r = brot[k] * (wp.vec3d(wp.float64(q[0]), wp.float64(q[1]), wp.float64(q[2])) - bc0[k])
+        p = bpos[k] + r
+        v = brot[k] * wp.vec3d(wp.float64(w[0]), wp.float64(w[1]), wp.float64(w[2])) + bvel[k] + wp.cross(bomega[k], r)
+        return vec3(dtype(p[0]), dtype(p[1]), dtype(p[2])), vec3(dtype(v[0]), dtype(v[1]), dtype(v[2]))
+
     @cg.kernel
     def contain(
         # Model:
@@ -153,6 +186,14 @@ def make_contain_kernel(dtype, layout: str, features, cg, box_container: bool, n
         n_meshes: int,
         inset: dtype,
         reach: float,
+        # moving solids (read only when `moving`): each row's and mesh's solid (-1: still), and the solids' poses
+        analytic_body: wp.array(dtype=wp.int32),
+        mesh_body: wp.array(dtype=wp.int32),
+        bpos: wp.array(dtype=wp.vec3d),
+        brot: wp.array(dtype=wp.mat33d),
+        bvel: wp.array(dtype=wp.vec3d),
+        bomega: wp.array(dtype=wp.vec3d),
+        bc0: wp.array(dtype=wp.vec3d),
         # State in:
         n_active: wp.array(dtype=wp.int32),
         nb: S,
@@ -200,16 +241,39 @@ def make_contain_kernel(dtype, layout: str, features, cg, box_container: bool, n
                 e = vec3(analytic[s, 4], analytic[s, 5], analytic[s, 6])
                 kind = int(analytic[s, 0])
                 axis = int(analytic[s, 7])
-                depth, n = out_of_analytic(p, kind, c, e, axis)
+                pl = p
+                vl = vi
+                kb = int(-1)
+                if wp.static(moving):
+                    kb = analytic_body[s]
+                    if kb >= 0:
+                        pl, vl = to_local(p, vi, kb, bpos, brot, bvel, bomega, bc0)
+                depth, n = out_of_analytic(pl, kind, c, e, axis)
                 if depth > zero:
                     deepest = wp.max(deepest, depth)
-                    p = p + n * (depth + inset)
-                    vi = without_along(vi, n, -one)
+                    pl = pl + n * (depth + inset)
+                    vl = without_along(vl, n, -one)
                     solids = 1
+                    if wp.static(moving):
+                        if kb >= 0:
+                            p, vi = to_world(pl, vl, kb, bpos, brot, bvel, bomega, bc0)
+                        else:
+                            p = pl
+                            vi = vl
+                    else:
+                        p = pl
+                        vi = vl
         if wp.static(has_meshes):
             for s in range(n_meshes):
                 o = mesh_origin[s]
                 keep_inside = mesh_inside[s] == 1
+                kb = int(-1)
+                pw = p
+                vw = vi
+                if wp.static(moving):
+                    kb = mesh_body[s]
+                    if kb >= 0:
+                        p, vi = to_local(pw, vw, kb, bpos, brot, bvel, bomega, bc0)
                 side = dtype(1.0)  # +1: the fluid belongs outside the mesh
                 if keep_inside:
                     side = dtype(-1.0)
@@ -252,6 +316,13 @@ def make_contain_kernel(dtype, layout: str, features, cg, box_container: bool, n
                         walls = 1
                     else:
                         solids = 1
+                if wp.static(moving):
+                    if kb >= 0:
+                        if hit:
+                            p, vi = to_world(p, vi, kb, bpos, brot, bvel, bomega, bc0)
+                        else:
+                            p = pw
+                            vi = vw
         wp.atomic_max(speed_front, PARTIALS + i % PARTIALS, wp.float32(p[0]))
         if walls + solids == 0:
             return
@@ -271,10 +342,21 @@ def make_contain_kernel(dtype, layout: str, features, cg, box_container: bool, n
 class Containment:
     """The put-back pass of one simulation: its kernel, the declared surfaces on the device, the step's counters."""
 
-    def __init__(self, barriers: Barriers, dtype, layout: str, features, cg, device: str):
+    def __init__(self, barriers: Barriers, dtype, layout: str, features, cg, device: str, moving=None):
+        """`moving`: the scene's `MovingBoundary` (its poses), or None when nothing moves."""
         self.barriers, self.dtype, self.device = barriers, dtype, device
         b = barriers
-        self.kernel = make_contain_kernel(dtype, layout, features, cg, b.box_container, len(b.analytic), len(b.meshes))
+        self.moving = moving
+        self.kernel = make_contain_kernel(dtype, layout, features, cg, b.box_container, len(b.analytic), len(b.meshes), moving is not None)
+        one = np.full(1, -1, dtype=np.int32)
+        self.analytic_body = wp.array(b.analytic_body if moving is not None and len(b.analytic_body) else one, device=device)
+        self.mesh_body = wp.array(b.mesh_body if moving is not None and len(b.mesh_body) else one, device=device)
+        if moving is None:
+            self.poses = dict(bpos=wp.zeros(1, dtype=wp.vec3d, device=device), brot=wp.zeros(1, dtype=wp.mat33d, device=device),
+                              bvel=wp.zeros(1, dtype=wp.vec3d, device=device), bomega=wp.zeros(1, dtype=wp.vec3d, device=device),
+                              bc0=wp.zeros(1, dtype=wp.vec3d, device=device))
+        else:
+            self.poses = dict(bpos=moving.pos, brot=moving.rot, bvel=moving.vel, bomega=moving.omega, bc0=moving.c0)
         vec3 = wp.types.vector(3, dtype)
         self.box_lo, self.box_hi = vec3(*b.box_lo), vec3(*b.box_hi)
         rows = b.analytic if len(b.analytic) else np.zeros((1, 8))
@@ -294,4 +376,5 @@ class Containment:
         b, T = self.barriers, self.dtype
         return dict(box_lo=self.box_lo, box_hi=self.box_hi, analytic=self.analytic, n_analytic=len(b.analytic),
                     meshes=self.mesh_ids, mesh_origin=self.mesh_origin, mesh_inside=self.mesh_inside, n_meshes=len(b.meshes),
-                    inset=T(b.inset), reach=float(b.reach), counts=self.counts, penetration=self.penetration)
+                    inset=T(b.inset), reach=float(b.reach), counts=self.counts, penetration=self.penetration,
+                    analytic_body=self.analytic_body, mesh_body=self.mesh_body, **self.poses)

@@ -2,7 +2,7 @@
 
 `enqueue_step` launches, in order and with no host read (what a CUDA graph captures):
 
-    find_neighbors → density_and_alpha → solve_divergence → non_pressure_forces → solve_density → integrate
+    (place the moving solids' boundary →) find_neighbors → density_and_alpha → solve_divergence → non_pressure_forces → solve_density → integrate
     → contain → gather_stats
 
 Each solve is `warm start → loop { apply pressure, source and error, stop test on the device }` (`_solve`).
@@ -18,6 +18,7 @@ from .config import JobSpec, SolverParams
 from .containment import Containment
 from .dfsph_kernels import FORCE_SLOTS, PARTIALS, SKIP_NEVER, BoundaryPressure, make_dfsph_kernels
 from .launch import launch, launch_tiled
+from .moving_boundary import MovingBoundary
 from .neighbors import make_nb_struct, make_neighbor_kernels
 from .stats import make_stats_struct
 from .storage import storage_for
@@ -68,14 +69,16 @@ class DFSPHSolver:
         n = state.capacity
         self.storage.allocate(n, dev)
         self.kernels = make_dfsph_kernels(model.dtype, model.has_boundary, model.n_probed, model.viscosity > 0.0, model.features,
-                                          b.codegen, BoundaryPressure.of(spec.physics))
+                                          b.codegen, BoundaryPressure.of(spec.physics), moving=model.n_moving > 0)
         self.nk = make_neighbor_kernels(model.dtype, b.curve, b.curve_table, model.features.perm, b.layout,
                                         b.neighbor_order == "sorted", b.codegen)
         # the solvers' scratch: partial sums and maxima, per-solve counters, the measured forces and the step's stats
         self.speed_front = wp.zeros(2 * PARTIALS, dtype=wp.float32, device=dev)
         # the front's partial maxima start below any coordinate (a scene may lie at negative x)
         self.front_partials = self.speed_front[PARTIALS:]
-        self.containment = Containment(model.barriers, model.dtype, b.layout, model.features, b.codegen, dev)
+        # the moving solids' placement, built only when one moves (the scene then places its boundary every step)
+        self.moving = MovingBoundary(model, b) if model.n_moving else None
+        self.containment = Containment(model.barriers, model.dtype, b.layout, model.features, b.codegen, dev, self.moving)
         self.err_sum = wp.zeros(PARTIALS, dtype=wp.float64, device=dev)
         self.iterations = {k: wp.zeros(1, dtype=wp.int32, device=dev) for k in ("density", "divergence")}
         self.go_on = {k: wp.zeros(1, dtype=wp.int32, device=dev) for k in ("density", "divergence")}
@@ -126,6 +129,8 @@ class DFSPHSolver:
         self.front_partials.fill_(FRONT_START)
         self.containment.reset()
         timer.start()
+        if self.moving is not None:
+            self.moving.place(self.nb)
         self.find_neighbors()
         timer.mark(0)
         self.density_and_alpha(p)
@@ -179,7 +184,7 @@ class DFSPHSolver:
         T = m.dtype
         self._launch("density_alpha_mask" if self.fused_divergence_mask(p) else "density_alpha",
                      mass=T(m.mass), h=T(m.h), bx=m.bx, bpsi=m.bpsi, x=s.x, n_active=s.n_active, nb=self.nb,
-                     rho=s.rho, a=s.a, v=s.v, src=s.src)
+                     rho=s.rho, a=s.a, v=s.v, src=s.src, bv=m.bv)
 
     def solve_divergence(self, p: SolverParams, ws: WarmStart, dt: float) -> None:
         """Make the velocity field divergence-free (Dρ/Dt = 0), or only zero its report when switched off."""
@@ -262,7 +267,7 @@ class DFSPHSolver:
         stale_at_cap = 0 if self.backend.verify_at_cap else 1
         two_sided = int(ws.two_sided)
         common = dict(mass=T(m.mass), h=T(m.h), bx=m.bx, bpsi=m.bpsi, x=s.x, v=s.v, a=s.a, n_active=s.n_active, nb=self.nb,
-                      dt=T(dt), kappa=kappa, two_sided=two_sided, it=it, src=s.src, kr=s.kr, err_sum=self.err_sum)
+                      dt=T(dt), kappa=kappa, two_sided=two_sided, it=it, src=s.src, kr=s.kr, err_sum=self.err_sum, bv=m.bv)
         if density:
             src_kernel, src_args = "density_source", dict(common, rho0=T(rho0), rho=s.rho)
         else:

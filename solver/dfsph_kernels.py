@@ -73,10 +73,11 @@ _CACHE: dict = {}
 
 
 def make_dfsph_kernels(dtype, has_boundary: bool, n_probed: int, viscous: bool, features: Features = Features(), cg: CodeGen | None = None,
-                       boundary: BoundaryPressure = BoundaryPressure()):
-    """The step's kernels; `n_probed` solids get their force measured (0: that code compiled out)."""
+                       boundary: BoundaryPressure = BoundaryPressure(), moving: bool = False):
+    """The step's kernels; `n_probed` solids get their force measured (0: that code compiled out); `moving`: the
+    boundary particles have velocities (`bv`, solver/moving_boundary.py), which enter Dρ/Dt (else `bv` is never read)."""
     cg = cg or CodeGen()
-    key = (dtype, has_boundary, n_probed, viscous, features, cg, boundary)
+    key = (dtype, has_boundary, n_probed, viscous, features, cg, boundary, moving)
     if key in _CACHE:
         return _CACHE[key]
     probe = n_probed > 0
@@ -171,8 +172,9 @@ def make_dfsph_kernels(dtype, has_boundary: bool, n_probed: int, viscous: bool, 
         x: wp.array(dtype=xvec),
         v: wp.array(dtype=vvec),
         nb: S,
+        bv: wp.array(dtype=vec3),
     ):
-        # Dρ_i/Dt = Σ_j m (v_i − v_j)·∇W_ij + Σ_b Ψ_b (v_i − 0)·∇W_ib (static solids), and the
+        # Dρ_i/Dt = Σ_j m (v_i − v_j)·∇W_ij + Σ_b Ψ_b (v_i − v_b)·∇W_ib (v_b = 0 unless `moving`), and the
         # number of neighbours (fluid + boundary) it summed over
         p = pos(x[i])
         vi = vel(v[i])
@@ -195,16 +197,19 @@ def make_dfsph_kernels(dtype, has_boundary: bool, n_probed: int, viscous: bool, 
                     b = boundary_index(nb, i, k)
                     d = p - bx[b]
                     if boundary_ok(nb, wp.dot(d, d)):
-                        s += bpsi[b] * wp.dot(vi, gradW(d, wp.length(d), h, nb.ktab))
+                        if wp.static(moving):
+                            s += bpsi[b] * wp.dot(vi - bv[b], gradW(d, wp.length(d), h, nb.ktab))
+                        else:
+                            s += bpsi[b] * wp.dot(vi, gradW(d, wp.length(d), h, nb.ktab))
                         n += 1
         return s, n
 
     @wp.func
     def divergence_rate(i: int, mass: dtype, h: dtype, bx: wp.array(dtype=vec3), bpsi: wp.array(dtype=dtype),
-                        x: wp.array(dtype=xvec), v: wp.array(dtype=vvec), nb: S):
+                        x: wp.array(dtype=xvec), v: wp.array(dtype=vvec), nb: S, bv: wp.array(dtype=vec3)):
         # the divergence solver's Dρ/Dt: zero where too few neighbours to trust it (the free surface, splashes)
         s = zero
-        div, n = velocity_divergence(i, mass, h, bx, bpsi, x, v, nb)
+        div, n = velocity_divergence(i, mass, h, bx, bpsi, x, v, nb, bv)
         if n >= MIN_DIVERGENCE_NEIGHBORS:
             s = div
         return s
@@ -226,6 +231,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, n_probed: int, viscous: bool, 
             a: wp.array(dtype=dtype),
             v: wp.array(dtype=vvec),  # layout vec4: ρ goes to v.w too
             src: wp.array(dtype=dtype),  # with_mask: the divergence warm start's mask, max(Dρ/Dt, 0) as divergence_source writes it
+            bv: wp.array(dtype=vec3),  # moving: the boundary particles' velocities
         ):
             i = wp.tid()
             if i >= n_active[0]:
@@ -235,7 +241,7 @@ def make_dfsph_kernels(dtype, has_boundary: bool, n_probed: int, viscous: bool, 
                 # the mask pass of the `splishsplash` divergence warm start folded in (CodeGen.fuse_divergence_mask):
                 # it needs only the velocities before the solve, which this kernel leaves alone (it writes v.w,
                 # the density; velocity_divergence reads v.xyz)
-                src[i] = wp.max(divergence_rate(i, mass, h, bx, bpsi, x, v, nb), zero)
+                src[i] = wp.max(divergence_rate(i, mass, h, bx, bpsi, x, v, nb, bv), zero)
 
         return density_alpha
 
@@ -286,11 +292,12 @@ def make_dfsph_kernels(dtype, has_boundary: bool, n_probed: int, viscous: bool, 
         src: wp.array(dtype=dtype),
         kr: wp.array(dtype=dtype),
         err_sum: wp.array(dtype=wp.float64),
+        bv: wp.array(dtype=vec3),  # moving: the boundary particles' velocities
     ):
         i = wp.tid()
         if i >= n_active[0] or it[0] >= skip_from:
             return
-        s = divergence_rate(i, mass, h, bx, bpsi, x, v, nb)
+        s = divergence_rate(i, mass, h, bx, bpsi, x, v, nb, bv)
         k, e = projected_correction(s, a[i] / dt, kappa[i], two_sided)
         src[i] = wp.max(s, zero)
         kr[i] = k
@@ -323,12 +330,13 @@ def make_dfsph_kernels(dtype, has_boundary: bool, n_probed: int, viscous: bool, 
         src: wp.array(dtype=dtype),
         kr: wp.array(dtype=dtype),
         err_sum: wp.array(dtype=wp.float64),
+        bv: wp.array(dtype=vec3),  # moving: the boundary particles' velocities
     ):
         i = wp.tid()
         if i >= n_active[0] or it[0] >= skip_from:
             return
         # predicted density
-        div, n = velocity_divergence(i, mass, h, bx, bpsi, x, v, nb)
+        div, n = velocity_divergence(i, mass, h, bx, bpsi, x, v, nb, bv)
         rs = rho[i] + dt * div
         k, e = projected_correction(rs - rho0, a[i] / (dt * dt), kappa[i], two_sided)
         src[i] = wp.max(rs - rho0, zero)

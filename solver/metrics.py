@@ -33,10 +33,12 @@ class StepRecord:
     past_walls: int = 0  # fluid particles found beyond the container's declared surface after this step's move, put back
     inside_solids: int = 0  # fluid particles found inside a solid's declared surface after this step's move, put back
     penetration: float = 0.0  # the deepest of those beyond its surface before the put-back [m]
+    # each moving solid's pose at the step's start: x (its reference point) [m], v [m/s], q (w, x, y, z), omega [rad/s]
+    bodies: dict[str, dict] = field(default_factory=dict)
 
     def to_row(self) -> dict:
         """Flat dict of scalars (one CSV row / one series entry)."""
-        row = {k: v for k, v in asdict(self).items() if k not in ("ms_phase", "forces", "torques")}
+        row = {k: v for k, v in asdict(self).items() if k not in ("ms_phase", "forces", "torques", "bodies")}
         for k in PHASES:
             row[f"ms_{k}"] = self.ms_phase.get(k, 0.0)
         for name, f in self.forces.items():
@@ -45,10 +47,30 @@ class StepRecord:
         for name, t in self.torques.items():
             for axis, value in zip("xyz", t):
                 row[f"torque_{name}_{axis}"] = value
+        for name, b in self.bodies.items():
+            for key, value in body_columns(name, b).items():
+                row[key] = value
         row["settling"] = int(self.settling)
         if row["front_x"] is None:
             row["front_x"] = math.nan
         return row
+
+
+# a moving solid's pose in a series row: body_<name>_<column>, the state's components in this order
+BODY_COLUMNS = {"x": ("x", "y", "z"), "v": ("vx", "vy", "vz"), "q": ("qw", "qx", "qy", "qz"), "omega": ("wx", "wy", "wz")}
+
+
+def body_columns(name: str, b: dict) -> dict:
+    return {f"body_{name}_{c}": float(v) for key, cols in BODY_COLUMNS.items() for c, v in zip(cols, b[key])}
+
+
+def bodies_of_row(row: dict, names) -> dict:
+    """The inverse of `body_columns` for the solids `names` that have columns in the row."""
+    out = {}
+    for n in names:
+        if f"body_{n}_x" in row:
+            out[n] = {key: tuple(row[f"body_{n}_{c}"] for c in cols) for key, cols in BODY_COLUMNS.items()}
+    return out
 
 
 def summarize(records: list[StepRecord], solids: list[dict]) -> dict:

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
+from .bodies import reference_point
 from .boundary import boundary_volumes
 from .config import JobSpec
 from .containment import Barriers
@@ -64,6 +65,12 @@ class Model:
     def _build_boundary(self, s: Setup) -> None:
         dev = self.device
         pts, sid, self.solids = [], [], []
+        body, refs = [], []  # with moving solids: each particle's moving solid (-1: still) and its offset from that one's reference point
+        # the moving solids, in scene order (solver/moving_boundary.py): resolved here, once
+        moving = [solid for solid in s.solids if solid.motion is not None or solid.body is not None]
+        self.n_moving = len(moving)
+        self.moving_c0 = np.array([reference_point(m) for m in moving]).reshape(-1, 3)  # each one's reference point where declared
+        self.body_order = None
         slot = 0
         g = float(np.linalg.norm(self.gravity))
         for solid in s.solids:
@@ -72,6 +79,10 @@ class Model:
             if solid.probed:
                 index, slot = slot, slot + 1
             sid.append(np.full(len(solid.points), index, dtype=np.int32))
+            if moving:
+                k = next((j for j, m in enumerate(moving) if m is solid), -1)
+                body.append(np.full(len(solid.points), k, dtype=np.int32))
+                refs.append(solid.points - self.moving_c0[k] if k >= 0 else solid.points)
             vol = solid.displaced_volume()
             shell = float(np.linalg.norm(solid.points - np.asarray(solid.center), axis=1).mean()) if solid.kind == "sphere" else None
             self.solids.append(SolidInfo(solid.name, solid.kind, index, solid.center, solid.radius,
@@ -82,6 +93,8 @@ class Model:
             bpts = np.concatenate(pts)
             bpsi = self.rho0 * boundary_volumes(s.solids, self.h, dev)
             bsid = np.concatenate(sid)
+            # body order, kept for placing the moving solids' particles each step (the sort below is then only the first)
+            self.body_order = {"ref": np.concatenate(refs), "body": np.concatenate(body), "psi": bpsi, "sid": bsid} if moving else None
             order, start, count = static_cells(self.grid, bpts)
             bpts, bpsi, bsid = bpts[order], bpsi[order], bsid[order]
         else:  # length-1 placeholders keep the kernels' signature
@@ -97,6 +110,8 @@ class Model:
         self.bsolid = wp.array(bsid, dtype=wp.int32, device=dev)  # (n_boundary,) force slot of its solid, -1: not probed
         self.b_start = wp.array(start, dtype=wp.int32, device=dev)  # (n_keys,) boundary cell ranges by key
         self.b_count = wp.array(count, dtype=wp.int32, device=dev)
+        # (n_boundary,) velocity [m/s] of each sorted boundary particle, with moving solids; else a placeholder no kernel reads
+        self.bv = wp.zeros(self.n_boundary if self.n_moving else 1, dtype=self.vec3, device=dev)
 
     def inside(self, x: np.ndarray) -> np.ndarray:
         """Which positions the next index pass keeps (the device's arithmetic, in the precision)."""

@@ -21,6 +21,7 @@ from typing import Annotated, ClassVar, Literal, Union
 import numpy as np
 from pydantic import Field, ValidationInfo, field_validator, model_validator
 
+from .body_spec import BodySpec, Motion
 from .errors import ConfigError
 from .geometry import Box, Cylinder, MeshShape, Shape, Sphere, TriangleMesh, load_mesh
 from .geometry.intersect import intersecting_pairs
@@ -192,6 +193,21 @@ class SolidSpec(_Strict):
         f"default {LATTICE_SHELL_OFFSET} for a box or cylinder, {CURVED_SHELL_OFFSET} for a sphere or mesh (docs/scenes.md)"
     )
 
+    motion: Motion | None = Field(None, description="a prescribed path it moves on (docs/scenes.md, 'Moving solids')")
+    body: BodySpec | None = Field(None, description="a rigid body the fluid and gravity move (docs/scenes.md, 'Dynamic solids')")
+
+    @model_validator(mode="after")
+    def _one_way_to_move(self) -> SolidSpec:
+        if self.motion is not None and self.body is not None:
+            raise ValueError("a solid moves either on a prescribed motion or as a body, not both")
+        if self.body is not None and not self.measure:
+            raise ValueError("a body needs measure: true (it moves under the force measured on it)")
+        return self
+
+    @property
+    def moves(self) -> bool:
+        return self.motion is not None or self.body is not None
+
     def offset(self) -> float:
         # with the walls' placement (offset 0) solids act a little small: by their edges for a box or cylinder, by their
         # curved, scattered sampling for a sphere or mesh (the immersed sphere's finding); measured in docs/scenes.md
@@ -208,7 +224,7 @@ class SceneDescription(_Strict):
     fluids: list[FluidBlock] = Field(
         [FluidBlock(shape=BoxShape(lo=(0.0, 0.0, 0.0), hi=(1.0, 0.5, 1.0)))], min_length=1, max_length=64,
         description="fluid blocks; where they overlap, the lattice is filled once")
-    solids: list[SolidSpec] = Field(default_factory=list, max_length=64, description="static solids in the fluid")
+    solids: list[SolidSpec] = Field(default_factory=list, max_length=64, description="solids in the fluid: still, on a path, or bodies")
     clearance: float = Field(
         0.25, ge=0.0, le=2.0, description="fluid lattice points nearer than this to a wall or solid surface are left out [spacings]"
     )

@@ -27,6 +27,9 @@ class BuiltSolid:
     measured: bool
     volumes: np.ndarray | None  # known per-particle volumes (a box container's lattice), else Akinci's
     volume: float  # the closed volume [m³]: its buoyancy when fully immersed is ρ0·g·volume
+    motion: object | None = None  # its prescribed path, if any (body_spec.Motion)
+    body: object | None = None  # its rigid body's settings, if the fluid moves it (body_spec.BodySpec)
+    depth: float | None = None  # how far its particles stand behind its surface [m]
 
     @property
     def center(self) -> tuple[float, float, float]:
@@ -71,7 +74,7 @@ def build_solid(spec, spacing: float, device: str, field: str = "solid") -> Buil
             f"{field}: solid '{spec.name}' gets no boundary particles: they sit {depth:.3g} d = {depth * spacing:.3g} m "
             f"inside its surface, and it is nowhere thicker than twice that ({2 * depth * spacing:.3g} m); make it "
             f"thicker, use a smaller spacing, or a larger shell_offset (up to 0.5: the particles nearer the surface)")
-    return BuiltSolid(spec.name, spec.shape.type, shape, pts, spec.measure, None, shape.volume())
+    return BuiltSolid(spec.name, spec.shape.type, shape, pts, spec.measure, None, shape.volume(), spec.motion, spec.body, depth * spacing)
 
 
 def scene_warnings(desc) -> list[str]:

@@ -39,16 +39,17 @@ def description_of(scene) -> SceneDescription:
     return scene if isinstance(scene, SceneDescription) else scene.description()
 
 
-def _solid(b: BuiltSolid) -> Solid:
+def _solid(b: BuiltSolid, desc_spacing: float) -> Solid:
     sphere = isinstance(b.shape, Sphere)
     return Solid(b.name, b.kind, b.points, probed=b.measured, center=b.center, radius=b.shape.radius if sphere else None,
-                 volumes=b.volumes, volume=b.volume if b.name != "container" else None, shape=b.shape)
+                 volumes=b.volumes, volume=b.volume if b.name != "container" else None, shape=b.shape, motion=b.motion, body=b.body,
+                 depth=b.depth if b.depth is not None else 0.5 * desc_spacing)
 
 
 def build(scene, device: str = "cpu") -> Setup:
     desc = description_of(scene)
     b = build_scene(desc, device)
-    return Setup(b.fluid, [_solid(b.container)] + [_solid(s) for s in b.solids], b.box_lo, b.box_hi, desc.spacing,
+    return Setup(b.fluid, [_solid(b.container, desc.spacing)] + [_solid(s, desc.spacing) for s in b.solids], b.box_lo, b.box_hi, desc.spacing,
                  settle_time=desc.settle_time, settle_damping=desc.settle_damping, track_front=desc.track_front,
                  info={"setup": b.counts})
 

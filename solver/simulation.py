@@ -13,6 +13,7 @@ import numpy as np
 import warp as wp
 
 from . import scenes
+from .bodies import Bodies
 from .config import JobSpec, SolverParams
 from .dfsph import DFSPHSolver
 from .errors import ConfigError, DeviceMemoryError, SimulationFailed
@@ -154,6 +155,10 @@ class Simulation:
         else:
             self.state = State.initial(self.model, layout, self.setup.fluid)
         self.solver = DFSPHSolver(self.spec, self.model, self.state, self.setup)
+        # the moving solids' paths and bodies (host); None when nothing moves, and then no step does anything for them
+        self.bodies = Bodies(self.setup, self.model) if self.model.n_moving else None
+        if self.bodies is not None and checkpoint is not None:
+            self.bodies.restore(checkpoint.get("bodies", {}))
         self._graph, self._graph_key = None, None
         self._timer = _PhaseTimer(self.device)
         self._last_max_speed = 0.0
@@ -225,6 +230,8 @@ class Simulation:
 
     def step(self) -> StepRecord:
         p, dt, settling = self._next_step_settings()
+        if self.bodies is not None:  # where the moving solids stand for this step (read by the step's first launches)
+            self.solver.moving.set_poses(*self.bodies.poses(self.time, dt, settling))
         if self._use_graph(p):
             graph = self._graph_for(p, dt, settling)
             self._timer.start()
@@ -251,7 +258,8 @@ class Simulation:
         changes take effect at the next batch. Without the graph it is `n` calls of `step()`.
         """
         p, dt, settling = self._next_step_settings()
-        if not self._use_graph(p) or p.adaptive_dt or n < 2:
+        if not self._use_graph(p) or p.adaptive_dt or n < 2 or self.bodies is not None:
+            # moving solids: each step's poses follow the step before (a body's from its force), so no step runs ahead
             return [self.step() for _ in range(n)]
         dev, stats = self.device, self.solver.stats
         host = self._host_stats = getattr(self, "_host_stats", None) or [
@@ -292,6 +300,7 @@ class Simulation:
         self._last_max_speed = vmax
         n_active = int(st["inside"])
         forces = st["forces"]
+        centers = self.bodies.centers() if self.bodies is not None else {}
         rec = StepRecord(
             step=self.step_index, time=self.time, dt=dt, ms_total=total, ms_phase=by_phase,
             density_iterations=int(st["density_iterations"]), divergence_iterations=int(st["divergence_iterations"]),
@@ -299,18 +308,24 @@ class Simulation:
             fluid=n_active, lost=self.initial_fluid - n_active, max_speed=vmax,
             front_x=float(st["front_x"]) if self.setup.track_front and n_active > 0 else None,
             forces={s.name: tuple(float(c) for c in forces[s.index]) for s in self.model.solids if s.index >= 0},
-            torques={s.name: self._torque(st, s) for s in self.model.solids if s.index >= 0},
+            torques={s.name: self._torque(st, s, centers.get(s.name)) for s in self.model.solids if s.index >= 0},
             settling=settling, ejected=int(st["ejected"]), returned=int(st["returned"]),
             past_walls=int(st["past_walls"]), inside_solids=int(st["inside_solids"]), penetration=float(st["penetration"]),
+            bodies=self.bodies.record() if self.bodies is not None else {},
         )
         self._check(rec, int(st["nonfinite"]), int(st["fluid_overflow"]), int(st["boundary_overflow"]))
+        if self.bodies is not None:  # the bodies move under this step's force: where the next step finds them
+            torques0 = {s.name: tuple(float(c) for c in st["torques"][s.index]) for s in self.model.solids if s.index >= 0}
+            self.bodies.advance(rec.forces, torques0, dt, settling)
         return rec
 
     @staticmethod
-    def _torque(st, s: SolidInfo) -> tuple[float, float, float]:
-        # the kernels sum moments about the origin; about the solid's centre c: τ_c = τ_0 − c × F
+    def _torque(st, s: SolidInfo, center=None) -> tuple[float, float, float]:
+        # the kernels sum moments about the origin; about the solid's centre c: τ_c = τ_0 − c × F (a moving solid's:
+        # its reference point where the step found it)
         f, t0 = np.asarray(st["forces"][s.index], dtype=np.float64), np.asarray(st["torques"][s.index], dtype=np.float64)
-        return tuple(float(v) for v in t0 - np.cross(np.asarray(s.center, dtype=np.float64), f))
+        c = np.asarray(s.center if center is None else center, dtype=np.float64)
+        return tuple(float(v) for v in t0 - np.cross(c, f))
 
     def _check(self, rec: StepRecord, nonfinite: int, fluid_overflow: int, boundary_overflow: int):
         f = self.spec.failure
@@ -385,6 +400,7 @@ class Simulation:
             "step": self.step_index, "time": self.time, "params": self.params.model_dump(),
             "initial_fluid": self.initial_fluid, "ejected": int(counters[Counters.EJECTED]),
             "returned": int(counters[Counters.RETURNED]),
+            "bodies": self.bodies.state() if self.bodies is not None else {},
         }
 
     def device_bytes(self) -> int:
@@ -427,4 +443,6 @@ class Simulation:
                           "returned": last.returned if last else 0},
             "setup": self.setup.info.get("setup", {}),
         })
+        if self.bodies is not None:
+            s["bodies"] = self.bodies.summary(records)
         return s

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 from pydantic import ValidationError
 
 from solver.config import PRESETS, SCENE_MODELS, JobSpec
 from solver.errors import ConfigError
 from solver.scene_file import SHAPE_TYPES, read_scene_file
+from solver.splishsplash import is_splishsplash, job_with_translated_scene
 
 
 def parse_value(text: str):
@@ -57,17 +59,19 @@ SCENE_FILE_SUFFIXES = (".yaml", ".yml", ".json")
 
 
 def job_data_from_file(path: str) -> dict:
-    """A scene file's data as a job: a file holding a whole job (with `scene`) as it is, else {"scene": the file}."""
+    """A scene file's data as a job: a file holding a whole job (with `scene`) as it is, else {"scene": the file}.
+    A SPlisHSPlasH scene stays as it is (translated by `build_spec`, after the --set overrides)."""
     data = read_scene_file(path)
     if "scene" not in data:
         data = {"scene": data}
-    if isinstance(data["scene"], dict):
+    if isinstance(data["scene"], dict) and not is_splishsplash(data["scene"]):
         data["scene"].setdefault("kind", "custom")
     return data
 
 
 def build_spec(scene: str, sets: list[str] = (), steps: int | None = None, time: float | None = None) -> JobSpec:
-    """`scene`: a preset's name, or a scene file (JSON or YAML: a scene description, or a job with one)."""
+    """`scene`: a preset's name, or a scene file (JSON or YAML: a scene description, or a job with one, or a
+    SPlisHSPlasH scene, docs/splishsplash.md)."""
     if scene.lower().endswith(SCENE_FILE_SUFFIXES):
         data = job_data_from_file(scene)
     elif scene in PRESETS:
@@ -83,6 +87,12 @@ def build_spec(scene: str, sets: list[str] = (), steps: int | None = None, time:
         data["steps"] = steps
     if time is not None:
         data["time"] = time
+    if is_splishsplash(data.get("scene")):  # its model paths relative to the file's folder
+        file = Path(scene).resolve()
+        try:
+            data = job_with_translated_scene(data, str(file.parent), str(file))
+        except ValueError as e:
+            raise ConfigError(f"{scene}: {e}") from None
     try:
         return JobSpec.model_validate(data)
     except ValidationError as e:

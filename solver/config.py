@@ -311,7 +311,9 @@ class JobSpec(_Strict):
     @model_validator(mode="before")
     @classmethod
     def _former_layout(cls, data):
-        return upgrade_spec(data)
+        from .splishsplash import job_with_translated_scene  # a SPlisHSPlasH scene (`scene`, or the whole body) translated
+
+        return upgrade_spec(job_with_translated_scene(data))
 
     @model_validator(mode="after")
     def _length(self) -> JobSpec:

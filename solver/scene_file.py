@@ -181,6 +181,9 @@ VolumeShape = Annotated[Union[BoxShape, MeshFile], Field(discriminator="type")]
 class FluidBlock(_Strict):
     name: Name = "fluid"
     shape: VolumeShape = Field(description="the region filled with fluid particles on the lattice (a box, or a closed mesh's volume)")
+    origin: Vec3 | None = Field(
+        None, description="this block's own lattice: points at origin + (i + ½)·d [m] (default: the container's lower corner, "
+        "one lattice shared by every block)")
 
 
 class SolidSpec(_Strict):
@@ -198,10 +201,19 @@ class SolidSpec(_Strict):
         return self.shape.default_shell_offset if self.shell_offset is None else self.shell_offset
 
 
+class SceneSource(_Strict):
+    """Where a scene was translated from (a SPlisHSPlasH scene file: solver/splishsplash), and what was substituted."""
+
+    format: Literal["splishsplash"] = "splishsplash"
+    file: str | None = Field(None, description="the file it was read from (None: sent in a request)")
+    warnings: list[str] = Field(default_factory=list, description="each setting run with a substitute, and what it was")
+
+
 class SceneDescription(_Strict):
     """A scene of one's own: a container, fluid blocks and solids (boxes, spheres, cylinders, meshes)."""
 
     kind: Literal["custom"] = "custom"
+    source: SceneSource | None = Field(None, description="the file this scene was translated from, with its substitutions")
     spacing: float = Field(0.05, gt=0.0, description="particle spacing d = 2r [m]")
     container: VolumeShape = Field(BoxShape(lo=(0.0, 0.0, 0.0), hi=(1.0, 1.0, 1.0)),
                                    description="the closed tank the fluid stays in (a box, or a closed mesh)")

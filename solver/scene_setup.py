@@ -80,7 +80,8 @@ def scene_warnings(desc) -> list[str]:
         return []
     shapes = [("scene.container", desc.container)] + [(f"scene.fluids.{i}.shape", f.shape) for i, f in enumerate(desc.fluids)]
     shapes += [(f"scene.solids.{i}.shape", s.shape) for i, s in enumerate(desc.solids)]
-    return [f"{field}: {w}" for field, model in shapes for w in model.shape().warnings]
+    translated = [] if desc.source is None else [f"scene.source: {w}" for w in desc.source.warnings]
+    return translated + [f"{field}: {w}" for field, model in shapes for w in model.shape().warnings]
 
 
 def carve(fluid: np.ndarray, tank: Shape, solids: list[Shape], gap: float, device: str, counts: dict) -> np.ndarray:
@@ -104,7 +105,7 @@ def build_scene(desc, device: str = "cpu") -> BuiltScene:
     d = desc.spacing
     tank = desc.container.shape()
     lo, hi = tank.bounds()
-    blocks = [f.shape.shape().fill(d, lo, device) for f in desc.fluids]
+    blocks = [f.shape.shape().fill(d, lo if f.origin is None else f.origin, device) for f in desc.fluids]
     fluid = np.concatenate(blocks) if blocks else np.zeros((0, 3))
     counts = {"lattice": len(fluid)}
     if len(blocks) > 1:

@@ -1,0 +1,286 @@
+"""A SPlisHSPlasH scene file mapped onto the lab's job: its scene description, physics, live parameters and length.
+
+What the lab does not honour is refused (every reason at once, each naming its key), or run with a close
+equivalent and a warning that says what was substituted (docs/splishsplash.md has the table).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import reader as r
+
+DEFAULT_XSPH = 0.01  # the lab's own default viscosity coefficient (Physics.viscosity)
+
+
+class Refused(ValueError):
+    """The scene needs what the lab lacks: `reasons`, one per setting, each naming its key."""
+
+    def __init__(self, reasons: list[str]):
+        self.reasons = reasons
+        super().__init__("SPlisHSPlasH scene refused: " + "; ".join(reasons))
+
+
+def is_splishsplash(data) -> bool:
+    """A SPlisHSPlasH scene: a mapping with its `Configuration` (and no lab scene `kind`)."""
+    return isinstance(data, dict) and "Configuration" in data and "kind" not in data and "scene" not in data
+
+
+class _Notes:
+    def __init__(self):
+        self.refused: list[str] = []
+        self.warnings: list[str] = []
+
+
+def _items(data: dict, key: str) -> list[dict]:
+    v = data.get(key) or []
+    if not isinstance(v, list) or not all(isinstance(x, dict) for x in v):
+        raise Refused([f"{key}: expected a list of mappings"])
+    return v
+
+
+def translate(data: dict, base: str | None = None, file: str | None = None) -> dict:
+    """The lab job (a dict: scene, physics, params, and time where `stopAt` sets one) of a SPlisHSPlasH scene.
+
+    `base`: the scene file's folder (model paths are relative to it); None for a scene sent to a server.
+    Raises `Refused` naming every setting the lab does not honour."""
+    n = _Notes()
+    try:
+        c = r.read_configuration(data.get("Configuration") or {})
+    except ValueError as e:
+        raise Refused([str(e)]) from None
+    for key in sorted(set(data) - set(r.SECTIONS)):
+        n.warnings.append(f"{key}: not a SPlisHSPlasH 2.19 section, ignored (as SPlisHSPlasH ignores it)")
+    for key in c.unknown:
+        n.warnings.append(f"Configuration.{key}: not a SPlisHSPlasH 2.19 setting, ignored (as SPlisHSPlasH ignores it)")
+    d = 2.0 * c.particle_radius
+    if c.particle_radius <= 0:
+        n.refused.append(f"Configuration.particleRadius: must be positive, got {c.particle_radius:g}")
+    if c.sim2d:
+        n.refused.append("Configuration.sim2D: 2D simulations are not supported (the lab is 3D)")
+    if c.script:
+        n.refused.append(f"Configuration.scriptFile: Python scripts run during the simulation are not supported ({c.script})")
+    _solver_settings(c, n)
+    physics, params = _physics(data, c, n), _params(c, n)
+    fluid_ids, fluids = _fluids(data, c, d, base, n)
+    physics.update(_material(data, fluid_ids, n))
+    container, solids = _bodies(data, base, n)
+    for key in ("Emitters", "AnimationFields", "TargetVelocityMotorHingeJoints"):
+        if data.get(key):
+            n.refused.append({"Emitters": "Emitters: inflow (emitters) is not supported",
+                              "AnimationFields": "AnimationFields: prescribed velocity fields are not supported",
+                              "TargetVelocityMotorHingeJoints": "TargetVelocityMotorHingeJoints: joints of dynamic rigid "
+                              "bodies are not supported"}[key])
+    if not fluids and not n.refused:
+        n.refused.append("FluidBlocks, FluidModels: the scene has no fluid")
+    if n.refused:
+        raise Refused(n.refused)
+    scene = {"kind": "custom", "spacing": d, "container": container, "fluids": fluids, "solids": solids,
+             "source": {"format": "splishsplash", "file": file, "warnings": n.warnings}}
+    job = {"scene": scene, "physics": physics, "params": params}
+    if c.stop_at > 0:
+        job["time"] = c.stop_at
+    return job
+
+
+def _solver_settings(c: r.Configuration, n: _Notes) -> None:
+    method = r.SIMULATION_METHODS.get(c.simulation_method)
+    if method is None:
+        n.refused.append(f"Configuration.simulationMethod: unknown method {c.simulation_method}")
+    elif method != "DFSPH":
+        n.warnings.append(f"Configuration.simulationMethod: {c.simulation_method} ({method}) run with DFSPH, "
+                          "SPlisHSPlasH's DFSPH defaults (maxError 0.01 %, maxErrorV 0.1 %)")
+        c.min_iterations, c.max_iterations, c.max_error = 2, 100, 0.01
+        c.max_iterations_v, c.max_error_v, c.divergence_solver = 100, 0.1, True
+    bh = r.BOUNDARY_METHODS.get(c.boundary_method)
+    if bh is None:
+        n.refused.append(f"Configuration.boundaryHandlingMethod: unknown method {c.boundary_method}")
+    elif c.boundary_method != 0:
+        n.warnings.append(f"Configuration.boundaryHandlingMethod: {c.boundary_method} ({bh}) run with the lab's boundary "
+                          "particles (Akinci et al. 2012, half a spacing behind each surface)")
+    for key, value in (("kernel", c.kernel), ("gradKernel", c.grad_kernel)):
+        if value is not None and value not in (0, 4):
+            n.warnings.append(f"Configuration.{key}: {value} ({r.KERNELS.get(value, 'unknown')}) run with the cubic spline")
+
+
+def _physics(data: dict, c: r.Configuration, n: _Notes) -> dict:
+    return {"gravity": list(c.gravity)}
+
+
+def _params(c: r.Configuration, n: _Notes) -> dict:
+    p = {"density_threshold": c.max_error / 100.0, "divergence_threshold": c.max_error_v / 100.0,
+         "min_density_iterations": c.min_iterations, "max_density_iterations": c.max_iterations,
+         "min_divergence_iterations": 1,  # hard-coded in SPlisHSPlasH's divergence solver
+         "max_divergence_iterations": c.max_iterations_v, "divergence_solver": c.divergence_solver,
+         "warm_start": "splishsplash"}
+    for key, value in (("maxError", c.max_error), ("maxErrorV", c.max_error_v)):
+        if not 0 < value < 100:
+            n.refused.append(f"Configuration.DFSPH.{key}: {value:g} % is outside (0, 100) %")
+    if c.min_iterations > c.max_iterations:
+        n.refused.append("Configuration.DFSPH.minIterations: exceeds maxIterations")
+    if c.cfl_method == 0:
+        p.update(dt=c.time_step, adaptive_dt=False)
+        if not 0 < c.time_step <= 0.1:
+            n.refused.append(f"Configuration.timeStepSize: {c.time_step:g} s is outside (0, 0.1] s")
+    elif c.cfl_method in (1, 2):
+        # SPlisHSPlasH: Δt = cflFactor·0.4·2r/|v|max clamped to [cflMin, cflMax]; the lab: Δt = min(dt, max(dt_min, cfl·r/|v|max))
+        cfl = 0.8 * c.cfl_factor
+        p.update(adaptive_dt=True, cfl=cfl, dt=c.cfl_max, dt_min=c.cfl_min)
+        if not 0 < cfl <= 1.0:
+            n.refused.append(f"Configuration.cflFactor: {c.cfl_factor:g} gives the lab's cfl {cfl:g}, outside (0, 1]")
+        if not 0 < c.cfl_min <= c.cfl_max <= 0.1:
+            n.refused.append("Configuration.cflMinTimeStepSize, cflMaxTimeStepSize: need 0 < min ≤ max ≤ 0.1 s")
+        n.warnings.append(
+            f"Configuration.cflMethod: {c.cfl_method} ({'CFL' if c.cfl_method == 1 else 'CFL - iterations'}) run as the lab's "
+            f"CFL step, Δt = min(cflMaxTimeStepSize, max(cflMinTimeStepSize, 0.8·cflFactor·r/|v|max)) from the last step's "
+            "fastest particle (SPlisHSPlasH takes |v + Δt·a| and starts at timeStepSize; the lab starts at cflMaxTimeStepSize"
+            + ("; the iteration-count rule of method 2 is not applied)" if c.cfl_method == 2 else ")"))
+    else:
+        n.refused.append(f"Configuration.cflMethod: unknown method {c.cfl_method}")
+    return p
+
+
+def _material(data: dict, fluid_ids: list[str], n: _Notes) -> dict:
+    mats = {m.get("id", "Fluid"): (i, m) for i, m in enumerate(_items(data, "Materials"))}
+    used = list(dict.fromkeys(fluid_ids))
+    if len(used) > 1:
+        n.refused.append(f"FluidBlocks, FluidModels: several fluid phases ({', '.join(used)}) are not supported (one fluid)")
+        return {}
+    if not used or used[0] not in mats:
+        return {"rest_density": 1000.0, "viscosity": 0.0}  # SPlisHSPlasH's defaults: ρ0 = 1000, no viscosity
+    i, m = mats[used[0]]
+    where = f"Materials.{i}"
+    out = {"rest_density": float(m.get("density0", 1000.0))}
+    method = int(m.get("viscosityMethod", 0))
+    name = r.VISCOSITY_METHODS.get(method)
+    if name is None:
+        n.refused.append(f"{where}.viscosityMethod: unknown method {method}")
+    elif method == 0:
+        out["viscosity"] = 0.0
+    elif method == 1:
+        nu = float((m.get("Standard viscosity") or {}).get("viscosity", m.get("viscosity", 0.01)))
+        out["viscosity"] = min(max(nu, 0.0), 1.0)
+        n.warnings.append(f"{where}.viscosityMethod: 1 (Standard, viscosity {nu:g}) run as the lab's XSPH viscosity with "
+                          f"coefficient {out['viscosity']:g}")
+    else:
+        out["viscosity"] = DEFAULT_XSPH
+        n.warnings.append(f"{where}.viscosityMethod: {method} ({name}) run as the lab's XSPH viscosity with its default "
+                          f"coefficient {DEFAULT_XSPH:g} (the implicit model is not implemented)")
+    for key, table, what in (("surfaceTensionMethod", r.SURFACE_TENSION_METHODS, "surface tension"),
+                             ("vorticityMethod", r.VORTICITY_METHODS, "vorticity"),
+                             ("dragMethod", r.DRAG_METHODS, "drag"),
+                             ("elasticityMethod", r.ELASTICITY_METHODS, "elastic solids")):
+        v = int(m.get(key, 0) or 0)
+        if v != 0:
+            n.refused.append(f"{where}.{key}: {v} ({table.get(v, 'unknown')}): {what} is not supported")
+    return out
+
+
+def _fluids(data: dict, c: r.Configuration, d: float, base, n: _Notes) -> tuple[list[str], list[dict]]:
+    ids, out = [], []
+    for i, b in enumerate(_items(data, "FluidBlocks")):
+        where = f"FluidBlocks.{i}"
+        ids.append(b.get("id", "Fluid"))
+        mode = int(b.get("denseMode", 0))
+        if mode != 0:
+            n.refused.append(f"{where}.denseMode: {mode} (a denser lattice) is not supported (0: the regular lattice)")
+            continue
+        for key in ("initialVelocity", "initialAngularVelocity"):
+            if np.any(r._vec(b.get(key), (0, 0, 0), f"{where}.{key}") != 0):
+                n.refused.append(f"{where}.{key}: initial velocities are not supported")
+        block = _block(b, d, where, n)
+        if block is not None:
+            out.append(block)
+    for i, m in enumerate(_items(data, "FluidModels")):
+        ids.append(m.get("id", "Fluid"))
+        n.refused.append(f"FluidModels.{i}.particleFile: fluid from a particle file is not supported "
+                         f"({m.get('particleFile', m.get('samplesFile', ''))})")
+    return ids, out
+
+
+def _block(b: dict, d: float, where: str, n: _Notes) -> dict | None:
+    """A block filled as SPlisHSPlasH fills one (SimulatorBase::createFluidBlocks, denseMode 0): round(L/d) − 1 points per
+    axis at minX + d, minX + 2d, …, L the block's transformed size, minX its transformed lower corner."""
+    lo0 = r._vec(b.get("start"), (0, 0, 0), f"{where}.start")
+    hi0 = r._vec(b.get("end"), (0, 0, 0), f"{where}.end")
+    scale = r._vec(b.get("scale"), (1, 1, 1), f"{where}.scale")
+    t = r._vec(b.get("translation"), (0, 0, 0), f"{where}.translation")
+    # in single precision, as the pip wheel computes them (its Real is float: L/d = 12.5 exactly at r = 0.04 and
+    # L = 1 rounds up there, where double precision gives 12.4999…); C++'s round takes halves away from zero
+    f = np.float32
+    d32 = f(2.0) * f(d / 2.0)
+    lo32, hi32 = scale.astype(f) * lo0.astype(f) + t.astype(f), scale.astype(f) * hi0.astype(f) + t.astype(f)
+    ratio = ((hi32 - lo32) / d32).astype(np.float64)
+    counts = [int(np.floor(q + 0.5)) - 1 for q in ratio]
+    lo = lo32.astype(np.float64)
+    if min(counts) <= 1:  # SPlisHSPlasH skips such a block ("FluidBlock ... is empty")
+        n.warnings.append(f"{where}: empty at this particle radius (round(L/d) − 1 ≤ 1 on an axis), left out as SPlisHSPlasH does")
+        return None
+    origin = lo + 0.5 * d  # lattice points origin + (i + ½)·d = lo + (i + 1)·d
+    box_hi = origin + np.asarray(counts) * d
+    return {"name": f"block{where.rsplit('.', 1)[1]}", "origin": origin.tolist(),
+            "shape": {"type": "box", "lo": origin.tolist(), "hi": box_hi.tolist()}}
+
+
+def _bodies(data: dict, base, n: _Notes) -> tuple[dict | None, list[dict]]:
+    container, solids = None, []
+    for i, b in enumerate(_items(data, "RigidBodies")):
+        where = f"RigidBodies.{i}"
+        if b.get("isDynamic"):
+            n.refused.append(f"{where}.isDynamic: dynamic rigid bodies (two-way coupling) are not supported")
+            continue
+        if b.get("isAnimated"):
+            n.refused.append(f"{where}.isAnimated: animated bodies are not supported")
+            continue
+        if b.get("particleFile"):
+            n.refused.append(f"{where}.particleFile: boundary samples from a file are not supported")
+            continue
+        path = b.get("geometryFile")
+        if not path:
+            n.refused.append(f"{where}.geometryFile: missing")
+            continue
+        try:
+            shape = _shape(r.model_path(path, base), r.transform_of(b, where))
+        except ValueError as e:
+            n.refused.append(f"{where}: {e}")
+            continue
+        if b.get("mapInvert") or b.get("isWall"):  # the fluid inside it: the tank
+            if container is not None:
+                n.refused.append(f"{where}: a second container (isWall or mapInvert) is not supported")
+                continue
+            container = shape
+        else:
+            solids.append({"name": f"body{i}", "shape": shape, "measure": True})
+    if container is None:
+        n.refused.append("RigidBodies: no container (a body with isWall or mapInvert): open domains (a floor only, or no "
+                         "walls) are not supported")
+    return container, solids
+
+
+def _shape(path: str, tf: r.Transform) -> dict:
+    """A body's shape in the lab's terms: a box when it is the unit box kept axis-aligned, else a mesh (its file,
+    scaled and moved, or its vertices transformed where it is rotated or scaled unevenly)."""
+    if np.any(tf.scale <= 0):
+        raise ValueError(f"scale {tf.scale.tolist()} must be positive on every axis")
+    if r.is_unit_box(path) and tf.axis_aligned():
+        corners = tf.apply(np.array([[-0.5, -0.5, -0.5], [0.5, 0.5, 0.5]]))
+        return {"type": "box", "lo": corners.min(0).tolist(), "hi": corners.max(0).tolist()}
+    uniform = bool(np.allclose(tf.scale, tf.scale[0], rtol=0, atol=0))
+    rotated = not np.allclose(tf.rotation(), np.eye(3), rtol=0, atol=1e-15)
+    if uniform and not rotated:
+        return {"type": "mesh", "path": path, "scale": float(tf.scale[0]), "translate": tf.translation.tolist(), "repair": "warn"}
+    vertices, faces = _mesh_data(path)
+    moved = tf.apply(vertices)
+    return {"type": "mesh", "vertices": moved.tolist(), "faces": faces.tolist(), "repair": "warn"}
+
+
+def _mesh_data(path: str) -> tuple[np.ndarray, np.ndarray]:
+    if r.is_unit_box(path):
+        v = np.array([[x, y, z] for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z in (-0.5, 0.5)])
+        f = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+                      [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+        return v, f
+    from ..geometry import load_mesh
+
+    m = load_mesh(path, "warn")
+    return np.asarray(m.vertices, dtype=np.float64), np.asarray(m.faces, dtype=np.int64)

@@ -1,0 +1,182 @@
+"""SPlisHSPlasH scene files translated into the lab's job: particle counts as SPlisHSPlasH's own, units and
+conventions, refusals and substitutions, and `dfsph run` / `POST /jobs` taking the file as it is."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from server.specs import build_spec
+from solver.config import JobSpec
+from solver.errors import ConfigError
+from solver.scene_setup import build_scene
+from solver.splishsplash import Refused, job_with_translated_scene, translate
+
+DATA = Path(__file__).parent / "data" / "splishsplash"
+SCENES = DATA / "Scenes"
+
+
+def scene(name: str, radius: float | None = None) -> dict:
+    data = json.loads((SCENES / f"{name}.json").read_text())
+    if radius is not None:
+        data["Configuration"]["particleRadius"] = radius
+    return data
+
+
+def spec_of(data: dict) -> JobSpec:
+    return JobSpec.model_validate(job_with_translated_scene(data, str(SCENES)))
+
+
+# SPlisHSPlasH 2.19's own count and initial bounds, measured with its pip wheel (pysplishsplash 2.19.0):
+#   LD_PRELOAD=/lib/x86_64-linux-gnu/libGLdispatch.so.0 OMP_NUM_THREADS=1 VENV/bin/python \
+#       benchmarks/peer_splishsplash_count.py VENV/bin/data/Scenes/DamBreakModel.json [--radius 0.04]
+# r = 0.04 puts L/d = 12.5 exactly on the 1 m block: single precision and C++'s round give 12 per axis (double
+# precision and Python's round would give 11)
+MEASURED = [
+    ("DamBreakModel", None, 6859, (-1.9, 0.1, -0.45), (-1.0, 1.0, 0.45)),
+    ("DamBreakModel", 0.04, 1728, (-1.87, 0.13, -0.42), (-0.99, 1.01, 0.46)),
+    ("DoubleDamBreak", None, 4732, (-1.45, 0.05, -1.45), (1.45, 0.7, 1.45)),
+    ("DoubleDamBreak", 0.04, 1024, (-1.42, 0.08, -1.42), (1.44, 0.64, 1.44)),
+]
+
+
+@pytest.mark.parametrize("name,radius,count,lo,hi", MEASURED)
+def test_fluid_blocks_hold_the_particles_splishsplash_puts_there(name, radius, count, lo, hi):
+    built = build_scene(spec_of(scene(name, radius)).scene)
+    assert len(built.fluid) == count
+    assert np.allclose(built.fluid.min(0), lo, atol=1e-6) and np.allclose(built.fluid.max(0), hi, atol=1e-6)
+    assert built.counts["inside"] == 0 and built.counts["too_close"] == 0
+
+
+def test_units_and_conventions_of_dambreakmodel():
+    s = spec_of(scene("DamBreakModel"))
+    assert s.scene.spacing == pytest.approx(0.05)  # particleRadius 0.025 → d = 2r
+    assert s.scene.container.lo == pytest.approx((-2.0, 0.0, -0.75))  # UnitBox scaled (4, 3, 1.5), moved (0, 1.5, 0)
+    assert s.scene.container.hi == pytest.approx((2.0, 3.0, 0.75))
+    p = s.params
+    assert p.density_threshold == pytest.approx(5e-4) and p.divergence_threshold == pytest.approx(1e-3)  # 0.05 %, 0.1 %
+    assert (p.min_density_iterations, p.max_density_iterations, p.min_divergence_iterations) == (2, 100, 1)
+    assert p.adaptive_dt and p.cfl == pytest.approx(0.8) and p.dt == pytest.approx(0.005)  # cflFactor 1, cflMax 5 ms
+    assert p.warm_start == "splishsplash"
+    assert s.physics.viscosity == pytest.approx(0.01) and s.physics.rest_density == 1000.0
+    joined = " ".join(s.scene.source.warnings)
+    assert "boundaryHandlingMethod: 2" in joined and "viscosityMethod: 1" in joined and "cflMethod: 1" in joined
+
+
+def test_a_fixed_step_and_stop_at_set_dt_and_the_length():
+    data = scene("DamBreakModel", 0.05)
+    data["Configuration"].update(cflMethod=0, timeStepSize=0.002, stopAt=0.5)
+    s = spec_of(data)
+    assert not s.params.adaptive_dt and s.params.dt == 0.002 and s.time == 0.5 and s.n_steps() == 250
+    assert not any("cflMethod" in w for w in s.scene.source.warnings)
+
+
+def test_the_jobs_own_settings_win_over_the_files():
+    s = JobSpec.model_validate({"scene": scene("DamBreakModel", 0.05), "params": {"dt": 0.001, "adaptive_dt": False},
+                                "steps": 7})
+    assert s.params.dt == 0.001 and not s.params.adaptive_dt and s.steps == 7
+    assert s.params.density_threshold == pytest.approx(5e-4)  # the rest still from the file
+
+
+def test_another_pressure_solver_runs_as_dfsph_with_a_warning():
+    data = scene("CompressibleSPH_WCSPH", 0.05)
+    for b in data["FluidBlocks"]:
+        b.pop("initialVelocity", None)
+    s = spec_of(data)
+    assert any("simulationMethod: 0 (WCSPH) run with DFSPH" in w for w in s.scene.source.warnings)
+    assert s.params.density_threshold == pytest.approx(1e-4)  # SPlisHSPlasH's DFSPH default, 0.01 %
+
+
+@pytest.mark.parametrize("name,needle", [
+    ("Emitter", "Emitters: inflow"),
+    ("Obstacle", "Materials.0.vorticityMethod: 1"),
+    ("GridModel_Bender2019", "FluidModels.0.particleFile"),
+])
+def test_what_the_lab_lacks_is_refused_naming_the_setting(name, needle):
+    with pytest.raises(Refused, match=needle):
+        translate(scene(name), str(SCENES))
+
+
+def test_every_reason_is_given_at_once():
+    data = scene("DamBreakModel")
+    data["Configuration"]["sim2D"] = True
+    data["Materials"][0]["surfaceTensionMethod"] = 5
+    data["RigidBodies"][0]["isDynamic"] = True
+    with pytest.raises(Refused) as e:
+        translate(data, str(SCENES))
+    joined = "; ".join(e.value.reasons)
+    assert "Configuration.sim2D" in joined and "Materials.0.surfaceTensionMethod: 5 (Zorilla" in joined
+    assert "RigidBodies.0.isDynamic" in joined
+
+
+def test_rotated_and_unevenly_scaled_bodies_become_meshes_with_their_vertices_moved(tmp_path):
+    shutil.copytree(DATA, tmp_path / "pss")
+    data = scene("DamBreakModel", 0.05)
+    data["RigidBodies"].append({"geometryFile": "../models/UnitBox.obj", "translation": [0.5, 0.5, 0], "scale": [0.4, 0.2, 0.4],
+                                "rotationAxis": [0, 0, 1], "rotationAngle": math.pi / 4})
+    data["RigidBodies"].append({"geometryFile": "../models/sphere.obj", "translation": [1.4, 0.6, 0], "scale": [0.1, 0.2, 0.1]})
+    s = JobSpec.model_validate(job_with_translated_scene(data, str(tmp_path / "pss" / "Scenes")))
+    box, sphere = s.scene.solids
+    v = np.asarray(box.shape.vertices)
+    # the 0.4 × 0.2 box turned 45° about z: its corners at ±(0.2, 0.1) rotated, about (0.5, 0.5)
+    assert v[:, 0].max() - 0.5 == pytest.approx((0.2 + 0.1) / math.sqrt(2))
+    assert v[:, 2].max() == pytest.approx(0.2)
+    lo, hi = sphere.shape.shape().bounds()
+    # sphere.obj has radius 1: scaled (0.1, 0.2, 0.1)
+    assert hi - lo == pytest.approx([0.2, 0.4, 0.2], rel=2e-2)
+    assert np.allclose((lo + hi) / 2, (1.4, 0.6, 0.0), atol=5e-3)
+
+
+def test_a_body_turned_by_a_right_angle_stays_a_box():
+    data = scene("DamBreakModel", 0.05)
+    data["RigidBodies"].append({"geometryFile": "../models/UnitBox.obj", "translation": [0.5, 0.5, 0], "scale": [0.4, 0.2, 0.3],
+                                "rotationAxis": [0, 1, 0], "rotationAngle": math.pi / 2})
+    solid = spec_of(data).scene.solids[0]
+    assert solid.shape.type == "box"
+    assert np.asarray(solid.shape.hi) - np.asarray(solid.shape.lo) == pytest.approx([0.3, 0.2, 0.4])
+
+
+def test_build_spec_reads_a_file_and_names_it(tmp_path):
+    s = build_spec(str(SCENES / "DamBreakModel.json"))
+    assert s.scene.source.file.endswith("DamBreakModel.json")
+    with pytest.raises(ConfigError, match="Emitter.json: SPlisHSPlasH scene refused: Emitters"):
+        build_spec(str(SCENES / "Emitter.json"))
+
+
+@pytest.mark.slow
+def test_dfsph_run_takes_the_file_and_stores_the_translation(tmp_path):
+    f = tmp_path / "Scenes" / "DamBreakCoarse.json"
+    f.parent.mkdir()
+    f.write_text(json.dumps(scene("DamBreakModel", 0.05)))
+    out = tmp_path / "run"
+    p = subprocess.run([sys.executable, "-m", "server.cli", "run", str(f), "--steps", "3", "--device", "cpu", "--out", str(out),
+                        "--quiet"], capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr
+    assert "dfsph: warning: scene.source: Configuration.boundaryHandlingMethod" in p.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert s["particles"]["fluid"] == 9**3  # round(1/0.1) − 1 per axis
+    assert s["spec"]["scene"]["source"]["format"] == "splishsplash"
+    assert s["spec"]["scene"]["container"]["hi"] == [2.0, 3.0, 0.75]
+    assert any("viscosityMethod: 1" in w for w in s["setup"]["warnings"])
+
+
+def test_post_jobs_takes_the_scene_as_it_is(tmp_path):
+    from fastapi.testclient import TestClient
+
+    from server.app import create_app
+
+    with TestClient(create_app(tmp_path / "data", device="cpu", max_particles=20_000)) as client:
+        r = client.post("/jobs", json={"scene": scene("DamBreakModel", 0.05), "steps": 2})
+        assert r.status_code == 201, r.text
+        spec = client.get(f"/jobs/{r.json()['id']}").json()["spec"]
+        assert spec["scene"]["kind"] == "custom" and spec["scene"]["source"]["file"] is None
+        assert spec["params"]["density_threshold"] == pytest.approx(5e-4)
+        r = client.post("/jobs", json={"scene": scene("Emitter", 0.05), "steps": 2})
+        assert r.status_code == 422 and "Emitters: inflow" in r.text

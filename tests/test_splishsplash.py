@@ -180,3 +180,21 @@ def test_post_jobs_takes_the_scene_as_it_is(tmp_path):
         assert spec["params"]["density_threshold"] == pytest.approx(5e-4)
         r = client.post("/jobs", json={"scene": scene("Emitter", 0.05), "steps": 2})
         assert r.status_code == 422 and "Emitters: inflow" in r.text
+
+
+def test_the_compatibility_table_runs_a_scene_coarsened_and_names_refusals():
+    import argparse
+
+    from benchmarks import harness
+    from benchmarks.splishsplash_scenes import run_scene, table
+
+    args = argparse.Namespace(full=False, max_fluid=800, steps=2, device="cpu")
+    machine = harness.Machine.of("cpu")
+    rows = run_scene(SCENES / "DamBreakModel.json", args, machine, "test", "test")
+    rows += run_scene(SCENES / "Emitter.json", args, machine, "test", "test")
+    by = {r.metric: r for r in rows}
+    assert by["splishsplash.DamBreakModel.runs"].value == 1.0
+    assert by["splishsplash.DamBreakModel.runs"].extra["status"] == "substituted"
+    assert 400 < by["splishsplash.DamBreakModel.fluid_particles"].value <= 800  # the 1 m³ block at a coarser radius
+    assert by["splishsplash.Emitter.runs"].extra["reasons"] == ["emitters"]
+    assert table(rows).startswith("2 scenes: 1 run (0 as they are, 1 with substitutions), 1 refused")

@@ -72,7 +72,7 @@ def translate(data: dict, base: str | None = None, file: str | None = None) -> d
                               "TargetVelocityMotorHingeJoints": "TargetVelocityMotorHingeJoints: joints of dynamic rigid "
                               "bodies are not supported"}[key])
     if not fluids and not n.refused:
-        n.refused.append("FluidBlocks, FluidModels: the scene has no fluid")
+        n.refused.append("the scene has no fluid (no FluidBlocks, FluidModels or Emitters)")
     if n.refused:
         raise Refused(n.refused)
     scene = {"kind": "custom", "spacing": d, "container": container, "fluids": fluids, "solids": solids,
@@ -144,7 +144,7 @@ def _material(data: dict, fluid_ids: list[str], n: _Notes) -> dict:
     mats = {m.get("id", "Fluid"): (i, m) for i, m in enumerate(_items(data, "Materials"))}
     used = list(dict.fromkeys(fluid_ids))
     if len(used) > 1:
-        n.refused.append(f"FluidBlocks, FluidModels: several fluid phases ({', '.join(used)}) are not supported (one fluid)")
+        n.refused.append(f"Materials: several fluid phases ({', '.join(used)}) are not supported (one fluid)")
         return {}
     if not used or used[0] not in mats:
         return {"rest_density": 1000.0, "viscosity": 0.0}  # SPlisHSPlasH's defaults: ρ0 = 1000, no viscosity
@@ -191,6 +191,7 @@ def _fluids(data: dict, c: r.Configuration, d: float, base, n: _Notes) -> tuple[
         block = _block(b, d, where, n)
         if block is not None:
             out.append(block)
+    ids += [e.get("id", "Fluid") for e in _items(data, "Emitters")]
     for i, m in enumerate(_items(data, "FluidModels")):
         ids.append(m.get("id", "Fluid"))
         n.refused.append(f"FluidModels.{i}.particleFile: fluid from a particle file is not supported "

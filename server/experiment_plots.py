@@ -16,13 +16,13 @@ from starlette.exceptions import HTTPException
 
 from . import experiments
 
-KINDS = ("cost_error", "force")
+KINDS = ("cost_error", "force", "motion")
 MEDIA = {"png": "image/png", "svg": "image/svg+xml"}
 COLORS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#17becf", "#7f7f7f"]
 
 
 class NoForce(LookupError):
-    """The experiment's scene has no probed solid, so no force to plot."""
+    """The experiment's scene has no probed solid (or, for the motion plot, no moving one): nothing to plot."""
 
 
 def config_label(config: dict) -> str:
@@ -109,6 +109,41 @@ def force(store, exp: dict):
     return fig
 
 
+def motion(store, exp: dict):
+    """Each moving solid's height (its reference point's y) over simulated time, one line per configuration."""
+    repeats = exp["repeats"]
+    curves = []  # (k, config, solid name, times, heights)
+    for k, config in enumerate(exp["configs"]):
+        for job_id in exp["job_ids"][k * repeats:(k + 1) * repeats]:
+            job = store.get_job(job_id)
+            if not job or job["status"] != "done":
+                continue
+            series = store.series(job_id)
+            names = sorted({c[len("body_"):-2] for r in series[:1] for c in r if c.startswith("body_") and c.endswith("_y")})
+            for name in names:
+                curves.append((k, config, name, [r["time"] for r in series], [r[f"body_{name}_y"] for r in series]))
+            break
+    solids = sorted({c[2] for c in curves})
+    if not curves:
+        if exp["job_ids"] and all((store.get_job(i) or {}).get("status") == "done" for i in exp["job_ids"]):
+            raise NoForce(f"experiment {exp['id']} has no moving solid: no motion to plot")
+        solids = ["(no finished job yet)"]
+    fig = _figure(len(solids))
+    axes = fig.subplots(1, len(solids), squeeze=False)[0]
+    for ax, name in zip(axes, solids):
+        for k, config, solid, t, y in curves:
+            if solid == name:
+                ax.plot(t, y, color=COLORS[k % len(COLORS)], linewidth=1.0, label=config_label(config), gid=f"config-{k}")
+        ax.set_title(name, fontsize=9)
+        ax.set_xlabel("simulated time [s]")
+        ax.set_ylabel("height y [m]")
+        ax.grid(alpha=0.3)
+        if curves:
+            ax.legend(fontsize=7)
+    fig.suptitle(f"experiment {exp['id']}: moving solids' height per configuration", fontsize=10)
+    return fig
+
+
 def render(fig, fmt: str) -> bytes:
     import matplotlib
 
@@ -124,13 +159,14 @@ def add_plot_route(app: FastAPI, store) -> None:
              responses={200: {"content": {m: {} for m in MEDIA.values()}}})
     def experiment_plot(exp_id: int = PathParam(ge=1, le=2**62, description="experiment id"),
                         kind: Literal[KINDS] = Query("cost_error", description="cost_error: ms/step against error per "
-                                                     "configuration; force: F_y over time per configuration"),
+                                                     "configuration; force: F_y over time per configuration; motion: each "
+                                                     "moving solid's height over time per configuration"),
                         format: Literal["png", "svg"] = "png"):
         exp = store.get_experiment(exp_id)
         if exp is None:
             raise HTTPException(404, f"no experiment {exp_id}")
         try:
-            fig = cost_error(store, exp) if kind == "cost_error" else force(store, exp)
+            fig = {"cost_error": cost_error, "force": force, "motion": motion}[kind](store, exp)
         except NoForce as e:
             raise HTTPException(404, str(e)) from None
         return Response(render(fig, format), media_type=MEDIA[format])

@@ -95,6 +95,11 @@ def table(store, exp: dict, jobs: dict[int, dict] | None = None) -> list[dict]:
             row[f"force_{name}_y_std"] = _mean([sol["force_std"][1] for sol in sols])
             if any(sol.get("buoyancy") for sol in sols):
                 row[f"force_{name}_y_over_buoyancy"] = _mean([sol.get("force_y_over_buoyancy") for sol in sols])
+        moving = list(dict.fromkeys(b["name"] for x in s for b in x.get("bodies", [])))
+        for name in moving:  # where each moving solid ended (its reference point)
+            ends = [b["end"] for x in s for b in x.get("bodies", []) if b["name"] == name and b.get("end")]
+            for axis, c in enumerate("xyz"):
+                row[f"body_{name}_end_{c}"] = _mean([e[axis] for e in ends])
         rows.append(row)
     return rows
 

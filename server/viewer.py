@@ -20,6 +20,9 @@ import numpy as np
 import viser
 import warp as wp
 
+from solver.metrics import bodies_of_row
+from solver.rigid_body import quat_to_matrix
+
 from .viewer_colors import ColorScale
 from .viewer_controls import add_param_controls, label, show_params
 from .viewer_frames import COLOR_MODES, UNITS, Frame, FrameGatherer
@@ -68,6 +71,8 @@ class Viewer:
         self._last_status_check = 0.0
         self._run_buttons_for = ""  # the job status the pause and resume buttons were last set for
         self._cloud = None
+        self._moving: dict = {}  # name → MovingDrawing of each moving solid of the shown job
+        self._poses: dict | None = None  # their newest poses not yet shown
         self._publisher = threading.Thread(target=self._publish_loop, name="viewer-publisher", daemon=True)
         self._publisher.start()
 
@@ -125,6 +130,8 @@ class Viewer:
         plots = self._gui.get("plots")
         if plots is not None:
             plots.record(row)
+        if self._moving:
+            self._poses = bodies_of_row(row, list(self._moving))
         if self._clients == 0:
             return  # nobody watching: no gather, no host copy
         now = time.monotonic()
@@ -172,12 +179,18 @@ class Viewer:
         edges = _box_edges(lo, hi)
         scene.add_line_segments("/container", points=edges, colors=np.full(edges.shape, 90, np.uint8),
                                 thickness=2.0, thickness_units="screen")
+        handles = {}
         for s in sim.solids_info():
             if s["kind"] == "sphere" and s.get("center") is not None:
-                scene.add_icosphere(f"/solids/{s['name']}", radius=float(s["radius"]), color=(220, 120, 60),
-                                    subdivisions=3, position=tuple(s["center"]))
+                handles[s["name"]] = scene.add_icosphere(f"/solids/{s['name']}", radius=float(s["radius"]), color=(220, 120, 60),
+                                                         subdivisions=3, position=tuple(s["center"]))
         for m in sim.solid_meshes():  # boxes, cylinders and meshes drawn as their triangles
-            scene.add_mesh_simple(f"/solids/{m['name']}", vertices=m["vertices"], faces=m["faces"], color=(220, 120, 60), flat_shading=True)
+            handles[m["name"]] = scene.add_mesh_simple(f"/solids/{m['name']}", vertices=m["vertices"], faces=m["faces"],
+                                                       color=(220, 120, 60), flat_shading=True)
+        # the moving ones, drawn where each step's row puts them (`_move_solids`)
+        self._moving = {s["name"]: MovingDrawing(handles[s["name"]], s) for s in sim.solids_info()
+                        if s.get("moves") and s["name"] in handles}
+        self._poses = None
         # viser's point_size is about half the drawn diameter (its shader leaves out the frustum's
         # factor 2): 0.5·spacing draws particles touching; a decimated cloud draws bigger points so
         # it still looks like a filled volume
@@ -317,6 +330,10 @@ class Viewer:
                     frame = self._idle_frame()
                 if frame is not None:
                     self._show(frame)
+                poses, self._poses = self._poses, None
+                if poses:
+                    for name, pose in poses.items():
+                        self._moving[name].show(pose)
                 self._refresh_status()
                 now = time.monotonic()
                 if now - last_plot >= self.plot_interval and self._clients and "plots" in self._gui:
@@ -352,6 +369,23 @@ class Viewer:
         sc = self._gui["scale"][mode]
         self._gui["legend"].content = (f"{mode}: {sc.lo:.3g} … {sc.hi:.3g} {UNITS[mode]} · "
                                        f"{len(frame.points):,} points{' (all)' if frame.full else ''} · step {frame.step}")
+
+
+class MovingDrawing:
+    """A moving solid's drawing: its node placed so the shape drawn where declared lands at the solid's pose."""
+
+    def __init__(self, handle, info: dict):
+        self.handle = handle
+        self.c0 = np.asarray(info["reference_point"], dtype=np.float64)
+        # a sphere is drawn about its centre, a mesh in world coordinates (about the origin)
+        self.anchor = np.asarray(info["center"], dtype=np.float64) if info["kind"] == "sphere" else np.zeros(3)
+
+    def show(self, pose: dict) -> None:
+        q = np.asarray(pose["q"], dtype=np.float64)
+        R = quat_to_matrix(q)
+        # world = R (p − c0) + x for a point p of the declared shape; the node draws p_local = p − anchor at R p_local + position
+        self.handle.position = tuple(np.asarray(pose["x"]) + R @ (self.anchor - self.c0))
+        self.handle.wxyz = tuple(q)
 
 
 def _gatherer(sim, max_points: int):

@@ -31,10 +31,15 @@ class SolidInfo:
     buoyancy: float | None  # ρ0 g V of a closed solid [N]: the force on it when fully immersed at rest
     shell_radius: float | None = None  # a sphere's: the distance of its particles from its centre [m]
     volume: float | None = None  # its closed volume [m³]
+    moves: str | None = None  # "motion" (a prescribed path) or "body" (moved by the fluid); None: still
+    reference_point: tuple | None = None  # a moving one's: the point its pose is given about, where declared [m]
 
     def as_dict(self) -> dict:
-        return {"name": self.name, "kind": self.kind, "measured": self.index >= 0, "buoyancy": self.buoyancy, "volume": self.volume,
-                "center": self.center, "radius": self.radius, "shell_radius": self.shell_radius}
+        d = {"name": self.name, "kind": self.kind, "measured": self.index >= 0, "buoyancy": self.buoyancy, "volume": self.volume,
+             "center": self.center, "radius": self.radius, "shell_radius": self.shell_radius}
+        if self.moves is not None:
+            d.update(moves=self.moves, reference_point=self.reference_point)
+        return d
 
 
 class Model:
@@ -79,14 +84,16 @@ class Model:
             if solid.probed:
                 index, slot = slot, slot + 1
             sid.append(np.full(len(solid.points), index, dtype=np.int32))
+            k = next((j for j, m in enumerate(moving) if m is solid), -1)  # its place among the moving solids, -1: still
             if moving:
-                k = next((j for j, m in enumerate(moving) if m is solid), -1)
                 body.append(np.full(len(solid.points), k, dtype=np.int32))
                 refs.append(solid.points - self.moving_c0[k] if k >= 0 else solid.points)
             vol = solid.displaced_volume()
             shell = float(np.linalg.norm(solid.points - np.asarray(solid.center), axis=1).mean()) if solid.kind == "sphere" else None
+            how = None if k < 0 else ("body" if solid.body is not None else "motion")
             self.solids.append(SolidInfo(solid.name, solid.kind, index, solid.center, solid.radius,
-                                         self.rho0 * g * vol if vol else None, shell, vol))
+                                         self.rho0 * g * vol if vol else None, shell, vol, how,
+                                         tuple(float(c) for c in self.moving_c0[k]) if k >= 0 else None))
         self.n_probed = slot  # solids whose force is measured
         self.has_boundary = bool(pts)
         if self.has_boundary:

@@ -260,6 +260,7 @@ function experimentPlots(id, e) {
   const finished = e.rows.reduce((n, r) => n + (r.done || 0) + (r.failed || 0), 0);
   const kinds = ["cost_error"];
   if (e.rows.some((r) => Object.keys(r).some((k) => /^force_.*_y_mean$/.test(k)))) kinds.push("force");
+  if (e.rows.some((r) => Object.keys(r).some((k) => /^body_.*_end_y$/.test(k)))) kinds.push("motion");
   return kinds.map((k) => `<img class="experiment-plot" data-kind="${k}" alt="experiment ${id}: ${k.replace("_", " ")} plot"
     src="/experiments/${id}/plot?kind=${k}&format=svg&v=${finished}">`).join("");
 }

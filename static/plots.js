@@ -8,6 +8,11 @@ const seriesPlots = (() => {
     const forces = columns.filter((c) => /^force_.*_y$/.test(c));
     const sideways = columns.filter((c) => /^force_.*_[xz]$/.test(c));
     const torques = columns.filter((c) => /^torque_.*_[xyz]$/.test(c));
+    // moving solids: body_<name>_<x|y|z> (position), _v<xyz> (velocity), _q<wxyz> (orientation), _w<xyz> (angular velocity)
+    const positions = columns.filter((c) => /^body_.*_[xyz]$/.test(c));
+    const velocities = columns.filter((c) => /^body_.*_v[xyz]$/.test(c));
+    const orientations = columns.filter((c) => /^body_.*_q[wxyz]$/.test(c));
+    const spins = columns.filter((c) => /^body_.*_w[xyz]$/.test(c));
     const defs = [
       { title: "ms per step", cols: ["ms_total", "wall_ms"] },
       { title: "solver iterations per step", cols: ["density_iterations", "divergence_iterations"] },
@@ -16,6 +21,10 @@ const seriesPlots = (() => {
     if (forces.length) defs.push({ title: "force F_y [N]", cols: forces });
     if (sideways.length) defs.push({ title: "force F_x, F_z [N]", cols: sideways });
     if (torques.length) defs.push({ title: "torque about each solid's centre [N·m]", cols: torques });
+    if (positions.length) defs.push({ title: "moving solids: position [m]", cols: positions });
+    if (velocities.length) defs.push({ title: "moving solids: velocity [m/s]", cols: velocities });
+    if (orientations.length) defs.push({ title: "moving solids: orientation (quaternion)", cols: orientations });
+    if (spins.length) defs.push({ title: "moving solids: angular velocity [rad/s]", cols: spins });
     defs.push({ title: "fluid put back per step (past walls, inside solids) and lost", cols: ["past_walls", "inside_solids", "lost"] });
     defs.push({ title: "deepest put-back beyond a surface [m]", cols: ["penetration"] });
     return defs.map((d) => ({ ...d, cols: d.cols.filter((c) => columns.includes(c)) })).filter((d) => d.cols.length);

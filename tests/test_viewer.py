@@ -191,3 +191,23 @@ def test_pause_and_resume_show_only_while_the_job_can_take_them():
         manager.stop()
         viewer.close()
         store.close()
+
+
+def test_a_moving_solid_is_drawn_at_its_pose():
+    from types import SimpleNamespace
+
+    from server.viewer import MovingDrawing
+    from solver.rigid_body import quat_from_euler_deg, quat_to_matrix
+
+    q = quat_from_euler_deg((0.0, 0.0, 90.0))
+    pose = {"x": (1.0, 2.0, 0.5), "q": tuple(q)}
+    c0 = np.array([0.3, 0.2, 0.1])
+    corner = np.array([0.4, 0.3, 0.2])  # a vertex of the declared mesh (world coordinates where declared)
+    mesh = SimpleNamespace(position=None, wxyz=None)
+    MovingDrawing(mesh, {"reference_point": c0, "center": c0, "kind": "box"}).show(pose)
+    R = quat_to_matrix(mesh.wxyz)
+    # the node draws the declared vertex at R v + position: where the solid's pose puts that material point
+    np.testing.assert_allclose(R @ corner + mesh.position, np.asarray(pose["x"]) + quat_to_matrix(q) @ (corner - c0), atol=1e-12)
+    ball = SimpleNamespace(position=None, wxyz=None)
+    MovingDrawing(ball, {"reference_point": c0, "center": (0.5, 0.2, 0.1), "kind": "sphere"}).show(pose)
+    np.testing.assert_allclose(ball.position, np.asarray(pose["x"]) + quat_to_matrix(q) @ np.array([0.2, 0.0, 0.0]), atol=1e-12)

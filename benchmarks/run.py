@@ -10,12 +10,12 @@ import time
 import traceback
 from pathlib import Path
 
-from . import lab, measures
+from . import bodies, lab, measures
 from .cases import Case
 from .harness import Machine, Measured, commit, now, resolve_device
 from .rows import RESULTS, Row, write
 
-MEASURES = measures.MEASURES | lab.MEASURES
+MEASURES = measures.MEASURES | lab.MEASURES | bodies.MEASURES
 
 
 def run_name(size: str, machine: Machine) -> str:

@@ -6,6 +6,8 @@ included), from the committed runs its figures replace; the GPU runner packs cas
 
 from __future__ import annotations
 
+import math
+
 from .cases import Case, merged
 
 # The paper's normalisation: every step exactly 12 density and 2 divergence iterations (min = max), with the warm start
@@ -353,8 +355,102 @@ CONTAINMENT = [
 ]
 BOUNDARY = CONTAINMENT + _boundary_cases()
 
+# ---------------------------------------------------------------- bodies: moving solids against theory (benchmarks/bodies.py)
+# Each case at the CPU's coarse spacing (its name's d: 0.02 or 0.025 m) and at half that for a GPU (d01, d0125); the
+# small size a few hundred particles for a few steps.
+
+
+def tank_with(solid: dict, tank, level: float, d: float, settle: float = 0.3) -> dict:
+    """A box tank filled to `level` with one solid in it."""
+    return {"kind": "custom", "spacing": d, "settle_time": settle,
+            "container": {"type": "box", "lo": [0, 0, 0], "hi": list(tank)},
+            "fluids": [{"name": "water", "shape": {"type": "box", "lo": [0, 0, 0], "hi": [tank[0], level, tank[2]]}}],
+            "solids": [solid]}
+
+
+def floating_box(density: float, d: float, spin: float = 0.0, tank=(0.6, 0.35, 0.3), size=(0.2, 0.1, 0.15), level: float = 0.2) -> dict:
+    """A box declared at its equilibrium draft ρ_b/ρ0 · H, centred in the tank; `spin`: an initial roll rate about z."""
+    c = [0.5 * tank[0], 0.0, 0.5 * tank[2]]
+    bottom = level - density / 1000.0 * size[1]
+    lo = [c[0] - 0.5 * size[0], bottom, c[2] - 0.5 * size[2]]
+    hi = [lo[0] + size[0], bottom + size[1], lo[2] + size[2]]
+    body = {"density": density} | ({"angular_velocity": [0.0, 0.0, spin], "rotation": "z"} if spin else {})
+    return tank_with({"name": "box", "shape": {"type": "box", "lo": lo, "hi": hi}, "body": body}, tank, level, d)
+
+
+def released(density: float, d: float) -> dict:
+    tank = (0.5, 0.6, 0.5)
+    ball = {"name": "ball", "shape": {"type": "sphere", "center": [0.25, 0.3, 0.25], "radius": 0.1}, "body": {"density": density}}
+    return tank_with(ball, tank, 0.55, d)
+
+
+def towed(speed: float, d: float) -> dict:
+    tank = (1.0, 0.45, 0.4)
+    ball = {"name": "ball", "shape": {"type": "sphere", "center": [0.2, 0.2, 0.2], "radius": 0.08},
+            "motion": {"type": "velocity", "velocity": [speed, 0.0, 0.0], "start": 0.3}}
+    return tank_with(ball, tank, 0.4, d)
+
+
+# the roll case's initial rate: a 10° amplitude at the linear estimate's period (0.63 s for this box at 500 kg/m³)
+ROLL_RATE = math.radians(10.0) * 2 * math.pi / 0.634
+BODY_TINY = {"kind": "custom", "spacing": 0.05, "settle_time": 0.004,
+             "container": {"type": "box", "lo": [0, 0, 0], "hi": [0.4, 0.35, 0.3]},
+             "fluids": [{"shape": {"type": "box", "lo": [0, 0, 0], "hi": [0.4, 0.2, 0.3]}}]}
+
+
+def _tiny(solid: dict) -> dict:
+    return BODY_TINY | {"solids": [solid]}
+
+
+TINY_BOX = _tiny({"name": "box", "shape": {"type": "box", "lo": [0.1, 0.15, 0.05], "hi": [0.3, 0.25, 0.25]}, "body": {"density": 500.0}})
+TINY_ROLL = _tiny({"name": "box", "shape": {"type": "box", "lo": [0.1, 0.15, 0.05], "hi": [0.3, 0.25, 0.25]},
+                   "body": {"density": 500.0, "angular_velocity": [0, 0, ROLL_RATE], "rotation": "z"}})
+TINY_BALL = _tiny({"name": "ball", "shape": {"type": "sphere", "center": [0.2, 0.1, 0.15], "radius": 0.06}, "body": {"density": 2000.0}})
+TINY_TOW = _tiny({"name": "ball", "shape": {"type": "sphere", "center": [0.1, 0.1, 0.15], "radius": 0.06},
+                  "motion": {"type": "velocity", "velocity": [0.5, 0.0, 0.0], "start": 0.004}})
+BODY_DT = {"dt": 0.002}
+
+
+def dam_and_box(d: float) -> dict:
+    """A dam break hitting a loose box of 800 kg/m³ standing on the floor, the walls' force measured."""
+    return {"kind": "custom", "spacing": d, "measure_container": True,
+            "container": {"type": "box", "lo": [0, 0, 0], "hi": [1.0, 0.5, 0.2]},
+            "fluids": [{"name": "water", "shape": {"type": "box", "lo": [0, 0, 0], "hi": [0.3, 0.3, 0.2]}}],
+            "solids": [{"name": "box", "shape": {"type": "box", "lo": [0.65, 0.0, 0.05], "hi": [0.75, 0.1, 0.15]},
+                        "body": {"density": 800.0}}]}
+
+
+TINY_DAM_BOX = {"kind": "custom", "spacing": 0.05, "measure_container": True,
+                "container": {"type": "box", "lo": [0, 0, 0], "hi": [0.5, 0.3, 0.2]},
+                "fluids": [{"shape": {"type": "box", "lo": [0, 0, 0], "hi": [0.15, 0.15, 0.2]}}],
+                "solids": [{"name": "box", "shape": {"type": "box", "lo": [0.3, 0.0, 0.05], "hi": [0.4, 0.1, 0.15]},
+                            "body": {"density": 800.0}}]}
+FLOAT_SETTINGS = {"body": "box", "t_end": 2.8, "window": 1.0}
+BODIES = (
+    [Case(f"float_{rho}_d{tag}", "floating_draft", floating_box(rho, d), params=BODY_DT, settings=FLOAT_SETTINGS,
+          small={"scene": TINY_BOX, "settings": {"t_end": 0.02, "window": 0.01}}, estimate_s=60.0 if d < 0.02 else 20.0,
+          about=f"a box of {rho} kg/m³ floats: its draft over its height against {rho / 1000:g}, after its heave decays")
+     for rho in (500, 700) for d, tag in ((0.02, "02"), (0.01, "01"))]
+    + [Case(f"release_{rho}_d{tag}", "released_sphere", released(rho, d), params=BODY_DT, settings={"body": "ball", "span": 0.1},
+            small={"scene": TINY_BALL, "settings": {"span": 0.01}}, estimate_s=30.0 if d < 0.025 else 10.0,
+            about=f"a sphere of {rho} kg/m³ released from rest: its mean acceleration over 0.1 s against (ρs − ρ0)gV/(m + ½ρ0V)")
+       for rho in (2000, 500) for d, tag in ((0.025, "025"), (0.0125, "0125"))]
+    + [Case(f"tow_{str(u).replace('.', '')}_d{tag}", "towed_drag", towed(u, d), params=BODY_DT, settings={"body": "ball", "t_end": 1.2, "window": 0.4},
+            small={"scene": TINY_TOW, "settings": {"t_end": 0.02, "window": 0.01}}, estimate_s=120.0 if d < 0.025 else 30.0,
+            about=f"a sphere towed at {u} m/s: its drag coefficient against the standard curve's {0.47}")
+       for u in (0.25, 0.5) for d, tag in ((0.025, "025"), (0.0125, "0125"))]
+    + [Case(f"roll_500_d{tag}", "roll_period", floating_box(500, d, ROLL_RATE, tank=(0.8, 0.35, 0.3), size=(0.2, 0.1, 0.2)), params=BODY_DT,
+            settings={"body": "box", "t_end": 2.8}, small={"scene": TINY_ROLL, "settings": {"t_end": 0.02}},
+            estimate_s=60.0 if d < 0.02 else 20.0, about="a floating box set rolling by 10°: its roll period against the metacentric estimate")
+       for d, tag in ((0.02, "02"), (0.01, "01"))]
+    + [Case(f"budget_dam_box_d{tag}", "momentum_budget", dam_and_box(d), params=BODY_DT, settings={"body": "box", "t_end": 1.0, "every": 10},
+            small={"scene": TINY_DAM_BOX, "settings": {"t_end": 0.02, "every": 5}}, estimate_s=60.0 if d < 0.02 else 20.0,
+            about="a dam break hitting a loose box: fluid and body momentum against gravity's, the walls' and the contacts' impulses")
+       for d, tag in ((0.02, "02"), (0.01, "01"))]
+)
+
 SUITES: dict[str, list[Case]] = {"paper": PAPER, "pareto": PARETO, "stress": STRESS, "scale": SCALE, "lab": LAB, "accuracy": ACCURACY,
-                                 "defaults": DEFAULTS, "boundary": BOUNDARY}
+                                 "defaults": DEFAULTS, "boundary": BOUNDARY, "bodies": BODIES}
 ABOUT = {
     "paper": "the seed paper's Tables 1–7 and Fig. 3 (the dam break pinned to 12 + 2 iterations; the sphere at rest)",
     "pareto": "run time against error on the sphere and the dam break, per warm start and threshold",
@@ -364,6 +460,7 @@ ABOUT = {
     "defaults": "a job that sets nothing against the former default and filtered started everywhere, settling included",
     "accuracy": "the dam break against Martin & Moyce / Koshizuka & Oka, the hydrostatic column, the force on a sphere, a box and a cylinder against size",
     "boundary": "the force on a sphere, a cube and a cylinder from 2 to 40 spacings deep and one spacing from a wall, per boundary pressure model",
+    "bodies": "moving solids against theory: a floating box's draft and roll period, a released sphere's acceleration, a towed sphere's drag",
 }
 
 

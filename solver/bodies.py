@@ -91,6 +91,7 @@ class Bodies:
                                     rotation=body.rotation, added_mass=body.added_mass * self.rho0 * ms.volume)
             self.solids.append(ms)
         self.time = 0.0
+        self.contact_impulse = np.zeros(3)  # Σ of the impulses the still solids (container included) gave the bodies [N s]
 
     @property
     def dynamic(self) -> bool:
@@ -195,6 +196,8 @@ class Bodies:
         body.apply_impulse(j, p)
         if other is not None:
             other.apply_impulse(-j, p)
+        else:
+            self.contact_impulse += j
 
     # ---------------------------------------------------------------- read-outs
     def record(self) -> dict:

@@ -243,6 +243,8 @@ class SceneDescription(_Strict):
     settle_time: float = Field(0.0, ge=0.0, description="settling phase [s] before force statistics start")
     settle_damping: float = Field(0.0, ge=0.0, lt=1.0, description="fraction of the velocity removed each step of the settling phase")
     track_front: bool = Field(False, description="record the fluid's largest x each step (the dam break's front)")
+    measure_container: bool = Field(False, description="measure the force and torque the fluid exerts on the container too "
+                                    "(force_container_*: the walls' share of a momentum budget)")
 
     @model_validator(mode="before")
     @classmethod

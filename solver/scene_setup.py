@@ -51,14 +51,14 @@ class BuiltScene:
     counts: dict  # lattice, merged (blocks overlapping), inside (solids or outside the tank), too_close; warnings
 
 
-def build_container(shape: Shape, spacing: float, device: str) -> BuiltSolid:
+def build_container(shape: Shape, spacing: float, device: str, measured: bool = False) -> BuiltSolid:
     if isinstance(shape, Box):
         # the walls continue the fluid's lattice half a spacing outside the box; each particle one lattice cell
         pts = sample_box_container(shape.lo, shape.hi, spacing)
         vols = np.full(len(pts), box_cell_volume(shape.lo, shape.hi, spacing))
-        return BuiltSolid("container", "box", shape, pts, False, vols, shape.volume())
+        return BuiltSolid("container", "box", shape, pts, measured, vols, shape.volume())
     pts = shape.sample_surface(spacing, 0.5 * spacing, device)
-    return BuiltSolid("container", "mesh", shape, pts, False, None, shape.volume())
+    return BuiltSolid("container", "mesh", shape, pts, measured, None, shape.volume())
 
 
 def build_solid(spec, spacing: float, device: str, field: str = "solid") -> BuiltSolid:
@@ -117,7 +117,7 @@ def build_scene(desc, device: str = "cpu") -> BuiltScene:
     counts["merged"] = counts["lattice"] - len(fluid)
     solids = [build_solid(s, d, device, f"scene.solids.{i}.shape") for i, s in enumerate(desc.solids)]
     fluid = carve(fluid, tank, [s.shape for s in solids], desc.clearance * d, device, counts)
-    container = build_container(tank, d, device)
+    container = build_container(tank, d, device, desc.measure_container)
     counts["warnings"] = scene_warnings(desc)
     return BuiltScene(fluid, container, solids, tuple(float(v) for v in lo), tuple(float(v) for v in hi), counts)
 

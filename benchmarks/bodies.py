@@ -1,0 +1,193 @@
+"""Measures of moving solids against theory: a floating box's draft, a released sphere's first acceleration, a towed
+sphere's drag coefficient, a floating box's roll period, and the momentum budget of a dam break hitting a loose box.
+The cases are in suites.BODIES; what they found: docs/scenes.md, "Dynamic solids"."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from solver import Simulation, SimulationFailed
+
+from .measures import Context, Metric, job, run_until
+
+G = 9.81
+# the standard drag curve's plateau for a sphere, 10³ < Re < 2·10⁵ (Schiller–Naumann's correlation caps it at 0.44; the
+# measured curve, e.g. White, Fluid Mechanics, Fig. 7.16, reads 0.47 for a smooth sphere in the Newton regime)
+CD_NEWTON = 0.47
+
+
+def _solid(spec: dict, name: str) -> dict:
+    return next(s for s in spec["scene"]["solids"] if s["name"] == name)
+
+
+def _run(spec, ctx, t_end):
+    sim = Simulation(job(spec), device=ctx.device)
+    return sim, run_until(sim, t_end)
+
+
+def _failed(e: SimulationFailed) -> list[Metric]:
+    return [("failed", 1, "", "lower"), ("failed_at_step", e.step, "", "")]
+
+
+def floating_draft(spec: dict, s: dict, ctx: Context) -> list[Metric]:
+    """A box floating level: its draft (the depth of its bottom below the free surface) over its height after its
+    heave decays, mean over the last `window` seconds, against ρ_b/ρ0. The free surface three ways: where the fluid's
+    pressure extrapolates to zero (y + p/(ρ0 g) over the particles 3 d or more from the box, the walls and the
+    surface, at the run's end: the surface the pressure on the box is hydrostatic from), from the fluid's volume
+    (N d³ spread over the tank's floor, less the box's submerged part), and from the top layer of particles."""
+    name = s["body"]
+    solid = _solid(spec, name)
+    lo, hi = np.asarray(solid["shape"]["lo"]), np.asarray(solid["shape"]["hi"])
+    H = hi[1] - lo[1]
+    area_box = (hi[0] - lo[0]) * (hi[2] - lo[2])
+    tank_lo, tank_hi = np.asarray(spec["scene"]["container"]["lo"]), np.asarray(spec["scene"]["container"]["hi"])
+    area = (tank_hi[0] - tank_lo[0]) * (tank_hi[2] - tank_lo[2])
+    d = spec["scene"]["spacing"]
+    try:
+        sim, recs = _run(spec, ctx, s["t_end"])
+    except SimulationFailed as e:
+        return _failed(e)
+    rho0 = sim.rho0
+    window = [r for r in recs if r.time > s["t_end"] - s["window"]]
+    y = np.array([r.bodies[name]["x"][1] for r in window])
+    bottom = y - 0.5 * H
+    volume = np.array([r.fluid for r in window]) * d**3
+    draft_volume = (volume - (bottom - tank_lo[1]) * area) / (area - area_box)
+    snapshot = sim.snapshot()
+    snap = snapshot["x"]
+    centre = y[-1]
+    level = np.max(snap[:, 1])
+    inner = ((np.abs(snap[:, 0] - 0.5 * (lo[0] + hi[0])) > 0.5 * (hi[0] - lo[0]) + 3 * d)
+             & np.all(snap[:, [0, 2]] > tank_lo[[0, 2]] + 3 * d, axis=1) & np.all(snap[:, [0, 2]] < tank_hi[[0, 2]] - 3 * d, axis=1)
+             & (snap[:, 1] > tank_lo[1] + 3 * d) & (snap[:, 1] < level - 3 * d))
+    surface_p = float(np.mean(snap[inner, 1] + snapshot["p"][inner] / (rho0 * G))) if inner.any() else None
+    far = (np.abs(snap[:, 0] - 0.5 * (lo[0] + hi[0])) > 0.5 * (hi[0] - lo[0]) + 3 * d)
+    cols = np.round((snap[far][:, [0, 2]] - tank_lo[[0, 2]]) / d).astype(int)
+    tops = {}
+    for (i, k), h in zip(map(tuple, cols), snap[far][:, 1]):
+        tops[(i, k)] = max(tops.get((i, k), -1e9), h)
+    draft_layer = float(np.mean(list(tops.values()))) + 0.5 * d - (centre - 0.5 * H) if tops else None
+    expected = solid["body"]["density"] / rho0
+    fy = np.array([r.forces[name][1] for r in window])
+    weight = solid["body"]["density"] * H * area_box * G
+    out = [("draft_over_height_expected", expected, "", ""), ("draft_over_height_from_volume", float(draft_volume.mean() / H), "", ""),
+           ("heave_std_over_height", float(y.std() / H), "", "lower"), ("fy_mean_over_weight", float(fy.mean() / weight), "", ""),
+           ("failed", 0, "", "lower")]
+    if surface_p is not None:  # fluid 3 d or more from the box, the walls and the surface
+        ratio = (surface_p - (centre - 0.5 * H)) / H
+        out += [("draft_over_height", ratio, "", ""), ("draft_error", ratio / expected - 1.0, "", "lower")]
+    if draft_layer is not None:
+        out.append(("draft_over_height_from_top_layer", float(draft_layer / H), "", ""))
+    return out
+
+
+def released_sphere(spec: dict, s: dict, ctx: Context) -> list[Metric]:
+    """A sphere released from rest when the settling ends: its mean vertical acceleration over the first `span` seconds
+    (the slope of its velocity) against (ρ_s − ρ0) g V / (m + ½ ρ0 V), the inviscid start with the added mass of a sphere."""
+    name = s["body"]
+    solid = _solid(spec, name)
+    settle = spec["scene"]["settle_time"]
+    try:
+        sim, recs = _run(spec, ctx, settle + s["span"] + 1e-9)
+    except SimulationFailed as e:
+        return _failed(e)
+    rho_s, rho0 = solid["body"]["density"], sim.rho0
+    after = [r for r in recs if r.time > settle + 1e-9]
+    t = np.array([r.time - r.dt for r in after])  # the pose is the step's start
+    v = np.array([r.bodies[name]["v"][1] for r in after])
+    slope = float(np.polyfit(t, v, 1)[0])
+    expected = (rho_s - rho0) * (-G) / (rho_s + 0.5 * rho0)
+    return [("acceleration", slope, "m/s²", ""), ("acceleration_expected", expected, "m/s²", ""),
+            ("acceleration_error", slope / expected - 1.0, "", "lower"), ("failed", 0, "", "lower")]
+
+
+def towed_drag(spec: dict, s: dict, ctx: Context) -> list[Metric]:
+    """A sphere towed at a constant speed U: its drag coefficient C_d = −F_x / (½ ρ0 U² π R²), the mean over the last
+    `window` seconds, against the standard curve's plateau (CD_NEWTON)."""
+    name = s["body"]
+    solid = _solid(spec, name)
+    U = solid["motion"]["velocity"][0]
+    R = solid["shape"]["radius"]
+    try:
+        sim, recs = _run(spec, ctx, s["t_end"])
+    except SimulationFailed as e:
+        return _failed(e)
+    window = [r for r in recs if r.time > s["t_end"] - s["window"]]
+    fx = np.array([r.forces[name][0] for r in window])
+    cd = float(-fx.mean() / (0.5 * sim.rho0 * U * U * math.pi * R * R))
+    return [("drag_coefficient", cd, "", ""), ("drag_coefficient_reference", CD_NEWTON, "", ""),
+            ("drag_over_reference", cd / CD_NEWTON, "", ""), ("drag_std_over_mean", float(fx.std() / abs(fx.mean())), "", "lower"),
+            ("failed", 0, "", "lower")]
+
+
+def roll_period(spec: dict, s: dict, ctx: Context) -> list[Metric]:
+    """A floating box set rolling about z when the settling ends (its initial roll rate): the period of its roll angle
+    (between up-crossings of zero) against the linear metacentric estimate 2π √(I_zz / (m g GM)), GM = B²/(12 T) − (H − T)/2
+    for a box of beam B, height H and draft T (no added inertia), and whether it comes back upright."""
+    name = s["body"]
+    solid = _solid(spec, name)
+    lo, hi = np.asarray(solid["shape"]["lo"]), np.asarray(solid["shape"]["hi"])
+    B, H = hi[0] - lo[0], hi[1] - lo[1]
+    settle = spec["scene"]["settle_time"]
+    try:
+        sim, recs = _run(spec, ctx, s["t_end"])
+    except SimulationFailed as e:
+        return _failed(e)
+    rho = solid["body"]["density"] / sim.rho0
+    T = rho * H
+    gm = B * B / (12 * T) - 0.5 * (H - T)
+    estimate = 2 * math.pi * math.sqrt((B * B + H * H) / 12 / (G * gm))
+    after = [r for r in recs if r.time > settle + 1e-9]
+    t = np.array([r.time - r.dt for r in after])
+    q = np.array([r.bodies[name]["q"] for r in after])
+    angle = 2 * np.arctan2(q[:, 3], q[:, 0])
+    up = np.nonzero((angle[:-1] < 0) & (angle[1:] >= 0))[0]
+    crossings = t[up] - angle[up] * (t[up + 1] - t[up]) / (angle[up + 1] - angle[up])
+    late = angle[t > t[-1] - s.get("tail", 0.5)]
+    out = [("roll_period_linear_estimate", estimate, "s", ""), ("roll_amplitude_deg", float(np.degrees(np.abs(angle).max())), "deg", ""),
+           ("roll_late_amplitude_deg", float(np.degrees(np.abs(late).max())), "deg", ""),
+           ("roll_periods_seen", max(0, len(crossings) - 1), "", ""), ("failed", 0, "", "lower")]
+    if len(crossings) >= 2:  # a whole period seen
+        period = float(np.mean(np.diff(crossings)))
+        out += [("roll_period", period, "s", ""), ("roll_period_over_estimate", period / estimate, "", "")]
+    return out
+
+
+def momentum_budget(spec: dict, s: dict, ctx: Context) -> list[Metric]:
+    """Fluid and bodies together against the impulses from outside: gravity, the container's push on the fluid (the
+    reaction of the force measured on it, `measure_container`) and the contacts of bodies with still solids. The
+    residual P(t) − P(0) − I(t), checked every `every` steps, as its largest share of the largest momentum reached per
+    axis; the put-backs of fluid behind declared surfaces, which change momentum unmeasured, counted beside it."""
+    name = s["body"]
+    sim = Simulation(job(spec), device=ctx.device)
+    g = np.asarray(sim.model.gravity)
+    m = sim.model.mass
+    body = next(b for b in sim.bodies.solids if b.name == name).body
+
+    def momentum():
+        return m * sim.snapshot()["v"].astype(np.float64).sum(0) + body.mass * body.v
+
+    p0, impulse = momentum(), np.zeros(3)
+    residual, reached, put_back = [], [], 0
+    try:
+        while sim.time < s["t_end"] - 1e-9:
+            r = sim.step()
+            impulse += r.dt * ((r.fluid * m + body.mass) * g - np.asarray(r.forces["container"]))
+            put_back += r.past_walls + r.inside_solids
+            if r.step % s["every"] == 0:
+                p = momentum() - p0
+                residual.append(p - impulse - sim.bodies.contact_impulse)
+                reached.append(np.abs(p))
+    except SimulationFailed as e:
+        return _failed(e)
+    residual, reached = np.abs(np.array(residual)), np.array(reached).max(0)
+    worst = residual.max(0) / np.maximum(reached, 1e-30)
+    return [("residual_x_over_max_momentum", float(worst[0]), "", "lower"), ("residual_y_over_max_momentum", float(worst[1]), "", "lower"),
+            ("max_momentum_x", float(reached[0]), "N s", ""), ("max_momentum_y", float(reached[1]), "N s", ""),
+            ("body_travel_x", float(body.x[0] - sim.bodies.solids[0].c0[0]), "m", ""), ("put_backs", put_back, "", ""),
+            ("lost", r.lost, "particles", ""), ("failed", 0, "", "lower")]
+
+
+MEASURES = {"momentum_budget": momentum_budget, "floating_draft": floating_draft, "released_sphere": released_sphere, "towed_drag": towed_drag, "roll_period": roll_period}

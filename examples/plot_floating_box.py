@@ -25,7 +25,7 @@ def main(series: str, out: str) -> None:
     depth = [draft(float(r["body_box_y"]) - HEIGHT / 2, int(r["fluid"])) / HEIGHT for r in rows]
     weight = DENSITY * BOX_AREA * HEIGHT * 9.81
     fig, (a, b) = plt.subplots(1, 2, figsize=(9, 3.4))
-    a.plot(t, depth, label="draft / height")
+    a.plot(t, depth, label="draft / height (surface from the volume N d³)")
     a.axhline(DENSITY / 1000.0, color="k", lw=0.8, ls="--", label="ρ_b / ρ0")
     a.set_xlabel("time [s]")
     a.set_ylabel("draft / box height")

@@ -123,3 +123,19 @@ def test_a_body_resumes_from_its_checkpoint():
     again = Simulation({"scene": scene, "params": {"dt": 0.002}}, device="cpu", checkpoint=ck)
     a, b = sim.step(), again.step()
     assert a.bodies["ball"] == b.bodies["ball"]
+
+
+@pytest.mark.slow
+def test_the_dam_break_with_objects_example_runs_and_carries_its_bodies():
+    from pathlib import Path
+
+    import yaml
+
+    spec = yaml.safe_load((Path(__file__).parents[1] / "examples" / "dam_break_objects.yaml").read_text())
+    spec["scene"]["spacing"] = 0.1
+    sim = Simulation(spec, device="cpu")
+    recs = [sim.step() for _ in range(350)]
+    sphere = [r.bodies["sphere"] for r in recs]
+    assert sphere[-1]["x"][1] < 2.0 - 0.3  # it fell into the water
+    assert recs[-1].bodies["cylinder"]["x"][0] != 1.35 or recs[-1].bodies["sphere"]["x"][0] != 1.65  # carried sideways
+    assert all(np.isfinite(r.max_speed) for r in recs) and recs[-1].lost == 0

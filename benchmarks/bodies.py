@@ -10,6 +10,8 @@ import numpy as np
 
 from solver import Simulation, SimulationFailed
 
+from .cases import merged
+from .harness import time_steps
 from .measures import Context, Metric, job, run_until
 
 G = 9.81
@@ -99,8 +101,11 @@ def released_sphere(spec: dict, s: dict, ctx: Context) -> list[Metric]:
     v = np.array([r.bodies[name]["v"][1] for r in after])
     slope = float(np.polyfit(t, v, 1)[0])
     expected = (rho_s - rho0) * (-G) / (rho_s + 0.5 * rho0)
+    # the added-mass coefficient that acceleration implies: a = (ρs − ρ0)(−g) / (ρs + C ρ0)
+    implied = ((rho_s - rho0) * (-G) / slope - rho_s) / rho0
     return [("acceleration", slope, "m/s²", ""), ("acceleration_expected", expected, "m/s²", ""),
-            ("acceleration_error", slope / expected - 1.0, "", "lower"), ("failed", 0, "", "lower")]
+            ("acceleration_error", slope / expected - 1.0, "", "lower"), ("added_mass_coefficient_implied", implied, "", ""),
+            ("failed", 0, "", "lower")]
 
 
 def towed_drag(spec: dict, s: dict, ctx: Context) -> list[Metric]:
@@ -170,7 +175,7 @@ def momentum_budget(spec: dict, s: dict, ctx: Context) -> list[Metric]:
         return m * sim.snapshot()["v"].astype(np.float64).sum(0) + body.mass * body.v
 
     p0, impulse = momentum(), np.zeros(3)
-    residual, reached, put_back = [], [], 0
+    residual, reached, put_back, clean = [], [], 0, 0  # clean: the checks before the first put-back
     try:
         while sim.time < s["t_end"] - 1e-9:
             r = sim.step()
@@ -180,14 +185,45 @@ def momentum_budget(spec: dict, s: dict, ctx: Context) -> list[Metric]:
                 p = momentum() - p0
                 residual.append(p - impulse - sim.bodies.contact_impulse)
                 reached.append(np.abs(p))
+                clean += put_back == 0
     except SimulationFailed as e:
         return _failed(e)
     residual, reached = np.abs(np.array(residual)), np.array(reached).max(0)
     worst = residual.max(0) / np.maximum(reached, 1e-30)
-    return [("residual_x_over_max_momentum", float(worst[0]), "", "lower"), ("residual_y_over_max_momentum", float(worst[1]), "", "lower"),
+    out = []
+    if clean:  # before any fluid was put back behind a declared surface (which changes momentum unmeasured)
+        early = residual[:clean].max(0) / np.maximum(reached, 1e-30)
+        out += [("residual_x_over_max_momentum_before_put_backs", float(early[0]), "", "lower"),
+                ("residual_y_over_max_momentum_before_put_backs", float(early[1]), "", "lower"),
+                ("last_check_before_put_backs", clean * s["every"] * spec["params"]["dt"], "s", "")]
+    return out + [("residual_x_over_max_momentum", float(worst[0]), "", "lower"), ("residual_y_over_max_momentum", float(worst[1]), "", "lower"),
             ("max_momentum_x", float(reached[0]), "N s", ""), ("max_momentum_y", float(reached[1]), "N s", ""),
             ("body_travel_x", float(body.x[0] - sim.bodies.solids[0].c0[0]), "m", ""), ("put_backs", put_back, "", ""),
             ("lost", r.lost, "particles", ""), ("failed", 0, "", "lower")]
 
 
-MEASURES = {"momentum_budget": momentum_budget, "floating_draft": floating_draft, "released_sphere": released_sphere, "towed_drag": towed_drag, "roll_period": roll_period}
+def moving_cost(spec: dict, s: dict, ctx: Context) -> list[Metric]:
+    """What moving solids cost a step: the scene as it is (its solids still) against the same scene with every solid on
+    a motion that stays put (the same physics bit for bit on the CPU: only the placement, the re-sort, the velocity
+    reads and the host's pose update differ). Device time per step (median over repeats), wall time per step, and on
+    the CPU the neighbour phase (where the placement runs)."""
+    still, moved = merged(spec, {}), merged(spec, {})
+    bare = [{k: v for k, v in x.items() if k not in ("motion", "body")} for x in spec["scene"]["solids"]]
+    still["scene"]["solids"] = bare
+    moved["scene"]["solids"] = [x | {"motion": {"type": "velocity"}} for x in bare]
+    out = []
+    timing = {}
+    for label, sp in (("still", still), ("moving", moved)):
+        sim = Simulation(job(sp), device=ctx.device)
+        t = time_steps(sim, ctx.device, s["steps"], s["warmup"], s["repeats"])
+        timing[label] = t
+        out += [(f"ms_per_step_{label}", t.ms_per_step, "ms", "lower"), (f"wall_ms_per_step_{label}", t.batch_ms_per_step, "ms", "lower")]
+        if not ctx.device.startswith("cuda"):
+            out.append((f"ms_neighbors_{label}", float(np.median([r.ms_phase.get("neighbors", 0.0) for r in t.records])), "ms", "lower"))
+        out.append((f"boundary_particles_{label}", sim.n_boundary, "", ""))
+    out += [("moving_over_still", timing["moving"].ms_per_step.value / timing["still"].ms_per_step.value, "", "lower"),
+            ("moving_solids", len(moved["scene"]["solids"]), "", "")]
+    return out
+
+
+MEASURES = {"moving_cost": moving_cost, "momentum_budget": momentum_budget, "floating_draft": floating_draft, "released_sphere": released_sphere, "towed_drag": towed_drag, "roll_period": roll_period}

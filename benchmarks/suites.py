@@ -411,6 +411,15 @@ TINY_TOW = _tiny({"name": "ball", "shape": {"type": "sphere", "center": [0.1, 0.
 BODY_DT = {"dt": 0.002}
 
 
+def spheres_in_paper_tank(n: int) -> dict:
+    """The paper's sphere tank (2.5 × 3 × 2.5 m, filled to 2.5 m, d = 0.05) with n spheres of 0.3 m side by side."""
+    xs = [1.25] if n == 1 else [0.55 + 1.4 * k / (n - 1) for k in range(n)]
+    solids = [{"name": f"sphere{k}", "shape": {"type": "sphere", "center": [x, 1.25, 1.25], "radius": 0.3 if n == 1 else 0.15}}
+              for k, x in enumerate(xs)]
+    return {"kind": "custom", "spacing": 0.05, "container": {"type": "box", "lo": [0, 0, 0], "hi": [2.5, 3.0, 2.5]},
+            "fluids": [{"name": "water", "shape": {"type": "box", "lo": [0, 0, 0], "hi": [2.5, 2.5, 2.5]}}], "solids": solids}
+
+
 def dam_and_box(d: float) -> dict:
     """A dam break hitting a loose box of 800 kg/m³ standing on the floor, the walls' force measured."""
     return {"kind": "custom", "spacing": d, "measure_container": True,
@@ -443,6 +452,13 @@ BODIES = (
             settings={"body": "box", "t_end": 2.8}, small={"scene": TINY_ROLL, "settings": {"t_end": 0.02}},
             estimate_s=60.0 if d < 0.02 else 20.0, about="a floating box set rolling by 10°: its roll period against the metacentric estimate")
        for d, tag in ((0.02, "02"), (0.01, "01"))]
+    + [Case("cost_one_sphere_d025", "moving_cost", towed(0.0, 0.025) | {"settle_time": 0.0}, params=BODY_DT,
+            settings={"steps": 30, "warmup": 5, "repeats": 3}, small={"scene": TINY_TOW, "settings": {"steps": 2, "warmup": 1, "repeats": 1}},
+            estimate_s=20.0, about="the step with its one solid still against the same solid on a motion that stays put (CPU size)")]
+    + [Case(f"cost_{n}_spheres_paper_tank", "moving_cost", spheres_in_paper_tank(n), params=BODY_DT,
+            settings={"steps": 50, "warmup": 10, "repeats": 3}, small={"scene": TINY_TOW, "settings": {"steps": 2, "warmup": 1, "repeats": 1}},
+            estimate_s=40.0, about=f"the paper's tank at d = 0.05 with {n} sphere(s) still against the same on a motion that stays put (GPU size)")
+       for n in (1, 4)]
     + [Case(f"budget_dam_box_d{tag}", "momentum_budget", dam_and_box(d), params=BODY_DT, settings={"body": "box", "t_end": 1.0, "every": 10},
             small={"scene": TINY_DAM_BOX, "settings": {"t_end": 0.02, "every": 5}}, estimate_s=60.0 if d < 0.02 else 20.0,
             about="a dam break hitting a loose box: fluid and body momentum against gravity's, the walls' and the contacts' impulses")

@@ -104,7 +104,12 @@ def sample_sphere(center, radius: float, spacing: float, offset: float = 0.0) ->
 
 @wp.kernel
 def _kernel_sum(
-    x: wp.array(dtype=wp.vec3d), grid: wp.uint64, h: float, out: wp.array(dtype=wp.float64)
+    # In:
+    x: wp.array(dtype=wp.vec3d),
+    grid: wp.uint64,
+    h: float,
+    # Out:
+    out: wp.array(dtype=wp.float64),
 ):
     i = wp.tid()
     p = x[i]

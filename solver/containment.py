@@ -22,8 +22,8 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from .dfsph_kernels import PARTIALS
 from .neighbors import make_layout_funcs, make_nb_funcs
+from .phases.basis import PARTIALS
 from .stats import Counters
 
 # a put-back lands this many spacings inside the fluid's side of the surface: far above fp32 rounding at scene scales
@@ -155,7 +155,9 @@ def make_contain_kernel(dtype, layout: str, features, cg, box_container: bool, n
         reach: float,
         # State in:
         n_active: wp.array(dtype=wp.int32),
+        # Data in:
         nb: S,
+        # In:
         dt: dtype,
         # Out:
         x: wp.array(dtype=xvec),
@@ -269,7 +271,8 @@ def make_contain_kernel(dtype, layout: str, features, cg, box_container: bool, n
 
 
 class Containment:
-    """The put-back pass of one simulation: its kernel, the declared surfaces on the device, the step's counters."""
+    """The put-back pass of one simulation: its kernel and the declared surfaces on the device (the step's counters
+    are `Data.contained` and `Data.penetration`)."""
 
     def __init__(self, barriers: Barriers, dtype, layout: str, features, cg, device: str):
         self.barriers, self.dtype, self.device = barriers, dtype, device
@@ -282,16 +285,9 @@ class Containment:
         self.mesh_ids = wp.array([q.mesh.id for q, _ in b.meshes] or [0], dtype=wp.uint64, device=device)
         self.mesh_origin = wp.array([q.origin for q, _ in b.meshes] or [(0.0, 0.0, 0.0)], dtype=wp.vec3d, device=device)
         self.mesh_inside = wp.array([int(inside) for _, inside in b.meshes] or [0], dtype=wp.int32, device=device)
-        self.counts = wp.zeros(2, dtype=wp.int32, device=device)
-        self.penetration = wp.zeros(PENETRATION_SLOTS, dtype=wp.float32, device=device)
-
-    def reset(self) -> None:
-        """Zero the step's counters (a step's first launches)."""
-        self.counts.zero_()
-        self.penetration.zero_()
 
     def args(self) -> dict:
         b, T = self.barriers, self.dtype
         return dict(box_lo=self.box_lo, box_hi=self.box_hi, analytic=self.analytic, n_analytic=len(b.analytic),
                     meshes=self.mesh_ids, mesh_origin=self.mesh_origin, mesh_inside=self.mesh_inside, n_meshes=len(b.meshes),
-                    inset=T(b.inset), reach=float(b.reach), counts=self.counts, penetration=self.penetration)
+                    inset=T(b.inset), reach=float(b.reach))

@@ -1,11 +1,14 @@
-"""`DFSPHSolver`: one DFSPH time step over a `Model` and a `State` (the algorithm: docs/algorithm.md).
+"""`DFSPHSolver`: one DFSPH time step of a `State` over a `Model`, with its scratch in a `Data` (the algorithm:
+docs/algorithm.md; the kernel layer: docs/solver.md).
 
-`enqueue_step` launches, in order and with no host read (what a CUDA graph captures):
+`step` launches, in order and with no host read (what a CUDA graph captures):
 
     find_neighbors → density_and_alpha → solve_divergence → non_pressure_forces → solve_density → integrate
     → contain → gather_stats
 
 Each solve is `warm start → loop { apply pressure, source and error, stop test on the device }` (`_solve`).
+The solver holds only what its backend and model fix (kernels, the put-back pass): one solver steps any State of
+its model, each with a Data of its own.
 """
 
 from __future__ import annotations
@@ -14,12 +17,13 @@ from dataclasses import dataclass
 
 import warp as wp
 
-from .config import JobSpec, SolverParams
+from .config import SolverParams
 from .containment import Containment
-from .dfsph_kernels import FORCE_SLOTS, PARTIALS, SKIP_NEVER, BoundaryPressure, make_dfsph_kernels
 from .launch import launch, launch_tiled
-from .neighbors import make_nb_struct, make_neighbor_kernels
-from .stats import make_stats_struct
+from .neighbors import make_neighbor_kernels
+from .phases import density, forces, motion, pressure, report, sort
+from .phases.basis import KernelSpec
+from .phases.pressure import SKIP_NEVER
 from .storage import storage_for
 from .warm_start import WARM_CLAMP_DENSITY, WARM_CLAMP_DIVERGENCE, WarmStart, warm_start_for
 
@@ -35,7 +39,7 @@ class SolveSpec:
 
     name: str  # "density" or "divergence"
     store: str  # the State array of its warm-start store
-    kappa: str  # the State array it sums its κ/ρ in
+    kappa: str  # the Data array it sums its κ/ρ in
     clamp: float  # SPlisHSPlasH's warm-start clamp, in the store's units
     threshold: str  # the SolverParams fields of its stop test
     min_iterations: str
@@ -57,57 +61,40 @@ class Timer:
         pass
 
 
+class Kernels:
+    """Every kernel of one `KernelSpec`, by phase (each cached in its module: built once per feature set)."""
+
+    def __init__(self, k: KernelSpec):
+        self.density_alpha = density.density_alpha(k, False)
+        self.density_alpha_mask = density.density_alpha(k, True)
+        self.divergence_source = pressure.source(k, False)
+        self.density_source = pressure.source(k, True)
+        self.apply_pressure = pressure.apply_pressure(k)
+        self.warm_start_kr = pressure.warm_start_kr(k)
+        self.zero_kappa = pressure.zero_kappa(k)
+        self.store_kappa = pressure.store_kappa(k)
+        self.solver_condition = pressure.solver_condition(k)
+        self.non_pressure = forces.non_pressure(k)
+        self.integrate = motion.integrate(k)
+        self.reorder = sort.reorder(k)
+        self.reorder_back = sort.reorder_back(k)
+        self.gather_stats = report.gather_stats(k)
+        self.pressure_of = report.pressure_of(k)
+
+
 class DFSPHSolver:
-    def __init__(self, spec: JobSpec, model, state, setup):
-        self.spec, self.model, self.state, self.setup = spec, model, state, setup
-        self.stepped = False  # whether a step has been enqueued: the pressure read-out needs one
-        self.backend = b = spec.backend
-        self.device = dev = model.device
-        self.block_dim = b.codegen.block_dim
-        self.storage = storage_for(b)
-        n = state.capacity
-        self.storage.allocate(n, dev)
-        self.kernels = make_dfsph_kernels(model.dtype, model.has_boundary, model.n_probed, model.viscosity > 0.0, model.features,
-                                          b.codegen, BoundaryPressure.of(spec.physics))
-        self.nk = make_neighbor_kernels(model.dtype, b.curve, b.curve_table, model.features.perm, b.layout,
-                                        b.neighbor_order == "sorted", b.codegen)
-        # the solvers' scratch: partial sums and maxima, per-solve counters, the measured forces and the step's stats
-        self.speed_front = wp.zeros(2 * PARTIALS, dtype=wp.float32, device=dev)
-        # the front's partial maxima start below any coordinate (a scene may lie at negative x)
-        self.front_partials = self.speed_front[PARTIALS:]
-        self.containment = Containment(model.barriers, model.dtype, b.layout, model.features, b.codegen, dev)
-        self.err_sum = wp.zeros(PARTIALS, dtype=wp.float64, device=dev)
-        self.iterations = {k: wp.zeros(1, dtype=wp.int32, device=dev) for k in ("density", "divergence")}
-        self.go_on = {k: wp.zeros(1, dtype=wp.int32, device=dev) for k in ("density", "divergence")}
-        self.error = {k: wp.zeros(1, dtype=wp.float64, device=dev) for k in ("density", "divergence")}
-        self.overflow = wp.zeros(2, dtype=wp.int32, device=dev)  # largest list count beyond its slots: [0] fluid, [1] boundary
-        # per probed solid s: FORCE_SLOTS partial sums of its force [N], then as many of its torque about the origin [N·m]
-        self.force = wp.zeros(2 * max(1, model.n_probed) * FORCE_SLOTS, dtype=wp.vec3d, device=dev)
-        self.Stats = make_stats_struct(model.n_probed)
-        self.stats = wp.zeros(1, dtype=self.Stats, device=dev)
-        self.nb = self._neighborhood()
+    def __init__(self, model, backend):
+        self.model, self.backend = model, backend
+        self.device = model.device
+        self.block_dim = backend.codegen.block_dim
+        self.storage = storage_for(backend)
+        self.kernels = Kernels(KernelSpec.of(model, backend))
+        self.nk = make_neighbor_kernels(model.dtype, backend.curve, backend.curve_table, model.features.perm, backend.layout,
+                                        backend.neighbor_order == "sorted", backend.codegen)
+        self.containment = Containment(model.barriers, model.dtype, backend.layout, model.features, backend.codegen, self.device)
 
-    def _neighborhood(self):
-        """The struct every neighbour loop reads: lists, cell ranges, permutation, grid, kernel table."""
-        m, s, st, g = self.model, self.state, self.storage, self.model.grid
-        nb = make_nb_struct(m.dtype)()
-        nb.capacity = s.capacity
-        nb.nbr, nb.nbr_count, nb.bnbr, nb.bnbr_count = st.nbr, st.nbr_count, st.bnbr, st.bnbr_count
-        nb.cell_start, nb.cell_count, nb.perm, nb.keys = s.cell_start, s.cell_count, s.perm, s.keys
-        nb.b_start, nb.b_count, nb.key_table, nb.ktab = m.b_start, m.b_count, m.key_table, m.ktab
-        nb.origin = m.vec3(*g.origin)
-        nb.inv_cell = m.dtype(1.0 / g.cell)
-        nb.dims = wp.vec3i(*g.dims)
-        nb.cp = wp.vec4i(*g.cp)
-        nb.n_keys = g.n_keys
-        nb.h2 = m.dtype(m.h * m.h)
-        return nb
-
-    def _launch(self, name: str, **args):
-        self._launch_kernel(self.kernels[name], **args)
-
-    def _launch_kernel(self, kernel, **args):
-        launch(kernel, self.state.capacity, self.device, self.block_dim, **args)
+    def _launch(self, kernel, state, **args):
+        launch(kernel, state.capacity, self.device, self.block_dim, **args)
 
     def fused_divergence_mask(self, p: SolverParams) -> bool:
         """Whether the density/α pass also computes the splishsplash divergence warm start's mask."""
@@ -115,50 +102,51 @@ class DFSPHSolver:
                 and warm_start_for(p).only_compressed)
 
     # ---------------------------------------------------------------- the step
-    def enqueue_step(self, p: SolverParams, dt: float, settling: bool, timer: Timer = Timer()) -> None:
+    def step(self, state, data, p: SolverParams, dt: float, settling: bool = False, timer: Timer = Timer()) -> None:
         """Every launch of one step, in order, with no host read: what a CUDA graph captures."""
         if settling and p.settle_warm_start == "off":
             p = p.model_copy(update={"warm_start": "off"})
         ws = warm_start_for(p)
-        self.stepped = True
-        self.force.zero_()
-        self.speed_front.zero_()
-        self.front_partials.fill_(FRONT_START)
-        self.containment.reset()
+        data.stepped = True
+        data.force.zero_()
+        data.speed_front.zero_()
+        data.front_partials.fill_(FRONT_START)
+        data.contained.zero_()
+        data.penetration.zero_()
         timer.start()
-        self.find_neighbors()
+        self.find_neighbors(state, data)
         timer.mark(0)
-        self.density_and_alpha(p)
+        self.density_and_alpha(state, data, p)
         timer.mark(1)
-        self.solve_divergence(p, ws, dt)
+        self.solve_divergence(state, data, p, ws, dt)
         timer.mark(2)
-        self.non_pressure_forces(dt, settling)
+        self.non_pressure_forces(state, data, dt, settling)
         timer.mark(3)
-        self.solve_density(p, ws, dt)
+        self._solve(DENSITY, state, data, dt, p, ws)
         timer.mark(4)
-        self.integrate(dt)
-        self.contain(dt)
+        self.integrate(state, data, dt)
+        self.contain(state, data, dt)
         timer.mark(5)
-        self.gather_stats()
+        self.gather_stats(state, data)
 
-    def find_neighbors(self) -> None:
+    def find_neighbors(self, state, data) -> None:
         """Index pass, sort (every `sort_every` steps, or a shuffle for the random curve), then the lists."""
-        g, nk, dev, n, nb, s = self.model.grid, self.nk, self.device, self.state.capacity, self.nb, self.state
+        g, nk, dev, n, s, d = self.model.grid, self.nk, self.device, state.capacity, state, data
         b = self.backend
         random = b.curve == "random"
         if random or b.sort_every > 1:
-            launch(nk["sort_tick"], 1, dev, every=b.sort_every, state=s.sort_state, cond=s.sort_cond)
+            launch(nk["sort_tick"], 1, dev, every=b.sort_every, state=s.step_count, cond=d.sort_cond)
 
         def index_pass(kernel):
-            s.cell_count.zero_()
-            launch(nk[kernel], n, dev, self.block_dim, x=s.x, n_active=s.n_active, nb=nb, state=s.sort_state,
-                   keys=s.keys, rank=s.rank, cell_count=s.cell_count, flags=s.flags)
-            wp.utils.array_scan(s.cell_count, s.cell_start, inclusive=False)
-            launch(nk["scatter_perm"], n, dev, self.block_dim, keys=s.keys, rank=s.rank, cell_start=s.cell_start, n_keys=g.n_keys,
-                   perm=s.perm, n_active=s.n_active)
+            d.cell_count.zero_()
+            launch(nk[kernel], n, dev, self.block_dim, x=s.x, n_active=s.n_active, nb=d.nb, state=s.step_count,
+                   keys=d.keys, rank=d.rank, cell_count=d.cell_count, flags=s.flags)
+            wp.utils.array_scan(d.cell_count, d.cell_start, inclusive=False)
+            launch(nk["scatter_perm"], n, dev, self.block_dim, keys=d.keys, rank=d.rank, cell_start=d.cell_start, n_keys=g.n_keys,
+                   perm=d.perm, n_active=s.n_active)
 
         def gather():
-            s.reorder(self.kernels, g.n_keys, dev, self.block_dim)
+            self.gather(state, data)
 
         if random:
             index_pass("assign_random")  # random buckets: the gather shuffles the data (and compacts the lost)
@@ -170,141 +158,133 @@ class DFSPHSolver:
         else:
             index_pass("assign_cells")
             # no scan or allocation inside: a conditional node of the step's graph on CUDA
-            wp.capture_if(s.sort_cond, on_true=gather)
-        self.storage.build(nk, self.model, s, nb, self.overflow, dev, self.block_dim)
+            wp.capture_if(d.sort_cond, on_true=gather)
+        self.storage.build(self.nk, self.model, state, data, dev, self.block_dim)
 
-    def density_and_alpha(self, p: SolverParams) -> None:
+    def gather(self, state, data) -> None:
+        """Gather every travelling array along `perm` (which becomes the identity) and compact the lost to the tail."""
+        s, d, k = state, data, self.kernels
+        self._launch(k.reorder, s, x=s.x, v=s.v, ks=s.ks, kvs=s.kvs, pid=s.pid, keys=d.keys, cell_start=d.cell_start,
+                     n_keys=self.model.grid.n_keys, perm=d.perm, x2=d.x2, v2=d.v2, ks2=d.ks2, kvs2=d.kvs2, pid2=d.pid2,
+                     keys2=d.rank, n_active=s.n_active)
+        # copied back rather than swapped, so the buffers keep their addresses (a captured graph stays valid)
+        self._launch(k.reorder_back, s, x2=d.x2, v2=d.v2, ks2=d.ks2, kvs2=d.kvs2, pid2=d.pid2, keys2=d.rank,
+                     x=s.x, v=s.v, ks=s.ks, kvs=s.kvs, pid=s.pid, keys=d.keys)
+
+    def density_and_alpha(self, state, data, p: SolverParams) -> None:
         """ρ and α/ρ of every particle (and, fused, the divergence warm start's mask)."""
-        m, s = self.model, self.state
-        T = m.dtype
-        self._launch("density_alpha_mask" if self.fused_divergence_mask(p) else "density_alpha",
-                     mass=T(m.mass), h=T(m.h), bx=m.bx, bpsi=m.bpsi, x=s.x, n_active=s.n_active, nb=self.nb,
-                     rho=s.rho, a=s.a, v=s.v, src=s.src)
+        m, s, d, T = self.model, state, data, self.model.dtype
+        kernel = self.kernels.density_alpha_mask if self.fused_divergence_mask(p) else self.kernels.density_alpha
+        self._launch(kernel, s, mass=T(m.mass), h=T(m.h), bx=m.bx, bpsi=m.bpsi, x=s.x, n_active=s.n_active, nb=d.nb,
+                     rho=d.rho, a=d.a, v=s.v, src=d.src)
 
-    def solve_divergence(self, p: SolverParams, ws: WarmStart, dt: float) -> None:
+    def solve_divergence(self, state, data, p: SolverParams, ws: WarmStart, dt: float) -> None:
         """Make the velocity field divergence-free (Dρ/Dt = 0), or only zero its report when switched off."""
         if p.divergence_solver:
-            self._solve(DIVERGENCE, dt, p, ws)
+            self._solve(DIVERGENCE, state, data, dt, p, ws)
         else:
-            self.iterations["divergence"].zero_()
-            self.error["divergence"].zero_()
-            self.state.kappa_divergence.zero_()  # the sort wrote its buffer; the read-out adds it
+            data.iterations["divergence"].zero_()
+            data.error["divergence"].zero_()
+            data.kappa_divergence.zero_()  # the sort wrote its buffer; the read-out adds it
 
-    def non_pressure_forces(self, dt: float, settling: bool) -> None:
+    def non_pressure_forces(self, state, data, dt: float, settling: bool) -> None:
         """Gravity and XSPH viscosity (and the settling phase's damping) into the velocities."""
-        m, s = self.model, self.state
-        T = m.dtype
-        v_out = s.sorted["v"]
-        self._launch("non_pressure", mass=T(m.mass), h=T(m.h), x=s.x, v=s.v, rho=s.rho, n_active=s.n_active, nb=self.nb,
-                     gravity=m.vec3(*m.gravity), visc=T(m.viscosity), dt=T(dt),
-                     damping=T(self.setup.settle_damping if settling else 0.0), rho0=T(m.rho0), bx=m.bx, bpsi=m.bpsi,
-                     bsolid=m.bsolid, v_out=v_out, force=self.force)
-        wp.copy(s.v, v_out)
+        m, s, d, T = self.model, state, data, self.model.dtype
+        self._launch(self.kernels.non_pressure, s, mass=T(m.mass), h=T(m.h), rho0=T(m.rho0), gravity=m.vec3(*m.gravity),
+                     visc=T(m.viscosity), bx=m.bx, bpsi=m.bpsi, bsolid=m.bsolid, x=s.x, v=s.v, n_active=s.n_active, rho=d.rho,
+                     nb=d.nb, dt=T(dt), damping=T(m.settle_damping if settling else 0.0), v_out=d.v2, force=d.force)
+        wp.copy(s.v, d.v2)
 
-    def solve_density(self, p: SolverParams, ws: WarmStart, dt: float) -> None:
-        """Correct the predicted density ρ* = ρ + Δt Dρ/Dt to ρ0."""
-        self._solve(DENSITY, dt, p, ws)
-
-    def integrate(self, dt: float) -> None:
+    def integrate(self, state, data, dt: float) -> None:
         """x += Δt v; a particle faster than the failure policy's max_speed is taken out when max_ejected allows."""
-        m, s, f = self.model, self.state, self.spec.failure
-        T = m.dtype
-        eject = f.max_speed if f.max_ejected > 0 else 1e30  # with no ejection allowed, the host check fails the run instead
-        self._launch("integrate", v=s.v, n_active=s.n_active, nb=self.nb, dt=T(dt), eject_speed=T(eject),
-                     x=s.x, speed_front=self.speed_front, flags=s.flags)
+        s, d, T = state, data, self.model.dtype
+        self._launch(self.kernels.integrate, s, v=s.v, n_active=s.n_active, nb=d.nb, dt=T(dt), eject_speed=T(self.model.eject_speed),
+                     x=s.x, speed_front=d.speed_front, flags=s.flags)
 
-    def contain(self, dt: float) -> None:
+    def contain(self, state, data, dt: float) -> None:
         """Put fluid found beyond a declared surface back (solver/containment.py): inside the container, out of every solid."""
-        s, c = self.state, self.containment
-        self._launch_kernel(c.kernel, n_active=s.n_active, nb=self.nb, dt=self.model.dtype(dt), x=s.x, v=s.v,
-                            speed_front=self.speed_front, flags=s.flags, **c.args())
+        s, d, c = state, data, self.containment
+        self._launch(c.kernel, s, n_active=s.n_active, nb=d.nb, dt=self.model.dtype(dt), x=s.x, v=s.v, counts=d.contained,
+                     penetration=d.penetration, speed_front=d.speed_front, flags=s.flags, **c.args())
 
+    def gather_stats(self, state, data) -> None:
+        s, d = state, data
+        launch_tiled(self.kernels.gather_stats, [1], self.device, REDUCE_BLOCK,
+                     n_active=s.n_active, flags=s.flags, overflow=d.overflow, speed_front=d.speed_front,
+                     it_density=d.iterations["density"], it_divergence=d.iterations["divergence"],
+                     err_density=d.error["density"], err_divergence=d.error["divergence"],
+                     force=d.force, n_force=self.model.n_probed, contained=d.contained,
+                     penetration=d.penetration, stats=d.stats)
 
-    def gather_stats(self) -> None:
-        s = self.state
-        launch_tiled(self.kernels["gather_stats"], [1], self.device, REDUCE_BLOCK,
-                     n_active=s.n_active, flags=s.flags, overflow=self.overflow, speed_front=self.speed_front,
-                     it_density=self.iterations["density"], it_divergence=self.iterations["divergence"],
-                     err_density=self.error["density"], err_divergence=self.error["divergence"],
-                     force=self.force, n_force=self.model.n_probed, contained=self.containment.counts,
-                     penetration=self.containment.penetration, stats=self.stats)
-
-    def pressure_field(self):
+    def pressure_field(self, state, data):
         """p [Pa] of every slot after the step (zero before the first), from both solves' Σ κ/ρ = p/ρ² (Shepard-averaged over the fluid
         neighbours of the step's lists or cells; docs/algorithm.md, "Pressure")."""
-        m, s = self.model, self.state
-        if getattr(self, "_pressure", None) is None:  # allocated on the first read: the step does not need it
-            self._pressure = wp.zeros(s.capacity, dtype=m.dtype, device=self.device)
-        if not self.stepped:  # no solve has run since the build (or the resume): no density, no pressure yet
-            self._pressure.zero_()
-            return self._pressure
-        T = m.dtype
-        self._launch("pressure_of", mass=T(m.mass), h=T(m.h), x=s.x, rho=s.rho, kappa=s.kappa,
-                     kappa_divergence=s.kappa_divergence, n_active=s.n_active, nb=self.nb,
-                     p=self._pressure)
-        return self._pressure
+        m, s, d, T = self.model, state, data, self.model.dtype
+        out = d.pressure_buffer()
+        if not d.stepped:  # no solve has run since the build (or the resume): no density, no pressure yet
+            out.zero_()
+            return out
+        self._launch(self.kernels.pressure_of, s, mass=T(m.mass), h=T(m.h), x=s.x, n_active=s.n_active, rho=d.rho, kappa=d.kappa,
+                     kappa_divergence=d.kappa_divergence, nb=d.nb, p=out)
+        return out
 
     # ---------------------------------------------------------------- one pressure solve
-    def _solve(self, which: SolveSpec, dt: float, p: SolverParams, ws: WarmStart) -> None:
-        m, s, dev = self.model, self.state, self.device
+    def _solve(self, which: SolveSpec, state, data, dt: float, p: SolverParams, ws: WarmStart) -> None:
+        m, s, d, dev, k = self.model, state, data, self.device, self.kernels
         T = m.dtype
         rho0 = m.rho0
-        density = which is DENSITY
+        is_density = which is DENSITY
         store = getattr(s, which.store)
-        kappa = getattr(s, which.kappa)
+        kappa = getattr(d, which.kappa)
         # the store is Δt-independent: κ/ρ · ρ0Δt² (density) resp. κ/ρ · ρ0Δt (divergence)
-        scale = rho0 * dt * dt if density else rho0 * dt
-        conv = 1.0 / rho0 if density else dt / rho0  # the mean source in the threshold's units
+        scale = rho0 * dt * dt if is_density else rho0 * dt
+        conv = 1.0 / rho0 if is_density else dt / rho0  # the mean source in the threshold's units
         thr, lo, hi = getattr(p, which.threshold), getattr(p, which.min_iterations), getattr(p, which.max_iterations)
-        it, cond, err = self.iterations[which.name], self.go_on[which.name], self.error[which.name]
+        it, cond, err = d.iterations[which.name], d.go_on[which.name], d.error[which.name]
         # the source pass of an iteration that ends at the cap computes an error only the report reads and an
         # increment nobody applies: unless verify_at_cap, the loop's source skips it (reads `it` on the device)
         stale_at_cap = 0 if self.backend.verify_at_cap else 1
-        two_sided = int(ws.two_sided)
-        common = dict(mass=T(m.mass), h=T(m.h), bx=m.bx, bpsi=m.bpsi, x=s.x, v=s.v, a=s.a, n_active=s.n_active, nb=self.nb,
-                      dt=T(dt), kappa=kappa, two_sided=two_sided, it=it, src=s.src, kr=s.kr, err_sum=self.err_sum)
-        if density:
-            src_kernel, src_args = "density_source", dict(common, rho0=T(rho0), rho=s.rho)
-        else:
-            src_kernel, src_args = "divergence_source", common
+        src_kernel = k.density_source if is_density else k.divergence_source
+        src_args = dict(mass=T(m.mass), h=T(m.h), rho0=T(rho0), bx=m.bx, bpsi=m.bpsi, v=s.v, n_active=s.n_active, rho=d.rho, a=d.a,
+                        nb=d.nb, kappa=kappa, it=it, dt=T(dt), two_sided=int(ws.two_sided), x=s.x, src=d.src, kr=d.kr,
+                        err_sum=d.err_sum)
 
         def source(skip_from: int = SKIP_NEVER):
-            self._launch(src_kernel, skip_from=skip_from, **src_args)
+            self._launch(src_kernel, s, skip_from=skip_from, **src_args)
 
-        def pressure():
-            self._launch("apply_pressure", mass=T(m.mass), h=T(m.h), bx=m.bx, bpsi=m.bpsi, bsolid=m.bsolid, x=s.x, kr=s.kr,
-                         n_active=s.n_active, nb=self.nb, dt=T(dt), v=s.v, kappa=kappa, force=self.force)
+        def apply():
+            self._launch(k.apply_pressure, s, mass=T(m.mass), h=T(m.h), bx=m.bx, bpsi=m.bpsi, bsolid=m.bsolid, x=s.x,
+                         n_active=s.n_active, kr=d.kr, nb=d.nb, dt=T(dt), v=s.v, kappa=kappa, force=d.force)
 
         def condition(advance: int):
-            launch_tiled(self.kernels["solver_condition"], [1], dev, REDUCE_BLOCK,
-                         err_sum=self.err_sum, n_active=s.n_active, scale=float(conv), threshold=float(thr), min_iter=int(lo),
-                         max_iter=int(hi), advance=advance, prev_stats=self.stats,
-                         adapt_speed=float(p.adaptive_speed if p.adaptive_thresholds else 0.0),
+            launch_tiled(k.solver_condition, [1], dev, REDUCE_BLOCK,
+                         n_active=s.n_active, prev_stats=d.stats, scale=float(conv), threshold=float(thr), min_iter=int(lo),
+                         max_iter=int(hi), advance=advance, adapt_speed=float(p.adaptive_speed if p.adaptive_thresholds else 0.0),
                          adapt_lo=float(p.adaptive_range[0]), adapt_hi=float(p.adaptive_range[1]), stale_at_cap=stale_at_cap,
-                         it=it, cond=cond, err=err)
+                         err_sum=d.err_sum, it=it, cond=cond, err=err)
 
-        self.err_sum.zero_()
-        if not ws.enabled or (ws.only_compressed and not (not density and self.fused_divergence_mask(p))):
+        d.err_sum.zero_()
+        if not ws.enabled or (ws.only_compressed and not (not is_density and self.fused_divergence_mask(p))):
             # a pass that a warm start applied everywhere does not need: its source is recomputed after the warm
             # start, and only the compressed-only mask reads this one (which density_alpha_mask has already written
             # for the divergence solve when fused)
             source()
         if ws.enabled:
-            self._launch("warm_start_kr", src=s.src, store=store, n_active=s.n_active, clamp=T(ws.cap(which.clamp)),
-                         scale=T(1.0 / scale), factor=T(ws.factor), only_compressed=int(ws.only_compressed), rho=s.rho,
-                         rho_min=T(p.warm_start_min_density * rho0), kr=s.kr, kappa=kappa, x=s.x)
-            pressure()
-            self.err_sum.zero_()
+            self._launch(k.warm_start_kr, s, store=store, n_active=s.n_active, src=d.src, rho=d.rho, clamp=T(ws.cap(which.clamp)),
+                         scale=T(1.0 / scale), factor=T(ws.factor), only_compressed=int(ws.only_compressed),
+                         rho_min=T(p.warm_start_min_density * rho0), kr=d.kr, kappa=kappa, x=s.x)
+            apply()
+            d.err_sum.zero_()
             source()
         else:
-            self._launch("zero_kappa", n_active=s.n_active, kappa=kappa)
+            self._launch(k.zero_kappa, s, n_active=s.n_active, kappa=kappa)
         it.zero_()
         condition(0)
 
         def body():
-            pressure()
+            apply()
             source(hi - 1 if stale_at_cap else SKIP_NEVER)
             condition(1)
 
         wp.capture_while(cond, body)
-        self._launch("store_kappa", n_active=s.n_active, kappa=kappa, scale=T(scale), blend=T(ws.blend), store=store)
+        self._launch(k.store_kappa, s, n_active=s.n_active, kappa=kappa, scale=T(scale), blend=T(ws.blend), store=store)

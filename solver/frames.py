@@ -29,18 +29,19 @@ def _gather_kernel(dtype, xvec):
 
     @wp.kernel(module="unique")
     def gather(
-        # Data in (simulation state, slot order):
+        # State in (slot order):
         x: wp.array(dtype=vec),
         v: wp.array(dtype=vec),
-        rho: wp.array(dtype=dtype),
-        pressure: wp.array(dtype=dtype),  # [Pa]
         pid: wp.array(dtype=wp.int32),
         n_active: wp.array(dtype=wp.int32),
-        # Selection: particle id -> frame slot, -1 when not shown
-        slot_of_id: wp.array(dtype=wp.int32),
+        # Data in:
+        rho: wp.array(dtype=dtype),
+        pressure: wp.array(dtype=dtype),  # [Pa]
+        slot_of_id: wp.array(dtype=wp.int32),  # the selection: particle id -> frame slot, -1 when not shown
+        # In:
         mode: int,
         rho0: float,
-        # Data out (frame order):
+        # Out (frame order):
         out_x: wp.array(dtype=wp.vec3h),
         out_s: wp.array(dtype=wp.float32),
         out_alive: wp.array(dtype=wp.uint8),
@@ -110,8 +111,8 @@ class FrameSource:
     def gather(self, mode: str = "speed") -> Frame:
         sim, s = self.sim, self.sim.state
         self.out_alive.zero_()
-        pressure = sim.solver.pressure_field() if mode == "pressure" else s.rho
-        launch(self.kernel, s.capacity, sim.device, 256, x=s.x, v=s.v, rho=s.rho, pressure=pressure, pid=s.pid,
+        pressure = sim.pressure_field() if mode == "pressure" else sim.data.rho
+        launch(self.kernel, s.capacity, sim.device, 256, x=s.x, v=s.v, rho=sim.data.rho, pressure=pressure, pid=s.pid,
                n_active=s.n_active, slot_of_id=self.slot_of_id, mode=SCALARS[mode], rho0=float(sim.model.rho0),
                out_x=self.out_x, out_s=self.out_s, out_alive=self.out_alive)
         points = self.out_x.numpy()

@@ -14,9 +14,9 @@ import warp as wp
 from .boundary import boundary_volumes
 from .config import JobSpec
 from .containment import Barriers
-from .dfsph_kernels import Features
 from .kernels import reference_tables
 from .neighbors import Grid, static_cells
+from .phases.basis import BoundaryPressure, Features
 from .scenes import Setup
 
 
@@ -37,7 +37,7 @@ class SolidInfo:
 
 
 class Model:
-    """Constants, grid and boundary of one scene on one device, in the backend's precision."""
+    """Constants, grid and boundary of one scene on one device, in the backend's precision (what the step reads and never writes)."""
 
     def __init__(self, spec: JobSpec, setup: Setup, device: str):
         self.device = device
@@ -53,6 +53,11 @@ class Model:
         self.mass = self.rho0 * d**3  # [kg]
         self.gravity = tuple(physics.gravity)  # [m/s²]
         self.viscosity = physics.viscosity  # XSPH coefficient (dimensionless)
+        self.boundary_pressure = BoundaryPressure.of(physics)
+        self.settle_damping = setup.settle_damping  # fraction of the velocity removed each step of the settling phase
+        f = spec.failure
+        # a particle faster than this is taken out (with no ejection allowed, the host check fails the run instead)
+        self.eject_speed = f.max_speed if f.max_ejected > 0 else 1e30  # [m/s]
         self.grid = Grid.around(setup.box_lo, setup.box_hi, self.h, backend.curve, table=backend.curve_table)
         self.features = Features.of(backend)
         self.key_table = wp.array(self.grid.key_table(), dtype=wp.int32, device=device)

@@ -14,7 +14,7 @@ cells around its own. Each step (`dfsph.DFSPHSolver.find_neighbors`):
    cell (nobody finds it), has no neighbours itself, is skipped by the integration and is not
    counted; it is compacted away at the next sort.
 3. neighbour access, ``Backend.neighbor_storage`` (`storage.py`): ``lists`` stores them *interleaved* (the k-th
-   neighbour of particle i at ``nbr[k * capacity + i]``, consecutive threads read consecutive
+   neighbour of particle i at ``nbr[k, i]`` of a 2-D array, consecutive threads read consecutive
    words: the paper's layout), in traversal order or sorted by index; ``cells`` stores nothing and
    every pass walks the 27 cells (no list memory at all).
 
@@ -100,10 +100,10 @@ def make_nb_struct(dtype):
 
     @wp.struct
     class Neighborhood:
-        capacity: int  # list stride (the slots' capacity)
-        nbr: wp.array(dtype=wp.int32)  # fluid lists (interleaved); length 1 with neighbor_storage=cells
+        capacity: int  # the slots' capacity
+        nbr: wp.array2d(dtype=wp.int32)  # fluid lists, [slot k, particle i] (interleaved); 1 × 1 with neighbor_storage=cells
         nbr_count: wp.array(dtype=wp.int32)
-        bnbr: wp.array(dtype=wp.int32)  # boundary lists
+        bnbr: wp.array2d(dtype=wp.int32)  # boundary lists, [slot k, particle i]
         bnbr_count: wp.array(dtype=wp.int32)
         cell_start: wp.array(dtype=wp.int32)  # fluid grid, by key (+ sentinel)
         cell_count: wp.array(dtype=wp.int32)
@@ -353,7 +353,7 @@ def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool, rows:
 
         @wp.func
         def fluid_index(nb: S, i: int, k: int):
-            return nb.nbr[k * nb.capacity + i]
+            return nb.nbr[k, i]
 
         @wp.func
         def fluid_ok(nb: S, i: int, j: int, l2: dtype):
@@ -385,7 +385,7 @@ def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool, rows:
 
         @wp.func
         def boundary_index(nb: S, i: int, k: int):
-            return nb.nbr[k * nb.capacity + i]
+            return nb.nbr[k, i]
 
         @wp.func
         def boundary_ok(nb: S, l2: dtype):
@@ -399,7 +399,7 @@ def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool, rows:
 
         @wp.func
         def boundary_index(nb: S, i: int, k: int):
-            return nb.bnbr[k * nb.capacity + i]
+            return nb.bnbr[k, i]
 
         @wp.func
         def boundary_ok(nb: S, l2: dtype):
@@ -432,8 +432,13 @@ def make_neighbor_kernels(dtype, curve: str, table: bool = False, perm: bool = F
     NONFINITE_X = Counters.NONFINITE_X
 
     @cg.kernel
-    def sort_tick(every: int, state: wp.array(dtype=wp.int32), cond: wp.array(dtype=wp.int32)):
-        # state[0]: step counter (the random curve's seed); cond[0]: sort the data this step
+    def sort_tick(
+        # In:
+        every: int,
+        # Out:
+        state: wp.array(dtype=wp.int32),  # [0]: the step counter (the random curve's seed), advanced
+        cond: wp.array(dtype=wp.int32),  # [0]: sort the data this step
+    ):
         s = state[0]
         go = int(0)
         if s % every == 0:
@@ -444,12 +449,13 @@ def make_neighbor_kernels(dtype, curve: str, table: bool = False, perm: bool = F
     def make_assign(shuffle: bool):
         @cg.kernel
         def assign_cells(
-            # Data in:
+            # State in:
             x: wp.array(dtype=xvec),
             n_active: wp.array(dtype=wp.int32),
+            state: wp.array(dtype=wp.int32),  # [0]: the step counter (the random curve's seed)
+            # Data in:
             nb: S,
-            state: wp.array(dtype=wp.int32),
-            # Data out:
+            # Out:
             keys: wp.array(dtype=wp.int32),
             rank: wp.array(dtype=wp.int32),
             cell_count: wp.array(dtype=wp.int32),
@@ -477,11 +483,13 @@ def make_neighbor_kernels(dtype, curve: str, table: bool = False, perm: bool = F
 
     @cg.kernel
     def scatter_perm(
+        # Data in:
         keys: wp.array(dtype=wp.int32),
         rank: wp.array(dtype=wp.int32),
         cell_start: wp.array(dtype=wp.int32),
+        # In:
         n_keys: int,
-        # Data out:
+        # Out:
         perm: wp.array(dtype=wp.int32),
         n_active: wp.array(dtype=wp.int32),
     ):
@@ -507,27 +515,27 @@ def make_neighbor_kernels(dtype, curve: str, table: bool = False, perm: bool = F
 
         @cg.kernel
         def build_lists(
-            # Query points:
+            # State in: the query points
             x: wp.array(dtype=xvec),
             n_active: wp.array(dtype=wp.int32),
+            # Data in: the points searched (cell c holds src[(perm)[start[c] : start[c] + count[c]]])
             nb: S,
-            # Points searched (cell c holds src[(perm)[start[c] : start[c] + count[c]]]):
             src: wp.array(dtype=src_t),
             cell_start: wp.array(dtype=wp.int32),
             cell_count: wp.array(dtype=wp.int32),
+            after: wp.array(dtype=wp.int32),  # shared: write after this many entries (the fluid count); else unused
+            # In:
             exclude_self: int,
             max_nbr: int,  # slots of the list (the fluid and boundary neighbours together when shared)
-            after: wp.array(dtype=wp.int32),  # shared: write after this many entries (the fluid count); else unused
             shared: int,
-            # Data out:
-            nbr: wp.array(dtype=wp.int32),
+            # Out:
+            nbr: wp.array2d(dtype=wp.int32),
             nbr_count: wp.array(dtype=wp.int32),
             overflow: wp.array(dtype=wp.int32),  # largest count seen beyond capacity
         ):
             i = wp.tid()
             if i >= n_active[0]:
                 return
-            capacity = nb.capacity
             n0 = int(0)
             if shared != 0:
                 n0 = after[i]
@@ -545,7 +553,7 @@ def make_neighbor_kernels(dtype, curve: str, table: bool = False, perm: bool = F
                             d = p - src_at(src, j)
                             if wp.dot(d, d) < nb.h2:
                                 if n < max_nbr:
-                                    nbr[n * capacity + i] = j
+                                    nbr[n, i] = j
                                 n += 1
             if n > max_nbr:
                 wp.atomic_max(overflow, 0, n)
@@ -553,20 +561,20 @@ def make_neighbor_kernels(dtype, curve: str, table: bool = False, perm: bool = F
             if wp.static(sorted_lists):
                 # insertion sort by neighbour index (lists are short: ~30–60 entries)
                 for a in range(n0 + 1, n):
-                    val = nbr[a * capacity + i]
+                    val = nbr[a, i]
                     b = int(a - 1)
                     moving = int(1)
                     while moving == 1:
                         if b < n0:
                             moving = 0
                         else:
-                            u = nbr[b * capacity + i]
+                            u = nbr[b, i]
                             if u > val:
-                                nbr[(b + 1) * capacity + i] = u
+                                nbr[b + 1, i] = u
                                 b -= 1
                             else:
                                 moving = 0
-                    nbr[(b + 1) * capacity + i] = val
+                    nbr[b + 1, i] = val
             nbr_count[i] = n - n0
 
         return build_lists

@@ -1,5 +1,5 @@
-"""`Simulation`: a scene on a Warp device, composed of a `Model` (built once), a `State` (the particles) and a
-`DFSPHSolver` (the step); this facade owns the run: live parameters, the CUDA graph, records, failure checks,
+"""`Simulation`: a scene on a Warp device, composed of a `Model` (built once), a `State` (what a checkpoint saves),
+a `Data` (the step's scratch) and a `DFSPHSolver` (the step); this facade owns the run: live parameters, the CUDA graph, records, failure checks,
 checkpoints, and the read-outs outside code uses (snapshot, frames, energy, pressure).
 """
 
@@ -14,6 +14,7 @@ import warp as wp
 
 from . import scenes
 from .config import JobSpec, SolverParams
+from .data import Data
 from .dfsph import DFSPHSolver
 from .errors import ConfigError, DeviceMemoryError, SimulationFailed
 from .metrics import PHASES, StepRecord, summarize
@@ -38,15 +39,29 @@ def resolve_device(device: str | None) -> str:
     return "cuda:0" if device == "cuda" else device
 
 
+_MEASURED: dict = {}
+
+
 def bytes_per_particle(spec: JobSpec) -> tuple[int, int]:
-    """(bytes per fluid particle, bytes per boundary particle) of device memory."""
+    """(bytes per fluid particle, bytes per boundary particle) of device memory.
+
+    The fluid's figure is measured: a `State` and a `Data` allocated (on the host) for two small capacities, the
+    difference of their bytes over the difference of the capacities, so it follows every array they hold.
+    """
     b = spec.backend
+    key = b.model_dump_json()
+    if key not in _MEASURED:
+        dtype = wp.float32 if b.precision == "fp32" else wp.float64
+        sizes = []
+        for n in (64, 128):
+            x = np.zeros((n, 3))
+            state = State(dtype, b.layout, 1.0, "cpu", x, x, np.zeros(n), np.zeros(n), np.zeros(n, dtype=np.int32), 0, 0, 0)
+            data = Data(n, state.xvec, state.vvec, dtype, 1, 1, b, "cpu")
+            sizes.append(sum(a.capacity for a in state.arrays() + data.arrays()))
+        _MEASURED[key] = (sizes[1] - sizes[0]) // 64
     s = 4 if b.precision == "fp32" else 8
-    comps = 3 if b.layout == "vec3" else 4
-    # x, v (and their sort buffers), rho, a, src, kr, kappa, ks, kvs (+2 buffers); pid ×2, keys, rank, perm; the lists
-    fluid = 4 * comps * s + 9 * s + 5 * 4 + storage_for(b).bytes_per_particle()
-    boundary = 3 * s + s + 4
-    return fluid, boundary
+    boundary = 3 * s + s + 4  # x_b, Ψ_b, its solid (Model)
+    return _MEASURED[key], boundary
 
 
 def estimate_memory(spec: JobSpec) -> dict:
@@ -153,7 +168,8 @@ class Simulation:
             self.initial_fluid = int(checkpoint["initial_fluid"])
         else:
             self.state = State.initial(self.model, layout, self.setup.fluid)
-        self.solver = DFSPHSolver(self.spec, self.model, self.state, self.setup)
+        self.solver = DFSPHSolver(self.model, self.spec.backend)
+        self.data = Data.for_model(self.model, self.spec.backend, self.state)
         self._graph, self._graph_key = None, None
         self._timer = _PhaseTimer(self.device)
         self._last_max_speed = 0.0
@@ -219,7 +235,7 @@ class Simulation:
         # captured again only when a live parameter or the settling phase changes
         if not self._graph_is_for(p, dt, settling):
             with wp.ScopedCapture(device=self.device) as cap:
-                self.solver.enqueue_step(p, dt, settling)
+                self.solver.step(self.state, self.data, p, dt, settling)
             self._graph, self._graph_key = cap.graph, (p, dt, settling)
         return self._graph
 
@@ -231,8 +247,8 @@ class Simulation:
             wp.capture_launch(graph)
             self._timer.mark_total()
         else:
-            self.solver.enqueue_step(p, dt, settling, self._timer)
-        st = self.solver.stats.numpy()[0]  # the step's one host round trip: a few scalars (events are read after it)
+            self.solver.step(self.state, self.data, p, dt, settling, self._timer)
+        st = self.data.stats.numpy()[0]  # the step's one host round trip: a few scalars (events are read after it)
         if self._use_graph(p):
             by_phase, total = {}, self._timer.read_total()  # a graph is timed whole
         else:
@@ -253,7 +269,7 @@ class Simulation:
         p, dt, settling = self._next_step_settings()
         if not self._use_graph(p) or p.adaptive_dt or n < 2:
             return [self.step() for _ in range(n)]
-        dev, stats = self.device, self.solver.stats
+        dev, stats = self.device, self.data.stats
         host = self._host_stats = getattr(self, "_host_stats", None) or [
             wp.empty(stats.shape, dtype=stats.dtype, device="cpu", pinned=True) for _ in range(2)]
         ev = self._pipe_events = getattr(self, "_pipe_events", None) or [
@@ -346,8 +362,8 @@ class Simulation:
             "id": pid[order],
             "x": x[keep][order].astype(np.float32),
             "v": v[keep][order].astype(np.float32),
-            "rho": s.rho.numpy()[:n][keep][order].astype(np.float32),
-            "p": self.solver.pressure_field().numpy()[:n][keep][order].astype(np.float32),
+            "rho": self.data.rho.numpy()[:n][keep][order].astype(np.float32),
+            "p": self.pressure_field().numpy()[:n][keep][order].astype(np.float32),
         }
 
     def frames(self, max_points: int):
@@ -358,7 +374,7 @@ class Simulation:
 
     def pressure(self) -> dict[str, np.ndarray]:
         """Per-particle pressure p [Pa] after the last step, ordered by particle id like `snapshot` ("id", "p")."""
-        p = self.solver.pressure_field().numpy()
+        p = self.pressure_field().numpy()
         _, _, keep = self._slots()
         n = len(keep)
         pid = self.state.pid.numpy()[:n][keep]
@@ -387,15 +403,17 @@ class Simulation:
             "returned": int(counters[Counters.RETURNED]),
         }
 
+    def pressure_field(self):
+        """p [Pa] of every slot after the last step, on the device (`DFSPHSolver.pressure_field`)."""
+        return self.solver.pressure_field(self.state, self.data)
+
     def device_bytes(self) -> int:
         """Bytes of every Warp array the simulation holds on its device, as allocated."""
-        parts = (self.model, self.state, self.solver.storage, self.solver)
-        total = 0
-        for part in parts:
-            values = part.values() if isinstance(part, dict) else vars(part).values()
-            for v in values:
-                arrays = v.values() if isinstance(v, dict) else (v,)
-                total += sum(a.capacity for a in arrays if isinstance(a, wp.array) and not a.pinned)
+        total = sum(a.capacity for a in self.state.arrays() + self.data.arrays())
+        for part in (self.model, self.solver.containment):
+            for v in vars(part).values():
+                if isinstance(v, wp.array) and not v.pinned:
+                    total += v.capacity
         return total
 
     def solids_info(self) -> list[dict]:

@@ -35,7 +35,7 @@ def test_lists_equal_brute_force_on_awkward_points(storage):
     x = sim.state.x.numpy()  # (n, 3), or (n, 4) with the mass in the 4th column (layout vec4)
     x[:, :3] = pts
     sim.state.x.assign(x)
-    sim.solver.find_neighbors()
+    sim.solver.find_neighbors(sim.state, sim.data)
     n_active = int(sim.state.n_active.numpy()[0])
     assert n_active == n - 40
     x = sim.state.x.numpy()[:n_active, :3].astype(np.float64)
@@ -43,17 +43,17 @@ def test_lists_equal_brute_force_on_awkward_points(storage):
     assert set(sim.state.pid.numpy()[:n_active]) == set(np.nonzero(inside)[0])
     # the particle ids travel with the particles
     assert np.allclose(pts[sim.state.pid.numpy()[:n_active]], x, atol=1e-6)
-    counts, nbr = sim.solver.storage.nbr_count.numpy(), sim.solver.storage.nbr.numpy()
+    counts, nbr = sim.data.nbr_count.numpy(), sim.data.nbr.numpy()
     want = _brute(x, x, sim.model.h, exclude_self=True)
     for i in range(n_active):
-        got = set(nbr[k * n + i] for k in range(counts[i]))
+        got = set(nbr[k, i] for k in range(counts[i]))
         assert got == set(np.nonzero(want[i])[0]), i
-    bcounts = sim.solver.storage.bnbr_count.numpy()
+    bcounts = sim.data.bnbr_count.numpy()
     # shared: particle i's boundary entries follow its fluid ones in the fluid list
-    bnbr, first = (nbr, counts) if storage == "shared" else (sim.solver.storage.bnbr.numpy(), np.zeros_like(counts))
+    bnbr, first = (nbr, counts) if storage == "shared" else (sim.data.bnbr.numpy(), np.zeros_like(counts))
     bwant = _brute(x, sim.model.bx.numpy().astype(np.float64), sim.model.h, exclude_self=False)
     for i in range(0, n_active, 7):
-        assert set(bnbr[(first[i] + k) * n + i] for k in range(bcounts[i])) == set(np.nonzero(bwant[i])[0])
+        assert set(bnbr[first[i] + k, i] for k in range(bcounts[i])) == set(np.nonzero(bwant[i])[0])
     # data are reordered along the cell curve: keys ascend (computed in the kernel's float32 arithmetic)
     c = np.floor((sim.state.x.numpy()[:n_active, :3] - np.float32(sim.model.grid.origin)) * np.float32(1.0 / sim.model.grid.cell)).astype(int)
     nx, ny, _ = sim.model.grid.dims

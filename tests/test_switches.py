@@ -122,11 +122,11 @@ def test_switches_give_the_default_physics(num):
     assert recs[-1].max_speed > 0.05  # the dam is moving: the comparison is not of a fluid at rest
     _compare(base, (sim.snapshot(), recs), num)
     if num.get("neighbor_storage") == "cells":
-        assert sim.solver.storage.nbr.shape[0] == 1 and sim.solver.storage.bnbr.shape[0] == 1  # no list memory
+        assert sim.data.nbr.shape == (1, 1) and sim.data.bnbr.shape == (1, 1)  # no list memory
     if num.get("boundary_storage", "shared") in ("cells", "shared") and num.get("neighbor_storage") != "cells":
-        assert sim.solver.storage.bnbr.shape[0] == 1 and sim.solver.storage.nbr.shape[0] == sim.capacity * sim.spec.backend.max_fluid_neighbors
+        assert sim.data.bnbr.shape == (1, 1) and sim.data.nbr.shape == (sim.spec.backend.max_fluid_neighbors, sim.capacity)
     if num.get("boundary_storage") == "lists":
-        assert sim.solver.storage.bnbr.shape[0] == sim.capacity * sim.spec.backend.max_boundary_neighbors
+        assert sim.data.bnbr.shape == (sim.spec.backend.max_boundary_neighbors, sim.capacity)
 
 
 @pytest.mark.parametrize("num", SPHERE_COMBOS, ids=lambda c: ",".join(f"{k}={v}" for k, v in c.items()))
@@ -300,7 +300,7 @@ def test_shared_lists_report_an_overflow_of_the_sum():
         sim.step()
     ckpt = sim.checkpoint()
     sim.step()  # its lists are built from the checkpointed positions
-    nf, nb = sim.solver.storage.nbr_count.numpy()[: sim.capacity], sim.solver.storage.bnbr_count.numpy()[: sim.capacity]
+    nf, nb = sim.data.nbr_count.numpy()[: sim.capacity], sim.data.bnbr_count.numpy()[: sim.capacity]
     fluid_most, most = int(nf.max()), int((nf + nb).max())
     assert most > fluid_most  # a particle at the wall holds more entries than the fullest fluid-only list
     few = spec.model_copy(update={"backend": spec.backend.model_copy(update={"max_fluid_neighbors": most - 1})})

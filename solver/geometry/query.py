@@ -9,7 +9,14 @@ FAR = 1.0e7  # the query radius: every point of a scene is nearer the mesh than 
 
 
 @wp.kernel
-def _inside_distance(mesh: wp.uint64, x: wp.array(dtype=wp.vec3), inside: wp.array(dtype=wp.int32), dist: wp.array(dtype=float)):
+def _inside_distance(
+    # In:
+    mesh: wp.uint64,
+    x: wp.array(dtype=wp.vec3),
+    # Out:
+    inside: wp.array(dtype=wp.int32),
+    dist: wp.array(dtype=float),
+):
     i = wp.tid()
     # the winding number, not the nearest face's normal: robust where a point is equally near two faces
     q = wp.mesh_query_point_sign_winding_number(mesh, x[i], FAR, 2.0, 0.5)
@@ -41,7 +48,15 @@ class MeshQuery:
 
 
 @wp.kernel
-def _to_offset(mesh: wp.uint64, x: wp.array(dtype=wp.vec3), shift: float, out: wp.array(dtype=wp.vec3), ok: wp.array(dtype=wp.int32)):
+def _to_offset(
+    # In:
+    mesh: wp.uint64,
+    x: wp.array(dtype=wp.vec3),
+    shift: float,
+    # Out:
+    out: wp.array(dtype=wp.vec3),
+    ok: wp.array(dtype=wp.int32),
+):
     # onto the offset surface: from the nearest point q of the mesh, |shift| along q → x, on shift's side. Moved
     # inward near a convex edge, the point can land nearer the other face: a few rounds settle it
     i = wp.tid()
@@ -66,7 +81,15 @@ def _to_offset(mesh: wp.uint64, x: wp.array(dtype=wp.vec3), shift: float, out: w
 
 
 @wp.kernel
-def _repel(grid: wp.uint64, x: wp.array(dtype=wp.vec3), radius: float, step: float, out: wp.array(dtype=wp.vec3)):
+def _repel(
+    # In:
+    grid: wp.uint64,
+    x: wp.array(dtype=wp.vec3),
+    radius: float,
+    step: float,
+    # Out:
+    out: wp.array(dtype=wp.vec3),
+):
     i = wp.tid()
     p = x[i]
     push = wp.vec3()

@@ -1,0 +1,75 @@
+"""The one neighbour loop: a sum of a pair term over the fluid (resp. boundary) neighbours of particle i.
+
+``acc = term(acc, ctx, i, j, x_j, d)`` for every fluid neighbour j (``d = x_i − x_j``, |d| < h), and
+``acc = term(acc, ctx, i, b, d)`` for every boundary neighbour b, in the storage's order (stored lists, or the
+27 cells on the fly through the permutation between sorts: `neighbors.make_nb_funcs`). ``acc`` is whatever the
+term sums (a scalar, a vector, a struct of several), ``ctx`` a struct of what the term reads; both are generic,
+so a new term is a `wp.func` and a struct, and the loop stays written once. ``skip(ctx, i, j)`` may drop a pair
+before x_j is loaded (the pressure apply's zero-pressure pairs).
+"""
+
+from typing import Any
+
+import warp as wp
+
+from .basis import Basis
+
+_FLUID: dict = {}
+_BOUNDARY: dict = {}
+
+
+@wp.func
+def keep_every_pair(ctx: Any, i: int, j: int):
+    return True
+
+
+def fluid_sum(b: Basis, term, skip=None):
+    """The sum of `term` over i's fluid neighbours: ``acc = sum(i, p_i, cell_i, nb, x, ctx, acc)``."""
+    key = (id(b), term, skip)
+    if key in _FLUID:
+        return _FLUID[key]
+    NR, fluid_range, fluid_index, fluid_ok, load, pos = b.NR, b.fluid_range, b.fluid_index, b.fluid_ok, b.load, b.pos
+    keep = keep_every_pair if skip is None else skip
+    dropping = skip is not None
+
+    @wp.func
+    def over_fluid(i: int, p: Any, ci: wp.vec3i, nb: Any, x: Any, ctx: Any, acc0: Any):
+        acc = acc0
+        for c in range(NR):
+            rg = fluid_range(nb, i, ci, c)
+            for k in range(rg[0], rg[1]):
+                j = fluid_index(nb, i, k)
+                if wp.static(dropping):
+                    if not keep(ctx, i, j):
+                        continue
+                xj = load(x, j)
+                d = p - pos(xj)
+                if fluid_ok(nb, i, j, wp.dot(d, d)):
+                    acc = term(acc, ctx, i, j, xj, d)
+        return acc
+
+    _FLUID[key] = over_fluid
+    return over_fluid
+
+
+def boundary_sum(b: Basis, term):
+    """The sum of `term` over i's boundary neighbours: ``acc = sum(i, p_i, cell_i, nb, bx, ctx, acc)``."""
+    key = (id(b), term)
+    if key in _BOUNDARY:
+        return _BOUNDARY[key]
+    NRB, boundary_range, boundary_index, boundary_ok = b.NRB, b.boundary_range, b.boundary_index, b.boundary_ok
+
+    @wp.func
+    def over_boundary(i: int, p: Any, ci: wp.vec3i, nb: Any, bx: Any, ctx: Any, acc0: Any):
+        acc = acc0
+        for c in range(NRB):
+            rg = boundary_range(nb, i, ci, c)
+            for k in range(rg[0], rg[1]):
+                bi = boundary_index(nb, i, k)
+                d = p - bx[bi]
+                if boundary_ok(nb, wp.dot(d, d)):
+                    acc = term(acc, ctx, i, bi, d)
+        return acc
+
+    _BOUNDARY[key] = over_boundary
+    return over_boundary

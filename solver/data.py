@@ -76,6 +76,12 @@ class Data:
         nb.cp = wp.vec4i(*g.cp)
         nb.n_keys = g.n_keys
         nb.h2 = model.dtype(model.h * model.h)
+        if model.n_moving:  # the moving solids' placement (solver/moving_boundary.py), per boundary particle in body order
+            nbd, dev = model.n_boundary, model.device
+            d.bwx = wp.zeros(nbd, dtype=wp.vec3d, device=dev)  # world position [m]
+            d.bwv = wp.zeros(nbd, dtype=wp.vec3d, device=dev)  # velocity [m/s]
+            d.bkeys = wp.zeros(nbd, dtype=wp.int32, device=dev)  # cell key
+            d.brank = wp.zeros(nbd, dtype=wp.int32, device=dev)  # rank within its cell
         return d
 
     def pressure_buffer(self):

@@ -3,8 +3,8 @@ docs/algorithm.md; the kernel layer: docs/solver.md).
 
 `step` launches, in order and with no host read (what a CUDA graph captures):
 
-    find_neighbors → density_and_alpha → solve_divergence → non_pressure_forces → solve_density → integrate
-    → contain → gather_stats
+    (place the moving solids' boundary →) find_neighbors → density_and_alpha → solve_divergence → non_pressure_forces
+    → solve_density → integrate → contain → gather_stats
 
 Each solve is `warm start → loop { apply pressure, source and error, stop test on the device }` (`_solve`).
 The solver holds only what its backend and model fix (kernels, the put-back pass): one solver steps any State of
@@ -20,6 +20,7 @@ import warp as wp
 from .config import SolverParams
 from .containment import Containment
 from .launch import launch, launch_tiled
+from .moving_boundary import MovingBoundary
 from .neighbors import make_neighbor_kernels
 from .phases import density, forces, motion, pressure, report, sort
 from .phases.basis import KernelSpec
@@ -91,7 +92,10 @@ class DFSPHSolver:
         self.kernels = Kernels(KernelSpec.of(model, backend))
         self.nk = make_neighbor_kernels(model.dtype, backend.curve, backend.curve_table, model.features.perm, backend.layout,
                                         backend.neighbor_order == "sorted", backend.codegen)
-        self.containment = Containment(model.barriers, model.dtype, backend.layout, model.features, backend.codegen, self.device)
+        # the moving solids' placement, built only when one moves (the scene then places its boundary every step)
+        self.moving = MovingBoundary(model, backend) if model.n_moving else None
+        self.containment = Containment(model.barriers, model.dtype, backend.layout, model.features, backend.codegen, self.device,
+                                       self.moving)
 
     def _launch(self, kernel, state, **args):
         launch(kernel, state.capacity, self.device, self.block_dim, **args)
@@ -114,6 +118,8 @@ class DFSPHSolver:
         data.contained.zero_()
         data.penetration.zero_()
         timer.start()
+        if self.moving is not None:
+            self.moving.place(data)
         self.find_neighbors(state, data)
         timer.mark(0)
         self.density_and_alpha(state, data, p)
@@ -175,8 +181,8 @@ class DFSPHSolver:
         """ρ and α/ρ of every particle (and, fused, the divergence warm start's mask)."""
         m, s, d, T = self.model, state, data, self.model.dtype
         kernel = self.kernels.density_alpha_mask if self.fused_divergence_mask(p) else self.kernels.density_alpha
-        self._launch(kernel, s, mass=T(m.mass), h=T(m.h), bx=m.bx, bpsi=m.bpsi, x=s.x, n_active=s.n_active, nb=d.nb,
-                     rho=d.rho, a=d.a, v=s.v, src=d.src)
+        self._launch(kernel, s, mass=T(m.mass), h=T(m.h), bx=m.bx, bpsi=m.bpsi, bv=m.bv, x=s.x, n_active=s.n_active,
+                     nb=d.nb, rho=d.rho, a=d.a, v=s.v, src=d.src)
 
     def solve_divergence(self, state, data, p: SolverParams, ws: WarmStart, dt: float) -> None:
         """Make the velocity field divergence-free (Dρ/Dt = 0), or only zero its report when switched off."""
@@ -245,7 +251,7 @@ class DFSPHSolver:
         # increment nobody applies: unless verify_at_cap, the loop's source skips it (reads `it` on the device)
         stale_at_cap = 0 if self.backend.verify_at_cap else 1
         src_kernel = k.density_source if is_density else k.divergence_source
-        src_args = dict(mass=T(m.mass), h=T(m.h), rho0=T(rho0), bx=m.bx, bpsi=m.bpsi, v=s.v, n_active=s.n_active, rho=d.rho, a=d.a,
+        src_args = dict(mass=T(m.mass), h=T(m.h), rho0=T(rho0), bx=m.bx, bpsi=m.bpsi, bv=m.bv, v=s.v, n_active=s.n_active, rho=d.rho, a=d.a,
                         nb=d.nb, kappa=kappa, it=it, dt=T(dt), two_sided=int(ws.two_sided), x=s.x, src=d.src, kr=d.kr,
                         err_sum=d.err_sum)
 

@@ -27,6 +27,9 @@ class BuiltSolid:
     measured: bool
     volumes: np.ndarray | None  # known per-particle volumes (a box container's lattice), else Akinci's
     volume: float  # the closed volume [m³]: its buoyancy when fully immersed is ρ0·g·volume
+    motion: object | None = None  # its prescribed path, if any (body_spec.Motion)
+    body: object | None = None  # its rigid body's settings, if the fluid moves it (body_spec.BodySpec)
+    depth: float | None = None  # how far its particles stand behind its surface [m]
 
     @property
     def center(self) -> tuple[float, float, float]:
@@ -71,7 +74,7 @@ def build_solid(spec, spacing: float, device: str, field: str = "solid") -> Buil
             f"{field}: solid '{spec.name}' gets no boundary particles: they sit {depth:.3g} d = {depth * spacing:.3g} m "
             f"inside its surface, and it is nowhere thicker than twice that ({2 * depth * spacing:.3g} m); make it "
             f"thicker, use a smaller spacing, or a larger shell_offset (up to 0.5: the particles nearer the surface)")
-    return BuiltSolid(spec.name, spec.shape.type, shape, pts, spec.measure, None, shape.volume())
+    return BuiltSolid(spec.name, spec.shape.type, shape, pts, spec.measure, None, shape.volume(), spec.motion, spec.body, depth * spacing)
 
 
 def scene_warnings(desc) -> list[str]:
@@ -80,7 +83,8 @@ def scene_warnings(desc) -> list[str]:
         return []
     shapes = [("scene.container", desc.container)] + [(f"scene.fluids.{i}.shape", f.shape) for i, f in enumerate(desc.fluids)]
     shapes += [(f"scene.solids.{i}.shape", s.shape) for i, s in enumerate(desc.solids)]
-    return [f"{field}: {w}" for field, model in shapes for w in model.shape().warnings]
+    translated = [] if desc.source is None else [f"scene.source: {w}" for w in desc.source.warnings]
+    return translated + [f"{field}: {w}" for field, model in shapes for w in model.shape().warnings]
 
 
 def carve(fluid: np.ndarray, tank: Shape, solids: list[Shape], gap: float, device: str, counts: dict) -> np.ndarray:
@@ -104,7 +108,7 @@ def build_scene(desc, device: str = "cpu") -> BuiltScene:
     d = desc.spacing
     tank = desc.container.shape()
     lo, hi = tank.bounds()
-    blocks = [f.shape.shape().fill(d, lo, device) for f in desc.fluids]
+    blocks = [f.shape.shape().fill(d, lo if f.origin is None else f.origin, device) for f in desc.fluids]
     fluid = np.concatenate(blocks) if blocks else np.zeros((0, 3))
     counts = {"lattice": len(fluid)}
     if len(blocks) > 1:

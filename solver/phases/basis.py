@@ -64,11 +64,12 @@ class KernelSpec:
     n_probed: int = 0  # solids whose force is measured (0: that code compiled out)
     viscous: bool = True
     boundary: BoundaryPressure = BoundaryPressure()
+    moving: bool = False  # the boundary particles have velocities (`Model.bv`, solver/moving_boundary.py), which enter Dρ/Dt
 
     @staticmethod
     def of(model, backend) -> "KernelSpec":
         return KernelSpec(model.dtype, model.features, backend.codegen, model.has_boundary, model.n_probed, model.viscosity > 0.0,
-                          model.boundary_pressure)
+                          model.boundary_pressure, model.n_moving > 0)
 
     @property
     def probe(self) -> bool:

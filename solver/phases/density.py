@@ -1,6 +1,6 @@
 """Density and the DFSPH factor: ρ_i = Σ m W_ij + Σ Ψ_b W_ib and ``a_i = α_i/ρ_i =
 1/(|Σ m∇W_ij + Σ Ψ_b∇W_ib|² + Σ|m∇W_ij|²)`` (docs/algorithm.md), and the velocity divergence the solvers'
-sources read, ``Dρ_i/Dt = Σ_j m (v_i − v_j)·∇W_ij + Σ_b Ψ_b v_i·∇W_ib`` (static solids)."""
+sources read, ``Dρ_i/Dt = Σ_j m (v_i − v_j)·∇W_ij + Σ_b Ψ_b (v_i − v_b)·∇W_ib`` (v_b = 0 unless a solid moves)."""
 
 # no `from __future__ import annotations`: Warp evaluates the kernels' annotations from the closure
 from functools import cache
@@ -114,13 +114,14 @@ def divergence_funcs(k: KernelSpec):
     gradW, mass_of, pos, vel, load = b.gradW, b.mass_of, b.pos, b.vel, b.load
     zero = b.zero
     KernelCtx = kernel_ctx(T)
-    has_boundary = k.has_boundary
+    has_boundary, moving = k.has_boundary, k.moving
 
     @wp.struct
     class DivergenceCtx:
         kern: KernelCtx
         v: wp.array(dtype=vvec)
         vi: vec3
+        bv: wp.array(dtype=vec3)  # moving: the boundary particles' velocities
 
     @wp.struct
     class DivergenceSum:
@@ -137,7 +138,10 @@ def divergence_funcs(k: KernelSpec):
     @wp.func
     def boundary_term(acc: DivergenceSum, ctx: DivergenceCtx, i: int, bi: int, d: vec3):
         out = acc
-        out.s = acc.s + ctx.kern.bpsi[bi] * wp.dot(ctx.vi, gradW(d, wp.length(d), ctx.kern.h, ctx.kern.ktab))
+        if wp.static(moving):
+            out.s = acc.s + ctx.kern.bpsi[bi] * wp.dot(ctx.vi - ctx.bv[bi], gradW(d, wp.length(d), ctx.kern.h, ctx.kern.ktab))
+        else:
+            out.s = acc.s + ctx.kern.bpsi[bi] * wp.dot(ctx.vi, gradW(d, wp.length(d), ctx.kern.h, ctx.kern.ktab))
         out.n = acc.n + 1
         return out
 
@@ -145,12 +149,14 @@ def divergence_funcs(k: KernelSpec):
     over_boundary = boundary_sum(b, boundary_term)
 
     @wp.func
-    def velocity_divergence(i: int, kern: KernelCtx, bx: wp.array(dtype=vec3), x: wp.array(dtype=xvec), v: wp.array(dtype=vvec), nb: S):
+    def velocity_divergence(i: int, kern: KernelCtx, bx: wp.array(dtype=vec3), x: wp.array(dtype=xvec), v: wp.array(dtype=vvec), nb: S,
+                            bv: wp.array(dtype=vec3)):
         p = pos(x[i])
         ctx = DivergenceCtx()
         ctx.kern = kern
         ctx.v = v
         ctx.vi = vel(v[i])
+        ctx.bv = bv
         acc = DivergenceSum()
         acc.s = zero
         acc.n = 0
@@ -161,9 +167,10 @@ def divergence_funcs(k: KernelSpec):
         return acc.s, acc.n
 
     @wp.func
-    def divergence_rate(i: int, kern: KernelCtx, bx: wp.array(dtype=vec3), x: wp.array(dtype=xvec), v: wp.array(dtype=vvec), nb: S):
+    def divergence_rate(i: int, kern: KernelCtx, bx: wp.array(dtype=vec3), x: wp.array(dtype=xvec), v: wp.array(dtype=vvec), nb: S,
+                        bv: wp.array(dtype=vec3)):
         s = zero
-        div, n = velocity_divergence(i, kern, bx, x, v, nb)
+        div, n = velocity_divergence(i, kern, bx, x, v, nb, bv)
         if n >= MIN_DIVERGENCE_NEIGHBORS:
             s = div
         return s
@@ -189,6 +196,7 @@ def density_alpha(k: KernelSpec, with_mask: bool):
         h: T,
         bx: wp.array(dtype=vec3),
         bpsi: wp.array(dtype=T),
+        bv: wp.array(dtype=vec3),  # moving: the boundary particles' velocities
         # State in:
         x: wp.array(dtype=xvec),
         n_active: wp.array(dtype=wp.int32),
@@ -212,6 +220,6 @@ def density_alpha(k: KernelSpec, with_mask: bool):
         if wp.static(with_mask):
             # it needs only the velocities before the solve, which this kernel leaves alone (it writes v.w,
             # the density; velocity_divergence reads v.xyz)
-            src[i] = wp.max(divergence_rate(i, kern, bx, x, v, nb), zero)
+            src[i] = wp.max(divergence_rate(i, kern, bx, x, v, nb, bv), zero)
 
     return density_alpha

@@ -66,6 +66,7 @@ def source(k: KernelSpec, density: bool):
         rho0: T,
         bx: wp.array(dtype=vec3),
         bpsi: wp.array(dtype=T),
+        bv: wp.array(dtype=vec3),  # moving: the boundary particles' velocities
         # State in:
         v: wp.array(dtype=vvec),
         n_active: wp.array(dtype=wp.int32),
@@ -94,12 +95,12 @@ def source(k: KernelSpec, density: bool):
         kern.ktab = nb.ktab
         kern.bpsi = bpsi
         if wp.static(density):
-            div, n = velocity_divergence(i, kern, bx, x, v, nb)
+            div, n = velocity_divergence(i, kern, bx, x, v, nb, bv)
             rs = rho[i] + dt * div  # predicted density
             kk, e = correct(rs - rho0, a[i] / (dt * dt), kappa[i], two_sided)
             src[i] = wp.max(rs - rho0, zero)
         else:
-            s = divergence_rate(i, kern, bx, x, v, nb)
+            s = divergence_rate(i, kern, bx, x, v, nb, bv)
             kk, e = correct(s, a[i] / dt, kappa[i], two_sided)
             src[i] = wp.max(s, zero)
         kr[i] = kk

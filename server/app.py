@@ -19,7 +19,7 @@ from fastapi.responses import JSONResponse, PlainTextResponse, Response
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from solver.errors import SolverError
-from solver.simulation import DEFAULT_MAX_PARTICLES
+from solver.simulation import DEFAULT_MAX_BOUNDARY_PARTICLES, DEFAULT_MAX_PARTICLES
 
 from . import __version__, experiments, export
 from .api_models import ExperimentRequest, JobCreated, JobRequest, ParamsAccepted, ParamsPatch
@@ -29,6 +29,7 @@ from .jobs import JobError, JobManager
 from .launch import add_launch_routes
 from .limits import Limits
 from .meshes import MeshFolder, MeshPathsConfined, add_mesh_routes, mesh_folder
+from .offloop import OffLoopRoute
 from .security import DEFAULT_MAX_BODY_BYTES, BodySizeLimit, LastResort, LoopbackHostOnly, SameOriginOnly, token_checker
 from .specs import error_location
 from .static_files import mount_static
@@ -91,7 +92,8 @@ def _job_view(manager: JobManager, job: dict) -> dict:
 
 
 def create_app(data_dir: str | Path = "data", device: str | None = None, token: str | None = None,
-               max_particles: int = DEFAULT_MAX_PARTICLES, max_steps: int | None = None, max_sim_time: float | None = None,
+               max_particles: int = DEFAULT_MAX_PARTICLES, max_boundary_particles: int = DEFAULT_MAX_BOUNDARY_PARTICLES,
+               max_steps: int | None = None, max_sim_time: float | None = None,
                max_run_hours: float | None = None, max_body_bytes: int = DEFAULT_MAX_BODY_BYTES,
                max_sweep_jobs: int = experiments.DEFAULT_MAX_SWEEP_JOBS, max_series_rows: int = 100_000,
                allowed_origins: tuple[str, ...] = (), loopback_host_only: bool = False, start_worker: bool = True,
@@ -108,7 +110,7 @@ def create_app(data_dir: str | Path = "data", device: str | None = None, token: 
     limits = Limits.from_env(max_steps=max_steps, max_sim_time=max_sim_time, max_run_hours=max_run_hours)
     store = Store(data_dir)
     meshes = MeshFolder(mesh_folder(data_dir, mesh_dir))
-    kw = {"device": device, "max_particles": max_particles, "limits": limits, "keep_days": keep_days, "keep_jobs": keep_jobs}
+    kw = {"device": device, "max_particles": max_particles, "max_boundary_particles": max_boundary_particles, "limits": limits, "keep_days": keep_days, "keep_jobs": keep_jobs}
     if ray_address is None:
         manager = JobManager(store, **kw)
     else:
@@ -128,6 +130,7 @@ def create_app(data_dir: str | Path = "data", device: str | None = None, token: 
 
     app = FastAPI(title="DFSPH lab", version=__version__, lifespan=lifespan, docs_url=None, redoc_url=None,  # see mount_docs
                   description="Queue DFSPH simulations, steer their parameters live, run parameter sweeps and export results.")
+    app.router.route_class = OffLoopRoute  # a body's validation (a scene's mesh and layout checks) off the event loop
     app.state.store = store
     app.state.manager = manager
     app.state.meshes = meshes

@@ -11,6 +11,7 @@ from pathlib import Path
 
 from solver.errors import ConfigError, SolverError
 
+from .bounds import DEFAULT_MAX_BODY_BYTES
 from .limits import CEILING_STEPS, DEFAULT_MAX_RUN_HOURS, DEFAULT_MAX_SIM_TIME, DEFAULT_MAX_STEPS, worst_case_steps
 
 
@@ -105,6 +106,10 @@ def _cmd_serve(args) -> int:
         return 2
     origins = [*(args.allow_origin or []), *os.environ.get("DFSPH_ALLOWED_ORIGINS", "").replace(",", " ").split()]
     kw = {} if args.max_particles is None else {"max_particles": args.max_particles}
+    if args.max_boundary_particles is not None:
+        kw["max_boundary_particles"] = args.max_boundary_particles
+    if args.max_body_bytes is not None:
+        kw["max_body_bytes"] = args.max_body_bytes
     ray_address = args.ray if args.ray is not None else (os.environ.get("DFSPH_RAY_ADDRESS") or None)
     if ray_address is not None:
         try:
@@ -202,6 +207,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="another origin (e.g. http://127.0.0.1:3000) whose pages may change state here; also $DFSPH_ALLOWED_ORIGINS")
     v.add_argument("--demo", action="store_true", help="queue a small demo dam break at start")
     v.add_argument("--max-particles", type=int, default=None, help="refuse jobs with more fluid particles than this")
+    v.add_argument("--max-boundary-particles", type=int, default=None,
+                   help="refuse jobs with more boundary particles (walls and solids) than this (default 50,000,000)")
+    v.add_argument("--max-body-bytes", type=int, default=None,
+                   help=f"refuse request bodies larger than this (default {DEFAULT_MAX_BODY_BYTES:,}: a mesh of ~20 000 faces inline)")
     v.add_argument("--max-steps", type=int, default=None,
                    help=f"refuse jobs that may take more steps than this (default: $DFSPH_MAX_STEPS or {DEFAULT_MAX_STEPS:,})")
     v.add_argument("--max-sim-time", type=float, default=None,

@@ -52,7 +52,7 @@ def ms_per_step(manager: JobManager, fluid: int) -> tuple[float, str]:
 def estimate(manager: JobManager, spec: JobSpec) -> dict:
     """Particles, bytes, steps and seconds of `spec` on this server; `refused` says why it would not be queued."""
     try:
-        mem = estimate_memory(spec)
+        mem = estimate_memory(spec, manager.device)
     except (ArithmeticError, ValueError, MemoryError) as e:  # as check_spec: a 422, like POST /jobs
         raise Invalid(f"scene cannot be sized: {e}") from None
     refused = None
@@ -66,6 +66,7 @@ def estimate(manager: JobManager, spec: JobSpec) -> dict:
         steps = max(1, math.ceil(spec.time / spec.params.dt))
     ms, basis = ms_per_step(manager, max(1, mem["fluid"]))
     return {"device": manager.device, "fluid": mem["fluid"], "boundary": mem["boundary"], "bytes": mem["bytes"],
+            "host_bytes": mem["host_bytes"],
             "steps": steps, "steps_exact": exact, "ms_per_step": ms, "seconds": steps * ms / 1000.0, "basis": basis,
             "refused": refused}
 
@@ -75,6 +76,6 @@ def estimate_experiment(manager: JobManager, configs: list[tuple[dict, JobSpec]]
     per = [estimate(manager, spec) for _, spec in configs]
     refused = next((f"configuration {c}: {e['refused']}" for (c, _), e in zip(configs, per) if e["refused"]), None)
     return {"device": manager.device, "jobs": len(per) * repeats, "fluid": max(e["fluid"] for e in per),
-            "bytes": max(e["bytes"] for e in per), "steps": repeats * sum(e["steps"] for e in per),
+            "bytes": max(e["bytes"] for e in per), "host_bytes": max(e["host_bytes"] for e in per), "steps": repeats * sum(e["steps"] for e in per),
             "steps_exact": all(e["steps_exact"] for e in per), "seconds": repeats * sum(e["seconds"] for e in per),
             "basis": per[0]["basis"], "refused": refused}

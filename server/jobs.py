@@ -57,7 +57,8 @@ from pydantic import ValidationError
 
 from solver import JobSpec, SolverParams
 from solver.errors import SolverError
-from solver.simulation import DEFAULT_MAX_PARTICLES, estimate_memory, free_memory, list_index_limit, resolve_device
+from solver.simulation import (DEFAULT_MAX_BOUNDARY_PARTICLES, DEFAULT_MAX_PARTICLES, estimate_memory, free_host_memory,
+                               free_memory, list_index_limit, memory_exceeded, particle_cap_exceeded, resolve_device)
 
 from .limits import Limits
 from .run_loop import JobRun
@@ -186,11 +187,12 @@ class _LocalControl:
 
 class JobManager:
     def __init__(self, store: Store, device: str | None = None, max_particles: int = DEFAULT_MAX_PARTICLES,
-                 limits: Limits | None = None, flush_interval: float = 0.25,
+                 max_boundary_particles: int = DEFAULT_MAX_BOUNDARY_PARTICLES, limits: Limits | None = None, flush_interval: float = 0.25,
                  keep_days: float | None = None, keep_jobs: int | None = None):
         self.store = store
         self.device = resolve_device(device)
         self.max_particles = max_particles
+        self.max_boundary_particles = max_boundary_particles
         self.limits = limits or Limits()
         self.flush_interval = flush_interval  # seconds between series writes: polling sees rows this fresh
         self.keep_days, self.keep_jobs = keep_days, keep_jobs  # retention (None: keep everything)
@@ -267,13 +269,14 @@ class JobManager:
     def check_spec(self, spec: JobSpec) -> dict:
         """Refuse, before queueing, a job that cannot run here: too long, too many particles, too big for the device."""
         try:
-            est = estimate_memory(spec)
+            est = estimate_memory(spec, self.device)
         except (ArithmeticError, ValueError, MemoryError) as e:
             raise Invalid(f"scene cannot be sized: {e}") from None
         if est["fluid"] <= 0:
             raise Invalid("the scene holds no fluid particle")
-        if est["fluid"] > self.max_particles:
-            raise TooLarge(f"scene has {est['fluid']:,} fluid particles, more than this server's limit of {self.max_particles:,}")
+        too_many = particle_cap_exceeded(est, self.max_particles, self.max_boundary_particles, server=True)
+        if too_many:
+            raise TooLarge(too_many)
         over = self.limits.exceeded(spec, est["fluid"], self.device)
         if over:
             raise TooLarge(over)
@@ -281,9 +284,11 @@ class JobManager:
         if too_long:
             raise TooLarge(too_long)
         free = self._device_free_bytes()
-        if free is not None and est["bytes"] > 0.9 * free:
-            raise TooLarge(f"scene needs about {est['bytes'] / 2**30:.2f} GiB on {self.device} "
-                           f"({est['fluid']:,} fluid particles) but only {free / 2**30:.2f} GiB is free")
+        # the host check where the job sets up on this host beside a GPU (on the CPU the device figure is the host's)
+        host = free_host_memory() if free is not None and self.device.startswith("cuda") else None
+        too_big = memory_exceeded(est, self.device, free, host)
+        if too_big:
+            raise TooLarge(too_big)
         return est
 
     def _device_free_bytes(self) -> int | None:

@@ -145,7 +145,7 @@ class JobRun:
         except (SolverError, ValidationError) as e:
             return _failed(validation_message(e) if isinstance(e, ValidationError) else str(e), start + 1)
         self.params = sim.params.model_dump()
-        self.control.started(start, self.params, estimate_memory(spec)["bytes"])
+        self.control.started(start, self.params, estimate_memory(spec, self.device)["bytes"])
         self.sink.update_job(job_id, started=self.job["started"] or time.time(), params=self.params,
                              step=start, checkpoint_step=start)
         self.control.job_started(sim)

@@ -12,9 +12,11 @@ from urllib.parse import urlsplit
 from fastapi import HTTPException, Request
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from .bounds import DEFAULT_MAX_BODY_BYTES
+
 log = logging.getLogger("dfsph.app")
 
-DEFAULT_MAX_BODY_BYTES = 1 << 20
+__all__ = ["DEFAULT_MAX_BODY_BYTES", "BodySizeLimit", "LastResort", "LoopbackHostOnly", "SameOriginOnly", "token_checker"]
 
 
 def is_loopback(host: str) -> bool:

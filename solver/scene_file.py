@@ -9,6 +9,7 @@ file version (cached), so validating a spec again is cheap.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from collections.abc import Callable, Iterator
@@ -19,7 +20,7 @@ from pathlib import Path
 from typing import Annotated, ClassVar, Literal, Union
 
 import numpy as np
-from pydantic import Field, ValidationInfo, field_validator, model_validator
+from pydantic import Field, PrivateAttr, ValidationInfo, field_validator, model_validator
 
 from .errors import ConfigError
 from .geometry import Box, Cylinder, MeshShape, Shape, Sphere, TriangleMesh, load_mesh
@@ -116,6 +117,7 @@ class MeshFile(_Strict):
     faces: list[tuple[VertexIndex, VertexIndex, VertexIndex]] | None = Field(None, description="inline mesh: triangles as vertex indices")
     scale: float = Field(1.0, gt=0.0, description="factor applied to the mesh's coordinates")
     translate: Vec3 = Field((0.0, 0.0, 0.0), description="offset added after scaling [m]")
+    _inline: InlineMesh | None = PrivateAttr(None)
 
     @field_validator("path")
     @classmethod
@@ -141,25 +143,53 @@ class MeshFile(_Strict):
             raise ValueError("a mesh needs either path or vertices and faces")
         if (self.vertices is None) != (self.faces is None):
             raise ValueError("an inline mesh needs both vertices and faces")
+        self._inline = None  # after an assignment of vertices or faces: made again from them
         self.shape()  # read already by the validators above, but not after an assignment of `repair` alone
         return self
 
+    def inline(self) -> InlineMesh | None:
+        """The inline mesh as arrays with its content hash (made once per model), or None for a file."""
+        if self.vertices is None:
+            return None
+        if self._inline is None:
+            self._inline = InlineMesh(self.vertices, self.faces)
+        return self._inline
+
     def shape(self) -> Shape:
-        inline = None if self.vertices is None else _inline_key(self.vertices, self.faces)
-        return _mesh_shape(self.path, inline, self.scale, self.translate, self.repair)
+        return _mesh_shape(self.path, self.inline(), self.scale, self.translate, self.repair)
 
 
-def _inline_key(vertices, faces) -> str:
-    return json.dumps([vertices, faces])
+class InlineMesh:
+    """An inline mesh's vertices and faces as arrays, equal and hashed by their content (its SHA-256): the caches of
+    checked meshes and shapes key on it, and a server stores the mesh once under `digest` (docs/server.md)."""
+
+    __slots__ = ("vertices", "faces", "digest")
+
+    def __init__(self, vertices, faces):
+        self.vertices = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
+        self.faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+        h = hashlib.sha256(self.vertices.tobytes())
+        h.update(b"|")
+        h.update(self.faces.tobytes())
+        self.digest = h.hexdigest()
+
+    def __hash__(self):
+        return hash(self.digest)
+
+    def __eq__(self, other):
+        return isinstance(other, InlineMesh) and other.digest == self.digest
+
+
+def _inline_key(vertices, faces) -> InlineMesh:
+    return InlineMesh(vertices, faces)
 
 
 @lru_cache(maxsize=64)
-def _inline_read(data: str) -> TriangleMesh:
-    v, f = json.loads(data)
-    return TriangleMesh.welded(v, f, "given inline")
+def _inline_read(data: InlineMesh) -> TriangleMesh:
+    return TriangleMesh.welded(data.vertices, data.faces, "given inline")
 
 
-def _inline_mesh(data: str, repair: str) -> TriangleMesh:
+def _inline_mesh(data: InlineMesh, repair: str) -> TriangleMesh:
     return checked_once(_inline_read(data), repair)
 
 
@@ -314,18 +344,43 @@ def _too_small(shape: Shape, depth: float) -> str | None:
         if not np.all(np.isfinite(extent)) or extent.min() <= 0.0:
             return "its size is zero or not finite (check its scale)"
         what, size = "half thickness", 0.5 * float(extent.min())
+        if size > depth and isinstance(shape, MeshShape):
+            what, size = "deepest inside point's distance from its surface", _max_depth(shape, lo, extent)
     if size > depth:
         return None
     return (f"its {what} {size:.4g} m is not more than the depth of its boundary particles, (½ − shell_offset)·d = {depth:.4g} m: "
             "make it larger, the spacing smaller or shell_offset larger (up to 0.5)")
 
 
+DEPTH_LATTICE = 24  # lattice points per axis of a mesh's bounds probed for its deepest inside point
+
+
+def _max_depth(shape: MeshShape, lo, extent) -> float:
+    """An upper bound of how deep inside its surface a mesh's interior reaches: the deepest point of a lattice over its
+    bounds plus the lattice's half diagonal (so a mesh thick enough somewhere is never refused for it)."""
+    h = extent / DEPTH_LATTICE
+    axes = [lo[k] + h[k] * (np.arange(DEPTH_LATTICE) + 0.5) for k in range(3)]
+    pts = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    inside, dist = shape.inside_distance(pts)
+    deepest = float(dist[inside].max()) if inside.any() else 0.0
+    return deepest + 0.5 * float(np.linalg.norm(h))
+
+
 def check_layout(desc: SceneDescription) -> None:
-    key = json.dumps({"spacing": desc.spacing, "container": desc.container.model_dump(),
-                      "fluids": [f.model_dump() for f in desc.fluids], "solids": [s.model_dump() for s in desc.solids]}, sort_keys=True)
+    key = json.dumps({"spacing": desc.spacing, "container": _shape_key(desc.container),
+                      "fluids": [[f.name, _shape_key(f.shape)] for f in desc.fluids],
+                      "solids": [s.model_dump(exclude={"shape"}) | {"shape": _shape_key(s.shape)} for s in desc.solids]},
+                     sort_keys=True)
     problem = _layout_problem_for(key, desc)
     if problem:
         raise ValueError(problem)
+
+
+def _shape_key(shape) -> dict:
+    """A shape's settings, an inline mesh by its content hash (its vertices and faces are not written out again)."""
+    if isinstance(shape, MeshFile) and shape.vertices is not None:
+        return shape.model_dump(exclude={"vertices", "faces"}) | {"inline": shape.inline().digest}
+    return shape.model_dump()
 
 
 _layout_cache: dict[str, str | None] = {}

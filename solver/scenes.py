@@ -16,7 +16,7 @@ from pydantic_core import to_jsonable_python
 
 from . import config
 from .boundary import Solid
-from .geometry import Sphere
+from .geometry import MeshShape, Sphere
 from .scene_file import SceneDescription
 from .scene_setup import BuiltSolid, build_scene
 
@@ -82,14 +82,19 @@ def estimate_counts(scene) -> tuple[int, int]:
     return int(min(max(fluid, 0), cap)), int(min(boundary, cap))
 
 
+# boundary particles per d² of surface: boxes, cylinders and spheres are sampled as lattices and rings a spacing apart
+# (0.90–1.01 measured), meshes by Poisson-disc thinning (1.18 at R = 14 d); docs/estimates.md
+LATTICE_PER_AREA, MESH_PER_AREA = 1.0, 1.2
+
+
 def _estimate_description(desc: SceneDescription) -> tuple[int, int]:
-    # upper bounds for the memory check: the blocks' volumes over d³ (solids not taken out), the surfaces' areas
-    # over d² (a mesh's sampling holds about 1.3 particles per d²)
+    # the blocks' volumes over d³ (solids not taken out: an upper bound), the surfaces' areas over d² times their density
     d = float(desc.spacing)
     # an absurd spacing's d³ underflows to 0: its count is then infinite, and refused as such
     fluid = sum(f.shape.shape().volume() for f in desc.fluids) / d**3 if d**3 > 0 else math.inf
-    area = sum(x.shape().to_mesh().area() for x in [desc.container] + [s.shape for s in desc.solids])
-    boundary = 1.5 * area / d**2 if d**2 > 0 else math.inf
+    surfaces = [desc.container.shape()] + [s.shape.shape() for s in desc.solids]
+    area = sum(x.to_mesh().area() * (MESH_PER_AREA if isinstance(x, MeshShape) else LATTICE_PER_AREA) for x in surfaces)
+    boundary = area / d**2 if d**2 > 0 else math.inf
     cap = 1e18
     return int(min(max(fluid, 0), cap)), int(min(boundary, cap))
 

@@ -25,7 +25,12 @@ from .storage import storage_for
 
 __all__ = ["Simulation", "SolidInfo", "estimate_memory", "list_index_limit", "resolve_device", "bytes_per_particle"]
 
-DEFAULT_MAX_PARTICLES = 50_000_000
+DEFAULT_MAX_PARTICLES = 50_000_000  # fluid
+# the walls' and solids' particles: a wide, shallow tank holds far more of them than of fluid (docs/server.md, "Bounds")
+DEFAULT_MAX_BOUNDARY_PARTICLES = 50_000_000
+# host memory of a job at its peak (set-up and first step), over the process before it: per fluid and boundary particle
+# and per grid cell, measured with ru_maxrss on the CPU, where the device arrays are host memory too (docs/estimates.md)
+HOST_BYTES_PER_FLUID, HOST_BYTES_PER_BOUNDARY, HOST_BYTES_PER_CELL = 475, 128, 16
 
 
 def resolve_device(device: str | None) -> str:
@@ -49,7 +54,8 @@ def bytes_per_particle(spec: JobSpec) -> tuple[int, int]:
     return fluid, boundary
 
 
-def estimate_memory(spec: JobSpec) -> dict:
+def estimate_memory(spec: JobSpec, device: str = "cpu") -> dict:
+    """Particles, device bytes (`bytes`) and host bytes at the peak (`host_bytes`) of `spec` on `device`."""
     fluid, boundary = scenes.estimate_counts(spec.scene)
     bf, bb = bytes_per_particle(spec)
     b = spec.backend
@@ -59,8 +65,35 @@ def estimate_memory(spec: JobSpec) -> dict:
         raise ConfigError(str(e)) from None
     # fluid and boundary cell ranges by key (4 arrays), and the key table
     cells = grid.dims[0] * grid.dims[1] * grid.dims[2]
-    total = fluid * bf + boundary * bb + 16 * grid.n_keys + (4 * cells if b.curve_table else 0) + (1 << 20)
-    return {"fluid": fluid, "boundary": boundary, "bytes": int(total), "cells": grid.n_keys}
+    table = 4 * cells if b.curve_table else 0
+    total = fluid * bf + boundary * bb + 16 * grid.n_keys + table + (1 << 20)
+    host = (fluid * HOST_BYTES_PER_FLUID + boundary * HOST_BYTES_PER_BOUNDARY + HOST_BYTES_PER_CELL * grid.n_keys + table
+            + (1 << 20))
+    if not device.startswith("cuda"):  # the device arrays are host memory: counted in the host figure, not twice
+        total = host
+    return {"fluid": fluid, "boundary": boundary, "bytes": int(total), "host_bytes": int(host), "cells": grid.n_keys}
+
+
+def particle_cap_exceeded(est: dict, max_fluid: int, max_boundary: int, server: bool = False) -> str | None:
+    """Why a scene of `est` (estimate_memory) has too many particles, or None (`server`: the caps are a server's flags)."""
+    for what, cap, flag in (("fluid", max_fluid, "--max-particles"), ("boundary", max_boundary, "--max-boundary-particles")):
+        if est[what] > cap:
+            where = " (its walls' and solids' surfaces, area over spacing²)" if what == "boundary" else ""
+            whose = f"this server's limit of {cap:,} ({flag})" if server else f"the limit of {cap:,}"
+            return f"scene has {est[what]:,} {what} particles{where}, more than {whose}"
+    return None
+
+
+def memory_exceeded(est: dict, device: str, free_device: int | None, free_host: int | None) -> str | None:
+    """Why a scene of `est` does not fit this device's or this host's free memory (90 % of it), or None."""
+    what = f"{est['fluid']:,} fluid and {est['boundary']:,} boundary particles"
+    if free_device is not None and est["bytes"] > 0.9 * free_device:
+        return (f"scene needs about {est['bytes'] / 2**30:.2f} GiB on {device} ({what}) but only "
+                f"{free_device / 2**30:.2f} GiB is free")
+    if free_host is not None and est["host_bytes"] > 0.9 * free_host:
+        return (f"scene needs about {est['host_bytes'] / 2**30:.2f} GiB of host memory to set up ({what}) but only "
+                f"{free_host / 2**30:.2f} GiB is free")
+    return None
 
 
 def list_index_limit(spec: JobSpec, fluid: int) -> str | None:
@@ -71,7 +104,22 @@ def list_index_limit(spec: JobSpec, fluid: int) -> str | None:
 def free_memory(device: str) -> int:
     if device.startswith("cuda"):
         return int(wp.get_device(device).free_memory)
-    return int(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    return free_host_memory()
+
+
+def free_host_memory() -> int:
+    """Host memory free now: the physical pages free, or less where this process's cgroup has a limit nearer."""
+    free = int(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    try:
+        with open("/sys/fs/cgroup/memory.max") as f:
+            limit = f.read().strip()
+        with open("/sys/fs/cgroup/memory.current") as f:
+            used = int(f.read().strip())
+        if limit != "max":
+            free = min(free, int(limit) - used)
+    except (OSError, ValueError):
+        pass
+    return free
 
 
 class _PhaseTimer:
@@ -120,23 +168,22 @@ class Simulation:
     """
 
     def __init__(self, spec: JobSpec | dict, device: str | None = None, checkpoint: dict | None = None,
-                 max_particles: int = DEFAULT_MAX_PARTICLES):
+                 max_particles: int = DEFAULT_MAX_PARTICLES, max_boundary_particles: int = DEFAULT_MAX_BOUNDARY_PARTICLES):
         self.spec = JobSpec.model_validate(spec)
         self.device = resolve_device(device)
-        est = estimate_memory(self.spec)
+        est = estimate_memory(self.spec, self.device)
         if est["fluid"] <= 0:
             raise ConfigError("the scene holds no fluid particle")
-        if est["fluid"] > max_particles:
-            raise ConfigError(f"scene has {est['fluid']:,} fluid particles, more than the limit of {max_particles:,}")
+        too_many = particle_cap_exceeded(est, max_particles, max_boundary_particles)
+        if too_many:
+            raise ConfigError(too_many)
         too_long = list_index_limit(self.spec, est["fluid"])
         if too_long:
             raise ConfigError(too_long)
-        free = free_memory(self.device)
-        if est["bytes"] > 0.9 * free:
-            raise DeviceMemoryError(
-                f"scene needs about {est['bytes'] / 2**30:.2f} GiB on {self.device} "
-                f"({est['fluid']:,} fluid particles) but only {free / 2**30:.2f} GiB is free"
-            )
+        cuda = self.device.startswith("cuda")
+        too_big = memory_exceeded(est, self.device, free_memory(self.device), free_host_memory() if cuda else None)
+        if too_big:
+            raise DeviceMemoryError(too_big)
         self.setup = scenes.build(self.spec.scene, self.device)
         self._params = self.spec.params.model_copy()
         self._pending: dict = {}

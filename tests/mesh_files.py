@@ -182,3 +182,26 @@ def box_without_its_top() -> str:
     v, f = _box_corners((0, 0, 0), (1, 1, 1))
     top = np.all(v[f][:, :, 1] == 1.0, axis=1)
     return obj_text(v, f[~top])
+
+
+def cone(base=(0.0, 0.0, 0.0), apex=(1.0, 1.0, 1.0), radius=0.1, rim=10) -> trimesh.Trimesh:
+    """A closed cone from `base` (a flat disc of `rim` points round a centre vertex) to `apex`: long thin faces."""
+    base, apex = np.asarray(base, float), np.asarray(apex, float)
+    axis = (apex - base) / np.linalg.norm(apex - base)
+    u = np.cross(axis, [1.0, 0.0, 0.0] if abs(axis[0]) < 0.9 else [0.0, 1.0, 0.0])
+    u /= np.linalg.norm(u)
+    w = np.cross(axis, u)
+    t = np.linspace(0.0, 2 * np.pi, rim, endpoint=False)
+    ring = base + radius * (np.cos(t)[:, None] * u + np.sin(t)[:, None] * w)
+    vertices = np.concatenate([ring, [base, apex]])
+    c, a = rim, rim + 1
+    faces = [[i, (i + 1) % rim, a] for i in range(rim)] + [[(i + 1) % rim, i, c] for i in range(rim)]
+    m = trimesh.Trimesh(vertices, faces, process=False)
+    if m.volume < 0:
+        m.invert()
+    return m
+
+
+def cone_and_icosphere(rim=10) -> trimesh.Trimesh:
+    """Issue 33's mesh that held the event loop 100 s: a long cone's faces among an 80-face icosphere's small ones."""
+    return shells(cone(radius=0.5, rim=rim), icosphere(0.002, center=(1.2, 1.2, 1.2), subdivisions=1))

@@ -228,3 +228,28 @@ def test_a_cylinder_cap_has_no_gap_wider_than_a_square_lattice(rim):
     g = g[np.linalg.norm(g, axis=1) < rim]
     widest = np.sqrt(((g[:, None, :] - cap[None]) ** 2).sum(-1)).min(1).max()
     assert widest < 0.74 * d, widest
+
+
+def test_long_faces_among_tiny_ones_are_checked_in_bounded_time_and_memory():
+    """Issue 33, finding 1: the cone + icosphere listed up to 128³ grid cells per long face (22 s, 0.7 GB on a 2-core CPU;
+    100 s at 1.9 GB in the issue's probe). The broad phase now coarsens its cells until the entries are bounded."""
+    import resource
+    import time
+
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    for rim in (10, 100):
+        m = mesh_files.cone_and_icosphere(rim)
+        t = time.perf_counter()
+        assert len(as_mesh(m).self_intersections()) == 0
+        assert time.perf_counter() - t < 2.0
+    assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before < 200 * 1024  # kB: no GB-sized broad phase
+
+
+def test_a_check_too_dense_to_bound_is_refused_with_a_message():
+    """A fan of thousands of long faces round one point: every pair's boxes overlap there, so the candidates grow as
+    the square of the faces; past the bound the check refuses instead of running for minutes."""
+    m = as_mesh(mesh_files.cone(rim=6000))
+    with pytest.raises(GeometryError, match="too close together to check"):
+        m.self_intersections()
+    with pytest.raises(GeometryError, match="more than the 2,000,000 this lab checks"):
+        intersecting_pairs(np.broadcast_to(np.eye(3), (2_000_001, 3, 3)), np.eye(3)[None])  # a view: no memory

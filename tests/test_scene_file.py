@@ -196,6 +196,9 @@ _TETRA_FACES = [[0, 2, 1], [0, 1, 3], [1, 2, 3], [2, 0, 3]]
     ({"shape": {"type": "sphere", "center": [0.5, 0.4, 0.5], "radius": 0.1}, "shell_offset": -0.5}, "its radius 0.1 m"),
     ({"shape": {"type": "box", "lo": [0.5, 0.4, 0.5], "hi": [0.51, 0.41, 0.51]}}, "its half thickness 0.005 m"),
     ({"shape": {"type": "mesh", "vertices": _TETRA, "faces": _TETRA_FACES}}, "its half thickness 0.041 m"),
+    # a corner tetrahedron 0.1 m along each axis: its bounds are thick enough, its inside (0.021 m deep) is not
+    ({"shape": {"type": "mesh", "vertices": [[0.5, 0.3, 0.5], [0.6, 0.3, 0.5], [0.5, 0.4, 0.5], [0.5, 0.3, 0.6]],
+                "faces": [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]]}}, "its deepest inside point's distance"),
     ({"shape": {"type": "mesh", "vertices": [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], "faces": _TETRA_FACES, "scale": 1e-300,
                 "translate": [0.5, 0.4, 0.5]}}, "its size is zero or not finite"),
 ])

@@ -11,7 +11,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from .errors import GeometryError
+
 CHUNK = 200_000  # candidate pairs tested at once (memory: ~100 floats each)
+# the bounds that keep a check's time and memory linear in its triangles whatever their shapes (docs/server.md)
+MAX_TRIANGLES = 2_000_000  # in one check (a mesh against itself, or two solids' meshes together)
+CELL_ENTRIES_PER_TRIANGLE, MIN_CELL_ENTRIES = 8, 1_000_000  # (triangle, cell) entries of the broad phase
+CANDIDATES_PER_TRIANGLE, MIN_CANDIDATES = 64, 20_000_000  # (triangle, triangle) entries joined in shared cells
 
 
 def _cells(lo: np.ndarray, hi: np.ndarray, origin: np.ndarray, cell: float) -> tuple[np.ndarray, np.ndarray]:
@@ -30,6 +36,12 @@ def _cells(lo: np.ndarray, hi: np.ndarray, origin: np.ndarray, cell: float) -> t
     return tri, _key(ix, iy, iz)
 
 
+def _cell_count(lo: np.ndarray, hi: np.ndarray, origin: np.ndarray, cell: float) -> float:
+    """How many entries `_cells` would list (a float: a huge count does not overflow)."""
+    n = np.floor((hi - origin) / cell) - np.floor((lo - origin) / cell) + 1.0
+    return float(n.prod(1).sum())
+
+
 def _key(ix, iy, iz):
     return (ix * (1 << 21) + iy) * (1 << 21) + iz
 
@@ -43,9 +55,14 @@ def candidate_pairs(A: np.ndarray, B: np.ndarray, same: bool = False, pad: float
     alo, ahi, blo, bhi = A.min(1) - pad, A.max(1) + pad, B.min(1) - pad, B.max(1) + pad
     lo = np.minimum(alo.min(0), blo.min(0))
     hi = np.maximum(ahi.max(0), bhi.max(0))
+    n_tri = len(A) + len(B)
     ext = np.concatenate([ahi - alo, bhi - blo]).max(1)
     # about a triangle per cell, but no finer than 1/128 of the scene so big triangles stay few cells
     cell = max(float(np.percentile(ext, 75)), float((hi - lo).max()) / 128.0, 1e-12)
+    # long triangles among short ones would each list many cells: coarser cells until the entries are bounded
+    budget = max(CELL_ENTRIES_PER_TRIANGLE * n_tri, MIN_CELL_ENTRIES)
+    while _cell_count(alo, ahi, lo, cell) + _cell_count(blo, bhi, lo, cell) > budget:
+        cell *= 2.0
     ta, ka = _cells(alo, ahi, lo, cell)
     tb, kb = _cells(blo, bhi, lo, cell)
     ob = np.argsort(kb, kind="stable")
@@ -54,6 +71,10 @@ def candidate_pairs(A: np.ndarray, B: np.ndarray, same: bool = False, pad: float
     cnt = np.searchsorted(kb, ka, "right") - start
     out = []
     csum = np.cumsum(cnt)
+    joined = int(csum[-1]) if len(csum) else 0
+    if joined > max(CANDIDATES_PER_TRIANGLE * n_tri, MIN_CANDIDATES):
+        raise GeometryError(f"{n_tri:,} triangles lie too close together to check for crossings in bounded time "
+                            f"({joined:,} candidate pairs): simplify the mesh or spread its faces out")
     first = 0
     while first < len(ta):  # entries of A in chunks whose joins stay near JOIN_CHUNK pairs
         done = int(csum[first - 1]) if first else 0
@@ -157,6 +178,9 @@ def intersecting_pairs(A: np.ndarray, B: np.ndarray, faces: np.ndarray | None = 
     """Pairs (i, j) of triangles A[i], B[j] that cross. With `faces` (A and B the same mesh), pairs
     i < j that share no vertex, so neighbours meeting at an edge or a corner are not reported. With
     `coplanar`, also pairs lying in one plane whose interiors overlap (between two solids that is touching)."""
+    if len(A) + len(B) > MAX_TRIANGLES:
+        raise GeometryError(f"{len(A) + len(B):,} triangles to check against each other, more than the {MAX_TRIANGLES:,} "
+                            "this lab checks: simplify the mesh (fewer faces)")
     A, B = np.asarray(A, dtype=np.float64), np.asarray(B, dtype=np.float64)
     if len(A) == 0 or len(B) == 0:
         return np.zeros((0, 2), dtype=np.int64)

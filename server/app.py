@@ -110,7 +110,8 @@ def create_app(data_dir: str | Path = "data", device: str | None = None, token: 
     limits = Limits.from_env(max_steps=max_steps, max_sim_time=max_sim_time, max_run_hours=max_run_hours)
     store = Store(data_dir)
     meshes = MeshFolder(mesh_folder(data_dir, mesh_dir))
-    kw = {"device": device, "max_particles": max_particles, "max_boundary_particles": max_boundary_particles, "limits": limits, "keep_days": keep_days, "keep_jobs": keep_jobs}
+    kw = {"device": device, "max_particles": max_particles, "max_boundary_particles": max_boundary_particles, "limits": limits,
+          "keep_days": keep_days, "keep_jobs": keep_jobs}
     if ray_address is None:
         manager = JobManager(store, **kw)
     else:

@@ -57,8 +57,17 @@ from pydantic import ValidationError
 
 from solver import JobSpec, SolverParams
 from solver.errors import SolverError
-from solver.simulation import (DEFAULT_MAX_BOUNDARY_PARTICLES, DEFAULT_MAX_PARTICLES, estimate_memory, free_host_memory,
-                               free_memory, list_index_limit, memory_exceeded, particle_cap_exceeded, resolve_device)
+from solver.simulation import (
+    DEFAULT_MAX_BOUNDARY_PARTICLES,
+    DEFAULT_MAX_PARTICLES,
+    estimate_memory,
+    free_host_memory,
+    free_memory,
+    list_index_limit,
+    memory_exceeded,
+    particle_cap_exceeded,
+    resolve_device,
+)
 
 from .limits import Limits
 from .run_loop import JobRun

@@ -16,10 +16,13 @@ from server.app import create_app
 
 ROOT = Path(__file__).resolve().parents[1]
 
-# the job is set up and stepped once after a tiny job (with a solid) has loaded the kernels, so the peak over the process before it
-# is the job's own memory
+# the job is set up and stepped once after a tiny job (with a solid) has loaded the kernels (compiling them may have
+# taken more memory than the job: the peak, VmHWM, is reset by writing 5 to clear_refs), so the peak over the process
+# before it is the job's own memory
 MEASURE = """
-import json, resource, sys
+import json, sys
+def status(key):
+    return next(int(l.split()[1]) * 1024 for l in open("/proc/self/status") if l.startswith(key))
 from server.warp_log import init_warp
 init_warp(False)
 from solver import JobSpec, estimate_memory
@@ -28,10 +31,11 @@ tiny = {"scene": {"kind": "custom", "spacing": 0.1, "container": {"type": "box",
                   "solids": [{"name": "b", "shape": {"type": "sphere", "center": [0.5, 0.7, 0.5], "radius": 0.2}}]}, "steps": 1}
 Simulation(tiny, device="cpu").step()
 spec = JobSpec.model_validate(json.loads(sys.argv[1]))
-before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+open("/proc/self/clear_refs", "w").write("5")
+before = status("VmRSS")
 sim = Simulation(spec, device="cpu")
 sim.step()
-peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024 - before
+peak = status("VmHWM") - before
 print(json.dumps({"estimate": estimate_memory(spec, "cpu"), "peak": peak, "boundary": sim.n_boundary, "fluid": sim.capacity}))
 """
 

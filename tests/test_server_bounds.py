@@ -13,7 +13,7 @@ import httpx
 import pytest
 
 from tests import mesh_files
-from tests.test_server_process import free_port, servers, start_server  # noqa: F401 (the fixture)
+from tests.test_server_process import free_port, servers, start_server  # noqa: F401, F811  (fixture)
 
 pytestmark = pytest.mark.slow  # each test starts `dfsph serve`
 
@@ -60,7 +60,7 @@ class HealthProbe:
         self.client.close()
 
 
-def test_cone_mesh_is_checked_in_bounded_time_and_health_answers_meanwhile(tmp_path, servers):
+def test_cone_mesh_is_checked_in_bounded_time_and_health_answers_meanwhile(tmp_path, servers):  # noqa: F811
     """Finding 1: the cone + icosphere (long faces among tiny ones) held the event loop for 100 s at 1.9 GB."""
     port = free_port()
     servers.append(start_server(tmp_path / "data", port, tmp_path / "log", "--max-body-bytes", str(8 << 20)))

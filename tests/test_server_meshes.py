@@ -229,19 +229,16 @@ def test_a_job_with_a_mesh_run_as_it_is_carries_the_warning_into_its_summary(tmp
         assert len(warnings) == 1 and warnings[0].startswith("scene.solids.0.shape: mesh cubes.obj is not manifold: 1 edge")
 
 
-def test_a_solid_too_thin_to_sample_fails_its_job_with_the_field_named(tmp_path):
-    app = create_app(tmp_path / "data", device="cpu")
+def test_a_solid_too_thin_to_sample_is_refused_with_the_field_named(tmp_path):
+    app = create_app(tmp_path / "data", device="cpu", start_worker=False)
     with TestClient(app) as client:
         # lying flat, its bounds show it too thin: refused when the job is given
         flat = mesh_files.box((0.1, 0.1, 0.1), (0.5, 0.13, 0.3)).export(file_type="stl")
         assert client.put("/meshes/flat.stl", content=flat).status_code == 201
         r = client.post("/jobs", json=job_with("flat.stl"))
         assert r.status_code == 422 and "solids.0 ('ball'): its half thickness" in r.text, r.text
-        # tilted, its bounds are thick: accepted, and its sampling finds no room for particles when the job is built
+        # tilted, its bounds are thick, but no point inside is deep enough (issue 33: it was accepted, then failed)
         slab = mesh_files.tilted_slab((0.3, 0.25, 0.2), 0.2, 0.03).export(file_type="stl")
         assert client.put("/meshes/slab.stl", content=slab).status_code == 201
         r = client.post("/jobs", json=job_with("slab.stl"))
-        assert r.status_code == 201, r.text
-        done = wait_status(client, r.json()["id"], ("done", "failed"), timeout=180)
-        assert done["status"] == "failed"
-        assert "scene.solids.0.shape: solid 'ball' gets no boundary particles" in str(done["failure"]), done["failure"]
+        assert r.status_code == 422 and "solids.0 ('ball'): its deepest inside point's distance" in r.text, r.text

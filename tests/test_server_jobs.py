@@ -139,10 +139,11 @@ def test_submit_limits_and_validation(tmp_path):
 
 
 def test_submit_refuses_lists_longer_than_one_array_can_index(tmp_path):
-    """47 M particles × 64 slots pass 2^31: refused at submission with the reason, not when the worker allocates."""
-    app = create_app(tmp_path / "d", device="cpu", max_particles=100_000_000)
+    """600 M particles are more than one stored list indexes (a row of n × 4 bytes below 2^31, 536.9 M particles):
+    refused at submission with the reason, not when the worker allocates."""
+    app = create_app(tmp_path / "d", device="cpu", max_particles=1_000_000_000)
     with TestClient(app) as c:
-        r = c.post("/jobs", json={"scene": {"kind": "dam_break", "spacing": 0.0145}})
+        r = c.post("/jobs", json={"scene": {"kind": "dam_break", "spacing": 0.0062}, "steps": 1})
         assert r.status_code == 413 and "2^31" in r.json()["detail"]
         assert c.get("/jobs", params={"status": "queued"}).json() == []
 

@@ -71,13 +71,18 @@ def coarse_radius(data: dict, max_fluid: int) -> float:
     """The scene's particle radius, or a larger one at which its blocks hold about `max_fluid` particles."""
     c = data.get("Configuration") or {}
     r = float(c.get("particleRadius", 0.025))
-    volume = 0.0
+    if data.get("FluidModels"):  # a particle file's spacing is its own: the radius must stay the file's
+        return r
+    volume, thinnest = 0.0, math.inf
     for b in data.get("FluidBlocks") or []:
         lo, hi, s = (b.get(k, d) for k, d in (("start", (0, 0, 0)), ("end", (0, 0, 0)), ("scale", (1, 1, 1))))
-        volume += abs(math.prod((h - lo_) * sc for lo_, h, sc in zip(lo, hi, s)))
+        sizes = [abs((h - lo_) * sc) for lo_, h, sc in zip(lo, hi, s)]
+        volume += math.prod(sizes)
+        thinnest = min(thinnest, min(sizes))
     if volume <= 0:
         return r
-    d = max(2 * r, (volume / max_fluid) ** (1 / 3))
+    # no coarser than 3 particles across the thinnest block (SPlisHSPlasH leaves a block of 1 out)
+    d = max(2 * r, min((volume / max_fluid) ** (1 / 3), thinnest / 4))
     return float(f"{d / 2:.3g}")
 
 

@@ -56,9 +56,9 @@ class Barriers:
 
         container, rest = solids[0], solids[1:]
         shape = container.shape
-        box_container = isinstance(shape, Box)
+        box_container = isinstance(shape, Box) and container.kind != "open"  # an open domain keeps nothing in
         meshes = []
-        if box_container:
+        if isinstance(shape, Box):
             lo, hi = shape.lo, shape.hi
         else:
             lo, hi = shape.bounds()

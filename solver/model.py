@@ -77,7 +77,7 @@ class Model:
             self.solids.append(SolidInfo(solid.name, solid.kind, index, solid.center, solid.radius,
                                          self.rho0 * g * vol if vol else None, shell, vol))
         self.n_probed = slot  # solids whose force is measured
-        self.has_boundary = bool(pts)
+        self.has_boundary = sum(len(p) for p in pts) > 0  # an open domain's container has none
         if self.has_boundary:
             bpts = np.concatenate(pts)
             bpsi = self.rho0 * boundary_volumes(s.solids, self.h, dev)

@@ -173,17 +173,80 @@ def _mesh_shape(path, inline, scale, translate, repair) -> MeshShape:
     return _mesh_shape_cached(mesh, float(scale), tuple(translate))
 
 
-SHAPE_TYPES = frozenset(m.model_fields["type"].default for m in (BoxShape, SphereShape, CylinderShape, MeshFile))
+class ParticleFile(_Strict):
+    """Fluid particles given one by one: a particle file's positions (.bgeo, .ply, .vtk) or inline ones, each moved
+    as x' = R·(scale·x) + translate, R the rotation by `angle` about `axis` (a fluid block's shape only)."""
+
+    type: Literal["particles"] = "particles"
+    path: str | None = Field(None, description="particle file (.bgeo as partio writes it, .ply, .vtk); relative paths are "
+                             "relative to the scene file (on a server: to its mesh folder)")
+    positions: list[Vec3] | None = Field(None, description="inline particle positions [m] (instead of path)")
+    scale: float = Field(1.0, gt=0.0, description="factor applied to the positions")
+    axis: Vec3 = Field((1.0, 0.0, 0.0), description="rotation axis (normalised)")
+    angle: float = Field(0.0, description="rotation about `axis` [rad], after scaling")
+    translate: Vec3 = Field((0.0, 0.0, 0.0), description="offset added last [m]")
+
+    @field_validator("path")
+    @classmethod
+    def _allowed_and_readable(cls, path: str | None) -> str | None:
+        if path is None:
+            return None
+        rule = _mesh_path_rule.get()
+        path = path if rule is None else rule(path)
+        _particles_read(path, _mtime(path))  # refused now, naming `path`, when it cannot be read
+        return path
+
+    @model_validator(mode="after")
+    def _complete(self) -> ParticleFile:
+        if (self.path is None) == (self.positions is None):
+            raise ValueError("particles need either path or positions")
+        if len(self.raw()) == 0:
+            raise ValueError("particles: the set is empty")
+        return self
+
+    def raw(self) -> np.ndarray:
+        if self.path is not None:
+            return _particles_read(self.path, _mtime(self.path))
+        return np.asarray(self.positions, dtype=np.float64).reshape(-1, 3)
+
+    def shape(self) -> Shape:
+        from .geometry.shapes import PointSet
+        from .splishsplash.reader import Transform
+
+        tf = Transform(np.asarray(self.translate, dtype=np.float64), np.full(3, self.scale),
+                       np.asarray(self.axis, dtype=np.float64), float(self.angle))
+        return PointSet(tf.apply(self.raw()))
+
+
+def _mtime(path: str) -> float:
+    try:
+        return os.stat(path).st_mtime
+    except OSError:
+        return -1.0
+
+
+@lru_cache(maxsize=16)
+def _particles_read(path: str, mtime: float) -> np.ndarray:
+    from .geometry.particle_files import read_particles
+
+    return read_particles(path)
+
+
+SHAPE_TYPES = frozenset(m.model_fields["type"].default for m in (BoxShape, SphereShape, CylinderShape, MeshFile, ParticleFile))
 AnyShape = Annotated[Union[BoxShape, SphereShape, CylinderShape, MeshFile], Field(discriminator="type")]
 VolumeShape = Annotated[Union[BoxShape, MeshFile], Field(discriminator="type")]
+FluidShape = Annotated[Union[BoxShape, MeshFile, ParticleFile], Field(discriminator="type")]
 
 
 class FluidBlock(_Strict):
     name: Name = "fluid"
-    shape: VolumeShape = Field(description="the region filled with fluid particles on the lattice (a box, or a closed mesh's volume)")
+    shape: FluidShape = Field(description="the region filled with fluid particles on the lattice (a box, or a closed mesh's "
+                              "volume), or the particles themselves (`particles`: from a file, or inline)")
     origin: Vec3 | None = Field(
         None, description="this block's own lattice: points at origin + (i + ½)·d [m] (default: the container's lower corner, "
         "one lattice shared by every block)")
+    velocity: Vec3 = Field((0.0, 0.0, 0.0), description="initial velocity of its particles [m/s] (where blocks overlap, "
+                           "the first block's)")
 
 
 class SolidSpec(_Strict):
@@ -221,6 +284,9 @@ class SceneDescription(_Strict):
         [FluidBlock(shape=BoxShape(lo=(0.0, 0.0, 0.0), hi=(1.0, 0.5, 1.0)))], min_length=1, max_length=64,
         description="fluid blocks; where they overlap, the lattice is filled once")
     solids: list[SolidSpec] = Field(default_factory=list, max_length=64, description="static solids in the fluid")
+    open_domain: bool = Field(
+        False, description="the container has no walls: it is only the domain's bounds (a box); fluid that leaves it is "
+        "removed and counted (the summary's particles.lost)")
     clearance: float = Field(
         0.25, ge=0.0, le=2.0, description="fluid lattice points nearer than this to a wall or solid surface are left out [spacings]"
     )
@@ -242,6 +308,8 @@ class SceneDescription(_Strict):
         dup = sorted({n for n in names if names.count(n) > 1} | ({"container"} & set(names)))
         if dup:
             raise ValueError(f"solid names must be unique and not 'container': {', '.join(dup)}")
+        if self.open_domain and self.container.type != "box":
+            raise ValueError("open_domain: the domain of an open scene is a box (container: {type: box, ...})")
         check_layout(self)
         return self
 
@@ -357,7 +425,7 @@ def _resolve_paths(node, base: Path):
     """Mesh paths relative to the scene file's folder, made absolute."""
     if isinstance(node, dict):
         out = {k: _resolve_paths(v, base) for k, v in node.items()}
-        if out.get("type") == "mesh" and isinstance(out.get("path"), str) and not os.path.isabs(out["path"]):
+        if out.get("type") in ("mesh", "particles") and isinstance(out.get("path"), str) and not os.path.isabs(out["path"]):
             out["path"] = str((base / out["path"]).resolve())
         return out
     if isinstance(node, list):

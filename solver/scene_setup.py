@@ -46,9 +46,12 @@ class BuiltScene:
     box_lo: tuple[float, float, float]
     box_hi: tuple[float, float, float]
     counts: dict  # lattice, merged (blocks overlapping), inside (solids or outside the tank), too_close; warnings
+    velocity: np.ndarray | None = None  # (n, 3) initial velocities [m/s]; None: all at rest
 
 
-def build_container(shape: Shape, spacing: float, device: str) -> BuiltSolid:
+def build_container(shape: Shape, spacing: float, device: str, walls: bool = True) -> BuiltSolid:
+    if not walls:  # an open domain: its bounds only, no particle and nothing kept in (containment skips it)
+        return BuiltSolid("container", "open", shape, np.zeros((0, 3)), False, np.zeros(0), shape.volume())
     if isinstance(shape, Box):
         # the walls continue the fluid's lattice half a spacing outside the box; each particle one lattice cell
         pts = sample_box_container(shape.lo, shape.hi, spacing)
@@ -114,9 +117,20 @@ def build_scene(desc, device: str = "cpu") -> BuiltScene:
     counts["merged"] = counts["lattice"] - len(fluid)
     solids = [build_solid(s, d, device, f"scene.solids.{i}.shape") for i, s in enumerate(desc.solids)]
     fluid = carve(fluid, tank, [s.shape for s in solids], desc.clearance * d, device, counts)
-    container = build_container(tank, d, device)
+    container = build_container(tank, d, device, walls=not desc.open_domain)
     counts["warnings"] = scene_warnings(desc)
-    return BuiltScene(fluid, container, solids, tuple(float(v) for v in lo), tuple(float(v) for v in hi), counts)
+    return BuiltScene(fluid, container, solids, tuple(float(v) for v in lo), tuple(float(v) for v in hi), counts,
+                      initial_velocity(desc, fluid, device))
+
+
+def initial_velocity(desc, fluid: np.ndarray, device: str) -> np.ndarray | None:
+    """Each particle's block's velocity (the first block holding it), or None when every block starts at rest."""
+    if all(tuple(f.velocity) == (0.0, 0.0, 0.0) for f in desc.fluids):
+        return None
+    v = np.zeros_like(fluid)
+    for f in reversed(desc.fluids):  # the first block's wins where blocks overlap
+        v[f.shape.shape().inside(fluid, device)] = f.velocity
+    return v
 
 
 def is_sphere(s: BuiltSolid) -> bool:

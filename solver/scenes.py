@@ -32,6 +32,7 @@ class Setup:
     settle_damping: float = 0.0
     track_front: bool = False
     info: dict = field(default_factory=dict)
+    velocity: np.ndarray | None = None  # (n, 3) initial fluid velocities [m/s]; None: at rest
 
 
 def description_of(scene) -> SceneDescription:
@@ -50,7 +51,7 @@ def build(scene, device: str = "cpu") -> Setup:
     b = build_scene(desc, device)
     return Setup(b.fluid, [_solid(b.container)] + [_solid(s) for s in b.solids], b.box_lo, b.box_hi, desc.spacing,
                  settle_time=desc.settle_time, settle_damping=desc.settle_damping, track_front=desc.track_front,
-                 info={"setup": b.counts})
+                 info={"setup": b.counts}, velocity=b.velocity)
 
 
 def domain(scene) -> tuple[tuple, tuple]:
@@ -87,7 +88,9 @@ def _estimate_description(desc: SceneDescription) -> tuple[int, int]:
     # over d² (a mesh's sampling holds about 1.3 particles per d²)
     d = float(desc.spacing)
     # an absurd spacing's d³ underflows to 0: its count is then infinite, and refused as such
-    fluid = sum(f.shape.shape().volume() for f in desc.fluids) / d**3 if d**3 > 0 else math.inf
+    shapes = [f.shape.shape() for f in desc.fluids]
+    fluid = sum(s.volume() for s in shapes) / d**3 if d**3 > 0 else math.inf
+    fluid += sum(getattr(s, "count", 0) for s in shapes)  # particles given one by one
     area = sum(x.shape().to_mesh().area() for x in [desc.container] + [s.shape for s in desc.solids])
     boundary = 1.5 * area / d**2 if d**2 > 0 else math.inf
     cap = 1e18

@@ -152,7 +152,7 @@ class Simulation:
             self._params = SolverParams.model_validate(checkpoint["params"])
             self.initial_fluid = int(checkpoint["initial_fluid"])
         else:
-            self.state = State.initial(self.model, layout, self.setup.fluid)
+            self.state = State.initial(self.model, layout, self.setup.fluid, self.setup.velocity)
         self.solver = DFSPHSolver(self.spec, self.model, self.state, self.setup)
         self._graph, self._graph_key = None, None
         self._timer = _PhaseTimer(self.device)

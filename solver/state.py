@@ -66,9 +66,10 @@ class State:
         self.kappa_divergence = self.sorted["kvs"]
 
     @classmethod
-    def initial(cls, model, layout: str, fluid: np.ndarray) -> State:
+    def initial(cls, model, layout: str, fluid: np.ndarray, velocity: np.ndarray | None = None) -> State:
         n = len(fluid)
-        return cls(model, layout, fluid, np.zeros_like(fluid), np.zeros(n), np.zeros(n), np.arange(n, dtype=np.int32), 0, 0, 0)
+        v0 = np.zeros_like(fluid) if velocity is None else np.asarray(velocity, dtype=np.float64)
+        return cls(model, layout, fluid, v0, np.zeros(n), np.zeros(n), np.arange(n, dtype=np.int32), 0, 0, 0)
 
     @classmethod
     def from_checkpoint(cls, model, layout: str, ck: dict) -> State:

@@ -86,10 +86,7 @@ def test_the_jobs_own_settings_win_over_the_files():
 
 
 def test_another_pressure_solver_runs_as_dfsph_with_a_warning():
-    data = scene("CompressibleSPH_WCSPH", 0.05)
-    for b in data["FluidBlocks"]:
-        b.pop("initialVelocity", None)
-    s = spec_of(data)
+    s = spec_of(scene("CompressibleSPH_WCSPH", 0.05))
     assert any("simulationMethod: 0 (WCSPH) run with DFSPH" in w for w in s.scene.source.warnings)
     assert s.params.density_threshold == pytest.approx(1e-4)  # SPlisHSPlasH's DFSPH default, 0.01 %
 
@@ -97,7 +94,6 @@ def test_another_pressure_solver_runs_as_dfsph_with_a_warning():
 @pytest.mark.parametrize("name,needle", [
     ("Emitter", "Emitters: inflow"),
     ("Obstacle", "Materials.0.vorticityMethod: 1"),
-    ("GridModel_Bender2019", "FluidModels.0.particleFile"),
 ])
 def test_what_the_lab_lacks_is_refused_naming_the_setting(name, needle):
     with pytest.raises(Refused, match=needle):
@@ -198,3 +194,43 @@ def test_the_compatibility_table_runs_a_scene_coarsened_and_names_refusals():
     assert 400 < by["splishsplash.DamBreakModel.fluid_particles"].value <= 800  # the 1 m³ block at a coarser radius
     assert by["splishsplash.Emitter.runs"].extra["reasons"] == ["emitters"]
     assert table(rows).startswith("2 scenes: 1 run (0 as they are, 1 with substitutions), 1 refused")
+
+
+def test_a_scene_without_a_container_runs_in_an_open_domain_around_it():
+    s = spec_of(scene("BucklingModel_Weiler2018"))
+    assert s.scene.open_domain
+    lo, hi = np.asarray(s.scene.container.lo), np.asarray(s.scene.container.hi)
+    floor = s.scene.solids[0].shape  # UnitBox scaled (3, 0.5, 3), moved (0, −0.25, 0)
+    assert floor.lo == pytest.approx((-1.5, -0.5, -1.5)) and floor.hi == pytest.approx((1.5, 0.0, 1.5))
+    assert np.all(lo < floor.lo) and np.all(hi > np.asarray(s.scene.fluids[0].shape.hi))
+    assert any("open domain" in w for w in s.scene.source.warnings)
+
+
+def test_initial_velocities_of_blocks_are_kept():
+    s = spec_of(scene("CompressibleSPH_WCSPH", 0.05))
+    assert [tuple(f.velocity) for f in s.scene.fluids] == [(5.0, 0.0, 0.0), (-5.0, 0.0, 0.0)]
+    built = build_scene(s.scene)
+    assert sorted(set(built.velocity[:, 0])) == [-5.0, 5.0]
+    assert np.all(built.velocity[built.fluid[:, 0] < 0, 0] == 5.0)
+
+
+# SPlisHSPlasH's own (benchmarks/peer_splishsplash_count.py on Bunny_vs_Dragon.json and GridModel_Bender2019.json):
+# the bunny's particle file turned half a turn about y and moved; the grid's scaled by 0.125 and moved
+@pytest.mark.parametrize("name,count,lo,hi", [
+    ("Bunny_in_tank", 7348, (-2.794811, 0.125, -0.631256), (-1.194811, 1.725, 0.618744)),
+    ("GridModel_Bender2019", 400, (-0.89375, 0.440625, -0.89375), (0.8875, 0.440625, 0.8875)),
+])
+def test_fluid_models_read_from_particle_files_as_splishsplash_places_them(name, count, lo, hi):
+    s = spec_of(scene(name))
+    assert s.scene.fluids[0].shape.type == "particles"
+    built = build_scene(s.scene)
+    assert len(built.fluid) == count
+    assert np.allclose(built.fluid.min(0), lo, atol=2e-6) and np.allclose(built.fluid.max(0), hi, atol=2e-6)
+
+
+def test_a_particle_file_that_is_not_one_is_refused_naming_it(tmp_path):
+    (tmp_path / "bad.bgeo").write_bytes(b"not a bgeo file at all")
+    data = scene("Bunny_in_tank")
+    data["FluidModels"][0]["particleFile"] = str(tmp_path / "bad.bgeo")
+    with pytest.raises(Exception, match="cannot read particle file bad.bgeo: not a BGEO file"):
+        spec_of(data)

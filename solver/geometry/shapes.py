@@ -279,3 +279,29 @@ class MeshShape(Shape):
 
     def to_mesh(self):
         return self.mesh
+
+
+class PointSet(Shape):
+    """Fluid given particle by particle (a particle file's positions, moved): no lattice, no surface."""
+
+    def __init__(self, points):
+        self.points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        self.count = len(self.points)
+
+    def volume(self) -> float:
+        return 0.0  # not a volume: `count` is the particles it holds
+
+    def bounds(self):
+        return self.points.min(0), self.points.max(0)
+
+    def inside(self, points, device="cpu"):
+        """Which of `points` are points of this set (exactly)."""
+        mine = {tuple(p) for p in self.points}
+        return np.array([tuple(p) in mine for p in np.asarray(points, dtype=np.float64)], dtype=bool)
+
+    def fill(self, spacing, origin, device="cpu"):
+        return self.points.copy()
+
+    def to_mesh(self):
+        lo, hi = self.bounds()
+        return box_mesh(lo, hi)

@@ -6,6 +6,8 @@ equivalent and a warning that says what was substituted (docs/splishsplash.md ha
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
 from . import reader as r
@@ -77,6 +79,12 @@ def translate(data: dict, base: str | None = None, file: str | None = None) -> d
         raise Refused(n.refused)
     scene = {"kind": "custom", "spacing": d, "container": container, "fluids": fluids, "solids": solids,
              "source": {"format": "splishsplash", "file": file, "warnings": n.warnings}}
+    if container is None:
+        scene.update(container=open_domain(fluids, solids, d), open_domain=True)
+        lo, hi = (", ".join(f"{v:.4g}" for v in scene["container"][k]) for k in ("lo", "hi"))
+        n.warnings.append(f"RigidBodies: no container (no body with isWall or mapInvert): run as an open domain, the box "
+                          f"({lo})–({hi}) around the scene's fluid and bodies; fluid that leaves it is removed and counted "
+                          "(particles.lost), where SPlisHSPlasH's domain has no bounds")
     job = {"scene": scene, "physics": physics, "params": params}
     if c.stop_at > 0:
         job["time"] = c.stop_at
@@ -185,18 +193,54 @@ def _fluids(data: dict, c: r.Configuration, d: float, base, n: _Notes) -> tuple[
         if mode != 0:
             n.refused.append(f"{where}.denseMode: {mode} (a denser lattice) is not supported (0: the regular lattice)")
             continue
-        for key in ("initialVelocity", "initialAngularVelocity"):
-            if np.any(r._vec(b.get(key), (0, 0, 0), f"{where}.{key}") != 0):
-                n.refused.append(f"{where}.{key}: initial velocities are not supported")
+        if np.any(r._vec(b.get("initialAngularVelocity"), (0, 0, 0), f"{where}.initialAngularVelocity") != 0):
+            n.refused.append(f"{where}.initialAngularVelocity: a block's initial rotation is not supported")
         block = _block(b, d, where, n)
         if block is not None:
+            block["velocity"] = r._vec(b.get("initialVelocity"), (0, 0, 0), f"{where}.initialVelocity").tolist()
             out.append(block)
     ids += [e.get("id", "Fluid") for e in _items(data, "Emitters")]
     for i, m in enumerate(_items(data, "FluidModels")):
         ids.append(m.get("id", "Fluid"))
-        n.refused.append(f"FluidModels.{i}.particleFile: fluid from a particle file is not supported "
-                         f"({m.get('particleFile', m.get('samplesFile', ''))})")
+        model = _model(m, base, f"FluidModels.{i}", n)
+        if model is not None:
+            out.append(model)
     return ids, out
+
+
+def _model(m: dict, base, where: str, n: _Notes) -> dict | None:
+    """A fluid model: a particle file's positions as SPlisHSPlasH moves them (PartioReaderWriter::readParticles:
+    x' = R·(scale[0]·x) + translation), or a closed mesh filled (SPlisHSPlasH samples OBJ and PLY meshes)."""
+    name = m.get("particleFile") or m.get("samplesFile")
+    if not name:
+        n.refused.append(f"{where}.particleFile: missing")
+        return None
+    path = r.model_path(str(name), base)
+    tf = r.transform_of(m, where)
+    if np.any(r._vec(m.get("initialAngularVelocity"), (0, 0, 0), f"{where}.initialAngularVelocity") != 0):
+        n.refused.append(f"{where}.initialAngularVelocity: a model's initial rotation is not supported")
+    velocity = r._vec(m.get("initialVelocity"), (0, 0, 0), f"{where}.initialVelocity").tolist()
+    suffix = path.rsplit(".", 1)[-1].lower()
+    label = f"fluid{where.rsplit('.', 1)[1]}"
+    if suffix in ("obj", "ply"):
+        try:
+            shape = _shape(path, tf)
+        except ValueError as e:
+            n.refused.append(f"{where}: {e}")
+            return None
+        n.warnings.append(f"{where}.particleFile: the mesh {os.path.basename(path)} filled on the lab's lattice (SPlisHSPlasH "
+                          "samples it with its own volume sampling: the counts differ)")
+        return {"name": label, "shape": shape, "velocity": velocity}
+    if suffix not in ("bgeo", "vtk"):
+        n.refused.append(f"{where}.particleFile: {os.path.basename(path)}: particle files are .bgeo or .vtk (meshes .obj, .ply)")
+        return None
+    if not np.allclose(tf.scale, tf.scale[0], rtol=0, atol=0):
+        n.warnings.append(f"{where}.scale: {tf.scale.tolist()}: a particle file is scaled by its first component only, as "
+                          "SPlisHSPlasH scales it")
+    axis = tf.axis if float(np.linalg.norm(tf.axis)) > 0 else np.array([1.0, 0.0, 0.0])
+    return {"name": label, "velocity": velocity,
+            "shape": {"type": "particles", "path": path, "scale": float(tf.scale[0]), "axis": axis.tolist(),
+                      "angle": tf.angle, "translate": tf.translation.tolist()}}
 
 
 def _block(b: dict, d: float, where: str, n: _Notes) -> dict | None:
@@ -252,10 +296,37 @@ def _bodies(data: dict, base, n: _Notes) -> tuple[dict | None, list[dict]]:
             container = shape
         else:
             solids.append({"name": f"body{i}", "shape": shape, "measure": True})
-    if container is None:
-        n.refused.append("RigidBodies: no container (a body with isWall or mapInvert): open domains (a floor only, or no "
-                         "walls) are not supported")
     return container, solids
+
+
+# an open scene's domain: the bounds of its fluid and bodies, grown by this fraction of their largest extent (at least
+# OPEN_MARGIN_SPACINGS spacings); what leaves it is removed, as SPlisHSPlasH's unbounded domain never removes it
+OPEN_MARGIN = 0.25
+OPEN_MARGIN_SPACINGS = 4
+
+
+def open_domain(fluids: list[dict], solids: list[dict], d: float) -> dict:
+    """The box an open scene (no container: a floor only, or nothing) runs in."""
+    boxes = [_bounds(f["shape"]) for f in fluids] + [_bounds(s["shape"]) for s in solids]
+    lo = np.min([b[0] for b in boxes], axis=0)
+    hi = np.max([b[1] for b in boxes], axis=0)
+    margin = max(OPEN_MARGIN * float(np.max(hi - lo)), OPEN_MARGIN_SPACINGS * d)
+    return {"type": "box", "lo": (lo - margin).tolist(), "hi": (hi + margin).tolist()}
+
+
+def _bounds(shape: dict) -> tuple[np.ndarray, np.ndarray]:
+    if shape["type"] == "box":
+        return np.asarray(shape["lo"], dtype=np.float64), np.asarray(shape["hi"], dtype=np.float64)
+    if shape["type"] == "particles":
+        from ..scene_file import ParticleFile
+
+        return ParticleFile.model_validate(shape).shape().bounds()
+    if shape.get("vertices") is not None:
+        v = np.asarray(shape["vertices"], dtype=np.float64)
+        return v.min(0), v.max(0)
+    v, _ = _mesh_data(shape["path"])
+    v = v * shape["scale"] + np.asarray(shape["translate"])
+    return v.min(0), v.max(0)
 
 
 def _shape(path: str, tf: r.Transform) -> dict:

@@ -74,7 +74,7 @@ def translate(data: dict, base: str | None = None, file: str | None = None) -> d
                               "TargetVelocityMotorHingeJoints": "TargetVelocityMotorHingeJoints: joints of dynamic rigid "
                               "bodies are not supported"}[key])
     if not fluids and not n.refused:
-        n.refused.append("the scene has no fluid (no FluidBlocks, FluidModels or Emitters)")
+        n.refused.append("the scene has no fluid (no fluid blocks, models or emitters)")
     if n.refused:
         raise Refused(n.refused)
     scene = {"kind": "custom", "spacing": d, "container": container, "fluids": fluids, "solids": solids,

@@ -18,12 +18,13 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import sys
 import time
 from pathlib import Path
 
 from . import harness
-from .rows import RESULTS, Row, write
+from .rows import RESULTS, Row, read, write
 
 # a refusal's reason → its short name in the table (the first that matches)
 REASONS = (
@@ -61,10 +62,12 @@ def reason_names(reasons: list[str]) -> list[str]:
 
 def short_warning(w: str) -> str:
     """`Configuration.simulationMethod: 0 (WCSPH) run with …` → `simulationMethod 0 (WCSPH)`."""
+    if "no container" in w:
+        return "open domain"
     key, _, rest = w.partition(": ")
     key = key.rsplit(".", 1)[-1]
-    value = rest.split(" run")[0].split(",")[0]
-    return f"{key} {value}".strip()
+    m = re.match(r"[-\d.]+(?: \((?:[^()]|\([^()]*\))*\))?", rest)
+    return f"{key} {m.group(0) if m else rest.split(' run')[0]}".strip()
 
 
 def coarse_radius(data: dict, max_fluid: int) -> float:
@@ -181,7 +184,14 @@ def main(argv=None) -> int:
     ap.add_argument("--only", default="", help="comma-separated scene names (default: every .json in the folder)")
     ap.add_argument("--run", default=None, help="the rows file's name (default: cpu-<commit> or <device>-<commit>-full)")
     ap.add_argument("--table", default=None, help="also write the markdown table to this file")
+    ap.add_argument("--rows", default=None, help="only write the table of this rows file (no run)")
     args = ap.parse_args(argv)
+    if args.rows:
+        text = table(read(Path(args.rows)))
+        if args.table:
+            Path(args.table).write_text(text)
+        print(text)
+        return 0
 
     from server.warp_log import init_warp
 

@@ -64,9 +64,9 @@ class Barriers:
 
         shape = container.shape
         rows_body, mesh_body = [], [-1] * (0 if isinstance(shape, Box) else 1)
-        box_container = isinstance(shape, Box)
+        box_container = isinstance(shape, Box) and container.kind != "open"  # an open domain keeps nothing in
         meshes = []
-        if box_container:
+        if isinstance(shape, Box):
             lo, hi = shape.lo, shape.hi
         else:
             lo, hi = shape.bounds()

@@ -215,7 +215,7 @@ class Simulation:
             self._params = SolverParams.model_validate(checkpoint["params"])
             self.initial_fluid = int(checkpoint["initial_fluid"])
         else:
-            self.state = State.initial(self.model, layout, self.setup.fluid)
+            self.state = State.initial(self.model, layout, self.setup.fluid, self.setup.velocity)
         self.solver = DFSPHSolver(self.model, self.spec.backend)
         self.data = Data.for_model(self.model, self.spec.backend, self.state)
         # the moving solids' paths and bodies (host); None when nothing moves, and then no step does anything for them

@@ -49,9 +49,10 @@ class State:
         self.flags = wp.array(counters, dtype=wp.int32, device=device)  # `stats.Counters` slots
 
     @classmethod
-    def initial(cls, model, layout: str, fluid: np.ndarray) -> State:
+    def initial(cls, model, layout: str, fluid: np.ndarray, velocity: np.ndarray | None = None) -> State:
         n = len(fluid)
-        return cls(model.dtype, layout, model.mass, model.device, fluid, np.zeros_like(fluid), np.zeros(n), np.zeros(n),
+        v0 = np.zeros_like(fluid) if velocity is None else np.asarray(velocity, dtype=np.float64)
+        return cls(model.dtype, layout, model.mass, model.device, fluid, v0, np.zeros(n), np.zeros(n),
                    np.arange(n, dtype=np.int32), 0, 0, 0)
 
     @classmethod

@@ -18,12 +18,13 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import sys
 import time
 from pathlib import Path
 
 from . import harness
-from .rows import RESULTS, Row, write
+from .rows import RESULTS, Row, read, write
 
 # a refusal's reason → its short name in the table (the first that matches)
 REASONS = (
@@ -61,23 +62,30 @@ def reason_names(reasons: list[str]) -> list[str]:
 
 def short_warning(w: str) -> str:
     """`Configuration.simulationMethod: 0 (WCSPH) run with …` → `simulationMethod 0 (WCSPH)`."""
+    if "no container" in w:
+        return "open domain"
     key, _, rest = w.partition(": ")
     key = key.rsplit(".", 1)[-1]
-    value = rest.split(" run")[0].split(",")[0]
-    return f"{key} {value}".strip()
+    m = re.match(r"[-\d.]+(?: \((?:[^()]|\([^()]*\))*\))?", rest)
+    return f"{key} {m.group(0) if m else rest.split(' run')[0]}".strip()
 
 
 def coarse_radius(data: dict, max_fluid: int) -> float:
     """The scene's particle radius, or a larger one at which its blocks hold about `max_fluid` particles."""
     c = data.get("Configuration") or {}
     r = float(c.get("particleRadius", 0.025))
-    volume = 0.0
+    if data.get("FluidModels"):  # a particle file's spacing is its own: the radius must stay the file's
+        return r
+    volume, thinnest = 0.0, math.inf
     for b in data.get("FluidBlocks") or []:
         lo, hi, s = (b.get(k, d) for k, d in (("start", (0, 0, 0)), ("end", (0, 0, 0)), ("scale", (1, 1, 1))))
-        volume += abs(math.prod((h - lo_) * sc for lo_, h, sc in zip(lo, hi, s)))
+        sizes = [abs((h - lo_) * sc) for lo_, h, sc in zip(lo, hi, s)]
+        volume += math.prod(sizes)
+        thinnest = min(thinnest, min(sizes))
     if volume <= 0:
         return r
-    d = max(2 * r, (volume / max_fluid) ** (1 / 3))
+    # no coarser than 3 particles across the thinnest block (SPlisHSPlasH leaves a block of 1 out)
+    d = max(2 * r, min((volume / max_fluid) ** (1 / 3), thinnest / 4))
     return float(f"{d / 2:.3g}")
 
 
@@ -176,7 +184,14 @@ def main(argv=None) -> int:
     ap.add_argument("--only", default="", help="comma-separated scene names (default: every .json in the folder)")
     ap.add_argument("--run", default=None, help="the rows file's name (default: cpu-<commit> or <device>-<commit>-full)")
     ap.add_argument("--table", default=None, help="also write the markdown table to this file")
+    ap.add_argument("--rows", default=None, help="only write the table of this rows file (no run)")
     args = ap.parse_args(argv)
+    if args.rows:
+        text = table(read(Path(args.rows)))
+        if args.table:
+            Path(args.table).write_text(text)
+        print(text)
+        return 0
 
     from server.warp_log import init_warp
 

@@ -79,7 +79,8 @@ class Bodies:
             motion, body = getattr(solid, "motion", None), getattr(solid, "body", None)
             depth = getattr(solid, "depth", 0.5 * self.spacing)
             if motion is None and body is None:
-                self.still.append((solid.name, solid.shape, depth))
+                if solid.kind != "open":  # an open domain's bounds hold nothing in, bodies neither
+                    self.still.append((solid.name, solid.shape, depth))
                 continue
             c0 = reference_point(solid)
             ms = MovingSolid(solid.name, info.index, solid.shape, c0, np.asarray(solid.points) - c0, depth, float(solid.volume or 0.0),

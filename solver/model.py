@@ -15,9 +15,9 @@ from .bodies import reference_point
 from .boundary import boundary_volumes
 from .config import JobSpec
 from .containment import Barriers
-from .dfsph_kernels import Features
 from .kernels import reference_tables
 from .neighbors import Grid, static_cells
+from .phases.basis import BoundaryPressure, Features
 from .scenes import Setup
 
 
@@ -43,7 +43,7 @@ class SolidInfo:
 
 
 class Model:
-    """Constants, grid and boundary of one scene on one device, in the backend's precision."""
+    """Constants, grid and boundary of one scene on one device, in the backend's precision (what the step reads and never writes)."""
 
     def __init__(self, spec: JobSpec, setup: Setup, device: str):
         self.device = device
@@ -59,6 +59,11 @@ class Model:
         self.mass = self.rho0 * d**3  # [kg]
         self.gravity = tuple(physics.gravity)  # [m/s²]
         self.viscosity = physics.viscosity  # XSPH coefficient (dimensionless)
+        self.boundary_pressure = BoundaryPressure.of(physics)
+        self.settle_damping = setup.settle_damping  # fraction of the velocity removed each step of the settling phase
+        f = spec.failure
+        # a particle faster than this is taken out (with no ejection allowed, the host check fails the run instead)
+        self.eject_speed = f.max_speed if f.max_ejected > 0 else 1e30  # [m/s]
         self.grid = Grid.around(setup.box_lo, setup.box_hi, self.h, backend.curve, table=backend.curve_table)
         self.features = Features.of(backend)
         self.key_table = wp.array(self.grid.key_table(), dtype=wp.int32, device=device)
@@ -95,7 +100,7 @@ class Model:
                                          self.rho0 * g * vol if vol else None, shell, vol, how,
                                          tuple(float(c) for c in self.moving_c0[k]) if k >= 0 else None))
         self.n_probed = slot  # solids whose force is measured
-        self.has_boundary = bool(pts)
+        self.has_boundary = sum(len(p) for p in pts) > 0  # an open domain's container has none
         if self.has_boundary:
             bpts = np.concatenate(pts)
             bpsi = self.rho0 * boundary_volumes(s.solids, self.h, dev)

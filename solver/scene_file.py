@@ -9,6 +9,7 @@ file version (cached), so validating a spec again is cheap.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from collections.abc import Callable, Iterator
@@ -19,7 +20,7 @@ from pathlib import Path
 from typing import Annotated, ClassVar, Literal, Union
 
 import numpy as np
-from pydantic import Field, ValidationInfo, field_validator, model_validator
+from pydantic import Field, PrivateAttr, ValidationInfo, field_validator, model_validator
 
 from .body_spec import BodySpec, Motion
 from .errors import ConfigError
@@ -117,6 +118,7 @@ class MeshFile(_Strict):
     faces: list[tuple[VertexIndex, VertexIndex, VertexIndex]] | None = Field(None, description="inline mesh: triangles as vertex indices")
     scale: float = Field(1.0, gt=0.0, description="factor applied to the mesh's coordinates")
     translate: Vec3 = Field((0.0, 0.0, 0.0), description="offset added after scaling [m]")
+    _inline: InlineMesh | None = PrivateAttr(None)
 
     @field_validator("path")
     @classmethod
@@ -142,25 +144,53 @@ class MeshFile(_Strict):
             raise ValueError("a mesh needs either path or vertices and faces")
         if (self.vertices is None) != (self.faces is None):
             raise ValueError("an inline mesh needs both vertices and faces")
+        self._inline = None  # after an assignment of vertices or faces: made again from them
         self.shape()  # read already by the validators above, but not after an assignment of `repair` alone
         return self
 
+    def inline(self) -> InlineMesh | None:
+        """The inline mesh as arrays with its content hash (made once per model), or None for a file."""
+        if self.vertices is None:
+            return None
+        if self._inline is None:
+            self._inline = InlineMesh(self.vertices, self.faces)
+        return self._inline
+
     def shape(self) -> Shape:
-        inline = None if self.vertices is None else _inline_key(self.vertices, self.faces)
-        return _mesh_shape(self.path, inline, self.scale, self.translate, self.repair)
+        return _mesh_shape(self.path, self.inline(), self.scale, self.translate, self.repair)
 
 
-def _inline_key(vertices, faces) -> str:
-    return json.dumps([vertices, faces])
+class InlineMesh:
+    """An inline mesh's vertices and faces as arrays, equal and hashed by their content (its SHA-256): the caches of
+    checked meshes and shapes key on it, and a server stores the mesh once under `digest` (docs/server.md)."""
+
+    __slots__ = ("vertices", "faces", "digest")
+
+    def __init__(self, vertices, faces):
+        self.vertices = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
+        self.faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+        h = hashlib.sha256(self.vertices.tobytes())
+        h.update(b"|")
+        h.update(self.faces.tobytes())
+        self.digest = h.hexdigest()
+
+    def __hash__(self):
+        return hash(self.digest)
+
+    def __eq__(self, other):
+        return isinstance(other, InlineMesh) and other.digest == self.digest
+
+
+def _inline_key(vertices, faces) -> InlineMesh:
+    return InlineMesh(vertices, faces)
 
 
 @lru_cache(maxsize=64)
-def _inline_read(data: str) -> TriangleMesh:
-    v, f = json.loads(data)
-    return TriangleMesh.welded(v, f, "given inline")
+def _inline_read(data: InlineMesh) -> TriangleMesh:
+    return TriangleMesh.welded(data.vertices, data.faces, "given inline")
 
 
-def _inline_mesh(data: str, repair: str) -> TriangleMesh:
+def _inline_mesh(data: InlineMesh, repair: str) -> TriangleMesh:
     return checked_once(_inline_read(data), repair)
 
 
@@ -174,17 +204,80 @@ def _mesh_shape(path, inline, scale, translate, repair) -> MeshShape:
     return _mesh_shape_cached(mesh, float(scale), tuple(translate))
 
 
-SHAPE_TYPES = frozenset(m.model_fields["type"].default for m in (BoxShape, SphereShape, CylinderShape, MeshFile))
+class ParticleFile(_Strict):
+    """Fluid particles given one by one: a particle file's positions (.bgeo, .ply, .vtk) or inline ones, each moved
+    as x' = R·(scale·x) + translate, R the rotation by `angle` about `axis` (a fluid block's shape only)."""
+
+    type: Literal["particles"] = "particles"
+    path: str | None = Field(None, description="particle file (.bgeo as partio writes it, .ply, .vtk); relative paths are "
+                             "relative to the scene file (on a server: to its mesh folder)")
+    positions: list[Vec3] | None = Field(None, description="inline particle positions [m] (instead of path)")
+    scale: float = Field(1.0, gt=0.0, description="factor applied to the positions")
+    axis: Vec3 = Field((1.0, 0.0, 0.0), description="rotation axis (normalised)")
+    angle: float = Field(0.0, description="rotation about `axis` [rad], after scaling")
+    translate: Vec3 = Field((0.0, 0.0, 0.0), description="offset added last [m]")
+
+    @field_validator("path")
+    @classmethod
+    def _allowed_and_readable(cls, path: str | None) -> str | None:
+        if path is None:
+            return None
+        rule = _mesh_path_rule.get()
+        path = path if rule is None else rule(path)
+        _particles_read(path, _mtime(path))  # refused now, naming `path`, when it cannot be read
+        return path
+
+    @model_validator(mode="after")
+    def _complete(self) -> ParticleFile:
+        if (self.path is None) == (self.positions is None):
+            raise ValueError("particles need either path or positions")
+        if len(self.raw()) == 0:
+            raise ValueError("particles: the set is empty")
+        return self
+
+    def raw(self) -> np.ndarray:
+        if self.path is not None:
+            return _particles_read(self.path, _mtime(self.path))
+        return np.asarray(self.positions, dtype=np.float64).reshape(-1, 3)
+
+    def shape(self) -> Shape:
+        from .geometry.shapes import PointSet
+        from .splishsplash.reader import Transform
+
+        tf = Transform(np.asarray(self.translate, dtype=np.float64), np.full(3, self.scale),
+                       np.asarray(self.axis, dtype=np.float64), float(self.angle))
+        return PointSet(tf.apply(self.raw()))
+
+
+def _mtime(path: str) -> float:
+    try:
+        return os.stat(path).st_mtime
+    except OSError:
+        return -1.0
+
+
+@lru_cache(maxsize=16)
+def _particles_read(path: str, mtime: float) -> np.ndarray:
+    from .geometry.particle_files import read_particles
+
+    return read_particles(path)
+
+
+SHAPE_TYPES = frozenset(m.model_fields["type"].default for m in (BoxShape, SphereShape, CylinderShape, MeshFile, ParticleFile))
 AnyShape = Annotated[Union[BoxShape, SphereShape, CylinderShape, MeshFile], Field(discriminator="type")]
 VolumeShape = Annotated[Union[BoxShape, MeshFile], Field(discriminator="type")]
+FluidShape = Annotated[Union[BoxShape, MeshFile, ParticleFile], Field(discriminator="type")]
 
 
 class FluidBlock(_Strict):
     name: Name = "fluid"
-    shape: VolumeShape = Field(description="the region filled with fluid particles on the lattice (a box, or a closed mesh's volume)")
+    shape: FluidShape = Field(description="the region filled with fluid particles on the lattice (a box, or a closed mesh's "
+                              "volume), or the particles themselves (`particles`: from a file, or inline)")
     origin: Vec3 | None = Field(
         None, description="this block's own lattice: points at origin + (i + ½)·d [m] (default: the container's lower corner, "
         "one lattice shared by every block)")
+    velocity: Vec3 = Field((0.0, 0.0, 0.0), description="initial velocity of its particles [m/s] (where blocks overlap, "
+                           "the first block's)")
 
 
 class SolidSpec(_Strict):
@@ -237,6 +330,9 @@ class SceneDescription(_Strict):
         [FluidBlock(shape=BoxShape(lo=(0.0, 0.0, 0.0), hi=(1.0, 0.5, 1.0)))], min_length=1, max_length=64,
         description="fluid blocks; where they overlap, the lattice is filled once")
     solids: list[SolidSpec] = Field(default_factory=list, max_length=64, description="solids in the fluid: still, on a path, or bodies")
+    open_domain: bool = Field(
+        False, description="the container has no walls: it is only the domain's bounds (a box); fluid that leaves it is "
+        "removed and counted (the summary's particles.lost)")
     clearance: float = Field(
         0.25, ge=0.0, le=2.0, description="fluid lattice points nearer than this to a wall or solid surface are left out [spacings]"
     )
@@ -260,6 +356,8 @@ class SceneDescription(_Strict):
         dup = sorted({n for n in names if names.count(n) > 1} | ({"container"} & set(names)))
         if dup:
             raise ValueError(f"solid names must be unique and not 'container': {', '.join(dup)}")
+        if self.open_domain and self.container.type != "box":
+            raise ValueError("open_domain: the domain of an open scene is a box (container: {type: box, ...})")
         check_layout(self)
         return self
 
@@ -344,18 +442,43 @@ def _too_small(shape: Shape, depth: float) -> str | None:
         if not np.all(np.isfinite(extent)) or extent.min() <= 0.0:
             return "its size is zero or not finite (check its scale)"
         what, size = "half thickness", 0.5 * float(extent.min())
+        if size > depth and isinstance(shape, MeshShape):
+            what, size = "deepest inside point's distance from its surface", _max_depth(shape, lo, extent)
     if size > depth:
         return None
     return (f"its {what} {size:.4g} m is not more than the depth of its boundary particles, (½ − shell_offset)·d = {depth:.4g} m: "
             "make it larger, the spacing smaller or shell_offset larger (up to 0.5)")
 
 
+DEPTH_LATTICE = 24  # lattice points per axis of a mesh's bounds probed for its deepest inside point
+
+
+def _max_depth(shape: MeshShape, lo, extent) -> float:
+    """An upper bound of how deep inside its surface a mesh's interior reaches: the deepest point of a lattice over its
+    bounds plus the lattice's half diagonal (so a mesh thick enough somewhere is never refused for it)."""
+    h = extent / DEPTH_LATTICE
+    axes = [lo[k] + h[k] * (np.arange(DEPTH_LATTICE) + 0.5) for k in range(3)]
+    pts = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    inside, dist = shape.inside_distance(pts)
+    deepest = float(dist[inside].max()) if inside.any() else 0.0
+    return deepest + 0.5 * float(np.linalg.norm(h))
+
+
 def check_layout(desc: SceneDescription) -> None:
-    key = json.dumps({"spacing": desc.spacing, "container": desc.container.model_dump(),
-                      "fluids": [f.model_dump() for f in desc.fluids], "solids": [s.model_dump() for s in desc.solids]}, sort_keys=True)
+    key = json.dumps({"spacing": desc.spacing, "container": _shape_key(desc.container),
+                      "fluids": [[f.name, _shape_key(f.shape)] for f in desc.fluids],
+                      "solids": [s.model_dump(exclude={"shape"}) | {"shape": _shape_key(s.shape)} for s in desc.solids]},
+                     sort_keys=True)
     problem = _layout_problem_for(key, desc)
     if problem:
         raise ValueError(problem)
+
+
+def _shape_key(shape) -> dict:
+    """A shape's settings, an inline mesh by its content hash (its vertices and faces are not written out again)."""
+    if isinstance(shape, MeshFile) and shape.vertices is not None:
+        return shape.model_dump(exclude={"vertices", "faces"}) | {"inline": shape.inline().digest}
+    return shape.model_dump()
 
 
 _layout_cache: dict[str, str | None] = {}
@@ -375,7 +498,7 @@ def _resolve_paths(node, base: Path):
     """Mesh paths relative to the scene file's folder, made absolute."""
     if isinstance(node, dict):
         out = {k: _resolve_paths(v, base) for k, v in node.items()}
-        if out.get("type") == "mesh" and isinstance(out.get("path"), str) and not os.path.isabs(out["path"]):
+        if out.get("type") in ("mesh", "particles") and isinstance(out.get("path"), str) and not os.path.isabs(out["path"]):
             out["path"] = str((base / out["path"]).resolve())
         return out
     if isinstance(node, list):

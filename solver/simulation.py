@@ -1,5 +1,5 @@
-"""`Simulation`: a scene on a Warp device, composed of a `Model` (built once), a `State` (the particles) and a
-`DFSPHSolver` (the step); this facade owns the run: live parameters, the CUDA graph, records, failure checks,
+"""`Simulation`: a scene on a Warp device, composed of a `Model` (built once), a `State` (what a checkpoint saves),
+a `Data` (the step's scratch) and a `DFSPHSolver` (the step); this facade owns the run: live parameters, the CUDA graph, records, failure checks,
 checkpoints, and the read-outs outside code uses (snapshot, frames, energy, pressure).
 """
 
@@ -15,6 +15,7 @@ import warp as wp
 from . import scenes
 from .bodies import Bodies
 from .config import JobSpec, SolverParams
+from .data import Data
 from .dfsph import DFSPHSolver
 from .errors import ConfigError, DeviceMemoryError, SimulationFailed
 from .metrics import PHASES, StepRecord, summarize
@@ -26,7 +27,12 @@ from .storage import storage_for
 
 __all__ = ["Simulation", "SolidInfo", "estimate_memory", "list_index_limit", "resolve_device", "bytes_per_particle"]
 
-DEFAULT_MAX_PARTICLES = 50_000_000
+DEFAULT_MAX_PARTICLES = 50_000_000  # fluid
+# the walls' and solids' particles: a wide, shallow tank holds far more of them than of fluid (docs/server.md, "Bounds")
+DEFAULT_MAX_BOUNDARY_PARTICLES = 50_000_000
+# host memory of a job at its peak (set-up and first step), over the process before it: per fluid and boundary particle
+# and per grid cell, measured with ru_maxrss on the CPU, where the device arrays are host memory too (docs/estimates.md)
+HOST_BYTES_PER_FLUID, HOST_BYTES_PER_BOUNDARY, HOST_BYTES_PER_CELL = 475, 128, 16
 
 
 def resolve_device(device: str | None) -> str:
@@ -39,18 +45,33 @@ def resolve_device(device: str | None) -> str:
     return "cuda:0" if device == "cuda" else device
 
 
+_MEASURED: dict = {}
+
+
 def bytes_per_particle(spec: JobSpec) -> tuple[int, int]:
-    """(bytes per fluid particle, bytes per boundary particle) of device memory."""
+    """(bytes per fluid particle, bytes per boundary particle) of device memory.
+
+    The fluid's figure is measured: a `State` and a `Data` allocated (on the host) for two small capacities, the
+    difference of their bytes over the difference of the capacities, so it follows every array they hold.
+    """
     b = spec.backend
+    key = b.model_dump_json()
+    if key not in _MEASURED:
+        dtype = wp.float32 if b.precision == "fp32" else wp.float64
+        sizes = []
+        for n in (64, 128):
+            x = np.zeros((n, 3))
+            state = State(dtype, b.layout, 1.0, "cpu", x, x, np.zeros(n), np.zeros(n), np.zeros(n, dtype=np.int32), 0, 0, 0)
+            data = Data(n, state.xvec, state.vvec, dtype, 1, 1, b, "cpu")
+            sizes.append(sum(a.capacity for a in state.arrays() + data.arrays()))
+        _MEASURED[key] = (sizes[1] - sizes[0]) // 64
     s = 4 if b.precision == "fp32" else 8
-    comps = 3 if b.layout == "vec3" else 4
-    # x, v (and their sort buffers), rho, a, src, kr, kappa, ks, kvs (+2 buffers); pid ×2, keys, rank, perm; the lists
-    fluid = 4 * comps * s + 9 * s + 5 * 4 + storage_for(b).bytes_per_particle()
-    boundary = 3 * s + s + 4
-    return fluid, boundary
+    boundary = 3 * s + s + 4  # x_b, Ψ_b, its solid (Model)
+    return _MEASURED[key], boundary
 
 
-def estimate_memory(spec: JobSpec) -> dict:
+def estimate_memory(spec: JobSpec, device: str = "cpu") -> dict:
+    """Particles, device bytes (`bytes`) and host bytes at the peak (`host_bytes`) of `spec` on `device`."""
     fluid, boundary = scenes.estimate_counts(spec.scene)
     bf, bb = bytes_per_particle(spec)
     b = spec.backend
@@ -60,8 +81,35 @@ def estimate_memory(spec: JobSpec) -> dict:
         raise ConfigError(str(e)) from None
     # fluid and boundary cell ranges by key (4 arrays), and the key table
     cells = grid.dims[0] * grid.dims[1] * grid.dims[2]
-    total = fluid * bf + boundary * bb + 16 * grid.n_keys + (4 * cells if b.curve_table else 0) + (1 << 20)
-    return {"fluid": fluid, "boundary": boundary, "bytes": int(total), "cells": grid.n_keys}
+    table = 4 * cells if b.curve_table else 0
+    total = fluid * bf + boundary * bb + 16 * grid.n_keys + table + (1 << 20)
+    host = (fluid * HOST_BYTES_PER_FLUID + boundary * HOST_BYTES_PER_BOUNDARY + HOST_BYTES_PER_CELL * grid.n_keys + table
+            + (1 << 20))
+    if not device.startswith("cuda"):  # the device arrays are host memory: counted in the host figure, not twice
+        total = host
+    return {"fluid": fluid, "boundary": boundary, "bytes": int(total), "host_bytes": int(host), "cells": grid.n_keys}
+
+
+def particle_cap_exceeded(est: dict, max_fluid: int, max_boundary: int, server: bool = False) -> str | None:
+    """Why a scene of `est` (estimate_memory) has too many particles, or None (`server`: the caps are a server's flags)."""
+    for what, cap, flag in (("fluid", max_fluid, "--max-particles"), ("boundary", max_boundary, "--max-boundary-particles")):
+        if est[what] > cap:
+            where = " (its walls' and solids' surfaces, area over spacing²)" if what == "boundary" else ""
+            whose = f"this server's limit of {cap:,} ({flag})" if server else f"the limit of {cap:,}"
+            return f"scene has {est[what]:,} {what} particles{where}, more than {whose}"
+    return None
+
+
+def memory_exceeded(est: dict, device: str, free_device: int | None, free_host: int | None) -> str | None:
+    """Why a scene of `est` does not fit this device's or this host's free memory (90 % of it), or None."""
+    what = f"{est['fluid']:,} fluid and {est['boundary']:,} boundary particles"
+    if free_device is not None and est["bytes"] > 0.9 * free_device:
+        return (f"scene needs about {est['bytes'] / 2**30:.2f} GiB on {device} ({what}) but only "
+                f"{free_device / 2**30:.2f} GiB is free")
+    if free_host is not None and est["host_bytes"] > 0.9 * free_host:
+        return (f"scene needs about {est['host_bytes'] / 2**30:.2f} GiB of host memory to set up ({what}) but only "
+                f"{free_host / 2**30:.2f} GiB is free")
+    return None
 
 
 def list_index_limit(spec: JobSpec, fluid: int) -> str | None:
@@ -72,7 +120,22 @@ def list_index_limit(spec: JobSpec, fluid: int) -> str | None:
 def free_memory(device: str) -> int:
     if device.startswith("cuda"):
         return int(wp.get_device(device).free_memory)
-    return int(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    return free_host_memory()
+
+
+def free_host_memory() -> int:
+    """Host memory free now: the physical pages free, or less where this process's cgroup has a limit nearer."""
+    free = int(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    try:
+        with open("/sys/fs/cgroup/memory.max") as f:
+            limit = f.read().strip()
+        with open("/sys/fs/cgroup/memory.current") as f:
+            used = int(f.read().strip())
+        if limit != "max":
+            free = min(free, int(limit) - used)
+    except (OSError, ValueError):
+        pass
+    return free
 
 
 class _PhaseTimer:
@@ -121,23 +184,22 @@ class Simulation:
     """
 
     def __init__(self, spec: JobSpec | dict, device: str | None = None, checkpoint: dict | None = None,
-                 max_particles: int = DEFAULT_MAX_PARTICLES):
+                 max_particles: int = DEFAULT_MAX_PARTICLES, max_boundary_particles: int = DEFAULT_MAX_BOUNDARY_PARTICLES):
         self.spec = JobSpec.model_validate(spec)
         self.device = resolve_device(device)
-        est = estimate_memory(self.spec)
+        est = estimate_memory(self.spec, self.device)
         if est["fluid"] <= 0:
             raise ConfigError("the scene holds no fluid particle")
-        if est["fluid"] > max_particles:
-            raise ConfigError(f"scene has {est['fluid']:,} fluid particles, more than the limit of {max_particles:,}")
+        too_many = particle_cap_exceeded(est, max_particles, max_boundary_particles)
+        if too_many:
+            raise ConfigError(too_many)
         too_long = list_index_limit(self.spec, est["fluid"])
         if too_long:
             raise ConfigError(too_long)
-        free = free_memory(self.device)
-        if est["bytes"] > 0.9 * free:
-            raise DeviceMemoryError(
-                f"scene needs about {est['bytes'] / 2**30:.2f} GiB on {self.device} "
-                f"({est['fluid']:,} fluid particles) but only {free / 2**30:.2f} GiB is free"
-            )
+        cuda = self.device.startswith("cuda")
+        too_big = memory_exceeded(est, self.device, free_memory(self.device), free_host_memory() if cuda else None)
+        if too_big:
+            raise DeviceMemoryError(too_big)
         self.setup = scenes.build(self.spec.scene, self.device)
         self._params = self.spec.params.model_copy()
         self._pending: dict = {}
@@ -153,8 +215,9 @@ class Simulation:
             self._params = SolverParams.model_validate(checkpoint["params"])
             self.initial_fluid = int(checkpoint["initial_fluid"])
         else:
-            self.state = State.initial(self.model, layout, self.setup.fluid)
-        self.solver = DFSPHSolver(self.spec, self.model, self.state, self.setup)
+            self.state = State.initial(self.model, layout, self.setup.fluid, self.setup.velocity)
+        self.solver = DFSPHSolver(self.model, self.spec.backend)
+        self.data = Data.for_model(self.model, self.spec.backend, self.state)
         # the moving solids' paths and bodies (host); None when nothing moves, and then no step does anything for them
         self.bodies = Bodies(self.setup, self.model) if self.model.n_moving else None
         if self.bodies is not None and checkpoint is not None:
@@ -224,7 +287,7 @@ class Simulation:
         # captured again only when a live parameter or the settling phase changes
         if not self._graph_is_for(p, dt, settling):
             with wp.ScopedCapture(device=self.device) as cap:
-                self.solver.enqueue_step(p, dt, settling)
+                self.solver.step(self.state, self.data, p, dt, settling)
             self._graph, self._graph_key = cap.graph, (p, dt, settling)
         return self._graph
 
@@ -238,8 +301,8 @@ class Simulation:
             wp.capture_launch(graph)
             self._timer.mark_total()
         else:
-            self.solver.enqueue_step(p, dt, settling, self._timer)
-        st = self.solver.stats.numpy()[0]  # the step's one host round trip: a few scalars (events are read after it)
+            self.solver.step(self.state, self.data, p, dt, settling, self._timer)
+        st = self.data.stats.numpy()[0]  # the step's one host round trip: a few scalars (events are read after it)
         if self._use_graph(p):
             by_phase, total = {}, self._timer.read_total()  # a graph is timed whole
         else:
@@ -261,7 +324,7 @@ class Simulation:
         if not self._use_graph(p) or p.adaptive_dt or n < 2 or self.bodies is not None:
             # moving solids: each step's poses follow the step before (a body's from its force), so no step runs ahead
             return [self.step() for _ in range(n)]
-        dev, stats = self.device, self.solver.stats
+        dev, stats = self.device, self.data.stats
         host = self._host_stats = getattr(self, "_host_stats", None) or [
             wp.empty(stats.shape, dtype=stats.dtype, device="cpu", pinned=True) for _ in range(2)]
         ev = self._pipe_events = getattr(self, "_pipe_events", None) or [
@@ -361,8 +424,8 @@ class Simulation:
             "id": pid[order],
             "x": x[keep][order].astype(np.float32),
             "v": v[keep][order].astype(np.float32),
-            "rho": s.rho.numpy()[:n][keep][order].astype(np.float32),
-            "p": self.solver.pressure_field().numpy()[:n][keep][order].astype(np.float32),
+            "rho": self.data.rho.numpy()[:n][keep][order].astype(np.float32),
+            "p": self.pressure_field().numpy()[:n][keep][order].astype(np.float32),
         }
 
     def frames(self, max_points: int):
@@ -373,7 +436,7 @@ class Simulation:
 
     def pressure(self) -> dict[str, np.ndarray]:
         """Per-particle pressure p [Pa] after the last step, ordered by particle id like `snapshot` ("id", "p")."""
-        p = self.solver.pressure_field().numpy()
+        p = self.pressure_field().numpy()
         _, _, keep = self._slots()
         n = len(keep)
         pid = self.state.pid.numpy()[:n][keep]
@@ -403,15 +466,17 @@ class Simulation:
             "bodies": self.bodies.state() if self.bodies is not None else {},
         }
 
+    def pressure_field(self):
+        """p [Pa] of every slot after the last step, on the device (`DFSPHSolver.pressure_field`)."""
+        return self.solver.pressure_field(self.state, self.data)
+
     def device_bytes(self) -> int:
         """Bytes of every Warp array the simulation holds on its device, as allocated."""
-        parts = (self.model, self.state, self.solver.storage, self.solver)
-        total = 0
-        for part in parts:
-            values = part.values() if isinstance(part, dict) else vars(part).values()
-            for v in values:
-                arrays = v.values() if isinstance(v, dict) else (v,)
-                total += sum(a.capacity for a in arrays if isinstance(a, wp.array) and not a.pinned)
+        total = sum(a.capacity for a in self.state.arrays() + self.data.arrays())
+        for part in (self.model, self.solver.containment):
+            for v in vars(part).values():
+                if isinstance(v, wp.array) and not v.pinned:
+                    total += v.capacity
         return total
 
     def solids_info(self) -> list[dict]:

@@ -139,3 +139,16 @@ def test_the_dam_break_with_objects_example_runs_and_carries_its_bodies():
     assert sphere[-1]["x"][1] < 2.0 - 0.3  # it fell into the water
     assert recs[-1].bodies["cylinder"]["x"][0] != 1.35 or recs[-1].bodies["sphere"]["x"][0] != 1.65  # carried sideways
     assert all(np.isfinite(r.max_speed) for r in recs) and recs[-1].lost == 0
+
+
+def test_a_mooring_holds_a_light_body_under_water():
+    r, k = 0.06, 400.0
+    ball = {"name": "buoy", "shape": {"type": "sphere", "center": [0.3, 0.16, 0.2], "radius": r},
+            "body": {"density": 300.0, "moorings": [{"anchor": [0.3, 0.0, 0.2], "attach": [0.3, 0.1, 0.2], "stiffness": k,
+                                                     "rest_length": 0.1, "damping": 5.0}]}}
+    sim, recs = run(tank([ball], hi=(0.6, 0.45, 0.4), fluid_hi=(0.6, 0.4, 0.4)), 200)
+    y = np.array([rec.bodies["buoy"]["x"][1] for rec in recs])
+    # free, it would rise to the surface (0.4 m); the line stops it near where it holds the net buoyancy
+    net = (1000.0 - 300.0) * 9.81 * 4 / 3 * np.pi * r**3
+    assert y.max() < 0.4 - r
+    assert abs(y[-1] - (0.16 + net / k)) < 0.03

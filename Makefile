@@ -34,10 +34,12 @@ check: $(STAMP) lint
 	$(BIN)/python -m pytest -q $(PYTEST_PARALLEL) -m "not slow and not browser"
 
 # the README's pictures: the browser tests that take them, writing them into docs/images (commit what changed)
-# the browser's pictures; with PICTURES_DATA=DIR/pictures.npz (from `python -m benchmarks.pictures collect` on a GPU) the GPU ones too
+# the browser's pictures; with PICTURES_DATA=DIR/pictures.npz (from `python -m benchmarks.pictures collect` on a GPU) the GPU ones too;
+# the floating box's curves from a CPU run (5 minutes)
 pictures: $(STAMP)
 	DFSPH_DOCS_IMAGES=$(CURDIR)/docs/images $(BIN)/python -m pytest -q tests/test_browser_dashboard.py tests/test_browser_viewer.py
 	if [ -n "$(PICTURES_DATA)" ]; then $(BIN)/python -m benchmarks.pictures render $(PICTURES_DATA) --images docs/images; fi
+	$(BIN)/dfsph run examples/floating_box.yaml --device cpu --out runs/floating_box --quiet && $(BIN)/python examples/plot_floating_box.py runs/floating_box/series.csv docs/images/floating_box.png
 
 demo: $(STAMP)
 	$(BIN)/dfsph run dam_break_small --time 0.5 --out runs/demo

@@ -54,5 +54,6 @@ def test_make_pictures_takes_every_picture_the_readme_shows():
     taken = {name for f in files for name in re.findall(r'docs_screenshot\(\w+, "(\w+)"\)', (ROOT / f).read_text())}
     if "benchmarks.pictures render" in recipe.group(1):
         taken |= set(re.findall(r'images / "(\w+)\.png"', (ROOT / "benchmarks" / "pictures.py").read_text()))
+    taken |= set(re.findall(r"docs/images/(\w+)\.png", recipe.group(1)))  # a picture the recipe writes itself (a CPU run's plot)
     shown = set(re.findall(r"\]\(docs/images/(\w+)\.png\)", (ROOT / "README.md").read_text()))
     assert shown and shown <= taken, (shown, taken)

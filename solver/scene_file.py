@@ -302,8 +302,8 @@ def _find_layout_problem(desc) -> str | None:
 
 
 def _too_small(shape: Shape, depth: float) -> str | None:
-    """What of a solid is too thin to hold boundary particles `depth` inside its surface (None: nothing); for a mesh
-    only what its bounds show (a mesh thin in places is refused when its particles are sampled)."""
+    """What of a solid is too thin to hold boundary particles `depth` inside its surface (None: nothing). A mesh's
+    thin parts get their particles on their mid-surface (`MeshShape.sample_surface`): only a flat or endless one is."""
     if isinstance(shape, Sphere):
         what, size = "radius", shape.radius
     elif isinstance(shape, Cylinder):
@@ -313,6 +313,8 @@ def _too_small(shape: Shape, depth: float) -> str | None:
         extent = np.asarray(hi, dtype=np.float64) - np.asarray(lo, dtype=np.float64)
         if not np.all(np.isfinite(extent)) or extent.min() <= 0.0:
             return "its size is zero or not finite (check its scale)"
+        if isinstance(shape, MeshShape):
+            return None
         what, size = "half thickness", 0.5 * float(extent.min())
     if size > depth:
         return None

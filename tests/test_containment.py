@@ -118,3 +118,18 @@ def test_a_mesh_container_keeps_a_dam_break_inside():
         x = sim.snapshot()["x"]
         assert len(x) == n0 and _beyond_box(x, (0, 0, 0), box).max() <= 1e-6
     assert sum(r.past_walls for r in recs) > 0 and all(r.lost == 0 for r in recs)
+
+
+@pytest.mark.slow
+def test_a_plate_thinner_than_its_particles_depth_holds_the_fluid_and_reads_its_push():
+    # 0.3 d: no point of it lies (½ − offset)·d deep; its particles sit on its mid-surface, so the pressure term
+    # acts on it and its force is read, as on a plate one spacing thick
+    push = {}
+    for thickness in (0.3 * D, D):
+        sim = Simulation(JobSpec(scene=_plate_scene(thickness), params={"dt": 0.004}), device="cpu")
+        recs = [sim.step() for _ in range(150)]
+        assert (sim.snapshot()["x"][:, 0] > 0.5).sum() == 0
+        push[thickness] = np.mean([r.forces["plate"][0] for r in recs[100:]])
+    # the fluid piled against it (0.27 m deep once at rest): ρ0 g H² / 2 · width ≈ 107 N
+    assert 40.0 < push[0.3 * D] < 300.0
+    assert abs(push[0.3 * D] / push[D] - 1.0) < 0.25, push

@@ -228,3 +228,20 @@ def test_a_cylinder_cap_has_no_gap_wider_than_a_square_lattice(rim):
     g = g[np.linalg.norm(g, axis=1) < rim]
     widest = np.sqrt(((g[:, None, :] - cap[None]) ** 2).sum(-1)).min(1).max()
     assert widest < 0.74 * d, widest
+
+
+def test_a_mesh_thinner_than_its_particles_depth_gets_them_on_its_mid_surface():
+    # a plate 0.4 d thick: no point of it is (½ − offset)·d deep, so the offset surface is empty; its particles go
+    # half way between its faces, about as dense as on a thick solid's surface
+    d = 0.05
+    plate = MeshShape(box_mesh((0, 0, 0), (1, 0.4 * d, 1)))
+    pts = plate.sample_surface(d, -0.475 * d)
+    inner = pts[np.all((pts[:, [0, 2]] > d) & (pts[:, [0, 2]] < 1 - d), axis=1)]
+    assert np.allclose(inner[:, 1], 0.2 * d, atol=1e-3 * d)
+    assert 0.6 < len(inner) * d * d / (1 - 2 * d) ** 2 < 1.6
+    assert nearest(pts).min() > 0.6 * d  # the two faces' samples met once, not twice
+    assert plate.inside(pts).all()
+    # a solid thick everywhere gets no particle beyond its offset surface
+    cube = MeshShape(box_mesh((0, 0, 0), (0.3, 0.3, 0.3)))
+    q = cube.sample_surface(d, -0.475 * d)
+    assert np.allclose(Box((0.475 * d,) * 3, (0.3 - 0.475 * d,) * 3).surface_distance(q), 0.0, atol=1e-3 * d)

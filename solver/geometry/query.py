@@ -108,3 +108,54 @@ def relax_on_offset(q: MeshQuery, points: np.ndarray, shift: float, radius: floa
         ok.zero_()
         wp.launch(_to_offset, n, inputs=[q.mesh.id, tmp, float(shift), x, ok], device=dev)
     return x.numpy().astype(np.float64) + q.origin
+
+
+@wp.kernel
+def _inward_depth(mesh: wp.uint64, x: wp.array(dtype=wp.vec3), normal: wp.array(dtype=wp.vec3), depth: float,
+                  out: wp.array(dtype=wp.vec3)):
+    # a surface point moved inward by `depth`, or by half the solid's thickness there where that is less
+    i = wp.tid()
+    n = normal[i]
+    start = x[i] - n * (1.0e-4 * depth)
+    t = 2.0 * depth
+    ray = wp.mesh_query_ray(mesh, start, -n, 2.0 * depth)
+    if ray.result:
+        t = ray.t
+    out[i] = start - n * wp.min(depth, 0.5 * t)
+
+
+@wp.kernel
+def _nearest(grid: wp.uint64, points: wp.array(dtype=wp.vec3), x: wp.array(dtype=wp.vec3), radius: float,
+             out: wp.array(dtype=float)):
+    i = wp.tid()
+    p = x[i]
+    best = radius
+    for j in wp.hash_grid_query(grid, p, radius):
+        best = wp.min(best, wp.length(p - points[j]))
+    out[i] = best
+
+
+def nearest_within(points: np.ndarray, queries: np.ndarray, radius: float, device: str) -> np.ndarray:
+    """Distance from each query to the nearest of `points`, capped at `radius`."""
+    if len(points) == 0 or len(queries) == 0:
+        return np.full(len(queries), radius)
+    o = points.min(0)
+    pts = wp.array((points - o).astype(np.float32), dtype=wp.vec3, device=device)
+    x = wp.array((queries - o).astype(np.float32), dtype=wp.vec3, device=device)
+    dims = np.clip(np.ceil(np.ptp(points, axis=0) / radius).astype(int) + 1, 1, 128)
+    grid = wp.HashGrid(int(dims[0]), int(dims[1]), int(dims[2]), device=device)
+    grid.build(pts, radius)
+    out = wp.zeros(len(queries), dtype=float, device=device)
+    wp.launch(_nearest, len(queries), inputs=[grid.id, pts, x, float(radius), out], device=device)
+    return out.numpy().astype(np.float64)
+
+
+def inward_points(q: MeshQuery, points: np.ndarray, normals: np.ndarray, depth: float) -> np.ndarray:
+    """Surface points moved inward along their outward normals by `depth`, or by half the local thickness (the
+    distance to the opposite face along the normal) where that is smaller: the mid-surface of a thin part."""
+    n = len(points)
+    x = wp.array((np.asarray(points) - q.origin).astype(np.float32), dtype=wp.vec3, device=q.device)
+    nm = wp.array(np.asarray(normals).astype(np.float32), dtype=wp.vec3, device=q.device)
+    out = wp.zeros(n, dtype=wp.vec3, device=q.device)
+    wp.launch(_inward_depth, n, inputs=[q.mesh.id, x, nm, float(depth), out], device=q.device)
+    return out.numpy().astype(np.float64) + q.origin

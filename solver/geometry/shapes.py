@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from .mesh import TriangleMesh, box_mesh
-from .query import MeshQuery, offset_points, relax_on_offset
+from .query import MeshQuery, inward_points, nearest_within, offset_points, relax_on_offset
 from .sampling import OVERSAMPLE, SEED, poisson_surface, poisson_thin, random_surface_points
 
 # A mesh's boundary sampling: a Poisson-disk set of this radius [spacings] (about 1.3 particles per d²), relaxed
@@ -275,7 +275,20 @@ class MeshShape(Shape):
         spread *= (1.5 * abs(shift) * rng.random(len(pts)) ** (1 / 3) / np.linalg.norm(spread, axis=1))[:, None]
         moved, _ = offset_points(q, pts + spread, shift)
         kept = moved[poisson_thin(moved, r)]
-        return relax_on_offset(q, kept, shift, RELAX_RADIUS * spacing, RELAX_ITERATIONS)
+        kept = relax_on_offset(q, kept, shift, RELAX_RADIUS * spacing, RELAX_ITERATIONS)
+        return np.concatenate([kept, self._thin_parts(q, kept, -shift, r)]) if shift < 0.0 else kept
+
+    def _thin_parts(self, q: MeshQuery, kept: np.ndarray, depth: float, r: float) -> np.ndarray:
+        """Particles for the parts thinner than twice `depth`, which the offset surface misses: on the mid-surface,
+        where a Poisson-disk set of the surface has no particle within reach (the depth and one sample radius)."""
+        pts, face = poisson_surface(self.mesh.triangles, r)
+        reach = math.hypot(depth, r)
+        bare = nearest_within(kept, pts, 2.0 * reach, q.device) >= reach
+        if not bare.any():
+            return np.zeros((0, 3))
+        mid = inward_points(q, pts[bare], self.mesh.face_normals[face[bare]], depth)
+        mid = mid[nearest_within(kept, mid, r, q.device) >= r]
+        return mid[poisson_thin(mid, r)]
 
     def to_mesh(self):
         return self.mesh

@@ -27,6 +27,9 @@ class BuiltSolid:
     measured: bool
     volumes: np.ndarray | None  # known per-particle volumes (a box container's lattice), else Akinci's
     volume: float  # the closed volume [m³]: its buoyancy when fully immersed is ρ0·g·volume
+    motion: object | None = None  # its prescribed path, if any (body_spec.Motion)
+    body: object | None = None  # its rigid body's settings, if the fluid moves it (body_spec.BodySpec)
+    depth: float | None = None  # how far its particles stand behind its surface [m]
 
     @property
     def center(self) -> tuple[float, float, float]:
@@ -46,9 +49,12 @@ class BuiltScene:
     box_lo: tuple[float, float, float]
     box_hi: tuple[float, float, float]
     counts: dict  # lattice, merged (blocks overlapping), inside (solids or outside the tank), too_close; warnings
+    velocity: np.ndarray | None = None  # (n, 3) initial velocities [m/s]; None: all at rest
 
 
-def build_container(shape: Shape, spacing: float, device: str) -> BuiltSolid:
+def build_container(shape: Shape, spacing: float, device: str, walls: bool = True) -> BuiltSolid:
+    if not walls:  # an open domain: its bounds only, no particle and nothing kept in (containment skips it)
+        return BuiltSolid("container", "open", shape, np.zeros((0, 3)), False, np.zeros(0), shape.volume())
     if isinstance(shape, Box):
         # the walls continue the fluid's lattice half a spacing outside the box; each particle one lattice cell
         pts = sample_box_container(shape.lo, shape.hi, spacing)
@@ -71,7 +77,7 @@ def build_solid(spec, spacing: float, device: str, field: str = "solid") -> Buil
             f"{field}: solid '{spec.name}' gets no boundary particles: they sit {depth:.3g} d = {depth * spacing:.3g} m "
             f"inside its surface, and it is nowhere thicker than twice that ({2 * depth * spacing:.3g} m); make it "
             f"thicker, use a smaller spacing, or a larger shell_offset (up to 0.5: the particles nearer the surface)")
-    return BuiltSolid(spec.name, spec.shape.type, shape, pts, spec.measure, None, shape.volume())
+    return BuiltSolid(spec.name, spec.shape.type, shape, pts, spec.measure, None, shape.volume(), spec.motion, spec.body, depth * spacing)
 
 
 def scene_warnings(desc) -> list[str]:
@@ -80,7 +86,8 @@ def scene_warnings(desc) -> list[str]:
         return []
     shapes = [("scene.container", desc.container)] + [(f"scene.fluids.{i}.shape", f.shape) for i, f in enumerate(desc.fluids)]
     shapes += [(f"scene.solids.{i}.shape", s.shape) for i, s in enumerate(desc.solids)]
-    return [f"{field}: {w}" for field, model in shapes for w in model.shape().warnings]
+    translated = [] if desc.source is None else [f"scene.source: {w}" for w in desc.source.warnings]
+    return translated + [f"{field}: {w}" for field, model in shapes for w in model.shape().warnings]
 
 
 def carve(fluid: np.ndarray, tank: Shape, solids: list[Shape], gap: float, device: str, counts: dict) -> np.ndarray:
@@ -104,7 +111,7 @@ def build_scene(desc, device: str = "cpu") -> BuiltScene:
     d = desc.spacing
     tank = desc.container.shape()
     lo, hi = tank.bounds()
-    blocks = [f.shape.shape().fill(d, lo, device) for f in desc.fluids]
+    blocks = [f.shape.shape().fill(d, lo if f.origin is None else f.origin, device) for f in desc.fluids]
     fluid = np.concatenate(blocks) if blocks else np.zeros((0, 3))
     counts = {"lattice": len(fluid)}
     if len(blocks) > 1:
@@ -113,9 +120,20 @@ def build_scene(desc, device: str = "cpu") -> BuiltScene:
     counts["merged"] = counts["lattice"] - len(fluid)
     solids = [build_solid(s, d, device, f"scene.solids.{i}.shape") for i, s in enumerate(desc.solids)]
     fluid = carve(fluid, tank, [s.shape for s in solids], desc.clearance * d, device, counts)
-    container = build_container(tank, d, device)
+    container = build_container(tank, d, device, walls=not desc.open_domain)
     counts["warnings"] = scene_warnings(desc)
-    return BuiltScene(fluid, container, solids, tuple(float(v) for v in lo), tuple(float(v) for v in hi), counts)
+    return BuiltScene(fluid, container, solids, tuple(float(v) for v in lo), tuple(float(v) for v in hi), counts,
+                      initial_velocity(desc, fluid, device))
+
+
+def initial_velocity(desc, fluid: np.ndarray, device: str) -> np.ndarray | None:
+    """Each particle's block's velocity (the first block holding it), or None when every block starts at rest."""
+    if all(tuple(f.velocity) == (0.0, 0.0, 0.0) for f in desc.fluids):
+        return None
+    v = np.zeros_like(fluid)
+    for f in reversed(desc.fluids):  # the first block's wins where blocks overlap
+        v[f.shape.shape().inside(fluid, device)] = f.velocity
+    return v
 
 
 def is_sphere(s: BuiltSolid) -> bool:

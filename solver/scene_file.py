@@ -413,7 +413,7 @@ def _find_layout_problem(desc) -> str | None:
             return f"fluid block '{f.name}' reaches outside the container"
     shapes = [(s.name, s.shape.shape()) for s in desc.solids]
     for i, (s, (name, sh)) in enumerate(zip(desc.solids, shapes)):
-        small = _too_small(sh, (0.5 - s.offset()) * desc.spacing)
+        small = _too_small(sh, (0.5 - s.offset()) * desc.spacing, desc.spacing)
         if small:
             return f"solids.{i} ('{name}'): {small}"
     for name, sh in shapes:
@@ -427,7 +427,7 @@ def _find_layout_problem(desc) -> str | None:
     return None
 
 
-def _too_small(shape: Shape, depth: float) -> str | None:
+def _too_small(shape: Shape, depth: float, spacing: float) -> str | None:
     """What of a solid is too thin to hold boundary particles `depth` inside its surface (None: nothing). A mesh's
     thin parts get their particles on their mid-surface (`MeshShape.sample_surface`): only one too small all over is."""
     if isinstance(shape, Sphere):
@@ -442,9 +442,9 @@ def _too_small(shape: Shape, depth: float) -> str | None:
         if isinstance(shape, MeshShape):
             # thin parts are sampled on their mid-surface; a mesh no larger than one spacing is not resolved at all
             largest = float(extent.max())
-            return None if largest > 2.0 * depth else (
-                f"its largest extent {largest:.4g} m is not more than twice the depth of its boundary particles, "
-                f"2·(½ − shell_offset)·d = {2.0 * depth:.4g} m: make it larger or the spacing smaller")
+            return None if largest > spacing else (
+                f"its largest extent {largest:.4g} m is not more than the particle spacing {spacing:.4g} m: "
+                "make it larger or the spacing smaller")
         what, size = "half thickness", 0.5 * float(extent.min())
     if size > depth:
         return None

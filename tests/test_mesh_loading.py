@@ -1,5 +1,5 @@
 """Mesh files as tools write them: vertices merged by position, defects refused saying where and how to repair them,
-or run as they are with `repair: warn`; a solid too thin for its boundary particles refused by name."""
+or run as they are with `repair: warn`; a solid thinner than its boundary particles' depth sampled on its mid-surface."""
 
 import re
 
@@ -141,20 +141,16 @@ def test_self_intersection_is_refused_and_accepted_with_repair_warn():
     assert len(ok.warnings) == 1 and "intersects itself" in ok.warnings[0]
 
 
-def test_a_mesh_solid_thinner_than_its_boundary_depth_is_refused_by_name(tmp_path):
-    # a slab 0.4 d thick: the particles' place 0.434 d inside its faces exists nowhere. Lying flat, its bounds say so
-    # when the scene is validated; tilted, its bounds are thick and its sampling finds it empty when the scene is built
+def test_a_mesh_solid_thinner_than_its_boundary_depth_gets_its_particles_on_its_mid_surface(tmp_path):
+    # a slab 0.4 d thick: the particles' place 0.434 d inside its faces exists nowhere; lying flat or tilted, its
+    # particles go half way between its faces, and its own (thin) inside holds them
     flat = mesh_files.write(mesh_files.box((0.3, 0.1, 0.3), (0.7, 0.12, 0.7)), tmp_path / "flat.stl")
     slab = mesh_files.write(mesh_files.tilted_slab((0.5, 0.6, 0.5), 0.3, 0.02), tmp_path / "slab.stl")
     scene = {"spacing": 0.05, "container": {"type": "box", "lo": [0, 0, 0], "hi": [1, 1, 1]},
              "fluids": [{"shape": {"type": "box", "lo": [0, 0.0, 0], "hi": [1, 0.3, 1]}}],
              "solids": [{"name": "slab", "shape": {"type": "mesh", "path": flat}}]}
-    with pytest.raises(ValidationError, match=r"solids\.0 \('slab'\): its half thickness 0\.01 m is not more than the depth"):
-        SceneDescription.model_validate(scene)
+    pts = build_scene(SceneDescription.model_validate(scene)).solids[0].points
+    assert len(pts) > 0.5 * 0.4 * 0.4 / 0.05**2 and np.allclose(pts[:, 1], 0.11, atol=1e-3)
     scene["solids"][0]["shape"]["path"] = slab
-    with pytest.raises(GeometryError, match=r"scene\.solids\.0\.shape: solid 'slab' gets no boundary particles: .*"
-                                            r"nowhere thicker than twice that \(0\.0434 m\); make it thicker"):
-        build_scene(SceneDescription.model_validate(scene))
-    # with the particles nearer its faces it samples
-    scene["solids"][0]["shell_offset"] = 0.4
-    assert len(build_scene(SceneDescription.model_validate(scene)).solids[0].points) > 0
+    solid = build_scene(SceneDescription.model_validate(scene)).solids[0]
+    assert len(solid.points) > 0.5 * 0.3 * 0.3 / 0.05**2 and solid.shape.inside(solid.points).all()

@@ -134,8 +134,15 @@ def relax_on_offset(q: MeshQuery, points: np.ndarray, shift: float, radius: floa
 
 
 @wp.kernel
-def _inward_depth(mesh: wp.uint64, x: wp.array(dtype=wp.vec3), normal: wp.array(dtype=wp.vec3), depth: float,
-                  out: wp.array(dtype=wp.vec3)):
+def _inward_depth(
+    # In:
+    mesh: wp.uint64,
+    x: wp.array(dtype=wp.vec3),
+    normal: wp.array(dtype=wp.vec3),
+    depth: float,
+    # Out:
+    out: wp.array(dtype=wp.vec3),
+):
     # a surface point moved inward by `depth`, or by half the solid's thickness there where that is less
     i = wp.tid()
     n = normal[i]
@@ -148,8 +155,15 @@ def _inward_depth(mesh: wp.uint64, x: wp.array(dtype=wp.vec3), normal: wp.array(
 
 
 @wp.kernel
-def _nearest(grid: wp.uint64, points: wp.array(dtype=wp.vec3), x: wp.array(dtype=wp.vec3), radius: float,
-             out: wp.array(dtype=float)):
+def _nearest(
+    # In:
+    grid: wp.uint64,
+    points: wp.array(dtype=wp.vec3),
+    x: wp.array(dtype=wp.vec3),
+    radius: float,
+    # Out:
+    out: wp.array(dtype=float),
+):
     i = wp.tid()
     p = x[i]
     best = radius

@@ -84,6 +84,9 @@ def coarse_radius(data: dict, max_fluid: int) -> float:
         thinnest = min(thinnest, min(sizes))
     if volume <= 0:
         return r
+    for b in data.get("RigidBodies") or []:  # a thin box (a wall of 0.1 m) must stay thicker than its particles' depth
+        if str(b.get("geometryFile", "")).endswith("UnitBox.obj"):
+            thinnest = min(thinnest, 1.6 * min(abs(float(v)) for v in (b.get("scale") or (1, 1, 1))))
     # no coarser than 3 particles across the thinnest block (SPlisHSPlasH leaves a block of 1 out)
     d = max(2 * r, min((volume / max_fluid) ** (1 / 3), thinnest / 4))
     return float(f"{d / 2:.3g}")

@@ -27,6 +27,9 @@ class Physics(_Strict):
     rest_density: float = Field(1000.0, gt=0.0, description="ρ0 [kg/m³]")
     gravity: Vec3 = Field((0.0, -9.81, 0.0), description="gravitational acceleration [m/s²]")
     viscosity: float = Field(0.01, ge=0.0, le=1.0, description="XSPH viscosity coefficient c (dimensionless)")
+    surface_tension: float = Field(
+        0.0, ge=0.0, le=1e6, description="γ of the surface tension (Akinci et al. 2013: cohesion and curvature, "
+        "solver/surface_tension.py); 0: none, and nothing of it is built")
     boundary_pressure_weight: float = Field(
         1.0, ge=1.0, le=2.0, description="w in the boundary's pressure term Ψ_b·w·(p_i/ρ_i²)·∇W_ib: 1 = the fluid particle's own "
         "pressure once (Akinci 2012, SPlisHSPlasH), 2 = mirrored (the boundary particle carries p_i too); docs/algorithm.md")

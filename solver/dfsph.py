@@ -22,6 +22,7 @@ from .moving_boundary import MovingBoundary
 from .neighbors import make_nb_struct, make_neighbor_kernels
 from .stats import make_stats_struct
 from .storage import storage_for
+from .surface_tension import SurfaceTension
 from .warm_start import WARM_CLAMP_DENSITY, WARM_CLAMP_DIVERGENCE, WarmStart, warm_start_for
 
 # threads of the one-block reductions (the solver's stop test, the step's stats)
@@ -89,6 +90,8 @@ class DFSPHSolver:
         self.Stats = make_stats_struct(model.n_probed)
         self.stats = wp.zeros(1, dtype=self.Stats, device=dev)
         self.nb = self._neighborhood()
+        # extra non-pressure terms a scene asks for, resolved here: none for the paper's scenes (no pass, no branch)
+        self.extra_forces = [t for t in (SurfaceTension.of(spec, model, state, self._launch_kernel),) if t is not None]
 
     def _neighborhood(self):
         """The struct every neighbour loop reads: lists, cell ranges, permutation, grid, kernel table."""
@@ -205,6 +208,8 @@ class DFSPHSolver:
                      damping=T(self.setup.settle_damping if settling else 0.0), rho0=T(m.rho0), bx=m.bx, bpsi=m.bpsi,
                      bsolid=m.bsolid, v_out=v_out, force=self.force)
         wp.copy(s.v, v_out)
+        for term in self.extra_forces:
+            term.apply(self.nb, dt)
 
     def solve_density(self, p: SolverParams, ws: WarmStart, dt: float) -> None:
         """Correct the predicted density ρ* = ρ + Δt Dρ/Dt to ρ0."""

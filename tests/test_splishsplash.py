@@ -103,12 +103,12 @@ def test_what_the_lab_lacks_is_refused_naming_the_setting(name, needle):
 def test_every_reason_is_given_at_once():
     data = scene("DamBreakModel")
     data["Configuration"]["sim2D"] = True
-    data["Materials"][0]["surfaceTensionMethod"] = 5
+    data["Materials"][0]["vorticityMethod"] = 1
     data["RigidBodies"][0]["isDynamic"] = True
     with pytest.raises(Refused) as e:
         translate(data, str(SCENES))
     joined = "; ".join(e.value.reasons)
-    assert "Configuration.sim2D" in joined and "Materials.0.surfaceTensionMethod: 5 (Zorilla" in joined
+    assert "Configuration.sim2D" in joined and "Materials.0.vorticityMethod: 1 (Micropolar" in joined
     assert "RigidBodies.0.isDynamic" in joined
 
 
@@ -234,3 +234,14 @@ def test_a_particle_file_that_is_not_one_is_refused_naming_it(tmp_path):
     data["FluidModels"][0]["particleFile"] = str(tmp_path / "bad.bgeo")
     with pytest.raises(Exception, match="cannot read particle file bad.bgeo: not a BGEO file"):
         spec_of(data)
+
+
+def test_zorilla_surface_tension_runs_as_akincis_with_its_coefficient():
+    s = spec_of(scene("SurfaceTension_NoGravCube_ZR2020"))
+    assert s.physics.surface_tension == pytest.approx(0.1)
+    assert any("surfaceTensionMethod: 5 (Zorilla, Ritter, et al. 2020, surfaceTension 0.1) run as" in w
+               for w in s.scene.source.warnings)
+    data = scene("SurfaceTension_NoGravCube_ZR2020")
+    data["Materials"][0]["surfaceTensionMethod"] = 4
+    with pytest.raises(Refused, match="surfaceTensionMethod: 4 .Jeske"):
+        translate(data, str(SCENES))

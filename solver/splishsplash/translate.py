@@ -174,14 +174,40 @@ def _material(data: dict, fluid_ids: list[str], n: _Notes) -> dict:
         out["viscosity"] = DEFAULT_XSPH
         n.warnings.append(f"{where}.viscosityMethod: {method} ({name}) run as the lab's XSPH viscosity with its default "
                           f"coefficient {DEFAULT_XSPH:g} (the implicit model is not implemented)")
-    for key, table, what in (("surfaceTensionMethod", r.SURFACE_TENSION_METHODS, "surface tension"),
-                             ("vorticityMethod", r.VORTICITY_METHODS, "vorticity"),
+    _surface_tension(m, where, out, n)
+    for key, table, what in (("vorticityMethod", r.VORTICITY_METHODS, "vorticity"),
                              ("dragMethod", r.DRAG_METHODS, "drag"),
                              ("elasticityMethod", r.ELASTICITY_METHODS, "elastic solids")):
         v = int(m.get(key, 0) or 0)
         if v != 0:
             n.refused.append(f"{where}.{key}: {v} ({table.get(v, 'unknown')}): {what} is not supported")
     return out
+
+
+AKINCI_2013 = 2
+SURFACE_TENSION_DEFAULT = 0.05  # SPlisHSPlasH's SurfaceTensionBase default
+
+
+def _surface_tension(m: dict, where: str, out: dict, n: _Notes) -> None:
+    """Akinci et al. 2013 (2) runs as it is; Becker 2007 (1), He 2014 (3) and Zorilla 2020 (5) run as it, with their
+    `surfaceTension` as its γ; Jeske 2023 (4), an implicit model whose coefficient is of another scale, is refused."""
+    method = int(m.get("surfaceTensionMethod", 0) or 0)
+    if method == 0:
+        return
+    name = r.SURFACE_TENSION_METHODS.get(method)
+    if name is None or method == 4:
+        n.refused.append(f"{where}.surfaceTensionMethod: {method} ({name or 'unknown'}): surface tension of this model is not "
+                         "supported (its coefficient has no counterpart in Akinci et al. 2013's)")
+        return
+    own = m.get(name) if isinstance(m.get(name), dict) else {}
+    gamma = float(own.get("surfaceTension", m.get("surfaceTension", SURFACE_TENSION_DEFAULT)))
+    out["surface_tension"] = gamma
+    boundary = float(own.get("surfaceTensionBoundary", m.get("surfaceTensionBoundary", 0.0)) or 0.0)
+    if method != AKINCI_2013:
+        n.warnings.append(f"{where}.surfaceTensionMethod: {method} ({name}, surfaceTension {gamma:g}) run as the lab's surface "
+                          f"tension, Akinci et al. 2013's cohesion and curvature with γ = {gamma:g}")
+    if boundary > 0:
+        n.warnings.append(f"{where}.surfaceTensionBoundary: {boundary:g}: adhesion to the boundary is not modelled (left out)")
 
 
 def _fluids(data: dict, c: r.Configuration, d: float, base, n: _Notes) -> tuple[list[str], list[dict]]:

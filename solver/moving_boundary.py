@@ -32,12 +32,14 @@ def make_place_kernels(dtype, curve: str, table: bool, cg):
 
     @cg.kernel
     def place_keys(
+        # Model:
         ref: wp.array(dtype=wp.vec3d),  # body order: offset from the solid's reference point (moving) or world position (still)
         body: wp.array(dtype=wp.int32),  # its moving solid, -1: still
         pos: wp.array(dtype=wp.vec3d),  # per moving solid: its reference point now [m]
         rot: wp.array(dtype=wp.mat33d),  # its rotation from the declared orientation
         vel: wp.array(dtype=wp.vec3d),  # its reference point's velocity [m/s]
         omega: wp.array(dtype=wp.vec3d),  # its angular velocity [rad/s]
+        # Data in:
         nb: S,
         # Out:
         wx: wp.array(dtype=wp.vec3d),
@@ -65,13 +67,15 @@ def make_place_kernels(dtype, curve: str, table: bool, cg):
 
     @cg.kernel
     def place_scatter(
+        # Model:
+        psi0: wp.array(dtype=dtype),
+        sid0: wp.array(dtype=wp.int32),
+        # Data in:
         wx: wp.array(dtype=wp.vec3d),
         wv: wp.array(dtype=wp.vec3d),
         keys: wp.array(dtype=wp.int32),
         rank: wp.array(dtype=wp.int32),
         start: wp.array(dtype=wp.int32),
-        psi0: wp.array(dtype=dtype),
-        sid0: wp.array(dtype=wp.int32),
         # Out: the Model's sorted boundary
         bx: wp.array(dtype=vec3),
         bv: wp.array(dtype=vec3),
@@ -97,7 +101,7 @@ class MovingBoundary:
     def __init__(self, model, backend):
         dev = self.device = model.device
         self.model = model
-        n = self.n = model.n_boundary
+        self.n = model.n_boundary
         self.block_dim = backend.codegen.block_dim
         order, n_moving = model.body_order, model.n_moving
         self.kernels = make_place_kernels(model.dtype, model.grid.curve, model.grid.table, backend.codegen)
@@ -113,10 +117,6 @@ class MovingBoundary:
         self.c0 = wp.array(np.asarray(model.moving_c0, dtype=np.float64).reshape(-1, 3) if n_moving else np.zeros((1, 3)), dtype=wp.vec3d,
                            device=dev)  # each one's reference point where declared [m]
         self.pos.assign(self.c0.numpy())
-        self.wx = wp.zeros(n, dtype=wp.vec3d, device=dev)
-        self.wv = wp.zeros(n, dtype=wp.vec3d, device=dev)
-        self.keys = wp.zeros(n, dtype=wp.int32, device=dev)
-        self.rank = wp.zeros(n, dtype=wp.int32, device=dev)
 
     def set_poses(self, pos: np.ndarray, rot: np.ndarray, vel: np.ndarray, omega: np.ndarray) -> None:
         """Each moving solid's reference point, rotation, velocity and angular velocity for the next step (host → device)."""
@@ -125,12 +125,13 @@ class MovingBoundary:
         self.vel.assign(np.asarray(vel, dtype=np.float64))
         self.omega.assign(np.asarray(omega, dtype=np.float64))
 
-    def place(self, nb) -> None:
-        m, n, dev = self.model, self.n, self.device
+    def place(self, data) -> None:
+        """Every boundary particle placed and sorted again, its scratch in `data` (`Data.bwx`, `bwv`, `bkeys`, `brank`)."""
+        m, n, dev, d = self.model, self.n, self.device, data
         keys_k, scatter_k = self.kernels
         m.b_count.zero_()
         launch(keys_k, n, dev, self.block_dim, ref=self.ref, body=self.body, pos=self.pos, rot=self.rot, vel=self.vel, omega=self.omega,
-               nb=nb, wx=self.wx, wv=self.wv, keys=self.keys, rank=self.rank, count=m.b_count)
+               nb=d.nb, wx=d.bwx, wv=d.bwv, keys=d.bkeys, rank=d.brank, count=m.b_count)
         wp.utils.array_scan(m.b_count, m.b_start, inclusive=False)
-        launch(scatter_k, n, dev, self.block_dim, wx=self.wx, wv=self.wv, keys=self.keys, rank=self.rank, start=m.b_start,
+        launch(scatter_k, n, dev, self.block_dim, wx=d.bwx, wv=d.bwv, keys=d.bkeys, rank=d.brank, start=m.b_start,
                psi0=self.psi0, sid0=self.sid0, bx=m.bx, bv=m.bv, bpsi=m.bpsi, bsolid=m.bsolid)

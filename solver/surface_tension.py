@@ -97,27 +97,32 @@ def make_surface_tension_kernels(dtype, features, cg):
 
 
 class SurfaceTension:
-    """The pass and its scratch arrays (normals, an output buffer) for one simulation."""
+    """The pass and its scratch (the normals) for one simulation; the pass writes through the non-pressure pass's
+    output buffer (`Data.v2`), free again once that pass has been copied back."""
 
-    def __init__(self, model, state, features, cg, gamma: float, launch):
-        self.model, self.state, self.gamma, self.launch = model, state, gamma, launch
-        self.kernels = make_surface_tension_kernels(model.dtype, features, cg)
-        self.normal = wp.zeros(state.capacity, dtype=model.vec3, device=model.device)
-        self.v_out = wp.empty_like(state.v)
+    def __init__(self, model, backend, gamma: float, launch):
+        self.model, self.gamma, self.launch = model, gamma, launch
+        self.kernels = make_surface_tension_kernels(model.dtype, model.features, backend.codegen)
+        self.normal = None
 
     @staticmethod
-    def of(spec, model, state, launch) -> "SurfaceTension | None":
+    def of(model, backend, launch) -> "SurfaceTension | None":
         """The pass, or None where the scene has none (γ = 0)."""
-        gamma = float(getattr(spec.physics, "surface_tension", 0.0))
+        gamma = float(getattr(model, "surface_tension", 0.0))
         if gamma <= 0.0:
             return None
-        return SurfaceTension(model, state, model.features, spec.backend.codegen, gamma, launch)
+        return SurfaceTension(model, backend, gamma, launch)
 
-    def apply(self, nb, dt: float) -> None:
-        m, s = self.model, self.state
+    def allocate(self, capacity: int) -> None:
+        self.normal = wp.zeros(capacity, dtype=self.model.vec3, device=self.model.device)
+
+    def apply(self, state, data, dt: float) -> None:
+        m, s, d = self.model, state, data
         T = m.dtype
-        self.launch(self.kernels["normals"], mass=T(m.mass), h=T(m.h), x=s.x, v=s.v, rho=s.rho, n_active=s.n_active, nb=nb,
+        if self.normal is None or self.normal.shape[0] < s.capacity:
+            self.allocate(s.capacity)
+        self.launch(self.kernels["normals"], s, mass=T(m.mass), h=T(m.h), x=s.x, v=s.v, rho=d.rho, n_active=s.n_active, nb=d.nb,
                     normal=self.normal)
-        self.launch(self.kernels["apply"], mass=T(m.mass), h=T(m.h), gamma=T(self.gamma), rho0=T(m.rho0), dt=T(dt), x=s.x,
-                    v=s.v, rho=s.rho, normal=self.normal, n_active=s.n_active, nb=nb, v_out=self.v_out)
-        wp.copy(s.v, self.v_out)
+        self.launch(self.kernels["apply"], s, mass=T(m.mass), h=T(m.h), gamma=T(self.gamma), rho0=T(m.rho0), dt=T(dt), x=s.x,
+                    v=s.v, rho=d.rho, normal=self.normal, n_active=s.n_active, nb=d.nb, v_out=d.v2)
+        wp.copy(s.v, d.v2)

@@ -9,91 +9,136 @@ curvature between fluid particles, added to the velocities after the other non-p
 this (`SurfaceTension.of` gives None): the step has no extra pass. Adhesion to the boundary is not modelled.
 """
 
+# no `from __future__ import annotations`: Warp evaluates the kernels' annotations from the closure
 import math
+from functools import cache
 
 import warp as wp
 
-from .kernels import make_kernel_eval
-from .neighbors import make_layout_funcs, make_nb_funcs
-
-_CACHE: dict = {}
+from .phases.basis import KernelSpec, basis
+from .phases.neighbor_sum import fluid_sum
 
 
-def make_surface_tension_kernels(dtype, features, cg):
-    key = (dtype, features, cg)
-    if key in _CACHE:
-        return _CACHE[key]
-    vec3 = wp.types.vector(3, dtype)
-    W, gradW = make_kernel_eval(dtype, features.kernel_eval)
-    xvec, vvec, L = make_layout_funcs(dtype, features.layout)
-    pos, mass_of, vel, with_vel, density_of, load = L["pos"], L["mass_of"], L["vel"], L["with_vel"], L["density_of"], L["load"]
-    N = make_nb_funcs(dtype, features.curve, features.table, features.perm, features.cells, cg.row_ranges, features.bcells,
-                      features.bshared)
-    S, NR, query_cell = N["S"], N["NR"], N["query_cell"]
-    fluid_range, fluid_index, fluid_ok = N["fluid_range"], N["fluid_index"], N["fluid_ok"]
-    zero = dtype(0.0)
+@cache
+def surface_tension_kernels(k: KernelSpec):
+    b = basis(k)
+    T, vec3, xvec, vvec, S = b.dtype, b.vec3, b.xvec, b.vvec, b.S
+    gradW, mass_of, pos, vel, with_vel, load, density_of = b.gradW, b.mass_of, b.pos, b.vel, b.with_vel, b.load, b.density_of
 
     @wp.func
-    def cohesion(r: dtype, h: dtype):
-        c = dtype(32.0) / (dtype(math.pi) * h * h * h * h * h * h * h * h * h)
+    def cohesion(r: T, h: T):
+        c = T(32.0) / (T(math.pi) * h * h * h * h * h * h * h * h * h)
         q = (h - r) * (h - r) * (h - r) * r * r * r
-        out = zero
-        if r <= h and r > dtype(0.0):
-            if dtype(2.0) * r > h:
+        out = T(0.0)
+        if r <= h and r > T(0.0):
+            if T(2.0) * r > h:
                 out = c * q
             else:
-                out = c * (dtype(2.0) * q - h * h * h * h * h * h / dtype(64.0))
+                out = c * (T(2.0) * q - h * h * h * h * h * h / T(64.0))
         return out
 
-    @cg.kernel
-    def normals(mass: dtype, h: dtype, x: wp.array(dtype=xvec), v: wp.array(dtype=vvec), rho: wp.array(dtype=dtype),
-                n_active: wp.array(dtype=wp.int32), nb: S, normal: wp.array(dtype=vec3)):
+    @wp.struct
+    class NormalCtx:
+        mass: T
+        h: T
+        ktab: wp.array(dtype=T)
+        v: wp.array(dtype=vvec)
+        rho: wp.array(dtype=T)
+
+    @wp.func
+    def normal_term(acc: vec3, ctx: NormalCtx, i: int, j: int, xj: xvec, d: vec3):
+        return acc + gradW(d, wp.length(d), ctx.h, ctx.ktab) * (mass_of(xj, ctx.mass) / density_of(load(ctx.v, j), ctx.rho, j))
+
+    @wp.struct
+    class TensionCtx:
+        mass: T
+        h: T
+        rho0: T
+        gamma: T
+        v: wp.array(dtype=vvec)
+        rho: wp.array(dtype=T)
+        normal: wp.array(dtype=vec3)
+        ni: vec3
+        rhoi: T
+
+    @wp.func
+    def tension_term(acc: vec3, ctx: TensionCtx, i: int, j: int, xj: xvec, d: vec3):
+        l = wp.length(d)
+        kij = T(2.0) * ctx.rho0 / (ctx.rhoi + density_of(load(ctx.v, j), ctx.rho, j))
+        a = -(ctx.ni - ctx.normal[j])
+        if l > T(1e-6) * ctx.h:
+            a = a - d * (mass_of(xj, ctx.mass) * cohesion(l, ctx.h) / l)
+        return acc + a * (kij * ctx.gamma)
+
+    over_normals = fluid_sum(b, normal_term)
+    over_tension = fluid_sum(b, tension_term)
+
+    @k.codegen.kernel
+    def normals(
+        # Model:
+        mass: T,
+        h: T,
+        # State in:
+        x: wp.array(dtype=xvec),
+        v: wp.array(dtype=vvec),
+        n_active: wp.array(dtype=wp.int32),
+        # Data in:
+        rho: wp.array(dtype=T),
+        nb: S,
+        # Out:
+        normal: wp.array(dtype=vec3),
+    ):
         i = wp.tid()
         if i >= n_active[0]:
             return
         p = pos(x[i])
-        ci = query_cell(p, nb)
-        g = vec3()
-        for c in range(NR):
-            rg = fluid_range(nb, i, ci, c)
-            for k in range(rg[0], rg[1]):
-                j = fluid_index(nb, i, k)
-                xj = load(x, j)
-                d = p - pos(xj)
-                if fluid_ok(nb, i, j, wp.dot(d, d)):
-                    g += gradW(d, wp.length(d), h, nb.ktab) * (mass_of(xj, mass) / density_of(load(v, j), rho, j))
-        normal[i] = g * h
+        ctx = NormalCtx()
+        ctx.mass = mass
+        ctx.h = h
+        ctx.ktab = nb.ktab
+        ctx.v = v
+        ctx.rho = rho
+        normal[i] = over_normals(i, p, b.query_cell(p, nb), nb, x, ctx, vec3()) * h
 
-    @cg.kernel
-    def apply(mass: dtype, h: dtype, gamma: dtype, rho0: dtype, dt: dtype, x: wp.array(dtype=xvec), v: wp.array(dtype=vvec),
-              rho: wp.array(dtype=dtype), normal: wp.array(dtype=vec3), n_active: wp.array(dtype=wp.int32), nb: S,
-              v_out: wp.array(dtype=vvec)):
+    @k.codegen.kernel
+    def tension(
+        # Model:
+        mass: T,
+        h: T,
+        rho0: T,
+        gamma: T,
+        # State in:
+        x: wp.array(dtype=xvec),
+        v: wp.array(dtype=vvec),
+        n_active: wp.array(dtype=wp.int32),
+        # Data in:
+        rho: wp.array(dtype=T),
+        nb: S,
+        normal: wp.array(dtype=vec3),
+        # In:
+        dt: T,
+        # Out:
+        v_out: wp.array(dtype=vvec),
+    ):
         i = wp.tid()
         if i >= n_active[0]:
             return
         vo = v[i]
         p = pos(x[i])
-        ni = normal[i]
-        rhoi = density_of(vo, rho, i)
-        ci = query_cell(p, nb)
-        acc = vec3()
-        for c in range(NR):
-            rg = fluid_range(nb, i, ci, c)
-            for k in range(rg[0], rg[1]):
-                j = fluid_index(nb, i, k)
-                xj = load(x, j)
-                d = p - pos(xj)
-                if fluid_ok(nb, i, j, wp.dot(d, d)):
-                    l = wp.length(d)
-                    kij = dtype(2.0) * rho0 / (rhoi + density_of(load(v, j), rho, j))
-                    a = -(ni - normal[j])
-                    if l > dtype(1e-6) * h:
-                        a -= d * (mass_of(xj, mass) * cohesion(l, h) / l)
-                    acc += a * (kij * gamma)
+        ctx = TensionCtx()
+        ctx.mass = mass
+        ctx.h = h
+        ctx.rho0 = rho0
+        ctx.gamma = gamma
+        ctx.v = v
+        ctx.rho = rho
+        ctx.normal = normal
+        ctx.ni = normal[i]
+        ctx.rhoi = density_of(vo, rho, i)
+        acc = over_tension(i, p, b.query_cell(p, nb), nb, x, ctx, vec3())
         v_out[i] = with_vel(vo, vel(vo) + acc * dt)
 
-    _CACHE[key] = {"normals": normals, "apply": apply}
-    return _CACHE[key]
+    return {"normals": normals, "apply": tension}
 
 
 class SurfaceTension:
@@ -102,7 +147,7 @@ class SurfaceTension:
 
     def __init__(self, model, backend, gamma: float, launch):
         self.model, self.gamma, self.launch = model, gamma, launch
-        self.kernels = make_surface_tension_kernels(model.dtype, model.features, backend.codegen)
+        self.kernels = surface_tension_kernels(KernelSpec.of(model, backend))
         self.normal = None
 
     @staticmethod

@@ -186,8 +186,10 @@ def create_app(data_dir: str | Path = "data", device: str | None = None, token: 
 
     @app.get("/jobs", summary="list jobs, optionally of one status")
     def list_jobs(status: Literal[STATUSES] | None = None, limit: Annotated[int, Query(ge=1, le=1000)] = 100,
-                  offset: Annotated[int, Query(ge=0, le=2**62)] = 0):
-        return [_job_view(manager, j) for j in store.list_jobs(status, limit, offset)]
+                  offset: Annotated[int, Query(ge=0, le=2**62)] = 0,
+                  inline_meshes: Annotated[bool, Query(description="each inline mesh's vertices and faces in the specs "
+                                                       "(default: its `inline_mesh` content hash only; GET /jobs/{id} has them)")] = False):
+        return [_job_view(manager, j) for j in store.list_jobs(status, limit, offset, meshes=inline_meshes)]
 
     @app.get("/jobs/{job_id}", summary="status, progress, ETA, step, parameters in effect, summary")
     def get_job(job_id: JobId):

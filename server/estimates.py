@@ -28,7 +28,7 @@ def measured_jobs(manager: JobManager) -> list[tuple[int, int, float]]:
     store = manager.store
     done = store.count_jobs("done")
     out = []
-    for job in store.list_jobs("done", RECENT_JOBS, max(0, done - RECENT_JOBS)):
+    for job in store.list_jobs("done", RECENT_JOBS, max(0, done - RECENT_JOBS), meshes=False):
         s = job["summary"] or {}
         fluid = (s.get("particles") or {}).get("fluid")
         ms = s.get("ms_per_step_median")

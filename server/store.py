@@ -30,7 +30,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from . import results
+from . import inline_meshes, results
 
 log = logging.getLogger("dfsph.store")
 
@@ -87,6 +87,7 @@ CREATE TABLE IF NOT EXISTS experiments (
     job_ids TEXT NOT NULL
 );
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT) WITHOUT ROWID;
+CREATE TABLE IF NOT EXISTS inline_meshes (digest TEXT PRIMARY KEY, data TEXT NOT NULL) WITHOUT ROWID;
 """
 
 _JSON_COLUMNS = ("spec", "params", "summary")
@@ -333,7 +334,7 @@ class Store:
         cur = db.execute(
             "INSERT INTO jobs (status, spec, created, total_steps, params, snapshot_interval, checkpoint_interval, experiment_id)"
             " VALUES (?,?,?,?,?,?,?,?)",
-            (status, _dumps(spec), time.time(), total_steps, _dumps(spec.get("params", {})), snapshot_interval,
+            (status, _dumps(inline_meshes.pack(db, spec)), time.time(), total_steps, _dumps(spec.get("params", {})), snapshot_interval,
              checkpoint_interval, experiment_id),
         )
         return int(cur.lastrowid)
@@ -343,23 +344,28 @@ class Store:
         with self.transaction() as db:
             return self._insert_job(db, spec, total_steps, snapshot_interval, checkpoint_interval, experiment_id, status)
 
-    def _job_from_row(self, row: sqlite3.Row) -> dict:
+    def _job_from_row(self, row: sqlite3.Row, meshes: bool = True) -> dict:
         job = dict(row)
         for k in _JSON_COLUMNS:
             if job.get(k) is not None:
                 job[k] = json.loads(job[k])
+        if meshes:
+            with self._reader() as db:
+                job["spec"] = inline_meshes.unpack(db, job["spec"])
         return job
 
     def get_job(self, job_id: int) -> dict | None:
+        """The job, its spec whole (each inline mesh's vertices and faces in place)."""
         rows = self._read("SELECT * FROM jobs WHERE id=?", (job_id,))
         return self._job_from_row(rows[0]) if rows else None
 
-    def list_jobs(self, status: str | None = None, limit: int = 100, offset: int = 0) -> list[dict]:
+    def list_jobs(self, status: str | None = None, limit: int = 100, offset: int = 0, meshes: bool = True) -> list[dict]:
+        """Jobs in id order; with `meshes` False an inline mesh stays a reference (`inline_mesh`: its content hash)."""
         if status:
             rows = self._read("SELECT * FROM jobs WHERE status=? ORDER BY id LIMIT ? OFFSET ?", (status, limit, offset))
         else:
             rows = self._read("SELECT * FROM jobs ORDER BY id LIMIT ? OFFSET ?", (limit, offset))
-        return [self._job_from_row(r) for r in rows]
+        return [self._job_from_row(r, meshes) for r in rows]
 
     def count_jobs(self, status: str) -> int:
         return int(self._read("SELECT COUNT(*) FROM jobs WHERE status=?", (status,))[0][0])
@@ -502,7 +508,7 @@ class Store:
         """The experiment and all its jobs (`jobs`: (spec dict, total steps) each), in one transaction: all or none."""
         with self.transaction() as db:
             cur = db.execute("INSERT INTO experiments (created, base, sweep, repeats, configs, job_ids) VALUES (?,?,?,?,?,?)",
-                             (time.time(), _dumps(base), _dumps(sweep), repeats, _dumps(configs), "[]"))
+                             (time.time(), _dumps(inline_meshes.pack(db, base)), _dumps(sweep), repeats, _dumps(configs), "[]"))
             exp_id = int(cur.lastrowid)
             ids = [self._insert_job(db, spec, total, snapshot_interval, checkpoint_interval, exp_id, "queued")
                    for spec, total in jobs]
@@ -516,6 +522,8 @@ class Store:
         exp = dict(rows[0])
         for k in ("base", "sweep", "configs", "job_ids"):
             exp[k] = json.loads(exp[k])
+        with self._reader() as db:
+            exp["base"] = inline_meshes.unpack(db, exp["base"])
         return exp
 
     # ------------------------------------------------------------------ retention

@@ -18,7 +18,7 @@ import meshio
 import numpy as np
 
 from . import results
-from .store import Store
+from .store import StorageError, Store
 
 FORMATS = ("json", "csv", "npz", "vtk", "ply", "zip")
 MEDIA_TYPES = {
@@ -87,12 +87,16 @@ def write_mesh(snap: dict, path: Path, fmt: str) -> None:
 
 
 def _mesh_bytes(store: Store, snap: dict, fmt: str) -> bytes:
+    """meshio writes only to a path: through a temporary file, whose write on a full disk answers 503, not 500."""
     tmp_root = store.root / "tmp"
-    tmp_root.mkdir(exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=tmp_root) as tmp:
-        path = Path(tmp) / f"snapshot.{fmt}"
-        write_mesh(snap, path, fmt)
-        return path.read_bytes()
+    try:
+        tmp_root.mkdir(exist_ok=True)
+        with tempfile.TemporaryDirectory(dir=tmp_root) as tmp:
+            path = Path(tmp) / f"snapshot.{fmt}"
+            write_mesh(snap, path, fmt)
+            return path.read_bytes()
+    except OSError as e:
+        raise StorageError(f"no room to write the {fmt} export ({e.strerror or e})") from None
 
 
 def job_zip(store: Store, job: dict) -> bytes:

@@ -390,7 +390,8 @@ class JobManager:
                 return "running"
             job = self._job(job_id)
             if job["status"] in ("paused", "interrupted"):
-                done = self.store.set_status_if(job_id, ("paused", "interrupted"), "queued")
+                done = self.store.set_status_if(job_id, ("paused", "interrupted"), "queued", failure_reason=None,
+                                                failure_step=None)  # a full disk's reason, gone with the disk full
                 self._changed_or_conflict(job_id, done, "resume")
                 self._cv.notify_all()
                 log.info("job %s queued again (it was %s)", job_id, job["status"])

@@ -51,6 +51,15 @@ def mesh_folder(data_dir: str | Path, given: str | Path | None = None, environ=N
 class MeshFolder:
     def __init__(self, folder: Path):
         self.folder = folder
+        self._clean_interrupted_uploads()
+
+    def _clean_interrupted_uploads(self) -> None:
+        """An upload killed mid-way (SIGKILL during PUT /meshes) leaves its scratch folder: removed at start."""
+        try:
+            for scratch in self.folder.glob(".upload-*"):
+                shutil.rmtree(scratch, ignore_errors=True)
+        except OSError:
+            pass
 
     def resolve(self, path: str) -> str:
         """`path` as the file inside the folder it names, or a 422 error; never says whether a file outside exists."""

@@ -14,6 +14,7 @@ import json
 import os
 import re
 import shutil
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -38,11 +39,24 @@ def _save_npz(path: Path, arrays: dict[str, np.ndarray], meta: dict, durable: bo
         raise
 
 
+# every read of a result file goes through this lock: np.load parses each array's header with ast.literal_eval, and
+# CPython 3.11's AST constructor is not thread-safe ("SystemError: AST constructor recursion depth mismatch" in one of
+# twelve concurrent zip exports, issue 33). Files are only ever renamed into place whole, so a read never sees half of one.
+_READ_LOCK = threading.Lock()
+
+
 def _load_npz(path: Path) -> tuple[dict[str, np.ndarray], dict]:
-    with np.load(path, allow_pickle=False) as z:
+    with _READ_LOCK, np.load(path, allow_pickle=False) as z:
         arrays = {k: z[k] for k in z.files if k != "meta"}
         meta = json.loads(str(z["meta"])) if "meta" in z.files else {}
     return arrays, meta
+
+
+def probe_file(folder: Path, size: int) -> None:
+    """Write a result file of `size` bytes the way every result is written, then remove it (OSError: no room)."""
+    path = folder / f"probe-{os.getpid()}-{threading.get_ident()}.npz"  # its own name: probes may run at once
+    _save_npz(path, {"probe": np.zeros(size // 8)}, {})
+    path.unlink(missing_ok=True)
 
 
 def checkpoint_path(job_dir: Path, step: int) -> Path:

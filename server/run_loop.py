@@ -206,8 +206,12 @@ class JobRun:
             self._flush()
             return _failed(e.reason, e.step, self._summary(sim, "failed"))
         except StorageError as e:
-            log.error("job %s: the store failed at step %s: %s", job_id, sim.step_index, e)
-            return _failed(f"storage error: {e}", sim.step_index, self._summary(sim, "failed", quiet=True))
+            # a full disk is not the job's fault: its checkpoint and the rows up to it are intact, so it is left
+            # interrupted, to be resumed from there once the store can write again (POST /jobs/{id}/resume)
+            log.error("job %s: the store failed at step %s: %s; interrupted at its checkpoint (step %s)", job_id,
+                      sim.step_index, e, self.checkpoint_step)
+            return {"status": "interrupted", "failure_reason": f"the store could not write ({e}): resume the job once there "
+                    f"is room, it goes on from its checkpoint at step {self.checkpoint_step}", "failure_step": sim.step_index}
         except Exception as e:
             log.exception("job %s failed at step %s", job_id, sim.step_index + 1)
             try:

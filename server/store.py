@@ -38,6 +38,7 @@ STATUSES = ("queued", "running", "paused", "done", "failed", "cancelled", "inter
 FINISHED = ("done", "failed", "cancelled")
 BUSY_TIMEOUT_MS = 30_000
 MIN_CHUNK_ROWS = 32  # a chunk smaller than this takes the next batch in (a checkpoint every step writes 1-row batches)
+PROBE_FILE_BYTES = 1 << 20  # the result file written and removed to check the disk has room (at start, then while it had none)
 CHUNK_CACHE_BYTES = 64 * 2**20  # decompressed chunks kept for pollers of the same series (least recently used go)
 
 SCHEMA = """
@@ -155,7 +156,8 @@ class Store:
         self._cache_lock = threading.Lock()
         self._read_only: sqlite3.Connection | None = None  # the one connection when the file cannot be written
         self._read_lock = threading.Lock()
-        self.write_error: str | None = None
+        self._db_error: str | None = None  # the last SQLite write failed (cleared by the next that succeeds)
+        self._file_error: str | None = None  # the last result file failed (cleared by the next that is written)
         try:
             db = self._conn()
             if db.execute("PRAGMA auto_vacuum").fetchone()[0] == 0 and not db.execute(
@@ -167,6 +169,18 @@ class Store:
             self.probe_write()
         except (sqlite3.OperationalError, OSError, StorageError) as e:
             self._open_read_only(e)
+
+    @property
+    def write_error(self) -> str | None:
+        """Why the store cannot write now (its database or its result files), or None."""
+        return self._db_error or self._file_error
+
+    @write_error.setter
+    def write_error(self, value: str | None) -> None:
+        self._db_error = value
+
+    def _files_written(self, e: OSError | None = None) -> None:
+        self._file_error = None if e is None else f"result files cannot be written: {type(e).__name__}: {e}"
 
     # ------------------------------------------------------------------ connections
     def _connect(self) -> sqlite3.Connection:
@@ -271,13 +285,20 @@ class Store:
             return db.execute(sql, args).fetchall()
 
     def probe_write(self) -> bool:
-        """Try a real write (one row of `meta`); True when the store can write."""
+        """Try real writes, one row of `meta` and a result file of `PROBE_FILE_BYTES`; True when the store can write.
+        Both: on a full disk SQLite may still write into its files' free pages while no new file can grow."""
         try:
             with self.transaction() as db:
                 db.execute("INSERT OR REPLACE INTO meta (key, value) VALUES ('probe', ?)", (repr(time.time()),))
-            return True
         except StorageError:
             return False
+        try:
+            results.probe_file(self.root / "jobs", PROBE_FILE_BYTES)
+        except OSError as e:
+            self._files_written(e)
+            return False
+        self._files_written()
+        return True
 
     def health(self) -> dict:
         if self.write_error is not None and self._read_only is None:
@@ -308,7 +329,9 @@ class Store:
         try:
             results.save_checkpoint(self.job_dir(job_id), ckpt)
         except OSError as e:
-            self._write_failed(e)
+            self._files_written(e)
+            raise StorageError(self._file_error) from e
+        self._files_written()
         return int(ckpt["step"])
 
     def load_checkpoint(self, job_id: int, step: int) -> dict | None:
@@ -324,7 +347,9 @@ class Store:
         try:
             results.save_snapshot(self.job_dir(job_id), step, time_, snap)
         except OSError as e:
-            self._write_failed(e)
+            self._files_written(e)
+            raise StorageError(self._file_error) from e
+        self._files_written()
 
     def snapshot_steps(self, job_id: int) -> list[int]:
         return results.snapshot_steps(self.job_dir(job_id))

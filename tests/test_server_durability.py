@@ -87,8 +87,9 @@ def test_worker_survives_a_full_disk_and_carries_on_when_there_is_room(tmp_path,
         queued = c.post("/jobs", json=tiny(20)).json()["id"]
         wait_for(lambda: job(c, running), lambda j: j["status"] == "running" and j["checkpoint_step"] >= 25)
         disk.set(True)
-        failed = wait_status(c, running, ("failed", "done", "cancelled"), timeout=30)
-        assert failed["status"] == "failed" and "storage error" in failed["failure"]["reason"]
+        stopped = wait_status(c, running, ("interrupted", "failed", "done", "cancelled"), timeout=30)
+        # issue 33: interrupted (resumable from its checkpoint), not failed, for the disk is not the job's fault
+        assert stopped["status"] == "interrupted" and "could not write" in stopped["failure"]["reason"], stopped
         h = c.get("/health")
         assert h.status_code == 503
         assert h.json()["worker"]["alive"] and h.json()["store"]["writable"] is False and h.json()["store"]["error"]
@@ -96,17 +97,46 @@ def test_worker_survives_a_full_disk_and_carries_on_when_there_is_room(tmp_path,
         # refused with the reason, not accepted and forgotten
         r = c.post("/jobs", json=tiny(5))
         assert r.status_code == 503 and "cannot write" in r.json()["detail"]
-        r = c.delete(f"/jobs/{running}")
-        assert r.status_code == 409 and "failed" in r.json()["detail"]
+        r = c.post(f"/jobs/{running}/resume")
+        assert r.status_code == 409 and "not yet in the store" in r.json()["detail"]
         time.sleep(1.5)
         assert job(c, queued)["status"] == "queued"  # the queue waits
         disk.set(False)
         assert wait_status(c, queued, ("done", "failed"), timeout=60)["status"] == "done"
-        assert app.state.store.get_job(running)["status"] == "failed"  # the outcome reached the store
-        assert app.state.store.get_job(running)["failure_reason"].startswith("storage error")
+        stored = app.state.store.get_job(running)
+        assert stored["status"] == "interrupted" and stored["failure_reason"].startswith("the store could not write")
         assert c.get("/health").status_code == 200
         rows = c.get(f"/jobs/{queued}/series").json()
         assert [r["step"] for r in rows] == list(range(1, 21))
+        # once there is room, it resumes from its checkpoint and its series goes on without a gap
+        checkpoint = stored["checkpoint_step"]
+        assert c.post(f"/jobs/{running}/resume").json()["status"] == "queued"
+        again = wait_for(lambda: job(c, running), lambda j: j["status"] == "running" and j["step"] > checkpoint + 10)
+        assert again["failure"] is None
+        c.delete(f"/jobs/{running}")
+        wait_status(c, running, "cancelled")
+        steps = [r["step"] for r in c.get(f"/jobs/{running}/series").json()]
+        assert steps == list(range(1, len(steps) + 1)) and len(steps) > checkpoint + 10
+
+
+def test_a_store_that_cannot_grow_a_file_is_unhealthy_from_the_start_and_stale_uploads_go(tmp_path, monkeypatch):
+    """Issue 33, finding 8: SQLite may still write into its files' free pages on a full disk, so /health said ok until
+    the first result file failed; and an upload killed mid-way left its scratch folder for ever."""
+    real = results._save_npz
+
+    def full(*a, **k):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    scratch = tmp_path / "d" / "meshes" / ".upload-killed"
+    scratch.mkdir(parents=True)
+    (scratch / "big.stl").write_bytes(b"x" * 1000)
+    monkeypatch.setattr(results, "_save_npz", full)
+    with TestClient(create_app(tmp_path / "d", device="cpu", start_worker=False)) as c:
+        assert not scratch.exists()
+        h = c.get("/health")
+        assert h.status_code == 503 and "No space left on device" in h.json()["detail"], h.text
+        monkeypatch.setattr(results, "_save_npz", real)  # room again: the next look sees it
+        assert c.get("/health").status_code == 200
 
 
 def db_bytes(path) -> int:

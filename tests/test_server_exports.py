@@ -91,3 +91,41 @@ def test_a_job_without_snapshot_has_no_particle_export(tmp_path):
             r = c.get(f"/jobs/{queued}/export", params={"format": fmt})
             assert r.status_code == 404 and "snapshot" in r.json()["detail"]
         assert c.get(f"/jobs/{queued}/export", params={"format": "zip"}).status_code == 200
+
+
+def test_concurrent_zip_exports_of_a_running_job_all_answer_200(tmp_path):
+    """Issue 33, finding 7: one in twelve answered 500 (np.load's header parse in threads, CPython 3.11's AST bug)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from tests.server_util import job, wait_for
+
+    with TestClient(create_app(tmp_path / "data", device="cpu")) as c:
+        jid = c.post("/jobs", json=tiny(100_000, snapshot_interval=2, checkpoint_interval=0)).json()["id"]
+        wait_for(lambda: job(c, jid), lambda j: j["step"] >= 12)
+
+        def export(_):
+            r = c.get(f"/jobs/{jid}/export", params={"format": "zip"})
+            return r.status_code, r.text[:200] if r.status_code != 200 else ""
+
+        with ThreadPoolExecutor(12) as pool:
+            answers = list(pool.map(export, range(48)))
+        assert job(c, jid)["status"] == "running"  # the job kept writing snapshots throughout
+        c.delete(f"/jobs/{jid}")
+        wait_status(c, jid, "cancelled")
+    assert [a for a in answers if a[0] != 200] == []
+
+
+@pytest.mark.parametrize("fmt", ["vtk", "zip"])
+def test_a_full_disk_answers_503_for_exports_that_write(finished, monkeypatch, fmt):
+    """Issue 33, finding 8: the VTK conversion's temporary file on a full disk answered 500 "OSError"."""
+    import errno
+
+    from server import export
+
+    def full(*a, **k):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(export, "write_mesh", full)
+    c, jid = finished
+    r = c.get(f"/jobs/{jid}/export", params={"format": fmt})
+    assert r.status_code == 503 and "No space left on device" in r.json()["detail"], r.text

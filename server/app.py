@@ -17,6 +17,7 @@ from fastapi import Path as PathParam
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, PlainTextResponse, Response
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.requests import ClientDisconnect
 
 from solver.errors import SolverError
 from solver.simulation import DEFAULT_MAX_BOUNDARY_PARTICLES, DEFAULT_MAX_PARTICLES
@@ -162,6 +163,11 @@ def create_app(data_dir: str | Path = "data", device: str | None = None, token: 
     @app.exception_handler(export.NoSnapshot)
     async def _no_snapshot(request: Request, exc: export.NoSnapshot):
         return JSONResponse({"detail": str(exc)}, status_code=404)
+
+    @app.exception_handler(ClientDisconnect)
+    async def _gone(request: Request, exc: ClientDisconnect):
+        # the client left, or was closed for a body it did not finish in time (server/http_protocol.py): nobody reads this
+        return Response(status_code=400)
 
     @app.exception_handler(RequestValidationError)
     async def _invalid(request: Request, exc: RequestValidationError):

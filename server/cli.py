@@ -11,7 +11,7 @@ from pathlib import Path
 
 from solver.errors import ConfigError, SolverError
 
-from .bounds import DEFAULT_MAX_BODY_BYTES
+from .bounds import BODY_TIMEOUT_S, DEFAULT_MAX_BODY_BYTES, FILES_KEPT_FREE, HEADER_TIMEOUT_S, MAX_CONNECTIONS
 from .limits import CEILING_STEPS, DEFAULT_MAX_RUN_HOURS, DEFAULT_MAX_SIM_TIME, DEFAULT_MAX_STEPS, worst_case_steps
 
 
@@ -83,12 +83,23 @@ def _token(args) -> str | None:
     return os.environ.get("DFSPH_TOKEN") or None
 
 
+def _connection_limit(asked: int) -> int:
+    """`asked`, lowered where the process's open-files limit leaves less room (server/bounds.py)."""
+    import resource
+
+    soft, _ = resource.getrlimit(resource.RLIMIT_NOFILE)
+    if soft == resource.RLIM_INFINITY:
+        return asked
+    return max(1, min(asked, soft - FILES_KEPT_FREE))
+
+
 def _cmd_serve(args) -> int:
     import logging.config
 
     import uvicorn
 
     from .app import create_app
+    from .http_protocol import bounded_protocol
     from .security import is_loopback
     from .server_log import log_config
     from .specs import build_spec
@@ -158,12 +169,15 @@ def _cmd_serve(args) -> int:
         # viser moves to the next free port silently when one is taken: /health reports the real one
         viewer = start_viewer(app, host=args.viewer_host, port=args.viewer_port)
         print(f"dfsph: 3D viewer on {viewer.url}", file=sys.stderr)
+    connections = _connection_limit(args.max_connections)
+    print(f"dfsph: closing requests whose headers take over {args.header_timeout:g} s or body over {args.body_timeout:g} s, "
+          f"and connections beyond {connections:,} (--header-timeout, --body-timeout, --max-connections)", file=sys.stderr)
     print(f"dfsph: serving on http://{args.host}:{args.port} (dashboard at /, API docs at /docs), data in {os.path.abspath(args.data)}",
           file=sys.stderr)
     try:
         # one process, no reload: the worker thread inside owns the device
         uvicorn.run(app, host=args.host, port=args.port, workers=1, reload=False, log_level=args.log_level,
-                    log_config=None)
+                    log_config=None, http=bounded_protocol(args.header_timeout, args.body_timeout, connections))
     finally:
         if viewer is not None:
             viewer.close()
@@ -211,6 +225,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="refuse jobs with more boundary particles (walls and solids) than this (default 50,000,000)")
     v.add_argument("--max-body-bytes", type=int, default=None,
                    help=f"refuse request bodies larger than this (default {DEFAULT_MAX_BODY_BYTES:,}: a mesh of ~20 000 faces inline)")
+    v.add_argument("--header-timeout", type=float, default=HEADER_TIMEOUT_S, metavar="S",
+                   help=f"close a connection whose request headers are not in after S seconds (default {HEADER_TIMEOUT_S:g})")
+    v.add_argument("--body-timeout", type=float, default=BODY_TIMEOUT_S, metavar="S",
+                   help=f"close a connection whose request body is not in S seconds after its headers (default {BODY_TIMEOUT_S:g})")
+    v.add_argument("--max-connections", type=int, default=MAX_CONNECTIONS,
+                   help=f"close connections beyond this many open at once (default {MAX_CONNECTIONS}, lowered to the "
+                        f"open-files limit less {FILES_KEPT_FREE})")
     v.add_argument("--max-steps", type=int, default=None,
                    help=f"refuse jobs that may take more steps than this (default: $DFSPH_MAX_STEPS or {DEFAULT_MAX_STEPS:,})")
     v.add_argument("--max-sim-time", type=float, default=None,

@@ -8,8 +8,12 @@ from __future__ import annotations
 
 import copy
 import logging
+import threading
+import time
 
 from uvicorn.config import LOGGING_CONFIG
+
+from .bounds import LOG_REPEATS, LOG_WINDOW_S
 
 QUIET_METHODS = ("GET", "HEAD")
 
@@ -29,10 +33,45 @@ class ReadsAtDebug(logging.Filter):
         return logging.getLogger("uvicorn.access").isEnabledFor(logging.DEBUG)
 
 
+class RepeatLimiter(logging.Filter):
+    """At most `repeats` records of one message (logger and format string) per `window` seconds; the rest are
+    counted, and the first record after the window says how many were left out. A flood (a client opening
+    connections in a loop, an accept loop out of descriptors) cannot fill the disk with the log."""
+
+    def __init__(self, repeats: int = LOG_REPEATS, window: float = LOG_WINDOW_S):
+        super().__init__()
+        self.repeats, self.window = repeats, window
+        self._seen: dict[tuple, list] = {}  # key → [window start, written, left out]
+        self._lock = threading.Lock()
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        key = (record.name, str(record.msg))
+        now = time.monotonic()
+        with self._lock:
+            seen = self._seen.get(key)
+            if seen is None or now - seen[0] > self.window:
+                left_out = seen[2] if seen else 0
+                if len(self._seen) > 10_000:  # many distinct messages: forget the old windows
+                    self._seen.clear()
+                self._seen[key] = [now, 1, 0]
+                if left_out:
+                    record.msg = f"{record.getMessage()} (and {left_out:,} more like it in the last {self.window:g} s, not written)"
+                    record.args = ()
+                return True
+            if seen[1] < self.repeats:
+                seen[1] += 1
+                return True
+            seen[2] += 1
+            return False
+
+
 def log_config(level: str) -> dict:
     """uvicorn's logging configuration, with the poll filter and the lab's loggers at `level`."""
     config = copy.deepcopy(LOGGING_CONFIG)
-    config["filters"] = {"reads_at_debug": {"()": ReadsAtDebug}}
-    config["handlers"]["access"]["filters"] = ["reads_at_debug"]
+    config["filters"] = {"reads_at_debug": {"()": ReadsAtDebug}, "repeats": {"()": RepeatLimiter}}
+    config["handlers"]["access"]["filters"] = ["reads_at_debug", "repeats"]
+    config["handlers"]["default"]["filters"] = ["repeats"]
     config["loggers"]["dfsph"] = {"handlers": ["default"], "level": level.upper(), "propagate": False}
+    # asyncio's accept loop logs each failed accept (out of descriptors): through the same limiter
+    config["loggers"]["asyncio"] = {"handlers": ["default"], "level": "WARNING", "propagate": False}
     return config

@@ -30,7 +30,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from . import results
+from . import inline_meshes, results
 
 log = logging.getLogger("dfsph.store")
 
@@ -38,6 +38,7 @@ STATUSES = ("queued", "running", "paused", "done", "failed", "cancelled", "inter
 FINISHED = ("done", "failed", "cancelled")
 BUSY_TIMEOUT_MS = 30_000
 MIN_CHUNK_ROWS = 32  # a chunk smaller than this takes the next batch in (a checkpoint every step writes 1-row batches)
+PROBE_FILE_BYTES = 1 << 20  # the result file written and removed to check the disk has room (at start, then while it had none)
 CHUNK_CACHE_BYTES = 64 * 2**20  # decompressed chunks kept for pollers of the same series (least recently used go)
 
 SCHEMA = """
@@ -87,6 +88,7 @@ CREATE TABLE IF NOT EXISTS experiments (
     job_ids TEXT NOT NULL
 );
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT) WITHOUT ROWID;
+CREATE TABLE IF NOT EXISTS inline_meshes (digest TEXT PRIMARY KEY, data TEXT NOT NULL) WITHOUT ROWID;
 """
 
 _JSON_COLUMNS = ("spec", "params", "summary")
@@ -154,7 +156,8 @@ class Store:
         self._cache_lock = threading.Lock()
         self._read_only: sqlite3.Connection | None = None  # the one connection when the file cannot be written
         self._read_lock = threading.Lock()
-        self.write_error: str | None = None
+        self._db_error: str | None = None  # the last SQLite write failed (cleared by the next that succeeds)
+        self._file_error: str | None = None  # the last result file failed (cleared by the next that is written)
         try:
             db = self._conn()
             if db.execute("PRAGMA auto_vacuum").fetchone()[0] == 0 and not db.execute(
@@ -166,6 +169,18 @@ class Store:
             self.probe_write()
         except (sqlite3.OperationalError, OSError, StorageError) as e:
             self._open_read_only(e)
+
+    @property
+    def write_error(self) -> str | None:
+        """Why the store cannot write now (its database or its result files), or None."""
+        return self._db_error or self._file_error
+
+    @write_error.setter
+    def write_error(self, value: str | None) -> None:
+        self._db_error = value
+
+    def _files_written(self, e: OSError | None = None) -> None:
+        self._file_error = None if e is None else f"result files cannot be written: {type(e).__name__}: {e}"
 
     # ------------------------------------------------------------------ connections
     def _connect(self) -> sqlite3.Connection:
@@ -270,13 +285,20 @@ class Store:
             return db.execute(sql, args).fetchall()
 
     def probe_write(self) -> bool:
-        """Try a real write (one row of `meta`); True when the store can write."""
+        """Try real writes, one row of `meta` and a result file of `PROBE_FILE_BYTES`; True when the store can write.
+        Both: on a full disk SQLite may still write into its files' free pages while no new file can grow."""
         try:
             with self.transaction() as db:
                 db.execute("INSERT OR REPLACE INTO meta (key, value) VALUES ('probe', ?)", (repr(time.time()),))
-            return True
         except StorageError:
             return False
+        try:
+            results.probe_file(self.root / "jobs", PROBE_FILE_BYTES)
+        except OSError as e:
+            self._files_written(e)
+            return False
+        self._files_written()
+        return True
 
     def health(self) -> dict:
         if self.write_error is not None and self._read_only is None:
@@ -307,7 +329,9 @@ class Store:
         try:
             results.save_checkpoint(self.job_dir(job_id), ckpt)
         except OSError as e:
-            self._write_failed(e)
+            self._files_written(e)
+            raise StorageError(self._file_error) from e
+        self._files_written()
         return int(ckpt["step"])
 
     def load_checkpoint(self, job_id: int, step: int) -> dict | None:
@@ -323,7 +347,9 @@ class Store:
         try:
             results.save_snapshot(self.job_dir(job_id), step, time_, snap)
         except OSError as e:
-            self._write_failed(e)
+            self._files_written(e)
+            raise StorageError(self._file_error) from e
+        self._files_written()
 
     def snapshot_steps(self, job_id: int) -> list[int]:
         return results.snapshot_steps(self.job_dir(job_id))
@@ -333,7 +359,7 @@ class Store:
         cur = db.execute(
             "INSERT INTO jobs (status, spec, created, total_steps, params, snapshot_interval, checkpoint_interval, experiment_id)"
             " VALUES (?,?,?,?,?,?,?,?)",
-            (status, _dumps(spec), time.time(), total_steps, _dumps(spec.get("params", {})), snapshot_interval,
+            (status, _dumps(inline_meshes.pack(db, spec)), time.time(), total_steps, _dumps(spec.get("params", {})), snapshot_interval,
              checkpoint_interval, experiment_id),
         )
         return int(cur.lastrowid)
@@ -343,23 +369,28 @@ class Store:
         with self.transaction() as db:
             return self._insert_job(db, spec, total_steps, snapshot_interval, checkpoint_interval, experiment_id, status)
 
-    def _job_from_row(self, row: sqlite3.Row) -> dict:
+    def _job_from_row(self, row: sqlite3.Row, meshes: bool = True) -> dict:
         job = dict(row)
         for k in _JSON_COLUMNS:
             if job.get(k) is not None:
                 job[k] = json.loads(job[k])
+        if meshes:
+            with self._reader() as db:
+                job["spec"] = inline_meshes.unpack(db, job["spec"])
         return job
 
     def get_job(self, job_id: int) -> dict | None:
+        """The job, its spec whole (each inline mesh's vertices and faces in place)."""
         rows = self._read("SELECT * FROM jobs WHERE id=?", (job_id,))
         return self._job_from_row(rows[0]) if rows else None
 
-    def list_jobs(self, status: str | None = None, limit: int = 100, offset: int = 0) -> list[dict]:
+    def list_jobs(self, status: str | None = None, limit: int = 100, offset: int = 0, meshes: bool = True) -> list[dict]:
+        """Jobs in id order; with `meshes` False an inline mesh stays a reference (`inline_mesh`: its content hash)."""
         if status:
             rows = self._read("SELECT * FROM jobs WHERE status=? ORDER BY id LIMIT ? OFFSET ?", (status, limit, offset))
         else:
             rows = self._read("SELECT * FROM jobs ORDER BY id LIMIT ? OFFSET ?", (limit, offset))
-        return [self._job_from_row(r) for r in rows]
+        return [self._job_from_row(r, meshes) for r in rows]
 
     def count_jobs(self, status: str) -> int:
         return int(self._read("SELECT COUNT(*) FROM jobs WHERE status=?", (status,))[0][0])
@@ -502,7 +533,7 @@ class Store:
         """The experiment and all its jobs (`jobs`: (spec dict, total steps) each), in one transaction: all or none."""
         with self.transaction() as db:
             cur = db.execute("INSERT INTO experiments (created, base, sweep, repeats, configs, job_ids) VALUES (?,?,?,?,?,?)",
-                             (time.time(), _dumps(base), _dumps(sweep), repeats, _dumps(configs), "[]"))
+                             (time.time(), _dumps(inline_meshes.pack(db, base)), _dumps(sweep), repeats, _dumps(configs), "[]"))
             exp_id = int(cur.lastrowid)
             ids = [self._insert_job(db, spec, total, snapshot_interval, checkpoint_interval, exp_id, "queued")
                    for spec, total in jobs]
@@ -516,6 +547,8 @@ class Store:
         exp = dict(rows[0])
         for k in ("base", "sweep", "configs", "job_ids"):
             exp[k] = json.loads(exp[k])
+        with self._reader() as db:
+            exp["base"] = inline_meshes.unpack(db, exp["base"])
         return exp
 
     # ------------------------------------------------------------------ retention

@@ -17,6 +17,7 @@ from fastapi import Path as PathParam
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, PlainTextResponse, Response
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.requests import ClientDisconnect
 
 from solver.errors import SolverError
 from solver.simulation import DEFAULT_MAX_BOUNDARY_PARTICLES, DEFAULT_MAX_PARTICLES
@@ -163,6 +164,11 @@ def create_app(data_dir: str | Path = "data", device: str | None = None, token: 
     async def _no_snapshot(request: Request, exc: export.NoSnapshot):
         return JSONResponse({"detail": str(exc)}, status_code=404)
 
+    @app.exception_handler(ClientDisconnect)
+    async def _gone(request: Request, exc: ClientDisconnect):
+        # the client left, or was closed for a body it did not finish in time (server/http_protocol.py): nobody reads this
+        return Response(status_code=400)
+
     @app.exception_handler(RequestValidationError)
     async def _invalid(request: Request, exc: RequestValidationError):
         return JSONResponse({"detail": _validation_detail(exc.errors(), exc.body)}, status_code=422)
@@ -186,8 +192,10 @@ def create_app(data_dir: str | Path = "data", device: str | None = None, token: 
 
     @app.get("/jobs", summary="list jobs, optionally of one status")
     def list_jobs(status: Literal[STATUSES] | None = None, limit: Annotated[int, Query(ge=1, le=1000)] = 100,
-                  offset: Annotated[int, Query(ge=0, le=2**62)] = 0):
-        return [_job_view(manager, j) for j in store.list_jobs(status, limit, offset)]
+                  offset: Annotated[int, Query(ge=0, le=2**62)] = 0,
+                  inline_meshes: Annotated[bool, Query(description="each inline mesh's vertices and faces in the specs "
+                                                       "(default: its `inline_mesh` content hash only; GET /jobs/{id} has them)")] = False):
+        return [_job_view(manager, j) for j in store.list_jobs(status, limit, offset, meshes=inline_meshes)]
 
     @app.get("/jobs/{job_id}", summary="status, progress, ETA, step, parameters in effect, summary")
     def get_job(job_id: JobId):

@@ -26,6 +26,7 @@ from .phases import density, forces, motion, pressure, report, sort
 from .phases.basis import KernelSpec
 from .phases.pressure import SKIP_NEVER
 from .storage import storage_for
+from .surface_tension import SurfaceTension
 from .warm_start import WARM_CLAMP_DENSITY, WARM_CLAMP_DIVERGENCE, WarmStart, warm_start_for
 
 # threads of the one-block reductions (the solver's stop test, the step's stats)
@@ -96,6 +97,8 @@ class DFSPHSolver:
         self.moving = MovingBoundary(model, backend) if model.n_moving else None
         self.containment = Containment(model.barriers, model.dtype, backend.layout, model.features, backend.codegen, self.device,
                                        self.moving)
+        # extra non-pressure terms a scene asks for, resolved here: none for the paper's scenes (no pass, no branch)
+        self.extra_forces = [t for t in (SurfaceTension.of(model, backend, self._launch),) if t is not None]
 
     def _launch(self, kernel, state, **args):
         launch(kernel, state.capacity, self.device, self.block_dim, **args)
@@ -200,6 +203,8 @@ class DFSPHSolver:
                      visc=T(m.viscosity), bx=m.bx, bpsi=m.bpsi, bsolid=m.bsolid, x=s.x, v=s.v, n_active=s.n_active, rho=d.rho,
                      nb=d.nb, dt=T(dt), damping=T(m.settle_damping if settling else 0.0), v_out=d.v2, force=d.force)
         wp.copy(s.v, d.v2)
+        for term in self.extra_forces:
+            term.apply(s, d, dt)
 
     def integrate(self, state, data, dt: float) -> None:
         """x += Δt v; a particle faster than the failure policy's max_speed is taken out when max_ejected allows."""

@@ -92,7 +92,7 @@ def _job_view(manager: JobManager, job: dict) -> dict:
 
 
 def create_app(data_dir: str | Path = "data", device: str | None = None, token: str | None = None,
-               max_particles: int = DEFAULT_MAX_PARTICLES, max_boundary_particles: int = DEFAULT_MAX_BOUNDARY_PARTICLES,
+               max_particles: int | None = DEFAULT_MAX_PARTICLES, max_boundary_particles: int = DEFAULT_MAX_BOUNDARY_PARTICLES,
                max_steps: int | None = None, max_sim_time: float | None = None,
                max_run_hours: float | None = None, max_body_bytes: int = DEFAULT_MAX_BODY_BYTES,
                max_sweep_jobs: int = experiments.DEFAULT_MAX_SWEEP_JOBS, max_series_rows: int = 100_000,

@@ -29,7 +29,7 @@ def _cmd_run(args) -> int:
     # stdout carries the one JSON line: what Warp prints while running (its -v lines) goes to stderr
     with contextlib.redirect_stdout(sys.stderr):
         summary = run_job(spec, args.device, Path(args.out), progress=not args.quiet, snapshot_every=args.snapshot_every,
-                          formats=args.format)
+                          formats=args.format, max_particles=args.max_particles)
     brief = {k: summary.get(k) for k in ("status", "steps", "ms_per_step_median", "density_error_mean", "particles")}
     print(json.dumps(brief, default=float))
     if summary.get("status") == "failed":
@@ -188,6 +188,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also write the particles every K steps (default 0: the last step only)")
     r.add_argument("--format", type=_formats, default=("vtk", "npz"), metavar="LIST",
                    help="particle file formats, comma-separated from vtk, ply, npz (default vtk,npz)")
+    r.add_argument("--max-particles", type=int, default=None,
+                   help="refuse a scene with more fluid particles than this (default: what the device's free memory holds)")
     r.set_defaults(func=_cmd_run)
     s = sub.add_parser("scenes", parents=[common], help="list the scenes, presets and their parameters")
     s.set_defaults(func=_cmd_scenes)
@@ -206,7 +208,8 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--allow-origin", action="append", metavar="ORIGIN",
                    help="another origin (e.g. http://127.0.0.1:3000) whose pages may change state here; also $DFSPH_ALLOWED_ORIGINS")
     v.add_argument("--demo", action="store_true", help="queue a small demo dam break at start")
-    v.add_argument("--max-particles", type=int, default=None, help="refuse jobs with more fluid particles than this")
+    v.add_argument("--max-particles", type=int, default=None,
+                   help="refuse jobs with more fluid particles than this (default: what the device's free memory holds)")
     v.add_argument("--max-boundary-particles", type=int, default=None,
                    help="refuse jobs with more boundary particles (walls and solids) than this (default 50,000,000)")
     v.add_argument("--max-body-bytes", type=int, default=None,

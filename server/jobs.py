@@ -65,6 +65,7 @@ from solver.simulation import (
     free_memory,
     list_index_limit,
     memory_exceeded,
+    particle_cap,
     particle_cap_exceeded,
     resolve_device,
 )
@@ -195,7 +196,7 @@ class _LocalControl:
 
 
 class JobManager:
-    def __init__(self, store: Store, device: str | None = None, max_particles: int = DEFAULT_MAX_PARTICLES,
+    def __init__(self, store: Store, device: str | None = None, max_particles: int | None = DEFAULT_MAX_PARTICLES,
                  max_boundary_particles: int = DEFAULT_MAX_BOUNDARY_PARTICLES, limits: Limits | None = None, flush_interval: float = 0.25,
                  keep_days: float | None = None, keep_jobs: int | None = None):
         self.store = store
@@ -283,7 +284,9 @@ class JobManager:
             raise Invalid(f"scene cannot be sized: {e}") from None
         if est["fluid"] <= 0:
             raise Invalid("the scene holds no fluid particle")
-        too_many = particle_cap_exceeded(est, self.max_particles, self.max_boundary_particles, server=True)
+        # without --max-particles: what this device's free memory holds
+        cap, derived = particle_cap(spec, self.device) if self.max_particles is None else (self.max_particles, None)
+        too_many = particle_cap_exceeded(est, cap, self.max_boundary_particles, server=True, derived=derived)
         if too_many:
             raise TooLarge(too_many)
         over = self.limits.exceeded(spec, est["fluid"], self.device)

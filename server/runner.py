@@ -56,15 +56,16 @@ class SnapshotWriter:
 
 
 def run_job(spec: JobSpec, device: str | None, out: Path, progress: bool = True, snapshot_every: int = 0,
-            formats: tuple[str, ...] = ("vtk", "npz")) -> dict:
+            formats: tuple[str, ...] = ("vtk", "npz"), max_particles: int | None = None) -> dict:
     """Run `spec` and write its results into `out` atomically: all files appear, or none.
 
     The particles are written at every `snapshot_every`-th step (0: never) and at the last step of a run
-    that did not fail, in each of `formats` (see SNAPSHOT_FORMATS)."""
+    that did not fail, in each of `formats` (see SNAPSHOT_FORMATS). `max_particles`: refuse a scene with more fluid
+    particles (None: what the device's free memory holds)."""
     unknown = set(formats) - set(SNAPSHOT_FORMATS)
     if unknown:
         raise ValueError(f"unknown snapshot format(s) {', '.join(sorted(unknown))}; known: {', '.join(SNAPSHOT_FORMATS)}")
-    sim = Simulation(spec, device=device)  # validates and checks memory before anything is written
+    sim = Simulation(spec, device=device, max_particles=max_particles)  # validates and checks memory before anything is written
     n = spec.n_steps()
     records, failure = [], None
     out = Path(out)

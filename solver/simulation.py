@@ -25,9 +25,15 @@ from .state import State
 from .stats import Counters
 from .storage import storage_for
 
-__all__ = ["Simulation", "SolidInfo", "estimate_memory", "list_index_limit", "resolve_device", "bytes_per_particle"]
+__all__ = ["Simulation", "SolidInfo", "estimate_memory", "list_index_limit", "resolve_device", "bytes_per_particle", "particle_cap"]
 
-DEFAULT_MAX_PARTICLES = 50_000_000  # fluid
+# fluid: None, the most this device's free memory holds (`particle_cap`); a number caps it (--max-particles)
+DEFAULT_MAX_PARTICLES = None
+# the share of the free memory the fluid's per-particle arrays may fill (`particle_cap`): the rest is for what is not
+# allocated per fluid particle (the grid's ranges, 16 B a cell; the boundary; the scan's temporary; loaded modules and
+# captured graphs) and the allocator's rounding. The memory check (`memory_exceeded`) takes the same share for the whole
+# estimate, so a scene at the cap is refused by that check, with its reason, only when its grid and boundary do not fit.
+FREE_MEMORY_FRACTION = 0.9
 # the walls' and solids' particles: a wide, shallow tank holds far more of them than of fluid (docs/server.md, "Bounds")
 DEFAULT_MAX_BOUNDARY_PARTICLES = 50_000_000
 # host memory of a job at its peak (set-up and first step), over the process before it: per fluid and boundary particle
@@ -90,12 +96,27 @@ def estimate_memory(spec: JobSpec, device: str = "cpu") -> dict:
     return {"fluid": fluid, "boundary": boundary, "bytes": int(total), "host_bytes": int(host), "cells": grid.n_keys}
 
 
-def particle_cap_exceeded(est: dict, max_fluid: int, max_boundary: int, server: bool = False) -> str | None:
-    """Why a scene of `est` (estimate_memory) has too many particles, or None (`server`: the caps are a server's flags)."""
+def particle_cap(spec: JobSpec, device: str) -> tuple[int, str]:
+    """(the most fluid particles whose arrays fit FREE_MEMORY_FRACTION of the device's free memory now, what it is
+    derived from, in words). On the CPU the device is the host, and a particle takes at least its set-up peak there
+    (HOST_BYTES_PER_FLUID)."""
+    per = bytes_per_particle(spec)[0]
+    if not device.startswith("cuda"):
+        per = max(per, HOST_BYTES_PER_FLUID)
+    free = free_memory(device)
+    return int(FREE_MEMORY_FRACTION * free) // per, f"{FREE_MEMORY_FRACTION:.0%} of {free / 2**30:.2f} GiB free on {device}, {per} B each"
+
+
+def particle_cap_exceeded(est: dict, max_fluid: int, max_boundary: int, server: bool = False, derived: str | None = None) -> str | None:
+    """Why a scene of `est` (estimate_memory) has too many particles, or None (`server`: the caps are a server's flags;
+    `derived`: the fluid's cap is `particle_cap`, what the free memory holds, and this is its basis in words)."""
     for what, cap, flag in (("fluid", max_fluid, "--max-particles"), ("boundary", max_boundary, "--max-boundary-particles")):
         if est[what] > cap:
             where = " (its walls' and solids' surfaces, area over spacing²)" if what == "boundary" else ""
-            whose = f"this server's limit of {cap:,} ({flag})" if server else f"the limit of {cap:,}"
+            if what == "fluid" and derived:
+                whose = f"the {cap:,} the device's free memory holds ({derived}; {flag} sets a cap instead)"
+            else:
+                whose = f"this server's limit of {cap:,} ({flag})" if server else f"the limit of {cap:,}"
             return f"scene has {est[what]:,} {what} particles{where}, more than {whose}"
     return None
 
@@ -184,13 +205,14 @@ class Simulation:
     """
 
     def __init__(self, spec: JobSpec | dict, device: str | None = None, checkpoint: dict | None = None,
-                 max_particles: int = DEFAULT_MAX_PARTICLES, max_boundary_particles: int = DEFAULT_MAX_BOUNDARY_PARTICLES):
+                 max_particles: int | None = DEFAULT_MAX_PARTICLES, max_boundary_particles: int = DEFAULT_MAX_BOUNDARY_PARTICLES):
         self.spec = JobSpec.model_validate(spec)
         self.device = resolve_device(device)
         est = estimate_memory(self.spec, self.device)
         if est["fluid"] <= 0:
             raise ConfigError("the scene holds no fluid particle")
-        too_many = particle_cap_exceeded(est, max_particles, max_boundary_particles)
+        cap, derived = particle_cap(self.spec, self.device) if max_particles is None else (max_particles, None)
+        too_many = particle_cap_exceeded(est, cap, max_boundary_particles, derived=derived)
         if too_many:
             raise ConfigError(too_many)
         too_long = list_index_limit(self.spec, est["fluid"])

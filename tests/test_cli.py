@@ -142,9 +142,19 @@ def test_memory_estimate_refuses_before_allocating(tmp_path):
 
 
 def test_a_list_longer_than_one_array_can_index_is_refused_clearly(tmp_path):
-    # the same 47 M particles × 64 slots: past the 2^31 entries of one Warp array, whatever the memory
-    p = dfsph("run", "dam_break", "--set", "scene.spacing=0.0145", "--device", "cpu", "--out", str(tmp_path / "o"))
-    assert p.returncode == 2 and "2^31" in p.stderr and "33,554,431" in p.stderr and not (tmp_path / "o").exists()
+    # 600 M particles: a stored list's row (n × 4 bytes) past 2^31, whatever the memory; --max-particles lifts the cap
+    # the free memory sets, so the list's limit is what refuses it
+    p = dfsph("run", "dam_break", "--set", "scene.spacing=0.0062", "--steps", "1", "--max-particles", "1000000000", "--device", "cpu",
+              "--out", str(tmp_path / "o"))
+    assert p.returncode == 2 and "2^31" in p.stderr and "536,870,911" in p.stderr and not (tmp_path / "o").exists()
+
+
+def test_run_refuses_more_fluid_than_its_max_particles_or_the_free_memory(tmp_path):
+    p = dfsph("run", "hydrostatic", *TINY, "--steps", "1", "--max-particles", "100", "--device", "cpu", "--out", str(tmp_path / "o"))
+    assert p.returncode == 2 and "125 fluid particles, more than the limit of 100" in p.stderr and not (tmp_path / "o").exists()
+    # 2.25 G particles: past what the host's free memory holds, said with its basis
+    p = dfsph("run", "dam_break", "--set", "scene.spacing=0.004", "--device", "cpu", "--out", str(tmp_path / "o"))
+    assert p.returncode == 2 and "the device's free memory holds (90% of" in p.stderr and "GiB free on cpu" in p.stderr
 
 
 def test_scenes_lists_kinds_and_presets():

@@ -14,8 +14,8 @@ Part `sharing`: `--small-jobs` small jobs (the `tiny` sphere of paper_experiment
 one after another (embedded; Ray with a whole GPU each) against Ray with `--share` of a GPU each
 (1/share of them at once on the card).
 
-    python -m benchmarks.ray_overhead --part tables --device cuda --out benchmarks/results/ray_overhead_h100
-    python -m benchmarks.ray_overhead --part sharing --device cuda --out benchmarks/results/ray_overhead_h100
+    python -m benchmarks.ray_overhead --part tables --device cuda --out archive/results/ray_overhead_h100
+    python -m benchmarks.ray_overhead --part sharing --device cuda --out archive/results/ray_overhead_h100
     python -m benchmarks.ray_overhead --part tables --scale tiny --only table5_off --device cpu --out /tmp/ro   # smoke run
 
 Each part writes <part>.json and <part>.md into --out and prints the table.

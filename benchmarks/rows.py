@@ -73,7 +73,11 @@ def read_all(root: Path = RESULTS, suite: str | None = None) -> list[Row]:
     rows = []
     for d in dirs:
         for f in sorted(d.glob("*.jsonl")):
-            rows += read(f)
+            for r in read(f):
+                # the file it came from, where its run does not name it (rows of one run filed under another name)
+                if not r.source and f.stem != r.run:
+                    r.source = f"benchmarks/results/{d.name}/{f.name}"
+                rows.append(r)
     return rows
 
 

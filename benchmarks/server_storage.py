@@ -17,7 +17,7 @@ figure is printed again with the prefix `baseline_`: both on the same machine, i
 
 Prints `name value unit` lines (and writes them to `--out`):
 
-    python benchmarks/server_storage.py --baseline-root /tmp/old --out benchmarks/results/lab/server_storage_cpu.txt
+    python -m benchmarks.server_storage --baseline-root /tmp/old --out benchmarks/results/lab/server_storage_cpu.txt
 """
 
 from __future__ import annotations
@@ -38,11 +38,10 @@ from pathlib import Path
 
 import httpx
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from benchmarks.lab import serve
+from server.store import Store
 
-from benchmarks.lab import serve  # noqa: E402
-from server.store import Store  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 NOISY = ("ms_", "wall_ms", "density_error", "divergence_error", "max_speed")
 

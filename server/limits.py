@@ -28,7 +28,7 @@ ENV = {"max_steps": "DFSPH_MAX_STEPS", "max_sim_time": "DFSPH_MAX_SIM_TIME", "ma
 @dataclass(frozen=True)
 class StepCost:
     """Wall time of one step: a fixed part plus, per fluid particle, a part for the neighbour search, forces and
-    integration and a part per solver iteration (benchmarks/results/step_time.md: 1.1 M particles, 12 + 2 iterations
+    integration and a part per solver iteration (archive/results/step_time.md: 1.1 M particles, 12 + 2 iterations
     6.5 ms and 51 iterations 19.7 ms on the H100; the CPU figures from 125 and 1728 particles at 3 and 23 iterations)."""
 
     overhead_ms: float

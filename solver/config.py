@@ -85,9 +85,6 @@ class SolverParams(_Strict):
         return self
 
 
-LIVE_PARAMS = tuple(SolverParams.model_fields)
-
-
 class CodeGen(_Strict):
     """How the Warp kernels are compiled (CUDA code-generation options; speed only, never physics)."""
 
@@ -148,11 +145,6 @@ class FailurePolicy(_Strict):
     max_speed: float = Field(100.0, gt=0.0, description="a particle faster than this [m/s] means the run exploded (but see max_ejected)")
     max_ejected: int = Field(
         10, ge=0, le=10**9, description="particles faster than max_speed taken out and counted before the run fails (0: the first fails it)")
-
-
-class Box(_Strict):
-    lo: Vec3
-    hi: Vec3
 
 
 class DamBreak(_Strict):

@@ -173,11 +173,3 @@ def key_table(curve: str, dims) -> np.ndarray:
     rank = np.empty(len(raw), dtype=np.int32)
     rank[np.argsort(raw, kind="stable")] = np.arange(len(raw), dtype=np.int32)
     return rank
-
-
-def get_curve(name: str):
-    """Warp key function of a curve (kept for callers of the old API)."""
-    try:
-        return KEY_FUNCS[name]
-    except KeyError:
-        raise ValueError(f"unknown curve {name!r}; known: {', '.join(CURVE_NAMES)}") from None

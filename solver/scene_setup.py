@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .boundary import box_cell_volume, sample_box_container
-from .geometry import Box, GeometryError, Shape, Sphere
+from .geometry import Box, GeometryError, Shape
 from .scene_file import SceneDescription
 
 
@@ -134,7 +134,3 @@ def initial_velocity(desc, fluid: np.ndarray, device: str) -> np.ndarray | None:
     for f in reversed(desc.fluids):  # the first block's wins where blocks overlap
         v[f.shape.shape().inside(fluid, device)] = f.velocity
     return v
-
-
-def is_sphere(s: BuiltSolid) -> bool:
-    return isinstance(s.shape, Sphere)

@@ -12,9 +12,6 @@ import warp as wp
 
 from .stats import Counters
 
-# the arrays the sort gathers along the permutation (the State's, and the cell keys of `Data`)
-TRAVELLING = ("x", "v", "ks", "kvs", "pid", "keys")
-
 
 def with_w(xyz: np.ndarray, w: float, dtype) -> np.ndarray:
     """(n, 4) rows (x, y, z, w) already in the arrays' precision, so that the upload converts nothing."""

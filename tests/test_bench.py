@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import json
 import math
+import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -97,8 +99,10 @@ def test_every_readme_figure_names_its_row_and_card():
     assert (len(short), len(full)) == (len(report.SHORT), len(report.TABLE))
     for line in short + full:
         assert "H100" in line.split("|")[-2]  # the card of the rows behind the figures
+    root = Path(__file__).resolve().parents[1]
     for line in full:
-        assert "benchmarks/results/" in line.split("|")[-2]  # and the committed file they come from
+        links = re.findall(r"\]\(([^)]+)\)", line.split("|")[-2])  # and the committed files they come from
+        assert links and all((root / link).exists() for link in links), line
 
 
 def test_gpu_parts_fit_one_device_call_each():

@@ -80,7 +80,7 @@ def test_explosion_is_reported_as_a_failure_not_garbage():
 def test_immersed_sphere_mean_vertical_force_is_the_buoyancy():
     # coarse: R = 6 spacings (the paper's sphere is 10); free settling, then the mean over 0.4 s. With the sphere's particles
     # at the paper's R − d/2 (shell_offset 0) the mean at R = 6 d is ~3 % low, 0.066 d further out (the default) within 1.5 %
-    # (benchmarks/results/sphere_putbacks_cpu: 0.967 with offset 0 and 0.993 with 0.06, at d = 0.1)
+    # (archive/results/sphere_putbacks_cpu: 0.967 with offset 0 and 0.993 with 0.06, at d = 0.1)
     scene = {"kind": "immersed_sphere", "box": [1.6, 1.6, 1.6], "fluid_height": 1.4, "radius": 0.4, "spacing": 1.6 / 24, "settle_time": 1.2}
     spec = JobSpec(scene=scene, params={"dt": 0.004, "warm_start": "splishsplash"})
     sim = Simulation(spec, device="cpu")

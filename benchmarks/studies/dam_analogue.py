@@ -5,7 +5,7 @@ numbers with a 3 × 3 m column only 4 layers deep (d = 0.04 m, Δt = 2.14 ms, 22
 runs 1.3 s (past the impact on the far wall, where `filtered` fails on the GPU). `--half`: a 1.5 m column in a 4 × 2 m
 box at Δt = 3 ms for 1.0 s. One JSON line per configuration: outcome, largest speed, steps above 20 m/s, mean density
 iterations. `--trace-from K`: from step K on, one line a step about the fastest particles (neighbour counts, density,
-stored κ), the instrumented run that located `filtered`'s explosion (benchmarks/results/warmstart.md).
+stored κ), the instrumented run that located `filtered`'s explosion (archive/results/warmstart.md).
 
     python benchmarks/dam_analogue.py '{"warm_start": "splishsplash"}' '{"warm_start": "filtered", "warm_start_clamp": 1}'
     python benchmarks/dam_analogue.py --trace-from 470 '{"warm_start": "filtered", "warm_start_min_density": 0.8}'

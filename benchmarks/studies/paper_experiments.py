@@ -7,7 +7,7 @@ each experiment's table as the API returns it (`?format=md`), plus one table wit
 beside ours. Every job runs from scratch: settling with its own settings, then `--measure` seconds
 over which the API's summary takes the force statistics.
 
-    python benchmarks/paper_experiments.py --device cuda:0 --out benchmarks/results/paper_experiments_h100
+    python benchmarks/paper_experiments.py --device cuda:0 --out archive/results/paper_experiments_h100
     python benchmarks/paper_experiments.py --device cpu --scale tiny --out /tmp/pe     # a smoke run (~3 min)
 
 (`benchmarks/warmstart.py` gives the same tables from one shared settled state, faster; this one

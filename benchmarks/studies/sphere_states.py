@@ -3,7 +3,7 @@
 Each settled state is a new sample of the tank's residual motion (GPU runs are not reproducible), so a row's std F_y is
 read against the no-warm-start row of the same state and over several states, not from one run.
 
-    python benchmarks/sphere_states.py benchmarks/results/dam_h100/sphere/settle4_*/rows.json
+    python benchmarks/sphere_states.py archive/results/dam_h100/sphere/settle4_*/rows.json
 """
 
 from __future__ import annotations

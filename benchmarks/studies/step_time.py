@@ -4,7 +4,7 @@ Normalised the clean way: the solvers are pinned to exactly 12 density and 2 div
 (min = max), so the measured step *is* the paper's normalised step. A second, free run (the
 paper's thresholds) reports the natural iteration counts. Phase times come from CUDA events.
 
-    python benchmarks/step_time.py [--steps 40] [--warmup 10] [--out benchmarks/results/step_time.md]
+    python benchmarks/step_time.py [--steps 40] [--warmup 10] [--out archive/results/step_time.md]
 """
 
 from __future__ import annotations
@@ -82,7 +82,7 @@ def main():
     ap.add_argument("--steps", type=int, default=40)
     ap.add_argument("--warmup", type=int, default=10)
     ap.add_argument("--device", default="cuda:0")
-    ap.add_argument("--out", default="benchmarks/results/step_time.md")
+    ap.add_argument("--out", default="archive/results/step_time.md")
     ap.add_argument("--json", default=None)
     a = ap.parse_args()
     rows = {}

@@ -8,7 +8,7 @@
    cleanly, never returns garbage.
 4. fp32 against fp64: how the positions part over time (the dam break is chaotic).
 
-    python benchmarks/stress.py --device cpu --out benchmarks/results/stress_cpu        # dam_break_small
+    python benchmarks/stress.py --device cpu --out archive/results/stress_cpu        # dam_break_small
     python benchmarks/stress.py --device cuda:0 --preset dam_break_288k --out …          # the paper's size
 """
 

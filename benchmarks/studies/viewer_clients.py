@@ -8,7 +8,7 @@ server's cost is measured) or headless Chromium pages (`--clients browser`, whic
     PYTHONPATH=$PWD .venv/bin/python benchmarks/viewer_clients.py               # GPU machine
     PYTHONPATH=$PWD .venv/bin/python benchmarks/viewer_clients.py --scene dam_break_small --device cpu --steps 50  # smoke
 
-Writes benchmarks/results/viewer_clients.json and .md (commit them with the card's name).
+Writes archive/results/viewer_clients.json and .md (commit them with the card's name).
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 GPU runs of a splashing dam break are not reproducible (atomic sums in another order each run), so a setting is judged
 by how many of its repeats finish and by the spread of what they measure, not by one run.
 
-    python benchmarks/whole_run_table.py benchmarks/results/dam_h100/*.json [--out table.md]
+    python benchmarks/whole_run_table.py archive/results/dam_h100/*.json [--out table.md]
 """
 
 from __future__ import annotations

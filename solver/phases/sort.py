@@ -1,5 +1,6 @@
 """The sort: every travelling array gathered along the index pass's permutation (cell by cell in key order, the
-lost particles last), which then becomes the identity; then copied back (`state.TRAVELLING`)."""
+lost particles last), which then becomes the identity; then copied back. The travelling arrays are the State's
+(x, v, ks, kvs, pid) and the cell keys of `Data`; the rest are recomputed every step."""
 
 # no `from __future__ import annotations`: Warp evaluates the kernels' annotations from the closure
 from functools import cache

@@ -229,16 +229,18 @@ def test_a_job_with_a_mesh_run_as_it_is_carries_the_warning_into_its_summary(tmp
         assert len(warnings) == 1 and warnings[0].startswith("scene.solids.0.shape: mesh cubes.obj is not manifold: 1 edge")
 
 
-def test_a_solid_too_thin_to_sample_is_refused_with_the_field_named(tmp_path):
+def test_a_thin_solid_is_accepted_and_one_too_small_refused_with_the_field_named(tmp_path):
     app = create_app(tmp_path / "data", device="cpu", start_worker=False)
     with TestClient(app) as client:
-        # lying flat, its bounds show it too thin: refused when the job is given
+        # thin, lying flat or tilted so that its bounds are thick: its particles go on its mid-surface (issue 28)
         flat = mesh_files.box((0.1, 0.1, 0.1), (0.5, 0.13, 0.3)).export(file_type="stl")
-        assert client.put("/meshes/flat.stl", content=flat).status_code == 201
-        r = client.post("/jobs", json=job_with("flat.stl"))
-        assert r.status_code == 422 and "solids.0 ('ball'): its half thickness" in r.text, r.text
-        # tilted, its bounds are thick, but no point inside is deep enough (issue 33: it was accepted, then failed)
         slab = mesh_files.tilted_slab((0.3, 0.25, 0.2), 0.2, 0.03).export(file_type="stl")
-        assert client.put("/meshes/slab.stl", content=slab).status_code == 201
-        r = client.post("/jobs", json=job_with("slab.stl"))
-        assert r.status_code == 422 and "solids.0 ('ball'): its deepest inside point's distance" in r.text, r.text
+        for name, data in (("flat.stl", flat), ("slab.stl", slab)):
+            assert client.put(f"/meshes/{name}", content=data).status_code == 201
+            r = client.post("/jobs", json=job_with(name))
+            assert r.status_code == 201, r.text
+        # smaller than its particles' depth twice all over: refused when the job is given
+        speck = mesh_files.box((0.3, 0.2, 0.2), (0.33, 0.23, 0.23)).export(file_type="stl")
+        assert client.put("/meshes/speck.stl", content=speck).status_code == 201
+        r = client.post("/jobs", json=job_with("speck.stl"))
+        assert r.status_code == 422 and "solids.0 ('ball'): its largest extent" in r.text, r.text

@@ -67,7 +67,9 @@ class Data:
         g = model.grid
         nb = d.nb = make_nb_struct(model.dtype)()
         nb.capacity = state.capacity
-        nb.nbr, nb.nbr_count, nb.bnbr, nb.bnbr_count = d.nbr, d.nbr_count, d.bnbr, d.bnbr_count
+        lists = storage_for(backend)
+        nb.nbr, nb.bnbr = lists.kernel_view(d.nbr, state.capacity), lists.kernel_view(d.bnbr, state.capacity)
+        nb.nbr_count, nb.bnbr_count = d.nbr_count, d.bnbr_count
         nb.cell_start, nb.cell_count, nb.perm, nb.keys = d.cell_start, d.cell_count, d.perm, d.keys
         nb.b_start, nb.b_count, nb.key_table, nb.ktab = model.b_start, model.b_count, model.key_table, model.ktab
         nb.origin = model.vec3(*g.origin)

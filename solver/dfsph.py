@@ -85,12 +85,13 @@ class Kernels:
 
 
 class DFSPHSolver:
-    def __init__(self, model, backend):
+    def __init__(self, model, backend, capacity: int):
         self.model, self.backend = model, backend
         self.device = model.device
         self.block_dim = backend.codegen.block_dim
         self.storage = storage_for(backend)
-        self.kernels = Kernels(KernelSpec.of(model, backend))
+        self.spec = KernelSpec.of(model, backend, capacity)  # for States of `capacity` slots
+        self.kernels = Kernels(self.spec)
         self.nk = make_neighbor_kernels(model.dtype, backend.curve, backend.curve_table, model.features.perm, backend.layout,
                                         backend.neighbor_order == "sorted", backend.codegen)
         # the moving solids' placement, built only when one moves (the scene then places its boundary every step)
@@ -98,7 +99,7 @@ class DFSPHSolver:
         self.containment = Containment(model.barriers, model.dtype, backend.layout, model.features, backend.codegen, self.device,
                                        self.moving)
         # extra non-pressure terms a scene asks for, resolved here: none for the paper's scenes (no pass, no branch)
-        self.extra_forces = [t for t in (SurfaceTension.of(model, backend, self._launch),) if t is not None]
+        self.extra_forces = [t for t in (SurfaceTension.of(model, self.spec, self._launch),) if t is not None]
 
     def _launch(self, kernel, state, **args):
         launch(kernel, state.capacity, self.device, self.block_dim, **args)

@@ -15,7 +15,8 @@ cells around its own. Each step (`dfsph.DFSPHSolver.find_neighbors`):
    counted; it is compacted away at the next sort.
 3. neighbour access, ``Backend.neighbor_storage`` (`storage.py`): ``lists`` stores them *interleaved* (the k-th
    neighbour of particle i at ``nbr[k, i]`` of a 2-D array, consecutive threads read consecutive
-   words: the paper's layout), in traversal order or sorted by index; ``cells`` stores nothing and
+   words: the paper's layout; the kernels get it as one row, ``[0, k·n + i]``, while it has fewer than 2^31
+   entries), in traversal order or sorted by index; ``cells`` stores nothing and
    every pass walks the 27 cells (no list memory at all).
 
 Everything a kernel needs to find neighbours travels in one `wp.struct` (`make_nb_struct`), and the
@@ -101,9 +102,9 @@ def make_nb_struct(dtype):
     @wp.struct
     class Neighborhood:
         capacity: int  # the slots' capacity
-        nbr: wp.array2d(dtype=wp.int32)  # fluid lists, [slot k, particle i] (interleaved); 1 × 1 with neighbor_storage=cells
+        nbr: wp.array2d(dtype=wp.int32)  # fluid lists, [slot k, particle i] (interleaved; one row where flat); 1 × 1 with cells
         nbr_count: wp.array(dtype=wp.int32)
-        bnbr: wp.array2d(dtype=wp.int32)  # boundary lists, [slot k, particle i]
+        bnbr: wp.array2d(dtype=wp.int32)  # boundary lists, [slot k, particle i] (one row where flat)
         bnbr_count: wp.array(dtype=wp.int32)
         cell_start: wp.array(dtype=wp.int32)  # fluid grid, by key (+ sentinel)
         cell_count: wp.array(dtype=wp.int32)
@@ -238,20 +239,29 @@ _FUNCS: dict = {}
 
 
 def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool, rows: bool = True, bcells: bool = False,
-                  bshared: bool = False):
+                  bshared: bool = False, flat: bool = False):
     """Neighbour access functions for one configuration (see the module docstring).
 
     `cells`: no lists, fluid and boundary neighbours found by walking the cells; `bcells`: fluid
     neighbours from lists, boundary neighbours by walking the (static) boundary cells; `bshared`:
-    boundary neighbours stored after the fluid ones in the fluid list (slots nf … nf + nb − 1).
+    boundary neighbours stored after the fluid ones in the fluid list (slots nf … nf + nb − 1); `flat`: the lists
+    hold fewer than 2^31 entries and come as one row (`storage.NeighborStorage.kernel_view`), read at [0, k·n + i].
     """
     bcells = bcells or cells  # (walking the cells wins over `bshared`: Features.of never passes both)
-    key = (dtype, curve, table, perm, cells, rows, bcells, bshared)
+    key = (dtype, curve, table, perm, cells, rows, bcells, bshared, flat)
     if key in _FUNCS:
         return _FUNCS[key]
     vec3 = wp.types.vector(3, dtype)
     S = make_nb_struct(dtype)
     curve_key = KEY_FUNCS[curve]
+
+    @wp.func
+    def list_entry(lists: wp.array2d(dtype=wp.int32), nb: S, i: int, k: int):
+        # slot k of particle i; one row and a 32-bit index where the lists fit one (`flat`): with the 2-D [k, i]
+        # offset nvcc issues a neighbour's gather late in the pressure loops (docs/solver.md, "Stored lists")
+        if wp.static(flat):
+            return lists[0, k * nb.capacity + i]
+        return lists[k, i]
 
     @wp.func
     def cell_coords(p: vec3, nb: S):
@@ -353,7 +363,7 @@ def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool, rows:
 
         @wp.func
         def fluid_index(nb: S, i: int, k: int):
-            return nb.nbr[k, i]
+            return list_entry(nb.nbr, nb, i, k)
 
         @wp.func
         def fluid_ok(nb: S, i: int, j: int, l2: dtype):
@@ -385,7 +395,7 @@ def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool, rows:
 
         @wp.func
         def boundary_index(nb: S, i: int, k: int):
-            return nb.nbr[k, i]
+            return list_entry(nb.nbr, nb, i, k)
 
         @wp.func
         def boundary_ok(nb: S, l2: dtype):
@@ -399,7 +409,7 @@ def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool, rows:
 
         @wp.func
         def boundary_index(nb: S, i: int, k: int):
-            return nb.bnbr[k, i]
+            return list_entry(nb.bnbr, nb, i, k)
 
         @wp.func
         def boundary_ok(nb: S, l2: dtype):

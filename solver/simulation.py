@@ -238,7 +238,7 @@ class Simulation:
             self.initial_fluid = int(checkpoint["initial_fluid"])
         else:
             self.state = State.initial(self.model, layout, self.setup.fluid, self.setup.velocity)
-        self.solver = DFSPHSolver(self.model, self.spec.backend)
+        self.solver = DFSPHSolver(self.model, self.spec.backend, self.state.capacity)
         self.data = Data.for_model(self.model, self.spec.backend, self.state)
         for term in self.solver.extra_forces:  # their scratch, before any step is captured
             term.allocate(self.state.capacity)

@@ -14,6 +14,8 @@ from .launch import launch
 # descriptor, while the offset k·stride + 4i is computed in 64 bits (warp/native/array.h)
 MAX_ROW_BYTES = 2**31 - 1
 ENTRY_BYTES = 4
+# lists of fewer entries than this reach the kernels as one row, indexed k·n + i in 32 bits (`neighbors.list_entry`)
+FLAT_ENTRIES = 2**31
 
 
 def list_capacity_limit() -> int:
@@ -33,6 +35,14 @@ class NeighborStorage:
 
     def index_limit(self, fluid: int) -> str | None:
         return None
+
+    def flat(self, n: int) -> bool:
+        """Whether the kernels read the lists of `n` slots as one row (`neighbors.make_nb_funcs`' `flat`)."""
+        return False
+
+    def kernel_view(self, lists, n: int):
+        """`lists` as the kernels read them: one row (a view, 1 × slots·n) where `flat(n)`, else itself."""
+        return lists.reshape((1, lists.size)) if self.flat(n) else lists
 
     def allocate(self, n: int, device: str) -> dict:
         """The list arrays for `n` slots: `nbr` (slot k of particle i at [k, i]: consecutive threads read
@@ -64,6 +74,9 @@ class StoredLists(NeighborStorage):
             return None
         return (f"{fluid:,} fluid particles exceed the {most:,} one stored neighbour list can index (its row of "
                 f"{fluid:,} × {ENTRY_BYTES} bytes must stay below 2^31); use neighbor_storage='cells'")
+
+    def flat(self, n: int) -> bool:
+        return max(self.fluid_slots, self.boundary_slots) * n < FLAT_ENTRIES
 
     def allocate(self, n: int, device: str) -> dict:
         b = self.boundary_slots

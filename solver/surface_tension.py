@@ -145,18 +145,18 @@ class SurfaceTension:
     """The pass and its scratch (the normals) for one simulation; the pass writes through the non-pressure pass's
     output buffer (`Data.v2`), free again once that pass has been copied back."""
 
-    def __init__(self, model, backend, gamma: float, launch):
+    def __init__(self, model, spec: KernelSpec, gamma: float, launch):
         self.model, self.gamma, self.launch = model, gamma, launch
-        self.kernels = surface_tension_kernels(KernelSpec.of(model, backend))
+        self.kernels = surface_tension_kernels(spec)
         self.normal = None
 
     @staticmethod
-    def of(model, backend, launch) -> "SurfaceTension | None":
+    def of(model, spec: KernelSpec, launch) -> "SurfaceTension | None":
         """The pass, or None where the scene has none (γ = 0)."""
         gamma = float(getattr(model, "surface_tension", 0.0))
         if gamma <= 0.0:
             return None
-        return SurfaceTension(model, backend, gamma, launch)
+        return SurfaceTension(model, spec, gamma, launch)
 
     def allocate(self, capacity: int) -> None:
         self.normal = wp.zeros(capacity, dtype=self.model.vec3, device=self.model.device)

@@ -87,3 +87,47 @@ def test_a_scene_past_what_the_free_memory_holds_is_refused_unless_a_cap_is_give
         Simulation(spec, device="cpu")
     with pytest.raises(ConfigError, match="more than the limit of 10"):
         Simulation(spec, device="cpu", max_particles=10)
+
+
+def _read_every_entry(lists: wp.array, slots: int, n: int, flat: bool) -> np.ndarray:
+    """[k, i] of every slot as the kernels read it: fluid_index − boundary_index + fluid_index (own boundary lists)."""
+    F = make_nb_funcs(wp.float32, "xyz", False, False, cells=False, flat=flat)
+    fluid_index, boundary_index, S = F["fluid_index"], F["boundary_index"], F["S"]
+
+    @wp.kernel(module="unique")
+    def read_all(
+        # Data in:
+        nb: S,
+        # Out:
+        out: wp.array2d(dtype=wp.int32),
+    ):
+        k, i = wp.tid()
+        out[k, i] = fluid_index(nb, i, k) - boundary_index(nb, i, k) + fluid_index(nb, i, k)
+
+    nb = make_nb_struct(wp.float32)()
+    nb.capacity = n
+    nb.nbr = nb.bnbr = lists
+    out = wp.zeros((slots, n), dtype=wp.int32, device="cpu")
+    wp.launch(read_all, (slots, n), inputs=[nb, out], device="cpu")
+    return out.numpy()
+
+
+def test_lists_that_fit_32_bits_are_read_as_one_row_at_the_same_entries():
+    from solver.config import Backend
+    from solver.storage import StoredLists
+
+    lists = StoredLists(Backend())  # 64 fluid slots, 48 boundary slots
+    assert lists.flat(2**31 // 64 - 1) and not lists.flat(2**31 // 64) and not lists.flat(N_BIG)
+    n, slots = 37, 5
+    table = np.arange(slots * n, dtype=np.int32).reshape(slots, n) * 7 + 3  # entry [k, i], each value different
+    two_d = wp.array(table, dtype=wp.int32, device="cpu")
+    np.testing.assert_array_equal(_read_every_entry(two_d, slots, n, flat=False), table)
+    np.testing.assert_array_equal(_read_every_entry(lists.kernel_view(two_d, n), slots, n, flat=True), table)
+
+
+def test_a_simulation_reads_its_lists_as_one_row_where_they_fit():
+    sim = Simulation(JobSpec(scene=tiny_hydrostatic()), device="cpu")
+    assert sim.solver.spec.flat_lists
+    assert sim.data.nb.nbr.shape == (1, sim.data.nbr.size) and sim.data.nb.nbr.ptr == sim.data.nbr.ptr
+    rec = sim.step()
+    assert rec.fluid > 0 and np.isfinite(sim.state.slots()[0]).all()

@@ -9,6 +9,7 @@ import warp as wp
 from ..config import CodeGen
 from ..kernels import make_kernel_eval
 from ..neighbors import make_layout_funcs, make_nb_funcs
+from ..storage import storage_for
 
 # Sums and maxima over all particles go to PARTIALS slots (thread i → slot i % PARTIALS) instead of
 # one address: a million same-address atomics serialise (~1 ms a pass on an H100), spread ones don't.
@@ -65,11 +66,13 @@ class KernelSpec:
     viscous: bool = True
     boundary: BoundaryPressure = BoundaryPressure()
     moving: bool = False  # the boundary particles have velocities (`Model.bv`, solver/moving_boundary.py), which enter Dρ/Dt
+    flat_lists: bool = False  # the stored lists come as one row, indexed in 32 bits (`storage.NeighborStorage.flat`)
 
     @staticmethod
-    def of(model, backend) -> "KernelSpec":
+    def of(model, backend, capacity: int) -> "KernelSpec":
+        """The spec of `model`'s kernels for a fluid of `capacity` slots (whether its lists fit one 32-bit row)."""
         return KernelSpec(model.dtype, model.features, backend.codegen, model.has_boundary, model.n_probed, model.viscosity > 0.0,
-                          model.boundary_pressure, model.n_moving > 0)
+                          model.boundary_pressure, model.n_moving > 0, storage_for(backend).flat(capacity))
 
     @property
     def probe(self) -> bool:
@@ -96,7 +99,7 @@ class KernelSpec:
 class Basis:
     """The Warp types and functions of one precision, layout and neighbour access (attributes named as used)."""
 
-    def __init__(self, dtype, f: Features, row_ranges: bool):
+    def __init__(self, dtype, f: Features, row_ranges: bool, flat_lists: bool):
         self.dtype = dtype
         self.vec3 = wp.types.vector(3, dtype)
         self.zero = dtype(0.0)
@@ -104,15 +107,15 @@ class Basis:
         self.xvec, self.vvec, L = make_layout_funcs(dtype, f.layout)
         for name, fn in L.items():  # pos, mass_of, with_pos, vel, with_vel, density_of, with_density, load
             setattr(self, name, fn)
-        N = make_nb_funcs(dtype, f.curve, f.table, f.perm, f.cells, row_ranges, f.bcells, f.bshared)
+        N = make_nb_funcs(dtype, f.curve, f.table, f.perm, f.cells, row_ranges, f.bcells, f.bshared, flat_lists)
         for name, fn in N.items():  # S, NR, NRB, query_cell, lost, fluid_range/index/ok, boundary_range/index/ok
             setattr(self, name, fn)
 
 
 @cache
-def basis_of(dtype, features: Features, row_ranges: bool) -> Basis:
-    return Basis(dtype, features, row_ranges)
+def basis_of(dtype, features: Features, row_ranges: bool, flat_lists: bool) -> Basis:
+    return Basis(dtype, features, row_ranges, flat_lists)
 
 
 def basis(k: KernelSpec) -> Basis:
-    return basis_of(k.dtype, k.features, k.codegen.row_ranges)
+    return basis_of(k.dtype, k.features, k.codegen.row_ranges, k.flat_lists)

@@ -93,26 +93,55 @@ def test_a_job_without_snapshot_has_no_particle_export(tmp_path):
         assert c.get(f"/jobs/{queued}/export", params={"format": "zip"}).status_code == 200
 
 
-def test_concurrent_zip_exports_of_a_running_job_all_answer_200(tmp_path):
-    """Issue 33, finding 7: one in twelve answered 500 (np.load's header parse in threads, CPython 3.11's AST bug)."""
+def test_concurrent_zip_exports_of_a_running_job_all_answer_200(tmp_path, monkeypatch):
+    """Issue 33, finding 7: one in twelve answered 500 ("SystemError: AST constructor recursion depth mismatch": numpy
+    parses each array's header with ast.literal_eval, not thread-safe on CPython 3.11). That bug shows only now and
+    then, so the test also watches the parse itself: one reader path, never two header parses at once."""
+    import threading
+    import time
     from concurrent.futures import ThreadPoolExecutor
 
+    from numpy.lib import _format_impl
+
+    from server import export as export_module
     from tests.server_util import job, wait_for
 
-    with TestClient(create_app(tmp_path / "data", device="cpu")) as c:
-        jid = c.post("/jobs", json=tiny(100_000, snapshot_interval=2, checkpoint_interval=0)).json()["id"]
-        wait_for(lambda: job(c, jid), lambda j: j["step"] >= 12)
+    real, inside, overlapped, lock = _format_impl._read_array_header, [0], [], threading.Lock()
 
-        def export(_):
-            r = c.get(f"/jobs/{jid}/export", params={"format": "zip"})
-            return r.status_code, r.text[:200] if r.status_code != 200 else ""
+    def watched(*a, **k):
+        with lock:
+            inside[0] += 1
+            overlapped.append(inside[0] > 1)
+        try:
+            time.sleep(0.002)  # a parse slow enough that another thread would get in, were the reads not one path
+            return real(*a, **k)
+        finally:
+            with lock:
+                inside[0] -= 1
+
+    monkeypatch.setattr(_format_impl, "_read_array_header", watched)
+    with TestClient(create_app(tmp_path / "data", device="cpu")) as c:
+        # a snapshot every 100 steps (a few a second): each export reads a handful, while more are written
+        jid = c.post("/jobs", json=tiny(100_000, snapshot_interval=100, checkpoint_interval=0)).json()["id"]
+        wait_for(lambda: job(c, jid), lambda j: j["step"] >= 200)
+
+        store = c.app.state.store
+
+        def export(_):  # the route's own reader, from many threads at once (the test client serves one request at a time)
+            try:
+                names = zipfile.ZipFile(io.BytesIO(export_module.job_zip(store, store.get_job(jid)))).namelist()
+                return 200, len(names)
+            except Exception as e:  # what the route would have answered 500 with
+                return 500, f"{type(e).__name__}: {e}"
 
         with ThreadPoolExecutor(12) as pool:
             answers = list(pool.map(export, range(48)))
+        assert c.get(f"/jobs/{jid}/export", params={"format": "zip"}).status_code == 200
         assert job(c, jid)["status"] == "running"  # the job kept writing snapshots throughout
         c.delete(f"/jobs/{jid}")
         wait_status(c, jid, "cancelled")
     assert [a for a in answers if a[0] != 200] == []
+    assert len(overlapped) > 48 * 2 * 4 and not any(overlapped), f"{sum(overlapped)} of {len(overlapped)} header parses overlapped"
 
 
 @pytest.mark.parametrize("fmt", ["vtk", "zip"])

@@ -218,6 +218,8 @@ class Simulation:
             self.state = State.initial(self.model, layout, self.setup.fluid, self.setup.velocity)
         self.solver = DFSPHSolver(self.model, self.spec.backend)
         self.data = Data.for_model(self.model, self.spec.backend, self.state)
+        for term in self.solver.extra_forces:  # their scratch, before any step is captured
+            term.allocate(self.state.capacity)
         # the moving solids' paths and bodies (host); None when nothing moves, and then no step does anything for them
         self.bodies = Bodies(self.setup, self.model) if self.model.n_moving else None
         if self.bodies is not None and checkpoint is not None:

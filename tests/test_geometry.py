@@ -230,6 +230,23 @@ def test_a_cylinder_cap_has_no_gap_wider_than_a_square_lattice(rim):
     assert widest < 0.74 * d, widest
 
 
+def test_a_mesh_thinner_than_its_particles_depth_gets_them_on_its_mid_surface():
+    # a plate 0.4 d thick: no point of it is (½ − offset)·d deep, so the offset surface is empty; its particles go
+    # half way between its faces, about as dense as on a thick solid's surface
+    d = 0.05
+    plate = MeshShape(box_mesh((0, 0, 0), (1, 0.4 * d, 1)))
+    pts = plate.sample_surface(d, -0.475 * d)
+    inner = pts[np.all((pts[:, [0, 2]] > d) & (pts[:, [0, 2]] < 1 - d), axis=1)]
+    assert np.allclose(inner[:, 1], 0.2 * d, atol=1e-3 * d)
+    assert 0.6 < len(inner) * d * d / (1 - 2 * d) ** 2 < 1.6
+    assert nearest(pts).min() > 0.6 * d  # the two faces' samples met once, not twice
+    assert plate.inside(pts).all()
+    # a solid thick everywhere gets no particle beyond its offset surface
+    cube = MeshShape(box_mesh((0, 0, 0), (0.3, 0.3, 0.3)))
+    q = cube.sample_surface(d, -0.475 * d)
+    assert np.allclose(Box((0.475 * d,) * 3, (0.3 - 0.475 * d,) * 3).surface_distance(q), 0.0, atol=1e-3 * d)
+
+
 def test_long_faces_among_tiny_ones_are_checked_in_bounded_time_and_memory():
     """Issue 33, finding 1: the cone + icosphere listed up to 128³ grid cells per long face (22 s, 0.7 GB on a 2-core CPU;
     100 s at 1.9 GB in the issue's probe). The broad phase now coarsens its cells until the entries are bounded."""

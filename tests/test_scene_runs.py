@@ -127,7 +127,7 @@ def test_cli_runs_a_scene_file_and_refuses_a_bad_one(tmp_path):
 
 
 @pytest.mark.slow
-def test_cli_runs_a_mesh_with_repair_warn_saying_so_and_refuses_a_solid_too_thin_to_sample(tmp_path):
+def test_cli_runs_a_mesh_with_repair_warn_saying_so_and_a_slab_thinner_than_its_particles_depth(tmp_path):
     (tmp_path / "cup.obj").write_text(mesh_files.box_without_its_top())
     cup = {"name": "cup", "shape": {"type": "mesh", "path": "cup.obj", "scale": 0.2, "translate": [0.3, 0.1, 0.1],
                                     "repair": "warn"}}
@@ -138,13 +138,13 @@ def test_cli_runs_a_mesh_with_repair_warn_saying_so_and_refuses_a_solid_too_thin
     assert "dfsph: warning: scene.solids.0.shape: mesh cup.obj is not closed: 4 edges with one face only" in p.stderr
     warnings = json.loads((out / "summary.json").read_text())["setup"]["warnings"]
     assert len(warnings) == 1 and "cup.obj is not closed" in warnings[0]
-    # a slab 0.4 d thick, tilted so its bounds are thick: no place 0.43 d inside it for its boundary particles
+    # a slab 0.4 d thick, tilted so its bounds are thick: no place 0.43 d inside it, its particles on its mid-surface
     mesh_files.write(mesh_files.tilted_slab((0.4, 0.3, 0.2), 0.15, 0.02), tmp_path / "slab.stl")
     (tmp_path / "slab.yaml").write_text(yaml.safe_dump(custom(solids=[{"name": "slab", "shape": {"type": "mesh", "path": "slab.stl"}}])))
     p = dfsph("run", str(tmp_path / "slab.yaml"), "--steps", "2", "--device", "cpu", "--out", str(tmp_path / "s"), "--quiet")
-    lines = [line for line in p.stderr.splitlines() if line.startswith("dfsph:")]
-    assert p.returncode == 2 and "Traceback" not in p.stderr and not (tmp_path / "s").exists()
-    assert len(lines) == 1 and lines[0].startswith("dfsph: scene.solids.0.shape: solid 'slab' gets no boundary particles"), p.stderr
+    assert p.returncode == 0 and "Traceback" not in p.stderr, p.stderr
+    solids = json.loads((tmp_path / "s" / "summary.json").read_text())["solids"]
+    assert [x["name"] for x in solids] == ["slab"], solids
 
 
 def test_rest_accepts_a_scene_description_and_refuses_a_bad_one(tmp_path):

@@ -1,5 +1,5 @@
 """An open domain side by side: a 0.6 m block of water on the end of a 2 m floor, no walls (the scene
-tests/data/splishsplash/Scenes/OpenFloor.json, DFSPH, Akinci boundary particles, no viscosity, fixed Δt), run by
+tests/splishsplash/Scenes/OpenFloor.json, DFSPH, Akinci boundary particles, no viscosity, fixed Δt), run by
 the lab from the file as it is (`dfsph run` translates it: an open domain) and by SPlisHSPlasH 2.19 itself:
 
     python -m benchmarks.peer_open_floor --pss-python VENV/bin/python [--steps 500] [--every 25]
@@ -24,7 +24,7 @@ import numpy as np
 from . import harness
 from .rows import RESULTS, Row, write
 
-SCENE = harness.ROOT / "tests" / "data" / "splishsplash" / "Scenes" / "OpenFloor.json"
+SCENE = harness.ROOT / "tests" / "splishsplash" / "Scenes" / "OpenFloor.json"
 FLOOR_TOP = 0.0
 ABOVE = -0.05  # particles above this height are on (or just off) the floor
 

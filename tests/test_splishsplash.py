@@ -19,7 +19,7 @@ from solver.errors import ConfigError
 from solver.scene_setup import build_scene
 from solver.splishsplash import Refused, job_with_translated_scene, translate
 
-DATA = Path(__file__).parent / "data" / "splishsplash"
+DATA = Path(__file__).parent / "splishsplash"
 SCENES = DATA / "Scenes"
 
 

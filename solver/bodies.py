@@ -79,7 +79,8 @@ class Bodies:
             motion, body = getattr(solid, "motion", None), getattr(solid, "body", None)
             depth = getattr(solid, "depth", 0.5 * self.spacing)
             if motion is None and body is None:
-                self.still.append((solid.name, solid.shape, depth))
+                if solid.kind != "open":  # an open domain's bounds hold nothing in, bodies neither
+                    self.still.append((solid.name, solid.shape, depth))
                 continue
             c0 = reference_point(solid)
             ms = MovingSolid(solid.name, info.index, solid.shape, c0, np.asarray(solid.points) - c0, depth, float(solid.volume or 0.0),
@@ -91,6 +92,7 @@ class Bodies:
                                     rotation=body.rotation, added_mass=body.added_mass * self.rho0 * ms.volume)
             self.solids.append(ms)
         self.time = 0.0
+        self.contact_impulse = np.zeros(3)  # Σ of the impulses the still solids (container included) gave the bodies [N s]
 
     @property
     def dynamic(self) -> bool:
@@ -195,6 +197,8 @@ class Bodies:
         body.apply_impulse(j, p)
         if other is not None:
             other.apply_impulse(-j, p)
+        else:
+            self.contact_impulse += j
 
     # ---------------------------------------------------------------- read-outs
     def record(self) -> dict:

@@ -339,6 +339,8 @@ class SceneDescription(_Strict):
     settle_time: float = Field(0.0, ge=0.0, description="settling phase [s] before force statistics start")
     settle_damping: float = Field(0.0, ge=0.0, lt=1.0, description="fraction of the velocity removed each step of the settling phase")
     track_front: bool = Field(False, description="record the fluid's largest x each step (the dam break's front)")
+    measure_container: bool = Field(False, description="measure the force and torque the fluid exerts on the container too "
+                                    "(force_container_*: the walls' share of a momentum budget)")
 
     @model_validator(mode="before")
     @classmethod
@@ -413,7 +415,7 @@ def _find_layout_problem(desc) -> str | None:
             return f"fluid block '{f.name}' reaches outside the container"
     shapes = [(s.name, s.shape.shape()) for s in desc.solids]
     for i, (s, (name, sh)) in enumerate(zip(desc.solids, shapes)):
-        small = _too_small(sh, (0.5 - s.offset()) * desc.spacing)
+        small = _too_small(sh, (0.5 - s.offset()) * desc.spacing, desc.spacing)
         if small:
             return f"solids.{i} ('{name}'): {small}"
     for name, sh in shapes:
@@ -427,9 +429,9 @@ def _find_layout_problem(desc) -> str | None:
     return None
 
 
-def _too_small(shape: Shape, depth: float) -> str | None:
-    """What of a solid is too thin to hold boundary particles `depth` inside its surface (None: nothing); for a mesh
-    only what its bounds show (a mesh thin in places is refused when its particles are sampled)."""
+def _too_small(shape: Shape, depth: float, spacing: float) -> str | None:
+    """What of a solid is too thin to hold boundary particles `depth` inside its surface (None: nothing). A mesh's
+    thin parts get their particles on their mid-surface (`MeshShape.sample_surface`): only one too small all over is."""
     if isinstance(shape, Sphere):
         what, size = "radius", shape.radius
     elif isinstance(shape, Cylinder):
@@ -439,27 +441,17 @@ def _too_small(shape: Shape, depth: float) -> str | None:
         extent = np.asarray(hi, dtype=np.float64) - np.asarray(lo, dtype=np.float64)
         if not np.all(np.isfinite(extent)) or extent.min() <= 0.0:
             return "its size is zero or not finite (check its scale)"
+        if isinstance(shape, MeshShape):
+            # thin parts are sampled on their mid-surface; a mesh no larger than one spacing is not resolved at all
+            largest = float(extent.max())
+            return None if largest > spacing else (
+                f"its largest extent {largest:.4g} m is not more than the particle spacing {spacing:.4g} m: "
+                "make it larger or the spacing smaller")
         what, size = "half thickness", 0.5 * float(extent.min())
-        if size > depth and isinstance(shape, MeshShape):
-            what, size = "deepest inside point's distance from its surface", _max_depth(shape, lo, extent)
     if size > depth:
         return None
     return (f"its {what} {size:.4g} m is not more than the depth of its boundary particles, (½ − shell_offset)·d = {depth:.4g} m: "
             "make it larger, the spacing smaller or shell_offset larger (up to 0.5)")
-
-
-DEPTH_LATTICE = 24  # lattice points per axis of a mesh's bounds probed for its deepest inside point
-
-
-def _max_depth(shape: MeshShape, lo, extent) -> float:
-    """An upper bound of how deep inside its surface a mesh's interior reaches: the deepest point of a lattice over its
-    bounds plus the lattice's half diagonal (so a mesh thick enough somewhere is never refused for it)."""
-    h = extent / DEPTH_LATTICE
-    axes = [lo[k] + h[k] * (np.arange(DEPTH_LATTICE) + 0.5) for k in range(3)]
-    pts = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-    inside, dist = shape.inside_distance(pts)
-    deepest = float(dist[inside].max()) if inside.any() else 0.0
-    return deepest + 0.5 * float(np.linalg.norm(h))
 
 
 def check_layout(desc: SceneDescription) -> None:

@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 RESULTS = Path(__file__).resolve().parent / "results"
-SUITE_DIRS = ("paper", "pareto", "stress", "scale", "lab", "accuracy", "defaults", "boundary")  # the folders rows live in (older result files sit beside them)
+SUITE_DIRS = ("paper", "pareto", "stress", "scale", "lab", "accuracy", "defaults", "boundary", "bodies")  # the folders rows live in (older result files sit beside them)
 REQUIRED = ("metric", "value", "unit", "card", "driver", "commit", "command", "date")
 
 
@@ -73,7 +73,11 @@ def read_all(root: Path = RESULTS, suite: str | None = None) -> list[Row]:
     rows = []
     for d in dirs:
         for f in sorted(d.glob("*.jsonl")):
-            rows += read(f)
+            for r in read(f):
+                # the file it came from, where its run does not name it (rows of one run filed under another name)
+                if not r.source and f.stem != r.run:
+                    r.source = f"benchmarks/results/{d.name}/{f.name}"
+                rows.append(r)
     return rows
 
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .boundary import box_cell_volume, sample_box_container
-from .geometry import Box, GeometryError, Shape, Sphere
+from .geometry import Box, GeometryError, Shape
 from .scene_file import SceneDescription
 
 
@@ -52,16 +52,16 @@ class BuiltScene:
     velocity: np.ndarray | None = None  # (n, 3) initial velocities [m/s]; None: all at rest
 
 
-def build_container(shape: Shape, spacing: float, device: str, walls: bool = True) -> BuiltSolid:
+def build_container(shape: Shape, spacing: float, device: str, walls: bool = True, measured: bool = False) -> BuiltSolid:
     if not walls:  # an open domain: its bounds only, no particle and nothing kept in (containment skips it)
         return BuiltSolid("container", "open", shape, np.zeros((0, 3)), False, np.zeros(0), shape.volume())
     if isinstance(shape, Box):
         # the walls continue the fluid's lattice half a spacing outside the box; each particle one lattice cell
         pts = sample_box_container(shape.lo, shape.hi, spacing)
         vols = np.full(len(pts), box_cell_volume(shape.lo, shape.hi, spacing))
-        return BuiltSolid("container", "box", shape, pts, False, vols, shape.volume())
+        return BuiltSolid("container", "box", shape, pts, measured, vols, shape.volume())
     pts = shape.sample_surface(spacing, 0.5 * spacing, device)
-    return BuiltSolid("container", "mesh", shape, pts, False, None, shape.volume())
+    return BuiltSolid("container", "mesh", shape, pts, measured, None, shape.volume())
 
 
 def build_solid(spec, spacing: float, device: str, field: str = "solid") -> BuiltSolid:
@@ -120,7 +120,7 @@ def build_scene(desc, device: str = "cpu") -> BuiltScene:
     counts["merged"] = counts["lattice"] - len(fluid)
     solids = [build_solid(s, d, device, f"scene.solids.{i}.shape") for i, s in enumerate(desc.solids)]
     fluid = carve(fluid, tank, [s.shape for s in solids], desc.clearance * d, device, counts)
-    container = build_container(tank, d, device, walls=not desc.open_domain)
+    container = build_container(tank, d, device, walls=not desc.open_domain, measured=desc.measure_container)
     counts["warnings"] = scene_warnings(desc)
     return BuiltScene(fluid, container, solids, tuple(float(v) for v in lo), tuple(float(v) for v in hi), counts,
                       initial_velocity(desc, fluid, device))
@@ -134,7 +134,3 @@ def initial_velocity(desc, fluid: np.ndarray, device: str) -> np.ndarray | None:
     for f in reversed(desc.fluids):  # the first block's wins where blocks overlap
         v[f.shape.shape().inside(fluid, device)] = f.velocity
     return v
-
-
-def is_sphere(s: BuiltSolid) -> bool:
-    return isinstance(s.shape, Sphere)

@@ -37,7 +37,7 @@ FREE_MEMORY_FRACTION = 0.9
 # the walls' and solids' particles: a wide, shallow tank holds far more of them than of fluid (docs/server.md, "Bounds")
 DEFAULT_MAX_BOUNDARY_PARTICLES = 50_000_000
 # host memory of a job at its peak (set-up and first step), over the process before it: per fluid and boundary particle
-# and per grid cell, measured with ru_maxrss on the CPU, where the device arrays are host memory too (docs/estimates.md)
+# and per grid cell, measured as the peak RSS (VmHWM) on the CPU, where the device arrays are host memory too (docs/estimates.md)
 HOST_BYTES_PER_FLUID, HOST_BYTES_PER_BOUNDARY, HOST_BYTES_PER_CELL = 475, 128, 16
 
 

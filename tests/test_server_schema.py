@@ -22,6 +22,7 @@ import tempfile
 import hypothesis.strategies._internal.regex  # noqa: F401
 import schemathesis
 import schemathesis.specs.openapi.coverage._operation  # noqa: F401
+import schemathesis.specs.openapi.schemas  # noqa: F401  (from_asgi's lazy import of it and its auth_jwt hit the same)
 from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 from hypothesis.strategies._internal import lazy as _hypothesis_lazy

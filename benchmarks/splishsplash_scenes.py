@@ -64,6 +64,8 @@ def short_warning(w: str) -> str:
     """`Configuration.simulationMethod: 0 (WCSPH) run with …` → `simulationMethod 0 (WCSPH)`."""
     if "no container" in w:
         return "open domain"
+    if w.startswith("Emitters:"):
+        return "emitters without their housing"
     key, _, rest = w.partition(": ")
     key = key.rsplit(".", 1)[-1]
     m = re.match(r"[-\d.]+(?: \((?:[^()]|\([^()]*\))*\))?", rest)
@@ -124,6 +126,7 @@ def run_scene(path: Path, args, machine, commit: str, run: str) -> list[Row]:
         wall = time.perf_counter() - t0
         last = records[-1]
         values = {"fluid_particles": (float(sim.initial_fluid), "1"), "lost": (float(last.lost), "1"),
+                  "emitted": (float(sim.emitters.total if sim.emitters is not None else 0), "1"),
                   "ms_per_step": (1e3 * wall / len(records), "ms"), "steps": (float(len(records)), "1"),
                   "simulated_time": (float(last.time), "s")}
         warned = [w for w in extra["warnings"] if "ignored (as SPlisHSPlasH ignores it)" not in w]
@@ -161,6 +164,8 @@ def table(rows: list[Row]) -> str:
         for why in e.get("reasons", []):
             reasons[why] = reasons.get(why, 0) + 1
         fluid = f"{int(m['fluid_particles'].value):,}" if "fluid_particles" in m else ""
+        if m.get("emitted") is not None and m["emitted"].value > 0:
+            fluid += f" + {int(m['emitted'].value):,} emitted"
         ms = f"{m['ms_per_step'].value:.0f}" if "ms_per_step" in m else ""
         if e["status"] in ("runs", "substituted"):
             what = ", ".join(dict.fromkeys(short_warning(w) for w in e["warnings"]))

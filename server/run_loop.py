@@ -88,6 +88,7 @@ def record_from_row(row: dict, solid_names: list[str]) -> StepRecord:
         fluid=row["fluid"], lost=row["lost"], max_speed=row["max_speed"],
         front_x=None if front is None or (isinstance(front, float) and math.isnan(front)) else front,
         forces=forces, torques=torques, settling=bool(row.get("settling", 0)), ejected=int(row.get("ejected", 0)),
+        emitted=int(row.get("emitted", 0)),
         returned=int(row.get("returned", 0)), past_walls=int(row.get("past_walls", 0)), inside_solids=int(row.get("inside_solids", 0)),
         penetration=float(row.get("penetration", 0.0)), bodies=bodies_of_row(row, solid_names),
     )

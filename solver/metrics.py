@@ -29,6 +29,7 @@ class StepRecord:
     torques: dict[str, tuple[float, float, float]] = field(default_factory=dict)  # about each measured solid's centre [N·m]
     settling: bool = False
     ejected: int = 0  # of the lost: particles taken out for being faster than Numerics.max_speed (with max_ejected > 0)
+    emitted: int = 0  # particles the scene's emitters have emitted before this step's end (in `fluid` and `lost`)
     returned: int = 0  # put-backs of fluid particles out of solids so far in the run (solver/containment.py): events, not particles
     past_walls: int = 0  # fluid particles found beyond the container's declared surface after this step's move, put back
     inside_solids: int = 0  # fluid particles found inside a solid's declared surface after this step's move, put back

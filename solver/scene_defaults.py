@@ -50,7 +50,7 @@ def fluid_depth(scene) -> float:
     """H: from the container's floor to the highest fluid block's top, along y [m]."""
     desc = scene if scene.kind == "custom" else scene.description()
     floor = float(desc.container.shape().bounds()[0][1])
-    top = max(float(f.shape.shape().bounds()[1][1]) for f in desc.fluids)
+    top = max((float(f.shape.shape().bounds()[1][1]) for f in desc.fluids), default=floor)
     return max(top - floor, desc.spacing)
 
 

@@ -23,6 +23,7 @@ import numpy as np
 from pydantic import Field, PrivateAttr, ValidationInfo, field_validator, model_validator
 
 from .body_spec import BodySpec, Motion
+from .emitter_spec import EmitterSpec
 from .errors import ConfigError
 from .geometry import Box, Cylinder, MeshShape, Shape, Sphere, TriangleMesh, load_mesh
 from .geometry.intersect import intersecting_pairs
@@ -327,12 +328,21 @@ class SceneDescription(_Strict):
     container: VolumeShape = Field(BoxShape(lo=(0.0, 0.0, 0.0), hi=(1.0, 1.0, 1.0)),
                                    description="the closed tank the fluid stays in (a box, or a closed mesh)")
     fluids: list[FluidBlock] = Field(
-        [FluidBlock(shape=BoxShape(lo=(0.0, 0.0, 0.0), hi=(1.0, 0.5, 1.0)))], min_length=1, max_length=64,
-        description="fluid blocks; where they overlap, the lattice is filled once")
+        [FluidBlock(shape=BoxShape(lo=(0.0, 0.0, 0.0), hi=(1.0, 0.5, 1.0)))], max_length=64,
+        description="fluid blocks; where they overlap, the lattice is filled once (none: the emitters bring all the fluid)")
     solids: list[SolidSpec] = Field(default_factory=list, max_length=64, description="solids in the fluid: still, on a path, or bodies")
     open_domain: bool = Field(
         False, description="the container has no walls: it is only the domain's bounds (a box); fluid that leaves it is "
         "removed and counted (the summary's particles.lost)")
+    emitters: list[EmitterSpec] = Field(default_factory=list, max_length=64, description="inflow: fluid emitted layer by "
+                                        "layer through a rectangle or a disc (docs/scenes.md, Emitters)")
+    emitter_slots: int | None = Field(
+        None, ge=1, le=2**31 - 1, description="particle slots for emitted fluid, all emitters together (SPlisHSPlasH's "
+        "maxEmitterParticles): emission stops, with a warning, when every one is in use; slots of removed particles are used "
+        "again. None: what the emitters emit until their end or the run's; reserved up front, at most that")
+    emitter_recycle: BoxShape | None = Field(
+        None, description="fluid outside this box is removed (counted in lost) and its slot used again by the emitters "
+        "(SPlisHSPlasH's emitterReuseParticles, emitterBoxMin/Max)")
     clearance: float = Field(
         0.25, ge=0.0, le=2.0, description="fluid lattice points nearer than this to a wall or solid surface are left out [spacings]"
     )
@@ -356,9 +366,15 @@ class SceneDescription(_Strict):
         dup = sorted({n for n in names if names.count(n) > 1} | ({"container"} & set(names)))
         if dup:
             raise ValueError(f"solid names must be unique and not 'container': {', '.join(dup)}")
+        if not self.fluids and not self.emitters:
+            raise ValueError("fluids: a scene needs a fluid block or an emitter")
         if self.open_domain and self.container.type != "box":
             raise ValueError("open_domain: the domain of an open scene is a box (container: {type: box, ...})")
         check_layout(self)
+        lo, hi = self.container.shape().bounds()
+        for i, e in enumerate(self.emitters):
+            if np.any(np.asarray(e.position) < lo) or np.any(np.asarray(e.position) > hi):
+                raise ValueError(f"emitters.{i} ('{e.name}'): its position {list(e.position)} is outside the container")
         return self
 
 

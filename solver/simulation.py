@@ -12,7 +12,7 @@ import time as _time
 import numpy as np
 import warp as wp
 
-from . import scenes
+from . import emitters, scenes
 from .bodies import Bodies
 from .config import JobSpec, SolverParams
 from .data import Data
@@ -79,6 +79,10 @@ def bytes_per_particle(spec: JobSpec) -> tuple[int, int]:
 def estimate_memory(spec: JobSpec, device: str = "cpu") -> dict:
     """Particles, device bytes (`bytes`) and host bytes at the peak (`host_bytes`) of `spec` on `device`."""
     fluid, boundary = scenes.estimate_counts(spec.scene)
+    try:
+        fluid += emitters.slots(spec)  # reserved for the emitters, allocated up front
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
     bf, bb = bytes_per_particle(spec)
     b = spec.backend
     try:
@@ -210,7 +214,8 @@ class Simulation:
         self.device = resolve_device(device)
         est = estimate_memory(self.spec, self.device)
         if est["fluid"] <= 0:
-            raise ConfigError("the scene holds no fluid particle")
+            raise ConfigError("the scene holds no fluid particle" + (" and its emitters emit none before the run ends"
+                                                                      if emitters.emitters_of(self.spec.scene) else ""))
         cap, derived = particle_cap(self.spec, self.device) if max_particles is None else (max_particles, None)
         too_many = particle_cap_exceeded(est, cap, max_boundary_particles, derived=derived)
         if too_many:
@@ -230,14 +235,16 @@ class Simulation:
         self.initial_fluid = len(self.setup.fluid)
         self.model = Model(self.spec, self.setup, self.device)
         layout = self.spec.backend.layout
+        reserve = emitters.slots(self.spec)  # slots after the fluid for emitted particles (none without emitters)
         if checkpoint is not None:
-            self.state = State.from_checkpoint(self.model, layout, checkpoint)
+            self.initial_fluid = int(checkpoint["initial_fluid"])
+            self.state = State.from_checkpoint(self.model, layout, checkpoint, self.initial_fluid + reserve if reserve else None)
             self.step_index = int(checkpoint["step"])
             self.time = float(checkpoint["time"])
             self._params = SolverParams.model_validate(checkpoint["params"])
             self.initial_fluid = int(checkpoint["initial_fluid"])
         else:
-            self.state = State.initial(self.model, layout, self.setup.fluid, self.setup.velocity)
+            self.state = State.initial(self.model, layout, self.setup.fluid, self.setup.velocity, reserve)
         self.solver = DFSPHSolver(self.model, self.spec.backend, self.state.capacity)
         self.data = Data.for_model(self.model, self.spec.backend, self.state)
         for term in self.solver.extra_forces:  # their scratch, before any step is captured
@@ -246,6 +253,9 @@ class Simulation:
         self.bodies = Bodies(self.setup, self.model) if self.model.n_moving else None
         if self.bodies is not None and checkpoint is not None:
             self.bodies.restore(checkpoint.get("bodies", {}))
+        # the emitters' schedule (host) and kernels; None without emitters, and then nothing of them runs
+        self.emitters = emitters.Emitters.of(self.spec, self.model, self.state, self.initial_fluid, reserve,
+                                             (checkpoint or {}).get("emitters"))
         self._graph, self._graph_key = None, None
         self._timer = _PhaseTimer(self.device)
         self._last_max_speed = 0.0
@@ -332,7 +342,10 @@ class Simulation:
         else:
             by_phase = self._timer.read()
             total = float(sum(by_phase.values()))
-        return self._record(st, dt, settling, total, by_phase)
+        rec = self._record(st, dt, settling, total, by_phase)
+        if self.emitters is not None:  # at the step's end, as SPlisHSPlasH emits: counted from the next step's record on
+            self.emitters.after_step(self.state, rec.time - dt, dt)
+        return rec
 
     def advance(self, n: int) -> list[StepRecord]:
         """`n` steps; with the CUDA graph, each step's stats are read while the next step runs.
@@ -345,8 +358,9 @@ class Simulation:
         changes take effect at the next batch. Without the graph it is `n` calls of `step()`.
         """
         p, dt, settling = self._next_step_settings()
-        if not self._use_graph(p) or p.adaptive_dt or n < 2 or self.bodies is not None:
-            # moving solids: each step's poses follow the step before (a body's from its force), so no step runs ahead
+        if not self._use_graph(p) or p.adaptive_dt or n < 2 or self.bodies is not None or self.emitters is not None:
+            # moving solids: each step's poses follow the step before (a body's from its force), so no step runs ahead;
+            # emitters: each step's end reads the slots in use when a layer is due
             return [self.step() for _ in range(n)]
         dev, stats = self.device, self.data.stats
         host = self._host_stats = getattr(self, "_host_stats", None) or [
@@ -386,13 +400,14 @@ class Simulation:
         vmax = float(st["max_speed"])
         self._last_max_speed = vmax
         n_active = int(st["inside"])
+        emitted = self.emitters.total if self.emitters is not None else 0  # before this step's end: in its count
         forces = st["forces"]
         centers = self.bodies.centers() if self.bodies is not None else {}
         rec = StepRecord(
             step=self.step_index, time=self.time, dt=dt, ms_total=total, ms_phase=by_phase,
             density_iterations=int(st["density_iterations"]), divergence_iterations=int(st["divergence_iterations"]),
             density_error=float(st["density_error"]), divergence_error=float(st["divergence_error"]),
-            fluid=n_active, lost=self.initial_fluid - n_active, max_speed=vmax,
+            fluid=n_active, lost=self.initial_fluid + emitted - n_active, emitted=emitted, max_speed=vmax,
             front_x=float(st["front_x"]) if self.setup.track_front and n_active > 0 else None,
             forces={s.name: tuple(float(c) for c in forces[s.index]) for s in self.model.solids if s.index >= 0},
             torques={s.name: self._torque(st, s, centers.get(s.name)) for s in self.model.solids if s.index >= 0},
@@ -428,7 +443,7 @@ class Simulation:
         if rec.ejected > f.max_ejected:
             raise SimulationFailed(f"exploded: {rec.ejected} particles thrown faster than {f.max_speed:g} m/s "
                                    f"(max_ejected={f.max_ejected})", rec.step)
-        if rec.fluid == 0:
+        if rec.fluid == 0 and not (self.emitters is not None and self.emitters.still_to_come(self.time)):
             raise SimulationFailed("every fluid particle left the domain", rec.step)
 
     # ---------------------------------------------------------------- reading the state
@@ -488,6 +503,7 @@ class Simulation:
             "initial_fluid": self.initial_fluid, "ejected": int(counters[Counters.EJECTED]),
             "returned": int(counters[Counters.RETURNED]),
             "bodies": self.bodies.state() if self.bodies is not None else {},
+            "emitters": self.emitters.state() if self.emitters is not None else {},
         }
 
     def pressure_field(self):
@@ -529,9 +545,12 @@ class Simulation:
             "failure": self.spec.failure.model_dump(),
             "particles": {"fluid": last.fluid if last else self.capacity, "boundary": self.model.n_boundary,
                           "lost": last.lost if last else 0, "ejected": last.ejected if last else 0,
-                          "returned": last.returned if last else 0},
+                          "returned": last.returned if last else 0,
+                          "emitted": self.emitters.total if self.emitters is not None else 0},
             "setup": self.setup.info.get("setup", {}),
         })
         if self.bodies is not None:
             s["bodies"] = self.bodies.summary(records)
+        if self.emitters is not None:
+            s["emitters"] = self.emitters.summary()
         return s

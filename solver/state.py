@@ -21,11 +21,18 @@ def with_w(xyz: np.ndarray, w: float, dtype) -> np.ndarray:
     return out
 
 
+def _padded(a: np.ndarray, n: int) -> np.ndarray:
+    """`a` with zero rows appended up to n (itself when it has n)."""
+    if len(a) >= n:
+        return a
+    return np.concatenate([a, np.zeros((n - len(a),) + a.shape[1:], dtype=a.dtype)])
+
+
 class State:
     """The fluid's particles: positions, velocities, both solves' warm-start stores, ids, and the run's counters."""
 
     def __init__(self, dtype, layout: str, mass: float, device: str, x0: np.ndarray, v0: np.ndarray, ks0: np.ndarray,
-                 kvs0: np.ndarray, pid0: np.ndarray, step: int, ejected: int, returned: int):
+                 kvs0: np.ndarray, pid0: np.ndarray, step: int, ejected: int, returned: int, active: int | None = None):
         n = self.capacity = len(x0)
         if layout != "vec3":  # x.w: the mass (vec4) or κ/ρ (vec4_kappa); v.w: the density, written by density_alpha
             self.xvec = self.vvec = wp.types.vector(4, dtype)
@@ -39,24 +46,32 @@ class State:
         self.kvs = wp.array(kvs0, dtype=dtype, device=device)  # divergence solve's warm-start store, κ·ρ0·Δt units
         self.pid = wp.array(pid0, dtype=wp.int32, device=device)  # particle id (its index in the initial lattice)
         # [0]: slots the kernels run over; [1]: particles inside the domain (they differ between sorts)
-        self.n_active = wp.array([n, n], dtype=wp.int32, device=device)
+        # (slots past `active` are reserved: an emitter's, free until it fills them)
+        a = n if active is None else int(active)
+        self.n_active = wp.array([a, a], dtype=wp.int32, device=device)
         self.step_count = wp.array([step], dtype=wp.int32, device=device)  # steps so far: the sort schedule's clock
         counters = np.zeros(Counters.SIZE, dtype=np.int32)
         counters[Counters.EJECTED], counters[Counters.RETURNED] = ejected, returned
         self.flags = wp.array(counters, dtype=wp.int32, device=device)  # `stats.Counters` slots
 
     @classmethod
-    def initial(cls, model, layout: str, fluid: np.ndarray, velocity: np.ndarray | None = None) -> State:
+    def initial(cls, model, layout: str, fluid: np.ndarray, velocity: np.ndarray | None = None, reserve: int = 0) -> State:
+        """The fluid's particles, and `reserve` free slots after them (for emitters)."""
         n = len(fluid)
         v0 = np.zeros_like(fluid) if velocity is None else np.asarray(velocity, dtype=np.float64)
-        return cls(model.dtype, layout, model.mass, model.device, fluid, v0, np.zeros(n), np.zeros(n),
-                   np.arange(n, dtype=np.int32), 0, 0, 0)
+        x0, v0 = _padded(np.asarray(fluid, dtype=np.float64), n + reserve), _padded(v0, n + reserve)
+        return cls(model.dtype, layout, model.mass, model.device, x0, v0, np.zeros(n + reserve), np.zeros(n + reserve),
+                   np.arange(n + reserve, dtype=np.int32), 0, 0, 0, active=n)
 
     @classmethod
-    def from_checkpoint(cls, model, layout: str, ck: dict) -> State:
-        return cls(model.dtype, layout, model.mass, model.device, np.asarray(ck["x"], dtype=np.float64),
-                   np.asarray(ck["v"], dtype=np.float64), np.asarray(ck["ks"]), np.asarray(ck["kvs"]),
-                   np.asarray(ck["pid"], dtype=np.int32), int(ck["step"]), int(ck.get("ejected", 0)), int(ck.get("returned", 0)))
+    def from_checkpoint(cls, model, layout: str, ck: dict, capacity: int | None = None) -> State:
+        """The checkpoint's particles, in `capacity` slots (None: as many as it holds)."""
+        n = len(ck["x"])
+        c = n if capacity is None else max(n, int(capacity))
+        return cls(model.dtype, layout, model.mass, model.device, _padded(np.asarray(ck["x"], dtype=np.float64), c),
+                   _padded(np.asarray(ck["v"], dtype=np.float64), c), _padded(np.asarray(ck["ks"]), c),
+                   _padded(np.asarray(ck["kvs"]), c), _padded(np.asarray(ck["pid"], dtype=np.int32), c), int(ck["step"]),
+                   int(ck.get("ejected", 0)), int(ck.get("returned", 0)), active=n)
 
     def arrays(self) -> list:
         return [self.x, self.v, self.ks, self.kvs, self.pid, self.n_active, self.step_count, self.flags]

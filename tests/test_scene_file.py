@@ -85,7 +85,7 @@ def test_layout_errors():
            {"name": "b", "shape": {"type": "box", "lo": [0.5, 0.3, 0.4], "hi": [0.7, 0.5, 0.6]}}]
     refused(scene(solids=two), "solids 'a' and 'b' overlap")
     refused(scene(solids=[two[0], dict(two[0])]), "unique")
-    refused(scene(fluids=[]), "at least 1")
+    refused(scene(fluids=[]), "a scene needs a fluid block or an emitter")
 
 
 def test_touching_is_not_overlapping():

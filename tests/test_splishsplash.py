@@ -92,10 +92,13 @@ def test_another_pressure_solver_runs_as_dfsph_with_a_warning():
 
 
 @pytest.mark.parametrize("name,needle", [
-    ("Emitter", "Emitters: inflow"),
+    ("Emitter", None),  # (runs: its emitters, tests/test_emitters.py)
     ("Obstacle", "Materials.0.vorticityMethod: 1"),
 ])
 def test_what_the_lab_lacks_is_refused_naming_the_setting(name, needle):
+    if needle is None:
+        translate(scene(name), str(SCENES))
+        return
     with pytest.raises(Refused, match=needle):
         translate(scene(name), str(SCENES))
 
@@ -142,8 +145,8 @@ def test_a_body_turned_by_a_right_angle_stays_a_box():
 def test_build_spec_reads_a_file_and_names_it(tmp_path):
     s = build_spec(str(SCENES / "DamBreakModel.json"))
     assert s.scene.source.file.endswith("DamBreakModel.json")
-    with pytest.raises(ConfigError, match="Emitter.json: SPlisHSPlasH scene refused: Emitters"):
-        build_spec(str(SCENES / "Emitter.json"))
+    with pytest.raises(ConfigError, match="Obstacle.json: SPlisHSPlasH scene refused: Materials.0.vorticityMethod"):
+        build_spec(str(SCENES / "Obstacle.json"))
 
 
 @pytest.mark.slow
@@ -174,8 +177,8 @@ def test_post_jobs_takes_the_scene_as_it_is(tmp_path):
         spec = client.get(f"/jobs/{r.json()['id']}").json()["spec"]
         assert spec["scene"]["kind"] == "custom" and spec["scene"]["source"]["file"] is None
         assert spec["params"]["density_threshold"] == pytest.approx(5e-4)
-        r = client.post("/jobs", json={"scene": scene("Emitter", 0.05), "steps": 2})
-        assert r.status_code == 422 and "Emitters: inflow" in r.text
+        r = client.post("/jobs", json={"scene": scene("Obstacle", 0.05), "steps": 2})
+        assert r.status_code == 422 and "vorticityMethod" in r.text
 
 
 def test_the_compatibility_table_runs_a_scene_coarsened_and_names_refusals():
@@ -187,12 +190,12 @@ def test_the_compatibility_table_runs_a_scene_coarsened_and_names_refusals():
     args = argparse.Namespace(full=False, max_fluid=800, steps=2, device="cpu")
     machine = harness.Machine.of("cpu")
     rows = run_scene(SCENES / "DamBreakModel.json", args, machine, "test", "test")
-    rows += run_scene(SCENES / "Emitter.json", args, machine, "test", "test")
+    rows += run_scene(SCENES / "Obstacle.json", args, machine, "test", "test")
     by = {r.metric: r for r in rows}
     assert by["splishsplash.DamBreakModel.runs"].value == 1.0
     assert by["splishsplash.DamBreakModel.runs"].extra["status"] == "substituted"
     assert 400 < by["splishsplash.DamBreakModel.fluid_particles"].value <= 800  # the 1 m³ block at a coarser radius
-    assert by["splishsplash.Emitter.runs"].extra["reasons"] == ["emitters"]
+    assert by["splishsplash.Obstacle.runs"].extra["reasons"] == ["vorticity"]
     assert table(rows).startswith("2 scenes: 1 run (0 as they are, 1 with substitutions), 1 refused")
 
 
@@ -242,6 +245,5 @@ def test_zorilla_surface_tension_runs_as_akincis_with_its_coefficient():
     assert any("surfaceTensionMethod: 5 (Zorilla, Ritter, et al. 2020, surfaceTension 0.1) run as" in w
                for w in s.scene.source.warnings)
     data = scene("SurfaceTension_NoGravCube_ZR2020")
-    data["Materials"][0]["surfaceTensionMethod"] = 4
-    with pytest.raises(Refused, match="surfaceTensionMethod: 4 .Jeske"):
-        translate(data, str(SCENES))
+    data["Materials"][0]["surfaceTensionMethod"] = 4  # Jeske 2023: Akinci's with SPlisHSPlasH's default γ (tests/test_emitters.py)
+    assert translate(data, str(SCENES))["physics"]["surface_tension"] == pytest.approx(0.05)

@@ -67,20 +67,20 @@ def translate(data: dict, base: str | None = None, file: str | None = None) -> d
     fluid_ids, fluids = _fluids(data, c, d, base, n)
     physics.update(_material(data, fluid_ids, n))
     container, solids = _bodies(data, base, n)
-    for key in ("Emitters", "AnimationFields", "TargetVelocityMotorHingeJoints"):
+    emission = _emitters(data, fluid_ids, n)
+    for key in ("AnimationFields", "TargetVelocityMotorHingeJoints"):
         if data.get(key):
-            n.refused.append({"Emitters": "Emitters: inflow (emitters) is not supported",
-                              "AnimationFields": "AnimationFields: prescribed velocity fields are not supported",
+            n.refused.append({"AnimationFields": "AnimationFields: prescribed velocity fields are not supported",
                               "TargetVelocityMotorHingeJoints": "TargetVelocityMotorHingeJoints: joints of dynamic rigid "
                               "bodies are not supported"}[key])
-    if not fluids and not n.refused:
+    if not fluids and not emission.get("emitters") and not n.refused:
         n.refused.append("the scene has no fluid (no fluid blocks, models or emitters)")
     if n.refused:
         raise Refused(n.refused)
-    scene = {"kind": "custom", "spacing": d, "container": container, "fluids": fluids, "solids": solids,
+    scene = {"kind": "custom", "spacing": d, "container": container, "fluids": fluids, "solids": solids, **emission,
              "source": {"format": "splishsplash", "file": file, "warnings": n.warnings}}
     if container is None:
-        scene.update(container=open_domain(fluids, solids, d), open_domain=True)
+        scene.update(container=open_domain(fluids, solids, d, emission.get("emitters", [])), open_domain=True)
         lo, hi = (", ".join(f"{v:.4g}" for v in scene["container"][k]) for k in ("lo", "hi"))
         n.warnings.append(f"RigidBodies: no container (no body with isWall or mapInvert): run as an open domain, the box "
                           f"({lo})–({hi}) around the scene's fluid and bodies; fluid that leaves it is removed and counted "
@@ -185,6 +185,7 @@ def _material(data: dict, fluid_ids: list[str], n: _Notes) -> dict:
 
 
 AKINCI_2013 = 2
+JESKE_2023 = 4
 SURFACE_TENSION_DEFAULT = 0.05  # SPlisHSPlasH's SurfaceTensionBase default
 
 
@@ -195,15 +196,20 @@ def _surface_tension(m: dict, where: str, out: dict, n: _Notes) -> None:
     if method == 0:
         return
     name = r.SURFACE_TENSION_METHODS.get(method)
-    if name is None or method == 4:
-        n.refused.append(f"{where}.surfaceTensionMethod: {method} ({name or 'unknown'}): surface tension of this model is not "
-                         "supported (its coefficient has no counterpart in Akinci et al. 2013's)")
+    if name is None:
+        n.refused.append(f"{where}.surfaceTensionMethod: {method} (unknown): surface tension of this model is not supported")
         return
     own = m.get(name) if isinstance(m.get(name), dict) else {}
     gamma = float(own.get("surfaceTension", m.get("surfaceTension", SURFACE_TENSION_DEFAULT)))
-    out["surface_tension"] = gamma
     boundary = float(own.get("surfaceTensionBoundary", m.get("surfaceTensionBoundary", 0.0)) or 0.0)
-    if method != AKINCI_2013:
+    if method == JESKE_2023:  # an implicit model: its coefficient (125–9 000 in the shipped scenes) is of another scale
+        out["surface_tension"] = SURFACE_TENSION_DEFAULT
+        n.warnings.append(f"{where}.surfaceTensionMethod: {method} ({name}, surfaceTension {gamma:g}) run as the lab's surface "
+                          f"tension, Akinci et al. 2013's, with SPlisHSPlasH's default γ = {SURFACE_TENSION_DEFAULT:g} (the implicit "
+                          "model's coefficient has no counterpart in Akinci's)")
+    else:
+        out["surface_tension"] = gamma
+    if method not in (AKINCI_2013, JESKE_2023):
         n.warnings.append(f"{where}.surfaceTensionMethod: {method} ({name}, surfaceTension {gamma:g}) run as the lab's surface "
                           f"tension, Akinci et al. 2013's cohesion and curvature with γ = {gamma:g}")
     if boundary > 0:
@@ -331,13 +337,21 @@ OPEN_MARGIN = 0.25
 OPEN_MARGIN_SPACINGS = 4
 
 
-def open_domain(fluids: list[dict], solids: list[dict], d: float) -> dict:
+def open_domain(fluids: list[dict], solids: list[dict], d: float, emitters: list[dict] = ()) -> dict:
     """The box an open scene (no container: a floor only, or nothing) runs in."""
-    boxes = [_bounds(f["shape"]) for f in fluids] + [_bounds(s["shape"]) for s in solids]
+    boxes = [_bounds(f["shape"]) for f in fluids] + [_bounds(s["shape"]) for s in solids] + [_emitter_bounds(e, d) for e in emitters]
     lo = np.min([b[0] for b in boxes], axis=0)
     hi = np.max([b[1] for b in boxes], axis=0)
     margin = max(OPEN_MARGIN * float(np.max(hi - lo)), OPEN_MARGIN_SPACINGS * d)
     return {"type": "box", "lo": (lo - margin).tolist(), "hi": (hi + margin).tolist()}
+
+
+def _emitter_bounds(e: dict, d: float) -> tuple[np.ndarray, np.ndarray]:
+    """The space in front of an emitter that it clears (as a box round its region)."""
+    from ..emitter_spec import EmitterSpec
+
+    centre, half = EmitterSpec.model_validate(e).region(d)
+    return centre - float(half.max()), centre + float(half.max())
 
 
 def _bounds(shape: dict) -> tuple[np.ndarray, np.ndarray]:
@@ -382,3 +396,58 @@ def _mesh_data(path: str) -> tuple[np.ndarray, np.ndarray]:
 
     m = load_mesh(path, "warn")
     return np.asarray(m.vertices, dtype=np.float64), np.asarray(m.faces, dtype=np.int64)
+
+
+# SPlisHSPlasH's defaults: an emitter's (EmitterParameterObject), a material's emitter keys (MaterialParameterObject;
+# SimulatorBase takes 10 000 slots for a fluid without a material)
+EMITTER_TYPES = {0: "box", 1: "circle"}
+MAX_EMITTER_PARTICLES = 10000
+
+
+def _emitters(data: dict, fluid_ids: list[str], n: _Notes) -> dict:
+    """SPlisHSPlasH's `Emitters` as the lab's `scene.emitters`, with the fluid's material's `maxEmitterParticles`
+    (`emitter_slots`) and `emitterReuseParticles` with `emitterBoxMin/Max` (`emitter_recycle`)."""
+    items = _items(data, "Emitters")
+    if not items:
+        return {}
+    out = []
+    for i, e in enumerate(items):
+        where = f"Emitters.{i}"
+        kind = int(e.get("type", 0))
+        if kind not in EMITTER_TYPES:
+            n.refused.append(f"{where}.type: {kind}: emitters are 0 (box) or 1 (circle)")
+            continue
+        try:
+            spec = {"name": f"emitter{i}", "shape": EMITTER_TYPES[kind],
+                    "position": r._vec(e.get("translation"), (0, 0, 0), f"{where}.translation").tolist(),
+                    "axis": r._vec(e.get("rotationAxis"), (0, 0, 1), f"{where}.rotationAxis").tolist(),
+                    "angle": r._number(e.get("rotationAngle", 0.0), f"{where}.rotationAngle"),
+                    # unsigned ints in SPlisHSPlasH: a fractional width (16.67 in WaterBell) is cut, as its JSON reader cuts it
+                    "width": int(r._number(e.get("width", 5), f"{where}.width")),
+                    "height": int(r._number(e.get("height", 5), f"{where}.height")),
+                    "speed": r._number(e.get("velocity", 1.0), f"{where}.velocity"),
+                    "start": r._number(e.get("emitStartTime", 0.0), f"{where}.emitStartTime")}
+        except ValueError as err:
+            n.refused.append(str(err))
+            continue
+        end = e.get("emitEndTime")
+        if end is not None:
+            spec["end"] = r._number(end, f"{where}.emitEndTime")
+        if spec["speed"] <= 0 or spec["width"] < 1 or spec["height"] < 1:
+            n.refused.append(f"{where}: needs velocity > 0, width ≥ 1 and height ≥ 1")
+            continue
+        out.append(spec)
+    n.warnings.append("Emitters: SPlisHSPlasH's housing around each emitter (a boundary box or cylinder, open ahead) is not "
+                      "built: the lab clears the space in front of the emitter as SPlisHSPlasH does, but fluid can pass behind it")
+    mats = {m.get("id", "Fluid"): m for m in _items(data, "Materials")}
+    used = list(dict.fromkeys(fluid_ids))
+    m = mats.get(used[0], {}) if len(used) == 1 else {}
+    res = {"emitters": out, "emitter_slots": max(1, int(m.get("maxEmitterParticles", MAX_EMITTER_PARTICLES)))}
+    if m.get("emitterReuseParticles"):
+        lo = r._vec(m.get("emitterBoxMin"), (-1, -1, -1), "Materials.emitterBoxMin")
+        hi = r._vec(m.get("emitterBoxMax"), (1, 1, 1), "Materials.emitterBoxMax")
+        if np.all(hi > lo):
+            res["emitter_recycle"] = {"type": "box", "lo": lo.tolist(), "hi": hi.tolist()}
+        else:
+            n.refused.append("Materials.emitterBoxMin, emitterBoxMax: the box must have max > min on every axis")
+    return res

@@ -5,13 +5,12 @@
 
 Each scene is read as `dfsph run` reads it (solver/splishsplash). Its particle radius is coarsened so that its fluid
 blocks hold at most `--max-fluid` particles (`--full`: the scene's own radius, and its own length, `stopAt`, for the
-GPU part), then it runs `--steps` steps. Status: `runs` (nothing substituted), `substituted` (runs, with the
-warnings named), `refused` (what the lab lacks, by reason), `invalid` (translated, then refused by the lab's own
-checks of a scene: the message) or `failed` (it ran and failed: the reason). Rows go to
-`benchmarks/results/splishsplash/<run>.jsonl`: per scene `splishsplash.<scene>.runs` (1 or 0) with the status,
-reasons and warnings in `extra`, and `fluid_particles`, `ms_per_step`, `lost` where it ran; `--table` writes the
-markdown table from them.
-"""
+GPU part; `--time-without-stop` seconds where a scene sets none), then it runs `--steps` steps. Status: `runs`
+(nothing substituted), `substituted` (runs, with the warnings named), `refused` (what the lab lacks, by reason),
+`invalid` (translated, then refused by the lab's own checks of a scene: the message) or `failed` (it ran and failed:
+the reason). Rows go to `benchmarks/results/splishsplash/<run>.jsonl`: per scene `splishsplash.<scene>.runs` (1 or 0)
+with the status, reasons and warnings in `extra`, and `fluid_particles`, `ms_per_step`, `lost` where it ran; `--table`
+writes the markdown table from them."""
 
 from __future__ import annotations
 
@@ -114,6 +113,9 @@ def run_scene(path: Path, args, machine, commit: str, run: str) -> list[Row]:
         if not args.full:
             job.pop("time", None)
             job["steps"] = args.steps
+        elif "time" not in job:  # no stopAt: SPlisHSPlasH runs until its window is closed
+            job["time"] = args.time_without_stop
+            extra["time_without_stop"] = args.time_without_stop
         spec = JobSpec.model_validate(job)
         extra["warnings"] = list(spec.scene.source.warnings)
         sim = Simulation(spec, device=args.device)
@@ -153,7 +155,8 @@ def table(rows: list[Row]) -> str:
         by_scene.setdefault(scene, {})[metric] = r
     counts = {"runs": 0, "substituted": 0, "refused": 0, "invalid": 0, "failed": 0}
     reasons: dict[str, int] = {}
-    lines = ["| scene | status | r [m] | fluid | ms/step | substituted / refused because |", "|---|---|---|---|---|---|"]
+    lines = ["| scene | status | r [m] | fluid | steps | simulated [s] | run [s] | ms/step | substituted / refused because |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for scene in sorted(by_scene):
         m = by_scene[scene]
         e = m["runs"].extra
@@ -161,14 +164,17 @@ def table(rows: list[Row]) -> str:
         for why in e.get("reasons", []):
             reasons[why] = reasons.get(why, 0) + 1
         fluid = f"{int(m['fluid_particles'].value):,}" if "fluid_particles" in m else ""
-        ms = f"{m['ms_per_step'].value:.0f}" if "ms_per_step" in m else ""
+        ms = f"{m['ms_per_step'].value:.{0 if m['ms_per_step'].value >= 10 else 1}f}" if "ms_per_step" in m else ""
+        steps = f"{int(m['steps'].value):,}" if "steps" in m else ""
+        simulated = f"{m['simulated_time'].value:.3g}" if "simulated_time" in m else ""
+        run_s = f"{m['ms_per_step'].value * m['steps'].value / 1e3:.1f}" if "steps" in m and "ms_per_step" in m else ""
         if e["status"] in ("runs", "substituted"):
             what = ", ".join(dict.fromkeys(short_warning(w) for w in e["warnings"]))
         elif e["status"] == "refused":
             what = ", ".join(e["reasons"])
         else:
             what = "; ".join(e.get("detail", []))[:200]
-        lines.append(f"| {scene} | {e['status']} | {e['radius']:g} | {fluid} | {ms} | {what} |")
+        lines.append(f"| {scene} | {e['status']} | {e['radius']:g} | {fluid} | {steps} | {simulated} | {run_s} | {ms} | {what} |")
     head = [f"{len(by_scene)} scenes: {counts['runs'] + counts['substituted']} run ({counts['runs']} as they are, "
             f"{counts['substituted']} with substitutions), {counts['refused']} refused, {counts['invalid']} invalid, "
             f"{counts['failed']} failed.", "",
@@ -184,6 +190,8 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--max-fluid", type=int, default=3000)
     ap.add_argument("--full", action="store_true", help="each scene at its own radius and to its own stopAt")
+    ap.add_argument("--time-without-stop", type=float, default=3.0,
+                    help="with --full, the simulated seconds of a scene that sets no stopAt")
     ap.add_argument("--only", default="", help="comma-separated scene names (default: every .json in the folder)")
     ap.add_argument("--run", default=None, help="the rows file's name (default: cpu-<commit> or <device>-<commit>-full)")
     ap.add_argument("--table", default=None, help="also write the markdown table to this file")

@@ -137,3 +137,17 @@ def test_viewer_frames_are_the_chosen_particles_in_float16_on_cuda(precision, la
     np.testing.assert_allclose(f.scalar, np.linalg.norm(snap["v"][ids], axis=1), rtol=1e-4, atol=1e-6)
     f = g.gather("density error")
     np.testing.assert_allclose(f.scalar, snap["rho"][ids] / 1000.0 - 1.0, atol=1e-5)
+
+
+
+@pytest.mark.parametrize("scene", ["wide_tank", "dam_break"])
+def test_device_memory_estimate_covers_the_measured_peak(scene):
+    """`estimate_memory`'s device bytes are what admission refuses by: never below a run's peak, and close to it."""
+    import json
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-m", "benchmarks.device_estimate", scene], capture_output=True, text=True,
+                         timeout=300, check=True).stdout
+    measured = json.loads(out.strip().splitlines()[-1])
+    assert measured["peak_bytes"] <= measured["estimate_bytes"] <= 1.15 * measured["peak_bytes"], measured

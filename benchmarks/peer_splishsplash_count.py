@@ -2,10 +2,10 @@
 FluidBlocks is checked against (tests/test_splishsplash.py). Run by the Python that has pysplishsplash, as a script:
 
     LD_PRELOAD=/lib/x86_64-linux-gnu/libGLdispatch.so.0 OMP_NUM_THREADS=1 /work/pssvenv/bin/python \\
-        benchmarks/peer_splishsplash_count.py SCENE.json [--radius R]
+        benchmarks/peer_splishsplash_count.py SCENE.json [--radius R] [--positions OUT.npy]
 
 It prints one JSON line: the fluid particle count and the bounds of their positions after one step's set-up
-(the initial positions). `--radius` writes a copy of the scene with that particleRadius beside it (model paths are
+(the initial positions); `--positions` writes those positions too. `--radius` writes a copy of the scene with that particleRadius beside it (model paths are
 relative to the file) and removes it after. It imports nothing of the lab.
 """
 
@@ -24,6 +24,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("scene")
     ap.add_argument("--radius", type=float, default=None)
+    ap.add_argument("--positions", default=None, help="also write every fluid particle's initial position here (.npy)")
     a = ap.parse_args(argv)
     scene = a.scene
     tmp = None
@@ -51,6 +52,8 @@ def main(argv=None) -> int:
             x = np.array([fm.getPosition0(i) for i in range(n)]) if hasattr(fm, "getPosition0") else \
                 np.array([fm.getPosition(i) for i in range(n)])
             out.update(fluid_particles=n, lo=x.min(0).round(6).tolist(), hi=x.max(0).round(6).tolist())
+            if a.positions:
+                np.save(a.positions, x)
 
         base.setTimeStepCB(after_step)
         base.setValueFloat(base.STOP_AT, 1e-6)

@@ -10,6 +10,7 @@ import os
 
 import numpy as np
 
+from . import lattices
 from . import reader as r
 
 DEFAULT_XSPH = 0.01  # the lab's own default viscosity coefficient (Physics.viscosity)
@@ -222,12 +223,12 @@ def _fluids(data: dict, c: r.Configuration, d: float, base, n: _Notes) -> tuple[
         where = f"FluidBlocks.{i}"
         ids.append(b.get("id", "Fluid"))
         mode = int(b.get("denseMode", 0))
-        if mode != 0:
-            n.refused.append(f"{where}.denseMode: {mode} (a denser lattice) is not supported (0: the regular lattice)")
+        if mode not in (0, 1, 2):
+            n.refused.append(f"{where}.denseMode: {mode}: SPlisHSPlasH's lattices are 0 (cubic), 1 and 2 (hexagonal)")
             continue
         if np.any(r._vec(b.get("initialAngularVelocity"), (0, 0, 0), f"{where}.initialAngularVelocity") != 0):
             n.refused.append(f"{where}.initialAngularVelocity: a block's initial rotation is not supported")
-        block = _block(b, d, where, n)
+        block = _block(b, d, where, n) if mode == 0 else _dense_block(b, mode, d, where, n)
         if block is not None:
             block["velocity"] = r._vec(b.get("initialVelocity"), (0, 0, 0), f"{where}.initialVelocity").tolist()
             out.append(block)
@@ -275,23 +276,40 @@ def _model(m: dict, base, where: str, n: _Notes) -> dict | None:
                       "angle": tf.angle, "translate": tf.translation.tolist()}}
 
 
-def _block(b: dict, d: float, where: str, n: _Notes) -> dict | None:
-    """A block filled as SPlisHSPlasH fills one (SimulatorBase::createFluidBlocks, denseMode 0): round(L/d) − 1 points per
-    axis at minX + d, minX + 2d, …, L the block's transformed size, minX its transformed lower corner."""
+def _block_corners(b: dict, where: str) -> tuple[np.ndarray, np.ndarray]:
+    """A block's transformed corners minX = scale ⊙ start + translation, maxX likewise, in single precision as the pip
+    wheel computes them (its Real is float: L/d = 12.5 exactly at r = 0.04 and L = 1 rounds up there, where double
+    precision gives 12.4999…)."""
     lo0 = r._vec(b.get("start"), (0, 0, 0), f"{where}.start")
     hi0 = r._vec(b.get("end"), (0, 0, 0), f"{where}.end")
     scale = r._vec(b.get("scale"), (1, 1, 1), f"{where}.scale")
     t = r._vec(b.get("translation"), (0, 0, 0), f"{where}.translation")
-    # in single precision, as the pip wheel computes them (its Real is float: L/d = 12.5 exactly at r = 0.04 and
-    # L = 1 rounds up there, where double precision gives 12.4999…); C++'s round takes halves away from zero
     f = np.float32
-    d32 = f(2.0) * f(d / 2.0)
-    lo32, hi32 = scale.astype(f) * lo0.astype(f) + t.astype(f), scale.astype(f) * hi0.astype(f) + t.astype(f)
-    ratio = ((hi32 - lo32) / d32).astype(np.float64)
-    counts = [int(np.floor(q + 0.5)) - 1 for q in ratio]
+    return scale.astype(f) * lo0.astype(f) + t.astype(f), scale.astype(f) * hi0.astype(f) + t.astype(f)
+
+
+def _empty(where: str, n: _Notes) -> None:
+    n.warnings.append(f"{where}: empty at this particle radius (fewer than two points on an axis), left out as SPlisHSPlasH does")
+
+
+def _dense_block(b: dict, mode: int, d: float, where: str, n: _Notes) -> dict | None:
+    """A block of denseMode 1 or 2: SPlisHSPlasH's own positions, given one by one (`lattices.dense_block`)."""
+    lo32, hi32 = _block_corners(b, where)
+    pos = lattices.dense_block(mode, lo32, hi32, d)
+    if len(pos) == 0:
+        _empty(where, n)
+        return None
+    return {"name": f"block{where.rsplit('.', 1)[1]}", "shape": {"type": "particles", "positions": pos.tolist()}}
+
+
+def _block(b: dict, d: float, where: str, n: _Notes) -> dict | None:
+    """A block filled as SPlisHSPlasH fills one (SimulatorBase::createFluidBlocks, denseMode 0): round(L/d) − 1 points per
+    axis at minX + d, minX + 2d, …, L the block's transformed size, minX its transformed lower corner."""
+    lo32, hi32 = _block_corners(b, where)
+    counts, _, _ = lattices.counts_and_shifts(0, lo32, hi32, d)  # C++'s round takes halves away from zero
     lo = lo32.astype(np.float64)
     if min(counts) <= 1:  # SPlisHSPlasH skips such a block ("FluidBlock ... is empty")
-        n.warnings.append(f"{where}: empty at this particle radius (round(L/d) − 1 ≤ 1 on an axis), left out as SPlisHSPlasH does")
+        _empty(where, n)
         return None
     origin = lo + 0.5 * d  # lattice points origin + (i + ½)·d = lo + (i + 1)·d
     box_hi = origin + np.asarray(counts) * d

@@ -10,12 +10,12 @@ import time
 import traceback
 from pathlib import Path
 
-from . import bodies, lab, measures
+from . import bodies, lab, measures, start
 from .cases import Case
 from .harness import Machine, Measured, commit, now, resolve_device
 from .rows import RESULTS, Row, write
 
-MEASURES = measures.MEASURES | lab.MEASURES | bodies.MEASURES
+MEASURES = measures.MEASURES | lab.MEASURES | bodies.MEASURES | start.MEASURES
 
 
 def run_name(size: str, machine: Machine) -> str:
@@ -52,7 +52,7 @@ def precompile(cases: list[Case], size: str, device: str) -> None:
             continue
         seen.add(key)
         try:
-            Simulation(measures.job(spec), device=device)
+            Simulation(measures.job(spec), device=device).solver.build_kernels()  # a step builds each at its first launch
         except Exception:  # a case that cannot build fails in its own turn, with its reason
             pass
     wp.force_load(device=device, max_workers=os.cpu_count())

@@ -465,8 +465,24 @@ BODIES = (
        for d, tag in ((0.02, "02"), (0.01, "01"))]
 )
 
+# ---------------------------------------------------------------- start: a run as a user starts it, in fresh processes (benchmarks/start.py)
+# the default job (no parameter set), as `dfsph run dam_break_288k --time 5` runs it; the small size a few steps of 245 particles
+START = [
+    Case("imports", "import_times", DAM_SMALL, settings={"repeats": 5}, small={"settings": {"repeats": 1}}, estimate_s=20.0,
+         about="fresh interpreters: bare, import warp, Warp's start (the CUDA driver's), import server.cli, what dfsph run imports"),
+    Case("cli_first_step_288k", "cli_run", DAM_288K, settings={"steps": 1, "warmup": 1, "repeats": 3},
+         small={"scene": DAM_SMALL, "settings": {"warmup": 0, "repeats": 1}}, estimate_s=30.0,
+         about="dfsph run of one step of the 288 k dam break: process start to the first step's end, and to the exit"),
+    Case("cli_whole_5s_288k", "cli_run", DAM_288K, settings={"time": 5.0, "warmup": 1, "repeats": 3},
+         small={"scene": DAM_SMALL, "settings": {"time": 0.012, "warmup": 0, "repeats": 1}}, estimate_s=45.0,
+         about="dfsph run dam_break_288k --time 5: the process's wall time from its launch to its exit (issue 29: ≤ 3.5 s)"),
+    Case("server_job_5s_288k", "server_job", DAM_288K, settings={"time": 5.0, "jobs": 4},
+         small={"scene": DAM_SMALL, "settings": {"time": 0.012, "jobs": 2}}, estimate_s=45.0,
+         about="the 288 k dam break's 5 s as a job on a running dfsph serve: POST to done (issue 29: ≤ 2.0 s)"),
+]
+
 SUITES: dict[str, list[Case]] = {"paper": PAPER, "pareto": PARETO, "stress": STRESS, "scale": SCALE, "lab": LAB, "accuracy": ACCURACY,
-                                 "defaults": DEFAULTS, "boundary": BOUNDARY, "bodies": BODIES}
+                                 "defaults": DEFAULTS, "boundary": BOUNDARY, "bodies": BODIES, "start": START}
 ABOUT = {
     "paper": "the seed paper's Tables 1–7 and Fig. 3 (the dam break pinned to 12 + 2 iterations; the sphere at rest)",
     "pareto": "run time against error on the sphere and the dam break, per warm start and threshold",
@@ -477,6 +493,7 @@ ABOUT = {
     "accuracy": "the dam break against Martin & Moyce / Koshizuka & Oka, the hydrostatic column, the force on a sphere, a box and a cylinder against size",
     "boundary": "the force on a sphere, a cube and a cylinder from 2 to 40 spacings deep and one spacing from a wall, per boundary pressure model",
     "bodies": "moving solids against theory: a floating box's draft and roll period, a released sphere's acceleration, a towed sphere's drag",
+    "start": "a run as a user starts it, in fresh processes: imports, Warp's start, dfsph run to its first step and its end, a job on a running server",
 }
 
 

@@ -9,18 +9,18 @@ import os
 import sys
 from pathlib import Path
 
-from solver.errors import ConfigError, SolverError
-
 from .bounds import BODY_TIMEOUT_S, DEFAULT_MAX_BODY_BYTES, FILES_KEPT_FREE, HEADER_TIMEOUT_S, MAX_CONNECTIONS
 from .limits import CEILING_STEPS, DEFAULT_MAX_RUN_HOURS, DEFAULT_MAX_SIM_TIME, DEFAULT_MAX_STEPS, worst_case_steps
 
 
-def _cmd_run(args) -> int:
+def _cmd_run(args, started) -> int:
+    from solver.errors import ConfigError
     from solver.scene_setup import scene_warnings
 
     from .runner import run_job
     from .specs import build_spec
 
+    started.ready()  # the imports above ran while Warp started (its runtime is touched from here on)
     spec = build_spec(args.scene, args.set or [], steps=args.steps, time=args.time)
     if worst_case_steps(spec) > CEILING_STEPS:  # time / dt past any run (and past an int: OverflowError)
         raise ConfigError(f"time {spec.time:g} s takes more than {CEILING_STEPS:.0e} steps")
@@ -54,7 +54,7 @@ def _formats(text: str) -> tuple[str, ...]:
     return formats
 
 
-def _cmd_scenes(args) -> int:
+def _cmd_scenes(args, started) -> int:
     from solver.scenes import describe
 
     print(json.dumps(describe(), indent=2, default=list))
@@ -93,7 +93,7 @@ def _connection_limit(asked: int) -> int:
     return max(1, min(asked, soft - FILES_KEPT_FREE))
 
 
-def _cmd_serve(args) -> int:
+def _cmd_serve(args, started) -> int:
     import logging.config
 
     import uvicorn
@@ -103,6 +103,8 @@ def _cmd_serve(args) -> int:
     from .security import is_loopback
     from .server_log import log_config
     from .specs import build_spec
+
+    started.ready()
 
     # configured now, not in uvicorn.run: what the lab logs while it sets up (the demo job queued) shows too
     logging.config.dictConfig(log_config(args.log_level))
@@ -268,7 +270,8 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv=None) -> int:
+def main(argv=None, own_process: bool = False) -> int:
+    """`dfsph ARGV…`; `own_process`: this is the process's own command (`entry`), whose start may hold its collector."""
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["bench"]:  # the benchmark suites have their own arguments: `dfsph bench SUITE …` is `python -m benchmarks SUITE …`
         # found through the entry point the benchmarks package declares (pyproject.toml), so server/ never imports it
@@ -284,18 +287,38 @@ def main(argv=None) -> int:
         init_warp(verbose=False)  # as `run` and `serve`: Warp's start-up quiet (the suites print their own lines)
         return bench(argv[1:])
     args = build_parser().parse_args(argv)
-    from .warp_log import init_warp, set_warp_verbose
+    from .start import Start
 
-    if args.command in ("run", "serve"):  # `scenes` never starts Warp: no need to pay for its start-up
-        init_warp(args.verbose)
-    else:
+    if args.command in ("run", "serve"):
+        # Warp starts (the CUDA driver's initialisation, native code) while the command imports what it needs
+        started = Start(args.verbose, hold_gc=own_process and args.command == "run")
+    else:  # `scenes` never starts Warp: no need to pay for its start-up
+        from .warp_log import set_warp_verbose
+
         set_warp_verbose(args.verbose)
+        started = Start(warp=False)
+    from solver.errors import SolverError
+
     try:
-        return args.func(args)
+        return args.func(args, started)
     except SolverError as e:
         print(f"dfsph: {e}", file=sys.stderr)
         return 2
 
 
+def entry() -> None:
+    """The `dfsph` command of this process (its console script, `python -m server.cli`). After `run` the process ends
+    at once, its files written and its output flushed: the interpreter's teardown of Warp's, numpy's and pydantic's
+    modules took 0.4 s of CPU time at the end of every run (docs/solver.md, "Start-up"), and a run leaves nothing
+    for it to do."""
+    argv = sys.argv[1:]
+    code = main(argv, own_process=True)
+    if argv[:1] == ["run"]:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

@@ -1,4 +1,4 @@
-"""A job's results as files: series (JSON/CSV), particle snapshots (NPZ, VTK, PLY via meshio), all in a ZIP.
+"""A job's results as files: series (JSON/CSV), particle snapshots (NPZ, VTK, PLY: `particle_mesh`), all in a ZIP.
 
 Every function returns bytes; the only paths touched are built from the integer job id and step
 (`Store.job_dir`, `results.snapshot_path`) and a temporary folder inside the data directory, so an
@@ -14,10 +14,8 @@ import tempfile
 import zipfile
 from pathlib import Path
 
-import meshio
-import numpy as np
-
 from . import results
+from .particle_mesh import write_mesh
 from .store import StorageError, Store
 
 FORMATS = ("json", "csv", "npz", "vtk", "ply", "zip")
@@ -61,29 +59,9 @@ def snapshot_npz(job_dir: Path, step: int | None) -> bytes:
     return results.snapshot_path(job_dir, _pick_step(job_dir, step)).read_bytes()
 
 
-def _mesh(snap: dict[str, np.ndarray], vector_velocity: bool) -> meshio.Mesh:
-    x = snap["x"].astype(np.float32)
-    data = {"id": snap["id"].astype(np.int32), "rho": snap["rho"].astype(np.float32)}
-    if "p" in snap:  # pressure [Pa] (snapshots written before it was exported have none)
-        data["pressure"] = snap["p"].astype(np.float32)
-    v = snap["v"].astype(np.float32)
-    if vector_velocity:
-        data["velocity"] = v
-    else:  # PLY properties are scalars
-        data |= {"vx": v[:, 0].copy(), "vy": v[:, 1].copy(), "vz": v[:, 2].copy()}
-    # VTK needs vertex cells for ParaView to draw the points; a PLY of bare vertices is a point cloud already
-    cells = [("vertex", np.arange(len(x), dtype=np.int64).reshape(-1, 1))] if vector_velocity else []
-    return meshio.Mesh(x, cells, point_data=data)
-
-
 def snapshot_mesh_bytes(store: Store, job_dir: Path, step: int | None, fmt: str) -> bytes:
     snap, _ = results.load_snapshot(job_dir, _pick_step(job_dir, step))
     return _mesh_bytes(store, snap, fmt)
-
-
-def write_mesh(snap: dict, path: Path, fmt: str) -> None:
-    """One snapshot as a binary VTK (ParaView) or PLY point cloud at `path`."""
-    meshio.write(path, _mesh(snap, vector_velocity=(fmt == "vtk")), file_format=fmt, binary=True)
 
 
 def _mesh_bytes(store: Store, snap: dict, fmt: str) -> bytes:

@@ -9,15 +9,17 @@ import json
 import os
 import shutil
 import tempfile
+import time
 from pathlib import Path
 
 from solver import JobSpec, Simulation
 from solver.errors import SimulationFailed
 
 from . import results
-from .export import write_mesh
 
 SNAPSHOT_FORMATS = ("npz", "vtk", "ply")
+# steps per `Simulation.advance` call: on CUDA each step's stats are read behind the next step, not between them
+BATCH = 50
 
 
 def write_series_csv(path: Path, rows: list[dict]) -> None:
@@ -35,6 +37,11 @@ class SnapshotWriter:
     def __init__(self, directory: Path, formats: tuple[str, ...]):
         self.dir = Path(directory)
         self.formats = formats
+        self.write_mesh = None
+        if set(formats) - {"npz"}:  # meshio only where a VTK or PLY file is asked for
+            from .particle_mesh import write_mesh
+
+            self.write_mesh = write_mesh
         self.written: list[tuple[int, float]] = []  # (step, simulated time)
 
     def write(self, sim: Simulation) -> None:
@@ -45,7 +52,7 @@ class SnapshotWriter:
             else:
                 path = results.snapshot_path(self.dir, step).with_suffix(f".{fmt}")
                 path.parent.mkdir(parents=True, exist_ok=True)
-                write_mesh(snap, path, fmt)
+                self.write_mesh(snap, path, fmt)
         self.written.append((step, sim.time))
 
     def write_series_index(self) -> None:
@@ -53,6 +60,43 @@ class SnapshotWriter:
         if "vtk" in self.formats and self.written:
             files = [{"name": f"step_{s:09d}.vtk", "time": t} for s, t in self.written]
             (self.dir / "snapshots" / "snapshots.vtk.series").write_text(json.dumps({"file-series-version": "1.0", "files": files}))
+
+
+def process_age() -> float | None:
+    """Seconds since this process started (Linux's /proc, to its 10 ms clock ticks); None where it cannot be read."""
+    try:
+        fields = Path("/proc/self/stat").read_text().rsplit(")", 1)[1].split()
+        uptime = float(Path("/proc/uptime").read_text().split()[0])
+        return uptime - int(fields[19]) / os.sysconf("SC_CLK_TCK")  # field 22 of stat: the start, in ticks since boot
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+class Clock:
+    """The run's wall time by stage (`summary.json`'s `wall_s`): each mark the seconds since the one before."""
+
+    def __init__(self):
+        self.seconds: dict[str, float | None] = {}
+        self._last = time.perf_counter()
+
+    def mark(self, stage: str, since_process: bool = False) -> None:
+        now = time.perf_counter()
+        self.seconds[stage] = now - self._last
+        self._last = now
+        if since_process:  # the whole start: interpreter, imports, Warp, set-up and this stage
+            self.seconds[f"process_to_{stage}"] = process_age()
+
+
+def batch_size(sim: Simulation, spec: JobSpec, done: int, snapshot_every: int) -> int:
+    """The steps of the next `Simulation.advance` call: the first step alone (its time is the start's), then at most
+    BATCH, none past the end or the next snapshot's step."""
+    n = spec.n_steps()
+    if n is None or done == 0:  # a time under adaptive Δt: each step's Δt follows the step before, the end met step by step
+        return 1
+    k = min(BATCH, n - done)
+    if snapshot_every:
+        k = min(k, snapshot_every - sim.step_index % snapshot_every)
+    return k
 
 
 def run_job(spec: JobSpec, device: str | None, out: Path, progress: bool = True, snapshot_every: int = 0,
@@ -65,7 +109,9 @@ def run_job(spec: JobSpec, device: str | None, out: Path, progress: bool = True,
     unknown = set(formats) - set(SNAPSHOT_FORMATS)
     if unknown:
         raise ValueError(f"unknown snapshot format(s) {', '.join(sorted(unknown))}; known: {', '.join(SNAPSHOT_FORMATS)}")
+    clock = Clock()
     sim = Simulation(spec, device=device, max_particles=max_particles)  # validates and checks memory before anything is written
+    clock.mark("setup")
     n = spec.n_steps()
     records, failure = [], None
     out = Path(out)
@@ -81,28 +127,35 @@ def run_job(spec: JobSpec, device: str | None, out: Path, progress: bool = True,
         try:
             while (n is not None and len(records) < n) or (n is None and sim.time < spec.time - 1e-12):
                 try:
-                    rec = sim.step()
+                    batch = sim.advance(batch_size(sim, spec, len(records), snapshot_every))
                 except SimulationFailed as e:
+                    records += e.records
                     failure = e
                     break
-                records.append(rec)
-                if snapshot_every and rec.step % snapshot_every == 0:
+                records += batch
+                if len(records) == len(batch):  # the first batch is the first step alone: its module loads and capture
+                    clock.mark("first_step", since_process=True)
+                if snapshot_every and sim.step_index % snapshot_every == 0:
                     snaps.write(sim)
                 if bar:
-                    bar.update(1)
+                    rec = batch[-1]
+                    bar.update(len(batch))
                     bar.set_postfix(ms=f"{rec.ms_total:.1f}", it=f"{rec.density_iterations}/{rec.divergence_iterations}")
         finally:
             if bar:
                 bar.close()
+        clock.mark("steps")
         if failure is None and sim.step_index > 0 and (not snaps.written or snaps.written[-1][0] != sim.step_index):
             snaps.write(sim)  # the last state, which a failed step would have left undefined
         snaps.write_series_index()
+        clock.mark("write")
         summary = sim.summary(records)
         summary["status"] = "failed" if failure else "done"
         if failure:
             summary["failure"] = {"reason": failure.reason, "step": failure.step}
         summary["snapshots"] = {"steps": [s for s, _ in snaps.written], "formats": list(formats)}
         summary["spec"] = spec.model_dump()
+        summary["wall_s"] = clock.seconds
         (tmp / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
         write_series_csv(tmp / "series.csv", [r.to_row() for r in records])
         out.mkdir(exist_ok=True)

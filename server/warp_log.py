@@ -67,3 +67,4 @@ def init_warp(verbose: bool = False) -> None:
             return
         with _native_stderr_without(CUDA_DRIVER_WARNING):
             wp.init()
+

@@ -63,25 +63,43 @@ class Timer:
         pass
 
 
+# Each kernel of a step by its name in `Kernels`, made from the `KernelSpec` (cached in its phase's module)
+KERNEL_BUILDERS = {
+    "density_alpha": lambda k: density.density_alpha(k, False),
+    "density_alpha_mask": lambda k: density.density_alpha(k, True),
+    "divergence_source": lambda k: pressure.source(k, False),
+    "density_source": lambda k: pressure.source(k, True),
+    "apply_pressure": pressure.apply_pressure,
+    "warm_start_kr": pressure.warm_start_kr,
+    "zero_kappa": pressure.zero_kappa,
+    "store_kappa": pressure.store_kappa,
+    "solver_condition": pressure.solver_condition,
+    "non_pressure": forces.non_pressure,
+    "integrate": motion.integrate,
+    "reorder": sort.reorder,
+    "reorder_back": sort.reorder_back,
+    "gather_stats": report.gather_stats,
+    "pressure_of": report.pressure_of,
+}
+
+
 class Kernels:
-    """Every kernel of one `KernelSpec`, by phase (each cached in its module: built once per feature set)."""
+    """Every kernel of one `KernelSpec`, by phase, each built at its first use: a run builds (and Warp hashes and
+    loads) only the kernels its settings launch, e.g. no fused mask pass without the splishsplash warm start."""
 
     def __init__(self, k: KernelSpec):
-        self.density_alpha = density.density_alpha(k, False)
-        self.density_alpha_mask = density.density_alpha(k, True)
-        self.divergence_source = pressure.source(k, False)
-        self.density_source = pressure.source(k, True)
-        self.apply_pressure = pressure.apply_pressure(k)
-        self.warm_start_kr = pressure.warm_start_kr(k)
-        self.zero_kappa = pressure.zero_kappa(k)
-        self.store_kappa = pressure.store_kappa(k)
-        self.solver_condition = pressure.solver_condition(k)
-        self.non_pressure = forces.non_pressure(k)
-        self.integrate = motion.integrate(k)
-        self.reorder = sort.reorder(k)
-        self.reorder_back = sort.reorder_back(k)
-        self.gather_stats = report.gather_stats(k)
-        self.pressure_of = report.pressure_of(k)
+        self.spec = k
+
+    def __getattr__(self, name: str):
+        build = KERNEL_BUILDERS.get(name)
+        if build is None:
+            raise AttributeError(name)
+        kernel = build(self.spec)
+        setattr(self, name, kernel)  # found as an attribute from now on
+        return kernel
+
+    def build_all(self) -> list:
+        return [getattr(self, name) for name in KERNEL_BUILDERS]
 
 
 class DFSPHSolver:
@@ -100,6 +118,11 @@ class DFSPHSolver:
                                        self.moving)
         # extra non-pressure terms a scene asks for, resolved here: none for the paper's scenes (no pass, no branch)
         self.extra_forces = [t for t in (SurfaceTension.of(model, self.spec, self._launch),) if t is not None]
+
+    def build_kernels(self) -> list:
+        """Every kernel this solver may launch, built now (a step builds each at its first launch): for compiling them
+        all at once, in parallel (`wp.force_load`), before a first step."""
+        return self.kernels.build_all() + self.nk.build_all()
 
     def _launch(self, kernel, state, **args):
         launch(kernel, state.capacity, self.device, self.block_dim, **args)

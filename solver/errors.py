@@ -20,3 +20,4 @@ class SimulationFailed(SolverError):
         super().__init__(f"simulation failed at step {step}: {reason}")
         self.reason = reason
         self.step = step
+        self.records: list = []  # `Simulation.advance`: the records of the batch's steps before the failing one

@@ -34,3 +34,19 @@ def launch(kernel, dim, device: str, block_dim: int = 256, **args) -> None:
 
 def launch_tiled(kernel, dim, device: str, block_dim: int, **args) -> None:
     wp.launch_tiled(kernel, dim=dim, inputs=_ordered(kernel, args), device=device, block_dim=block_dim)
+
+
+class BuiltOnUse(dict):
+    """Kernels by name, each made by its builder at its first lookup: a run builds (and Warp hashes and loads) only
+    the kernels it launches."""
+
+    def __init__(self, **builders):
+        super().__init__()
+        self._builders = builders
+
+    def __missing__(self, name: str):
+        kernel = self[name] = self._builders[name]()
+        return kernel
+
+    def build_all(self) -> list:
+        return [self[name] for name in self._builders]

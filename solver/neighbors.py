@@ -32,6 +32,7 @@ import warp as wp
 
 from .config import CodeGen
 from .curves import KEY_FUNCS, curve_params, key_table, keys_numpy
+from .launch import BuiltOnUse
 from .stats import Counters
 
 
@@ -441,20 +442,23 @@ def make_neighbor_kernels(dtype, curve: str, table: bool = False, perm: bool = F
     lost, NC, cell_span = F["lost"], F["NC"], F["cell_span"]
     NONFINITE_X = Counters.NONFINITE_X
 
-    @cg.kernel
-    def sort_tick(
-        # In:
-        every: int,
-        # Out:
-        state: wp.array(dtype=wp.int32),  # [0]: the step counter (the random curve's seed), advanced
-        cond: wp.array(dtype=wp.int32),  # [0]: sort the data this step
-    ):
-        s = state[0]
-        go = int(0)
-        if s % every == 0:
-            go = 1
-        cond[0] = go
-        state[0] = s + 1
+    def make_sort_tick():
+        @cg.kernel
+        def sort_tick(
+            # In:
+            every: int,
+            # Out:
+            state: wp.array(dtype=wp.int32),  # [0]: the step counter (the random curve's seed), advanced
+            cond: wp.array(dtype=wp.int32),  # [0]: sort the data this step
+        ):
+            s = state[0]
+            go = int(0)
+            if s % every == 0:
+                go = 1
+            cond[0] = go
+            state[0] = s + 1
+
+        return sort_tick
 
     def make_assign(shuffle: bool):
         @cg.kernel
@@ -491,22 +495,25 @@ def make_neighbor_kernels(dtype, curve: str, table: bool = False, perm: bool = F
 
         return assign_cells
 
-    @cg.kernel
-    def scatter_perm(
-        # Data in:
-        keys: wp.array(dtype=wp.int32),
-        rank: wp.array(dtype=wp.int32),
-        cell_start: wp.array(dtype=wp.int32),
-        # In:
-        n_keys: int,
-        # Out:
-        perm: wp.array(dtype=wp.int32),
-        n_active: wp.array(dtype=wp.int32),
-    ):
-        i = wp.tid()
-        perm[cell_start[keys[i]] + rank[i]] = i
-        if i == 0:
-            n_active[1] = cell_start[n_keys]  # particles inside the domain
+    def make_scatter_perm():
+        @cg.kernel
+        def scatter_perm(
+            # Data in:
+            keys: wp.array(dtype=wp.int32),
+            rank: wp.array(dtype=wp.int32),
+            cell_start: wp.array(dtype=wp.int32),
+            # In:
+            n_keys: int,
+            # Out:
+            perm: wp.array(dtype=wp.int32),
+            n_active: wp.array(dtype=wp.int32),
+        ):
+            i = wp.tid()
+            perm[cell_start[keys[i]] + rank[i]] = i
+            if i == 0:
+                n_active[1] = cell_start[n_keys]  # particles inside the domain
+
+        return scatter_perm
 
     def make_build(fluid: bool):
         src_t = xvec if fluid else vec3
@@ -589,7 +596,8 @@ def make_neighbor_kernels(dtype, curve: str, table: bool = False, perm: bool = F
 
         return build_lists
 
-    kernels = dict(sort_tick=sort_tick, assign_cells=make_assign(False), assign_random=make_assign(True),
-                   scatter_perm=scatter_perm, build_fluid=make_build(True), build_boundary=make_build(False))
+    # each built at its first lookup: no sort schedule's tick without sort_every > 1, no shuffle without the random curve
+    kernels = BuiltOnUse(sort_tick=make_sort_tick, assign_cells=lambda: make_assign(False), assign_random=lambda: make_assign(True),
+                         scatter_perm=make_scatter_perm, build_fluid=lambda: make_build(True), build_boundary=lambda: make_build(False))
     _CACHE[key] = kernels
     return kernels

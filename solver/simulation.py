@@ -341,19 +341,31 @@ class Simulation:
         idle for the host's turn (~0.1 ms a step on the 288 k dam break, H100: this gains ~1 %). Here the
         stats of step k are copied to pinned host memory behind step k and read after step k + 1 is
         launched. Records and failures are the same as `step()`'s, in order, except that a failure
-        of step k is raised with step k + 1 already run (its record is dropped). Live parameter
-        changes take effect at the next batch. Without the graph it is `n` calls of `step()`.
+        of step k is raised with step k + 1 already run (its record is dropped); the failure carries
+        the batch's records before step k (`SimulationFailed.records`). Live parameter changes take
+        effect at the next batch. Without the graph it is `n` calls of `step()`.
         """
+        recs: list[StepRecord] = []
+        try:
+            self._advance(n, recs)
+        except SimulationFailed as e:
+            e.records = recs
+            raise
+        return recs
+
+    def _advance(self, n: int, recs: list) -> None:
         p, dt, settling = self._next_step_settings()
         if not self._use_graph(p) or p.adaptive_dt or n < 2 or self.bodies is not None:
             # moving solids: each step's poses follow the step before (a body's from its force), so no step runs ahead
-            return [self.step() for _ in range(n)]
+            for _ in range(n):
+                recs.append(self.step())
+            return
         dev, stats = self.device, self.data.stats
         host = self._host_stats = getattr(self, "_host_stats", None) or [
             wp.empty(stats.shape, dtype=stats.dtype, device="cpu", pinned=True) for _ in range(2)]
         ev = self._pipe_events = getattr(self, "_pipe_events", None) or [
             [wp.Event(dev, enable_timing=True) for _ in range(3)] for _ in range(2)]
-        recs, pending, t = [], None, self.time
+        pending, t = None, self.time
 
         def finish(launched):
             buf, pdt, pset, e = launched
@@ -378,7 +390,6 @@ class Simulation:
             t += dt
         if pending is not None:
             finish(pending)
-        return recs
 
     def _record(self, st, dt: float, settling: bool, total: float, by_phase: dict) -> StepRecord:
         self.step_index += 1

@@ -1,0 +1,48 @@
+"""`dfsph run`'s start: it imports what its command needs and nothing of the server, starts Warp once, and builds
+and loads only the kernels the scene launches (issue 29: the run's start-up is part of its wall time)."""
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+PROBE = Path(__file__).resolve().parent / "run_probe.py"
+# what serving, viewing, plotting, Ray or the test tools import: a run needs none of it
+SERVER_ONLY = ("fastapi", "starlette", "uvicorn", "viser", "ray", "matplotlib", "httpx", "trimesh", "sqlite3", "websockets")
+UNIQUE = re.compile(r"_[0-9a-f]{8}$")  # the name Warp gives a kernel's own module (solver/config.py: module="unique")
+
+
+def probe(tmp_path, *args) -> dict:
+    report = tmp_path / "report.json"
+    p = subprocess.run([sys.executable, str(PROBE), str(report), *args], capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr
+    return json.loads(report.read_text())
+
+
+def top_level(modules) -> set[str]:
+    return {m.split(".")[0] for m in modules}
+
+
+def test_run_imports_no_server_part_starts_warp_once_and_builds_only_what_it_launches(tmp_path):
+    r = probe(tmp_path, "run", "dam_break_small", "--steps", "2", "--device", "cpu", "--out", str(tmp_path / "run"),
+              "--quiet", "--format", "npz")
+    found = top_level(r["modules"])
+    assert not found & set(SERVER_ONLY), sorted(found & set(SERVER_ONLY))
+    assert "meshio" not in found  # NPZ only: meshio is for VTK and PLY
+    assert not any(m.startswith(("server.app", "server.store", "server.jobs", "server.viewer")) for m in r["modules"])
+    assert r["runtimes"] == 1
+    kernels = {name: loaded for name, loaded in r["warp_modules"].items() if UNIQUE.search(name)}
+    assert len(kernels) >= 15  # the step's kernels: the probe sees them
+    # every kernel the run built it launched: none of a feature it does not use (the random curve's shuffle, the sort
+    # schedule's tick, the fused mask of the splishsplash warm start, the warm start's zeroing when it is on)
+    assert all(kernels.values()), sorted(name for name, loaded in kernels.items() if not loaded)
+    # a box tank and a box of fluid: no mesh or primitive query kernel is loaded
+    assert not r["warp_modules"].get("solver.geometry.query", False)
+
+
+def test_a_vtk_run_imports_meshio_and_still_no_server_part(tmp_path):
+    r = probe(tmp_path, "run", "dam_break_small", "--steps", "1", "--device", "cpu", "--out", str(tmp_path / "run"), "--quiet")
+    found = top_level(r["modules"])
+    assert "meshio" in found and not found & set(SERVER_ONLY), sorted(found & set(SERVER_ONLY))
+    assert (tmp_path / "run" / "snapshots" / "step_000000001.vtk").is_file()

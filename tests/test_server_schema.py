@@ -27,6 +27,11 @@ from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 from hypothesis.strategies._internal import lazy as _hypothesis_lazy
 
+try:  # schemathesis' xdist hook imports it at the session's end, while the app's jobs may build (parse) kernels
+    import schemathesis.reporting.allure  # noqa: F401
+except ImportError:  # no allure here: parsed (and its rewrite cached) all the same
+    pass
+
 _describe = _hypothesis_lazy.get_pretty_function_description
 
 

@@ -86,7 +86,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("scene")
     ap.add_argument("out")
-    ap.add_argument("--obstacle", type=int, default=1, help="index of the measured body among the scene's RigidBodies")
+    ap.add_argument("--obstacle", type=int, default=1, help="index of the measured body among the scene's RigidBodies "
+                    "(-1: none, no force is rebuilt: a scene whose particle count changes, an emitter's)")
     ap.add_argument("--steps", type=int, required=True)
     ap.add_argument("--snapshot-steps", default="", help="comma-separated steps after which the positions are saved")
     ap.add_argument("--momentum", action="store_true", help="also rebuild every body's force and the fluid's momentum")
@@ -151,7 +152,9 @@ def main(argv: list[str] | None = None) -> int:
         prho2 = field(fm, "p / rho^2", n) / dt**2
         pvrho2 = field(fm, "p_v / rho^2", n) / dt
         x_prev, v_prev, id_prev = ctx["x"], ctx["v"], ctx["id"]
-        if not np.array_equal(ids, id_prev[:n]):  # re-sorted during the step: the start state in this order
+        if a.obstacle < 0:  # nothing rebuilt from the step's start state
+            x_start, v_start = field(fm, "position", n), field(fm, "velocity", n)
+        elif not np.array_equal(ids, id_prev[:n]):  # re-sorted during the step: the start state in this order
             where = np.empty(int(id_prev.max()) + 1, np.int64)
             where[id_prev] = np.arange(len(id_prev))
             x_start, v_start = x_prev[where[ids]], v_prev[where[ids]]
@@ -161,8 +164,9 @@ def main(argv: list[str] | None = None) -> int:
         rec["time"].append(float(ctx["tm"].getTime()))
         rec["front"].append(float(x[:, 0].max()))
         rec["front_p99"].append(float(np.quantile(x[:, 0], 0.99)))
-        rec["f_density"].append(force_on(a.obstacle, x_start, prho2))
-        rec["f_divergence"].append(force_on(a.obstacle, x_start, pvrho2))
+        if a.obstacle >= 0:
+            rec["f_density"].append(force_on(a.obstacle, x_start, prho2))
+            rec["f_divergence"].append(force_on(a.obstacle, x_start, pvrho2))
         rec["it_density"].append(int(ts.getValueUInt(ts.SOLVER_ITERATIONS)))
         rec["it_divergence"].append(int(ts.getValueUInt(ts.SOLVER_ITERATIONS_V)))
         rec["active"].append(n)
@@ -194,11 +198,11 @@ def main(argv: list[str] | None = None) -> int:
     out["method"] = ctx["method"]
     out["fluid_particles"] = int(fm.numActiveParticles())
     out["boundary_particles"] = np.array([len(p) if p is not None else 0 for p in ctx["bpos"]], np.int64)
-    out["boundary_bounds"] = np.array([[p.min(0), p.max(0)] if p is not None else np.full((2, 3), np.nan) for p in ctx["bpos"]])
+    out["boundary_bounds"] = np.array([[p.min(0), p.max(0)] if p is not None and len(p) else np.full((2, 3), np.nan) for p in ctx["bpos"]])
     out["x_initial"] = ctx["x_initial"]
     if "rho_initial" in ctx:  # in x_initial's order: position0 is held in the particles' order, as the density is
         out["rho_initial"] = ctx["rho_initial"]
-    if ctx["bpos"][a.obstacle] is not None:
+    if a.obstacle >= 0 and ctx["bpos"][a.obstacle] is not None:
         out["obstacle_points"] = ctx["bpos"][a.obstacle].astype(np.float32)
         out["container_points"] = ctx["bpos"][0].astype(np.float32)
     out["x_final"] = field(fm, "position", int(fm.numActiveParticles())).astype(np.float32)

@@ -147,3 +147,19 @@ def test_an_emitter_only_scene_with_jeske_surface_tension_runs_with_akincis_and_
     assert spec.scene.open_domain and spec.scene.fluids == []
     assert spec.scene.emitter_recycle.lo == (-1, -1, -1)
     assert emitters.slots(spec) < 100000  # what 0.05 s emits, not maxEmitterParticles
+
+
+def test_a_resumed_run_carries_on_emitting_where_it_stopped():
+    e = {"position": [0.1, 0.3, 0.3], "width": 3, "height": 3, "speed": 1.0, "end": 0.23}
+    spec = job(e, time=0.3)
+    whole, _ = run(spec)
+    first = Simulation(spec, device="cpu")
+    for _ in range(27):
+        first.step()
+    ck = first.checkpoint()
+    assert ck["emitters"]["emitted"] == [27]  # 3 layers (0, 0.05, 0.1 s) before 0.135 s
+    resumed = Simulation(spec, device="cpu", checkpoint=ck)
+    assert resumed.capacity == whole.capacity
+    records = [resumed.step() for _ in range(spec.n_steps() - 27)]
+    assert resumed.emitters.total == whole.emitters.total == 45 and records[-1].fluid == 45
+    assert np.allclose(np.sort(resumed.snapshot()["x"][:, 0]), np.sort(whole.snapshot()["x"][:, 0]), atol=1e-5)

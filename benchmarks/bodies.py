@@ -161,45 +161,47 @@ def roll_period(spec: dict, s: dict, ctx: Context) -> list[Metric]:
 
 
 def momentum_budget(spec: dict, s: dict, ctx: Context) -> list[Metric]:
-    """Fluid and bodies together against the impulses from outside: gravity, the container's push on the fluid (the
-    reaction of the force measured on it, `measure_container`) and the contacts of bodies with still solids. The
-    residual P(t) − P(0) − I(t), checked every `every` steps, as its largest share of the largest momentum reached per
-    axis; the put-backs of fluid behind declared surfaces, which change momentum unmeasured, counted beside it."""
+    """Fluid and bodies together against the impulses from outside: gravity, the container's (the reaction of the force
+    measured on it, `measure_container`: its pressure push and its put-backs of fluid, solver/containment.py), the
+    contacts of bodies with still solids, their moorings, and what a body's step gives beyond its force (the added-mass
+    term, `RigidBody.unforced_impulse`). The residual P(t) − P(0) − I(t), checked every `every` steps, as its largest
+    share of the largest momentum reached per axis; each impulse's own share beside it."""
     name = s["body"]
     sim = Simulation(job(spec), device=ctx.device)
     g = np.asarray(sim.model.gravity)
     m = sim.model.mass
-    body = next(b for b in sim.bodies.solids if b.name == name).body
+    bodies = sim.bodies
+    body = next(b for b in bodies.solids if b.name == name).body
 
     def momentum():
-        return m * sim.snapshot()["v"].astype(np.float64).sum(0) + body.mass * body.v
+        return m * sim.snapshot()["v"].astype(np.float64).sum(0) + sum(b.body.mass * b.body.v for b in bodies.solids if b.body is not None)
 
-    p0, impulse = momentum(), np.zeros(3)
-    residual, reached, put_back, clean = [], [], 0, 0  # clean: the checks before the first put-back
+    p0, walls, weight = momentum(), np.zeros(3), np.zeros(3)
+    mass_bodies = sum(b.body.mass for b in bodies.solids if b.body is not None)
+    residual, reached, put_back = [], [], 0
     try:
         while sim.time < s["t_end"] - 1e-9:
             r = sim.step()
-            impulse += r.dt * ((r.fluid * m + body.mass) * g - np.asarray(r.forces["container"]))
+            weight += r.dt * (r.fluid * m + mass_bodies) * g
+            walls -= r.dt * np.asarray(r.forces["container"])
             put_back += r.past_walls + r.inside_solids
             if r.step % s["every"] == 0:
                 p = momentum() - p0
-                residual.append(p - impulse - sim.bodies.contact_impulse)
+                other = bodies.contact_impulse + bodies.mooring_impulse + bodies.unforced_impulse
+                residual.append(p - weight - walls - other)
                 reached.append(np.abs(p))
-                clean += put_back == 0
     except SimulationFailed as e:
         return _failed(e)
-    residual, reached = np.abs(np.array(residual)), np.array(reached).max(0)
-    worst = residual.max(0) / np.maximum(reached, 1e-30)
-    out = []
-    if clean:  # before any fluid was put back behind a declared surface (which changes momentum unmeasured)
-        early = residual[:clean].max(0) / np.maximum(reached, 1e-30)
-        out += [("residual_x_over_max_momentum_before_put_backs", float(early[0]), "", "lower"),
-                ("residual_y_over_max_momentum_before_put_backs", float(early[1]), "", "lower"),
-                ("last_check_before_put_backs", clean * s["every"] * spec["params"]["dt"], "s", "")]
-    return out + [("residual_x_over_max_momentum", float(worst[0]), "", "lower"), ("residual_y_over_max_momentum", float(worst[1]), "", "lower"),
-            ("max_momentum_x", float(reached[0]), "N s", ""), ("max_momentum_y", float(reached[1]), "N s", ""),
-            ("body_travel_x", float(body.x[0] - sim.bodies.solids[0].c0[0]), "m", ""), ("put_backs", put_back, "", ""),
-            ("lost", r.lost, "particles", ""), ("failed", 0, "", "lower")]
+    residual, reached = np.abs(np.array(residual)), np.maximum(np.array(reached).max(0), 1e-30)
+    worst = residual.max(0) / reached
+    share = {"contacts": bodies.contact_impulse, "unforced": bodies.unforced_impulse, "walls": walls}
+    out = [("residual_x_over_max_momentum", float(worst[0]), "", "lower"), ("residual_y_over_max_momentum", float(worst[1]), "", "lower"),
+           ("max_momentum_x", float(reached[0]), "N s", ""), ("max_momentum_y", float(reached[1]), "N s", "")]
+    for label, j in share.items():
+        out += [(f"{label}_impulse_x_over_max_momentum", float(abs(j[0]) / reached[0]), "", ""),
+                (f"{label}_impulse_y_over_max_momentum", float(abs(j[1]) / reached[1]), "", "")]
+    return out + [("body_travel_x", float(body.x[0] - bodies.solids[0].c0[0]), "m", ""), ("put_backs", put_back, "", ""),
+                  ("lost", r.lost, "particles", ""), ("failed", 0, "", "lower")]
 
 
 def moving_cost(spec: dict, s: dict, ctx: Context) -> list[Metric]:

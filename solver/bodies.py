@@ -93,6 +93,12 @@ class Bodies:
             self.solids.append(ms)
         self.time = 0.0
         self.contact_impulse = np.zeros(3)  # Σ of the impulses the still solids (container included) gave the bodies [N s]
+        self.mooring_impulse = np.zeros(3)  # Σ Δt × the moorings' pull on the bodies [N s]
+
+    @property
+    def unforced_impulse(self) -> np.ndarray:
+        """Σ over the bodies of the momentum their steps gave beyond the force (`RigidBody.unforced_impulse`) [N s]."""
+        return sum((s.body.unforced_impulse for s in self.solids if s.body is not None), np.zeros(3))
 
     @property
     def dynamic(self) -> bool:
@@ -136,6 +142,7 @@ class Bodies:
                 fm, at = self._mooring(s, line)
                 f += fm
                 tau += np.cross(at - b.x, fm)
+                self.mooring_impulse += dt * fm
             b.step(f, tau, dt)
         self._contacts()
 

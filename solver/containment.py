@@ -12,7 +12,10 @@ its new one is traced against the triangles, and a crossing stops it at the face
 box, cylinder) are tested at the end position, with their signed distance.
 
 Each step counts the put-backs (`past_walls`, `inside_solids`) and the deepest position beyond a surface before the
-put-back (`penetration`, in metres): docs/algorithm.md, "Declared surfaces".
+put-back (`penetration`, in metres): docs/algorithm.md, "Declared surfaces". A put-back is a momentum exchange with the
+surface: m Δv/Δt of each one goes, reversed, into the force (and torque) of the solid whose surface made it, where that
+solid is measured, beside the pressure's push; so a moving body feels it and the container's force is the whole impulse
+it gives the fluid.
 """
 
 # no `from __future__ import annotations`: Warp evaluates the kernels' annotations from the closure
@@ -23,7 +26,7 @@ import numpy as np
 import warp as wp
 
 from .neighbors import make_layout_funcs, make_nb_funcs
-from .phases.basis import PARTIALS
+from .phases.basis import FORCE_SLOTS, PARTIALS
 from .stats import Counters
 
 # a put-back lands this many spacings inside the fluid's side of the surface: far above fp32 rounding at scene scales
@@ -50,13 +53,18 @@ class Barriers:
     reach: float  # [m]: a mesh's inside test looks this far from its surface (one support radius)
     analytic_body: np.ndarray | None = None  # (k,) each analytic row's moving solid (-1: still); None: nothing moves
     mesh_body: np.ndarray | None = None  # (len(meshes),) likewise for the meshes
+    wall_slot: int = -1  # the container's force slot (-1: not measured)
+    analytic_slot: np.ndarray | None = None  # (k,) each analytic row's force slot (-1: not measured)
+    mesh_slot: np.ndarray | None = None  # (len(meshes),) likewise for the meshes
 
     @staticmethod
-    def of(solids, spacing: float, h: float, device: str) -> "Barriers":
-        """From the setup's solids (the container first, as `scenes.build` orders them)."""
+    def of(solids, spacing: float, h: float, device: str, slots=None) -> "Barriers":
+        """From the setup's solids (the container first, as `scenes.build` orders them); `slots`: each one's force slot
+        (-1: not measured; None: none is)."""
         from .geometry import Box, Cylinder, MeshShape, Sphere
 
         container, rest = solids[0], solids[1:]
+        slots = [-1] * len(solids) if slots is None else list(slots)
         moving = [s for s in solids if getattr(s, "motion", None) is not None or getattr(s, "body", None) is not None]
 
         def body_of(s):
@@ -64,6 +72,7 @@ class Barriers:
 
         shape = container.shape
         rows_body, mesh_body = [], [-1] * (0 if isinstance(shape, Box) else 1)
+        rows_slot, mesh_slot = [], [] if isinstance(shape, Box) else [slots[0]]
         box_container = isinstance(shape, Box) and container.kind != "open"  # an open domain keeps nothing in
         meshes = []
         if isinstance(shape, Box):
@@ -72,12 +81,14 @@ class Barriers:
             lo, hi = shape.bounds()
             meshes.append((shape.query(device), True))
         rows = []
-        for s in rest:
+        for s, slot in zip(rest, slots[1:]):
             sh = s.shape
             if isinstance(sh, MeshShape):
                 mesh_body.append(body_of(s))
+                mesh_slot.append(slot)
             else:
                 rows_body.append(body_of(s))
+                rows_slot.append(slot)
             if isinstance(sh, Sphere):
                 rows.append([SPHERE, *sh.center, sh.radius, 0.0, 0.0, 0])
             elif isinstance(sh, Box):
@@ -89,7 +100,8 @@ class Barriers:
         analytic = np.asarray(rows, dtype=np.float64).reshape(-1, 8)
         return Barriers(box_container, tuple(float(v) for v in lo), tuple(float(v) for v in hi), analytic, meshes,
                         INSET * spacing, h, np.asarray(rows_body, dtype=np.int32) if moving else None,
-                        np.asarray(mesh_body, dtype=np.int32) if moving else None)
+                        np.asarray(mesh_body, dtype=np.int32) if moving else None, slots[0] if box_container else -1,
+                        np.asarray(rows_slot, dtype=np.int32), np.asarray(mesh_slot, dtype=np.int32))
 
 
 _KERNELS: dict = {}
@@ -103,7 +115,7 @@ def make_contain_kernel(dtype, layout: str, features, cg, box_container: bool, n
         return _KERNELS[key]
     vec3 = wp.types.vector(3, dtype)
     xvec, vvec, L = make_layout_funcs(dtype, layout)
-    pos, with_pos, vel, with_vel = L["pos"], L["with_pos"], L["vel"], L["with_vel"]
+    pos, with_pos, vel, with_vel, mass_of = L["pos"], L["with_pos"], L["vel"], L["with_vel"], L["mass_of"]
     N = make_nb_funcs(dtype, features.curve, features.table, features.perm, features.cells, cg.row_ranges, features.bcells,
                       features.bshared)
     S, lost = N["S"], N["lost"]
@@ -117,6 +129,16 @@ def make_contain_kernel(dtype, layout: str, features, cg, box_container: bool, n
         if vn * sign > zero:
             return v - vn * n
         return v
+
+    @wp.func
+    def give_back(force: wp.array(dtype=wp.vec3d), slot: int, i: int, p: vec3, dv: vec3, m_over_dt: dtype):
+        # the reaction of a put-back's impulse m Δv on the solid whose surface made it: a force over the step, and its
+        # moment about the origin (the impulse acts along the surface's normal through the put-back position)
+        if slot >= 0:
+            f = wp.vec3d(-dv * m_over_dt)
+            k = i % FORCE_SLOTS
+            wp.atomic_add(force, 2 * slot * FORCE_SLOTS + k, f)
+            wp.atomic_add(force, (2 * slot + 1) * FORCE_SLOTS + k, wp.cross(wp.vec3d(p), f))
 
     @wp.func
     def out_of_analytic(p: vec3, kind: int, c: vec3, e: vec3, axis: int):
@@ -186,6 +208,10 @@ def make_contain_kernel(dtype, layout: str, features, cg, box_container: bool, n
         n_meshes: int,
         inset: dtype,
         reach: float,
+        mass: dtype,
+        wall_slot: int,  # the container's force slot (-1: not measured)
+        analytic_slot: wp.array(dtype=wp.int32),  # each analytic row's force slot (-1: not measured)
+        mesh_slot: wp.array(dtype=wp.int32),  # each mesh's
         # moving solids (read only when `moving`): each row's and mesh's solid (-1: still), and the solids' poses
         analytic_body: wp.array(dtype=wp.int32),
         mesh_body: wp.array(dtype=wp.int32),
@@ -207,6 +233,7 @@ def make_contain_kernel(dtype, layout: str, features, cg, box_container: bool, n
         penetration: wp.array(dtype=wp.float32),  # partial maxima of the depth beyond a surface before its put-back [m]
         speed_front: wp.array(dtype=wp.float32),  # [PARTIALS + slot]: partial maxima of x after the put-back (the surge front)
         flags: wp.array(dtype=wp.int32),  # Counters.RETURNED: put-backs out of solids so far in the run
+        force: wp.array(dtype=wp.vec3d),  # per measured solid: partial forces and torques (phases/solid_force.py's layout)
     ):
         i = wp.tid()
         if i >= n_active[0]:
@@ -223,7 +250,9 @@ def make_contain_kernel(dtype, layout: str, features, cg, box_container: bool, n
         walls = int(0)
         solids = int(0)
         deepest = zero
+        m_over_dt = mass_of(xo, mass) / dt
         if wp.static(box_container):
+            v_in = vec3(vi[0], vi[1], vi[2])  # a copy: vi changes in place below
             for k in range(3):
                 lo = box_lo[k] + inset
                 hi = box_hi[k] - inset
@@ -237,6 +266,8 @@ def make_contain_kernel(dtype, layout: str, features, cg, box_container: bool, n
                     p[k] = hi
                     vi[k] = wp.min(vi[k], zero)
                     walls = 1
+            if walls > 0:
+                give_back(force, wall_slot, i, p, vi - v_in, m_over_dt)
         if wp.static(has_analytic):
             for s in range(n_analytic):
                 c = vec3(analytic[s, 1], analytic[s, 2], analytic[s, 3])
@@ -252,6 +283,7 @@ def make_contain_kernel(dtype, layout: str, features, cg, box_container: bool, n
                         pl, vl = to_local(p, vi, kb, bpos, brot, bvel, bomega, bc0)
                 depth, n = out_of_analytic(pl, kind, c, e, axis)
                 if depth > zero:
+                    v_in = vi
                     deepest = wp.max(deepest, depth)
                     pl = pl + n * (depth + inset)
                     vl = without_along(vl, n, -one)
@@ -265,6 +297,7 @@ def make_contain_kernel(dtype, layout: str, features, cg, box_container: bool, n
                     else:
                         p = pl
                         vi = vl
+                    give_back(force, analytic_slot[s], i, p, vi - v_in, m_over_dt)
         if wp.static(has_meshes):
             for s in range(n_meshes):
                 o = mesh_origin[s]
@@ -325,6 +358,8 @@ def make_contain_kernel(dtype, layout: str, features, cg, box_container: bool, n
                         else:
                             p = pw
                             vi = vw
+                if hit:
+                    give_back(force, mesh_slot[s], i, p, vi - vw, m_over_dt)
         wp.atomic_max(speed_front, PARTIALS + i % PARTIALS, wp.float32(p[0]))
         if walls + solids == 0:
             return
@@ -367,9 +402,13 @@ class Containment:
         self.mesh_ids = wp.array([q.mesh.id for q, _ in b.meshes] or [0], dtype=wp.uint64, device=device)
         self.mesh_origin = wp.array([q.origin for q, _ in b.meshes] or [(0.0, 0.0, 0.0)], dtype=wp.vec3d, device=device)
         self.mesh_inside = wp.array([int(inside) for _, inside in b.meshes] or [0], dtype=wp.int32, device=device)
+        self.analytic_slot = wp.array(b.analytic_slot if b.analytic_slot is not None and len(b.analytic_slot) else [-1], dtype=wp.int32,
+                                      device=device)
+        self.mesh_slot = wp.array(b.mesh_slot if b.mesh_slot is not None and len(b.mesh_slot) else [-1], dtype=wp.int32, device=device)
 
     def args(self) -> dict:
         b, T = self.barriers, self.dtype
         return dict(box_lo=self.box_lo, box_hi=self.box_hi, analytic=self.analytic, n_analytic=len(b.analytic),
                     meshes=self.mesh_ids, mesh_origin=self.mesh_origin, mesh_inside=self.mesh_inside, n_meshes=len(b.meshes),
-                    inset=T(b.inset), reach=float(b.reach), analytic_body=self.analytic_body, mesh_body=self.mesh_body, **self.poses)
+                    inset=T(b.inset), reach=float(b.reach), wall_slot=int(b.wall_slot), analytic_slot=self.analytic_slot,
+                    mesh_slot=self.mesh_slot, analytic_body=self.analytic_body, mesh_body=self.mesh_body, **self.poses)

@@ -217,7 +217,8 @@ class DFSPHSolver:
         """Put fluid found beyond a declared surface back (solver/containment.py): inside the container, out of every solid."""
         s, d, c = state, data, self.containment
         self._launch(c.kernel, s, n_active=s.n_active, nb=d.nb, dt=self.model.dtype(dt), x=s.x, v=s.v, counts=d.contained,
-                     penetration=d.penetration, speed_front=d.speed_front, flags=s.flags, **c.args())
+                     penetration=d.penetration, speed_front=d.speed_front, flags=s.flags, mass=self.model.dtype(self.model.mass),
+                     force=d.force, **c.args())
 
     def gather_stats(self, state, data) -> None:
         s, d = state, data

@@ -71,7 +71,8 @@ class Model:
         ktab = reference_tables() if backend.kernel_eval == "table" else np.zeros(1)
         self.ktab = wp.array(ktab, dtype=self.dtype, device=device)
         self._build_boundary(setup)
-        self.barriers = Barriers.of(setup.solids, d, self.h, device)  # the declared surfaces the fluid is kept behind
+        # the declared surfaces the fluid is kept behind, each put-back's reaction going to its solid's force slot
+        self.barriers = Barriers.of(setup.solids, d, self.h, device, [info.index for info in self.solids])
 
     def _build_boundary(self, s: Setup) -> None:
         dev = self.device

@@ -145,6 +145,9 @@ class RigidBody:
 
     def __post_init__(self):
         self.inv_inertia = np.linalg.inv(self.inertia)
+        # Σ over the steps of m Δv − Δt F: the momentum the step gave beyond the force, the added-mass term's
+        # m_a (a_{n−1} − a_n) Δt and a locked axis's hold [N s] (a momentum budget counts it)
+        self.unforced_impulse = np.zeros(3)
 
     @property
     def R(self) -> np.ndarray:
@@ -175,7 +178,9 @@ class RigidBody:
         a = (f + self.added_mass * self.a_prev) / (self.mass + self.added_mass)
         a = np.where(self.locked, 0.0, a)
         self.a_prev = a
-        self.v = np.where(self.locked, 0.0, self.v + dt * a)
+        v_new = np.where(self.locked, 0.0, self.v + dt * a)
+        self.unforced_impulse = self.unforced_impulse + self.mass * (v_new - self.v) - dt * f
+        self.v = v_new
         self.x = self.x + dt * self.v
         tau = np.asarray(torque, dtype=np.float64)
         if self.rotation == "fixed":

@@ -152,3 +152,29 @@ def test_a_mooring_holds_a_light_body_under_water():
     net = (1000.0 - 300.0) * 9.81 * 4 / 3 * np.pi * r**3
     assert y.max() < 0.4 - r
     assert abs(y[-1] - (0.16 + net / k)) < 0.03
+
+
+def test_fluid_and_bodies_keep_momentum_to_the_impulses_of_walls_solids_and_gravity():
+    # a dam break through a still obstacle into a loose box: every put-back of fluid at the walls, the obstacle and
+    # the box is a momentum exchange with that surface (solver/containment.py), so P(t) − P(0) is gravity's impulse, the
+    # reactions of the forces measured on the container and the obstacle, the contacts' and the bodies' unforced part
+    scene = tank([{"name": "post", "shape": {"type": "box", "lo": [0.3, 0.0, 0.0], "hi": [0.34, 0.06, 0.1]}},
+                  {"name": "box", "shape": {"type": "box", "lo": [0.45, 0.0, 0.05], "hi": [0.55, 0.1, 0.15]}, "body": {"density": 800.0}}],
+                 hi=(0.6, 0.4, 0.2), fluid_hi=(0.2, 0.25, 0.2), spacing=0.025, measure_container=True)
+    sim = Simulation({"scene": scene, "params": {"dt": 0.002}}, device="cpu")
+    m, g, bodies = sim.model.mass, np.asarray(sim.model.gravity), sim.bodies
+    ball = bodies.solids[0].body
+
+    def momentum():
+        return m * sim.snapshot()["v"].astype(np.float64).sum(0) + ball.mass * ball.v
+
+    p0, outside, reached, worst, put_backs = momentum(), np.zeros(3), np.zeros(3), np.zeros(3), 0
+    for _ in range(200):
+        r = sim.step()
+        outside += r.dt * ((r.fluid * m + ball.mass) * g - np.asarray(r.forces["container"]) - np.asarray(r.forces["post"]))
+        put_backs += r.past_walls + r.inside_solids
+        p = momentum() - p0
+        reached = np.maximum(reached, np.abs(p))
+        worst = np.maximum(worst, np.abs(p - outside - bodies.contact_impulse - bodies.unforced_impulse))
+    assert put_backs > 100 and r.lost == 0
+    assert np.all(worst[:2] < 0.01 * reached[:2]), (worst, reached)

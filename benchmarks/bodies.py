@@ -87,7 +87,11 @@ def floating_draft(spec: dict, s: dict, ctx: Context) -> list[Metric]:
 
 def released_sphere(spec: dict, s: dict, ctx: Context) -> list[Metric]:
     """A sphere released from rest when the settling ends: its mean vertical acceleration over the first `span` seconds
-    (the slope of its velocity) against (ρ_s − ρ0) g V / (m + ½ ρ0 V), the inviscid start with the added mass of a sphere."""
+    (the slope of its velocity) against (ρ_s − ρ0) g V / (m + ½ ρ0 V), the inviscid start with the added mass of a
+    sphere. Beside it the same slope over the first `early` seconds after the first step (the first step has no
+    reaction of the fluid yet: the force comes a step late), where the sphere is still slow, and the added-mass
+    coefficient each implies; and the share of the net force F = (ρs − ρ0) g V that a resistance D must take for the
+    span's slope with the early coefficient, a = (F − D) / (m + C_early ρ0 V)."""
     name = s["body"]
     solid = _solid(spec, name)
     settle = spec["scene"]["settle_time"]
@@ -100,12 +104,21 @@ def released_sphere(spec: dict, s: dict, ctx: Context) -> list[Metric]:
     t = np.array([r.time - r.dt for r in after])  # the pose is the step's start
     v = np.array([r.bodies[name]["v"][1] for r in after])
     slope = float(np.polyfit(t, v, 1)[0])
+    dt = after[0].dt
+    early = (t > t[0] + 0.5 * dt) & (t < t[0] + s.get("early", 0.02) - 1e-9)
+    slope_early = float(np.polyfit(t[early], v[early], 1)[0])
     expected = (rho_s - rho0) * (-G) / (rho_s + 0.5 * rho0)
-    # the added-mass coefficient that acceleration implies: a = (ρs − ρ0)(−g) / (ρs + C ρ0)
-    implied = ((rho_s - rho0) * (-G) / slope - rho_s) / rho0
+
+    def implied(a):  # the added-mass coefficient an acceleration implies: a = (ρs − ρ0)(−g) / (ρs + C ρ0)
+        return ((rho_s - rho0) * (-G) / a - rho_s) / rho0
+
+    c_early = implied(slope_early)
+    resistance = 1.0 - slope * (rho_s + c_early * rho0) / ((rho_s - rho0) * (-G))
     return [("acceleration", slope, "m/s²", ""), ("acceleration_expected", expected, "m/s²", ""),
-            ("acceleration_error", slope / expected - 1.0, "", "lower"), ("added_mass_coefficient_implied", implied, "", ""),
-            ("failed", 0, "", "lower")]
+            ("acceleration_error", slope / expected - 1.0, "", "lower"), ("added_mass_coefficient_implied", implied(slope), "", ""),
+            ("acceleration_early", slope_early, "m/s²", ""), ("acceleration_early_error", slope_early / expected - 1.0, "", "lower"),
+            ("added_mass_coefficient_early", c_early, "", ""), ("resistance_over_net_force", resistance, "", "lower"),
+            ("speed_at_span_end", float(abs(v[-1])), "m/s", ""), ("failed", 0, "", "lower")]
 
 
 def towed_drag(spec: dict, s: dict, ctx: Context) -> list[Metric]:
@@ -130,11 +143,15 @@ def towed_drag(spec: dict, s: dict, ctx: Context) -> list[Metric]:
 def roll_period(spec: dict, s: dict, ctx: Context) -> list[Metric]:
     """A floating box set rolling about z when the settling ends (its initial roll rate): the period of its roll angle
     (between up-crossings of zero) against the linear metacentric estimate 2π √(I_zz / (m g GM)), GM = B²/(12 T) − (H − T)/2
-    for a box of beam B, height H and draft T (no added inertia), and whether it comes back upright."""
+    for a box of beam B, height H and draft T, and whether it comes back upright. The estimate without the fluid's
+    added inertia, and with an estimate of it: strip theory over the length L, each section the half of an ellipse of
+    half-beam B/2 and depth T turning under a rigid lid (the low-frequency limit), whose added moment of inertia is half
+    the whole ellipse's π ρ0 ((B/2)² − T²)² / 8 per unit length (Newman, Marine Hydrodynamics, Table 4.2); and the added
+    inertia the measured period implies, (m g GM (T_roll/2π)² − I_zz) / I_zz."""
     name = s["body"]
     solid = _solid(spec, name)
     lo, hi = np.asarray(solid["shape"]["lo"]), np.asarray(solid["shape"]["hi"])
-    B, H = hi[0] - lo[0], hi[1] - lo[1]
+    B, H, L = hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]
     settle = spec["scene"]["settle_time"]
     try:
         sim, recs = _run(spec, ctx, s["t_end"])
@@ -144,6 +161,10 @@ def roll_period(spec: dict, s: dict, ctx: Context) -> list[Metric]:
     T = rho * H
     gm = B * B / (12 * T) - 0.5 * (H - T)
     estimate = 2 * math.pi * math.sqrt((B * B + H * H) / 12 / (G * gm))
+    mass = solid["body"]["density"] * B * H * L
+    inertia = mass * (B * B + H * H) / 12
+    added = math.pi * sim.rho0 * ((0.5 * B) ** 2 - T * T) ** 2 / 16 * L
+    estimate_added = 2 * math.pi * math.sqrt((inertia + added) / (mass * G * gm))
     after = [r for r in recs if r.time > settle + 1e-9]
     t = np.array([r.time - r.dt for r in after])
     q = np.array([r.bodies[name]["q"] for r in after])
@@ -151,12 +172,15 @@ def roll_period(spec: dict, s: dict, ctx: Context) -> list[Metric]:
     up = np.nonzero((angle[:-1] < 0) & (angle[1:] >= 0))[0]
     crossings = t[up] - angle[up] * (t[up + 1] - t[up]) / (angle[up + 1] - angle[up])
     late = angle[t > t[-1] - s.get("tail", 0.5)]
-    out = [("roll_period_linear_estimate", estimate, "s", ""), ("roll_amplitude_deg", float(np.degrees(np.abs(angle).max())), "deg", ""),
+    out = [("roll_period_linear_estimate", estimate, "s", ""), ("roll_period_estimate_with_added_inertia", estimate_added, "s", ""),
+           ("added_inertia_estimate_over_inertia", added / inertia, "", ""), ("roll_amplitude_deg", float(np.degrees(np.abs(angle).max())), "deg", ""),
            ("roll_late_amplitude_deg", float(np.degrees(np.abs(late).max())), "deg", ""),
            ("roll_periods_seen", max(0, len(crossings) - 1), "", ""), ("failed", 0, "", "lower")]
     if len(crossings) >= 2:  # a whole period seen
         period = float(np.mean(np.diff(crossings)))
-        out += [("roll_period", period, "s", ""), ("roll_period_over_estimate", period / estimate, "", "")]
+        out += [("roll_period", period, "s", ""), ("roll_period_over_estimate", period / estimate, "", ""),
+                ("roll_period_over_estimate_with_added_inertia", period / estimate_added, "", ""),
+                ("added_inertia_implied_over_inertia", mass * G * gm * (period / (2 * math.pi)) ** 2 / inertia - 1.0, "", "")]
     return out
 
 

@@ -440,8 +440,8 @@ BODIES = (
           small={"scene": TINY_BOX, "settings": {"t_end": 0.02, "window": 0.01}}, estimate_s=60.0 if d < 0.02 else 20.0,
           about=f"a box of {rho} kg/m³ floats: its draft over its height against {rho / 1000:g}, after its heave decays")
      for rho in (500, 700) for d, tag in ((0.02, "02"), (0.01, "01"))]
-    + [Case(f"release_{rho}_d{tag}", "released_sphere", released(rho, d), params=BODY_DT, settings={"body": "ball", "span": 0.1},
-            small={"scene": TINY_BALL, "settings": {"span": 0.01}}, estimate_s=30.0 if d < 0.025 else 10.0,
+    + [Case(f"release_{rho}_d{tag}", "released_sphere", released(rho, d), params=BODY_DT, settings={"body": "ball", "span": 0.1, "early": 0.02},
+            small={"scene": TINY_BALL, "settings": {"span": 0.01, "early": 0.006}}, estimate_s=30.0 if d < 0.025 else 10.0,
             about=f"a sphere of {rho} kg/m³ released from rest: its mean acceleration over 0.1 s against (ρs − ρ0)gV/(m + ½ρ0V)")
        for rho in (2000, 500) for d, tag in ((0.025, "025"), (0.0125, "0125"))]
     + [Case(f"tow_{str(u).replace('.', '')}_d{tag}", "towed_drag", towed(u, d), params=BODY_DT, settings={"body": "ball", "t_end": 1.2, "window": 0.4},

@@ -17,6 +17,7 @@ from server.specs import build_spec
 from solver.config import JobSpec
 from solver.errors import ConfigError
 from solver.scene_setup import build_scene
+from solver.simulation import Simulation
 from solver.splishsplash import Refused, job_with_translated_scene, translate
 
 DATA = Path(__file__).parent / "splishsplash"
@@ -245,3 +246,51 @@ def test_zorilla_surface_tension_runs_as_akincis_with_its_coefficient():
     data["Materials"][0]["surfaceTensionMethod"] = 4
     with pytest.raises(Refused, match="surfaceTensionMethod: 4 .Jeske"):
         translate(data, str(SCENES))
+
+
+def test_dynamic_bodies_take_splishsplash_pbd_keys_and_defaults():
+    s = spec_of(scene("DoubleDamBreakWithSphere", 0.05))
+    body = s.scene.solids[0].body
+    assert body.density == 20.0 and tuple(body.velocity) == (1.0, 0.0, 0.0) and body.restitution == 0.6
+    joined = " ".join(s.scene.source.warnings)
+    assert "RigidBodies.1.particleFile: sphere.bgeo run as the lab's own sampling" in joined
+    assert "friction 0.2 left out" in joined
+    # PBD's loader: density 1, restitution 0.6 by default, and a body that does not say isDynamic is dynamic once
+    # another one is (SPlisHSPlasH's own reader alone would keep it still)
+    data = scene("DoubleDamBreakWithSphere", 0.05)
+    extra = {"geometryFile": "../models/sphere.obj", "translation": [-1.0, 2.0, 0.0], "scale": [0.2, 0.2, 0.2]}
+    data["RigidBodies"].append(extra)
+    for b in data["RigidBodies"][1:]:
+        b.pop("density", None)
+    s = spec_of(data)
+    assert [(x.name, x.body.density) for x in s.scene.solids] == [("body1", 1.0), ("body2", 1.0)]
+    data["RigidBodies"][1]["isDynamic"] = False
+    assert all(x.body is None for x in spec_of(data).scene.solids)
+    data["RigidBodies"][2]["isDynamic"] = True
+    data["RigidBodies"][2]["density"] = -5
+    with pytest.raises(Refused, match="RigidBodies.2.density: must be positive"):
+        translate(data, str(SCENES))
+
+
+def test_a_translated_dynamic_body_moves_under_gravity_and_the_fluid_and_a_static_one_stays():
+    def sphere(x, y, **over):
+        return {"geometryFile": "../models/sphere.obj", "translation": [x, y, 0.15], "scale": [0.06] * 3, **over}
+
+    data = {"Configuration": {"particleRadius": 0.02, "cflMethod": 0, "timeStepSize": 0.002},
+            "RigidBodies": [{"geometryFile": "../models/UnitBox.obj", "translation": [0.3, 0.25, 0.15],
+                             "scale": [0.6, 0.5, 0.3], "isWall": True, "isDynamic": False},
+                            sphere(0.12, 0.42, isDynamic=True, density=2500),  # in the air: falls
+                            sphere(0.3, 0.13, isDynamic=True, density=300),  # under water: rises
+                            sphere(0.48, 0.13, isDynamic=False)],  # held
+            "FluidBlocks": [{"start": [0, 0, 0], "end": [0.6, 0.3, 0.3]}]}
+    sim = Simulation(job_with_translated_scene(data, str(SCENES)), device="cpu")
+    mass = sim.bodies.solids[0].body.mass  # from the mesh at 2500 kg/m³: sphere.obj's volume 4.09487 × 0.06³
+    assert mass == pytest.approx(2500 * 4.09487 * 0.06**3, rel=1e-4)
+    recs = [sim.step() for _ in range(150)]
+    falling, rising = (np.array([r.bodies[k]["x"][1] for r in recs]) for k in ("body1", "body2"))
+    t = recs[40].time  # before it reaches the water (0.11 s)
+    assert falling[0] - falling[40] == pytest.approx(0.5 * 9.81 * (t - 0.002) ** 2, rel=0.05)  # free fall in the air
+    # under water it first sinks as the fluid settles round it (0.1 s), then buoyancy beats its 300 kg/m³
+    assert rising[-1] > rising[0] + 0.02 and recs[-1].bodies["body2"]["v"][1] > 0.3
+    assert "body3" not in recs[-1].bodies  # still: no pose, not moved
+    assert np.mean([r.forces["body3"][1] for r in recs[-20:]]) > 0  # and its force measured, up

@@ -11,6 +11,7 @@ import os
 import numpy as np
 
 from . import reader as r
+from . import rigid_bodies as rb
 
 DEFAULT_XSPH = 0.01  # the lab's own default viscosity coefficient (Physics.viscosity)
 
@@ -295,33 +296,44 @@ def _block(b: dict, d: float, where: str, n: _Notes) -> dict | None:
 
 def _bodies(data: dict, base, n: _Notes) -> tuple[dict | None, list[dict]]:
     container, solids = None, []
-    for i, b in enumerate(_items(data, "RigidBodies")):
+    items = _items(data, "RigidBodies")
+    pbd = rb.pbd_runs(items)
+    for i, b in enumerate(items):
         where = f"RigidBodies.{i}"
-        if b.get("isDynamic"):
-            n.refused.append(f"{where}.isDynamic: dynamic rigid bodies (two-way coupling) are not supported")
-            continue
+        dynamic = rb.is_dynamic(b, pbd)
         if b.get("isAnimated"):
             n.refused.append(f"{where}.isAnimated: animated bodies are not supported")
             continue
-        if b.get("particleFile"):
-            n.refused.append(f"{where}.particleFile: boundary samples from a file are not supported")
-            continue
         path = b.get("geometryFile")
         if not path:
-            n.refused.append(f"{where}.geometryFile: missing")
+            n.refused.append(f"{where}.particleFile: boundary samples from a file without a geometryFile are not supported"
+                             if b.get("particleFile") else f"{where}.geometryFile: missing")
             continue
+        if b.get("particleFile"):  # SPlisHSPlasH's samples of the same geometry: the lab samples it its own way
+            n.warnings.append(f"{where}.particleFile: {os.path.basename(str(b['particleFile']))} run as the lab's own sampling of "
+                              f"its geometryFile {os.path.basename(str(path))} (boundary particles: docs/scenes.md, 'Set-up')")
         try:
             shape = _shape(r.model_path(path, base), r.transform_of(b, where))
         except ValueError as e:
             n.refused.append(f"{where}: {e}")
             continue
         if b.get("mapInvert") or b.get("isWall"):  # the fluid inside it: the tank
+            if dynamic:
+                n.refused.append(f"{where}.isDynamic: a container that moves (isWall or mapInvert) is not supported"
+                                 + ("" if "isDynamic" in b else " (a body without isDynamic is dynamic once one body is)"))
+                continue
             if container is not None:
                 n.refused.append(f"{where}: a second container (isWall or mapInvert) is not supported")
                 continue
             container = shape
         else:
-            solids.append({"name": f"body{i}", "shape": shape, "measure": True})
+            solid = {"name": f"body{i}", "shape": shape, "measure": True}
+            if dynamic:
+                body = rb.body_spec(b, where, n.refused, n.warnings)
+                if body is None:
+                    continue
+                solid["body"] = body
+            solids.append(solid)
     return container, solids
 
 

@@ -341,6 +341,9 @@ class SceneDescription(_Strict):
     track_front: bool = Field(False, description="record the fluid's largest x each step (the dam break's front)")
     measure_container: bool = Field(False, description="measure the force and torque the fluid exerts on the container too "
                                     "(force_container_*: the walls' share of a momentum budget)")
+    overlapping_solids: Literal["refuse", "allow"] = Field(
+        "refuse", description="allow: still solids may overlap (a SPlisHSPlasH scene's bodies may); their boundary particles' "
+        "volumes are then summed over all still solids together (docs/scenes.md, 'Overlapping solids')")
 
     @model_validator(mode="before")
     @classmethod
@@ -422,8 +425,12 @@ def _find_layout_problem(desc) -> str | None:
         if not contains(tank, sh, tol):
             return f"solid '{name}' reaches outside the container"
     meshes: dict = {}
+    still = [not s.moves for s in desc.solids]
+    allowed = desc.overlapping_solids == "allow"
     for i, (na, a) in enumerate(shapes):
-        for nb, b in shapes[i + 1:]:
+        for j, (nb, b) in enumerate(shapes[i + 1:], i + 1):
+            if allowed and still[i] and still[j]:
+                continue  # two still solids' boundaries sum together (scene_setup.joint_volumes)
             if overlap(a, b, tol, meshes):
                 return f"solids '{na}' and '{nb}' overlap"
     return None
@@ -455,7 +462,7 @@ def _too_small(shape: Shape, depth: float, spacing: float) -> str | None:
 
 
 def check_layout(desc: SceneDescription) -> None:
-    key = json.dumps({"spacing": desc.spacing, "container": _shape_key(desc.container),
+    key = json.dumps({"spacing": desc.spacing, "container": _shape_key(desc.container), "overlap": desc.overlapping_solids,
                       "fluids": [[f.name, _shape_key(f.shape)] for f in desc.fluids],
                       "solids": [s.model_dump(exclude={"shape"}) | {"shape": _shape_key(s.shape)} for s in desc.solids]},
                      sort_keys=True)

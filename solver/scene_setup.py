@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .boundary import box_cell_volume, sample_box_container
+from .boundary import WALL_GAMMA, box_cell_volume, kernel_sums, sample_box_container
 from .geometry import Box, GeometryError, Shape
 from .scene_file import SceneDescription
 
@@ -107,6 +107,19 @@ def carve(fluid: np.ndarray, tank: Shape, solids: list[Shape], gap: float, devic
     return fluid if keep.all() else fluid[keep]
 
 
+def joint_volumes(still: list[BuiltSolid], spacing: float, device: str) -> None:
+    """Akinci's volumes of still solids that may overlap, each particle's kernel sum taken over all of their particles
+    together (as SPlisHSPlasH's Akinci boundary sums over every body): where two boundaries overlap or touch, the
+    particles of both share the boundary's volume instead of each solid counting its own in full."""
+    if len(still) < 2:
+        return
+    pts = np.concatenate([s.points for s in still])
+    vols = WALL_GAMMA / kernel_sums(pts, 2.0 * spacing, device)
+    k = 0
+    for s in still:
+        s.volumes, k = vols[k:k + len(s.points)], k + len(s.points)
+
+
 def build_scene(desc, device: str = "cpu") -> BuiltScene:
     d = desc.spacing
     tank = desc.container.shape()
@@ -119,6 +132,8 @@ def build_scene(desc, device: str = "cpu") -> BuiltScene:
         fluid = np.unique(fluid, axis=0)
     counts["merged"] = counts["lattice"] - len(fluid)
     solids = [build_solid(s, d, device, f"scene.solids.{i}.shape") for i, s in enumerate(desc.solids)]
+    if desc.overlapping_solids == "allow":
+        joint_volumes([s for s in solids if s.motion is None and s.body is None], d, device)
     fluid = carve(fluid, tank, [s.shape for s in solids], desc.clearance * d, device, counts)
     container = build_container(tank, d, device, walls=not desc.open_domain, measured=desc.measure_container)
     counts["warnings"] = scene_warnings(desc)

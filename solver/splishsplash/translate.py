@@ -80,6 +80,11 @@ def translate(data: dict, base: str | None = None, file: str | None = None) -> d
         raise Refused(n.refused)
     scene = {"kind": "custom", "spacing": d, "container": container, "fluids": fluids, "solids": solids,
              "source": {"format": "splishsplash", "file": file, "warnings": n.warnings}}
+    if _still_bounds_overlap(solids, d):  # SPlisHSPlasH lets bodies overlap (walls sunk into a floor)
+        scene["overlapping_solids"] = "allow"
+        n.warnings.append("RigidBodies: still bodies that may overlap run as the lab's still solids with their boundary "
+                          "particles' volumes summed together (scene.overlapping_solids: allow; docs/scenes.md, "
+                          "'Overlapping solids'), as SPlisHSPlasH allows and sums them")
     if container is None:
         scene.update(container=open_domain(fluids, solids, d), open_domain=True)
         lo, hi = (", ".join(f"{v:.4g}" for v in scene["container"][k]) for k in ("lo", "hi"))
@@ -350,6 +355,13 @@ def open_domain(fluids: list[dict], solids: list[dict], d: float) -> dict:
     hi = np.max([b[1] for b in boxes], axis=0)
     margin = max(OPEN_MARGIN * float(np.max(hi - lo)), OPEN_MARGIN_SPACINGS * d)
     return {"type": "box", "lo": (lo - margin).tolist(), "hi": (hi + margin).tolist()}
+
+
+def _still_bounds_overlap(solids: list[dict], d: float) -> bool:
+    """Do the bounds of two still solids share volume (touching aside)? Only then may they overlap."""
+    boxes = [_bounds(s["shape"]) for s in solids if "body" not in s]
+    tol = 1e-6 * d
+    return any(np.all(a[0] < b[1] - tol) and np.all(b[0] < a[1] - tol) for i, a in enumerate(boxes) for b in boxes[i + 1:])
 
 
 def _bounds(shape: dict) -> tuple[np.ndarray, np.ndarray]:

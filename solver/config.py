@@ -30,6 +30,14 @@ class Physics(_Strict):
     surface_tension: float = Field(
         0.0, ge=0.0, le=1e6, description="γ of the surface tension (Akinci et al. 2013: cohesion and curvature, "
         "solver/surface_tension.py); 0: none, and nothing of it is built")
+    vorticity: float = Field(
+        0.0, ge=0.0, le=1e3, description="ν_t of the micropolar model (Bender et al. 2017; SPlisHSPlasH's 'vorticity'): each "
+        "particle's angular velocity, coupled to the flow's curl (solver/micropolar.py); 0: none, and nothing of it is built")
+    vorticity_viscosity: float = Field(
+        0.1, ge=0.0, le=1.0, description="ζ of the micropolar model: the angular velocities' XSPH smoothing per step "
+        "(SPlisHSPlasH's 'viscosityOmega')")
+    vorticity_inverse_inertia: float = Field(
+        0.5, ge=0.0, le=1e3, description="I⁻¹ of the micropolar model: the inverse micro-inertia (SPlisHSPlasH's 'inertiaInverse')")
     boundary_pressure_weight: float = Field(
         1.0, ge=1.0, le=2.0, description="w in the boundary's pressure term Ψ_b·w·(p_i/ρ_i²)·∇W_ib: 1 = the fluid particle's own "
         "pressure once (Akinci 2012, SPlisHSPlasH), 2 = mirrored (the boundary particle carries p_i too); docs/algorithm.md")

@@ -20,6 +20,7 @@ import warp as wp
 from .config import SolverParams
 from .containment import Containment
 from .launch import launch, launch_tiled
+from .micropolar import Micropolar
 from .moving_boundary import MovingBoundary
 from .neighbors import make_neighbor_kernels
 from .phases import density, forces, motion, pressure, report, sort
@@ -99,7 +100,8 @@ class DFSPHSolver:
         self.containment = Containment(model.barriers, model.dtype, backend.layout, model.features, backend.codegen, self.device,
                                        self.moving)
         # extra non-pressure terms a scene asks for, resolved here: none for the paper's scenes (no pass, no branch)
-        self.extra_forces = [t for t in (SurfaceTension.of(model, self.spec, self._launch),) if t is not None]
+        self.extra_forces = [t for t in (SurfaceTension.of(model, self.spec, self._launch),
+                                         Micropolar.of(model, self.spec, self._launch)) if t is not None]
 
     def _launch(self, kernel, state, **args):
         launch(kernel, state.capacity, self.device, self.block_dim, **args)

@@ -60,6 +60,8 @@ class Model:
         self.gravity = tuple(physics.gravity)  # [m/s²]
         self.viscosity = physics.viscosity  # XSPH coefficient (dimensionless)
         self.surface_tension = physics.surface_tension  # γ of Akinci et al. 2013 (0: none built)
+        # the micropolar model's ν_t, ζ, I⁻¹ (Bender et al. 2017; ν_t = 0: none built)
+        self.micropolar = (physics.vorticity, physics.vorticity_viscosity, physics.vorticity_inverse_inertia)
         self.boundary_pressure = BoundaryPressure.of(physics)
         self.settle_damping = setup.settle_damping  # fraction of the velocity removed each step of the settling phase
         f = spec.failure

@@ -94,7 +94,6 @@ def test_another_pressure_solver_runs_as_dfsph_with_a_warning():
 
 @pytest.mark.parametrize("name,needle", [
     ("Emitter", "Emitters: inflow"),
-    ("Obstacle", "Materials.0.vorticityMethod: 1"),
 ])
 def test_what_the_lab_lacks_is_refused_naming_the_setting(name, needle):
     with pytest.raises(Refused, match=needle):
@@ -104,12 +103,12 @@ def test_what_the_lab_lacks_is_refused_naming_the_setting(name, needle):
 def test_every_reason_is_given_at_once():
     data = scene("DamBreakModel")
     data["Configuration"]["sim2D"] = True
-    data["Materials"][0]["vorticityMethod"] = 1
+    data["Materials"][0]["vorticityMethod"] = 2
     data["RigidBodies"][0]["isDynamic"] = True
     with pytest.raises(Refused) as e:
         translate(data, str(SCENES))
     joined = "; ".join(e.value.reasons)
-    assert "Configuration.sim2D" in joined and "Materials.0.vorticityMethod: 1 (Micropolar" in joined
+    assert "Configuration.sim2D" in joined and "Materials.0.vorticityMethod: 2 (Vorticity confinement" in joined
     assert "RigidBodies.0.isDynamic" in joined
 
 
@@ -294,3 +293,17 @@ def test_a_translated_dynamic_body_moves_under_gravity_and_the_fluid_and_a_stati
     assert rising[-1] > rising[0] + 0.02 and recs[-1].bodies["body2"]["v"][1] > 0.3
     assert "body3" not in recs[-1].bodies  # still: no pose, not moved
     assert np.mean([r.forces["body3"][1] for r in recs[-20:]]) > 0  # and its force measured, up
+
+
+def test_the_micropolar_model_runs_with_the_scenes_coefficients_and_splishsplash_defaults():
+    s = spec_of(scene("Obstacle", 0.05))
+    p = s.physics
+    assert (p.vorticity, p.vorticity_viscosity, p.vorticity_inverse_inertia) == (0.15, 0.2, 0.5)  # "Bender et al. 2017"
+    assert not any("vorticity" in w for w in s.scene.source.warnings)  # as it is: nothing substituted
+    data = scene("Obstacle", 0.05)
+    del data["Materials"][0]["Bender et al. 2017"]
+    p = spec_of(data).physics  # MicropolarModel_Bender2017's defaults
+    assert (p.vorticity, p.vorticity_viscosity, p.vorticity_inverse_inertia) == (0.01, 0.1, 0.5)
+    data["Materials"][0]["vorticityMethod"] = 3
+    with pytest.raises(Refused, match="vorticityMethod: 3 .Liu et al. 2021.: only the micropolar model"):
+        translate(data, str(SCENES))

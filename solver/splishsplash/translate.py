@@ -181,8 +181,8 @@ def _material(data: dict, fluid_ids: list[str], n: _Notes) -> dict:
         n.warnings.append(f"{where}.viscosityMethod: {method} ({name}) run as the lab's XSPH viscosity with its default "
                           f"coefficient {DEFAULT_XSPH:g} (the implicit model is not implemented)")
     _surface_tension(m, where, out, n)
-    for key, table, what in (("vorticityMethod", r.VORTICITY_METHODS, "vorticity"),
-                             ("dragMethod", r.DRAG_METHODS, "drag"),
+    _vorticity(m, where, out, n)
+    for key, table, what in (("dragMethod", r.DRAG_METHODS, "drag"),
                              ("elasticityMethod", r.ELASTICITY_METHODS, "elastic solids")):
         v = int(m.get(key, 0) or 0)
         if v != 0:
@@ -214,6 +214,35 @@ def _surface_tension(m: dict, where: str, out: dict, n: _Notes) -> None:
                           f"tension, Akinci et al. 2013's cohesion and curvature with γ = {gamma:g}")
     if boundary > 0:
         n.warnings.append(f"{where}.surfaceTensionBoundary: {boundary:g}: adhesion to the boundary is not modelled (left out)")
+
+
+MICROPOLAR = 1
+# MicropolarModel_Bender2017's keys, the lab's fields and SPlisHSPlasH's defaults
+MICROPOLAR_KEYS = (("vorticity", "vorticity", 0.01), ("viscosityOmega", "vorticity_viscosity", 0.1),
+                   ("inertiaInverse", "vorticity_inverse_inertia", 0.5))
+
+
+def _vorticity(m: dict, where: str, out: dict, n: _Notes) -> None:
+    """The micropolar model (1) runs as it is (solver/micropolar.py, its three coefficients from the model's own section,
+    "Bender et al. 2017", or the material); vorticity confinement (2) and Liu et al. 2021 (3) are refused."""
+    method = int(m.get("vorticityMethod", 0) or 0)
+    if method == 0:
+        return
+    if method != MICROPOLAR:
+        n.refused.append(f"{where}.vorticityMethod: {method} ({r.VORTICITY_METHODS.get(method, 'unknown')}): only the "
+                         "micropolar model (1, Bender et al. 2017) is supported (this one's force and coefficient differ)")
+        return
+    own = m.get("Bender et al. 2017") if isinstance(m.get("Bender et al. 2017"), dict) else {}
+    for key, field, default in MICROPOLAR_KEYS:
+        try:
+            value = r._number(own.get(key, m.get(key, default)), f"{where}.{key}")
+        except ValueError as e:
+            n.refused.append(str(e))
+            continue
+        top = 1.0 if key == "viscosityOmega" else 1e3
+        if not 0 <= value <= top:
+            n.refused.append(f"{where}.{key}: {value:g} is outside [0, {top:g}]")
+        out[field] = value
 
 
 def _fluids(data: dict, c: r.Configuration, d: float, base, n: _Notes) -> tuple[list[str], list[dict]]:

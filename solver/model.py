@@ -60,6 +60,8 @@ class Model:
         self.gravity = tuple(physics.gravity)  # [m/s²]
         self.viscosity = physics.viscosity  # XSPH coefficient (dimensionless)
         self.surface_tension = physics.surface_tension  # γ of Akinci et al. 2013 (0: none built)
+        # the micropolar model's ν_t, ζ, I⁻¹ (Bender et al. 2017; ν_t = 0: none built)
+        self.micropolar = (physics.vorticity, physics.vorticity_viscosity, physics.vorticity_inverse_inertia)
         self.boundary_pressure = BoundaryPressure.of(physics)
         self.settle_damping = setup.settle_damping  # fraction of the velocity removed each step of the settling phase
         f = spec.failure
@@ -71,7 +73,8 @@ class Model:
         ktab = reference_tables() if backend.kernel_eval == "table" else np.zeros(1)
         self.ktab = wp.array(ktab, dtype=self.dtype, device=device)
         self._build_boundary(setup)
-        self.barriers = Barriers.of(setup.solids, d, self.h, device)  # the declared surfaces the fluid is kept behind
+        # the declared surfaces the fluid is kept behind, each put-back's reaction going to its solid's force slot
+        self.barriers = Barriers.of(setup.solids, d, self.h, device, [info.index for info in self.solids])
 
     def _build_boundary(self, s: Setup) -> None:
         dev = self.device

@@ -17,6 +17,7 @@ from server.specs import build_spec
 from solver.config import JobSpec
 from solver.errors import ConfigError
 from solver.scene_setup import build_scene
+from solver.simulation import Simulation
 from solver.splishsplash import Refused, job_with_translated_scene, translate
 
 DATA = Path(__file__).parent / "splishsplash"
@@ -93,7 +94,6 @@ def test_another_pressure_solver_runs_as_dfsph_with_a_warning():
 
 @pytest.mark.parametrize("name,needle", [
     ("Emitter", None),  # (runs: its emitters, tests/test_emitters.py)
-    ("Obstacle", "Materials.0.vorticityMethod: 1"),
 ])
 def test_what_the_lab_lacks_is_refused_naming_the_setting(name, needle):
     if needle is None:
@@ -106,12 +106,12 @@ def test_what_the_lab_lacks_is_refused_naming_the_setting(name, needle):
 def test_every_reason_is_given_at_once():
     data = scene("DamBreakModel")
     data["Configuration"]["sim2D"] = True
-    data["Materials"][0]["vorticityMethod"] = 1
+    data["Materials"][0]["vorticityMethod"] = 2
     data["RigidBodies"][0]["isDynamic"] = True
     with pytest.raises(Refused) as e:
         translate(data, str(SCENES))
     joined = "; ".join(e.value.reasons)
-    assert "Configuration.sim2D" in joined and "Materials.0.vorticityMethod: 1 (Micropolar" in joined
+    assert "Configuration.sim2D" in joined and "Materials.0.vorticityMethod: 2 (Vorticity confinement" in joined
     assert "RigidBodies.0.isDynamic" in joined
 
 
@@ -145,8 +145,11 @@ def test_a_body_turned_by_a_right_angle_stays_a_box():
 def test_build_spec_reads_a_file_and_names_it(tmp_path):
     s = build_spec(str(SCENES / "DamBreakModel.json"))
     assert s.scene.source.file.endswith("DamBreakModel.json")
-    with pytest.raises(ConfigError, match="Obstacle.json: SPlisHSPlasH scene refused: Materials.0.vorticityMethod"):
-        build_spec(str(SCENES / "Obstacle.json"))
+    data = scene("Obstacle")
+    data["Materials"][0]["vorticityMethod"] = 2  # vorticity confinement
+    (tmp_path / "Confined.json").write_text(json.dumps(data))
+    with pytest.raises(ConfigError, match="Confined.json: SPlisHSPlasH scene refused: Materials.0.vorticityMethod: 2"):
+        build_spec(str(tmp_path / "Confined.json"))
 
 
 @pytest.mark.slow
@@ -177,11 +180,13 @@ def test_post_jobs_takes_the_scene_as_it_is(tmp_path):
         spec = client.get(f"/jobs/{r.json()['id']}").json()["spec"]
         assert spec["scene"]["kind"] == "custom" and spec["scene"]["source"]["file"] is None
         assert spec["params"]["density_threshold"] == pytest.approx(5e-4)
-        r = client.post("/jobs", json={"scene": scene("Obstacle", 0.05), "steps": 2})
+        confined = scene("Obstacle", 0.05)
+        confined["Materials"][0]["vorticityMethod"] = 2
+        r = client.post("/jobs", json={"scene": confined, "steps": 2})
         assert r.status_code == 422 and "vorticityMethod" in r.text
 
 
-def test_the_compatibility_table_runs_a_scene_coarsened_and_names_refusals():
+def test_the_compatibility_table_runs_a_scene_coarsened_and_names_refusals(tmp_path):
     import argparse
 
     from benchmarks import harness
@@ -190,7 +195,10 @@ def test_the_compatibility_table_runs_a_scene_coarsened_and_names_refusals():
     args = argparse.Namespace(full=False, max_fluid=800, steps=2, device="cpu")
     machine = harness.Machine.of("cpu")
     rows = run_scene(SCENES / "DamBreakModel.json", args, machine, "test", "test")
-    rows += run_scene(SCENES / "Obstacle.json", args, machine, "test", "test")
+    confined = scene("Obstacle")
+    confined["Materials"][0]["vorticityMethod"] = 2  # vorticity confinement: refused
+    (tmp_path / "Obstacle.json").write_text(json.dumps(confined))
+    rows += run_scene(tmp_path / "Obstacle.json", args, machine, "test", "test")
     by = {r.metric: r for r in rows}
     assert by["splishsplash.DamBreakModel.runs"].value == 1.0
     assert by["splishsplash.DamBreakModel.runs"].extra["status"] == "substituted"
@@ -247,3 +255,65 @@ def test_zorilla_surface_tension_runs_as_akincis_with_its_coefficient():
     data = scene("SurfaceTension_NoGravCube_ZR2020")
     data["Materials"][0]["surfaceTensionMethod"] = 4  # Jeske 2023: Akinci's with SPlisHSPlasH's default γ (tests/test_emitters.py)
     assert translate(data, str(SCENES))["physics"]["surface_tension"] == pytest.approx(0.05)
+
+
+def test_dynamic_bodies_take_splishsplash_pbd_keys_and_defaults():
+    s = spec_of(scene("DoubleDamBreakWithSphere", 0.05))
+    body = s.scene.solids[0].body
+    assert body.density == 20.0 and tuple(body.velocity) == (1.0, 0.0, 0.0) and body.restitution == 0.6
+    joined = " ".join(s.scene.source.warnings)
+    assert "RigidBodies.1.particleFile: sphere.bgeo run as the lab's own sampling" in joined
+    assert "friction 0.2 left out" in joined
+    # PBD's loader: density 1, restitution 0.6 by default, and a body that does not say isDynamic is dynamic once
+    # another one is (SPlisHSPlasH's own reader alone would keep it still)
+    data = scene("DoubleDamBreakWithSphere", 0.05)
+    extra = {"geometryFile": "../models/sphere.obj", "translation": [-1.0, 2.0, 0.0], "scale": [0.2, 0.2, 0.2]}
+    data["RigidBodies"].append(extra)
+    for b in data["RigidBodies"][1:]:
+        b.pop("density", None)
+    s = spec_of(data)
+    assert [(x.name, x.body.density) for x in s.scene.solids] == [("body1", 1.0), ("body2", 1.0)]
+    data["RigidBodies"][1]["isDynamic"] = False
+    assert all(x.body is None for x in spec_of(data).scene.solids)
+    data["RigidBodies"][2]["isDynamic"] = True
+    data["RigidBodies"][2]["density"] = -5
+    with pytest.raises(Refused, match="RigidBodies.2.density: must be positive"):
+        translate(data, str(SCENES))
+
+
+def test_a_translated_dynamic_body_moves_under_gravity_and_the_fluid_and_a_static_one_stays():
+    def sphere(x, y, **over):
+        return {"geometryFile": "../models/sphere.obj", "translation": [x, y, 0.15], "scale": [0.06] * 3, **over}
+
+    data = {"Configuration": {"particleRadius": 0.02, "cflMethod": 0, "timeStepSize": 0.002},
+            "RigidBodies": [{"geometryFile": "../models/UnitBox.obj", "translation": [0.3, 0.25, 0.15],
+                             "scale": [0.6, 0.5, 0.3], "isWall": True, "isDynamic": False},
+                            sphere(0.12, 0.42, isDynamic=True, density=2500),  # in the air: falls
+                            sphere(0.3, 0.13, isDynamic=True, density=300),  # under water: rises
+                            sphere(0.48, 0.13, isDynamic=False)],  # held
+            "FluidBlocks": [{"start": [0, 0, 0], "end": [0.6, 0.3, 0.3]}]}
+    sim = Simulation(job_with_translated_scene(data, str(SCENES)), device="cpu")
+    mass = sim.bodies.solids[0].body.mass  # from the mesh at 2500 kg/m³: sphere.obj's volume 4.09487 × 0.06³
+    assert mass == pytest.approx(2500 * 4.09487 * 0.06**3, rel=1e-4)
+    recs = [sim.step() for _ in range(150)]
+    falling, rising = (np.array([r.bodies[k]["x"][1] for r in recs]) for k in ("body1", "body2"))
+    t = recs[40].time  # before it reaches the water (0.11 s)
+    assert falling[0] - falling[40] == pytest.approx(0.5 * 9.81 * (t - 0.002) ** 2, rel=0.05)  # free fall in the air
+    # under water it first sinks as the fluid settles round it (0.1 s), then buoyancy beats its 300 kg/m³
+    assert rising[-1] > rising[0] + 0.02 and recs[-1].bodies["body2"]["v"][1] > 0.3
+    assert "body3" not in recs[-1].bodies  # still: no pose, not moved
+    assert np.mean([r.forces["body3"][1] for r in recs[-20:]]) > 0  # and its force measured, up
+
+
+def test_the_micropolar_model_runs_with_the_scenes_coefficients_and_splishsplash_defaults():
+    s = spec_of(scene("Obstacle", 0.05))
+    p = s.physics
+    assert (p.vorticity, p.vorticity_viscosity, p.vorticity_inverse_inertia) == (0.15, 0.2, 0.5)  # "Bender et al. 2017"
+    assert not any("vorticity" in w for w in s.scene.source.warnings)  # as it is: nothing substituted
+    data = scene("Obstacle", 0.05)
+    del data["Materials"][0]["Bender et al. 2017"]
+    p = spec_of(data).physics  # MicropolarModel_Bender2017's defaults
+    assert (p.vorticity, p.vorticity_viscosity, p.vorticity_inverse_inertia) == (0.01, 0.1, 0.5)
+    data["Materials"][0]["vorticityMethod"] = 3
+    with pytest.raises(Refused, match="vorticityMethod: 3 .Liu et al. 2021.: only the micropolar model"):
+        translate(data, str(SCENES))

@@ -12,6 +12,7 @@ import numpy as np
 
 from . import lattices
 from . import reader as r
+from . import rigid_bodies as rb
 
 DEFAULT_XSPH = 0.01  # the lab's own default viscosity coefficient (Physics.viscosity)
 
@@ -80,6 +81,11 @@ def translate(data: dict, base: str | None = None, file: str | None = None) -> d
         raise Refused(n.refused)
     scene = {"kind": "custom", "spacing": d, "container": container, "fluids": fluids, "solids": solids, **emission,
              "source": {"format": "splishsplash", "file": file, "warnings": n.warnings}}
+    if _still_bounds_overlap(solids, d):  # SPlisHSPlasH lets bodies overlap (walls sunk into a floor)
+        scene["overlapping_solids"] = "allow"
+        n.warnings.append("RigidBodies: still bodies that may overlap run as the lab's still solids with their boundary "
+                          "particles' volumes summed together (scene.overlapping_solids: allow; docs/scenes.md, "
+                          "'Overlapping solids'), as SPlisHSPlasH allows and sums them")
     if container is None:
         scene.update(container=open_domain(fluids, solids, d, emission.get("emitters", [])), open_domain=True)
         lo, hi = (", ".join(f"{v:.4g}" for v in scene["container"][k]) for k in ("lo", "hi"))
@@ -176,8 +182,8 @@ def _material(data: dict, fluid_ids: list[str], n: _Notes) -> dict:
         n.warnings.append(f"{where}.viscosityMethod: {method} ({name}) run as the lab's XSPH viscosity with its default "
                           f"coefficient {DEFAULT_XSPH:g} (the implicit model is not implemented)")
     _surface_tension(m, where, out, n)
-    for key, table, what in (("vorticityMethod", r.VORTICITY_METHODS, "vorticity"),
-                             ("dragMethod", r.DRAG_METHODS, "drag"),
+    _vorticity(m, where, out, n)
+    for key, table, what in (("dragMethod", r.DRAG_METHODS, "drag"),
                              ("elasticityMethod", r.ELASTICITY_METHODS, "elastic solids")):
         v = int(m.get(key, 0) or 0)
         if v != 0:
@@ -215,6 +221,35 @@ def _surface_tension(m: dict, where: str, out: dict, n: _Notes) -> None:
                           f"tension, Akinci et al. 2013's cohesion and curvature with γ = {gamma:g}")
     if boundary > 0:
         n.warnings.append(f"{where}.surfaceTensionBoundary: {boundary:g}: adhesion to the boundary is not modelled (left out)")
+
+
+MICROPOLAR = 1
+# MicropolarModel_Bender2017's keys, the lab's fields and SPlisHSPlasH's defaults
+MICROPOLAR_KEYS = (("vorticity", "vorticity", 0.01), ("viscosityOmega", "vorticity_viscosity", 0.1),
+                   ("inertiaInverse", "vorticity_inverse_inertia", 0.5))
+
+
+def _vorticity(m: dict, where: str, out: dict, n: _Notes) -> None:
+    """The micropolar model (1) runs as it is (solver/micropolar.py, its three coefficients from the model's own section,
+    "Bender et al. 2017", or the material); vorticity confinement (2) and Liu et al. 2021 (3) are refused."""
+    method = int(m.get("vorticityMethod", 0) or 0)
+    if method == 0:
+        return
+    if method != MICROPOLAR:
+        n.refused.append(f"{where}.vorticityMethod: {method} ({r.VORTICITY_METHODS.get(method, 'unknown')}): only the "
+                         "micropolar model (1, Bender et al. 2017) is supported (this one's force and coefficient differ)")
+        return
+    own = m.get("Bender et al. 2017") if isinstance(m.get("Bender et al. 2017"), dict) else {}
+    for key, field, default in MICROPOLAR_KEYS:
+        try:
+            value = r._number(own.get(key, m.get(key, default)), f"{where}.{key}")
+        except ValueError as e:
+            n.refused.append(str(e))
+            continue
+        top = 1.0 if key == "viscosityOmega" else 1e3
+        if not 0 <= value <= top:
+            n.refused.append(f"{where}.{key}: {value:g} is outside [0, {top:g}]")
+        out[field] = value
 
 
 def _fluids(data: dict, c: r.Configuration, d: float, base, n: _Notes) -> tuple[list[str], list[dict]]:
@@ -319,33 +354,44 @@ def _block(b: dict, d: float, where: str, n: _Notes) -> dict | None:
 
 def _bodies(data: dict, base, n: _Notes) -> tuple[dict | None, list[dict]]:
     container, solids = None, []
-    for i, b in enumerate(_items(data, "RigidBodies")):
+    items = _items(data, "RigidBodies")
+    pbd = rb.pbd_runs(items)
+    for i, b in enumerate(items):
         where = f"RigidBodies.{i}"
-        if b.get("isDynamic"):
-            n.refused.append(f"{where}.isDynamic: dynamic rigid bodies (two-way coupling) are not supported")
-            continue
+        dynamic = rb.is_dynamic(b, pbd)
         if b.get("isAnimated"):
             n.refused.append(f"{where}.isAnimated: animated bodies are not supported")
             continue
-        if b.get("particleFile"):
-            n.refused.append(f"{where}.particleFile: boundary samples from a file are not supported")
-            continue
         path = b.get("geometryFile")
         if not path:
-            n.refused.append(f"{where}.geometryFile: missing")
+            n.refused.append(f"{where}.particleFile: boundary samples from a file without a geometryFile are not supported"
+                             if b.get("particleFile") else f"{where}.geometryFile: missing")
             continue
+        if b.get("particleFile"):  # SPlisHSPlasH's samples of the same geometry: the lab samples it its own way
+            n.warnings.append(f"{where}.particleFile: {os.path.basename(str(b['particleFile']))} run as the lab's own sampling of "
+                              f"its geometryFile {os.path.basename(str(path))} (boundary particles: docs/scenes.md, 'Set-up')")
         try:
             shape = _shape(r.model_path(path, base), r.transform_of(b, where))
         except ValueError as e:
             n.refused.append(f"{where}: {e}")
             continue
         if b.get("mapInvert") or b.get("isWall"):  # the fluid inside it: the tank
+            if dynamic:
+                n.refused.append(f"{where}.isDynamic: a container that moves (isWall or mapInvert) is not supported"
+                                 + ("" if "isDynamic" in b else " (a body without isDynamic is dynamic once one body is)"))
+                continue
             if container is not None:
                 n.refused.append(f"{where}: a second container (isWall or mapInvert) is not supported")
                 continue
             container = shape
         else:
-            solids.append({"name": f"body{i}", "shape": shape, "measure": True})
+            solid = {"name": f"body{i}", "shape": shape, "measure": True}
+            if dynamic:
+                body = rb.body_spec(b, where, n.refused, n.warnings)
+                if body is None:
+                    continue
+                solid["body"] = body
+            solids.append(solid)
     return container, solids
 
 
@@ -362,6 +408,13 @@ def open_domain(fluids: list[dict], solids: list[dict], d: float, emitters: list
     hi = np.max([b[1] for b in boxes], axis=0)
     margin = max(OPEN_MARGIN * float(np.max(hi - lo)), OPEN_MARGIN_SPACINGS * d)
     return {"type": "box", "lo": (lo - margin).tolist(), "hi": (hi + margin).tolist()}
+
+
+def _still_bounds_overlap(solids: list[dict], d: float) -> bool:
+    """Do the bounds of two still solids share volume (touching aside)? Only then may they overlap."""
+    boxes = [_bounds(s["shape"]) for s in solids if "body" not in s]
+    tol = 1e-6 * d
+    return any(np.all(a[0] < b[1] - tol) and np.all(b[0] < a[1] - tol) for i, a in enumerate(boxes) for b in boxes[i + 1:])
 
 
 def _emitter_bounds(e: dict, d: float) -> tuple[np.ndarray, np.ndarray]:

@@ -36,6 +36,10 @@ class Physics(_Strict):
     boundary_hydrostatic: bool = Field(
         False, description="the mirrored part of the boundary's pressure extrapolated from the fluid particle to the boundary "
         "particle along gravity, p_b = p_i + ρ0·g·(x_b − x_i) (docs/algorithm.md)")
+    boundary_model: Literal["particles", "volume_maps"] = Field(
+        "particles", description="how the container and the still solids enter the fluid's sums: one layer of boundary "
+        "particles (Akinci et al. 2012), or volume maps (Bender et al. 2019: a signed distance and a boundary volume on a grid, "
+        "one virtual particle per fluid particle and map; moving solids keep their particles); docs/algorithm.md")
 
 
 class SolverParams(_Strict):

@@ -27,6 +27,7 @@ from .phases.basis import KernelSpec
 from .phases.pressure import SKIP_NEVER
 from .storage import storage_for
 from .surface_tension import SurfaceTension
+from .volume_maps import VolumeMaps
 from .warm_start import WARM_CLAMP_DENSITY, WARM_CLAMP_DIVERGENCE, WarmStart, warm_start_for
 
 # threads of the one-block reductions (the solver's stop test, the step's stats)
@@ -94,6 +95,10 @@ class DFSPHSolver:
         self.kernels = Kernels(self.spec)
         self.nk = make_neighbor_kernels(model.dtype, backend.curve, backend.curve_table, model.features.perm, backend.layout,
                                         backend.neighbor_order == "sorted", backend.codegen)
+        # volume maps (boundary_model = volume_maps): the boundary arrays the pressure kernels read gain their virtual particles
+        self.maps = VolumeMaps(model, model.volume_maps, capacity, backend.layout) if model.volume_maps else None
+        self.bx, self.bpsi, self.bsolid = ((self.maps.bx, self.maps.bpsi, self.maps.bsolid) if self.maps is not None
+                                           else (model.bx, model.bpsi, model.bsolid))
         # the moving solids' placement, built only when one moves (the scene then places its boundary every step)
         self.moving = MovingBoundary(model, backend) if model.n_moving else None
         self.containment = Containment(model.barriers, model.dtype, backend.layout, model.features, backend.codegen, self.device,
@@ -125,6 +130,8 @@ class DFSPHSolver:
         if self.moving is not None:
             self.moving.place(data)
         self.find_neighbors(state, data)
+        if self.maps is not None:
+            self.maps.sample(state)
         timer.mark(0)
         self.density_and_alpha(state, data, p)
         timer.mark(1)
@@ -185,7 +192,7 @@ class DFSPHSolver:
         """ρ and α/ρ of every particle (and, fused, the divergence warm start's mask)."""
         m, s, d, T = self.model, state, data, self.model.dtype
         kernel = self.kernels.density_alpha_mask if self.fused_divergence_mask(p) else self.kernels.density_alpha
-        self._launch(kernel, s, mass=T(m.mass), h=T(m.h), bx=m.bx, bpsi=m.bpsi, bv=m.bv, x=s.x, n_active=s.n_active,
+        self._launch(kernel, s, mass=T(m.mass), h=T(m.h), bx=self.bx, bpsi=self.bpsi, bv=m.bv, x=s.x, n_active=s.n_active,
                      nb=d.nb, rho=d.rho, a=d.a, v=s.v, src=d.src)
 
     def solve_divergence(self, state, data, p: SolverParams, ws: WarmStart, dt: float) -> None:
@@ -257,7 +264,7 @@ class DFSPHSolver:
         # increment nobody applies: unless verify_at_cap, the loop's source skips it (reads `it` on the device)
         stale_at_cap = 0 if self.backend.verify_at_cap else 1
         src_kernel = k.density_source if is_density else k.divergence_source
-        src_args = dict(mass=T(m.mass), h=T(m.h), rho0=T(rho0), bx=m.bx, bpsi=m.bpsi, bv=m.bv, v=s.v, n_active=s.n_active, rho=d.rho, a=d.a,
+        src_args = dict(mass=T(m.mass), h=T(m.h), rho0=T(rho0), bx=self.bx, bpsi=self.bpsi, bv=m.bv, v=s.v, n_active=s.n_active, rho=d.rho, a=d.a,
                         nb=d.nb, kappa=kappa, it=it, dt=T(dt), two_sided=int(ws.two_sided), x=s.x, src=d.src, kr=d.kr,
                         err_sum=d.err_sum)
 
@@ -265,7 +272,7 @@ class DFSPHSolver:
             self._launch(src_kernel, s, skip_from=skip_from, **src_args)
 
         def apply():
-            self._launch(k.apply_pressure, s, mass=T(m.mass), h=T(m.h), bx=m.bx, bpsi=m.bpsi, bsolid=m.bsolid, x=s.x,
+            self._launch(k.apply_pressure, s, mass=T(m.mass), h=T(m.h), bx=self.bx, bpsi=self.bpsi, bsolid=self.bsolid, x=s.x,
                          n_active=s.n_active, kr=d.kr, nb=d.nb, dt=T(dt), v=s.v, kappa=kappa, force=d.force)
 
         def condition(advance: int):

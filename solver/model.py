@@ -6,7 +6,7 @@ m = ρ0 d³; each boundary particle carries Ψ_b = ρ0 V_b (Akinci's boundary "m
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import warp as wp
@@ -15,10 +15,12 @@ from .bodies import reference_point
 from .boundary import boundary_volumes
 from .config import JobSpec
 from .containment import Barriers
+from .errors import ConfigError
 from .kernels import reference_tables
 from .neighbors import Grid, static_cells
 from .phases.basis import BoundaryPressure, Features
 from .scenes import Setup
+from .volume_maps import build_face_maps, build_map, mappable
 
 
 @dataclass
@@ -70,11 +72,15 @@ class Model:
         self.key_table = wp.array(self.grid.key_table(), dtype=wp.int32, device=device)
         ktab = reference_tables() if backend.kernel_eval == "table" else np.zeros(1)
         self.ktab = wp.array(ktab, dtype=self.dtype, device=device)
-        self._build_boundary(setup)
+        if physics.boundary_model == "volume_maps" and physics.boundary_pressure_weight != 1.0:
+            raise ConfigError("physics.boundary_pressure_weight: the mirrored boundary pressure is built for boundary particles; "
+                              "with boundary_model = volume_maps it must be 1")
+        self._build_boundary(setup, physics.boundary_model == "volume_maps")
         self.barriers = Barriers.of(setup.solids, d, self.h, device)  # the declared surfaces the fluid is kept behind
 
-    def _build_boundary(self, s: Setup) -> None:
+    def _build_boundary(self, s: Setup, maps: bool) -> None:
         dev = self.device
+        self.volume_maps = []  # (solver/volume_maps.py) the container's and the still solids' maps, with boundary_model = volume_maps
         pts, sid, self.solids = [], [], []
         body, refs = [], []  # with moving solids: each particle's moving solid (-1: still) and its offset from that one's reference point
         # the moving solids, in scene order (solver/moving_boundary.py): resolved here, once
@@ -84,7 +90,15 @@ class Model:
         self.body_order = None
         slot = 0
         g = float(np.linalg.norm(self.gravity))
-        for solid in s.solids:
+        mapped = [maps and mappable(solid) for solid in s.solids]
+        if maps and moving:
+            raise ConfigError("physics.boundary_model: volume maps are built for still solids only, and this scene has a moving "
+                              f"solid ('{moving[0].name}'); use boundary_model = particles")
+        kept = []  # the solids as their particles stand for them (a mapped one with none)
+        for at, (solid, by_map) in enumerate(zip(s.solids, mapped)):
+            if by_map:  # its map stands for its particles
+                solid = replace(solid, points=np.zeros((0, 3)), volumes=np.zeros(0))
+            kept.append(solid)
             pts.append(solid.points)
             index = -1
             if solid.probed:
@@ -94,8 +108,13 @@ class Model:
             if moving:
                 body.append(np.full(len(solid.points), k, dtype=np.int32))
                 refs.append(solid.points - self.moving_c0[k] if k >= 0 else solid.points)
+            if by_map and at == 0 and solid.kind == "box":  # the container first
+                self.volume_maps += build_face_maps(solid.shape, self.spacing, self.h, dev)
+            elif by_map:
+                self.volume_maps.append(build_map(solid, at == 0, index, self.spacing, self.h, dev))
             vol = solid.displaced_volume()
-            shell = float(np.linalg.norm(solid.points - np.asarray(solid.center), axis=1).mean()) if solid.kind == "sphere" else None
+            shell = (float(np.linalg.norm(solid.points - np.asarray(solid.center), axis=1).mean())
+                     if solid.kind == "sphere" and len(solid.points) else None)
             how = None if k < 0 else ("body" if solid.body is not None else "motion")
             self.solids.append(SolidInfo(solid.name, solid.kind, index, solid.center, solid.radius,
                                          self.rho0 * g * vol if vol else None, shell, vol, how,
@@ -104,7 +123,7 @@ class Model:
         self.has_boundary = sum(len(p) for p in pts) > 0  # an open domain's container has none
         if self.has_boundary:
             bpts = np.concatenate(pts)
-            bpsi = self.rho0 * boundary_volumes(s.solids, self.h, dev)
+            bpsi = self.rho0 * boundary_volumes(kept, self.h, dev)
             bsid = np.concatenate(sid)
             # body order, kept for placing the moving solids' particles each step (the sort below is then only the first)
             self.body_order = {"ref": np.concatenate(refs), "body": np.concatenate(body), "psi": bpsi, "sid": bsid} if moving else None

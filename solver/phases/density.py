@@ -8,7 +8,7 @@ from functools import cache
 import warp as wp
 
 from .basis import KernelSpec, basis
-from .neighbor_sum import boundary_sum, fluid_sum
+from .neighbor_sum import boundary_sum, fluid_sum, map_sum
 
 # SPlisHSPlasH's free-surface rule for the divergence solver: fewer neighbours, no correction.
 MIN_DIVERGENCE_NEIGHBORS = 20
@@ -36,7 +36,7 @@ def density_funcs(k: KernelSpec):
     W, gradW, mass_of, pos, with_density = b.W, b.gradW, b.mass_of, b.pos, b.with_density
     zero = b.zero
     KernelCtx = kernel_ctx(T)
-    mirrored, has_boundary, rho_in_v = k.mirrored, k.has_boundary, k.rho_in_v
+    mirrored, has_boundary, rho_in_v, n_maps = k.mirrored, k.has_boundary, k.rho_in_v, k.n_maps
     WB_EXTRA = T(k.boundary.weight - 1.0)  # w − 1: α's denominator is (G_f + G_b)·(G_f + w·G_b) + Σ|m∇W|²
 
     @wp.struct
@@ -70,6 +70,7 @@ def density_funcs(k: KernelSpec):
 
     over_fluid = fluid_sum(b, fluid_term)
     over_boundary = boundary_sum(b, boundary_term)
+    over_maps = map_sum(b, boundary_term, n_maps)
 
     @wp.func
     def density_and_alpha(i: int, ctx: KernelCtx, bx: wp.array(dtype=vec3), x: wp.array(dtype=xvec), nb: S,
@@ -85,6 +86,8 @@ def density_funcs(k: KernelSpec):
         acc = over_fluid(i, p, ci, nb, x, ctx, acc)
         if wp.static(has_boundary):
             acc = over_boundary(i, p, ci, nb, bx, ctx, acc)
+        if wp.static(n_maps > 0):
+            acc = over_maps(i, p, bx, ctx.bpsi, x.shape[0], ctx, acc)
         g = acc.g
         if wp.static(mirrored):
             g = g + acc.gb
@@ -114,7 +117,7 @@ def divergence_funcs(k: KernelSpec):
     gradW, mass_of, pos, vel, load = b.gradW, b.mass_of, b.pos, b.vel, b.load
     zero = b.zero
     KernelCtx = kernel_ctx(T)
-    has_boundary, moving = k.has_boundary, k.moving
+    has_boundary, moving, n_maps = k.has_boundary, k.moving, k.n_maps
 
     @wp.struct
     class DivergenceCtx:
@@ -147,6 +150,7 @@ def divergence_funcs(k: KernelSpec):
 
     over_fluid = fluid_sum(b, fluid_term)
     over_boundary = boundary_sum(b, boundary_term)
+    over_maps = map_sum(b, boundary_term, n_maps)
 
     @wp.func
     def velocity_divergence(i: int, kern: KernelCtx, bx: wp.array(dtype=vec3), x: wp.array(dtype=xvec), v: wp.array(dtype=vvec), nb: S,
@@ -164,6 +168,8 @@ def divergence_funcs(k: KernelSpec):
         acc = over_fluid(i, p, ci, nb, x, ctx, acc)
         if wp.static(has_boundary):
             acc = over_boundary(i, p, ci, nb, bx, ctx, acc)
+        if wp.static(n_maps > 0):
+            acc = over_maps(i, p, bx, kern.bpsi, x.shape[0], ctx, acc)
         return acc.s, acc.n
 
     @wp.func

@@ -73,3 +73,29 @@ def boundary_sum(b: Basis, term):
 
     _BOUNDARY[key] = over_boundary
     return over_boundary
+
+
+_MAPS: dict = {}
+
+
+def map_sum(b: Basis, term, n_maps: int):
+    """The sum of `term` over i's volume maps (solver/volume_maps.py): ``acc = sum(i, p_i, bx, bpsi, cap, ctx, acc)``, each
+    map one virtual boundary particle in the tail of the boundary arrays (``len(bx) − n_maps·cap + s·cap + i``), skipped
+    where it carries no volume (the particle out of the map's reach)."""
+    key = (id(b), term, n_maps)
+    if key in _MAPS:
+        return _MAPS[key]
+    zero = b.zero
+
+    @wp.func
+    def over_maps(i: int, p: Any, bx: Any, bpsi: Any, cap: int, ctx: Any, acc0: Any):
+        acc = acc0
+        base = bx.shape[0] - n_maps * cap
+        for s in range(n_maps):
+            bi = base + s * cap + i
+            if bpsi[bi] > zero:
+                acc = term(acc, ctx, i, bi, p - bx[bi])
+        return acc
+
+    _MAPS[key] = over_maps
+    return over_maps

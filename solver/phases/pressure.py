@@ -12,7 +12,7 @@ import warp as wp
 from ..stats import make_stats_struct
 from .basis import PARTIALS, KernelSpec, basis
 from .density import divergence_funcs, kernel_ctx
-from .neighbor_sum import boundary_sum, fluid_sum
+from .neighbor_sum import boundary_sum, fluid_sum, map_sum
 from .solid_force import solid_push
 
 # Two-sided (projected) updates are under-relaxed both ways: a full Jacobi step both ways overshoots.
@@ -120,7 +120,7 @@ def apply_pressure(k: KernelSpec):
     b = basis(k)
     T, vec3, xvec, vvec, S = b.dtype, b.vec3, b.xvec, b.vvec, b.S
     gradW, mass_of, pos, vel, with_vel = b.gradW, b.mass_of, b.pos, b.vel, b.with_vel
-    zero, kr_in_x, mirrored, has_boundary = b.zero, k.kr_in_x, k.mirrored, k.has_boundary
+    zero, kr_in_x, mirrored, has_boundary, n_maps = b.zero, k.kr_in_x, k.mirrored, k.has_boundary, k.n_maps
     skip_zero = k.codegen.apply_skip_zero
     read_kr = skip_zero or not kr_in_x
     WB = T(k.boundary.weight)  # w
@@ -162,6 +162,7 @@ def apply_pressure(k: KernelSpec):
 
     over_fluid = fluid_sum(b, fluid_term, has_pressure if skip_zero else None)
     over_boundary = boundary_sum(b, boundary_term)
+    over_maps = map_sum(b, boundary_term, n_maps)
 
     @k.codegen.kernel
     def apply_pressure(
@@ -202,10 +203,19 @@ def apply_pressure(k: KernelSpec):
         ctx.p = p
         ci = b.query_cell(p, nb)
         dv = over_fluid(i, p, ci, nb, x, ctx, vec3())
-        if wp.static(has_boundary):
+        if wp.static(has_boundary and n_maps == 0):
             if ki != zero:
                 ctx.mi = mass_of(xi, mass)
                 acc = over_boundary(i, p, ci, nb, bx, ctx, start(dv))
+                flush(acc, force, i, p, ctx.mi)
+                dv = acc.dv
+        if wp.static(n_maps > 0):
+            if ki != zero:
+                ctx.mi = mass_of(xi, mass)
+                acc = start(dv)
+                if wp.static(has_boundary):
+                    acc = over_boundary(i, p, ci, nb, bx, ctx, acc)
+                acc = over_maps(i, p, bx, bpsi, x.shape[0], ctx, acc)
                 flush(acc, force, i, p, ctx.mi)
                 dv = acc.dv
         vo = v[i]

@@ -1,0 +1,67 @@
+"""The mean F_y at rest on one solid against ρ0gV, per boundary model, at the CPU's coarse spacing: the `boundary` suite's
+scene builders (`boundary_solid`, `solid_at_depth`) with `margin` spacings of fluid beside and below the solid and
+`above` spacings above its top, the default job, settled `settle` s, statistics over the next `window` s.
+
+    python benchmarks/studies/volume_map_forces.py sphere 4 30 volume_maps --out rows.jsonl
+    python benchmarks/studies/volume_map_forces.py sphere 6 5 particles --wall-gap 1 --dt 0.002
+
+`particles` runs the solid with its default shell offset (the default job), `volume_maps` with
+`physics.boundary_model = volume_maps`. Prints one JSON row and appends it to --out.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+
+from benchmarks.suites import boundary_solid, solid_at_depth  # noqa: E402
+from solver import JobSpec, Simulation  # noqa: E402
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("kind", choices=["sphere", "box", "cylinder", "mesh_sphere", "mesh_box"])
+    ap.add_argument("size", type=int, help="radius (sphere, cylinder; height 2·size) or edge (box) [spacings]")
+    ap.add_argument("above", type=int, help="fluid above the solid's top [spacings]")
+    ap.add_argument("model", choices=["particles", "volume_maps"])
+    ap.add_argument("--d", type=float, default=0.1)
+    ap.add_argument("--margin", type=int, default=3)
+    ap.add_argument("--settle", type=float, default=1.0)
+    ap.add_argument("--window", type=float, default=1.0)
+    ap.add_argument("--dt", type=float, default=None)
+    ap.add_argument("--wall-gap", type=int, default=None, help="the solid this many spacings from the x = 0 wall")
+    ap.add_argument("--out", default=None)
+    a = ap.parse_args()
+    solid, edges = boundary_solid(a.kind, a.size, None, d=a.d, margin=a.margin, wall_gap=a.wall_gap)
+    scene = solid_at_depth(solid, edges, a.above, d=a.d, margin=a.margin) | {"settle_time": a.settle}
+    spec = JobSpec(scene=scene, physics={"boundary_model": a.model}, params={} if a.dt is None else {"dt": a.dt})
+    sim = Simulation(spec, device="cpu")
+    recs = []
+    t0 = time.perf_counter()
+    while sim.time < a.settle + a.window - 1e-9:
+        recs.append(sim.step())
+    summary = sim.summary(recs)
+    buoyancy = summary["solids"][0]["buoyancy"]
+    fy = np.array([r.forces[a.kind][1] for r in recs if r.time > a.settle + 1e-9]) / buoyancy
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+    row = {"case": f"{a.kind}_{a.size}d_F{a.above}d" + (f"_wall{a.wall_gap}" if a.wall_gap is not None else ""), "model": a.model,
+           "d": a.d, "margin": a.margin, "dt": recs[-1].dt, "settle": a.settle, "window": a.window, "fluid": recs[-1].fluid,
+           "boundary_particles": sim.model.n_boundary, "maps": len(sim.model.volume_maps),
+           "mean_fy_over_buoyancy": float(fy.mean()), "std_fy_over_buoyancy": float(fy.std()), "steps": len(recs),
+           "containment": summary["containment"], "wall_s": time.perf_counter() - t0, "commit": commit, "spec": spec.model_dump()}
+    print(json.dumps({k: v for k, v in row.items() if k != "spec"}), flush=True)
+    if a.out:
+        with open(a.out, "a") as f:
+            f.write(json.dumps(row) + "\n")
+
+
+if __name__ == "__main__":
+    main()

@@ -105,6 +105,7 @@ def _quadratic_span(a: wp.float64, b: wp.float64, c: wp.float64):
 
 @wp.kernel
 def _ray_integral(
+    # In:
     nodes: wp.array(dtype=wp.vec3d),
     kind: int,
     c: wp.vec3d,
@@ -114,6 +115,7 @@ def _ray_integral(
     dirs: wp.array(dtype=wp.vec3d),
     weight: wp.array(dtype=wp.float64),
     h: wp.float64,
+    # Out:
     out: wp.array(dtype=wp.float64),
 ):
     # K at a node: Σ over directions ω of ∫ W(r) r² dr over the part of the ray x + rω (r < h) inside the convex region

@@ -2,8 +2,8 @@
 scene builders (`boundary_solid`, `solid_at_depth`) with `margin` spacings of fluid beside and below the solid and
 `above` spacings above its top, the default job, settled `settle` s, statistics over the next `window` s.
 
-    python benchmarks/studies/volume_map_forces.py sphere 4 30 volume_maps --out rows.jsonl
-    python benchmarks/studies/volume_map_forces.py sphere 6 5 particles --wall-gap 1 --dt 0.002
+    python -m benchmarks.volume_map_forces sphere 4 30 volume_maps --out rows.jsonl
+    python -m benchmarks.volume_map_forces sphere 6 5 particles --wall-gap 1 --dt 0.002
 
 `particles` runs the solid with its default shell offset (the default job), `volume_maps` with
 `physics.boundary_model = volume_maps`. Prints one JSON row and appends it to --out.
@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.suites import boundary_solid, solid_at_depth  # noqa: E402
 from solver import JobSpec, Simulation  # noqa: E402

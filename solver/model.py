@@ -76,7 +76,8 @@ class Model:
             raise ConfigError("physics.boundary_pressure_weight: the mirrored boundary pressure is built for boundary particles; "
                               "with boundary_model = volume_maps it must be 1")
         self._build_boundary(setup, physics.boundary_model == "volume_maps")
-        self.barriers = Barriers.of(setup.solids, d, self.h, device)  # the declared surfaces the fluid is kept behind
+        # the declared surfaces the fluid is kept behind, each put-back's reaction going to its solid's force slot
+        self.barriers = Barriers.of(setup.solids, d, self.h, device, [info.index for info in self.solids])
 
     def _build_boundary(self, s: Setup, maps: bool) -> None:
         dev = self.device

@@ -90,6 +90,7 @@ def record_from_row(row: dict, solid_names: list[str]) -> StepRecord:
         forces=forces, torques=torques, settling=bool(row.get("settling", 0)), ejected=int(row.get("ejected", 0)),
         returned=int(row.get("returned", 0)), past_walls=int(row.get("past_walls", 0)), inside_solids=int(row.get("inside_solids", 0)),
         penetration=float(row.get("penetration", 0.0)), bodies=bodies_of_row(row, solid_names),
+        viscosity_iterations=row.get("viscosity_iterations"), viscosity_error=row.get("viscosity_error"),
     )
 
 

@@ -21,12 +21,30 @@ Vec3 = tuple[float, float, float]
 _Strict = Strict
 
 
+class ImplicitViscosity(_Strict):
+    """Weiler et al. 2018's implicit viscosity (solver/viscosity_implicit.py; docs/scenes.md, "Implicit viscosity"),
+    beside the XSPH coefficient `Physics.viscosity`; ν = ν_b = 0 builds none of it."""
+
+    method: Literal["weiler2018"] = Field("weiler2018", description="the model (Weiler et al. 2018, SPlisHSPlasH's viscosityMethod 6)")
+    kinematic: float = Field(0.0, ge=0.0, le=1e4, description="kinematic viscosity ν of the fluid [m²/s] (SPlisHSPlasH's viscosity); "
+                             "0 with boundary 0: none")
+    boundary: float = Field(0.0, ge=0.0, le=1e4, description="ν_b of the fluid–boundary term [m²/s] (viscosityBoundary; 0: free slip)")
+    max_iterations: int = Field(100, ge=1, le=10000, description="the CG's cap on iterations (viscoMaxIter)")
+    tolerance: float = Field(0.01, gt=0.0, lt=1.0, description="the CG stops when ‖b − Av‖ < tolerance·‖b‖ (viscoMaxError)")
+
+    @property
+    def enabled(self) -> bool:
+        return self.kinematic > 0.0 or self.boundary > 0.0
+
+
 class Physics(_Strict):
     """The fluid's physical constants (fixed when a simulation is built)."""
 
     rest_density: float = Field(1000.0, gt=0.0, description="ρ0 [kg/m³]")
     gravity: Vec3 = Field((0.0, -9.81, 0.0), description="gravitational acceleration [m/s²]")
     viscosity: float = Field(0.01, ge=0.0, le=1.0, description="XSPH viscosity coefficient c (dimensionless)")
+    implicit_viscosity: ImplicitViscosity = Field(
+        default_factory=ImplicitViscosity, description="Weiler et al. 2018's implicit viscosity, beside the XSPH one (off unless ν or ν_b > 0)")
     surface_tension: float = Field(
         0.0, ge=0.0, le=1e6, description="γ of the surface tension (Akinci et al. 2013: cohesion and curvature, "
         "solver/surface_tension.py); 0: none, and nothing of it is built")

@@ -13,6 +13,8 @@ from .phases.basis import FORCE_SLOTS, PARTIALS
 from .stats import make_stats_struct
 from .storage import storage_for
 
+SOLVES = ("density", "divergence", "viscosity")
+
 
 class Data:
     """The step's scratch for `capacity` slots of a fluid in `dtype` (see each attribute's comment: unit, shape)."""
@@ -47,9 +49,10 @@ class Data:
         self.speed_front = wp.zeros(2 * PARTIALS, dtype=wp.float32, device=dev)  # [slot]: |v|, [PARTIALS + slot]: x
         self.front_partials = self.speed_front[PARTIALS:]  # start below any coordinate (a scene may lie at negative x)
         self.err_sum = wp.zeros(PARTIALS, dtype=wp.float64, device=dev)
-        self.iterations = {k: wp.zeros(1, dtype=wp.int32, device=dev) for k in ("density", "divergence")}
-        self.go_on = {k: wp.zeros(1, dtype=wp.int32, device=dev) for k in ("density", "divergence")}
-        self.error = {k: wp.zeros(1, dtype=wp.float64, device=dev) for k in ("density", "divergence")}
+        # "viscosity": the implicit viscosity's CG (solver/viscosity_implicit.py), zero where the scene has none
+        self.iterations = {k: wp.zeros(1, dtype=wp.int32, device=dev) for k in SOLVES}
+        self.go_on = {k: wp.zeros(1, dtype=wp.int32, device=dev) for k in SOLVES}
+        self.error = {k: wp.zeros(1, dtype=wp.float64, device=dev) for k in SOLVES}
         self.overflow = wp.zeros(2, dtype=wp.int32, device=dev)  # largest list count beyond its slots: [0] fluid, [1] boundary
         # per probed solid s: FORCE_SLOTS partial sums of its force [N], then as many of its torque about the origin [N·m]
         self.force = wp.zeros(2 * max(1, n_probed) * FORCE_SLOTS, dtype=wp.vec3d, device=dev)

@@ -27,6 +27,7 @@ from .phases.basis import KernelSpec
 from .phases.pressure import SKIP_NEVER
 from .storage import storage_for
 from .surface_tension import SurfaceTension
+from .viscosity_implicit import ImplicitViscosity
 from .warm_start import WARM_CLAMP_DENSITY, WARM_CLAMP_DIVERGENCE, WarmStart, warm_start_for
 
 # threads of the one-block reductions (the solver's stop test, the step's stats)
@@ -100,6 +101,8 @@ class DFSPHSolver:
                                        self.moving)
         # extra non-pressure terms a scene asks for, resolved here: none for the paper's scenes (no pass, no branch)
         self.extra_forces = [t for t in (SurfaceTension.of(model, self.spec, self._launch),) if t is not None]
+        # the implicit viscosity (Weiler et al. 2018): its solve replaces the velocities before gravity; None: not built
+        self.viscosity = ImplicitViscosity.of(model, self.spec, self._launch)
 
     def _launch(self, kernel, state, **args):
         launch(kernel, state.capacity, self.device, self.block_dim, **args)
@@ -174,6 +177,8 @@ class DFSPHSolver:
     def gather(self, state, data) -> None:
         """Gather every travelling array along `perm` (which becomes the identity) and compact the lost to the tail."""
         s, d, k = state, data, self.kernels
+        if self.viscosity is not None:  # its warm start travels too (before the reorder resets the permutation)
+            self.viscosity.gather(s, d)
         self._launch(k.reorder, s, x=s.x, v=s.v, ks=s.ks, kvs=s.kvs, pid=s.pid, keys=d.keys, cell_start=d.cell_start,
                      n_keys=self.model.grid.n_keys, perm=d.perm, x2=d.x2, v2=d.v2, ks2=d.ks2, kvs2=d.kvs2, pid2=d.pid2,
                      keys2=d.rank, n_active=s.n_active)
@@ -198,8 +203,11 @@ class DFSPHSolver:
             data.kappa_divergence.zero_()  # the sort wrote its buffer; the read-out adds it
 
     def non_pressure_forces(self, state, data, dt: float, settling: bool) -> None:
-        """Gravity and XSPH viscosity (and the settling phase's damping) into the velocities."""
+        """The implicit viscosity's solve where the scene has one, then gravity and XSPH viscosity (and the settling phase's
+        damping) into the velocities, then the extra terms."""
         m, s, d, T = self.model, state, data, self.model.dtype
+        if self.viscosity is not None:
+            self.viscosity.apply(s, d, dt)
         self._launch(self.kernels.non_pressure, s, mass=T(m.mass), h=T(m.h), rho0=T(m.rho0), gravity=m.vec3(*m.gravity),
                      visc=T(m.viscosity), bx=m.bx, bpsi=m.bpsi, bsolid=m.bsolid, x=s.x, v=s.v, n_active=s.n_active, rho=d.rho,
                      nb=d.nb, dt=T(dt), damping=T(m.settle_damping if settling else 0.0), v_out=d.v2, force=d.force)
@@ -225,6 +233,7 @@ class DFSPHSolver:
                      n_active=s.n_active, flags=s.flags, overflow=d.overflow, speed_front=d.speed_front,
                      it_density=d.iterations["density"], it_divergence=d.iterations["divergence"],
                      err_density=d.error["density"], err_divergence=d.error["divergence"],
+                     it_viscosity=d.iterations["viscosity"], err_viscosity=d.error["viscosity"],
                      force=d.force, n_force=self.model.n_probed, contained=d.contained,
                      penetration=d.penetration, stats=d.stats)
 

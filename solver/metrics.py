@@ -35,10 +35,16 @@ class StepRecord:
     penetration: float = 0.0  # the deepest of those beyond its surface before the put-back [m]
     # each moving solid's pose at the step's start: x (its reference point) [m], v [m/s], q (w, x, y, z), omega [rad/s]
     bodies: dict[str, dict] = field(default_factory=dict)
+    # the implicit viscosity's CG (Physics.implicit_viscosity): iterations and relative residual; None where the scene has none
+    viscosity_iterations: int | None = None
+    viscosity_error: float | None = None
 
     def to_row(self) -> dict:
         """Flat dict of scalars (one CSV row / one series entry)."""
         row = {k: v for k, v in asdict(self).items() if k not in ("ms_phase", "forces", "torques", "bodies")}
+        for k in ("viscosity_iterations", "viscosity_error"):
+            if row[k] is None:  # a scene without the implicit viscosity keeps its columns
+                del row[k]
         for k in PHASES:
             row[f"ms_{k}"] = self.ms_phase.get(k, 0.0)
         for name, f in self.forces.items():
@@ -73,6 +79,15 @@ def bodies_of_row(row: dict, names) -> dict:
     return out
 
 
+def _viscosity_solve(records: list[StepRecord]) -> dict:
+    its = [r.viscosity_iterations for r in records if r.viscosity_iterations is not None]
+    if not its:
+        return {}
+    errs = [r.viscosity_error for r in records if r.viscosity_error is not None]
+    return {"viscosity_solve": {"iterations_mean": float(np.mean(its)), "iterations_max": int(max(its)),
+                                "error_mean": float(np.mean(errs)), "error_max": float(max(errs))}}
+
+
 def summarize(records: list[StepRecord], solids: list[dict]) -> dict:
     """Means over the run; force statistics over the steps after settling."""
     if not records:
@@ -91,6 +106,7 @@ def summarize(records: list[StepRecord], solids: list[dict]) -> dict:
             "divergence_max": int(max(r.divergence_iterations for r in records)),
         },
         "density_error_mean": float(np.mean([r.density_error for r in records])),
+        **_viscosity_solve(records),
         "divergence_error_mean": float(np.mean([r.divergence_error for r in records])),
         "max_speed": float(max(r.max_speed for r in records)),
         "settling_steps": sum(r.settling for r in records),

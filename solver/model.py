@@ -59,6 +59,7 @@ class Model:
         self.mass = self.rho0 * d**3  # [kg]
         self.gravity = tuple(physics.gravity)  # [m/s²]
         self.viscosity = physics.viscosity  # XSPH coefficient (dimensionless)
+        self.implicit_viscosity = physics.implicit_viscosity  # Weiler et al. 2018's settings (ν = ν_b = 0: none built)
         self.surface_tension = physics.surface_tension  # γ of Akinci et al. 2013 (0: none built)
         self.boundary_pressure = BoundaryPressure.of(physics)
         self.settle_damping = setup.settle_damping  # fraction of the velocity removed each step of the settling phase

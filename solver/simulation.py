@@ -73,7 +73,9 @@ def bytes_per_particle(spec: JobSpec) -> tuple[int, int]:
         _MEASURED[key] = (sizes[1] - sizes[0]) // 64
     s = 4 if b.precision == "fp32" else 8
     boundary = 3 * s + s + 4  # x_b, Ψ_b, its solid (Model)
-    return _MEASURED[key], boundary
+    # the implicit viscosity's arrays (solver/viscosity_implicit.py): eight vectors and a 3×3 block per particle
+    viscosity = (8 * 3 + 9) * s if spec.physics.implicit_viscosity.enabled else 0
+    return _MEASURED[key] + viscosity, boundary
 
 
 def estimate_memory(spec: JobSpec, device: str = "cpu") -> dict:
@@ -242,6 +244,10 @@ class Simulation:
         self.data = Data.for_model(self.model, self.spec.backend, self.state)
         for term in self.solver.extra_forces:  # their scratch, before any step is captured
             term.allocate(self.state.capacity)
+        if self.solver.viscosity is not None:
+            self.solver.viscosity.allocate(self.state.capacity)
+            if checkpoint is not None and "viscosity_warm_start" in checkpoint:  # the implicit viscosity's warm start, by slot
+                self.solver.viscosity.restore(checkpoint["viscosity_warm_start"])
         # the moving solids' paths and bodies (host); None when nothing moves, and then no step does anything for them
         self.bodies = Bodies(self.setup, self.model) if self.model.n_moving else None
         if self.bodies is not None and checkpoint is not None:
@@ -399,12 +405,18 @@ class Simulation:
             settling=settling, ejected=int(st["ejected"]), returned=int(st["returned"]),
             past_walls=int(st["past_walls"]), inside_solids=int(st["inside_solids"]), penetration=float(st["penetration"]),
             bodies=self.bodies.record() if self.bodies is not None else {},
+            **self._viscosity_record(st),
         )
         self._check(rec, int(st["nonfinite"]), int(st["fluid_overflow"]), int(st["boundary_overflow"]))
         if self.bodies is not None:  # the bodies move under this step's force: where the next step finds them
             torques0 = {s.name: tuple(float(c) for c in st["torques"][s.index]) for s in self.model.solids if s.index >= 0}
             self.bodies.advance(rec.forces, torques0, dt, settling)
         return rec
+
+    def _viscosity_record(self, st) -> dict:
+        if self.solver.viscosity is None:
+            return {}
+        return {"viscosity_iterations": int(st["viscosity_iterations"]), "viscosity_error": float(st["viscosity_error"])}
 
     @staticmethod
     def _torque(st, s: SolidInfo, center=None) -> tuple[float, float, float]:
@@ -488,6 +500,7 @@ class Simulation:
             "initial_fluid": self.initial_fluid, "ejected": int(counters[Counters.EJECTED]),
             "returned": int(counters[Counters.RETURNED]),
             "bodies": self.bodies.state() if self.bodies is not None else {},
+            **({"viscosity_warm_start": self.solver.viscosity.warm_start()[:n][keep]} if self.solver.viscosity is not None else {}),
         }
 
     def pressure_field(self):
@@ -501,6 +514,8 @@ class Simulation:
             for v in vars(part).values():
                 if isinstance(v, wp.array) and not v.pinned:
                     total += v.capacity
+        if self.solver.viscosity is not None:
+            total += sum(a.capacity for a in self.solver.viscosity.arrays())
         return total
 
     def solids_info(self) -> list[dict]:

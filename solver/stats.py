@@ -39,6 +39,8 @@ def make_stats_struct(n_force: int):
         divergence_iterations: wp.int32
         density_error: wp.float64  # mean compression left, fraction of ρ0
         divergence_error: wp.float64  # mean density change rate × Δt left, fraction of ρ0
+        viscosity_iterations: wp.int32  # the implicit viscosity's CG (0 without it)
+        viscosity_error: wp.float64  # its relative residual ‖b − Av‖/‖b‖ at the end
         ejected: wp.int32  # so far in the run
         returned: wp.int32  # so far in the run
         past_walls: wp.int32  # fluid particles put back inside the container's declared surface this step (solver/containment.py)

@@ -28,6 +28,8 @@ def gather_stats(k: KernelSpec):
         it_divergence: wp.array(dtype=wp.int32),
         err_density: wp.array(dtype=wp.float64),
         err_divergence: wp.array(dtype=wp.float64),
+        it_viscosity: wp.array(dtype=wp.int32),
+        err_viscosity: wp.array(dtype=wp.float64),
         force: wp.array(dtype=wp.vec3d),  # per probed solid: partial forces and torques about the origin (apply_pressure)
         contained: wp.array(dtype=wp.int32),  # the put-backs of this step (containment.PAST_WALLS, INSIDE_SOLIDS)
         penetration: wp.array(dtype=wp.float32),  # their partial maximum depths [m] (PARTIALS slots)
@@ -53,6 +55,8 @@ def gather_stats(k: KernelSpec):
             s.divergence_iterations = it_divergence[0]
             s.density_error = err_density[0]
             s.divergence_error = err_divergence[0]
+            s.viscosity_iterations = it_viscosity[0]
+            s.viscosity_error = err_viscosity[0]
             s.ejected = flags[EJECTED]
             s.returned = flags[RETURNED]
             s.past_walls = contained[0]

@@ -17,6 +17,7 @@ from server.specs import build_spec
 from solver.config import JobSpec
 from solver.errors import ConfigError
 from solver.scene_setup import build_scene
+from solver.simulation import Simulation
 from solver.splishsplash import Refused, job_with_translated_scene, translate
 
 DATA = Path(__file__).parent / "splishsplash"
@@ -245,3 +246,32 @@ def test_zorilla_surface_tension_runs_as_akincis_with_its_coefficient():
     data["Materials"][0]["surfaceTensionMethod"] = 4
     with pytest.raises(Refused, match="surfaceTensionMethod: 4 .Jeske"):
         translate(data, str(SCENES))
+
+
+def test_weiler_2018_runs_as_the_implicit_viscosity_with_its_own_settings():
+    s = spec_of(scene("BucklingModel_Weiler2018"))
+    iv = s.physics.implicit_viscosity
+    assert (iv.kinematic, iv.boundary, iv.max_iterations, iv.tolerance) == (5.0, 5.0, 200, pytest.approx(0.05))
+    assert s.physics.viscosity == 0.0  # XSPH off: the implicit model alone
+    assert not any("viscosity" in w for w in s.scene.source.warnings)
+
+
+def test_the_other_implicit_models_run_as_weilers_with_a_warning():
+    s = spec_of(scene("CoilingModel_Bender2017"))
+    iv = s.physics.implicit_viscosity
+    assert (iv.kinematic, iv.boundary, iv.max_iterations, iv.tolerance) == (0.5, 0.0, 100, pytest.approx(0.05))
+    assert any("viscosityMethod: 2 (Bender and Koschier 2017, viscosity 0.5) run as the lab's implicit viscosity" in w
+               for w in s.scene.source.warnings)
+    data = scene("CoilingModel_Bender2017")
+    data["Materials"][0]["Bender and Koschier 2017"]["viscoMaxError"] = 2.0
+    with pytest.raises(Refused, match="viscoMaxError: 2 is outside"):
+        translate(data, str(SCENES))
+
+
+def test_a_coarse_coiling_scene_runs_with_its_viscosity_solve():
+    spec = spec_of(scene("CoilingModel_Weiler2018")).model_copy(update={"steps": 3, "time": None})
+    sim = Simulation(spec, device="cpu")
+    recs = [sim.step() for _ in range(3)]
+    assert sim.solver.viscosity is not None
+    # a column in free fall moves as one: the solve starts converged (a uniform velocity is A's own), 0 iterations
+    assert all(r.viscosity_iterations == 0 and r.viscosity_error < 0.05 for r in recs)

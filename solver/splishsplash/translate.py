@@ -12,8 +12,6 @@ import numpy as np
 
 from . import reader as r
 
-DEFAULT_XSPH = 0.01  # the lab's own default viscosity coefficient (Physics.viscosity)
-
 
 class Refused(ValueError):
     """The scene needs what the lab lacks: `reasons`, one per setting, each naming its key."""
@@ -171,9 +169,7 @@ def _material(data: dict, fluid_ids: list[str], n: _Notes) -> dict:
         n.warnings.append(f"{where}.viscosityMethod: 1 (Standard, viscosity {nu:g}) run as the lab's XSPH viscosity with "
                           f"coefficient {out['viscosity']:g}")
     else:
-        out["viscosity"] = DEFAULT_XSPH
-        n.warnings.append(f"{where}.viscosityMethod: {method} ({name}) run as the lab's XSPH viscosity with its default "
-                          f"coefficient {DEFAULT_XSPH:g} (the implicit model is not implemented)")
+        _implicit_viscosity(m, method, name, where, out, n)
     _surface_tension(m, where, out, n)
     for key, table, what in (("vorticityMethod", r.VORTICITY_METHODS, "vorticity"),
                              ("dragMethod", r.DRAG_METHODS, "drag"),
@@ -182,6 +178,35 @@ def _material(data: dict, fluid_ids: list[str], n: _Notes) -> dict:
         if v != 0:
             n.refused.append(f"{where}.{key}: {v} ({table.get(v, 'unknown')}): {what} is not supported")
     return out
+
+
+WEILER_2018 = 6
+# Viscosity_Weiler2018's defaults in SPlisHSPlasH 2.19: viscosity, viscosityBoundary, viscoMaxIter, viscoMaxError
+WEILER_DEFAULTS = {"viscosity": 0.01, "viscosityBoundary": 0.0, "viscoMaxIter": 100, "viscoMaxError": 0.01}
+
+
+def _implicit_viscosity(m: dict, method: int, name: str, where: str, out: dict, n: _Notes) -> None:
+    """Weiler et al. 2018 (6) runs as it is; Bender 2017 (2), Peer 2015/2016 (3, 4) and Takahashi 2015 (5), the other
+    implicit models, run with it, their own `viscosity`, `viscoMaxIter` and `viscoMaxError` (a warning says so)."""
+    own = m.get(name) if isinstance(m.get(name), dict) else {}
+
+    def key(k):  # the model's own section (SPlisHSPlasH 2.19's namespaced files), else the material's flat key
+        return own.get(k, m.get(k, WEILER_DEFAULTS[k]))
+
+    settings = {"kinematic": float(key("viscosity")), "boundary": float(key("viscosityBoundary")) if method == WEILER_2018 else 0.0,
+                "max_iterations": int(key("viscoMaxIter")), "tolerance": float(key("viscoMaxError"))}
+    out["viscosity"] = 0.0  # the lab's XSPH term off: the implicit one alone, as SPlisHSPlasH runs one model
+    out["implicit_viscosity"] = settings
+    checks = (("viscosity", 0.0 <= settings["kinematic"] <= 1e4), ("viscosityBoundary", 0.0 <= settings["boundary"] <= 1e4),
+              ("viscoMaxError", 0.0 < settings["tolerance"] < 1.0), ("viscoMaxIter", 1 <= settings["max_iterations"] <= 10000))
+    for k, ok in checks:
+        if not ok:
+            n.refused.append(f"{where}.{k}: {key(k):g} is outside the lab's range (viscosity, viscosityBoundary 0–1e4 m²/s, "
+                             "viscoMaxError in (0, 1), viscoMaxIter 1–10000)")
+    if method != WEILER_2018:
+        n.warnings.append(f"{where}.viscosityMethod: {method} ({name}, viscosity {settings['kinematic']:g}) run as the lab's "
+                          f"implicit viscosity, Weiler et al. 2018's, with ν = {settings['kinematic']:g} m²/s, no wall term "
+                          f"(viscosityBoundary 0), viscoMaxIter {settings['max_iterations']}, viscoMaxError {settings['tolerance']:g}")
 
 
 AKINCI_2013 = 2

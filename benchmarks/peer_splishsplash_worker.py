@@ -101,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     base.initSimulation()
     snap_steps = {int(s) for s in a.snapshot_steps.split(",") if s.strip()}
     rec = {k: [] for k in ("time", "front", "front_p99", "f_density", "f_divergence", "it_density", "it_divergence",
-                           "active", "f_all", "momentum", "ms")}
+                           "it_viscosity", "active", "f_all", "momentum", "ms")}
     snaps: dict[str, np.ndarray] = {}
     ctx: dict = {}
 
@@ -165,6 +165,9 @@ def main(argv: list[str] | None = None) -> int:
         rec["f_divergence"].append(force_on(a.obstacle, x_start, pvrho2))
         rec["it_density"].append(int(ts.getValueUInt(ts.SOLVER_ITERATIONS)))
         rec["it_divergence"].append(int(ts.getValueUInt(ts.SOLVER_ITERATIONS_V)))
+        visc = fm.getViscosityBase()
+        if int(fm.getViscosityMethod()) == 6 and visc is not None:  # Weiler et al. 2018: its CG's count (Eigen's, one low on convergence)
+            rec["it_viscosity"].append(int(visc.getValueUInt(sph.Viscosity_Weiler2018.ITERATIONS)))
         rec["active"].append(n)
         rec["ms"].append((now - ctx["clock"]) * 1e3)  # the step and the previous record's reconstruction
         if a.momentum:

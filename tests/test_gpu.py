@@ -151,3 +151,16 @@ def test_device_memory_estimate_covers_the_measured_peak(scene):
                          timeout=300, check=True).stdout
     measured = json.loads(out.strip().splitlines()[-1])
     assert measured["peak_bytes"] <= measured["estimate_bytes"] <= 1.15 * measured["peak_bytes"], measured
+
+
+def test_the_implicit_viscosity_in_the_graph_steps_like_the_cpu_run():
+    # the viscous column of benchmarks/peer_viscous_column.py, in fp64 so that the CG's counts can be compared: its solve is a
+    # while node inside the step's graph; its iterations and residual reach the series through the step's one stats read
+    from server.specs import build_spec
+
+    spec = build_spec("tests/splishsplash/Scenes/ViscousColumn_Weiler2018.json", steps=150, sets=["backend.precision=fp64"])
+    g, rg = _run(spec, "cuda:0", 150, batch=True)
+    c, rc = _run(spec, "cpu", 150)
+    assert g.solver.viscosity is not None and all(r.viscosity_iterations is not None for r in rg)
+    assert sum(a.viscosity_iterations == b.viscosity_iterations for a, b in zip(rg, rc)) >= 140
+    assert _max_dx(g, c) < 1e-3 * spec.scene.spacing

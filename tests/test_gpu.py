@@ -11,6 +11,8 @@ runs by bounds a fraction of a spacing wide and by what the flow as a whole does
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import warp as wp
@@ -158,7 +160,8 @@ def test_the_implicit_viscosity_in_the_graph_steps_like_the_cpu_run():
     # while node inside the step's graph; its iterations and residual reach the series through the step's one stats read
     from server.specs import build_spec
 
-    spec = build_spec("tests/splishsplash/Scenes/ViscousColumn_Weiler2018.json", steps=150, sets=["backend.precision=fp64"])
+    scene = Path(__file__).parent / "splishsplash" / "Scenes" / "ViscousColumn_Weiler2018.json"
+    spec = build_spec(str(scene), steps=150, sets=["backend.precision=fp64"])
     g, rg = _run(spec, "cuda:0", 150, batch=True)
     c, rc = _run(spec, "cpu", 150)
     assert g.solver.viscosity is not None and all(r.viscosity_iterations is not None for r in rg)

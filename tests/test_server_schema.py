@@ -23,6 +23,7 @@ import hypothesis.strategies._internal.regex  # noqa: F401
 import schemathesis
 import schemathesis.specs.openapi.coverage._operation  # noqa: F401
 import schemathesis.specs.openapi.schemas  # noqa: F401  (from_asgi's lazy import of it and its auth_jwt hit the same)
+import schemathesis.transport.wsgi  # noqa: F401  (the coverage phase's lazy import of it, deep in the job schema's nesting)
 from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 from hypothesis.strategies._internal import lazy as _hypothesis_lazy

@@ -61,6 +61,7 @@ class Model:
         self.mass = self.rho0 * d**3  # [kg]
         self.gravity = tuple(physics.gravity)  # [m/s²]
         self.viscosity = physics.viscosity  # XSPH coefficient (dimensionless)
+        self.implicit_viscosity = physics.implicit_viscosity  # Weiler et al. 2018's settings (ν = ν_b = 0: none built)
         self.surface_tension = physics.surface_tension  # γ of Akinci et al. 2013 (0: none built)
         # the micropolar model's ν_t, ζ, I⁻¹ (Bender et al. 2017; ν_t = 0: none built)
         self.micropolar = (physics.vorticity, physics.vorticity_viscosity, physics.vorticity_inverse_inertia)

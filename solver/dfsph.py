@@ -28,6 +28,8 @@ from .phases.basis import KernelSpec
 from .phases.pressure import SKIP_NEVER
 from .storage import storage_for
 from .surface_tension import SurfaceTension
+from .viscosity_implicit import ImplicitViscosity
+from .volume_maps import VolumeMaps
 from .warm_start import WARM_CLAMP_DENSITY, WARM_CLAMP_DIVERGENCE, WarmStart, warm_start_for
 
 # threads of the one-block reductions (the solver's stop test, the step's stats)
@@ -113,6 +115,10 @@ class DFSPHSolver:
         self.kernels = Kernels(self.spec)
         self.nk = make_neighbor_kernels(model.dtype, backend.curve, backend.curve_table, model.features.perm, backend.layout,
                                         backend.neighbor_order == "sorted", backend.codegen)
+        # volume maps (boundary_model = volume_maps): the boundary arrays the pressure kernels read gain their virtual particles
+        self.maps = VolumeMaps(model, model.volume_maps, capacity, backend.layout) if model.volume_maps else None
+        self.bx, self.bpsi, self.bsolid = ((self.maps.bx, self.maps.bpsi, self.maps.bsolid) if self.maps is not None
+                                           else (model.bx, model.bpsi, model.bsolid))
         # the moving solids' placement, built only when one moves (the scene then places its boundary every step)
         self.moving = MovingBoundary(model, backend) if model.n_moving else None
         self.containment = Containment(model.barriers, model.dtype, backend.layout, model.features, backend.codegen, self.device,
@@ -120,6 +126,8 @@ class DFSPHSolver:
         # extra non-pressure terms a scene asks for, resolved here: none for the paper's scenes (no pass, no branch)
         self.extra_forces = [t for t in (SurfaceTension.of(model, self.spec, self._launch),
                                          Micropolar.of(model, self.spec, self._launch)) if t is not None]
+        # the implicit viscosity (Weiler et al. 2018): its solve replaces the velocities before gravity; None: not built
+        self.viscosity = ImplicitViscosity.of(model, self.spec, self._launch)
 
     def build_kernels(self) -> list:
         """Every kernel this solver may launch, built now (a step builds each at its first launch): for compiling them
@@ -150,6 +158,8 @@ class DFSPHSolver:
         if self.moving is not None:
             self.moving.place(data)
         self.find_neighbors(state, data)
+        if self.maps is not None:
+            self.maps.sample(state)
         timer.mark(0)
         self.density_and_alpha(state, data, p)
         timer.mark(1)
@@ -199,6 +209,8 @@ class DFSPHSolver:
     def gather(self, state, data) -> None:
         """Gather every travelling array along `perm` (which becomes the identity) and compact the lost to the tail."""
         s, d, k = state, data, self.kernels
+        if self.viscosity is not None:  # its warm start travels too (before the reorder resets the permutation)
+            self.viscosity.gather(s, d)
         self._launch(k.reorder, s, x=s.x, v=s.v, ks=s.ks, kvs=s.kvs, pid=s.pid, keys=d.keys, cell_start=d.cell_start,
                      n_keys=self.model.grid.n_keys, perm=d.perm, x2=d.x2, v2=d.v2, ks2=d.ks2, kvs2=d.kvs2, pid2=d.pid2,
                      keys2=d.rank, n_active=s.n_active)
@@ -210,7 +222,7 @@ class DFSPHSolver:
         """ρ and α/ρ of every particle (and, fused, the divergence warm start's mask)."""
         m, s, d, T = self.model, state, data, self.model.dtype
         kernel = self.kernels.density_alpha_mask if self.fused_divergence_mask(p) else self.kernels.density_alpha
-        self._launch(kernel, s, mass=T(m.mass), h=T(m.h), bx=m.bx, bpsi=m.bpsi, bv=m.bv, x=s.x, n_active=s.n_active,
+        self._launch(kernel, s, mass=T(m.mass), h=T(m.h), bx=self.bx, bpsi=self.bpsi, bv=m.bv, x=s.x, n_active=s.n_active,
                      nb=d.nb, rho=d.rho, a=d.a, v=s.v, src=d.src)
 
     def solve_divergence(self, state, data, p: SolverParams, ws: WarmStart, dt: float) -> None:
@@ -223,8 +235,11 @@ class DFSPHSolver:
             data.kappa_divergence.zero_()  # the sort wrote its buffer; the read-out adds it
 
     def non_pressure_forces(self, state, data, dt: float, settling: bool) -> None:
-        """Gravity and XSPH viscosity (and the settling phase's damping) into the velocities."""
+        """The implicit viscosity's solve where the scene has one, then gravity and XSPH viscosity (and the settling phase's
+        damping) into the velocities, then the extra terms."""
         m, s, d, T = self.model, state, data, self.model.dtype
+        if self.viscosity is not None:
+            self.viscosity.apply(s, d, dt)
         self._launch(self.kernels.non_pressure, s, mass=T(m.mass), h=T(m.h), rho0=T(m.rho0), gravity=m.vec3(*m.gravity),
                      visc=T(m.viscosity), bx=m.bx, bpsi=m.bpsi, bsolid=m.bsolid, x=s.x, v=s.v, n_active=s.n_active, rho=d.rho,
                      nb=d.nb, dt=T(dt), damping=T(m.settle_damping if settling else 0.0), v_out=d.v2, force=d.force)
@@ -251,6 +266,7 @@ class DFSPHSolver:
                      n_active=s.n_active, flags=s.flags, overflow=d.overflow, speed_front=d.speed_front,
                      it_density=d.iterations["density"], it_divergence=d.iterations["divergence"],
                      err_density=d.error["density"], err_divergence=d.error["divergence"],
+                     it_viscosity=d.iterations["viscosity"], err_viscosity=d.error["viscosity"],
                      force=d.force, n_force=self.model.n_probed, contained=d.contained,
                      penetration=d.penetration, stats=d.stats)
 
@@ -283,7 +299,7 @@ class DFSPHSolver:
         # increment nobody applies: unless verify_at_cap, the loop's source skips it (reads `it` on the device)
         stale_at_cap = 0 if self.backend.verify_at_cap else 1
         src_kernel = k.density_source if is_density else k.divergence_source
-        src_args = dict(mass=T(m.mass), h=T(m.h), rho0=T(rho0), bx=m.bx, bpsi=m.bpsi, bv=m.bv, v=s.v, n_active=s.n_active, rho=d.rho, a=d.a,
+        src_args = dict(mass=T(m.mass), h=T(m.h), rho0=T(rho0), bx=self.bx, bpsi=self.bpsi, bv=m.bv, v=s.v, n_active=s.n_active, rho=d.rho, a=d.a,
                         nb=d.nb, kappa=kappa, it=it, dt=T(dt), two_sided=int(ws.two_sided), x=s.x, src=d.src, kr=d.kr,
                         err_sum=d.err_sum)
 
@@ -291,7 +307,7 @@ class DFSPHSolver:
             self._launch(src_kernel, s, skip_from=skip_from, **src_args)
 
         def apply():
-            self._launch(k.apply_pressure, s, mass=T(m.mass), h=T(m.h), bx=m.bx, bpsi=m.bpsi, bsolid=m.bsolid, x=s.x,
+            self._launch(k.apply_pressure, s, mass=T(m.mass), h=T(m.h), bx=self.bx, bpsi=self.bpsi, bsolid=self.bsolid, x=s.x,
                          n_active=s.n_active, kr=d.kr, nb=d.nb, dt=T(dt), v=s.v, kappa=kappa, force=d.force)
 
         def condition(advance: int):

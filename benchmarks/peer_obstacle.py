@@ -352,7 +352,7 @@ def run_lab(case: Case, args, mesh_path: Path | None, progress: bool = True) -> 
             "boundary_particles_obstacle": len(solids[1].points), "wall_s": time.perf_counter() - t0,
             "density_iterations_mean": float(np.mean(it_d)), "divergence_iterations_mean": float(np.mean(it_v)),
             "density_error_mean": float(np.mean(err)),
-            "initial_centroid": [float(v) for v in sim.setup.fluid.mean(0)], "lost_final": int(lost[-1]),
+            "initial_centroid": [float(v) for v in np.asarray(sim.setup.fluid).mean(0)], "lost_final": int(lost[-1]),
             "obstacle_bounds": [solids[1].points.min(0).tolist(), solids[1].points.max(0).tolist()],
             "warm_start": spec.params.warm_start, "spec": spec.model_dump(mode="json"), "placement": args.lab_placement,
             "obstacle_points": solids[1].points, "container_points": solids[0].points,

@@ -9,12 +9,15 @@ The defects a mesh was let through with (`repair: warn`) are listed with the cou
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from .boundary import box_cell_volume, sample_box_container
 from .geometry import Box, GeometryError, Shape
+from .geometry.shapes import lattice_axes
+from .lattice import LatticeBlock
 from .scene_file import SceneDescription
 
 
@@ -43,7 +46,7 @@ class BuiltSolid:
 
 @dataclass
 class BuiltScene:
-    fluid: np.ndarray
+    fluid: np.ndarray | LatticeBlock  # (n, 3) positions [m], or a box block's lattice the device fills (`build_scene`)
     container: BuiltSolid
     solids: list[BuiltSolid]
     box_lo: tuple[float, float, float]
@@ -107,10 +110,52 @@ def carve(fluid: np.ndarray, tank: Shape, solids: list[Shape], gap: float, devic
     return fluid if keep.all() else fluid[keep]
 
 
-def build_scene(desc, device: str = "cpu") -> BuiltScene:
+def fills_on_device(desc) -> bool:
+    """Whether the scene's fluid is one box block in a box tank with no solid (`box_block_lattice`): what the device
+    fills (a moving block whose kept points leave it falls back to the host, `box_block_lattice` says None)."""
+    return (isinstance(desc, SceneDescription) and len(desc.fluids) == 1 and not desc.solids
+            and type(desc.container.shape()) is Box and type(desc.fluids[0].shape.shape()) is Box)
+
+
+def box_block_lattice(desc, tank: Shape, gap: float, counts: dict) -> LatticeBlock | None:
+    """A scene's one box block in a box tank with no solid, filled and carved axis by axis (solver/lattice.py): the
+    points `fill` and `carve` keep, as their axes, with `carve`'s counts; None for any other scene."""
+    if not fills_on_device(desc):
+        return None
+    f = desc.fluids[0]
+    block = f.shape.shape()
+    lo, _ = tank.bounds()
+    axes = lattice_axes(block.lo, block.hi, desc.spacing, lo if f.origin is None else f.origin, whole_cells=True)
+    # `Box.inside_distance` of the tank, one column at a time: inside where every column's distance is > 0, kept
+    # where every one is also ≥ gap (the nearest face's distance is the least of the three)
+    dist = [np.minimum(a - tlo, thi - a) for a, tlo, thi in zip(axes, tank.lo, tank.hi)]
+    inside = [x > 0.0 for x in dist]
+    kept = [ins & ~(x < gap) for ins, x in zip(inside, dist)]
+    n, n_in, n_kept = math.prod(len(a) for a in axes), math.prod(int(m.sum()) for m in inside), math.prod(int(m.sum()) for m in kept)
+    counts.update(lattice=n, merged=0, inside=n - n_in, too_close=n_in - n_kept)
+    axes = tuple(a[m] for a, m in zip(axes, kept))
+    velocity = None
+    if tuple(f.velocity) != (0.0, 0.0, 0.0):
+        # `initial_velocity`: the block's own velocity where `Box.signed_distance` < 0, i.e. |p − c| − half < 0 on each axis
+        c, half = 0.5 * (block.lo + block.hi), 0.5 * (block.hi - block.lo)
+        if not all(np.all(np.abs(a - ck) - hk < 0.0) for a, ck, hk in zip(axes, c, half)):
+            return None  # some kept point is not inside its block: the host path gives it no velocity
+        velocity = tuple(float(u) for u in f.velocity)
+    return LatticeBlock(axes, velocity)
+
+
+def build_scene(desc, device: str = "cpu", lattice_on_device: bool = False) -> BuiltScene:
+    """The scene's particles. With `lattice_on_device` a scene whose fluid is a `box_block_lattice` keeps it as a
+    `LatticeBlock` (its axes; the device fills the particles: `State.initial`), else every fluid point is on the host."""
     d = desc.spacing
     tank = desc.container.shape()
     lo, hi = tank.bounds()
+    counts: dict = {}
+    lattice = box_block_lattice(desc, tank, desc.clearance * d, counts) if lattice_on_device else None
+    if lattice is not None:
+        container = build_container(tank, d, device, walls=not desc.open_domain, measured=desc.measure_container)
+        counts["warnings"] = scene_warnings(desc)
+        return BuiltScene(lattice, container, [], tuple(float(v) for v in lo), tuple(float(v) for v in hi), counts)
     blocks = [f.shape.shape().fill(d, lo if f.origin is None else f.origin, device) for f in desc.fluids]
     fluid = np.concatenate(blocks) if blocks else np.zeros((0, 3))
     counts = {"lattice": len(fluid)}

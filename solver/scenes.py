@@ -17,13 +17,14 @@ from pydantic_core import to_jsonable_python
 from . import config
 from .boundary import Solid
 from .geometry import MeshShape, Sphere
+from .lattice import LatticeBlock
 from .scene_file import SceneDescription
 from .scene_setup import BuiltSolid, build_scene
 
 
 @dataclass
 class Setup:
-    fluid: np.ndarray  # (n, 3) float64 positions
+    fluid: np.ndarray | LatticeBlock  # (n, 3) float64 positions, or a box block's lattice the device fills
     solids: list[Solid]
     box_lo: tuple[float, float, float]
     box_hi: tuple[float, float, float]
@@ -49,7 +50,7 @@ def _solid(b: BuiltSolid, desc_spacing: float) -> Solid:
 
 def build(scene, device: str = "cpu") -> Setup:
     desc = description_of(scene)
-    b = build_scene(desc, device)
+    b = build_scene(desc, device, lattice_on_device=True)  # a box block in a box tank: no per-particle array on the host
     return Setup(b.fluid, [_solid(b.container, desc.spacing)] + [_solid(s, desc.spacing) for s in b.solids], b.box_lo, b.box_hi, desc.spacing,
                  settle_time=desc.settle_time, settle_damping=desc.settle_damping, track_front=desc.track_front,
                  info={"setup": b.counts}, velocity=b.velocity)

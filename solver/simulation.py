@@ -21,6 +21,7 @@ from .errors import ConfigError, DeviceMemoryError, SimulationFailed
 from .metrics import PHASES, StepRecord, summarize
 from .model import Model, SolidInfo
 from .neighbors import Grid
+from .scene_setup import fills_on_device
 from .state import State
 from .stats import Counters
 from .storage import storage_for
@@ -39,6 +40,9 @@ DEFAULT_MAX_BOUNDARY_PARTICLES = 50_000_000
 # host memory of a job at its peak (set-up and first step), over the process before it: per fluid and boundary particle
 # and per grid cell, measured as the peak RSS (VmHWM) on the CPU, where the device arrays are host memory too (docs/estimates.md)
 HOST_BYTES_PER_FLUID, HOST_BYTES_PER_BOUNDARY, HOST_BYTES_PER_CELL = 475, 128, 16
+# a fluid the device fills (one box block in a box tank, solver/lattice.py) on a CUDA device: the set-up's host memory
+# beyond the arrays is 8.5–13 B per fluid particle at 1–2 M on the CPU, most of it the boundary's (docs/estimates.md)
+HOST_BYTES_PER_FLUID_ON_DEVICE = 16
 
 
 def resolve_device(device: str | None) -> str:
@@ -93,7 +97,10 @@ def estimate_memory(spec: JobSpec, device: str = "cpu") -> dict:
     cells = grid.dims[0] * grid.dims[1] * grid.dims[2]
     table = 4 * cells if b.curve_table else 0
     total = fluid * bf + boundary * bb + 16 * grid.n_keys + table + (1 << 20)
-    host = (fluid * HOST_BYTES_PER_FLUID + boundary * HOST_BYTES_PER_BOUNDARY + HOST_BYTES_PER_CELL * grid.n_keys + table
+    per_fluid = HOST_BYTES_PER_FLUID
+    if fills_on_device(scenes.description_of(spec.scene)):  # on the CPU the arrays are host memory too
+        per_fluid = HOST_BYTES_PER_FLUID_ON_DEVICE + (0 if device.startswith("cuda") else bf)
+    host = (fluid * per_fluid + boundary * HOST_BYTES_PER_BOUNDARY + HOST_BYTES_PER_CELL * grid.n_keys + table
             + (1 << 20))
     if not device.startswith("cuda"):  # the device arrays are host memory: counted in the host figure, not twice
         total = host

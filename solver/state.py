@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
+from .lattice import LatticeBlock
 from .stats import Counters
 
 
@@ -45,10 +46,12 @@ class State:
         self.ks = wp.array(ks0, dtype=dtype, device=device)  # density solve's warm-start store, κ·ρ0·Δt² units [kg/m³ · m⁵/(kg s²)·s²]
         self.kvs = wp.array(kvs0, dtype=dtype, device=device)  # divergence solve's warm-start store, κ·ρ0·Δt units
         self.pid = wp.array(pid0, dtype=wp.int32, device=device)  # particle id (its index in the initial lattice)
+        self._counters(device, n if active is None else int(active), step, ejected, returned)
+
+    def _counters(self, device: str, active: int, step: int, ejected: int, returned: int) -> None:
         # [0]: slots the kernels run over; [1]: particles inside the domain (they differ between sorts)
         # (slots past `active` are reserved: an emitter's, free until it fills them)
-        a = n if active is None else int(active)
-        self.n_active = wp.array([a, a], dtype=wp.int32, device=device)
+        self.n_active = wp.array([active, active], dtype=wp.int32, device=device)
         self.step_count = wp.array([step], dtype=wp.int32, device=device)  # steps so far: the sort schedule's clock
         counters = np.zeros(Counters.SIZE, dtype=np.int32)
         counters[Counters.EJECTED], counters[Counters.RETURNED] = ejected, returned
@@ -56,12 +59,29 @@ class State:
 
     @classmethod
     def initial(cls, model, layout: str, fluid: np.ndarray, velocity: np.ndarray | None = None, reserve: int = 0) -> State:
-        """The fluid's particles, and `reserve` free slots after them (for emitters)."""
+        """The fluid's particles, and `reserve` free slots after them (for emitters); a `LatticeBlock` is filled on
+        the device (no per-particle array on the host)."""
+        if isinstance(fluid, LatticeBlock):
+            return cls.from_lattice(model, layout, fluid, reserve)
         n = len(fluid)
         v0 = np.zeros_like(fluid) if velocity is None else np.asarray(velocity, dtype=np.float64)
         x0, v0 = _padded(np.asarray(fluid, dtype=np.float64), n + reserve), _padded(v0, n + reserve)
         return cls(model.dtype, layout, model.mass, model.device, x0, v0, np.zeros(n + reserve), np.zeros(n + reserve),
                    np.arange(n + reserve, dtype=np.int32), 0, 0, 0, active=n)
+
+    @classmethod
+    def from_lattice(cls, model, layout: str, lattice: LatticeBlock, reserve: int = 0) -> State:
+        """`initial` of a box block's lattice: the same arrays, each allocated and filled on the device."""
+        n, dev, dtype = len(lattice), model.device, model.dtype
+        s = cls.__new__(cls)
+        s.capacity = n + reserve
+        s.xvec = s.vvec = wp.types.vector(3 if layout == "vec3" else 4, dtype)
+        s.x, s.v = wp.empty(s.capacity, dtype=s.xvec, device=dev), wp.empty(s.capacity, dtype=s.vvec, device=dev)
+        s.ks, s.kvs = wp.zeros(s.capacity, dtype=dtype, device=dev), wp.zeros(s.capacity, dtype=dtype, device=dev)
+        s.pid = wp.empty(s.capacity, dtype=wp.int32, device=dev)
+        lattice.fill(s.x, s.v, s.pid, model.mass if layout == "vec4" else 0.0)
+        s._counters(dev, n, 0, 0, 0)
+        return s
 
     @classmethod
     def from_checkpoint(cls, model, layout: str, ck: dict, capacity: int | None = None) -> State:

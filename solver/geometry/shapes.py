@@ -19,8 +19,9 @@ RELAX_RADIUS = 1.1
 RELAX_ITERATIONS = 20
 
 
-def lattice_points(lo, hi, spacing: float, origin, whole_cells: bool = False) -> np.ndarray:
-    """Points origin + (i + ½)·d in [lo, hi]: their centre inside, or (whole_cells) their whole cell."""
+def lattice_axes(lo, hi, spacing: float, origin, whole_cells: bool = False) -> list[np.ndarray]:
+    """The coordinates origin + (i + ½)·d in [lo, hi] of each axis: their centre inside, or (whole_cells) their whole
+    cell; all three empty when one is."""
     lo, hi, o = (np.asarray(a, dtype=np.float64) for a in (lo, hi, origin))
     if whole_cells:
         a = np.ceil((lo - o) / spacing - 1e-4).astype(np.int64)
@@ -29,8 +30,13 @@ def lattice_points(lo, hi, spacing: float, origin, whole_cells: bool = False) ->
         a = np.ceil((lo - o) / spacing - 0.5).astype(np.int64)
         b = np.floor((hi - o) / spacing - 0.5).astype(np.int64)
     if np.any(b < a):
-        return np.zeros((0, 3))
-    axes = [o[k] + (np.arange(a[k], b[k] + 1) + 0.5) * spacing for k in range(3)]
+        return [np.zeros(0)] * 3
+    return [o[k] + (np.arange(a[k], b[k] + 1) + 0.5) * spacing for k in range(3)]
+
+
+def lattice_points(lo, hi, spacing: float, origin, whole_cells: bool = False) -> np.ndarray:
+    """Points origin + (i + ½)·d in [lo, hi] (`lattice_axes`), x slowest and z fastest."""
+    axes = lattice_axes(lo, hi, spacing, origin, whole_cells)
     X, Y, Z = np.meshgrid(*axes, indexing="ij")
     return np.stack([X.ravel(), Y.ravel(), Z.ravel()], axis=1)
 

@@ -14,6 +14,7 @@ import copy
 import json
 import math
 import tempfile
+import time
 
 # Both imported here, at a shallow stack: schemathesis loads them lazily deep inside test collection (the regex
 # strategies for a pattern in the schema: a mesh file's name), where pytest's assertion rewriting of the (plugin)
@@ -57,10 +58,14 @@ _data = tempfile.mkdtemp(prefix="dfsph-schema-")
 app = create_app(_data, device="cpu", max_particles=300, max_steps=30, max_sweep_jobs=4)
 
 # a few jobs so that the id-taking routes meet existing ones too
-for _ in range(3):
-    app.state.manager.submit(
-        JobSpec.model_validate({"scene": {"kind": "hydrostatic", "spacing": 0.1, "box": [0.5, 1, 0.5], "fluid_height": 0.5},
-                                "steps": 10}), snapshot_interval=5)
+_ids = [app.state.manager.submit(
+    JobSpec.model_validate({"scene": {"kind": "hydrostatic", "spacing": 0.1, "box": [0.5, 1, 0.5], "fluid_height": 0.5},
+                            "steps": 10}), snapshot_interval=5) for _ in range(3)]
+# ended before collection goes on: a job builds its kernels (Warp parses their source) as it first launches them, and
+# CPython 3.11's AST constructor is not safe against the assertion rewriting of a module collection imports meanwhile
+_deadline = time.monotonic() + 600
+while time.monotonic() < _deadline and any(app.state.store.get_job(i)["status"] in ("queued", "running") for i in _ids):
+    time.sleep(0.05)
 
 schema = schemathesis.openapi.from_asgi("/openapi.json", app)
 

@@ -13,17 +13,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from solver import JobSpec, Simulation
 
-from benchmarks.suites import boundary_solid, solid_at_depth  # noqa: E402
-from solver import JobSpec, Simulation  # noqa: E402
+from . import harness
+from .suites import boundary_solid, solid_at_depth
 
 
 def main():
@@ -51,7 +48,7 @@ def main():
     summary = sim.summary(recs)
     buoyancy = summary["solids"][0]["buoyancy"]
     fy = np.array([r.forces[a.kind][1] for r in recs if r.time > a.settle + 1e-9]) / buoyancy
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+    commit = harness.commit()
     row = {"case": f"{a.kind}_{a.size}d_F{a.above}d" + (f"_wall{a.wall_gap}" if a.wall_gap is not None else ""), "model": a.model,
            "d": a.d, "margin": a.margin, "dt": recs[-1].dt, "settle": a.settle, "window": a.window, "fluid": recs[-1].fluid,
            "boundary_particles": sim.model.n_boundary, "maps": len(sim.model.volume_maps),

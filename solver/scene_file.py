@@ -25,6 +25,7 @@ from pydantic import Field, PrivateAttr, ValidationInfo, field_validator, model_
 from .body_spec import BodySpec, Motion
 from .emitter_spec import EmitterSpec
 from .errors import ConfigError
+from .field_spec import AnimationFieldSpec
 from .geometry import Box, Cylinder, MeshShape, Shape, Sphere, TriangleMesh, load_mesh
 from .geometry.intersect import intersecting_pairs
 from .geometry.mesh import checked_once
@@ -343,6 +344,9 @@ class SceneDescription(_Strict):
     emitter_recycle: BoxShape | None = Field(
         None, description="fluid outside this box is removed (counted in lost) and its slot used again by the emitters "
         "(SPlisHSPlasH's emitterReuseParticles, emitterBoxMin/Max)")
+    animation_fields: list[AnimationFieldSpec] = Field(
+        default_factory=list, max_length=64, description="prescribed quantities: in a region and a time window, the fluid's "
+        "velocity, position or angular velocity set from math expressions after every step (docs/scenes.md, Animation fields)")
     clearance: float = Field(
         0.25, ge=0.0, le=2.0, description="fluid lattice points nearer than this to a wall or solid surface are left out [spacings]"
     )

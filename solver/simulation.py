@@ -13,6 +13,7 @@ import numpy as np
 import warp as wp
 
 from . import emitters, scenes
+from .animation_fields import AnimationFields
 from .bodies import Bodies
 from .config import JobSpec, SolverParams
 from .data import Data
@@ -269,6 +270,8 @@ class Simulation:
         # the emitters' schedule (host) and kernels; None without emitters, and then nothing of them runs
         self.emitters = emitters.Emitters.of(self.spec, self.model, self.state, self.initial_fluid, reserve,
                                              (checkpoint or {}).get("emitters"))
+        # the animation fields' kernels; None without fields, and then nothing of them is built or launched
+        self.fields = AnimationFields.of(self.spec, self.model, self.solver)
         self._graph, self._graph_key = None, None
         self._timer = _PhaseTimer(self.device)
         self._last_max_speed = 0.0
@@ -358,6 +361,8 @@ class Simulation:
         rec = self._record(st, dt, settling, total, by_phase)
         if self.emitters is not None:  # at the step's end, as SPlisHSPlasH emits: counted from the next step's record on
             self.emitters.after_step(self.state, rec.time - dt, dt)
+        if self.fields is not None:  # then the fields, as SPlisHSPlasH animates after emitting
+            self.fields.after_step(self.state, rec.time - dt, dt)
         return rec
 
     def advance(self, n: int) -> list[StepRecord]:
@@ -409,6 +414,8 @@ class Simulation:
             wp.record_event(e[0])
             wp.capture_launch(graph)
             wp.record_event(e[1])
+            if self.fields is not None:  # after the graph, as in step(): they read only the step's start time
+                self.fields.after_step(self.state, t, dt)
             wp.copy(buf, stats)
             wp.record_event(e[2])
             if pending is not None:
@@ -586,4 +593,6 @@ class Simulation:
             s["bodies"] = self.bodies.summary(records)
         if self.emitters is not None:
             s["emitters"] = self.emitters.summary()
+        if self.fields is not None:
+            s["animation_fields"] = self.fields.summary()
         return s

@@ -13,6 +13,7 @@ import numpy as np
 from . import lattices
 from . import reader as r
 from . import rigid_bodies as rb
+from .animation_fields import animation_fields
 
 
 class Refused(ValueError):
@@ -68,17 +69,17 @@ def translate(data: dict, base: str | None = None, file: str | None = None) -> d
     physics.update(_material(data, fluid_ids, n))
     container, solids = _bodies(data, base, n)
     emission = _emitters(data, fluid_ids, n)
-    for key in ("AnimationFields", "TargetVelocityMotorHingeJoints"):
-        if data.get(key):
-            n.refused.append({"AnimationFields": "AnimationFields: prescribed velocity fields are not supported",
-                              "TargetVelocityMotorHingeJoints": "TargetVelocityMotorHingeJoints: joints of dynamic rigid "
-                              "bodies are not supported"}[key])
+    fields = animation_fields(data, physics.get("vorticity", 0.0) > 0, n.refused, n.warnings)
+    if data.get("TargetVelocityMotorHingeJoints"):
+        n.refused.append("TargetVelocityMotorHingeJoints: joints of dynamic rigid bodies are not supported")
     if not fluids and not emission.get("emitters") and not n.refused:
         n.refused.append("the scene has no fluid (no fluid blocks, models or emitters)")
     if n.refused:
         raise Refused(n.refused)
     scene = {"kind": "custom", "spacing": d, "container": container, "fluids": fluids, "solids": solids, **emission,
              "source": {"format": "splishsplash", "file": file, "warnings": n.warnings}}
+    if fields:
+        scene["animation_fields"] = fields
     if _still_bounds_overlap(solids, d):  # SPlisHSPlasH lets bodies overlap (walls sunk into a floor)
         scene["overlapping_solids"] = "allow"
         n.warnings.append("RigidBodies: still bodies that may overlap run as the lab's still solids with their boundary "

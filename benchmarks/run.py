@@ -10,12 +10,12 @@ import time
 import traceback
 from pathlib import Path
 
-from . import bodies, lab, measures, start
+from . import bodies, lab, measures, size, start
 from .cases import Case
 from .harness import Machine, Measured, commit, now, resolve_device
 from .rows import RESULTS, Row, write
 
-MEASURES = measures.MEASURES | lab.MEASURES | bodies.MEASURES | start.MEASURES
+MEASURES = measures.MEASURES | lab.MEASURES | bodies.MEASURES | start.MEASURES | size.MEASURES
 
 
 def run_name(size: str, machine: Machine) -> str:

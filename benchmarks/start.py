@@ -64,16 +64,17 @@ def _job(spec: dict, s: dict) -> dict:
     return job | ({"steps": s["steps"]} if "steps" in s else {"time": s["time"]})
 
 
-def _dfsph_run(job_file: Path, out: Path, device: str) -> dict:
-    """One `dfsph run` process: its wall time from launch to exit, its JSON line's arrival, and its summary."""
+def _dfsph_run(job_file: Path, out: Path, device: str, extra: list[str] = (), timeout_s: float = 600) -> dict:
+    """One `dfsph run` process (`extra`: more of its options): its wall time from launch to exit, its JSON line's
+    arrival, and its summary."""
     with tempfile.TemporaryFile() as err:
         t0 = time.perf_counter()
-        p = subprocess.Popen([sys.executable, "-m", "server.cli", "run", str(job_file), "--device", device, "--out", str(out), "--quiet"],
+        p = subprocess.Popen([sys.executable, "-m", "server.cli", "run", str(job_file), "--device", device, "--out", str(out), "--quiet", *extra],
                              cwd=ROOT, env=_env(), stdout=subprocess.PIPE, stderr=err, text=True)
         line = p.stdout.readline()
         t_line = time.perf_counter()
         p.stdout.close()
-        code = p.wait(600)
+        code = p.wait(timeout_s)
         t_exit = time.perf_counter()
         if code != 0:
             err.seek(0)

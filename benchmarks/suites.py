@@ -482,9 +482,23 @@ START = [
          about="the 288 k dam break's 5 s as a job on a running dfsph serve: POST to done (issue 29: ≤ 2.0 s)"),
 ]
 
+# ---------------------------------------------------------------- size: the largest run the card holds, as a user starts it
+# a 2 × 1 × 1 m tank, a 1 m cube of fluid; the spacing is set by the measure (benchmarks/size.py), cells storage
+SIZE_TANK = {"kind": "dam_break", "box": [2.0, 1.0, 1.0], "fluid": [1.0, 1.0, 1.0], "spacing": 0.01}
+CELLS = {"neighbor_storage": "cells"}
+SIZE = [
+    Case("largest_cli", "largest_cli", SIZE_TANK, groups={"backend": CELLS}, settings={"target": 1e9, "steps": 5},
+         small={"scene": DAM_SMALL | {"box": [2.0, 1.0, 1.0], "fluid": [1.0, 1.0, 1.0]}, "settings": {"target": 2000, "steps": 2}},
+         estimate_s=300.0, about="dfsph run of a billion fluid particles (or what the card's free memory holds, if less): set-up, steps, memory"),
+    Case("largest_server", "largest_server", SIZE_TANK, groups={"backend": CELLS}, settings={"target": 1e9, "steps": 3},
+         small={"scene": DAM_SMALL | {"box": [2.0, 1.0, 1.0], "fluid": [1.0, 1.0, 1.0]}, "settings": {"target": 2000, "steps": 2}},
+         estimate_s=300.0, about="the same as a job on a running dfsph serve: POST to done, its final snapshot written"),
+]
+
 SUITES: dict[str, list[Case]] = {"paper": PAPER, "pareto": PARETO, "stress": STRESS, "scale": SCALE, "lab": LAB, "accuracy": ACCURACY,
-                                 "defaults": DEFAULTS, "boundary": BOUNDARY, "bodies": BODIES, "start": START}
+                                 "defaults": DEFAULTS, "boundary": BOUNDARY, "bodies": BODIES, "start": START, "size": SIZE}
 ABOUT = {
+    "size": "the largest run the card holds (a billion fluid particles on an H200) through dfsph run and a running server",
     "paper": "the seed paper's Tables 1–7 and Fig. 3 (the dam break pinned to 12 + 2 iterations; the sphere at rest)",
     "pareto": "run time against error on the sphere and the dam break, per warm start and threshold",
     "stress": "the largest stable Δt, long runs, thrown particles, violent initial velocities",

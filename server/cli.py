@@ -47,10 +47,12 @@ def _count(text: str) -> int:
 def _formats(text: str) -> tuple[str, ...]:
     from .runner import SNAPSHOT_FORMATS
 
+    if text.strip() == "none":  # summary and series only: a run too large to write its particles
+        return ()
     formats = tuple(dict.fromkeys(f.strip() for f in text.split(",") if f.strip()))
     bad = [f for f in formats if f not in SNAPSHOT_FORMATS]
     if bad or not formats:
-        raise argparse.ArgumentTypeError(f"{', '.join(bad) or 'none'}: formats are {', '.join(SNAPSHOT_FORMATS)}")
+        raise argparse.ArgumentTypeError(f"{', '.join(bad) or repr(text)}: formats are {', '.join(SNAPSHOT_FORMATS)}, or none")
     return formats
 
 
@@ -203,7 +205,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--snapshot-every", type=_count, default=0, metavar="K",
                    help="also write the particles every K steps (default 0: the last step only)")
     r.add_argument("--format", type=_formats, default=("vtk", "npz"), metavar="LIST",
-                   help="particle file formats, comma-separated from vtk, ply, npz (default vtk,npz)")
+                   help="particle file formats, comma-separated from vtk, ply, npz, or none (no particle files; default vtk,npz)")
     r.add_argument("--max-particles", type=int, default=None,
                    help="refuse a scene with more fluid particles than this (default: what the device's free memory holds)")
     r.set_defaults(func=_cmd_run)

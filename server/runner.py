@@ -45,6 +45,8 @@ class SnapshotWriter:
         self.written: list[tuple[int, float]] = []  # (step, simulated time)
 
     def write(self, sim: Simulation) -> None:
+        if not self.formats:  # no particle files asked for: nothing copied off the device
+            return
         step, snap = sim.step_index, sim.snapshot()
         for fmt in self.formats:
             if fmt == "npz":  # the server's own snapshot file: pickle-free, step and time inside
@@ -104,7 +106,7 @@ def run_job(spec: JobSpec, device: str | None, out: Path, progress: bool = True,
     """Run `spec` and write its results into `out` atomically: all files appear, or none.
 
     The particles are written at every `snapshot_every`-th step (0: never) and at the last step of a run
-    that did not fail, in each of `formats` (see SNAPSHOT_FORMATS). `max_particles`: refuse a scene with more fluid
+    that did not fail, in each of `formats` (see SNAPSHOT_FORMATS; none: no particle files). `max_particles`: refuse a scene with more fluid
     particles (None: what the device's free memory holds)."""
     unknown = set(formats) - set(SNAPSHOT_FORMATS)
     if unknown:

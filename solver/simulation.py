@@ -151,6 +151,16 @@ def list_index_limit(spec: JobSpec, fluid: int) -> str | None:
     return storage_for(spec.backend).index_limit(fluid)
 
 
+def id_order(pid: np.ndarray) -> np.ndarray:
+    """The permutation that puts distinct particle ids in increasing order (`np.argsort(pid)`): a scatter into a table
+    indexed by id, one pass where a sort takes log n of them (the snapshot of a billion particles waits on it)."""
+    if len(pid) == 0:
+        return np.zeros(0, dtype=np.int64)
+    slot = np.full(int(pid.max()) + 1, -1, dtype=np.int64)
+    slot[pid] = np.arange(len(pid), dtype=np.int64)
+    return slot[slot >= 0]
+
+
 def free_memory(device: str) -> int:
     if device.startswith("cuda"):
         return int(wp.get_device(device).free_memory)
@@ -488,7 +498,7 @@ class Simulation:
         x, v, keep = self._slots()
         s, n = self.state, len(keep)
         pid = s.pid.numpy()[:n][keep]
-        order = np.argsort(pid)
+        order = id_order(pid)
         return {
             "id": pid[order],
             "x": x[keep][order].astype(np.float32),
@@ -509,7 +519,7 @@ class Simulation:
         _, _, keep = self._slots()
         n = len(keep)
         pid = self.state.pid.numpy()[:n][keep]
-        order = np.argsort(pid)
+        order = id_order(pid)
         return {"id": pid[order], "p": p[:n][keep][order].astype(np.float64)}
 
     def energy(self) -> dict[str, float]:
@@ -552,6 +562,11 @@ class Simulation:
             total += sum(a.capacity for a in self.solver.viscosity.arrays())
         return total
 
+    def memory(self) -> dict:
+        """The device memory the simulation's arrays take, in all and per fluid slot (emitters' reserved slots included)."""
+        total = self.device_bytes()
+        return {"device_bytes": total, "bytes_per_fluid_slot": total / max(self.capacity, 1)}
+
     def solids_info(self) -> list[dict]:
         return [s.as_dict() for s in self.model.solids]
 
@@ -581,6 +596,7 @@ class Simulation:
                           "returned": last.returned if last else 0,
                           "emitted": self.emitters.total if self.emitters is not None else 0},
             "setup": self.setup.info.get("setup", {}),
+            "memory": self.memory(),
         })
         if self.bodies is not None:
             s["bodies"] = self.bodies.summary(records)

@@ -45,3 +45,15 @@ def test_dfsph_runs_batches_keep_every_record_of_a_run_that_fails(tmp_path):
     assert summary["status"] == "failed" and 1 < failed_at < BATCH
     assert [int(r.split(",", 1)[0]) for r in rows] == list(range(1, failed_at))  # every step before it, none after
     assert set(summary["wall_s"]) >= {"setup", "first_step", "steps", "write"}
+
+
+def test_the_summary_states_the_device_memory_its_arrays_take():
+    from solver.simulation import bytes_per_particle
+
+    spec = JobSpec(scene=tiny_hydrostatic())
+    sim = Simulation(spec, device="cpu")
+    memory = sim.summary([sim.step()])["memory"]
+    assert memory["device_bytes"] == sim.device_bytes()
+    # every fluid slot's own arrays, plus the boundary's and the grid's shared among them
+    assert memory["bytes_per_fluid_slot"] > bytes_per_particle(spec)[0]
+    assert memory["bytes_per_fluid_slot"] * sim.capacity == pytest.approx(memory["device_bytes"])

@@ -44,6 +44,16 @@ def test_run_writes_the_last_state_by_default(tmp_path):
     assert json.loads((out / "summary.json").read_text())["snapshots"] == {"steps": [4], "formats": ["vtk", "npz"]}
 
 
+def test_run_with_format_none_writes_summary_and_series_but_no_particles(tmp_path):
+    out = tmp_path / "run"
+    p = dfsph("run", "hydrostatic", *TINY, "--steps", "3", "--snapshot-every", "1", "--format", "none",
+              "--device", "cpu", "--out", str(out), "--quiet")
+    assert p.returncode == 0, p.stderr
+    assert not (out / "snapshots").exists()
+    assert json.loads((out / "summary.json").read_text())["snapshots"] == {"steps": [], "formats": []}
+    assert len(list(csv.DictReader(open(out / "series.csv")))) == 3
+
+
 def test_run_writes_snapshots_every_k_steps_in_each_format(tmp_path):
     out = tmp_path / "run"
     p = dfsph("run", "hydrostatic", *TINY, "--steps", "7", "--snapshot-every", "3", "--format", "vtk,ply,npz",

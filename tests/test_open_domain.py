@@ -68,3 +68,12 @@ def test_blocks_start_with_their_own_velocity():
     assert s["v"][~left, 0].mean() == pytest.approx(-1.0, rel=0.02)
     # moved 5 steps × 2 ms at that speed
     assert s["x"][left, 0].mean() == pytest.approx(0.4 + 1.5 * 0.01, abs=2e-3)
+
+
+def test_id_order_sorts_distinct_ids_with_gaps_like_argsort():
+    from solver.simulation import id_order
+
+    rng = np.random.default_rng(7)
+    for n, top in ((0, 1), (1, 1), (500, 500), (500, 5000)):  # a permutation, and ids left after removals
+        pid = rng.permutation(top)[:n].astype(np.int32)
+        np.testing.assert_array_equal(id_order(pid), np.argsort(pid))

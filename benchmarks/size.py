@@ -1,0 +1,88 @@
+"""The largest run a card holds, as a user starts it (issue 29: a billion fluid particles on one H200).
+
+A dam break's tank (2 × 1 × 1 m, a 1 m cube of fluid, cells storage, fp32) at the spacing that gives
+`min(target, fill × the cap)` fluid particles, where the cap is what `dfsph run` itself derives from the device's free
+memory (`solver.simulation.particle_cap`, asked in a fresh process so that this one holds no device memory):
+
+- `largest_cli`: one `dfsph run` process (`--format none`: no particle files, the summary and series only), its wall
+  time and, from its summary, the set-up, the first step (module loads), the other steps and the device memory;
+- `largest_server`: `dfsph serve` started (no viewer), the same job posted once: POST to done (its final snapshot
+  written to the store, as every job's is).
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+from .harness import ROOT
+from .measures import Context, Metric
+from .start import _dfsph_run, _env, _free_port, _post_to_done, _serve
+
+CAP = """
+import json, sys
+from server.warp_log import init_warp
+init_warp(False)
+from solver import JobSpec
+from solver.simulation import particle_cap
+spec = JobSpec.model_validate(json.loads(sys.argv[1]))
+print(json.dumps(particle_cap(spec, sys.argv[2])))
+"""
+
+
+def _spec(spec: dict, s: dict, fluid: float) -> dict:
+    """The case's job at the spacing that fills its 1 m³ block with `fluid` particles."""
+    scene = {**spec["scene"], "spacing": (1.0 / fluid) ** (1 / 3)}
+    job = {k: v for k, v in spec.items() if k not in ("settings", "scene") and v not in (None, {})}
+    return job | {"scene": scene, "steps": s["steps"]}
+
+
+def sized_job(spec: dict, s: dict, device: str) -> tuple[dict, int]:
+    """(the job, the cap it was sized by): the target or `fill` of what the device's free memory holds, if less."""
+    probe = _spec(spec, s, 1e6)
+    out = subprocess.run([sys.executable, "-c", CAP, json.dumps(probe), device], cwd=ROOT, env=_env(), capture_output=True,
+                         text=True, timeout=300, check=True)
+    cap = int(json.loads(out.stdout.strip().splitlines()[-1])[0])
+    return _spec(spec, s, min(float(s["target"]), s.get("fill", 0.97) * cap)), cap
+
+
+def largest_cli(spec: dict, s: dict, ctx: Context) -> list[Metric]:
+    job, cap = sized_job(spec, s, ctx.device)
+    with tempfile.TemporaryDirectory(prefix="dfsph-size-") as tmp:
+        job_file = Path(tmp) / "job.json"
+        job_file.write_text(json.dumps(job))
+        run = _dfsph_run(job_file, Path(tmp) / "run", ctx.device, extra=["--format", "none"], timeout_s=s.get("timeout_s", 900))
+    summary, wall = run["summary"], run["summary"]["wall_s"]
+    return [("fluid_particles", summary["particles"]["fluid"], "", "higher"), ("boundary_particles", summary["particles"]["boundary"], "", ""),
+            ("cap_fluid_particles", cap, "", ""), ("spacing", job["scene"]["spacing"], "m", ""),
+            ("wall_s", run["wall"], "s", "lower"), ("setup_s", wall["setup"], "s", "lower"),
+            ("first_step_s", wall["first_step"], "s", "lower"), ("steps_s", wall["steps"], "s", ""),
+            ("ms_per_step_median", summary["ms_per_step_median"], "ms", "lower"), ("steps", summary["steps"], "", ""),
+            ("setup_over_step", wall["setup"] * 1000.0 / summary["ms_per_step_median"], "", "lower"),
+            ("ns_per_particle_step", summary["ms_per_step_median"] * 1e6 / summary["particles"]["fluid"], "ns", "lower"),
+            ("device_bytes", summary["memory"]["device_bytes"], "B", ""),
+            ("device_bytes_per_particle", summary["memory"]["bytes_per_fluid_slot"], "B", "lower")]
+
+
+def largest_server(spec: dict, s: dict, ctx: Context) -> list[Metric]:
+    job, cap = sized_job(spec, s, ctx.device)
+    job["checkpoint_interval"] = 0  # a billion particles' checkpoint is the store's size again: the final snapshot only
+    port = _free_port()
+    with tempfile.TemporaryDirectory(prefix="dfsph-size-", dir=s.get("store_dir")) as data:
+        server = _serve(Path(data), port, ctx.device)
+        try:
+            wall, done = _post_to_done(f"http://127.0.0.1:{port}", job, s.get("poll_s", 0.5))
+        finally:
+            server.terminate()
+            server.wait(60)
+    summary = done["summary"]
+    return [("fluid_particles", summary["particles"]["fluid"], "", "higher"), ("cap_fluid_particles", cap, "", ""),
+            ("post_to_done_s", wall, "s", "lower"), ("run_s", done["ended"] - done["started"], "s", "lower"),
+            ("ms_per_step_median", summary["ms_per_step_median"], "ms", "lower"), ("steps", done["step"], "", ""),
+            ("device_bytes_per_particle", summary["memory"]["bytes_per_fluid_slot"], "B", "lower")]
+
+
+MEASURES = {"largest_cli": largest_cli, "largest_server": largest_server}

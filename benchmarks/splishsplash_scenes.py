@@ -65,6 +65,9 @@ def short_warning(w: str) -> str:
         return "open domain"
     if w.startswith("Emitters:"):
         return "emitters without their housing"
+    m = re.match(r"Materials: (\d+) fluid phases", w)
+    if m:
+        return f"{m.group(1)} fluid phases"
     key, _, rest = w.partition(": ")
     key = key.rsplit(".", 1)[-1]
     m = re.match(r"[-\d.]+(?: \((?:[^()]|\([^()]*\))*\))?", rest)

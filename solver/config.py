@@ -12,7 +12,7 @@ from typing import Annotated, Literal, Union
 from pydantic import ConfigDict, Field, model_validator
 
 from . import scene_defaults
-from .scene_file import CURVED_SHELL_OFFSET, SceneDescription
+from .scene_file import CURVED_SHELL_OFFSET, Name, SceneDescription
 from .strict import Strict
 
 Vec3 = tuple[float, float, float]
@@ -35,6 +35,18 @@ class ImplicitViscosity(_Strict):
     @property
     def enabled(self) -> bool:
         return self.kinematic > 0.0 or self.boundary > 0.0
+
+
+class FluidPhase(_Strict):
+    """A second (third, …) fluid of the scene: its own rest density, XSPH viscosity and micropolar coefficients
+    (docs/scenes.md, "Several phases"). Fluid blocks and emitters name it by `name` (scene.fluids.*.phase)."""
+
+    name: Name = Field(description="the name fluid blocks and emitters give as their `phase`")
+    rest_density: float = Field(description="its ρ0 [kg/m³]", gt=0.0)
+    viscosity: float = Field(0.0, ge=0.0, le=1.0, description="its XSPH viscosity coefficient c (dimensionless), among its own particles")
+    vorticity: float = Field(0.0, ge=0.0, le=1e3, description="its micropolar ν_t (0: its particles carry no angular velocity)")
+    vorticity_viscosity: float = Field(0.1, ge=0.0, le=1.0, description="its micropolar ζ")
+    vorticity_inverse_inertia: float = Field(0.5, ge=0.0, le=1e3, description="its micropolar I⁻¹")
 
 
 class Physics(_Strict):
@@ -66,6 +78,34 @@ class Physics(_Strict):
         "particles", description="how the container and the still solids enter the fluid's sums: one layer of boundary "
         "particles (Akinci et al. 2012), or volume maps (Bender et al. 2019: a signed distance and a boundary volume on a grid, "
         "one virtual particle per fluid particle and map; moving solids keep their particles); docs/algorithm.md")
+    phases: list[FluidPhase] = Field(
+        default_factory=list, max_length=15, description="further fluids with rest densities of their own, beside the one "
+        "above (phase 0: rest_density, viscosity, vorticity*), named by fluid blocks and emitters (their `phase`); none: "
+        "one fluid, and nothing of the phases is built (docs/scenes.md, 'Several phases')")
+
+    @model_validator(mode="after")
+    def _phases_buildable(self) -> Physics:
+        names = [p.name for p in self.phases]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise ValueError(f"phases: names must be unique: {', '.join(dup)}")
+        if self.phases:
+            for field, on in (("surface_tension", self.surface_tension > 0.0),
+                              ("implicit_viscosity", self.implicit_viscosity.enabled),
+                              ("boundary_hydrostatic", self.boundary_hydrostatic)):
+                if on:
+                    raise ValueError(f"{field}: not built for several phases (physics.phases); leave it off or the phases out")
+        return self
+
+    def phase_index(self, name: str | None) -> int:
+        """0 for the fluid of `rest_density` (None), k for phases[k − 1]; a ValueError for a name not declared."""
+        if name is None:
+            return 0
+        for k, p in enumerate(self.phases, 1):
+            if p.name == name:
+                return k
+        declared = ", ".join(p.name for p in self.phases) or "none"
+        raise ValueError(f"phase '{name}' is not declared in physics.phases (declared: {declared})")
 
 
 class SolverParams(_Strict):
@@ -339,6 +379,19 @@ class JobSpec(_Strict):
         from .splishsplash import job_with_translated_scene  # a SPlisHSPlasH scene (`scene`, or the whole body) translated
 
         return upgrade_spec(job_with_translated_scene(data))
+
+    @model_validator(mode="after")
+    def _phases_declared(self) -> JobSpec:
+        # every phase a block or emitter names is one of physics.phases
+        scene = self.scene
+        named = [(f"scene.fluids.{i}.phase", f.phase) for i, f in enumerate(getattr(scene, "fluids", []))]
+        named += [(f"scene.emitters.{i}.phase", e.phase) for i, e in enumerate(getattr(scene, "emitters", []))]
+        for field, name in named:
+            try:
+                self.physics.phase_index(name)
+            except ValueError as e:
+                raise ValueError(f"{field}: {e}") from None
+        return self
 
     @model_validator(mode="after")
     def _length(self) -> JobSpec:

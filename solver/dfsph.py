@@ -19,6 +19,7 @@ import warp as wp
 
 from .config import SolverParams
 from .containment import Containment
+from .fluid_phases import Phases
 from .launch import launch, launch_tiled
 from .micropolar import Micropolar
 from .moving_boundary import MovingBoundary
@@ -128,6 +129,9 @@ class DFSPHSolver:
                                          Micropolar.of(model, self.spec, self._launch)) if t is not None]
         # the implicit viscosity (Weiler et al. 2018): its solve replaces the velocities before gravity; None: not built
         self.viscosity = ImplicitViscosity.of(model, self.spec, self._launch)
+        # several fluid phases (solver/fluid_phases.py); None for one fluid: no pass, and apply_pressure's 1/s_i compiled out
+        self.phases = Phases.of(model, self.spec, capacity, self._launch)
+        self.inv_s = self.phases.inv_s if self.phases is not None else wp.zeros(1, dtype=model.dtype, device=self.device)
 
     def build_kernels(self) -> list:
         """Every kernel this solver may launch, built now (a step builds each at its first launch): for compiling them
@@ -211,6 +215,8 @@ class DFSPHSolver:
         s, d, k = state, data, self.kernels
         if self.viscosity is not None:  # its warm start travels too (before the reorder resets the permutation)
             self.viscosity.gather(s, d)
+        if self.phases is not None:  # the phases travel too
+            self.phases.gather(s, d)
         self._launch(k.reorder, s, x=s.x, v=s.v, ks=s.ks, kvs=s.kvs, pid=s.pid, keys=d.keys, cell_start=d.cell_start,
                      n_keys=self.model.grid.n_keys, perm=d.perm, x2=d.x2, v2=d.v2, ks2=d.ks2, kvs2=d.kvs2, pid2=d.pid2,
                      keys2=d.rank, n_active=s.n_active)
@@ -224,6 +230,8 @@ class DFSPHSolver:
         kernel = self.kernels.density_alpha_mask if self.fused_divergence_mask(p) else self.kernels.density_alpha
         self._launch(kernel, s, mass=T(m.mass), h=T(m.h), bx=self.bx, bpsi=self.bpsi, bv=m.bv, x=s.x, n_active=s.n_active,
                      nb=d.nb, rho=d.rho, a=d.a, v=s.v, src=d.src)
+        if self.phases is not None:
+            self.phases.scale_alpha(s, d)
 
     def solve_divergence(self, state, data, p: SolverParams, ws: WarmStart, dt: float) -> None:
         """Make the velocity field divergence-free (Dρ/Dt = 0), or only zero its report when switched off."""
@@ -244,6 +252,8 @@ class DFSPHSolver:
                      visc=T(m.viscosity), bx=m.bx, bpsi=m.bpsi, bsolid=m.bsolid, x=s.x, v=s.v, n_active=s.n_active, rho=d.rho,
                      nb=d.nb, dt=T(dt), damping=T(m.settle_damping if settling else 0.0), v_out=d.v2, force=d.force)
         wp.copy(s.v, d.v2)
+        if self.phases is not None:
+            self.phases.viscosity(s, d)
         for term in self.extra_forces:
             term.apply(s, d, dt)
 
@@ -308,7 +318,7 @@ class DFSPHSolver:
 
         def apply():
             self._launch(k.apply_pressure, s, mass=T(m.mass), h=T(m.h), bx=self.bx, bpsi=self.bpsi, bsolid=self.bsolid, x=s.x,
-                         n_active=s.n_active, kr=d.kr, nb=d.nb, dt=T(dt), v=s.v, kappa=kappa, force=d.force)
+                         n_active=s.n_active, kr=d.kr, nb=d.nb, inv_s=self.inv_s, dt=T(dt), v=s.v, kappa=kappa, force=d.force)
 
         def condition(advance: int):
             launch_tiled(k.solver_condition, [1], dev, REDUCE_BLOCK,

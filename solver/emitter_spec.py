@@ -47,6 +47,8 @@ class EmitterSpec(Strict):
     speed: float = Field(1.0, gt=0.0, le=1000.0, description="speed of the emitted fluid [m/s]")
     start: float = Field(0.0, ge=0.0, description="the first layer's time [s]")
     end: float | None = Field(None, ge=0.0, description="no layer after this time [s] (None: until the run ends)")
+    phase: str | None = Field(None, pattern=r"^[A-Za-z0-9_][A-Za-z0-9_.-]{0,39}$",
+                              description="the fluid it emits: a name of physics.phases (None: the fluid of physics.rest_density)")
 
     @model_validator(mode="after")
     def _window(self) -> EmitterSpec:

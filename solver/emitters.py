@@ -159,6 +159,8 @@ class Emitters:
         self.recycle_box, self.far = recycle_box, far
         self._vec = wp.types.vector(3, model.dtype)
         self.offsets = [e.layer_offsets(self.d) for e in specs]
+        names = getattr(model, "phase_names", ["fluid"])
+        self.phase = [0 if e.phase is None else names.index(e.phase, 1) for e in specs]  # each one's phase index
         self.next = [float(e.start) for e in specs]  # the next layer's time [s]
         self.emitted = [0] * len(specs)
         self.not_emitted = 0  # particles of due layers that found no free slot
@@ -230,6 +232,8 @@ class Emitters:
             launch(self.k["emit_layer"], m, dev, points=pts, velocity=V(*(e.speed * R[:, 0])), x_template=self._template(state),
                    first_slot=int(active[0]), first_id=self.total, id_span=max(1, self.n_slots), id_base=self.first_id,
                    x=state.x, v=state.v, ks=state.ks, kvs=state.kvs, pid=state.pid)
+            if state.phase is not None:  # the emitter's fluid (its phase; physics.phases)
+                state.phase[int(active[0]):int(active[0]) + m].fill_(self.phase[k])
             active[0] += m
             active[1] += m
             self.emitted[k] += m

@@ -28,6 +28,7 @@ def micropolar_kernels(k: KernelSpec):
     b = basis(k)
     T, vec3, xvec, vvec, S = b.dtype, b.vec3, b.xvec, b.vvec, b.S
     W, gradW, mass_of, pos, vel, with_vel, load, density_of = b.W, b.gradW, b.mass_of, b.pos, b.vel, b.with_vel, b.load, b.density_of
+    phased = k.phased
 
     @wp.struct
     class Sums:
@@ -46,6 +47,8 @@ def micropolar_kernels(k: KernelSpec):
         omega: wp.array(dtype=vec3)
         vi: vec3
         wi: vec3
+        phase: wp.array(dtype=wp.int32)  # phased: each slot's phase (only neighbours of i's own phase count)
+        pi: int
 
     @wp.func
     def omega_of(omega: wp.array(dtype=vec3), pid: wp.array(dtype=wp.int32), j: int):
@@ -57,6 +60,9 @@ def micropolar_kernels(k: KernelSpec):
 
     @wp.func
     def term(acc: Sums, ctx: Ctx, i: int, j: int, xj: xvec, d: vec3):
+        if wp.static(phased):
+            if ctx.phase[j] != ctx.pi:  # SPlisHSPlasH sums the model over its own phase's neighbours
+                return acc
         vj = load(ctx.v, j)
         mj = mass_of(xj, ctx.mass)
         l = wp.length(d)
@@ -87,6 +93,8 @@ def micropolar_kernels(k: KernelSpec):
         rho: wp.array(dtype=T),
         nb: S,
         omega: wp.array(dtype=vec3),
+        phase: wp.array(dtype=wp.int32),  # phased: each slot's phase; else a placeholder nobody reads
+        coef: wp.array(dtype=vec3),  # phased: (ν_t, ζ, I⁻¹) of each phase, in place of the three above
         # In:
         dt: T,
         # Out:
@@ -109,14 +117,21 @@ def micropolar_kernels(k: KernelSpec):
         ctx.vi = vel(vo)
         wi = omega_of(omega, pid, i)
         ctx.wi = wi
+        nt, zt, ii = nu_t, zeta, inv_inertia
+        if wp.static(phased):
+            pi = phase[i]
+            ctx.phase = phase
+            ctx.pi = pi
+            cp = coef[pi]
+            nt, zt, ii = cp[0], cp[1], cp[2]
         acc = Sums()
         acc.push = vec3()
         acc.curl = vec3()
         acc.smooth = vec3()
         acc = over_fluid(i, p, b.query_cell(p, nb), nb, x, ctx, acc)
         rhoi = density_of(vo, rho, i)
-        alpha = acc.curl * (nu_t * inv_inertia / rhoi) - wi * (T(2.0) * inv_inertia * nu_t) - acc.smooth * (inv_inertia * zeta / dt)
-        v_out[i] = with_vel(vo, vel(vo) + acc.push * (nu_t / rhoi * dt))
+        alpha = acc.curl * (nt * ii / rhoi) - wi * (T(2.0) * ii * nt) - acc.smooth * (ii * zt / dt)
+        v_out[i] = with_vel(vo, vel(vo) + acc.push * (nt / rhoi * dt))
         q = pid[i]
         if q >= 0 and q < omega_out.shape[0]:
             omega_out[q] = wi + alpha * dt
@@ -132,12 +147,18 @@ class Micropolar:
         self.model, self.nu_t, self.zeta, self.inv_inertia, self.launch = model, nu_t, zeta, inv_inertia, launch
         self.kernels = micropolar_kernels(spec)
         self.omega = self.omega_next = None
+        dev = model.device
+        # several phases: each one's coefficients (phase 0 the ones above), read by its particles
+        table = np.asarray(getattr(model, "phase_micropolar", [(nu_t, zeta, inv_inertia)]), dtype=np.float64)
+        self.coef = wp.array(table if spec.phased else table[:1], dtype=model.vec3, device=dev)
+        self.no_phase = wp.zeros(1, dtype=wp.int32, device=dev)
 
     @staticmethod
     def of(model, spec: KernelSpec, launch) -> "Micropolar | None":
-        """The pass, or None where the scene has none (ν_t = 0)."""
+        """The pass, or None where the scene has none (ν_t = 0 in every phase)."""
         nu_t, zeta, inv_inertia = getattr(model, "micropolar", (0.0, 0.0, 0.0))
-        if nu_t <= 0.0:
+        phases = getattr(model, "phase_micropolar", [(nu_t, zeta, inv_inertia)]) if spec.phased else [(nu_t, zeta, inv_inertia)]
+        if all(p[0] <= 0.0 for p in phases):
             return None
         return Micropolar(model, spec, float(nu_t), float(zeta), float(inv_inertia), launch)
 
@@ -156,7 +177,8 @@ class Micropolar:
         wp.copy(self.omega_next, self.omega)  # ids without a particle in use keep theirs
         self.launch(self.kernels["apply"], s, mass=T(m.mass), h=T(m.h), nu_t=T(self.nu_t), zeta=T(self.zeta),
                     inv_inertia=T(self.inv_inertia), dt=T(dt), x=s.x, v=s.v, pid=s.pid, n_active=s.n_active, rho=d.rho, nb=d.nb,
-                    omega=self.omega, v_out=d.v2, omega_out=self.omega_next)
+                    omega=self.omega, phase=s.phase if s.phase is not None else self.no_phase, coef=self.coef, v_out=d.v2,
+                    omega_out=self.omega_next)
         wp.copy(s.v, d.v2)
         wp.copy(self.omega, self.omega_next)
 

@@ -65,6 +65,14 @@ class Model:
         self.surface_tension = physics.surface_tension  # γ of Akinci et al. 2013 (0: none built)
         # the micropolar model's ν_t, ζ, I⁻¹ (Bender et al. 2017; ν_t = 0: none built)
         self.micropolar = (physics.vorticity, physics.vorticity_viscosity, physics.vorticity_inverse_inertia)
+        # several phases (solver/fluid_phases.py): phase 0 is the fluid above, phase k physics.phases[k − 1]; each one's
+        # s_k = ρ0,k/ρ0, XSPH coefficient and micropolar (ν_t, ζ, I⁻¹). None declared: one fluid, `phased` False
+        self.phased = bool(physics.phases)
+        self.phase_names = ["fluid"] + [p.name for p in physics.phases]
+        self.phase_scale = [1.0] + [p.rest_density / self.rho0 for p in physics.phases]
+        self.phase_viscosity = [physics.viscosity] + [p.viscosity for p in physics.phases]
+        self.phase_micropolar = [self.micropolar] + [(p.vorticity, p.vorticity_viscosity, p.vorticity_inverse_inertia)
+                                                     for p in physics.phases]
         self.boundary_pressure = BoundaryPressure.of(physics)
         self.settle_damping = setup.settle_damping  # fraction of the velocity removed each step of the settling phase
         f = spec.failure

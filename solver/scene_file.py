@@ -279,6 +279,8 @@ class FluidBlock(_Strict):
         "one lattice shared by every block)")
     velocity: Vec3 = Field((0.0, 0.0, 0.0), description="initial velocity of its particles [m/s] (where blocks overlap, "
                            "the first block's)")
+    phase: Name | None = Field(None, description="the fluid it holds: a name of physics.phases (None: the fluid of "
+                               "physics.rest_density; where blocks overlap, the first block's)")
 
 
 class SolidSpec(_Strict):

@@ -53,6 +53,7 @@ class BuiltScene:
     box_hi: tuple[float, float, float]
     counts: dict  # lattice, merged (blocks overlapping), inside (solids or outside the tank), too_close; warnings
     velocity: np.ndarray | None = None  # (n, 3) initial velocities [m/s]; None: all at rest
+    phase: np.ndarray | None = None  # (n,) int32 each particle's phase (`fluid_phases`); None: every one of phase 0
 
 
 def build_container(shape: Shape, spacing: float, device: str, walls: bool = True, measured: bool = False) -> BuiltSolid:
@@ -157,14 +158,15 @@ def box_block_lattice(desc, tank: Shape, gap: float, counts: dict) -> LatticeBlo
     return LatticeBlock(axes, velocity)
 
 
-def build_scene(desc, device: str = "cpu", lattice_on_device: bool = False) -> BuiltScene:
+def build_scene(desc, device: str = "cpu", lattice_on_device: bool = False, phases: list[str] = ()) -> BuiltScene:
     """The scene's particles. With `lattice_on_device` a scene whose fluid is a `box_block_lattice` keeps it as a
-    `LatticeBlock` (its axes; the device fills the particles: `State.initial`), else every fluid point is on the host."""
+    `LatticeBlock` (its axes; the device fills the particles: `State.initial`), else every fluid point is on the host.
+    `phases`: the names of physics.phases (each particle's phase: `BuiltScene.phase`)."""
     d = desc.spacing
     tank = desc.container.shape()
     lo, hi = tank.bounds()
     counts: dict = {}
-    lattice = box_block_lattice(desc, tank, desc.clearance * d, counts) if lattice_on_device else None
+    lattice = box_block_lattice(desc, tank, desc.clearance * d, counts) if lattice_on_device and not phases else None
     if lattice is not None:
         container = build_container(tank, d, device, walls=not desc.open_domain, measured=desc.measure_container)
         counts["warnings"] = scene_warnings(desc)
@@ -183,7 +185,19 @@ def build_scene(desc, device: str = "cpu", lattice_on_device: bool = False) -> B
     container = build_container(tank, d, device, walls=not desc.open_domain, measured=desc.measure_container)
     counts["warnings"] = scene_warnings(desc)
     return BuiltScene(fluid, container, solids, tuple(float(v) for v in lo), tuple(float(v) for v in hi), counts,
-                      initial_velocity(desc, fluid, device))
+                      initial_velocity(desc, fluid, device), fluid_phases(desc, fluid, device, phases))
+
+
+def fluid_phases(desc, fluid: np.ndarray, device: str, phases: list[str]) -> np.ndarray | None:
+    """Each particle's phase, its block's (the first block holding it): 0 for a block naming none, k for `phases[k − 1]`;
+    None when the scene declares no phases."""
+    if not phases:
+        return None
+    index = {name: k for k, name in enumerate(phases, 1)}
+    out = np.zeros(len(fluid), dtype=np.int32)
+    for f in reversed(desc.fluids):  # the first block's wins where blocks overlap, as for the velocity
+        out[f.shape.shape().inside(fluid, device)] = index.get(f.phase, 0)
+    return out
 
 
 def initial_velocity(desc, fluid: np.ndarray, device: str) -> np.ndarray | None:

@@ -34,6 +34,7 @@ class Setup:
     track_front: bool = False
     info: dict = field(default_factory=dict)
     velocity: np.ndarray | None = None  # (n, 3) initial fluid velocities [m/s]; None: at rest
+    phase: np.ndarray | None = None  # (n,) int32 each fluid particle's phase (physics.phases); None: one fluid
 
 
 def description_of(scene) -> SceneDescription:
@@ -48,12 +49,14 @@ def _solid(b: BuiltSolid, desc_spacing: float) -> Solid:
                  depth=b.depth if b.depth is not None else 0.5 * desc_spacing)
 
 
-def build(scene, device: str = "cpu") -> Setup:
+def build(scene, device: str = "cpu", phases: list[str] = ()) -> Setup:
+    """`phases`: the names of physics.phases, which the blocks name (none: one fluid)."""
     desc = description_of(scene)
-    b = build_scene(desc, device, lattice_on_device=True)  # a box block in a box tank: no per-particle array on the host
+    # a box block in a box tank: no per-particle array on the host (one fluid only)
+    b = build_scene(desc, device, lattice_on_device=True, phases=list(phases))
     return Setup(b.fluid, [_solid(b.container, desc.spacing)] + [_solid(s, desc.spacing) for s in b.solids], b.box_lo, b.box_hi, desc.spacing,
                  settle_time=desc.settle_time, settle_damping=desc.settle_damping, track_front=desc.track_front,
-                 info={"setup": b.counts}, velocity=b.velocity)
+                 info={"setup": b.counts}, velocity=b.velocity, phase=b.phase)
 
 
 def domain(scene) -> tuple[tuple, tuple]:

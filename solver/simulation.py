@@ -236,7 +236,7 @@ class Simulation:
         too_big = memory_exceeded(est, self.device, free_memory(self.device), free_host_memory() if cuda else None)
         if too_big:
             raise DeviceMemoryError(too_big)
-        self.setup = scenes.build(self.spec.scene, self.device)
+        self.setup = scenes.build(self.spec.scene, self.device, [p.name for p in self.spec.physics.phases])
         self._params = self.spec.params.model_copy()
         self._pending: dict = {}
         self.step_index = 0
@@ -254,6 +254,8 @@ class Simulation:
             self.initial_fluid = int(checkpoint["initial_fluid"])
         else:
             self.state = State.initial(self.model, layout, self.setup.fluid, self.setup.velocity, reserve)
+        if self.model.phased:  # each slot's phase: the blocks' (or the checkpoint's); emitted slots get their emitter's
+            self.state.with_phases(checkpoint.get("phase") if checkpoint is not None else self.setup.phase, self.device)
         self.solver = DFSPHSolver(self.model, self.spec.backend, self.state.capacity)
         self.data = Data.for_model(self.model, self.spec.backend, self.state)
         for term in self.solver.extra_forces:  # their scratch, before any step is captured
@@ -534,6 +536,7 @@ class Simulation:
             "returned": int(counters[Counters.RETURNED]),
             "bodies": self.bodies.state() if self.bodies is not None else {},
             "emitters": self.emitters.state() if self.emitters is not None else {},
+            **({"phase": s.phase.numpy()[:n][keep]} if s.phase is not None else {}),
             **({"viscosity_warm_start": self.solver.viscosity.warm_start()[:n][keep]} if self.solver.viscosity is not None else {}),
         }
 
@@ -550,7 +553,18 @@ class Simulation:
                     total += v.capacity
         if self.solver.viscosity is not None:
             total += sum(a.capacity for a in self.solver.viscosity.arrays())
+        if self.solver.phases is not None:
+            total += sum(a.capacity for a in self.solver.phases.arrays())
         return total
+
+    def phase_counts(self) -> dict[str, int] | None:
+        """Fluid particles of each phase in the domain, by name ("fluid": phase 0); None for a scene of one fluid."""
+        if self.state.phase is None:
+            return None
+        from .fluid_phases import counts
+
+        _, _, keep = self._slots()
+        return counts(self.state.phase.numpy()[: len(keep)][keep], self.model.phase_names)
 
     def solids_info(self) -> list[dict]:
         return [s.as_dict() for s in self.model.solids]
@@ -586,4 +600,7 @@ class Simulation:
             s["bodies"] = self.bodies.summary(records)
         if self.emitters is not None:
             s["emitters"] = self.emitters.summary()
+        phases = self.phase_counts()
+        if phases is not None:
+            s["particles"]["phases"] = phases
         return s

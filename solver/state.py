@@ -46,7 +46,16 @@ class State:
         self.ks = wp.array(ks0, dtype=dtype, device=device)  # density solve's warm-start store, κ·ρ0·Δt² units [kg/m³ · m⁵/(kg s²)·s²]
         self.kvs = wp.array(kvs0, dtype=dtype, device=device)  # divergence solve's warm-start store, κ·ρ0·Δt units
         self.pid = wp.array(pid0, dtype=wp.int32, device=device)  # particle id (its index in the initial lattice)
+        self.phase = None  # (capacity,) int32 each slot's fluid phase (solver/fluid_phases.py); None: one fluid
         self._counters(device, n if active is None else int(active), step, ejected, returned)
+
+    def with_phases(self, phase0: np.ndarray | None, device: str) -> State:
+        """Give the slots their phases (`phase0`, as long as the slots or shorter: the rest phase 0); None: phase 0 all."""
+        out = np.zeros(self.capacity, dtype=np.int32)
+        if phase0 is not None:
+            out[: len(phase0)] = phase0
+        self.phase = wp.array(out, dtype=wp.int32, device=device)
+        return self
 
     def _counters(self, device: str, active: int, step: int, ejected: int, returned: int) -> None:
         # [0]: slots the kernels run over; [1]: particles inside the domain (they differ between sorts)
@@ -79,6 +88,7 @@ class State:
         s.x, s.v = wp.empty(s.capacity, dtype=s.xvec, device=dev), wp.empty(s.capacity, dtype=s.vvec, device=dev)
         s.ks, s.kvs = wp.zeros(s.capacity, dtype=dtype, device=dev), wp.zeros(s.capacity, dtype=dtype, device=dev)
         s.pid = wp.empty(s.capacity, dtype=wp.int32, device=dev)
+        s.phase = None  # a lattice on the device is one fluid's (scene_setup.build_scene)
         lattice.fill(s.x, s.v, s.pid, model.mass if layout == "vec4" else 0.0)
         s._counters(dev, n, 0, 0, 0)
         return s
@@ -94,7 +104,8 @@ class State:
                    int(ck.get("ejected", 0)), int(ck.get("returned", 0)), active=n)
 
     def arrays(self) -> list:
-        return [self.x, self.v, self.ks, self.kvs, self.pid, self.n_active, self.step_count, self.flags]
+        out = [self.x, self.v, self.ks, self.kvs, self.pid, self.n_active, self.step_count, self.flags]
+        return out if self.phase is None else out + [self.phase]
 
     def counters(self) -> np.ndarray:
         return self.flags.numpy()

@@ -68,12 +68,16 @@ class KernelSpec:
     moving: bool = False  # the boundary particles have velocities (`Model.bv`, solver/moving_boundary.py), which enter Dρ/Dt
     flat_lists: bool = False  # the stored lists come as one row, indexed in 32 bits (`storage.NeighborStorage.flat`)
     n_maps: int = 0  # volume maps (solver/volume_maps.py): their virtual particles in the boundary arrays' tail
+    phased: bool = False  # several fluid phases (solver/fluid_phases.py): the pressure apply divides by s_i
 
     @staticmethod
     def of(model, backend, capacity: int) -> "KernelSpec":
         """The spec of `model`'s kernels for a fluid of `capacity` slots (whether its lists fit one 32-bit row)."""
-        return KernelSpec(model.dtype, model.features, backend.codegen, model.has_boundary, model.n_probed, model.viscosity > 0.0,
-                          model.boundary_pressure, model.n_moving > 0, storage_for(backend).flat(capacity), len(model.volume_maps))
+        phased = getattr(model, "phased", False)
+        # with phases the XSPH term is each phase's own (`fluid_phases.Phases.viscosity`), not the one-fluid pass's
+        return KernelSpec(model.dtype, model.features, backend.codegen, model.has_boundary, model.n_probed,
+                          model.viscosity > 0.0 and not phased, model.boundary_pressure, model.n_moving > 0,
+                          storage_for(backend).flat(capacity), len(model.volume_maps), phased)
 
     @property
     def probe(self) -> bool:

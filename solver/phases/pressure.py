@@ -120,7 +120,7 @@ def apply_pressure(k: KernelSpec):
     b = basis(k)
     T, vec3, xvec, vvec, S = b.dtype, b.vec3, b.xvec, b.vvec, b.S
     gradW, mass_of, pos, vel, with_vel = b.gradW, b.mass_of, b.pos, b.vel, b.with_vel
-    zero, kr_in_x, mirrored, has_boundary, n_maps = b.zero, k.kr_in_x, k.mirrored, k.has_boundary, k.n_maps
+    zero, kr_in_x, mirrored, has_boundary, n_maps, phased = b.zero, k.kr_in_x, k.mirrored, k.has_boundary, k.n_maps, k.phased
     skip_zero = k.codegen.apply_skip_zero
     read_kr = skip_zero or not kr_in_x
     WB = T(k.boundary.weight)  # w
@@ -178,6 +178,7 @@ def apply_pressure(k: KernelSpec):
         # Data in:
         kr: wp.array(dtype=T),
         nb: S,
+        inv_s: wp.array(dtype=T),  # phased: 1/s_i = ρ0/ρ0,k(i) (solver/fluid_phases.py); else a placeholder nobody reads
         # In:
         dt: T,
         # Out:
@@ -218,6 +219,9 @@ def apply_pressure(k: KernelSpec):
                 acc = over_maps(i, p, bx, bpsi, x.shape[0], ctx, acc)
                 flush(acc, force, i, p, ctx.mi)
                 dv = acc.dv
+        if wp.static(phased):
+            # kr carries s_i: the solids' reactions above (m·Ψ_b·kr ∇W) are those of i's mass s_i·m, its change is 1/s_i
+            dv = dv * inv_s[i]
         vo = v[i]
         v[i] = with_vel(vo, vel(vo) - dv * dt)
         kappa[i] = kappa[i] + ki

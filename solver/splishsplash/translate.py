@@ -65,9 +65,14 @@ def translate(data: dict, base: str | None = None, file: str | None = None) -> d
     _solver_settings(c, n)
     physics, params = _physics(data, c, n), _params(c, n)
     fluid_ids, fluids = _fluids(data, c, d, base, n)
-    physics.update(_material(data, fluid_ids, n))
+    material, phase_of = _material(data, fluid_ids, n)
+    physics.update(material)
+    for f in fluids:  # each block's and model's fluid: its phase, where it is not the first fluid's
+        fid = f.pop("_id")
+        if phase_of.get(fid) is not None:
+            f["phase"] = phase_of[fid]
     container, solids = _bodies(data, base, n)
-    emission = _emitters(data, fluid_ids, n)
+    emission = _emitters(data, fluid_ids, n, phase_of)
     for key in ("AnimationFields", "TargetVelocityMotorHingeJoints"):
         if data.get(key):
             n.refused.append({"AnimationFields": "AnimationFields: prescribed velocity fields are not supported",
@@ -153,15 +158,55 @@ def _params(c: r.Configuration, n: _Notes) -> dict:
     return p
 
 
-def _material(data: dict, fluid_ids: list[str], n: _Notes) -> dict:
+def _material(data: dict, fluid_ids: list[str], n: _Notes) -> tuple[dict, dict[str, str | None]]:
+    """The physics of the fluids the blocks, emitters and models name, and each id's phase (None: the first fluid's,
+    `Physics` itself; else the name of its entry in physics.phases). One id: one fluid, no phases."""
     mats = {m.get("id", "Fluid"): (i, m) for i, m in enumerate(_items(data, "Materials"))}
     used = list(dict.fromkeys(fluid_ids))
-    if len(used) > 1:
-        n.refused.append(f"Materials: several fluid phases ({', '.join(used)}) are not supported (one fluid)")
-        return {}
     if not used or used[0] not in mats:
-        return {"rest_density": 1000.0, "viscosity": 0.0}  # SPlisHSPlasH's defaults: ρ0 = 1000, no viscosity
-    i, m = mats[used[0]]
+        first = {"rest_density": 1000.0, "viscosity": 0.0}  # SPlisHSPlasH's defaults: ρ0 = 1000, no viscosity
+    else:
+        first = _one_material(*mats[used[0]], n, several=len(used) > 1)
+    names = {used[0]: None} if used else {}
+    if len(used) <= 1:
+        return first, names
+    phases, taken = [], {"fluid"}
+    for fid in used[1:]:
+        name = _phase_name(fid, taken)
+        names[fid] = name
+        if fid in mats:
+            own = _one_material(*mats[fid], n, several=True)
+        else:
+            own = {"rest_density": 1000.0, "viscosity": 0.0}
+        phases.append({"name": name, **{k: v for k, v in own.items() if k in PHASE_FIELDS}})
+    first["phases"] = phases
+    n.warnings.append(f"Materials: {len(used)} fluid phases ({', '.join(used)}) run as the lab's phases (physics.phases, "
+                      f"{used[0]} the reference fluid of rest_density; docs/scenes.md, 'Several phases'): each its own rest "
+                      "density, XSPH viscosity and micropolar coefficients, viscosity and vorticity summed over its own phase")
+    return first, names
+
+
+# what a phase of physics.phases holds (the rest is the scene's, or not built with several phases)
+PHASE_FIELDS = ("rest_density", "viscosity", "vorticity", "vorticity_viscosity", "vorticity_inverse_inertia")
+
+
+def _phase_name(fid: str, taken: set) -> str:
+    """A material id as a phase name (letters, digits, _ . -, at most 40), unique among those given so far."""
+    import re
+
+    base = re.sub(r"[^A-Za-z0-9_.-]", "_", str(fid))[:36] or "phase"
+    if not re.match(r"[A-Za-z0-9_]", base[0]):
+        base = "_" + base[:35]
+    name, k = base, 1
+    while name in taken:
+        name, k = f"{base}_{k}", k + 1
+    taken.add(name)
+    return name
+
+
+def _one_material(i: int, m: dict, n: _Notes, several: bool = False) -> dict:
+    """One material's physics in the lab's terms; `several`: it is one of several phases, where the implicit
+    viscosity and surface tension are not built (each left out, with a warning naming it)."""
     where = f"Materials.{i}"
     out = {"rest_density": float(m.get("density0", 1000.0))}
     method = int(m.get("viscosityMethod", 0))
@@ -175,9 +220,17 @@ def _material(data: dict, fluid_ids: list[str], n: _Notes) -> dict:
         out["viscosity"] = min(max(nu, 0.0), 1.0)
         n.warnings.append(f"{where}.viscosityMethod: 1 (Standard, viscosity {nu:g}) run as the lab's XSPH viscosity with "
                           f"coefficient {out['viscosity']:g}")
+    elif several:
+        out["viscosity"] = 0.0
+        n.warnings.append(f"{where}.viscosityMethod: {method} ({name}): the lab's implicit viscosity is not built for several "
+                          "phases: this fluid runs without viscosity")
     else:
         _implicit_viscosity(m, method, name, where, out, n)
-    _surface_tension(m, where, out, n)
+    if several and int(m.get("surfaceTensionMethod", 0) or 0) != 0:
+        n.warnings.append(f"{where}.surfaceTensionMethod: {m.get('surfaceTensionMethod')}: the lab's surface tension is not "
+                          "built for several phases: left out")
+    else:
+        _surface_tension(m, where, out, n)
     _vorticity(m, where, out, n)
     for key, table, what in (("dragMethod", r.DRAG_METHODS, "drag"),
                              ("elasticityMethod", r.ELASTICITY_METHODS, "elastic solids")):
@@ -291,12 +344,14 @@ def _fluids(data: dict, c: r.Configuration, d: float, base, n: _Notes) -> tuple[
         block = _block(b, d, where, n) if mode == 0 else _dense_block(b, mode, d, where, n)
         if block is not None:
             block["velocity"] = r._vec(b.get("initialVelocity"), (0, 0, 0), f"{where}.initialVelocity").tolist()
+            block["_id"] = ids[-1]  # its material (the phase, once the materials are read)
             out.append(block)
     ids += [e.get("id", "Fluid") for e in _items(data, "Emitters")]
     for i, m in enumerate(_items(data, "FluidModels")):
         ids.append(m.get("id", "Fluid"))
         model = _model(m, base, f"FluidModels.{i}", n)
         if model is not None:
+            model["_id"] = ids[-1]
             out.append(model)
     return ids, out
 
@@ -500,9 +555,11 @@ EMITTER_TYPES = {0: "box", 1: "circle"}
 MAX_EMITTER_PARTICLES = 10000
 
 
-def _emitters(data: dict, fluid_ids: list[str], n: _Notes) -> dict:
-    """SPlisHSPlasH's `Emitters` as the lab's `scene.emitters`, with the fluid's material's `maxEmitterParticles`
-    (`emitter_slots`) and `emitterReuseParticles` with `emitterBoxMin/Max` (`emitter_recycle`)."""
+def _emitters(data: dict, fluid_ids: list[str], n: _Notes, phase_of: dict | None = None) -> dict:
+    """SPlisHSPlasH's `Emitters` as the lab's `scene.emitters`, each with its fluid's phase, with its materials'
+    `maxEmitterParticles` (`emitter_slots`: their sum over the emitting fluids, as each fluid model reserves its own) and
+    `emitterReuseParticles` with `emitterBoxMin/Max` (`emitter_recycle`)."""
+    phase_of = phase_of or {}
     items = _items(data, "Emitters")
     if not items:
         return {}
@@ -532,13 +589,19 @@ def _emitters(data: dict, fluid_ids: list[str], n: _Notes) -> dict:
         if spec["speed"] <= 0 or spec["width"] < 1 or spec["height"] < 1:
             n.refused.append(f"{where}: needs velocity > 0, width ≥ 1 and height ≥ 1")
             continue
+        if phase_of.get(e.get("id", "Fluid")) is not None:
+            spec["phase"] = phase_of[e.get("id", "Fluid")]
         out.append(spec)
     n.warnings.append("Emitters: SPlisHSPlasH's housing around each emitter (a boundary box or cylinder, open ahead) is not "
                       "built: the lab clears the space in front of the emitter as SPlisHSPlasH does, but fluid can pass behind it")
     mats = {m.get("id", "Fluid"): m for m in _items(data, "Materials")}
-    used = list(dict.fromkeys(fluid_ids))
-    m = mats.get(used[0], {}) if len(used) == 1 else {}
-    res = {"emitters": out, "emitter_slots": max(1, int(m.get("maxEmitterParticles", MAX_EMITTER_PARTICLES)))}
+    emitting = [mats.get(fid, {}) for fid in dict.fromkeys(e.get("id", "Fluid") for e in items)]
+    res = {"emitters": out, "emitter_slots": max(1, sum(int(m.get("maxEmitterParticles", MAX_EMITTER_PARTICLES)) for m in emitting))}
+    reusing = [m for m in emitting if m.get("emitterReuseParticles")]
+    m = reusing[0] if reusing else {}
+    if len(set(phase_of.values())) > 1 and reusing:
+        n.warnings.append("Materials.emitterReuseParticles: the box emitterBoxMin/Max removes the fluid of every phase that "
+                          "leaves it (SPlisHSPlasH: only its own fluid's)" + (", the first such material's box" if len(reusing) > 1 else ""))
     if m.get("emitterReuseParticles"):
         lo = r._vec(m.get("emitterBoxMin"), (-1, -1, -1), "Materials.emitterBoxMin")
         hi = r._vec(m.get("emitterBoxMax"), (1, 1, 1), "Materials.emitterBoxMax")

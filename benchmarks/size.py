@@ -61,6 +61,8 @@ def largest_cli(spec: dict, s: dict, ctx: Context) -> list[Metric]:
             ("wall_s", run["wall"], "s", "lower"), ("setup_s", wall["setup"], "s", "lower"),
             ("first_step_s", wall["first_step"], "s", "lower"), ("steps_s", wall["steps"], "s", ""),
             ("ms_per_step_median", summary["ms_per_step_median"], "ms", "lower"), ("steps", summary["steps"], "", ""),
+            ("density_iterations_mean", summary["iterations"]["density_mean"], "", ""),
+            ("divergence_iterations_mean", summary["iterations"]["divergence_mean"], "", ""),
             ("setup_over_step", wall["setup"] * 1000.0 / summary["ms_per_step_median"], "", "lower"),
             ("ns_per_particle_step", summary["ms_per_step_median"] * 1e6 / summary["particles"]["fluid"], "ns", "lower"),
             ("device_bytes", summary["memory"]["device_bytes"], "B", ""),

@@ -23,7 +23,7 @@ from .model import Model, SolidInfo
 from .neighbors import Grid
 from .scene_setup import fills_on_device
 from .state import State
-from .stats import Counters
+from .stats import Counters, HostStats
 from .storage import storage_for
 
 __all__ = ["Simulation", "SolidInfo", "estimate_memory", "list_index_limit", "resolve_device", "bytes_per_particle", "particle_cap"]
@@ -280,6 +280,7 @@ class Simulation:
         self.emitters = emitters.Emitters.of(self.spec, self.model, self.state, self.initial_fluid, reserve,
                                              (checkpoint or {}).get("emitters"))
         self._graph, self._graph_key = None, None
+        self._host_stats: HostStats | None = None  # made at the first step, again only if the stats array changes
         self._timer = _PhaseTimer(self.device)
         self._last_max_speed = 0.0
 
@@ -359,7 +360,7 @@ class Simulation:
             self._timer.mark_total()
         else:
             self.solver.step(self.state, self.data, p, dt, settling, self._timer)
-        st = self.data.stats.numpy()[0]  # the step's one host round trip: a few scalars (events are read after it)
+        st = self._host_stats_for(2).read(self.data.stats)  # the step's one host round trip: a few scalars, events after it
         if self._use_graph(p):
             by_phase, total = {}, self._timer.read_total()  # a graph is timed whole
         else:
@@ -398,8 +399,7 @@ class Simulation:
                 recs.append(self.step())
             return
         dev, stats = self.device, self.data.stats
-        host = self._host_stats = getattr(self, "_host_stats", None) or [
-            wp.empty(stats.shape, dtype=stats.dtype, device="cpu", pinned=True) for _ in range(2)]
+        host = self._host_stats_for(2)
         ev = self._pipe_events = getattr(self, "_pipe_events", None) or [
             [wp.Event(dev, enable_timing=True) for _ in range(3)] for _ in range(2)]
         pending, t = None, self.time
@@ -407,7 +407,7 @@ class Simulation:
         def finish(launched):
             buf, pdt, pset, e = launched
             wp.synchronize_event(e[2])
-            recs.append(self._record(buf.numpy()[0].copy(), pdt, pset, wp.get_event_elapsed_time(e[0], e[1]), {}))
+            recs.append(self._record(host.views[buf][0].copy(), pdt, pset, wp.get_event_elapsed_time(e[0], e[1]), {}))
 
         for k in range(n):
             settling = t < self.setup.settle_time
@@ -415,11 +415,11 @@ class Simulation:
                 finish(pending)  # the settling phase ends inside the batch: drain before capturing
                 pending = None
             graph = self._graph_for(p, dt, settling)
-            e, buf = ev[k % 2], host[k % 2]
+            e, buf = ev[k % 2], k % 2
             wp.record_event(e[0])
             wp.capture_launch(graph)
             wp.record_event(e[1])
-            wp.copy(buf, stats)
+            wp.copy(host.buffers[buf], stats)
             wp.record_event(e[2])
             if pending is not None:
                 finish(pending)
@@ -427,6 +427,12 @@ class Simulation:
             t += dt
         if pending is not None:
             finish(pending)
+
+    def _host_stats_for(self, count: int) -> HostStats:
+        host = self._host_stats
+        if host is None or not host.fits(self.data.stats, count):
+            host = self._host_stats = HostStats(self.data.stats, count)
+        return host
 
     def _record(self, st, dt: float, settling: bool, total: float, by_phase: dict) -> StepRecord:
         self.step_index += 1

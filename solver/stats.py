@@ -51,3 +51,25 @@ def make_stats_struct(n_force: int):
 
     _STRUCTS[n_force] = StepStats
     return StepStats
+
+
+class HostStats:
+    """Host buffers for the step's stats, each with its numpy view made once: numpy builds a structured view's dtype
+    with `ast.literal_eval`, which is not safe beside another thread's `ast` in CPython 3.11 (gh-106905), and the
+    server steps in a thread while its requests parse .npy headers."""
+
+    def __init__(self, stats, count: int = 1):
+        self.dtype = stats.dtype
+        pinned = stats.device.is_cuda
+        self.buffers = [wp.empty(stats.shape, dtype=stats.dtype, device="cpu", pinned=pinned) for _ in range(count)]
+        self.views = [b.numpy() for b in self.buffers]
+
+    def fits(self, stats, count: int) -> bool:
+        return stats.dtype is self.dtype and len(self.buffers) >= count
+
+    def read(self, stats, k: int = 0):
+        """Row 0 of `stats` now, copied: the copy into buffer `k` waits for the device."""
+        wp.copy(self.buffers[k], stats)
+        if stats.device.is_cuda:
+            wp.synchronize_stream(wp.get_stream(stats.device))
+        return self.views[k][0].copy()

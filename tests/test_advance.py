@@ -57,3 +57,18 @@ def test_the_summary_states_the_device_memory_its_arrays_take():
     # every fluid slot's own arrays, plus the boundary's and the grid's shared among them
     assert memory["bytes_per_fluid_slot"] > bytes_per_particle(spec)[0]
     assert memory["bytes_per_fluid_slot"] * sim.capacity == pytest.approx(memory["device_bytes"])
+
+
+def test_steps_read_their_stats_without_parsing_python(monkeypatch):
+    # CPython 3.11's ast is not thread-safe (gh-106905): the server's stepping thread must not build numpy
+    # dtypes from strings while its request threads parse .npy headers, or a job fails with a SystemError
+    import ast
+
+    sim = Simulation(JobSpec(scene=tiny_hydrostatic()), device="cpu")
+    sim.step()
+    calls = []
+    real = ast.literal_eval
+    monkeypatch.setattr(ast, "literal_eval", lambda text: calls.append(text) or real(text))
+    sim.step()
+    sim.advance(3)
+    assert sim.step_index == 5 and calls == []

@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 RESULTS = Path(__file__).resolve().parent / "results"
-SUITE_DIRS = ("paper", "pareto", "stress", "scale", "lab", "accuracy", "defaults", "boundary", "bodies", "start")  # the folders rows live in (older result files sit beside them)
+SUITE_DIRS = ("paper", "pareto", "stress", "scale", "lab", "accuracy", "defaults", "boundary", "bodies", "start", "size")  # the folders rows live in (older result files sit beside them)
 REQUIRED = ("metric", "value", "unit", "card", "driver", "commit", "command", "date")
 
 

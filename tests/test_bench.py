@@ -16,7 +16,12 @@ from benchmarks import cli, gpu, report, rows, suites
 # one cheap case of each suite (small size: a few hundred particles, a few steps)
 ONE_CASE = {"paper": "t1_vec4_fp32", "pareto": "sphere_off_eta0.001", "stress": "kick_sigma3", "scale": "largest",
             "lab": "viewer_0_1_5", "accuracy": "hydrostatic_profile", "defaults": "tank_small_default",
-            "boundary": "sphere_4d_F2d_akinci", "bodies": "float_500_d02", "start": "cli_first_step_288k"}
+            "boundary": "sphere_4d_F2d_akinci", "bodies": "float_500_d02", "start": "cli_first_step_288k",
+            "size": "largest_cli"}
+
+
+def test_every_suite_has_a_results_folder_the_report_reads():
+    assert set(ONE_CASE) == set(suites.SUITES) and set(suites.SUITES) <= set(rows.SUITE_DIRS)
 
 
 @pytest.mark.parametrize("suite", sorted(ONE_CASE))

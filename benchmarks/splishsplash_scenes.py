@@ -188,6 +188,16 @@ def table(rows: list[Row]) -> str:
     return "\n".join(head + lines) + "\n"
 
 
+def merged_rows(files: list[Path]) -> list[Row]:
+    """The rows of several runs, each scene's from the last file that has it (a rerun of some scenes over a whole table)."""
+    rows: list[Row] = []
+    for f in files:
+        new = read(f)
+        scenes = {r.metric.split(".")[1] for r in new}
+        rows = [r for r in rows if r.metric.split(".")[1] not in scenes] + new
+    return rows
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks.splishsplash_scenes", description=__doc__.split("\n\n")[0])
     ap.add_argument("--scenes", required=True, help="the folder of SPlisHSPlasH scene files (VENV/bin/data/Scenes)")
@@ -200,10 +210,11 @@ def main(argv=None) -> int:
     ap.add_argument("--only", default="", help="comma-separated scene names (default: every .json in the folder)")
     ap.add_argument("--run", default=None, help="the rows file's name (default: cpu-<commit> or <device>-<commit>-full)")
     ap.add_argument("--table", default=None, help="also write the markdown table to this file")
-    ap.add_argument("--rows", default=None, help="only write the table of this rows file (no run)")
+    ap.add_argument("--rows", nargs="+", default=None,
+                    help="only write the table of these rows files (no run); a later file's scene replaces an earlier's")
     args = ap.parse_args(argv)
     if args.rows:
-        text = table(read(Path(args.rows)))
+        text = table(merged_rows([Path(f) for f in args.rows]))
         if args.table:
             Path(args.table).write_text(text)
         print(text)

@@ -207,6 +207,27 @@ def test_the_compatibility_table_runs_a_scene_coarsened_and_names_refusals(tmp_p
     assert table(rows).startswith("2 scenes: 1 run (0 as they are, 1 with substitutions), 1 refused")
 
 
+def test_a_table_of_several_runs_takes_each_scene_from_the_last_run_that_has_it(tmp_path):
+    from benchmarks.rows import Row, write
+    from benchmarks.splishsplash_scenes import merged_rows, table
+
+    def run(name, scenes):
+        rows = [Row(metric=f"splishsplash.{scene}.{metric}", value=v, unit="1", card="c", driver="d", commit="x", command="c",
+                    date="2026", device="cpu", run=name, extra=extra)
+                for scene, status, fluid in scenes
+                for metric, v, extra in [("runs", float(status != "refused"), {"status": status, "radius": 0.1, "reasons":
+                                          ["drag"] if status == "refused" else [], "warnings": []}),
+                                         ("fluid_particles", fluid, {})] if metric == "runs" or status != "refused"]
+        write(rows, tmp_path / f"{name}.jsonl")
+        return tmp_path / f"{name}.jsonl"
+
+    old = run("old", [("A", "runs", 10.0), ("B", "refused", 0.0)])
+    new = run("new", [("B", "runs", 30.0)])
+    text = table(merged_rows([old, new]))
+    assert text.startswith("2 scenes: 2 run (2 as they are, 0 with substitutions), 0 refused")
+    assert "| B | runs | 0.1 | 30 |" in text and "drag" not in text
+
+
 def test_a_scene_without_a_container_runs_in_an_open_domain_around_it():
     s = spec_of(scene("BucklingModel_Weiler2018"))
     assert s.scene.open_domain

@@ -24,7 +24,7 @@ from .model import Model, SolidInfo
 from .neighbors import Grid
 from .scene_setup import fills_on_device
 from .state import State
-from .stats import Counters
+from .stats import Counters, HostStats
 from .storage import storage_for
 
 __all__ = ["Simulation", "SolidInfo", "estimate_memory", "list_index_limit", "resolve_device", "bytes_per_particle", "particle_cap"]
@@ -247,7 +247,7 @@ class Simulation:
         too_big = memory_exceeded(est, self.device, free_memory(self.device), free_host_memory() if cuda else None)
         if too_big:
             raise DeviceMemoryError(too_big)
-        self.setup = scenes.build(self.spec.scene, self.device)
+        self.setup = scenes.build(self.spec.scene, self.device, [p.name for p in self.spec.physics.phases])
         self._params = self.spec.params.model_copy()
         self._pending: dict = {}
         self.step_index = 0
@@ -265,6 +265,8 @@ class Simulation:
             self.initial_fluid = int(checkpoint["initial_fluid"])
         else:
             self.state = State.initial(self.model, layout, self.setup.fluid, self.setup.velocity, reserve)
+        if self.model.phased:  # each slot's phase: the blocks' (or the checkpoint's); emitted slots get their emitter's
+            self.state.with_phases(checkpoint.get("phase") if checkpoint is not None else self.setup.phase, self.device)
         self.solver = DFSPHSolver(self.model, self.spec.backend, self.state.capacity)
         self.data = Data.for_model(self.model, self.spec.backend, self.state)
         for term in self.solver.extra_forces:  # their scratch, before any step is captured
@@ -283,6 +285,7 @@ class Simulation:
         # the animation fields' kernels; None without fields, and then nothing of them is built or launched
         self.fields = AnimationFields.of(self.spec, self.model, self.solver)
         self._graph, self._graph_key = None, None
+        self._host_stats: HostStats | None = None  # made at the first step, again only if the stats array changes
         self._timer = _PhaseTimer(self.device)
         self._last_max_speed = 0.0
 
@@ -362,7 +365,7 @@ class Simulation:
             self._timer.mark_total()
         else:
             self.solver.step(self.state, self.data, p, dt, settling, self._timer)
-        st = self.data.stats.numpy()[0]  # the step's one host round trip: a few scalars (events are read after it)
+        st = self._host_stats_for(2).read(self.data.stats)  # the step's one host round trip: a few scalars, events after it
         if self._use_graph(p):
             by_phase, total = {}, self._timer.read_total()  # a graph is timed whole
         else:
@@ -403,8 +406,7 @@ class Simulation:
                 recs.append(self.step())
             return
         dev, stats = self.device, self.data.stats
-        host = self._host_stats = getattr(self, "_host_stats", None) or [
-            wp.empty(stats.shape, dtype=stats.dtype, device="cpu", pinned=True) for _ in range(2)]
+        host = self._host_stats_for(2)
         ev = self._pipe_events = getattr(self, "_pipe_events", None) or [
             [wp.Event(dev, enable_timing=True) for _ in range(3)] for _ in range(2)]
         pending, t = None, self.time
@@ -412,7 +414,7 @@ class Simulation:
         def finish(launched):
             buf, pdt, pset, e = launched
             wp.synchronize_event(e[2])
-            recs.append(self._record(buf.numpy()[0].copy(), pdt, pset, wp.get_event_elapsed_time(e[0], e[1]), {}))
+            recs.append(self._record(host.views[buf][0].copy(), pdt, pset, wp.get_event_elapsed_time(e[0], e[1]), {}))
 
         for k in range(n):
             settling = t < self.setup.settle_time
@@ -420,13 +422,13 @@ class Simulation:
                 finish(pending)  # the settling phase ends inside the batch: drain before capturing
                 pending = None
             graph = self._graph_for(p, dt, settling)
-            e, buf = ev[k % 2], host[k % 2]
+            e, buf = ev[k % 2], k % 2
             wp.record_event(e[0])
             wp.capture_launch(graph)
             wp.record_event(e[1])
             if self.fields is not None:  # after the graph, as in step(): they read only the step's start time
                 self.fields.after_step(self.state, t, dt)
-            wp.copy(buf, stats)
+            wp.copy(host.buffers[buf], stats)
             wp.record_event(e[2])
             if pending is not None:
                 finish(pending)
@@ -434,6 +436,12 @@ class Simulation:
             t += dt
         if pending is not None:
             finish(pending)
+
+    def _host_stats_for(self, count: int) -> HostStats:
+        host = self._host_stats
+        if host is None or not host.fits(self.data.stats, count):
+            host = self._host_stats = HostStats(self.data.stats, count)
+        return host
 
     def _record(self, st, dt: float, settling: bool, total: float, by_phase: dict) -> StepRecord:
         self.step_index += 1
@@ -551,6 +559,7 @@ class Simulation:
             "returned": int(counters[Counters.RETURNED]),
             "bodies": self.bodies.state() if self.bodies is not None else {},
             "emitters": self.emitters.state() if self.emitters is not None else {},
+            **({"phase": s.phase.numpy()[:n][keep]} if s.phase is not None else {}),
             **({"viscosity_warm_start": self.solver.viscosity.warm_start()[:n][keep]} if self.solver.viscosity is not None else {}),
         }
 
@@ -567,7 +576,18 @@ class Simulation:
                     total += v.capacity
         if self.solver.viscosity is not None:
             total += sum(a.capacity for a in self.solver.viscosity.arrays())
+        if self.solver.phases is not None:
+            total += sum(a.capacity for a in self.solver.phases.arrays())
         return total
+
+    def phase_counts(self) -> dict[str, int] | None:
+        """Fluid particles of each phase in the domain, by name ("fluid": phase 0); None for a scene of one fluid."""
+        if self.state.phase is None:
+            return None
+        from .fluid_phases import counts
+
+        _, _, keep = self._slots()
+        return counts(self.state.phase.numpy()[: len(keep)][keep], self.model.phase_names)
 
     def memory(self) -> dict:
         """The device memory the simulation's arrays take, in all and per fluid slot (emitters' reserved slots included)."""
@@ -611,4 +631,7 @@ class Simulation:
             s["emitters"] = self.emitters.summary()
         if self.fields is not None:
             s["animation_fields"] = self.fields.summary()
+        phases = self.phase_counts()
+        if phases is not None:
+            s["particles"]["phases"] = phases
         return s

@@ -147,17 +147,17 @@ def _kernel(dtype, layout: str, value):
 class AnimationFields:
     """The fields of one run: their windows on the host, their kernels on the device."""
 
-    def __init__(self, specs: list, model, layout: str, omega=None):
+    def __init__(self, specs: list, model, layout: str, omega=None, restored: dict | None = None):
         self.specs, self.model = specs, model
         self.kernels = [_kernel(model.dtype, layout, value_function(s)) for s in specs]
         g = model.grid
         self.lo = wp.vec3d(*g.origin)
         self.hi = wp.vec3d(*(o + n * g.cell for o, n in zip(g.origin, g.dims)))
         self.omega = omega if omega is not None else wp.zeros(1, dtype=model.vec3, device=model.device)
-        self.steps_applied = [0] * len(specs)
+        self.steps_applied = [int(n) for n in (restored or {}).get("steps", [0] * len(specs))]
 
     @classmethod
-    def of(cls, spec, model, solver):
+    def of(cls, spec, model, solver, restored: dict | None = None):
         """The run's fields, or None for a scene without any (nothing is built)."""
         specs = list(getattr(spec.scene, "animation_fields", None) or [])
         if not specs:
@@ -170,7 +170,7 @@ class AnimationFields:
                 raise ConfigError(f"scene.animation_fields.{k}.quantity: angular_velocity needs the micropolar model "
                                   "(physics.vorticity > 0)")
             omega = micropolar[0].omega
-        return cls(specs, model, spec.backend.layout, omega)
+        return cls(specs, model, spec.backend.layout, omega, restored)
 
     @staticmethod
     def _region(s) -> tuple[np.ndarray, int]:
@@ -192,6 +192,10 @@ class AnimationFields:
                    t=wp.float64(t), dt=wp.float64(dt), n_active=state.n_active, pid=state.pid, x=state.x, v=state.v,
                    omega=self.omega)
             self.steps_applied[k] += 1
+
+    def state(self) -> dict:
+        """What a checkpoint keeps: the steps each field acted at (the fields themselves depend on the time alone)."""
+        return {"steps": list(self.steps_applied)}
 
     def summary(self) -> dict:
         return {"fields": [{"name": s.name, "quantity": s.quantity, "steps": n} for s, n in zip(self.specs, self.steps_applied)]}

@@ -283,7 +283,7 @@ class Simulation:
         self.emitters = emitters.Emitters.of(self.spec, self.model, self.state, self.initial_fluid, reserve,
                                              (checkpoint or {}).get("emitters"))
         # the animation fields' kernels; None without fields, and then nothing of them is built or launched
-        self.fields = AnimationFields.of(self.spec, self.model, self.solver)
+        self.fields = AnimationFields.of(self.spec, self.model, self.solver, (checkpoint or {}).get("animation_fields"))
         self._graph, self._graph_key = None, None
         self._host_stats: HostStats | None = None  # made at the first step, again only if the stats array changes
         self._timer = _PhaseTimer(self.device)
@@ -559,6 +559,7 @@ class Simulation:
             "returned": int(counters[Counters.RETURNED]),
             "bodies": self.bodies.state() if self.bodies is not None else {},
             "emitters": self.emitters.state() if self.emitters is not None else {},
+            "animation_fields": self.fields.state() if self.fields is not None else {},
             **({"phase": s.phase.numpy()[:n][keep]} if s.phase is not None else {}),
             **({"viscosity_warm_start": self.solver.viscosity.warm_start()[:n][keep]} if self.solver.viscosity is not None else {}),
         }

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import warp as wp
 from pydantic import ValidationError
 
 from solver import field_expr
@@ -124,6 +125,25 @@ def test_the_device_computes_each_function_as_numpy_does():
         assert s["v"][inside, 0] == pytest.approx(want, rel=1e-6, abs=1e-6)
 
 
+@pytest.mark.gpu
+@pytest.mark.skipif(wp.get_cuda_device_count() == 0, reason="needs a CUDA device")
+@pytest.mark.parametrize("batch", [False, True])
+def test_on_the_gpu_a_field_is_set_after_the_captured_step_and_in_the_pipelined_advance(batch):
+    # the step as one CUDA graph (step()), and advance()'s pipeline of graphs with the stats read one step behind
+    f = {"position": [0.3, 0.15, 0.25], "size": [0.33, 0.21, 0.31], "expression_x": "0.2*sin(40*t) + 0.1*x"}
+    field = AnimationFieldSpec.model_validate(f)
+    sim = Simulation(job(f, steps=8), device="cuda:0")
+    records = sim.advance(8) if batch else [sim.step() for _ in range(8)]
+    assert all(r.ms_phase == {} for r in records)  # each step ran as one captured graph (timed whole)
+    t = sim.time - DT  # the last step's start
+    s = sim.snapshot()
+    x, v = s["x"].astype(np.float64), s["v"].astype(np.float64)
+    inside = field.inside(x)
+    assert inside.sum() > 100
+    assert v[inside, 0] == pytest.approx(0.2 * np.sin(40 * t) + 0.1 * x[inside, 0], abs=1e-6)
+    assert sim.summary(records)["animation_fields"]["fields"][0]["steps"] == 8
+
+
 def test_tinyexprs_precedence():
     # left to right, the sign before the power: as tinyexpr reads them in SPlisHSPlasH
     for text, value in (("2^3^2", 64.0), ("-2^2", 4.0), ("2**-1", 0.5), ("1 - 2 - 3", -4.0), ("8 / 4 / 2", 1.0),
@@ -154,6 +174,32 @@ def test_non_finite_numbers_and_empty_fields_are_refused():
                 {"expression_x": " ", "expression_y": ""}, {"expression_x": "1", "start": 1.0, "end": 0.5}):
         with pytest.raises(ValidationError):
             job(bad)
+
+
+def test_a_resumed_run_carries_on_with_its_fields_at_the_runs_time():
+    f = {"position": [0.5, 0.15, 0.25], "size": [0.4, 0.3, 0.3], "expression_x": "1 + 50*t", "end": 4 * DT}
+    spec = job(f, steps=6)
+    first = Simulation(spec, device="cpu")
+    for _ in range(3):
+        first.step()
+    resumed = Simulation(spec, device="cpu", checkpoint=first.checkpoint())
+    records = [resumed.step() for _ in range(3)]
+    assert resumed.summary(records)["animation_fields"]["fields"][0]["steps"] == 5  # the steps starting at 0 … 4·Δt
+    s = resumed.snapshot()
+    inside = AnimationFieldSpec.model_validate(f).inside(s["x"].astype(np.float64))
+    assert np.abs(s["v"][inside, 0] - (1 + 50 * 5 * DT)).min() > 0.1  # the last step (from 5·Δt) is past its end
+
+
+def test_a_server_refuses_a_bad_expression_with_a_422_naming_the_field(tmp_path):
+    from fastapi.testclient import TestClient
+
+    from server.app import create_app
+
+    body = {"scene": job(steps=1).scene.model_dump(), "steps": 1}
+    body["scene"]["animation_fields"] = [{"expression_z": "__import__('os').system('true')"}]
+    with TestClient(create_app(tmp_path / "data", device="cpu", start_worker=False)) as c:
+        r = c.post("/jobs", json=body)
+    assert r.status_code == 422 and "animation_fields.0.expression_z" in r.text and "unexpected character" in r.text
 
 
 def test_a_scene_without_fields_builds_none_of_it():

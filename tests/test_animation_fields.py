@@ -60,6 +60,23 @@ def test_a_box_field_sets_the_velocity_inside_from_its_formula_at_the_steps_star
             assert np.abs(v[~inside]).max() < 1e-6  # the first step leaves the fluid outside at rest
 
 
+@pytest.mark.parametrize("layout", ["vec4", "vec4_kappa"])
+def test_the_padded_layouts_keep_their_fourth_component(layout):
+    # vec4 (the default): x.w the mass, v.w the density; vec4_kappa: x.w κ/ρ; against vec3, which has none. A velocity
+    # field writes v.xyz, a position field x.xyz
+    fields = [{"position": [0.3, 0.15, 0.25], "size": [0.33, 0.21, 0.31], "expression_x": "0.2 + t"},
+              {"quantity": "position", "position": [0.75, 0.15, 0.25], "size": [0.2, 0.2, 0.2], "expression_y": "valuey + 0.001"}]
+    spec = job(*fields, steps=2)
+    ref = Simulation(JobSpec.model_validate(spec.model_dump() | {"backend": {"layout": "vec3"}}), device="cpu")
+    padded = Simulation(JobSpec.model_validate(spec.model_dump() | {"backend": {"layout": layout}}), device="cpu")
+    for _ in range(2):
+        ref.step()
+        padded.step()
+    a, b = ref.snapshot(), padded.snapshot()
+    assert np.allclose(a["x"], b["x"], atol=1e-6) and np.allclose(a["v"], b["v"], atol=1e-5)
+    assert np.allclose(a["rho"], b["rho"], rtol=1e-5)
+
+
 def test_an_empty_expression_leaves_its_component_as_the_step_left_it():
     base = {"position": [0.5, 0.15, 0.25], "size": [0.4, 0.3, 0.3], "expression_x": "0.3"}
     a = list(each_step(job({**base, "expression_y": ""}, steps=4)))

@@ -79,7 +79,9 @@ def bytes_per_particle(spec: JobSpec) -> tuple[int, int]:
     boundary = 3 * s + s + 4  # x_b, Ψ_b, its solid (Model)
     # the implicit viscosity's arrays (solver/viscosity_implicit.py): eight vectors and a 3×3 block per particle
     viscosity = (8 * 3 + 9) * s if spec.physics.implicit_viscosity.enabled else 0
-    return _MEASURED[key] + viscosity, boundary
+    # several phases (solver/fluid_phases.py): the phase, its sort buffer and 1/s of every slot
+    phases = (4 + 4 + s) if spec.physics.phases else 0
+    return _MEASURED[key] + viscosity + phases, boundary
 
 
 def estimate_memory(spec: JobSpec, device: str = "cpu") -> dict:

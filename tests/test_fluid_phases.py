@@ -106,6 +106,28 @@ def test_phases_of_one_rest_density_run_bit_for_bit_as_one_fluid():
         assert np.array_equal(runs[0][0][key], runs[1][0][key]), key
 
 
+@pytest.mark.slow
+def test_a_fluid_of_half_the_density_moves_alike_and_pushes_a_solid_half_as_hard():
+    # incompressible flow of one density: the motion does not depend on ρ0, the pressure and the force on a solid scale with
+    # it. All the fluid a phase of 500 kg/m³ (s = ½: α·½, Δv·2, exact in binary) against the same scene of 1000 kg/m³
+    fluids = [_box((0, 0, 0), (0.3, 0.4, 0.3))]
+    sphere = [{"name": "ball", "shape": {"type": "sphere", "center": [0.43, 0.1, 0.15], "radius": 0.08}}]
+    one = _tank(fluids, [], solids=sphere)
+    two = _tank([{**fluids[0], "phase": "light"}], [{"name": "light", "rest_density": 500.0}], solids=sphere)
+    runs = []
+    for spec in (one, two):
+        spec["physics"]["viscosity"] = 0.0
+        spec["params"]["warm_start"] = "off"  # a warm start's clamp is in κ's units, which the phase scales
+        sim = Simulation(spec, device="cpu")
+        recs = [sim.step() for _ in range(60)]
+        runs.append((sim.snapshot(), np.array([r.forces["ball"] for r in recs])))
+    (a, fa), (b, fb) = runs
+    for key in ("id", "x", "v", "rho"):
+        assert np.array_equal(a[key], b[key]), key
+    assert np.abs(fa).max() > 1.0 and np.array_equal(fb, 0.5 * fa)  # the fluid reached the ball, and pushes it half as hard
+    assert np.array_equal(b["p"], 0.5 * a["p"])
+
+
 def test_a_scene_of_one_fluid_builds_nothing_of_the_phases():
     sim = Simulation(_tank([_box((0, 0, 0), (0.2, 0.2, 0.2))], []), device="cpu")
     assert sim.solver.phases is None and sim.state.phase is None and not sim.solver.spec.phased

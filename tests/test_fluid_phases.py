@@ -178,7 +178,7 @@ def test_several_materials_become_phases_each_with_its_rest_density_viscosity_an
     ph = job["physics"]
     assert (ph["rest_density"], ph["viscosity"]) == (1000.0, 0.02)  # first_fluid: the reference fluid
     assert [(p["name"], p["rest_density"], p["viscosity"], p.get("vorticity", 0.0)) for p in ph["phases"]] == [
-        ("second_fluid", 500.0, 0.01, 0.1), ("third_fluid", 250.0, 0.0, 0.0)]
+        ("second_fluid", 500.0, 0.01, 0.1), ("third_fluid", 250.0, 0.015, 0.0)]  # no viscosityMethod: Standard, its block read
     assert [f.get("phase") for f in job["scene"]["fluids"]] == [None, "second_fluid"]
     assert [e.get("phase") for e in job["scene"]["emitters"]] == ["third_fluid"]
     assert job["scene"]["emitter_slots"] == 1000  # the emitting fluid's maxEmitterParticles

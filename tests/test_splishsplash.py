@@ -207,6 +207,19 @@ def test_the_compatibility_table_runs_a_scene_coarsened_and_names_refusals(tmp_p
     assert table(rows).startswith("2 scenes: 1 run (0 as they are, 1 with substitutions), 1 refused")
 
 
+def test_a_material_that_names_no_viscosity_method_has_splishsplashs_standard_viscosity():
+    # SPlisHSPlasH 2.19 (FluidModel::init) selects the Standard model with 0.01 where a material names none
+    data = scene("DamBreakModel")
+    for m in data.get("Materials", []):
+        m.pop("viscosityMethod", None)
+        m.pop("Standard viscosity", None)
+    s = spec_of(data)
+    assert s.physics.viscosity == pytest.approx(0.01)
+    assert any("viscosityMethod: 1 (not given: SPlisHSPlasH's default) (Standard, viscosity 0.01)" in w for w in s.scene.source.warnings)
+    data["Materials"] = [{"id": "Fluid", "viscosityMethod": 0}]
+    assert spec_of(data).physics.viscosity == 0.0  # a material that turns it off keeps it off
+
+
 def test_a_table_of_several_runs_takes_each_scene_from_the_last_run_that_has_it(tmp_path):
     from benchmarks.rows import Row, write
     from benchmarks.splishsplash_scenes import merged_rows, table

@@ -165,7 +165,7 @@ def _material(data: dict, fluid_ids: list[str], n: _Notes) -> tuple[dict, dict[s
     mats = {m.get("id", "Fluid"): (i, m) for i, m in enumerate(_items(data, "Materials"))}
     used = list(dict.fromkeys(fluid_ids))
     if not used or used[0] not in mats:
-        first = {"rest_density": 1000.0, "viscosity": 0.0}  # SPlisHSPlasH's defaults: ρ0 = 1000, no viscosity
+        first = _one_material(0, {}, n, several=len(used) > 1)  # a fluid of no material: SPlisHSPlasH's defaults
     else:
         first = _one_material(*mats[used[0]], n, several=len(used) > 1)
     names = {used[0]: None} if used else {}
@@ -178,7 +178,7 @@ def _material(data: dict, fluid_ids: list[str], n: _Notes) -> tuple[dict, dict[s
         if fid in mats:
             own = _one_material(*mats[fid], n, several=True)
         else:
-            own = {"rest_density": 1000.0, "viscosity": 0.0}
+            own = _one_material(0, {}, n, several=True)
         phases.append({"name": name, **{k: v for k, v in own.items() if k in PHASE_FIELDS}})
     first["phases"] = phases
     n.warnings.append(f"Materials: {len(used)} fluid phases ({', '.join(used)}) run as the lab's phases (physics.phases, "
@@ -186,6 +186,11 @@ def _material(data: dict, fluid_ids: list[str], n: _Notes) -> tuple[dict, dict[s
                       "density, XSPH viscosity and micropolar coefficients, viscosity and vorticity summed over its own phase")
     return first, names
 
+
+# SPlisHSPlasH 2.19's defaults for a material without a viscosity method: FluidModel::init selects the Standard model,
+# whose coefficient starts at 0.01 (read back from the 2.19 wheel: DragTest's material, which names none)
+DEFAULT_VISCOSITY_METHOD = 1
+DEFAULT_STANDARD_VISCOSITY = 0.01
 
 # what a phase of physics.phases holds (the rest is the scene's, or not built with several phases)
 PHASE_FIELDS = ("rest_density", "viscosity", "vorticity", "vorticity_viscosity", "vorticity_inverse_inertia")
@@ -210,16 +215,18 @@ def _one_material(i: int, m: dict, n: _Notes, several: bool = False) -> dict:
     viscosity and surface tension are not built (each left out, with a warning naming it)."""
     where = f"Materials.{i}"
     out = {"rest_density": float(m.get("density0", 1000.0))}
-    method = int(m.get("viscosityMethod", 0))
+    # a material that names no method has SPlisHSPlasH's Standard viscosity, 0.01 (FluidModel::init sets method 1)
+    method = int(m.get("viscosityMethod", DEFAULT_VISCOSITY_METHOD))
     name = r.VISCOSITY_METHODS.get(method)
     if name is None:
         n.refused.append(f"{where}.viscosityMethod: unknown method {method}")
     elif method == 0:
         out["viscosity"] = 0.0
     elif method == 1:
-        nu = float((m.get("Standard viscosity") or {}).get("viscosity", m.get("viscosity", 0.01)))
+        nu = float((m.get("Standard viscosity") or {}).get("viscosity", m.get("viscosity", DEFAULT_STANDARD_VISCOSITY)))
         out["viscosity"] = min(max(nu, 0.0), 1.0)
-        n.warnings.append(f"{where}.viscosityMethod: 1 (Standard, viscosity {nu:g}) run as the lab's XSPH viscosity with "
+        given = "" if "viscosityMethod" in m else " (not given: SPlisHSPlasH's default)"
+        n.warnings.append(f"{where}.viscosityMethod: 1{given} (Standard, viscosity {nu:g}) run as the lab's XSPH viscosity with "
                           f"coefficient {out['viscosity']:g}")
     elif several:
         out["viscosity"] = 0.0

@@ -37,6 +37,22 @@ class ImplicitViscosity(_Strict):
         return self.kinematic > 0.0 or self.boundary > 0.0
 
 
+class Drag(_Strict):
+    """Air drag on the fluid's particles (solver/drag.py; docs/scenes.md, "Air drag"; the models: docs/algorithm.md, "Air drag");
+    method none (the default) builds none of it."""
+
+    method: Literal["none", "gissler2017", "macklin2014"] = Field(
+        "none", description="gissler2017: Gissler et al. 2017's droplet drag with its neighbour-count occlusion (SPlisHSPlasH's "
+        "dragMethod 2); macklin2014: Macklin et al. 2014's, −k (v − v_air)(1 − ρ/ρ0) (dragMethod 1); none: no drag")
+    coefficient: float = Field(0.01, ge=0.0, le=1e6, description="the model's scale k (SPlisHSPlasH's 'drag', default 0.01): "
+                               "gissler2017 dimensionless, macklin2014 in kg/s; 0: none")
+    air_velocity: Vec3 = Field((0.0, 0.0, 0.0), description="velocity of the air the fluid moves through [m/s] (SPlisHSPlasH's is at rest)")
+
+    @property
+    def enabled(self) -> bool:
+        return self.method != "none" and self.coefficient > 0.0
+
+
 class Physics(_Strict):
     """The fluid's physical constants (fixed when a simulation is built)."""
 
@@ -56,6 +72,8 @@ class Physics(_Strict):
         "(SPlisHSPlasH's 'viscosityOmega')")
     vorticity_inverse_inertia: float = Field(
         0.5, ge=0.0, le=1e3, description="I⁻¹ of the micropolar model: the inverse micro-inertia (SPlisHSPlasH's 'inertiaInverse')")
+    drag: Drag = Field(default_factory=Drag, description="air drag on the fluid (Gissler et al. 2017 or Macklin et al. 2014; off "
+                       "unless a method is named)")
     boundary_pressure_weight: float = Field(
         1.0, ge=1.0, le=2.0, description="w in the boundary's pressure term Ψ_b·w·(p_i/ρ_i²)·∇W_ib: 1 = the fluid particle's own "
         "pressure once (Akinci 2012, SPlisHSPlasH), 2 = mirrored (the boundary particle carries p_i too); docs/algorithm.md")

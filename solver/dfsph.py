@@ -19,6 +19,7 @@ import warp as wp
 
 from .config import SolverParams
 from .containment import Containment
+from .drag import Drag
 from .launch import launch, launch_tiled
 from .micropolar import Micropolar
 from .moving_boundary import MovingBoundary
@@ -126,6 +127,8 @@ class DFSPHSolver:
         # extra non-pressure terms a scene asks for, resolved here: none for the paper's scenes (no pass, no branch)
         self.extra_forces = [t for t in (SurfaceTension.of(model, self.spec, self._launch),
                                          Micropolar.of(model, self.spec, self._launch)) if t is not None]
+        # air drag, evaluated on the same velocities as gravity and viscosity and added beside them; None: not built
+        self.drag = Drag.of(model, self.spec, self.bx, self.bpsi, self._launch)
         # the implicit viscosity (Weiler et al. 2018): its solve replaces the velocities before gravity; None: not built
         self.viscosity = ImplicitViscosity.of(model, self.spec, self._launch)
 
@@ -236,13 +239,15 @@ class DFSPHSolver:
 
     def non_pressure_forces(self, state, data, dt: float, settling: bool) -> None:
         """The implicit viscosity's solve where the scene has one, then gravity and XSPH viscosity (and the settling phase's
-        damping) into the velocities, then the extra terms."""
+        damping) and air drag into the velocities, then the extra terms."""
         m, s, d, T = self.model, state, data, self.model.dtype
         if self.viscosity is not None:
             self.viscosity.apply(s, d, dt)
         self._launch(self.kernels.non_pressure, s, mass=T(m.mass), h=T(m.h), rho0=T(m.rho0), gravity=m.vec3(*m.gravity),
                      visc=T(m.viscosity), bx=m.bx, bpsi=m.bpsi, bsolid=m.bsolid, x=s.x, v=s.v, n_active=s.n_active, rho=d.rho,
                      nb=d.nb, dt=T(dt), damping=T(m.settle_damping if settling else 0.0), v_out=d.v2, force=d.force)
+        if self.drag is not None:
+            self.drag.apply(s, d, dt)
         wp.copy(s.v, d.v2)
         for term in self.extra_forces:
             term.apply(s, d, dt)

@@ -65,6 +65,7 @@ class Model:
         self.surface_tension = physics.surface_tension  # γ of Akinci et al. 2013 (0: none built)
         # the micropolar model's ν_t, ζ, I⁻¹ (Bender et al. 2017; ν_t = 0: none built)
         self.micropolar = (physics.vorticity, physics.vorticity_viscosity, physics.vorticity_inverse_inertia)
+        self.drag = physics.drag  # air drag (solver/drag.py; method none: none built)
         self.boundary_pressure = BoundaryPressure.of(physics)
         self.settle_damping = setup.settle_damping  # fraction of the velocity removed each step of the settling phase
         f = spec.failure

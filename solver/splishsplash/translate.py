@@ -179,12 +179,33 @@ def _material(data: dict, fluid_ids: list[str], n: _Notes) -> dict:
         _implicit_viscosity(m, method, name, where, out, n)
     _surface_tension(m, where, out, n)
     _vorticity(m, where, out, n)
-    for key, table, what in (("dragMethod", r.DRAG_METHODS, "drag"),
-                             ("elasticityMethod", r.ELASTICITY_METHODS, "elastic solids")):
-        v = int(m.get(key, 0) or 0)
-        if v != 0:
-            n.refused.append(f"{where}.{key}: {v} ({table.get(v, 'unknown')}): {what} is not supported")
+    _drag(m, where, out, n)
+    v = int(m.get("elasticityMethod", 0) or 0)
+    if v != 0:
+        n.refused.append(f"{where}.elasticityMethod: {v} ({r.ELASTICITY_METHODS.get(v, 'unknown')}): elastic solids is not supported")
     return out
+
+
+# SPlisHSPlasH's dragMethod → the lab's `physics.drag.method`; both models' `drag` defaults to 0.01 there
+DRAG_MODELS = {1: "macklin2014", 2: "gissler2017"}
+DRAG_DEFAULT = 0.01
+
+
+def _drag(m: dict, where: str, out: dict, n: _Notes) -> None:
+    """Macklin et al. 2014 (1) and Gissler et al. 2017 (2) run as they are (solver/drag.py), their `drag` from the model's own
+    section or the material; the air at rest, as SPlisHSPlasH has it."""
+    method = int(m.get("dragMethod", 0) or 0)
+    if method == 0:
+        return
+    if method not in DRAG_MODELS:
+        n.refused.append(f"{where}.dragMethod: {method} (unknown): drag of this model is not supported")
+        return
+    own = m.get(r.DRAG_METHODS[method]) if isinstance(m.get(r.DRAG_METHODS[method]), dict) else {}
+    k = float(own.get("drag", m.get("drag", DRAG_DEFAULT)))
+    if not 0.0 <= k <= 1e6:
+        n.refused.append(f"{where}.drag: {k:g} is outside the lab's range 0–1e6")
+        return
+    out["drag"] = {"method": DRAG_MODELS[method], "coefficient": k}
 
 
 WEILER_2018 = 6

@@ -1,0 +1,124 @@
+"""Air drag side by side: SPlisHSPlasH's DragTest.json (a 1 m cube of water dropped in the open, Gissler et al. 2017's drag
+with k = 10), run by the lab from the file (`dfsph run` translates it) and by SPlisHSPlasH 2.19 itself, each with the drag
+and without it (dragMethod 0), at the file's radius and a fixed Δt:
+
+    python -m benchmarks.peer_drag --pss-python VENV/bin/python [--scenes VENV/bin/data/Scenes] [--steps 500] [--every 50]
+        [--dt 0.001] [--radius 0.025]
+
+Every `--every` steps, from both codes' positions: how far the blob's mean and its front (its lowest 1 % of particles,
+the face that meets the air) have fallen short of the same run without drag [m]; and each step's solver iterations.
+The lab's open domain is grown downwards to hold the fall (SPlisHSPlasH's has no bounds). Rows go to
+benchmarks/results/peer/drag-<commit>.jsonl, the table to stdout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from . import harness
+from .rows import RESULTS, Row, write
+
+
+def scene_file(scenes: str, radius: float, dt: float, drag: bool) -> dict:
+    data = json.loads((Path(scenes) / "DragTest.json").read_text())
+    data["Configuration"].update(particleRadius=radius, timeStepSize=dt, cflMethod=0)
+    if not drag:
+        data["Materials"][0]["dragMethod"] = 0
+    return data
+
+
+def measures(x: np.ndarray) -> dict:
+    y = np.sort(x[:, 1])
+    return {"mean": float(y.mean()), "front": float(y[: max(1, len(y) // 100)].mean())}
+
+
+def run_lab(data: dict, scenes: str, steps: int, every: int) -> tuple[dict, dict]:
+    from solver.config import JobSpec
+    from solver.simulation import Simulation
+    from solver.splishsplash import job_with_translated_scene
+
+    job = job_with_translated_scene(data, scenes)
+    fall = 0.5 * 9.81 * (steps * data["Configuration"]["timeStepSize"]) ** 2
+    job["scene"]["container"]["lo"][1] -= fall + 0.5  # room for the whole fall: nothing leaves the domain
+    job["steps"] = steps
+    sim = Simulation(JobSpec.model_validate(job), device="cpu")
+    snaps, its = {}, {"density": [], "divergence": []}
+    for k in range(1, steps + 1):
+        r = sim.step()
+        its["density"].append(r.density_iterations)
+        its["divergence"].append(r.divergence_iterations)
+        if k % every == 0:
+            snaps[k] = sim.snapshot()["x"].astype(np.float64)
+    return snaps, its
+
+
+def run_splishsplash(python: str, data: dict, steps: int, every: int) -> tuple[dict, dict]:
+    worker = Path(__file__).with_name("peer_splishsplash_worker.py")
+    with tempfile.TemporaryDirectory() as tmp:
+        scene, out = os.path.join(tmp, "DragTest.json"), os.path.join(tmp, "pss.npz")
+        Path(scene).write_text(json.dumps(data))
+        env = dict(os.environ, LD_PRELOAD="/lib/x86_64-linux-gnu/libGLdispatch.so.0", OMP_NUM_THREADS="2")
+        marks = ",".join(str(k) for k in range(every, steps + 1, every))
+        subprocess.run([python, str(worker), scene, out, "--obstacle", "-1", "--steps", str(steps), "--snapshot-steps", marks,
+                        "--output-dir", os.path.join(tmp, "o")], check=True, env=env, capture_output=True, timeout=3000)
+        z = np.load(out)
+        snaps = {k: z[f"x_{k}"].astype(np.float64) for k in range(every, steps + 1, every) if f"x_{k}" in z}
+        return snaps, {"density": list(z["it_density"]), "divergence": list(z["it_divergence"])}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.peer_drag", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--pss-python", required=True, help="the Python that has pysplishsplash 2.19")
+    ap.add_argument("--scenes", default="/work/pssvenv/bin/data/Scenes", help="the folder holding DragTest.json")
+    ap.add_argument("--steps", type=int, default=500)
+    ap.add_argument("--every", type=int, default=50)
+    ap.add_argument("--dt", type=float, default=0.001)
+    ap.add_argument("--radius", type=float, default=0.025)
+    args = ap.parse_args(argv)
+    from server.warp_log import init_warp
+
+    init_warp(verbose=False)
+    results = {}
+    for drag in (True, False):
+        data = scene_file(args.scenes, args.radius, args.dt, drag)
+        results[("lab", drag)] = run_lab(data, args.scenes, args.steps, args.every)
+        results[("splishsplash", drag)] = run_splishsplash(args.pss_python, data, args.steps, args.every)
+    machine, commit = harness.Machine.of("cpu"), harness.commit()
+    command = " ".join(["python -m benchmarks.peer_drag", *sys.argv[1:]])
+    rows, date = [], harness.now()
+    table = ["| t [s] | mean fallen short [mm]: lab / SPlisHSPlasH | front fallen short [mm] | front below the mean [mm] "
+             "| density it. (mean of the window, drag) | divergence it. |", "|---|---|---|---|---|---|"]
+    for k in range(args.every, args.steps + 1, args.every):
+        t = round(k * args.dt, 4)
+        per = {}
+        for peer in ("lab", "splishsplash"):
+            (with_drag, its), (without, _) = results[(peer, True)], results[(peer, False)]
+            a, b = measures(with_drag[k]), measures(without[k])
+            window = slice(k - args.every, k)
+            m = {"mean_short": a["mean"] - b["mean"], "front_short": a["front"] - b["front"], "front_below_mean": a["mean"] - a["front"],
+                 "density_iterations": float(np.mean(its["density"][window])),
+                 "divergence_iterations": float(np.mean(its["divergence"][window]))}
+            per[peer] = m
+            for name, v in m.items():
+                rows.append(Row(metric=f"peer.drag_{peer}.{name}_t{t:g}", value=v, unit="1" if "iterations" in name else "m",
+                                card=machine.card, driver=machine.driver, commit=commit, command=command, date=date, device="cpu",
+                                size=f"r={args.radius:g}", run=f"drag-{commit}"))
+        a, b = per["lab"], per["splishsplash"]
+        cells = [f"{1e3 * a[n]:.2f} / {1e3 * b[n]:.2f}" for n in ("mean_short", "front_short", "front_below_mean")]
+        cells += [f"{a[n]:.1f} / {b[n]:.1f}" for n in ("density_iterations", "divergence_iterations")]
+        table.append(f"| {t:g} | " + " | ".join(cells) + " |")
+    write(rows, RESULTS / "peer" / f"drag-{commit}.jsonl")
+    print("\n".join(table))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -5,10 +5,13 @@ and without it (dragMethod 0), at the file's radius and a fixed Δt:
     python -m benchmarks.peer_drag --pss-python VENV/bin/python [--scenes VENV/bin/data/Scenes] [--steps 500] [--every 50]
         [--dt 0.001] [--radius 0.025]
 
-Every `--every` steps, from both codes' positions: how far the blob's mean and its front (its lowest 1 % of particles,
-the face that meets the air) have fallen short of the same run without drag [m]; and each step's solver iterations.
-The lab's open domain is grown downwards to hold the fall (SPlisHSPlasH's has no bounds). Rows go to
-benchmarks/results/peer/drag-<commit>.jsonl, the table to stdout.
+SPlisHSPlasH runs it twice with drag: as shipped (the block 3 m above the origin) and moved 6 m down (3 m below it), the
+same fall. Its wheel's neighbour loop fills the last group of eight neighbours with positions at the origin, which enter
+the model's occlusion as neighbours; above the origin they sit upstream of a falling particle and hide it from the air,
+below it they do not (docs/splishsplash.md). Every `--every` steps, from the positions relative to the block's start: how
+far the blob's mean and its front (its lowest 1 % of particles, the face that meets the air) have fallen short of the run
+without drag [m]; and each step's solver iterations. The lab's open domain is grown downwards to hold the fall
+(SPlisHSPlasH's has no bounds). Rows go to benchmarks/results/peer/drag-<commit>.jsonl, the table to stdout.
 """
 
 from __future__ import annotations
@@ -26,17 +29,20 @@ import numpy as np
 from . import harness
 from .rows import RESULTS, Row, write
 
+SHIFT = -6.0  # the moved run's translation, on top of the file's [m]
 
-def scene_file(scenes: str, radius: float, dt: float, drag: bool) -> dict:
+
+def scene_file(scenes: str, radius: float, dt: float, drag: bool, shift: float = 0.0) -> dict:
     data = json.loads((Path(scenes) / "DragTest.json").read_text())
     data["Configuration"].update(particleRadius=radius, timeStepSize=dt, cflMethod=0)
+    data["FluidBlocks"][0]["translation"][1] += shift
     if not drag:
         data["Materials"][0]["dragMethod"] = 0
     return data
 
 
-def measures(x: np.ndarray) -> dict:
-    y = np.sort(x[:, 1])
+def measures(x: np.ndarray, shift: float = 0.0) -> dict:
+    y = np.sort(x[:, 1] - shift)
     return {"mean": float(y.mean()), "front": float(y[: max(1, len(y) // 100)].mean())}
 
 
@@ -86,34 +92,37 @@ def main(argv=None) -> int:
     from server.warp_log import init_warp
 
     init_warp(verbose=False)
+    cases = {"lab": ("lab", True, 0.0), "lab_free": ("lab", False, 0.0), "splishsplash_below": ("splishsplash", True, SHIFT),
+             "splishsplash_shipped": ("splishsplash", True, 0.0), "splishsplash_free": ("splishsplash", False, 0.0)}
     results = {}
-    for drag in (True, False):
-        data = scene_file(args.scenes, args.radius, args.dt, drag)
-        results[("lab", drag)] = run_lab(data, args.scenes, args.steps, args.every)
-        results[("splishsplash", drag)] = run_splishsplash(args.pss_python, data, args.steps, args.every)
+    for name, (peer, drag, shift) in cases.items():
+        data = scene_file(args.scenes, args.radius, args.dt, drag, shift)
+        results[name] = (run_lab(data, args.scenes, args.steps, args.every) if peer == "lab"
+                         else run_splishsplash(args.pss_python, data, args.steps, args.every))
     machine, commit = harness.Machine.of("cpu"), harness.commit()
     command = " ".join(["python -m benchmarks.peer_drag", *sys.argv[1:]])
     rows, date = [], harness.now()
-    table = ["| t [s] | mean fallen short [mm]: lab / SPlisHSPlasH | front fallen short [mm] | front below the mean [mm] "
-             "| density it. (mean of the window, drag) | divergence it. |", "|---|---|---|---|---|---|"]
+    table = ["| t [s] | mean fallen short [mm]: lab / SPlisHSPlasH below the origin / as shipped | front fallen short [mm] "
+             "| density it. (mean of the window): lab / SPlisHSPlasH below | divergence it. |", "|---|---|---|---|---|"]
     for k in range(args.every, args.steps + 1, args.every):
         t = round(k * args.dt, 4)
         per = {}
-        for peer in ("lab", "splishsplash"):
-            (with_drag, its), (without, _) = results[(peer, True)], results[(peer, False)]
-            a, b = measures(with_drag[k]), measures(without[k])
+        for name in ("lab", "splishsplash_below", "splishsplash_shipped"):
+            peer, _, shift = cases[name]
+            (snaps, its), (free, _) = results[name], results[f"{peer}_free"]
+            a, b = measures(snaps[k], shift), measures(free[k])
             window = slice(k - args.every, k)
-            m = {"mean_short": a["mean"] - b["mean"], "front_short": a["front"] - b["front"], "front_below_mean": a["mean"] - a["front"],
+            m = {"mean_short": a["mean"] - b["mean"], "front_short": a["front"] - b["front"],
                  "density_iterations": float(np.mean(its["density"][window])),
                  "divergence_iterations": float(np.mean(its["divergence"][window]))}
-            per[peer] = m
-            for name, v in m.items():
-                rows.append(Row(metric=f"peer.drag_{peer}.{name}_t{t:g}", value=v, unit="1" if "iterations" in name else "m",
+            per[name] = m
+            for key, v in m.items():
+                rows.append(Row(metric=f"peer.drag_{name}.{key}_t{t:g}", value=v, unit="1" if "iterations" in key else "m",
                                 card=machine.card, driver=machine.driver, commit=commit, command=command, date=date, device="cpu",
                                 size=f"r={args.radius:g}", run=f"drag-{commit}"))
-        a, b = per["lab"], per["splishsplash"]
-        cells = [f"{1e3 * a[n]:.2f} / {1e3 * b[n]:.2f}" for n in ("mean_short", "front_short", "front_below_mean")]
-        cells += [f"{a[n]:.1f} / {b[n]:.1f}" for n in ("density_iterations", "divergence_iterations")]
+        three = [per[n] for n in ("lab", "splishsplash_below", "splishsplash_shipped")]
+        cells = [" / ".join(f"{1e3 * m[key]:.2f}" for m in three) for key in ("mean_short", "front_short")]
+        cells += [" / ".join(f"{m[key]:.1f}" for m in three[:2]) for key in ("density_iterations", "divergence_iterations")]
         table.append(f"| {t:g} | " + " | ".join(cells) + " |")
     write(rows, RESULTS / "peer" / f"drag-{commit}.jsonl")
     print("\n".join(table))

@@ -4,6 +4,11 @@ and without it (dragMethod 0), at the file's radius and a fixed Δt:
 
     python -m benchmarks.peer_drag --pss-python VENV/bin/python [--scenes VENV/bin/data/Scenes] [--steps 500] [--every 50]
         [--dt 0.001] [--radius 0.025]
+    python -m benchmarks.peer_drag --pss-python VENV/bin/python --probe
+
+`--probe`: one step of the block (r = 0.05) moving down at 2 m/s in zero gravity, Δt = 10⁻⁴ s: the drag acceleration
+on the particles of its lower face by their neighbour count (7 at its corners, 11 along its edges, 17 inside), in
+SPlisHSPlasH (its non-pressure acceleration) and in the lab (Δv/Δt, its pressure solves idle), beside the model's value.
 
 SPlisHSPlasH runs it twice with drag: as shipped (the block 3 m above the origin) and moved 6 m down (3 m below it), the
 same fall. Its wheel's neighbour loop fills the last group of eight neighbours with positions at the origin, which enter
@@ -80,6 +85,68 @@ def run_splishsplash(python: str, data: dict, steps: int, every: int) -> tuple[d
         return snaps, {"density": list(z["it_density"]), "divergence": list(z["it_divergence"])}
 
 
+PROBE_RADIUS, PROBE_DT, PROBE_SPEED = 0.05, 1e-4, 2.0
+
+
+def probe_scene(scenes: str, shift: float) -> dict:
+    data = scene_file(scenes, PROBE_RADIUS, PROBE_DT, True, shift)
+    data["Configuration"]["gravitation"] = [0.0, 0.0, 0.0]
+    data["FluidBlocks"][0]["initialVelocity"] = [0.0, -PROBE_SPEED, 0.0]
+    return data
+
+
+def face_drag(x: np.ndarray, a_y: np.ndarray, counts: np.ndarray | None = None) -> dict[int, float]:
+    """The mean drag acceleration [m/s²] on the lower face's particles, by their fluid neighbour count."""
+    d = 2.0 * PROBE_RADIUS
+    face = np.nonzero(x[:, 1] < x[:, 1].min() + 0.5 * d)[0]
+    if counts is None:
+        r = np.linalg.norm(x[face][:, None, :] - x[None, :, :], axis=2)
+        counts = ((r < 2.0 * d * (1.0 - 1e-6)) & (r > 0.0)).sum(1)
+    else:
+        counts = counts[face]
+    return {int(n): float(a_y[face][counts == n].mean()) for n in sorted(set(counts.tolist()))}
+
+
+def probe(args) -> int:
+    from solver.config import JobSpec
+    from solver.simulation import Simulation
+    from solver.splishsplash import job_with_translated_scene
+
+    out = {}
+    job = job_with_translated_scene(probe_scene(args.scenes, 0.0), args.scenes)
+    job["params"].update(divergence_solver=False, warm_start="off", min_density_iterations=0, density_threshold=0.5)
+    job["steps"] = 1
+    sim = Simulation(JobSpec.model_validate(job), device="cpu")
+    before = sim.snapshot()
+    sim.step()
+    after = sim.snapshot()
+    x0, v1 = before["x"][np.argsort(before["id"])], after["v"][np.argsort(after["id"])]
+    out["lab"] = face_drag(x0.astype(np.float64), (v1[:, 1] + PROBE_SPEED) / PROBE_DT)
+    worker = Path(__file__).with_name("peer_drag_worker.py")
+    for name, shift in (("splishsplash_below", SHIFT), ("splishsplash_shipped", 0.0)):
+        with tempfile.TemporaryDirectory() as tmp:
+            scene, npz = os.path.join(tmp, "DragTest.json"), os.path.join(tmp, "probe.npz")
+            Path(scene).write_text(json.dumps(probe_scene(args.scenes, shift)))
+            env = dict(os.environ, LD_PRELOAD="/lib/x86_64-linux-gnu/libGLdispatch.so.0", OMP_NUM_THREADS="1")
+            subprocess.run([args.pss_python, str(worker), scene, npz], check=True, env=env, capture_output=True, timeout=600)
+            z = np.load(npz)
+            out[name] = face_drag(z["x"], z["a"][:, 1], z["neighbors"])
+    machine, commit = harness.Machine.of("cpu"), harness.commit()
+    command = " ".join(["python -m benchmarks.peer_drag", *sys.argv[1:]])
+    date, rows = harness.now(), []
+    table = ["| neighbours | lab [m/s²] | SPlisHSPlasH, below the origin | SPlisHSPlasH, as shipped (3 m above it) |", "|---|---|---|---|"]
+    for n in out["lab"]:
+        for name, by_count in out.items():
+            if n in by_count:
+                rows.append(Row(metric=f"peer.drag_probe_{name}.face_drag_n{n}", value=by_count[n], unit="m/s^2", card=machine.card,
+                                driver=machine.driver, commit=commit, command=command, date=date, device="cpu",
+                                size=f"r={PROBE_RADIUS:g}", run=f"drag-probe-{commit}"))
+        table.append(f"| {n} | " + " | ".join(f"{out[k].get(n, float('nan')):.5g}" for k in out) + " |")
+    write(rows, RESULTS / "peer" / f"drag-probe-{commit}.jsonl")
+    print("\n".join(table))
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks.peer_drag", description=__doc__.split("\n\n")[0])
     ap.add_argument("--pss-python", required=True, help="the Python that has pysplishsplash 2.19")
@@ -88,10 +155,13 @@ def main(argv=None) -> int:
     ap.add_argument("--every", type=int, default=50)
     ap.add_argument("--dt", type=float, default=0.001)
     ap.add_argument("--radius", type=float, default=0.025)
+    ap.add_argument("--probe", action="store_true", help="one step's drag on the lower face, by neighbour count (above)")
     args = ap.parse_args(argv)
     from server.warp_log import init_warp
 
     init_warp(verbose=False)
+    if args.probe:
+        return probe(args)
     cases = {"lab": ("lab", True, 0.0), "lab_free": ("lab", False, 0.0), "splishsplash_below": ("splishsplash", True, SHIFT),
              "splishsplash_shipped": ("splishsplash", True, 0.0), "splishsplash_free": ("splishsplash", False, 0.0)}
     results = {}

@@ -6,9 +6,9 @@ and without it (dragMethod 0), at the file's radius and a fixed Δt:
         [--dt 0.001] [--radius 0.025]
     python -m benchmarks.peer_drag --pss-python VENV/bin/python --probe
 
-`--probe`: one step of the block (r = 0.05) moving down at 2 m/s in zero gravity, Δt = 10⁻⁴ s: the drag acceleration
+`--probe`: one step of the block (r = 0.05) moving down at 2 m/s in zero gravity, Δt = 10⁻³ s: the drag acceleration
 on the particles of its lower face by their neighbour count (7 at its corners, 11 along its edges, 17 inside), in
-SPlisHSPlasH (its non-pressure acceleration) and in the lab (Δv/Δt, its pressure solves idle), beside the model's value.
+SPlisHSPlasH (its non-pressure acceleration) and in the lab (Δv/Δt, its pressure solves idle),.
 
 SPlisHSPlasH runs it twice with drag: as shipped (the block 3 m above the origin) and moved 6 m down (3 m below it), the
 same fall. Its wheel's neighbour loop fills the last group of eight neighbours with positions at the origin, which enter
@@ -85,7 +85,7 @@ def run_splishsplash(python: str, data: dict, steps: int, every: int) -> tuple[d
         return snaps, {"density": list(z["it_density"]), "divergence": list(z["it_divergence"])}
 
 
-PROBE_RADIUS, PROBE_DT, PROBE_SPEED = 0.05, 1e-4, 2.0
+PROBE_RADIUS, PROBE_DT, PROBE_SPEED = 0.05, 1e-3, 2.0
 
 
 def probe_scene(scenes: str, shift: float) -> dict:

@@ -8,7 +8,7 @@ and without it (dragMethod 0), at the file's radius and a fixed Δt:
 
 `--probe`: one step of the block (r = 0.05) moving down at 2 m/s in zero gravity, Δt = 10⁻³ s: the drag acceleration
 on the particles of its lower face by their neighbour count (7 at its corners, 11 along its edges, 17 inside), in
-SPlisHSPlasH (its non-pressure acceleration) and in the lab (Δv/Δt, its pressure solves idle),.
+SPlisHSPlasH (its non-pressure acceleration) and in the lab (Δv/Δt, its pressure solves idle).
 
 SPlisHSPlasH runs it twice with drag: as shipped (the block 3 m above the origin) and moved 6 m down (3 m below it), the
 same fall. Its wheel's neighbour loop fills the last group of eight neighbours with positions at the origin, which enter

@@ -174,3 +174,35 @@ def test_drag_test_falls_slower_than_free_fall_by_the_drag_on_its_lower_face():
     impulse = sum(c * sum(gissler_acceleration(G * n * dt, 0.125, k) * dt for n in range(60)) for k, c in ((17, 25), (11, 20), (7, 4)))
     deficit = float(v.mean() + G * 0.3)
     assert 0.85 * impulse / 343 < deficit < impulse / 343
+
+
+def gliding_over_a_floor(boundary_model: str) -> tuple[Simulation, float]:
+    """A lone particle gliding at 2 m/s half a spacing above a tank's floor, zero gravity, one step: (sim, its drag [m/s²])."""
+    spec = {"scene": {"kind": "custom", "spacing": D, "container": {"type": "box", "lo": [0.0, 0.0, 0.0], "hi": [1.0, 0.5, 0.5]},
+                      "fluids": [{"shape": {"type": "particles", "positions": [[0.25, 0.5 * D, 0.25]]}, "velocity": [2.0, 0.0, 0.0]}]},
+            "physics": {"gravity": [0, 0, 0], "viscosity": 0.0, "drag": {"method": "gissler2017", "coefficient": 10.0},
+                        "boundary_model": boundary_model},
+            "params": {"dt": 1e-3, "adaptive_dt": False, "divergence_solver": False, "warm_start": "off",
+                       "min_density_iterations": 0, "density_threshold": 0.5}, "steps": 1}
+    sim = Simulation(spec, device="cpu")
+    sim.step()
+    return sim, float(2.0 - sim.snapshot()["v"][0, 0]) / 1e-3
+
+
+def test_boundary_particles_count_as_neighbours_and_hide_nothing():
+    # the floor's particles within the support make the particle more of a face, less of a droplet; none is upstream
+    sim, drag = gliding_over_a_floor("particles")
+    r = np.linalg.norm(sim.model.boundary_points - np.array([0.25, 0.5 * D, 0.25]), axis=1)
+    n = int((r < 2 * D).sum())
+    assert n == 12 and not np.any(np.isclose(r, 2 * D, rtol=1e-6))
+    assert drag == pytest.approx(gissler_acceleration(2.0, D, n), rel=2e-3)
+    assert drag < 0.97 * gissler_acceleration(2.0, D, 0)  # less than the same particle in the open
+
+
+def test_a_volume_map_counts_as_the_particles_its_volume_holds():
+    # the floor's map: one virtual neighbour of volume V_b counting ⌊V_b/d³⌋ + 1 (SPlisHSPlasH's Bender 2019 branch)
+    sim, drag = gliding_over_a_floor("volume_maps")
+    psi = sim.solver.maps.bpsi.numpy()
+    held = psi[psi > 0] / sim.model.mass  # V_b/d³ of the one map that reaches the particle: 12.2
+    assert len(held) == 1 and 5 < held[0] < 20
+    assert drag == pytest.approx(gissler_acceleration(2.0, D, int(held[0]) + 1), rel=2e-3)

@@ -206,3 +206,11 @@ def test_a_volume_map_counts_as_the_particles_its_volume_holds():
     held = psi[psi > 0] / sim.model.mass  # V_b/d³ of the one map that reaches the particle: 12.2
     assert len(held) == 1 and 5 < held[0] < 20
     assert drag == pytest.approx(gissler_acceleration(2.0, D, int(held[0]) + 1), rel=2e-3)
+
+
+def test_drag_with_several_phases_is_refused_naming_it():
+    from pydantic import ValidationError
+
+    with pytest.raises(ValidationError, match="drag: not built for several phases"):
+        JobSpec.model_validate({"scene": {"kind": "hydrostatic"}, "physics": {
+            "drag": {"method": "macklin2014", "coefficient": 1.0}, "phases": [{"name": "oil", "rest_density": 500.0}]}})

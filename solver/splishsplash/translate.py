@@ -212,7 +212,7 @@ def _phase_name(fid: str, taken: set) -> str:
 
 def _one_material(i: int, m: dict, n: _Notes, several: bool = False) -> dict:
     """One material's physics in the lab's terms; `several`: it is one of several phases, where the implicit
-    viscosity and surface tension are not built (each left out, with a warning naming it)."""
+    viscosity, surface tension and drag are not built (each left out, with a warning naming it)."""
     where = f"Materials.{i}"
     out = {"rest_density": float(m.get("density0", 1000.0))}
     # a material that names no method has SPlisHSPlasH's Standard viscosity, 0.01 (FluidModel::init sets method 1)
@@ -240,12 +240,36 @@ def _one_material(i: int, m: dict, n: _Notes, several: bool = False) -> dict:
     else:
         _surface_tension(m, where, out, n)
     _vorticity(m, where, out, n)
-    for key, table, what in (("dragMethod", r.DRAG_METHODS, "drag"),
-                             ("elasticityMethod", r.ELASTICITY_METHODS, "elastic solids")):
-        v = int(m.get(key, 0) or 0)
-        if v != 0:
-            n.refused.append(f"{where}.{key}: {v} ({table.get(v, 'unknown')}): {what} is not supported")
+    if several and int(m.get("dragMethod", 0) or 0) != 0:
+        n.warnings.append(f"{where}.dragMethod: {m.get('dragMethod')}: the lab's drag is not built for several phases: left out")
+    else:
+        _drag(m, where, out, n)
+    v = int(m.get("elasticityMethod", 0) or 0)
+    if v != 0:
+        n.refused.append(f"{where}.elasticityMethod: {v} ({r.ELASTICITY_METHODS.get(v, 'unknown')}): elastic solids is not supported")
     return out
+
+
+# SPlisHSPlasH's dragMethod → the lab's `physics.drag.method`; both models' `drag` defaults to 0.01 there
+DRAG_MODELS = {1: "macklin2014", 2: "gissler2017"}
+DRAG_DEFAULT = 0.01
+
+
+def _drag(m: dict, where: str, out: dict, n: _Notes) -> None:
+    """Macklin et al. 2014 (1) and Gissler et al. 2017 (2) run as they are (solver/drag.py), their `drag` from the model's own
+    section or the material; the air at rest, as SPlisHSPlasH has it."""
+    method = int(m.get("dragMethod", 0) or 0)
+    if method == 0:
+        return
+    if method not in DRAG_MODELS:
+        n.refused.append(f"{where}.dragMethod: {method} (unknown): drag of this model is not supported")
+        return
+    own = m.get(r.DRAG_METHODS[method]) if isinstance(m.get(r.DRAG_METHODS[method]), dict) else {}
+    k = float(own.get("drag", m.get("drag", DRAG_DEFAULT)))
+    if not 0.0 <= k <= 1e6:
+        n.refused.append(f"{where}.drag: {k:g} is outside the lab's range 0–1e6")
+        return
+    out["drag"] = {"method": DRAG_MODELS[method], "coefficient": k}
 
 
 WEILER_2018 = 6

@@ -101,8 +101,8 @@ def run_scene(path: Path, args, machine, commit: str, run: str) -> list[Row]:
 
     from server.specs import validation_message
     from solver.config import JobSpec
-    from solver.errors import SolverError
-    from solver.simulation import Simulation
+    from solver.errors import SimulationFailed, SolverError
+    from solver.simulation import EMPTIED, Simulation
     from solver.splishsplash import Refused, job_with_translated_scene
 
     name = path.stem
@@ -126,8 +126,15 @@ def run_scene(path: Path, args, machine, commit: str, run: str) -> list[Row]:
         sim = Simulation(spec, device=args.device)
         n = spec.n_steps()
         records, t0 = [], time.perf_counter()
-        while (n is not None and len(records) < n) or (n is None and sim.time < spec.time - 1e-12):
-            records.append(sim.step())
+        try:
+            while (n is not None and len(records) < n) or (n is None and sim.time < spec.time - 1e-12):
+                records.append(sim.step())
+        except SimulationFailed as e:
+            # a scene with no stopAt in an open domain whose fluid has all fallen out of it (DragTest: a blob in the
+            # air, which SPlisHSPlasH lets fall without end): its run ends there, stated in the row
+            if not (records and "time_without_stop" in extra and spec.scene.open_domain and e.reason == EMPTIED):
+                raise
+            extra["ended"] = f"its fluid left the open domain at {records[-1].time:.3g} s"
         wall = time.perf_counter() - t0
         last = records[-1]
         values = {"fluid_particles": (float(sim.initial_fluid), "1"), "lost": (float(last.lost), "1"),
@@ -178,6 +185,8 @@ def table(rows: list[Row]) -> str:
         run_s = f"{m['ms_per_step'].value * m['steps'].value / 1e3:.1f}" if "steps" in m and "ms_per_step" in m else ""
         if e["status"] in ("runs", "substituted"):
             what = ", ".join(dict.fromkeys(short_warning(w) for w in e["warnings"]))
+            if e.get("ended"):
+                what += f"; ended: {e['ended']}"
         elif e["status"] == "refused":
             what = ", ".join(e["reasons"])
         else:

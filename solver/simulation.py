@@ -154,6 +154,9 @@ def list_index_limit(spec: JobSpec, fluid: int) -> str | None:
     return storage_for(spec.backend).index_limit(fluid)
 
 
+EMPTIED = "every fluid particle left the domain"  # a run's failure reason (open domains: the fluid may all leave)
+
+
 def id_order(pid: np.ndarray) -> np.ndarray:
     """The permutation that puts distinct particle ids in increasing order (`np.argsort(pid)`): a scatter into a table
     indexed by id, one pass where a sort takes log n of them (the snapshot of a billion particles waits on it)."""
@@ -501,7 +504,7 @@ class Simulation:
             raise SimulationFailed(f"exploded: {rec.ejected} particles thrown faster than {f.max_speed:g} m/s "
                                    f"(max_ejected={f.max_ejected})", rec.step)
         if rec.fluid == 0 and not (self.emitters is not None and self.emitters.still_to_come(self.time)):
-            raise SimulationFailed("every fluid particle left the domain", rec.step)
+            raise SimulationFailed(EMPTIED, rec.step)
 
     # ---------------------------------------------------------------- reading the state
     def _slots(self):

@@ -220,6 +220,24 @@ def test_a_material_that_names_no_viscosity_method_has_splishsplashs_standard_vi
     assert spec_of(data).physics.viscosity == 0.0  # a material that turns it off keeps it off
 
 
+def test_the_full_table_ends_an_open_scene_without_stop_at_when_its_fluid_has_all_fallen_out(tmp_path):
+    import argparse
+
+    from benchmarks import harness
+    from benchmarks.splishsplash_scenes import run_scene, table
+
+    blob = {"Configuration": {"particleRadius": 0.05, "timeStepSize": 0.005, "cflMethod": 0},
+            "FluidBlocks": [{"start": [0, 0, 0], "end": [0.3, 0.3, 0.3], "translation": [0, 3, 0]}]}
+    (tmp_path / "Blob.json").write_text(json.dumps(blob))
+    args = argparse.Namespace(full=True, max_fluid=800, steps=2, device="cpu", time_without_stop=3.0)
+    rows = run_scene(tmp_path / "Blob.json", args, harness.Machine.of("cpu"), "test", "test")
+    by = {r.metric: r for r in rows}
+    run = by["splishsplash.Blob.runs"]
+    assert run.value == 1.0 and run.extra["ended"].startswith("its fluid left the open domain at")
+    assert 0.1 < by["splishsplash.Blob.simulated_time"].value < 1.0  # a fall through the domain's margin, not 3 s
+    assert "ended: its fluid left the open domain" in table(rows)
+
+
 def test_a_table_of_several_runs_takes_each_scene_from_the_last_run_that_has_it(tmp_path):
     from benchmarks.rows import Row, write
     from benchmarks.splishsplash_scenes import merged_rows, table

@@ -73,7 +73,7 @@ class KernelSpec:
     @staticmethod
     def of(model, backend, capacity: int) -> "KernelSpec":
         """The spec of `model`'s kernels for a fluid of `capacity` slots (whether its lists fit one 32-bit row)."""
-        phased = getattr(model, "phased", False)
+        phased = model.phased
         # with phases the XSPH term is each phase's own (`fluid_phases.Phases.viscosity`), not the one-fluid pass's
         return KernelSpec(model.dtype, model.features, backend.codegen, model.has_boundary, model.n_probed,
                           model.viscosity > 0.0 and not phased, model.boundary_pressure, model.n_moving > 0,

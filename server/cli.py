@@ -293,7 +293,7 @@ def main(argv=None, own_process: bool = False) -> int:
 
     if args.command in ("run", "serve"):
         # Warp starts (the CUDA driver's initialisation, native code) while the command imports what it needs
-        started = Start(args.verbose, hold_gc=own_process and args.command == "run")
+        started = Start(args.verbose, hold_gc=own_process and args.command == "run", device=args.device)
     else:  # `scenes` never starts Warp: no need to pay for its start-up
         from .warp_log import set_warp_verbose
 

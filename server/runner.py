@@ -5,10 +5,12 @@ or PLY, the files the server exports, plus a ParaView `.series` index of the VTK
 from __future__ import annotations
 
 import csv
+import importlib
 import json
 import os
 import shutil
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -32,17 +34,31 @@ def write_series_csv(path: Path, rows: list[dict]) -> None:
 
 
 class SnapshotWriter:
-    """The fluid's state at chosen steps, in each format, at `<dir>/snapshots/step_<9 digits>.<format>`."""
+    """The fluid's state at chosen steps, in each format, at `<dir>/snapshots/step_<9 digits>.<format>`.
+
+    meshio (VTK, PLY; some 130 modules with what it imports) is imported only where such a file is asked for, and
+    then on a thread of its own from `load_in_background()`, which the run calls once its first step is done: the
+    steps that follow wait on the device, not on the interpreter, so the import costs the run nothing there."""
 
     def __init__(self, directory: Path, formats: tuple[str, ...]):
         self.dir = Path(directory)
         self.formats = formats
-        self.write_mesh = None
-        if set(formats) - {"npz"}:  # meshio only where a VTK or PLY file is asked for
-            from .particle_mesh import write_mesh
-
-            self.write_mesh = write_mesh
+        self._meshes = bool(set(formats) - {"npz"})
+        self._loader: threading.Thread | None = None
         self.written: list[tuple[int, float]] = []  # (step, simulated time)
+
+    def load_in_background(self) -> None:
+        if self._meshes and self._loader is None:
+            self._loader = threading.Thread(target=importlib.import_module, args=("server.particle_mesh",),
+                                            name="meshio-import", daemon=True)
+            self._loader.start()
+
+    def write_mesh(self, snap: dict, path: Path, fmt: str) -> None:
+        if self._loader is not None:
+            self._loader.join()  # what the thread raised is raised again by the import below
+        from .particle_mesh import write_mesh
+
+        write_mesh(snap, path, fmt)
 
     def write(self, sim: Simulation) -> None:
         if not self.formats:  # no particle files asked for: nothing copied off the device
@@ -137,6 +153,7 @@ def run_job(spec: JobSpec, device: str | None, out: Path, progress: bool = True,
                 records += batch
                 if len(records) == len(batch):  # the first batch is the first step alone: its module loads and capture
                     clock.mark("first_step", since_process=True)
+                    snaps.load_in_background()
                 if snapshot_every and sim.step_index % snapshot_every == 0:
                     snaps.write(sim)
                 if bar:

@@ -83,12 +83,14 @@ def test_a_package_travels_in_two_halves_and_installs_with_its_extras(scratch, a
     r = sh(f"bash .device/{prefix}2/install.sh", repo, env)
     assert r.returncode == 3 and f".device/{prefix}1/stash.sh" in r.stderr  # without the first half, it says which call
     assert sh(f"bash .device/{prefix}1/stash.sh", repo, env).returncode == 0
-    r = sh(f"bash .device/{prefix}2/install.sh", repo, env)
+    r = sh(f"bash .device/{prefix}2/install.sh", repo, env, PYTHONDONTWRITEBYTECODE="1")  # as the device's image may
     assert r.returncode == 0, r.stderr
     assert f"{module} {version} ready" in r.stdout
     site = Path(env["DEVICE_TMP"]) / "site"
     assert (site / module / "tests").exists() != repacked  # repacking drops the package's tests
     assert (site / "pydantic").is_dir() and not (site / "numpy").exists()
+    # compiled at install: a python3 that writes no .pyc itself would compile every import again in every process
+    assert list((site / module / "__pycache__").glob("__init__.*.pyc")), sorted(p.name for p in (site / module).iterdir())
 
 
 def test_unknown_options_are_refused_with_the_usage(scratch):

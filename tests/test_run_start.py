@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 PROBE = Path(__file__).resolve().parent / "run_probe.py"
 # what serving, viewing, plotting, Ray or the test tools import: a run needs none of it
 SERVER_ONLY = ("fastapi", "starlette", "uvicorn", "viser", "ray", "matplotlib", "httpx", "trimesh", "sqlite3", "websockets")
@@ -46,3 +48,43 @@ def test_a_vtk_run_imports_meshio_and_still_no_server_part(tmp_path):
     found = top_level(r["modules"])
     assert "meshio" in found and not found & set(SERVER_ONLY), sorted(found & set(SERVER_ONLY))
     assert (tmp_path / "run" / "snapshots" / "step_000000001.vtk").is_file()
+
+
+def test_the_start_opens_only_a_cuda_device_that_exists():
+    import warp as wp
+
+    from server.start import cuda_device_of
+
+    assert cuda_device_of("cpu") is None
+    count = wp.get_cuda_device_count()
+    assert cuda_device_of(None) == ("cuda:0" if count else None)
+    assert cuda_device_of("cuda") == ("cuda:0" if count else None)
+    assert cuda_device_of(f"cuda:{count}") is None  # past the last device: the command's own message says so
+    assert cuda_device_of("cuda:x") is None
+
+
+def test_a_missing_cuda_device_is_the_commands_message_not_the_starts(tmp_path):
+    import warp as wp
+
+    if wp.get_cuda_device_count() > 0:
+        pytest.skip("a host with a CUDA device has one to open")
+    p = subprocess.run([sys.executable, "-m", "server.cli", "run", "dam_break_small", "--steps", "1", "--device", "cuda",
+                        "--out", str(tmp_path / "run"), "--quiet"], capture_output=True, text=True, timeout=600)
+    assert p.returncode == 2 and "no CUDA device is available" in p.stderr and "Traceback" not in p.stderr, p.stderr
+
+
+@pytest.mark.gpu
+def test_the_cuda_context_is_open_when_the_start_is_ready():
+    import warp as wp
+
+    if wp.get_cuda_device_count() == 0:
+        pytest.skip("needs a CUDA device")
+    # in a process of its own: this one's Warp has opened contexts already
+    code = ("from server.start import Start\n"
+            "s = Start(device='cuda:0')\n"
+            "s._thread.join()\n"  # the start's thread alone, before the command touches Warp
+            "import warp as wp\n"
+            "print(wp.get_device('cuda:0').has_context)\n"
+            "s.ready()\n")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0 and p.stdout.strip() == "True", p.stderr

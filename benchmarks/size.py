@@ -6,8 +6,8 @@ memory (`solver.simulation.particle_cap`, asked in a fresh process so that this 
 
 - `largest_cli`: one `dfsph run` process (`--format none`: no particle files, the summary and series only), its wall
   time and, from its summary, the set-up, the first step (module loads), the other steps and the device memory;
-- `largest_server`: `dfsph serve` started (no viewer), the same job posted once: POST to done (its final snapshot
-  written to the store, as every job's is).
+- `largest_server`: `dfsph serve` started (no viewer), the same job posted once with `final_snapshot: false` (its
+  particles are not written to the store: a billion of them are 36 GB), POST to done.
 """
 
 from __future__ import annotations
@@ -71,7 +71,7 @@ def largest_cli(spec: dict, s: dict, ctx: Context) -> list[Metric]:
 
 def largest_server(spec: dict, s: dict, ctx: Context) -> list[Metric]:
     job, cap = sized_job(spec, s, ctx.device)
-    job["checkpoint_interval"] = 0  # a billion particles' checkpoint is the store's size again: the final snapshot only
+    job |= {"checkpoint_interval": 0, "final_snapshot": False}  # a billion particles' files are the store's size again
     port = _free_port()
     with tempfile.TemporaryDirectory(prefix="dfsph-size-", dir=s.get("store_dir")) as data:
         server = _serve(Path(data), port, ctx.device)

@@ -492,7 +492,7 @@ SIZE = [
          estimate_s=300.0, about="dfsph run of a billion fluid particles (or what the card's free memory holds, if less): set-up, steps, memory"),
     Case("largest_server", "largest_server", SIZE_TANK, groups={"backend": CELLS}, settings={"target": 1e9, "steps": 2},
          small={"scene": DAM_SMALL | {"box": [2.0, 1.0, 1.0], "fluid": [1.0, 1.0, 1.0]}, "settings": {"target": 2000, "steps": 2}},
-         estimate_s=300.0, about="the same as a job on a running dfsph serve: POST to done, its final snapshot written"),
+         estimate_s=300.0, about="the same as a job on a running dfsph serve (final_snapshot off): POST to done"),
 ]
 
 SUITES: dict[str, list[Case]] = {"paper": PAPER, "pareto": PARETO, "stress": STRESS, "scale": SCALE, "lab": LAB, "accuracy": ACCURACY,

@@ -14,7 +14,7 @@ from solver import JobSpec, SolverParams
 from .jobs import DEFAULT_CHECKPOINT_INTERVAL
 
 MAX_INTERVAL = 10_000_000
-JOB_EXTRA_FIELDS = ("snapshot_interval", "checkpoint_interval")
+JOB_EXTRA_FIELDS = ("snapshot_interval", "checkpoint_interval", "final_snapshot")
 
 
 EXAMPLE_JOB = {"scene": {"kind": "hydrostatic", "spacing": 0.1, "box": [0.5, 1.0, 0.5], "fluid_height": 0.5},
@@ -54,6 +54,8 @@ class JobRequest(JobSpec):
     snapshot_interval: int = Field(0, ge=0, le=MAX_INTERVAL, description="write a particle snapshot every N steps (0: only the final state)")
     checkpoint_interval: int = Field(DEFAULT_CHECKPOINT_INTERVAL, ge=0, le=MAX_INTERVAL,
                                      description="write a checkpoint every N steps, to resume an interrupted job (0: never)")
+    final_snapshot: bool = Field(True, description="keep the particles of the job's last step for export (off: only the "
+                                 "snapshots of snapshot_interval, and the series and summary)")
 
     def spec(self) -> JobSpec:
         return JobSpec.model_validate(self.model_dump(exclude=set(JOB_EXTRA_FIELDS)))
@@ -90,6 +92,7 @@ class ExperimentRequest(BaseModel):
     repeats: int = Field(1, ge=1, le=100, description="jobs per configuration")
     snapshot_interval: int = Field(0, ge=0, le=MAX_INTERVAL)
     checkpoint_interval: int = Field(DEFAULT_CHECKPOINT_INTERVAL, ge=0, le=MAX_INTERVAL)
+    final_snapshot: bool = Field(True, description="keep each job's last particles for export")
 
 
 class JobCreated(BaseModel):

@@ -44,14 +44,14 @@ def expand(base: dict, sweep: dict[str, list], repeats: int, max_jobs: int) -> l
 
 
 def create(manager: JobManager, base: JobSpec, sweep: dict[str, list], repeats: int, snapshot_interval: int,
-           checkpoint_interval: int, max_jobs: int = DEFAULT_MAX_SWEEP_JOBS) -> dict:
+           checkpoint_interval: int, max_jobs: int = DEFAULT_MAX_SWEEP_JOBS, final_snapshot: bool = True) -> dict:
     base_dict = base.model_dump(mode="json")
     # each job derives its scene defaults again (solver/scene_defaults.py): a sweep over the spacing or the warm
     # start must not inherit the base's
     configs = expand(base.model_dump(mode="json", exclude_unset=True), sweep, repeats, max_jobs)
     # every job is checked, then the experiment and all its jobs are queued in one transaction: all or nothing
     exp_id, job_ids = manager.submit_experiment(base_dict, sweep, repeats, [c for c, _ in configs], [s for _, s in configs],
-                                                snapshot_interval, checkpoint_interval)
+                                                snapshot_interval, checkpoint_interval, final_snapshot)
     return {"id": exp_id, "jobs": job_ids, "configurations": len(configs)}
 
 

@@ -5,8 +5,8 @@ command interface and never touch Warp arrays.
 
 Commands (any thread)::
 
-    submit(spec, snapshot_interval=0, checkpoint_interval=..., experiment_id=None) -> job id
-    submit_experiment(base, sweep, repeats, configs, specs, snapshot_interval, checkpoint_interval) -> (id, job ids)
+    submit(spec, snapshot_interval=0, checkpoint_interval=..., experiment_id=None, final_snapshot=True) -> job id
+    submit_experiment(base, sweep, repeats, configs, specs, snapshot_interval, checkpoint_interval, final_snapshot) -> (id, job ids)
     cancel(id)        a running job stops at the next step boundary (within one step)
     pause(id) / resume(id)   resume also re-queues an `interrupted` job from its last checkpoint
     change_params(id, changes) -> the step at which they take effect
@@ -310,10 +310,10 @@ class JobManager:
         return free_memory(self.device) + held  # the running job's memory is free again by the time this one starts
 
     def submit(self, spec: JobSpec, snapshot_interval: int = 0, checkpoint_interval: int = DEFAULT_CHECKPOINT_INTERVAL,
-               experiment_id: int | None = None) -> int:
+               experiment_id: int | None = None, final_snapshot: bool = True) -> int:
         self.check_spec(spec)
         job_id = self.store.add_job(spec.model_dump(mode="json"), spec.n_steps(), snapshot_interval, checkpoint_interval,
-                                    experiment_id)
+                                    experiment_id, final_snapshot=final_snapshot)
         length = f"{spec.n_steps()} steps" if spec.n_steps() is not None else f"{spec.time:g} s"
         log.info("job %s queued: %s, %s", job_id, spec.scene.kind, length)
         with self._cv:
@@ -321,12 +321,13 @@ class JobManager:
         return job_id
 
     def submit_experiment(self, base: dict, sweep: dict, repeats: int, configs: list[dict], specs: list[JobSpec],
-                          snapshot_interval: int, checkpoint_interval: int) -> tuple[int, list[int]]:
+                          snapshot_interval: int, checkpoint_interval: int, final_snapshot: bool = True) -> tuple[int, list[int]]:
         """The experiment and `repeats` jobs of each spec, all checked first and queued in one transaction."""
         for spec in specs:
             self.check_spec(spec)
         jobs = [(spec.model_dump(mode="json"), spec.n_steps()) for spec in specs for _ in range(repeats)]
-        exp_id, ids = self.store.add_experiment(base, sweep, repeats, configs, jobs, snapshot_interval, checkpoint_interval)
+        exp_id, ids = self.store.add_experiment(base, sweep, repeats, configs, jobs, snapshot_interval, checkpoint_interval,
+                                                final_snapshot)
         log.info("experiment %s queued: jobs %s to %s", exp_id, ids[0], ids[-1])
         with self._cv:
             self._cv.notify_all()

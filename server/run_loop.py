@@ -223,7 +223,7 @@ class JobRun:
             return _failed(f"{type(e).__name__}: {e}", sim.step_index + 1, self._summary(sim, "failed", quiet=True))
         status = "cancelled" if command == "cancel" else "done"
         self._flush()
-        if sim.step_index > 0 and sim.step_index not in self.sink.snapshot_steps(job_id):
+        if self.job["final_snapshot"] and sim.step_index > 0 and sim.step_index not in self.sink.snapshot_steps(job_id):
             self.sink.save_snapshot(job_id, sim.step_index, sim.time, sim.snapshot())  # the final state, for export
         return {"status": status, "ended": time.time(), "summary": self._summary(sim, status)}
 

@@ -58,6 +58,7 @@ CREATE TABLE IF NOT EXISTS jobs (
     summary TEXT,
     snapshot_interval INTEGER NOT NULL DEFAULT 0,
     checkpoint_interval INTEGER NOT NULL DEFAULT 0,
+    final_snapshot INTEGER NOT NULL DEFAULT 1,
     checkpoint_step INTEGER NOT NULL DEFAULT 0,
     experiment_id INTEGER,
     purged REAL
@@ -310,6 +311,8 @@ class Store:
         cols = {r[1] for r in db.execute("PRAGMA table_info(jobs)")}
         if "purged" not in cols:
             db.execute("ALTER TABLE jobs ADD COLUMN purged REAL")
+        if "final_snapshot" not in cols:
+            db.execute("ALTER TABLE jobs ADD COLUMN final_snapshot INTEGER NOT NULL DEFAULT 1")
         if db.execute("SELECT 1 FROM sqlite_master WHERE name='series' AND type='table'").fetchone():
             with self.transaction():
                 for (job_id,) in db.execute("SELECT DISTINCT job_id FROM series").fetchall():
@@ -355,25 +358,29 @@ class Store:
         return results.snapshot_steps(self.job_dir(job_id))
 
     # ------------------------------------------------------------------ jobs
-    def _insert_job(self, db, spec: dict, total_steps, snapshot_interval, checkpoint_interval, experiment_id, status) -> int:
+    def _insert_job(self, db, spec: dict, total_steps, snapshot_interval, checkpoint_interval, experiment_id, status,
+                    final_snapshot: bool = True) -> int:
         cur = db.execute(
-            "INSERT INTO jobs (status, spec, created, total_steps, params, snapshot_interval, checkpoint_interval, experiment_id)"
-            " VALUES (?,?,?,?,?,?,?,?)",
+            "INSERT INTO jobs (status, spec, created, total_steps, params, snapshot_interval, checkpoint_interval, final_snapshot,"
+            " experiment_id) VALUES (?,?,?,?,?,?,?,?,?)",
             (status, _dumps(inline_meshes.pack(db, spec)), time.time(), total_steps, _dumps(spec.get("params", {})), snapshot_interval,
-             checkpoint_interval, experiment_id),
+             checkpoint_interval, int(bool(final_snapshot)), experiment_id),
         )
         return int(cur.lastrowid)
 
     def add_job(self, spec: dict, total_steps: int | None, snapshot_interval: int, checkpoint_interval: int,
-                experiment_id: int | None = None, status: str = "queued") -> int:
+                experiment_id: int | None = None, status: str = "queued", final_snapshot: bool = True) -> int:
         with self.transaction() as db:
-            return self._insert_job(db, spec, total_steps, snapshot_interval, checkpoint_interval, experiment_id, status)
+            return self._insert_job(db, spec, total_steps, snapshot_interval, checkpoint_interval, experiment_id, status,
+                                    final_snapshot)
 
     def _job_from_row(self, row: sqlite3.Row, meshes: bool = True) -> dict:
         job = dict(row)
         for k in _JSON_COLUMNS:
             if job.get(k) is not None:
                 job[k] = json.loads(job[k])
+        if "final_snapshot" in job:
+            job["final_snapshot"] = bool(job["final_snapshot"])
         if meshes:
             with self._reader() as db:
                 job["spec"] = inline_meshes.unpack(db, job["spec"])
@@ -529,13 +536,13 @@ class Store:
 
     # ------------------------------------------------------------------ experiments
     def add_experiment(self, base: dict, sweep: dict, repeats: int, configs: list[dict], jobs: list[tuple],
-                       snapshot_interval: int, checkpoint_interval: int) -> tuple[int, list[int]]:
+                       snapshot_interval: int, checkpoint_interval: int, final_snapshot: bool = True) -> tuple[int, list[int]]:
         """The experiment and all its jobs (`jobs`: (spec dict, total steps) each), in one transaction: all or none."""
         with self.transaction() as db:
             cur = db.execute("INSERT INTO experiments (created, base, sweep, repeats, configs, job_ids) VALUES (?,?,?,?,?,?)",
                              (time.time(), _dumps(inline_meshes.pack(db, base)), _dumps(sweep), repeats, _dumps(configs), "[]"))
             exp_id = int(cur.lastrowid)
-            ids = [self._insert_job(db, spec, total, snapshot_interval, checkpoint_interval, exp_id, "queued")
+            ids = [self._insert_job(db, spec, total, snapshot_interval, checkpoint_interval, exp_id, "queued", final_snapshot)
                    for spec, total in jobs]
             db.execute("UPDATE experiments SET job_ids=? WHERE id=?", (_dumps(ids), exp_id))
         return exp_id, ids

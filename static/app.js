@@ -169,7 +169,7 @@ function launchPath() { return document.querySelector("input[name=mode]:checked"
 
 // ------------------------------------------------------------------ launch: presets, estimate, confirm
 const CONFIRM_SECONDS = 180; // a launch estimated longer than this asks first: one job blocks the queue
-const JOB_ONLY = ["snapshot_interval", "checkpoint_interval"];
+const JOB_ONLY = ["snapshot_interval", "checkpoint_interval", "final_snapshot"];
 
 function presetValue() {
   const p = state.presets && state.presets.presets.find((x) => x.name === $("#launch-preset").value);

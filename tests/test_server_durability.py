@@ -314,6 +314,7 @@ def test_a_data_directory_of_the_previous_layout_opens_and_resumes(tmp_path):
     db = sqlite3.connect(data / "lab.sqlite3", isolation_level=None)
     db.execute("DROP TABLE series_chunks")
     db.execute("ALTER TABLE jobs DROP COLUMN purged")
+    db.execute("ALTER TABLE jobs DROP COLUMN final_snapshot")
     db.execute("CREATE TABLE series (job_id INTEGER NOT NULL, step INTEGER NOT NULL, row TEXT NOT NULL, "
                "PRIMARY KEY (job_id, step)) WITHOUT ROWID")
     db.executemany("INSERT INTO series VALUES (?,?,?)", [(jid, r["step"], json.dumps(r)) for r in rows])
@@ -324,6 +325,7 @@ def test_a_data_directory_of_the_previous_layout_opens_and_resumes(tmp_path):
         assert c.post(f"/jobs/{jid}/resume").json()["status"] == "queued"
         done = wait_status(c, jid, ("done", "failed"))
         assert done["status"] == "done" and done["summary"]["steps"] == 20
+        assert done["final_snapshot"] is True and (job_dir / "snapshots" / "step_000000020.npz").exists()  # as before the column
         got = c.get(f"/jobs/{jid}/series").json()
         assert [r["step"] for r in got] == list(range(1, 21)) and got[:10] == rows
         assert not (job_dir / "checkpoint.npz").exists() and np.load(job_dir / "checkpoint_000000020.npz")["x"].shape[1] == 3

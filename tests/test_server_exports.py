@@ -158,3 +158,19 @@ def test_a_full_disk_answers_503_for_exports_that_write(finished, monkeypatch, f
     c, jid = finished
     r = c.get(f"/jobs/{jid}/export", params={"format": fmt})
     assert r.status_code == 503 and "No space left on device" in r.json()["detail"], r.text
+
+
+def test_a_job_without_its_final_snapshot_keeps_series_and_summary_but_no_particles(tmp_path):
+    # a huge job's last particles may be more than the store should hold: final_snapshot off writes none of them
+    with TestClient(create_app(tmp_path / "d", device="cpu")) as c:
+        kept = c.post("/jobs", json=tiny(12, snapshot_interval=5)).json()["id"]
+        skipped = c.post("/jobs", json=tiny(12, snapshot_interval=5, final_snapshot=False)).json()["id"]
+        done = {jid: wait_status(c, jid, "done") for jid in (kept, skipped)}
+        steps = {jid: sorted(p.name for p in (tmp_path / "d" / "jobs" / str(jid) / "snapshots").iterdir()) for jid in (kept, skipped)}
+        assert steps[kept] == ["step_000000005.npz", "step_000000010.npz", "step_000000012.npz"]
+        assert steps[skipped] == ["step_000000005.npz", "step_000000010.npz"]
+        assert done[skipped]["final_snapshot"] is False and done[kept]["final_snapshot"] is True
+        assert done[skipped]["summary"]["steps"] == done[kept]["summary"]["steps"] == 12
+        assert len(c.get(f"/jobs/{skipped}/series", params={"format": "json"}).json()) == 12
+        r = c.get(f"/jobs/{skipped}/export", params={"format": "npz", "step": 12})
+        assert r.status_code == 404 and "steps 5…10" in r.json()["detail"]

@@ -22,14 +22,14 @@ from .harness import ROOT
 from .measures import Context, Metric
 from .start import _dfsph_run, _env, _free_port, _post_to_done, _serve
 
-CAP = """
+# in a fresh process (this one holds no device memory): the cap `dfsph run` derives, then the most fluid, up to the
+# target or `fill` of the cap, whose whole estimate (the boundary and the grid too) passes the run's memory check
+PROBE = """
 import json, sys
 from server.warp_log import init_warp
 init_warp(False)
-from solver import JobSpec
-from solver.simulation import particle_cap
-spec = JobSpec.model_validate(json.loads(sys.argv[1]))
-print(json.dumps(particle_cap(spec, sys.argv[2])))
+from benchmarks.size import fitting_fluid
+print(json.dumps(fitting_fluid(json.loads(sys.argv[1]), json.loads(sys.argv[2]), sys.argv[3])))
 """
 
 
@@ -40,13 +40,29 @@ def _spec(spec: dict, s: dict, fluid: float) -> dict:
     return job | {"scene": scene, "steps": s["steps"]}
 
 
+def fitting_fluid(spec: dict, s: dict, device: str) -> tuple[float, int]:
+    """(fluid particles to ask for, the cap): what the memory check (`memory_exceeded`, the same share of the free
+    memory as the cap) accepts with the boundary and the grid at that spacing, shrunk by their share where needed."""
+    from solver import JobSpec
+    from solver.simulation import FREE_MEMORY_FRACTION, estimate_memory, free_memory, particle_cap
+
+    cap = particle_cap(JobSpec.model_validate(_spec(spec, s, 1e6)), device)[0]
+    fluid, allowed = min(float(s["target"]), s.get("fill", 0.97) * cap), FREE_MEMORY_FRACTION * free_memory(device)
+    for _ in range(6):  # the boundary's share changes a little with the spacing: a few rounds settle it
+        est = estimate_memory(JobSpec.model_validate(_spec(spec, s, fluid)), device)
+        if est["bytes"] <= allowed:
+            break
+        fluid *= 0.995 * allowed / est["bytes"]
+    return fluid, cap
+
+
 def sized_job(spec: dict, s: dict, device: str) -> tuple[dict, int]:
-    """(the job, the cap it was sized by): the target or `fill` of what the device's free memory holds, if less."""
-    probe = _spec(spec, s, 1e6)
-    out = subprocess.run([sys.executable, "-c", CAP, json.dumps(probe), device], cwd=ROOT, env=_env(), capture_output=True,
-                         text=True, timeout=300, check=True)
-    cap = int(json.loads(out.stdout.strip().splitlines()[-1])[0])
-    return _spec(spec, s, min(float(s["target"]), s.get("fill", 0.97) * cap)), cap
+    """(the job, the cap it was sized by): the target, or `fill` of what the device's free memory holds if less, as
+    far as the whole scene fits."""
+    out = subprocess.run([sys.executable, "-c", PROBE, json.dumps(spec), json.dumps(s), device], cwd=ROOT, env=_env(),
+                         capture_output=True, text=True, timeout=300, check=True)
+    fluid, cap = json.loads(out.stdout.strip().splitlines()[-1])
+    return _spec(spec, s, fluid), int(cap)
 
 
 def largest_cli(spec: dict, s: dict, ctx: Context) -> list[Metric]:

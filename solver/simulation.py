@@ -138,14 +138,14 @@ def particle_cap_exceeded(est: dict, max_fluid: int, max_boundary: int, server: 
 
 
 def memory_exceeded(est: dict, device: str, free_device: int | None, free_host: int | None) -> str | None:
-    """Why a scene of `est` does not fit this device's or this host's free memory (90 % of it), or None."""
-    what = f"{est['fluid']:,} fluid and {est['boundary']:,} boundary particles"
-    if free_device is not None and est["bytes"] > 0.9 * free_device:
-        return (f"scene needs about {est['bytes'] / 2**30:.2f} GiB on {device} ({what}) but only "
-                f"{free_device / 2**30:.2f} GiB is free")
-    if free_host is not None and est["host_bytes"] > 0.9 * free_host:
-        return (f"scene needs about {est['host_bytes'] / 2**30:.2f} GiB of host memory to set up ({what}) but only "
-                f"{free_host / 2**30:.2f} GiB is free")
+    """Why a scene of `est` does not fit FREE_MEMORY_FRACTION of this device's or this host's free memory, or None."""
+    what, share = f"{est['fluid']:,} fluid and {est['boundary']:,} boundary particles", FREE_MEMORY_FRACTION
+    if free_device is not None and est["bytes"] > share * free_device:
+        return (f"scene needs about {est['bytes'] / 2**30:.2f} GiB on {device} ({what}), more than the {share:.0%} of its "
+                f"{free_device / 2**30:.2f} GiB free that a run may take ({share * free_device / 2**30:.2f} GiB)")
+    if free_host is not None and est["host_bytes"] > share * free_host:
+        return (f"scene needs about {est['host_bytes'] / 2**30:.2f} GiB of host memory to set up ({what}), more than the "
+                f"{share:.0%} of the {free_host / 2**30:.2f} GiB free that a run may take ({share * free_host / 2**30:.2f} GiB)")
     return None
 
 

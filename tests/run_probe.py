@@ -1,5 +1,5 @@
 """`python tests/run_probe.py REPORT.json ARGS…`: `dfsph ARGS…` in this process (`server.cli.main`), then a JSON report of what it
-imported and what it did with Warp: the modules in `sys.modules`, how many times Warp's runtime was built, and each
+imported and what it did with Warp: the modules in `sys.modules` (and which thread imported meshio), how many times Warp's runtime was built, and each
 Warp module the run created with whether it was loaded on a device (tests/test_run_start.py)."""
 
 from __future__ import annotations
@@ -8,6 +8,20 @@ import json
 import sys
 
 RUNTIMES = []
+IMPORTED_ON = {}  # watched module → the name of the thread that imported it
+
+
+class _WatchImports:
+    """First on `sys.meta_path`: notes which thread imports each watched module, and finds nothing itself."""
+
+    WATCHED = ("meshio",)
+
+    def find_spec(self, name, path=None, target=None):
+        if name in self.WATCHED:
+            import threading
+
+            IMPORTED_ON.setdefault(name, threading.current_thread().name)
+        return None
 
 
 def _count_runtimes() -> None:
@@ -23,7 +37,7 @@ def _count_runtimes() -> None:
 
 
 def _report(path: str) -> None:
-    report = {"modules": sorted(sys.modules), "runtimes": len(RUNTIMES), "warp_modules": {}}
+    report = {"modules": sorted(sys.modules), "runtimes": len(RUNTIMES), "warp_modules": {}, "imported_on": IMPORTED_ON}
     context = sys.modules.get("warp._src.context")
     if context is not None:
         report["warp_modules"] = {name: bool(m.execs) for name, m in context.user_modules.items()}
@@ -33,6 +47,7 @@ def _report(path: str) -> None:
 
 if __name__ == "__main__":
     out, argv = sys.argv[1], sys.argv[2:]
+    sys.meta_path.insert(0, _WatchImports())
     _count_runtimes()  # imports warp itself: the report then tells what the command imported beside it
     from server.cli import main
 

@@ -48,6 +48,18 @@ def test_a_vtk_run_imports_meshio_and_still_no_server_part(tmp_path):
     found = top_level(r["modules"])
     assert "meshio" in found and not found & set(SERVER_ONLY), sorted(found & set(SERVER_ONLY))
     assert (tmp_path / "run" / "snapshots" / "step_000000001.vtk").is_file()
+    # imported behind the steps, on a thread of its own, not on the command's thread before its first step
+    assert r["imported_on"] == {"meshio": "meshio-import"}
+
+
+def test_a_snapshot_right_after_the_first_step_waits_for_the_import(tmp_path):
+    import meshio
+
+    probe(tmp_path, "run", "dam_break_small", "--steps", "2", "--device", "cpu", "--out", str(tmp_path / "run"), "--quiet",
+          "--snapshot-every", "1", "--format", "vtk")
+    files = sorted((tmp_path / "run" / "snapshots").glob("*.vtk"))
+    assert [f.name for f in files] == ["step_000000001.vtk", "step_000000002.vtk"]
+    assert all(len(meshio.read(f).points) == 2250 for f in files)  # dam_break_small's fluid, whole in each
 
 
 def test_the_start_opens_only_a_cuda_device_that_exists():

@@ -101,8 +101,8 @@ def run_scene(path: Path, args, machine, commit: str, run: str) -> list[Row]:
 
     from server.specs import validation_message
     from solver.config import JobSpec
-    from solver.errors import SimulationFailed, SolverError
-    from solver.simulation import EMPTIED, Simulation
+    from solver.errors import SolverError
+    from solver.simulation import Simulation
     from solver.splishsplash import Refused, job_with_translated_scene
 
     name = path.stem
@@ -126,15 +126,12 @@ def run_scene(path: Path, args, machine, commit: str, run: str) -> list[Row]:
         sim = Simulation(spec, device=args.device)
         n = spec.n_steps()
         records, t0 = [], time.perf_counter()
-        try:
-            while (n is not None and len(records) < n) or (n is None and sim.time < spec.time - 1e-12):
-                records.append(sim.step())
-        except SimulationFailed as e:
-            # a scene with no stopAt in an open domain whose fluid has all fallen out of it (DragTest: a blob in the
-            # air, which SPlisHSPlasH lets fall without end): its run ends there, stated in the row
-            if not (records and "time_without_stop" in extra and spec.scene.open_domain and e.reason == EMPTIED):
-                raise
-            extra["ended"] = f"its fluid left the open domain at {records[-1].time:.3g} s"
+        # an open domain whose fluid has all fallen out of it (DragTest: a blob in the air, which SPlisHSPlasH lets
+        # fall without end) ends there (failure.when_empty), stated in the row
+        while sim.ended is None and ((n is not None and len(records) < n) or (n is None and sim.time < spec.time - 1e-12)):
+            records.append(sim.step())
+        if sim.ended is not None:
+            extra["ended"] = f"its fluid left the open domain at {sim.ended['time']:.3g} s"
         wall = time.perf_counter() - t0
         last = records[-1]
         values = {"fluid_particles": (float(sim.initial_fluid), "1"), "lost": (float(last.lost), "1"),

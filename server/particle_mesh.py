@@ -19,8 +19,9 @@ def _mesh(snap: dict[str, np.ndarray], vector_velocity: bool) -> meshio.Mesh:
         data["velocity"] = v
     else:  # PLY properties are scalars
         data |= {"vx": v[:, 0].copy(), "vy": v[:, 1].copy(), "vz": v[:, 2].copy()}
-    # VTK needs vertex cells for ParaView to draw the points; a PLY of bare vertices is a point cloud already
-    cells = [("vertex", np.arange(len(x), dtype=np.int64).reshape(-1, 1))] if vector_velocity else []
+    # VTK needs vertex cells for ParaView to draw the points; a PLY of bare vertices is a point cloud already; a domain
+    # the fluid has all left (failure.when_empty) has no point, and meshio writes no block of no cells
+    cells = [("vertex", np.arange(len(x), dtype=np.int64).reshape(-1, 1))] if vector_velocity and len(x) else []
     return meshio.Mesh(x, cells, point_data=data)
 
 

@@ -156,6 +156,8 @@ class JobRun:
         self._progress_of = progress_of
 
         def finished() -> bool:
+            if sim.ended is not None:  # nothing left to simulate (failure.when_empty): done, its summary says when
+                return True
             if total is not None:
                 return sim.step_index >= total
             return sim.time >= spec.time - 1e-12

@@ -127,7 +127,7 @@ def run_job(spec: JobSpec, device: str | None, out: Path, progress: bool = True,
         bar = tqdm(total=n, unit="step", dynamic_ncols=True)
     try:
         try:
-            while (n is not None and len(records) < n) or (n is None and sim.time < spec.time - 1e-12):
+            while sim.ended is None and ((n is not None and len(records) < n) or (n is None and sim.time < spec.time - 1e-12)):
                 try:
                     batch = sim.advance(batch_size(sim, spec, len(records), snapshot_every))
                 except SimulationFailed as e:

@@ -231,11 +231,14 @@ class Backend(_Strict):
 
 
 class FailurePolicy(_Strict):
-    """When a run stops as failed."""
+    """When a run stops as failed, or ends before its steps or time."""
 
     max_speed: float = Field(100.0, gt=0.0, description="a particle faster than this [m/s] means the run exploded (but see max_ejected)")
     max_ejected: int = Field(
         10, ge=0, le=10**9, description="particles faster than max_speed taken out and counted before the run fails (0: the first fails it)")
+    when_empty: Literal["end", "fail"] = Field(
+        "end", description="when every fluid particle has left an open domain and no emitter has more to come: end the run "
+        "there as done (the summary's ended_early says when), or fail it")
 
 
 class DamBreak(_Strict):

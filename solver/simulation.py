@@ -154,7 +154,7 @@ def list_index_limit(spec: JobSpec, fluid: int) -> str | None:
     return storage_for(spec.backend).index_limit(fluid)
 
 
-EMPTIED = "every fluid particle left the domain"  # a run's failure reason (open domains: the fluid may all leave)
+EMPTIED = "every fluid particle left the domain"  # why a run ended early, or failed (failure.when_empty)
 
 
 def id_order(pid: np.ndarray) -> np.ndarray:
@@ -229,6 +229,9 @@ class _PhaseTimer:
 class Simulation:
     """One scene on one device. `step()` advances one time step and returns its `StepRecord`.
 
+    `ended` is set (reason, step, time) at the step after which nothing is left to simulate (every fluid particle has
+    left an open domain, `failure.when_empty = "end"`): the run is over there, and its summary says so (`ended_early`).
+
     `model` (constants, grid, boundary), `state` (the fluid's arrays) and `solver` (the step) are its parts;
     outside code uses the methods below, not the parts' arrays.
     """
@@ -293,6 +296,7 @@ class Simulation:
         self._host_stats: HostStats | None = None  # made at the first step, again only if the stats array changes
         self._timer = _PhaseTimer(self.device)
         self._last_max_speed = 0.0
+        self.ended: dict | None = None  # {"reason", "step", "time"} once the run has nothing left to simulate (`_check`)
 
     # ---------------------------------------------------------------- what the scene is
     @property
@@ -391,24 +395,27 @@ class Simulation:
         stats of step k are copied to pinned host memory behind step k and read after step k + 1 is
         launched. Records and failures are the same as `step()`'s, in order, except that a failure
         of step k is raised with step k + 1 already run (its record is dropped); the failure carries
-        the batch's records before step k (`SimulationFailed.records`). Live parameter changes take
-        effect at the next batch. Without the graph it is `n` calls of `step()`.
+        the batch's records before step k (`SimulationFailed.records`). A run that ends inside the batch
+        (`ended`) returns the records through its last step (with the graph, one more step of nothing has run).
+        Live parameter changes take effect at the next batch. Without the graph it is `n` calls of `step()`.
         """
         recs: list[StepRecord] = []
         try:
-            self._advance(n, recs)
+            self._advance(n, recs, stop_at_end=self.ended is None)
         except SimulationFailed as e:
             e.records = recs
             raise
         return recs
 
-    def _advance(self, n: int, recs: list) -> None:
+    def _advance(self, n: int, recs: list, stop_at_end: bool) -> None:
         p, dt, settling = self._next_step_settings()
         if not self._use_graph(p) or p.adaptive_dt or n < 2 or self.bodies is not None or self.emitters is not None:
             # moving solids: each step's poses follow the step before (a body's from its force), so no step runs ahead;
             # emitters: each step's end reads the slots in use when a layer is due
             for _ in range(n):
                 recs.append(self.step())
+                if stop_at_end and self.ended is not None:
+                    return
             return
         dev, stats = self.device, self.data.stats
         host = self._host_stats_for(2)
@@ -437,6 +444,8 @@ class Simulation:
             wp.record_event(e[2])
             if pending is not None:
                 finish(pending)
+                if stop_at_end and self.ended is not None:  # the step launched behind it has nothing to move: no record
+                    return
             pending = (buf, dt, settling, e)
             t += dt
         if pending is not None:
@@ -504,7 +513,10 @@ class Simulation:
             raise SimulationFailed(f"exploded: {rec.ejected} particles thrown faster than {f.max_speed:g} m/s "
                                    f"(max_ejected={f.max_ejected})", rec.step)
         if rec.fluid == 0 and not (self.emitters is not None and self.emitters.still_to_come(self.time)):
-            raise SimulationFailed(EMPTIED, rec.step)
+            if f.when_empty == "fail":
+                raise SimulationFailed(EMPTIED, rec.step)
+            if self.ended is None:  # nothing left to simulate: the run is over; callers stop at `ended`
+                self.ended = {"reason": EMPTIED, "step": rec.step, "time": rec.time}
 
     # ---------------------------------------------------------------- reading the state
     def _slots(self):
@@ -637,6 +649,8 @@ class Simulation:
             s["emitters"] = self.emitters.summary()
         if self.fields is not None:
             s["animation_fields"] = self.fields.summary()
+        if self.ended is not None:
+            s["ended_early"] = dict(self.ended)
         phases = self.phase_counts()
         if phases is not None:
             s["particles"]["phases"] = phases

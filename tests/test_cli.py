@@ -250,3 +250,19 @@ def test_dfsph_bench_keeps_warps_start_quiet_too(tmp_path):
     p = dfsph("bench", "defaults", "--size", "small", "--device", "cpu", "--case", "tank_small_default", "--out", str(tmp_path / "r.jsonl"))
     assert p.returncode == 0, p.stderr
     assert "CUDA driver" not in p.stderr and (tmp_path / "r.jsonl").exists()
+
+
+def test_run_of_an_open_domain_whose_fluid_all_falls_out_ends_done_or_fails_as_its_failure_policy_says(tmp_path):
+    from tests.test_open_domain import falling_blob
+
+    scene = tmp_path / "blob.json"
+    scene.write_text(json.dumps(falling_blob(200)))
+    p = dfsph("run", str(scene), "--device", "cpu", "--out", str(tmp_path / "end"), "--quiet")
+    assert p.returncode == 0, p.stderr
+    s = json.loads((tmp_path / "end" / "summary.json").read_text())
+    assert s["status"] == "done" and s["ended_early"]["reason"] == "every fluid particle left the domain"
+    assert s["ended_early"]["step"] == s["steps"] < 200 and s["particles"]["fluid"] == 0
+    p = dfsph("run", str(scene), "--set", "failure.when_empty=fail", "--device", "cpu", "--out", str(tmp_path / "fail"), "--quiet")
+    assert p.returncode == 3 and "every fluid particle left the domain" in p.stderr
+    s = json.loads((tmp_path / "fail" / "summary.json").read_text())
+    assert s["status"] == "failed" and "ended_early" not in s and s["failure"]["step"] == s["steps"] + 1

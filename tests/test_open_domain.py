@@ -77,3 +77,91 @@ def test_id_order_sorts_distinct_ids_with_gaps_like_argsort():
     for n, top in ((0, 1), (1, 1), (500, 500), (500, 5000)):  # a permutation, and ids left after removals
         pid = rng.permutation(top)[:n].astype(np.int32)
         np.testing.assert_array_equal(id_order(pid), np.argsort(pid))
+
+
+def falling_blob(steps: int, when_empty: str | None = None) -> dict:
+    # a 0.3 × 0.2 × 0.3 m blob (144 particles) low in a 1 m open domain without a floor: it falls out within ~0.3 s
+    spec = {"scene": {"kind": "custom", "spacing": 0.05, "open_domain": True,
+                      "container": {"type": "box", "lo": [-0.5, -0.5, -0.5], "hi": [0.5, 0.5, 0.5]},
+                      "fluids": [{"shape": {"type": "box", "lo": [-0.15, -0.45, -0.15], "hi": [0.15, -0.25, 0.15]}}]},
+            "params": {"dt": 0.005}, "steps": steps}
+    if when_empty is not None:
+        spec["failure"] = {"when_empty": when_empty}
+    return spec
+
+
+def test_a_run_whose_fluid_has_all_left_an_open_domain_ends_there_by_default():
+    from solver.simulation import EMPTIED
+
+    sim = Simulation(falling_blob(200), device="cpu")
+    records = []
+    while sim.ended is None and len(records) < 200:
+        records.extend(sim.advance(20))
+    last = records[-1]
+    assert last.fluid == 0 and last.lost == sim.initial_fluid == 144
+    assert all(r.fluid > 0 for r in records[:-1])  # the batch stops at the step that emptied the domain
+    assert sim.ended == {"reason": EMPTIED, "step": last.step, "time": pytest.approx(last.time)}
+    assert 0.2 < last.time < 0.5 and len(records) < 200  # the fall past the grid's margin, not the 200 steps' 1 s
+    assert sim.summary(records)["ended_early"] == sim.ended
+    sim.step()  # a caller that steps on steps nothing: the end stays where it was
+    assert sim.ended["step"] == last.step and len(sim.snapshot()["x"]) == 0
+
+
+def test_a_run_that_fails_when_empty_fails_at_the_step_its_fluid_has_all_left():
+    from solver.errors import SimulationFailed
+    from solver.simulation import EMPTIED
+
+    sim = Simulation(falling_blob(200, "fail"), device="cpu")
+    with pytest.raises(SimulationFailed) as e:
+        sim.advance(200)
+    assert e.value.reason == EMPTIED and 40 < e.value.step < 100 and sim.ended is None
+    assert all(r.fluid > 0 for r in e.value.records) and len(e.value.records) == e.value.step - 1
+
+
+@pytest.mark.parametrize("when_empty", [None, "fail"])
+def test_dfsph_runs_job_runner_honours_when_empty(tmp_path, when_empty):
+    import csv
+    import json
+
+    from server.runner import run_job
+
+    summary = run_job(JobSpec.model_validate(falling_blob(200, when_empty)), "cpu", tmp_path / "run", progress=False)
+    assert json.loads((tmp_path / "run" / "summary.json").read_text())["status"] == summary["status"]
+    rows = list(csv.DictReader(open(tmp_path / "run" / "series.csv")))
+    if when_empty is None:
+        assert summary["status"] == "done" and summary["failure"]["when_empty"] == "end"  # the policy, no failure
+        end = summary["ended_early"]
+        assert end["step"] == summary["steps"] == len(rows) < 200 and int(rows[-1]["fluid"]) == 0
+        assert end["time"] == pytest.approx(float(rows[-1]["time"]))
+        assert summary["snapshots"]["steps"] == [end["step"]]  # the last state: an empty domain
+    else:
+        assert summary["status"] == "failed" and "ended_early" not in summary
+        assert summary["failure"]["reason"] == "every fluid particle left the domain"
+        assert len(rows) == summary["failure"]["step"] - 1  # the failing step leaves no row
+
+
+@pytest.mark.parametrize("when_empty", [None, "fail"])
+def test_a_server_job_honours_when_empty(tmp_path, when_empty):
+    import io
+    import zipfile
+
+    from fastapi.testclient import TestClient
+
+    from server.app import create_app
+    from tests.server_util import wait_status
+
+    with TestClient(create_app(tmp_path / "data", device="cpu", max_particles=20_000)) as c:
+        jid = c.post("/jobs", json=falling_blob(200, when_empty)).json()["id"]
+        j = wait_status(c, jid, ("done", "failed"))
+        rows = c.get(f"/jobs/{jid}/series").json()
+        if when_empty is None:
+            assert j["status"] == "done" and j["summary"]["status"] == "done"
+            end = j["summary"]["ended_early"]
+            assert end["step"] == j["step"] == rows[-1]["step"] < 200 and rows[-1]["fluid"] == 0
+            assert end["time"] == pytest.approx(rows[-1]["time"])
+            z = zipfile.ZipFile(io.BytesIO(c.get(f"/jobs/{jid}/export", params={"format": "zip"}).content))
+            assert f"snapshots/step_{end['step']:09d}.vtk" in z.namelist()  # the last state, an empty domain
+        else:
+            assert j["status"] == "failed" and "ended_early" not in j["summary"]
+            assert "every fluid particle left the domain" in j["failure"]["reason"]
+            assert rows[-1]["step"] == j["failure"]["step"] - 1 and rows[-1]["fluid"] > 0

@@ -20,7 +20,11 @@ from pathlib import Path
 
 from .harness import ROOT
 from .measures import Context, Metric
-from .start import _dfsph_run, _env, _free_port, _post_to_done, _serve
+from .processes import dfsph_run as _dfsph_run
+from .processes import env as _env
+from .processes import free_port as _free_port
+from .processes import post_to_done as _post_to_done
+from .processes import serve as _serve
 
 CAP = """
 import json, sys

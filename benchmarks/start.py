@@ -10,25 +10,22 @@ POST to done (issue 29: ≤ 3.5 s for `dfsph run dam_break_288k --time 5`, ≤ 2
 - `server_job`: `dfsph serve` started once (no viewer), then `jobs` jobs of the case's spec posted one after the
   other: the first job's POST→done (the process's first job: its kernels built and loaded), the later ones' median.
 
-The HTTP client is the standard library's, so that only the server's own packages are needed on the GPU host.
+The processes and the HTTP client are benchmarks/processes.py's.
 """
 
 from __future__ import annotations
 
 import json
-import os
-import socket
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
-import urllib.error
-import urllib.request
 from pathlib import Path
 
 from .harness import ROOT, Measured
 from .measures import Context, Metric
+from .processes import dfsph_run, env, free_port, post_to_done, serve
 
 # what each fresh interpreter runs (`import_times`); `dfsph run` imports the last one's modules before its set-up
 IMPORTS = {
@@ -40,13 +37,9 @@ IMPORTS = {
 }
 
 
-def _env() -> dict:
-    return os.environ | {"PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
-
-
 def _wall(argv: list[str]) -> float:
     t0 = time.perf_counter()
-    subprocess.run(argv, cwd=ROOT, env=_env(), check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=600)
+    subprocess.run(argv, cwd=ROOT, env=env(), check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=600)
     return time.perf_counter() - t0
 
 
@@ -64,34 +57,13 @@ def _job(spec: dict, s: dict) -> dict:
     return job | ({"steps": s["steps"]} if "steps" in s else {"time": s["time"]})
 
 
-def _dfsph_run(job_file: Path, out: Path, device: str, extra: list[str] = (), timeout_s: float = 600) -> dict:
-    """One `dfsph run` process (`extra`: more of its options): its wall time from launch to exit, its JSON line's
-    arrival, and its summary."""
-    with tempfile.TemporaryFile() as err:
-        t0 = time.perf_counter()
-        p = subprocess.Popen([sys.executable, "-m", "server.cli", "run", str(job_file), "--device", device, "--out", str(out), "--quiet", *extra],
-                             cwd=ROOT, env=_env(), stdout=subprocess.PIPE, stderr=err, text=True)
-        line = p.stdout.readline()
-        t_line = time.perf_counter()
-        p.stdout.close()
-        code = p.wait(timeout_s)
-        t_exit = time.perf_counter()
-        if code != 0:
-            err.seek(0)
-            raise RuntimeError(f"dfsph run exited {code}: {err.read().decode(errors='replace')[-2000:]}")
-    summary = json.loads((out / "summary.json").read_text())
-    if summary["status"] != "done":
-        raise RuntimeError(f"dfsph run ended {summary['status']}: {summary.get('failure')}")
-    return {"wall": t_exit - t0, "exit": t_exit - t_line, "line": json.loads(line), "summary": summary}
-
-
 def cli_run(spec: dict, s: dict, ctx: Context) -> list[Metric]:
     with tempfile.TemporaryDirectory(prefix="dfsph-start-") as tmp:
         job_file = Path(tmp) / "job.json"
         job_file.write_text(json.dumps(_job(spec, s)))
         for k in range(s.get("warmup", 1)):
-            _dfsph_run(job_file, Path(tmp) / f"warm{k}", ctx.device)
-        runs = [_dfsph_run(job_file, Path(tmp) / f"run{k}", ctx.device) for k in range(s.get("repeats", 3))]
+            dfsph_run(job_file, Path(tmp) / f"warm{k}", ctx.device)
+        runs = [dfsph_run(job_file, Path(tmp) / f"run{k}", ctx.device) for k in range(s.get("repeats", 3))]
     stages = [r["summary"]["wall_s"] for r in runs]
     out = [("wall_s", Measured.of([r["wall"] for r in runs]), "s", "lower"),
            ("wall_s_min", min(r["wall"] for r in runs), "s", "lower")]
@@ -104,53 +76,13 @@ def cli_run(spec: dict, s: dict, ctx: Context) -> list[Metric]:
     return out
 
 
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
-
-
-def _request(url: str, body: dict | None = None) -> dict:
-    data = None if body is None else json.dumps(body).encode()
-    req = urllib.request.Request(url, data=data, headers={"Content-Type": "application/json"} if data else {})
-    with urllib.request.urlopen(req, timeout=30) as r:
-        return json.loads(r.read())
-
-
-def _serve(data: Path, port: int, device: str) -> subprocess.Popen:
-    proc = subprocess.Popen([sys.executable, "-m", "server.cli", "serve", "--port", str(port), "--data", str(data), "--device", device,
-                             "--no-viewer", "--log-level", "warning"], cwd=ROOT, env=_env())
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline:
-        try:
-            _request(f"http://127.0.0.1:{port}/health")
-            return proc
-        except (urllib.error.URLError, ConnectionError, OSError):
-            if proc.poll() is not None:
-                raise RuntimeError(f"dfsph serve exited {proc.returncode}") from None
-            time.sleep(0.1)
-    proc.kill()
-    raise RuntimeError("dfsph serve did not come up")
-
-
-def _post_to_done(base: str, job: dict, poll_s: float) -> tuple[float, dict]:
-    t0 = time.perf_counter()
-    job_id = _request(f"{base}/jobs", job)["id"]
-    while (j := _request(f"{base}/jobs/{job_id}"))["status"] in ("queued", "running"):
-        time.sleep(poll_s)
-    wall = time.perf_counter() - t0
-    if j["status"] != "done":
-        raise RuntimeError(f"job {job_id} ended {j['status']}: {j.get('failure_reason')}")
-    return wall, j
-
-
 def server_job(spec: dict, s: dict, ctx: Context) -> list[Metric]:
-    job, port = _job(spec, s), _free_port()
+    job, port = _job(spec, s), free_port()
     base = f"http://127.0.0.1:{port}"
     with tempfile.TemporaryDirectory(prefix="dfsph-start-") as data:
-        server = _serve(Path(data), port, ctx.device)
+        server = serve(Path(data), port, ctx.device)
         try:
-            done = [_post_to_done(base, job, s.get("poll_s", 0.01)) for _ in range(s.get("jobs", 3))]
+            done = [post_to_done(base, job, s.get("poll_s", 0.01)) for _ in range(s.get("jobs", 3))]
         finally:
             server.terminate()
             server.wait(30)

@@ -433,6 +433,8 @@ class Simulation:
             if pending is not None and not self._graph_is_for(p, dt, settling):
                 finish(pending)  # the settling phase ends inside the batch: drain before capturing
                 pending = None
+                if stop_at_end and self.ended is not None:
+                    return
             graph = self._graph_for(p, dt, settling)
             e, buf = ev[k % 2], k % 2
             wp.record_event(e[0])

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import warp as wp
 
 from solver.config import JobSpec
 from solver.simulation import Simulation
@@ -165,3 +166,19 @@ def test_a_server_job_honours_when_empty(tmp_path, when_empty):
             assert j["status"] == "failed" and "ended_early" not in j["summary"]
             assert "every fluid particle left the domain" in j["failure"]["reason"]
             assert rows[-1]["step"] == j["failure"]["step"] - 1 and rows[-1]["fluid"] > 0
+
+
+@pytest.mark.gpu
+@pytest.mark.skipif(wp.get_cuda_device_count() == 0, reason="needs a CUDA device")
+def test_a_batch_on_the_cuda_graph_stops_at_the_step_that_emptied_the_domain():
+    # the pipelined path of `advance` (each step's stats read behind the next): the same end as step by step
+    one, batched = Simulation(falling_blob(200), device="cuda:0"), Simulation(falling_blob(200), device="cuda:0")
+    ran = []
+    while one.ended is None:
+        ran.append(one.step())
+    records = []
+    while batched.ended is None and len(records) < 200:
+        records.extend(batched.advance(25))
+    assert [r.step for r in records] == [r.step for r in ran] == list(range(1, one.ended["step"] + 1))
+    assert batched.ended == one.ended and records[-1].fluid == 0
+    assert batched.summary(records)["ended_early"]["step"] == len(records) < 200

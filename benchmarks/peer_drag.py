@@ -21,7 +21,6 @@ without drag [m]; and each step's solver iterations. The lab's open domain is gr
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import subprocess
@@ -31,8 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import harness
-from .rows import RESULTS, Row, write
+from .peer_splishsplash import PeerRows, marks, parse, parser, run_lab, run_splishsplash, window_iterations, worker_env
 
 SHIFT = -6.0  # the moved run's translation, on top of the file's [m]
 
@@ -51,7 +49,7 @@ def measures(x: np.ndarray, shift: float = 0.0) -> dict:
     return {"mean": float(y.mean()), "front": float(y[: max(1, len(y) // 100)].mean())}
 
 
-def run_lab(data: dict, scenes: str, steps: int, every: int) -> tuple[dict, dict]:
+def lab(data: dict, scenes: str, steps: int, every: int) -> tuple[dict, dict]:
     from solver.config import JobSpec
     from solver.simulation import Simulation
     from solver.splishsplash import job_with_translated_scene
@@ -60,29 +58,7 @@ def run_lab(data: dict, scenes: str, steps: int, every: int) -> tuple[dict, dict
     fall = 0.5 * 9.81 * (steps * data["Configuration"]["timeStepSize"]) ** 2
     job["scene"]["container"]["lo"][1] -= fall + 0.5  # room for the whole fall: nothing leaves the domain
     job["steps"] = steps
-    sim = Simulation(JobSpec.model_validate(job), device="cpu")
-    snaps, its = {}, {"density": [], "divergence": []}
-    for k in range(1, steps + 1):
-        r = sim.step()
-        its["density"].append(r.density_iterations)
-        its["divergence"].append(r.divergence_iterations)
-        if k % every == 0:
-            snaps[k] = sim.snapshot()["x"].astype(np.float64)
-    return snaps, its
-
-
-def run_splishsplash(python: str, data: dict, steps: int, every: int) -> tuple[dict, dict]:
-    worker = Path(__file__).with_name("peer_splishsplash_worker.py")
-    with tempfile.TemporaryDirectory() as tmp:
-        scene, out = os.path.join(tmp, "DragTest.json"), os.path.join(tmp, "pss.npz")
-        Path(scene).write_text(json.dumps(data))
-        env = dict(os.environ, LD_PRELOAD="/lib/x86_64-linux-gnu/libGLdispatch.so.0", OMP_NUM_THREADS="2")
-        marks = ",".join(str(k) for k in range(every, steps + 1, every))
-        subprocess.run([python, str(worker), scene, out, "--obstacle", "-1", "--steps", str(steps), "--snapshot-steps", marks,
-                        "--output-dir", os.path.join(tmp, "o")], check=True, env=env, capture_output=True, timeout=3000)
-        z = np.load(out)
-        snaps = {k: z[f"x_{k}"].astype(np.float64) for k in range(every, steps + 1, every) if f"x_{k}" in z}
-        return snaps, {"density": list(z["it_density"]), "divergence": list(z["it_divergence"])}
+    return run_lab(Simulation(JobSpec.model_validate(job), device="cpu"), steps, every)
 
 
 PROBE_RADIUS, PROBE_DT, PROBE_SPEED = 0.05, 1e-3, 2.0
@@ -127,39 +103,27 @@ def probe(args) -> int:
         with tempfile.TemporaryDirectory() as tmp:
             scene, npz = os.path.join(tmp, "DragTest.json"), os.path.join(tmp, "probe.npz")
             Path(scene).write_text(json.dumps(probe_scene(args.scenes, shift)))
-            env = dict(os.environ, LD_PRELOAD="/lib/x86_64-linux-gnu/libGLdispatch.so.0", OMP_NUM_THREADS="1")
-            subprocess.run([args.pss_python, str(worker), scene, npz], check=True, env=env, capture_output=True, timeout=600)
+            subprocess.run([args.pss_python, str(worker), scene, npz], check=True, env=worker_env(threads=1), capture_output=True,
+                           timeout=600)
             z = np.load(npz)
             out[name] = face_drag(z["x"], z["a"][:, 1], z["neighbors"])
-    machine, commit = harness.Machine.of("cpu"), harness.commit()
-    command = " ".join(["python -m benchmarks.peer_drag", *sys.argv[1:]])
-    date, rows = harness.now(), []
+    rows = PeerRows("peer_drag", "drag-probe", f"r={PROBE_RADIUS:g}")
     table = ["| neighbours | lab [m/s²] | SPlisHSPlasH, below the origin | SPlisHSPlasH, as shipped (3 m above it) |", "|---|---|---|---|"]
     for n in out["lab"]:
         for name, by_count in out.items():
             if n in by_count:
-                rows.append(Row(metric=f"peer.drag_probe_{name}.face_drag_n{n}", value=by_count[n], unit="m/s^2", card=machine.card,
-                                driver=machine.driver, commit=commit, command=command, date=date, device="cpu",
-                                size=f"r={PROBE_RADIUS:g}", run=f"drag-probe-{commit}"))
+                rows.add(f"peer.drag_probe_{name}.face_drag_n{n}", by_count[n], "m/s^2")
         table.append(f"| {n} | " + " | ".join(f"{out[k].get(n, float('nan')):.5g}" for k in out) + " |")
-    write(rows, RESULTS / "peer" / f"drag-probe-{commit}.jsonl")
-    print("\n".join(table))
-    return 0
+    return rows.write(table)
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m benchmarks.peer_drag", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--pss-python", required=True, help="the Python that has pysplishsplash 2.19")
+    ap = parser("peer_drag", __doc__, every=50)
     ap.add_argument("--scenes", default="/work/pssvenv/bin/data/Scenes", help="the folder holding DragTest.json")
-    ap.add_argument("--steps", type=int, default=500)
-    ap.add_argument("--every", type=int, default=50)
     ap.add_argument("--dt", type=float, default=0.001)
     ap.add_argument("--radius", type=float, default=0.025)
     ap.add_argument("--probe", action="store_true", help="one step's drag on the lower face, by neighbour count (above)")
-    args = ap.parse_args(argv)
-    from server.warp_log import init_warp
-
-    init_warp(verbose=False)
+    args = parse(ap, argv)
     if args.probe:
         return probe(args)
     cases = {"lab": ("lab", True, 0.0), "lab_free": ("lab", False, 0.0), "splishsplash_below": ("splishsplash", True, SHIFT),
@@ -167,36 +131,27 @@ def main(argv=None) -> int:
     results = {}
     for name, (peer, drag, shift) in cases.items():
         data = scene_file(args.scenes, args.radius, args.dt, drag, shift)
-        results[name] = (run_lab(data, args.scenes, args.steps, args.every) if peer == "lab"
+        results[name] = (lab(data, args.scenes, args.steps, args.every) if peer == "lab"
                          else run_splishsplash(args.pss_python, data, args.steps, args.every))
-    machine, commit = harness.Machine.of("cpu"), harness.commit()
-    command = " ".join(["python -m benchmarks.peer_drag", *sys.argv[1:]])
-    rows, date = [], harness.now()
+    rows = PeerRows("peer_drag", "drag", f"r={args.radius:g}")
     table = ["| t [s] | mean fallen short [mm]: lab / SPlisHSPlasH below the origin / as shipped | front fallen short [mm] "
              "| density it. (mean of the window): lab / SPlisHSPlasH below | divergence it. |", "|---|---|---|---|---|"]
-    for k in range(args.every, args.steps + 1, args.every):
+    for k in marks(args.steps, args.every):
         t = round(k * args.dt, 4)
         per = {}
         for name in ("lab", "splishsplash_below", "splishsplash_shipped"):
             peer, _, shift = cases[name]
             (snaps, its), (free, _) = results[name], results[f"{peer}_free"]
             a, b = measures(snaps[k], shift), measures(free[k])
-            window = slice(k - args.every, k)
-            m = {"mean_short": a["mean"] - b["mean"], "front_short": a["front"] - b["front"],
-                 "density_iterations": float(np.mean(its["density"][window])),
-                 "divergence_iterations": float(np.mean(its["divergence"][window]))}
+            m = {"mean_short": a["mean"] - b["mean"], "front_short": a["front"] - b["front"]} | window_iterations(its, k, args.every)
             per[name] = m
             for key, v in m.items():
-                rows.append(Row(metric=f"peer.drag_{name}.{key}_t{t:g}", value=v, unit="1" if "iterations" in key else "m",
-                                card=machine.card, driver=machine.driver, commit=commit, command=command, date=date, device="cpu",
-                                size=f"r={args.radius:g}", run=f"drag-{commit}"))
+                rows.add(f"peer.drag_{name}.{key}_t{t:g}", v, "1" if "iterations" in key else "m")
         three = [per[n] for n in ("lab", "splishsplash_below", "splishsplash_shipped")]
         cells = [" / ".join(f"{1e3 * m[key]:.2f}" for m in three) for key in ("mean_short", "front_short")]
         cells += [" / ".join(f"{m[key]:.1f}" for m in three[:2]) for key in ("density_iterations", "divergence_iterations")]
         table.append(f"| {t:g} | " + " | ".join(cells) + " |")
-    write(rows, RESULTS / "peer" / f"drag-{commit}.jsonl")
-    print("\n".join(table))
-    return 0
+    return rows.write(table)
 
 
 if __name__ == "__main__":

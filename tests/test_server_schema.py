@@ -63,10 +63,14 @@ _ids = [app.state.manager.submit(
     JobSpec.model_validate({"scene": {"kind": "hydrostatic", "spacing": 0.1, "box": [0.5, 1, 0.5], "fluid_height": 0.5},
                             "steps": 10}), snapshot_interval=5) for _ in range(3)]
 # ended before collection goes on: a job builds its kernels (Warp parses their source) as it first launches them, and
-# CPython 3.11's AST constructor is not safe against the assertion rewriting of a module collection imports meanwhile
+# CPython 3.11's AST constructor is not safe against the assertion rewriting of a module collection imports meanwhile.
+# The app's worker starts with its lifespan, which no one enters here: it is started for them and stopped after.
+app.state.manager.start()
 _deadline = time.monotonic() + 600
 while time.monotonic() < _deadline and any(app.state.store.get_job(i)["status"] in ("queued", "running") for i in _ids):
     time.sleep(0.05)
+app.state.manager.stop()
+assert all(app.state.store.get_job(i)["status"] == "done" for i in _ids), [app.state.store.get_job(i)["status"] for i in _ids]
 
 schema = schemathesis.openapi.from_asgi("/openapi.json", app)
 

@@ -217,8 +217,9 @@ def test_reads_do_not_wait_behind_a_long_write(tmp_path, monkeypatch):
         slow.clear()
         c.delete(f"/jobs/{jid}")
         wait_status(c, jid, "cancelled", timeout=60)
-    # one slow batch lasts seconds (~80 rows × 50 ms): a read queued behind it would wait that long
-    assert max(waits) < 1.0, waits
+    # one slow batch lasts seconds (~80 rows × 50 ms): a read queued behind it would wait that long; on the 2-core CI box
+    # under the suite's other worker one read in 15 once took 1.01 s (the GIL, not the store), the typical one 5 ms
+    assert max(waits) < 2.0 and sorted(waits)[len(waits) // 2] < 0.1, waits
 
 
 @pytest.mark.slow

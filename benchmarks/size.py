@@ -18,13 +18,9 @@ import sys
 import tempfile
 from pathlib import Path
 
+from . import processes
 from .harness import ROOT
 from .measures import Context, Metric
-from .processes import dfsph_run as _dfsph_run
-from .processes import env as _env
-from .processes import free_port as _free_port
-from .processes import post_to_done as _post_to_done
-from .processes import serve as _serve
 
 # in a fresh process (this one holds no device memory): the cap `dfsph run` derives, then the most fluid, up to the
 # target or `fill` of the cap, whose whole estimate (the boundary and the grid too) passes the run's memory check
@@ -63,7 +59,7 @@ def fitting_fluid(spec: dict, s: dict, device: str) -> tuple[float, int]:
 def sized_job(spec: dict, s: dict, device: str) -> tuple[dict, int]:
     """(the job, the cap it was sized by): the target, or `fill` of what the device's free memory holds if less, as
     far as the whole scene fits."""
-    out = subprocess.run([sys.executable, "-c", PROBE, json.dumps(spec), json.dumps(s), device], cwd=ROOT, env=_env(),
+    out = subprocess.run([sys.executable, "-c", PROBE, json.dumps(spec), json.dumps(s), device], cwd=ROOT, env=processes.env(),
                          capture_output=True, text=True, timeout=300, check=True)
     fluid, cap = json.loads(out.stdout.strip().splitlines()[-1])
     return _spec(spec, s, fluid), int(cap)
@@ -74,7 +70,7 @@ def largest_cli(spec: dict, s: dict, ctx: Context) -> list[Metric]:
     with tempfile.TemporaryDirectory(prefix="dfsph-size-") as tmp:
         job_file = Path(tmp) / "job.json"
         job_file.write_text(json.dumps(job))
-        run = _dfsph_run(job_file, Path(tmp) / "run", ctx.device, extra=["--format", "none"], timeout_s=s.get("timeout_s", 900))
+        run = processes.dfsph_run(job_file, Path(tmp) / "run", ctx.device, extra=["--format", "none"], timeout_s=s.get("timeout_s", 900))
     summary, wall = run["summary"], run["summary"]["wall_s"]
     return [("fluid_particles", summary["particles"]["fluid"], "", "higher"), ("boundary_particles", summary["particles"]["boundary"], "", ""),
             ("cap_fluid_particles", cap, "", ""), ("spacing", job["scene"]["spacing"], "m", ""),
@@ -92,11 +88,11 @@ def largest_cli(spec: dict, s: dict, ctx: Context) -> list[Metric]:
 def largest_server(spec: dict, s: dict, ctx: Context) -> list[Metric]:
     job, cap = sized_job(spec, s, ctx.device)
     job |= {"checkpoint_interval": 0, "final_snapshot": False}  # a billion particles' files are the store's size again
-    port = _free_port()
+    port = processes.free_port()
     with tempfile.TemporaryDirectory(prefix="dfsph-size-", dir=s.get("store_dir")) as data:
-        server = _serve(Path(data), port, ctx.device)
+        server = processes.serve(Path(data), port, ctx.device)
         try:
-            wall, done = _post_to_done(f"http://127.0.0.1:{port}", job, s.get("poll_s", 0.5))
+            wall, done = processes.post_to_done(f"http://127.0.0.1:{port}", job, s.get("poll_s", 0.5))
         finally:
             server.terminate()
             server.wait(60)

@@ -11,7 +11,7 @@ scene builders (`boundary_solid`, `solid_at_depth`) with `margin` spacings of fl
 `boundary` suite's (`suites.BOUNDARY_MODELS`: its physics fields and shell offset), `volume_maps` among them;
 `--set group.key=JSON` changes one more job setting (repeatable, recorded in the row). Prints one JSON row and appends
 it to --out; --rows appends the same figures as the suites' rows (`benchmarks.rows.Row`, metrics
-`boundary.cpu_<case>_<model>.*`, size "cpu") for benchmarks/results/boundary/.
+`boundary.cpu_<case>_<model>[_<tag>].*`, size "cpu") for benchmarks/results/boundary/.
 """
 
 from __future__ import annotations
@@ -48,6 +48,7 @@ def main():
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--out", default=None)
     ap.add_argument("--rows", default=None, help="append the figures as suite rows (benchmarks.rows.Row) to this file")
+    ap.add_argument("--tag", default="", help="appended to the model's name in the rows' case (what --set changed, e.g. support3)")
     a = ap.parse_args()
     physics, offset = BOUNDARY_MODELS["akinci" if a.model == "particles" else a.model]
     offset = offset if a.shell_offset is None else a.shell_offset
@@ -64,7 +65,8 @@ def main():
     buoyancy = summary["solids"][0]["buoyancy"]
     fy = np.array([r.forces[a.kind][1] for r in recs if r.time > a.settle + 1e-9]) / buoyancy
     commit = harness.commit()
-    row = {"case": f"{a.kind}_{a.size}d_F{a.above}d" + (f"_wall{a.wall_gap}" if a.wall_gap is not None else ""), "model": a.model,
+    row = {"case": f"{a.kind}_{a.size}d_F{a.above}d" + (f"_wall{a.wall_gap}" if a.wall_gap is not None else ""),
+           "model": a.model + (f"_{a.tag}" if a.tag else ""),
            "shell_offset": offset, "d": a.d, "margin": a.margin, "dt": recs[-1].dt, "settle": a.settle, "window": a.window,
            "fluid": recs[-1].fluid, "set": a.set, "boundary_particles": sim.model.n_boundary, "maps": len(sim.model.volume_maps),
            "mean_fy_over_buoyancy": float(fy.mean()), "std_fy_over_buoyancy": float(fy.std()), "steps": len(recs),

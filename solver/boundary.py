@@ -12,10 +12,11 @@ Volumes: V_b = γ / Σ_k W_bk over the particles k of the same solid. Akinci's f
 one layer that over-counts the wall: fluid on a regular grid one spacing from a flat wall starts
 6.4 % over-dense (SPlisHSPlasH measured 5.6 %) and the first step throws particles. γ is set so
 that the first fluid layer against a flat wall is exactly at rest density (`WALL_GAMMA`, computed
-from lattice sums below; it does not depend on the spacing since h = 2d).
+from lattice sums below; it does not depend on the spacing, only on h/d: `wall_gamma`).
 """
 
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -25,9 +26,11 @@ import warp as wp
 from .kernels import reference_w
 
 
-def _wall_gamma() -> float:
-    d, h = 1.0, 2.0
-    r = np.arange(-3, 4)
+@functools.cache
+def wall_gamma(ratio: float = 2.0) -> float:
+    """γ at support radius h = ratio·d (the lattice in units of d; `solver.support`)."""
+    d, h = 1.0, float(ratio)
+    r = np.arange(-max(3, math.ceil(h)), max(3, math.ceil(h)) + 1)
     X, Y, Z = np.meshgrid(r, r, r, indexing="ij")
     lattice = np.stack([X, Y, Z], -1).reshape(-1, 3).astype(np.float64)
     mass = 1.0 / reference_w(np.linalg.norm(lattice, axis=1), h).sum()  # unit density lattice
@@ -39,7 +42,7 @@ def _wall_gamma() -> float:
     return float((1.0 - rho_fluid) / rho_wall)
 
 
-WALL_GAMMA = _wall_gamma()
+WALL_GAMMA = wall_gamma(2.0)
 
 
 @dataclass
@@ -143,7 +146,7 @@ def kernel_sums(points: np.ndarray, h: float, device) -> np.ndarray:
     return out.numpy()
 
 
-def boundary_volumes(solids: list[Solid], h: float, device) -> np.ndarray:
+def boundary_volumes(solids: list[Solid], h: float, device, gamma: float = WALL_GAMMA) -> np.ndarray:
     """Per-point V_b, concatenated in the order of `solids`: the solid's own volumes where known,
-    else the γ-corrected Akinci volume."""
-    return np.concatenate([s.volumes if s.volumes is not None else WALL_GAMMA / kernel_sums(s.points, h, device) for s in solids])
+    else the γ-corrected Akinci volume (γ: `wall_gamma` of the run's h/d)."""
+    return np.concatenate([s.volumes if s.volumes is not None else gamma / kernel_sums(s.points, h, device) for s in solids])

@@ -14,6 +14,7 @@ from pydantic import ConfigDict, Field, model_validator
 from . import scene_defaults
 from .scene_file import CURVED_SHELL_OFFSET, Name, SceneDescription
 from .strict import Strict
+from .support import neighbour_slots
 
 Vec3 = tuple[float, float, float]
 
@@ -139,6 +140,10 @@ class Physics(_Strict):
         "particles", description="how the container and the still solids enter the fluid's sums: one layer of boundary "
         "particles (Akinci et al. 2012), or volume maps (Bender et al. 2019: a signed distance and a boundary volume on a grid, "
         "one virtual particle per fluid particle and map; moving solids keep their particles); docs/algorithm.md")
+    support_ratio: float = Field(
+        2.0, ge=1.5, le=4.0, description="h/d: the kernel's support radius h in particle spacings d (2: SPlisHSPlasH's h = 4r); "
+        "the particle mass, the boundary volumes, the grid's cell and the neighbour slots follow it (docs/algorithm.md, "
+        "'Kernel support'); the solids' default shell offsets were fitted at 2")
     phases: list[FluidPhase] = Field(
         default_factory=list, max_length=15, description="further fluids with rest densities of their own, beside the one "
         "above (phase 0: rest_density, viscosity, vorticity*), named by fluid blocks and emitters (their `phase`); none: "
@@ -156,6 +161,9 @@ class Physics(_Strict):
                 if bad:
                     raise ValueError(f"{field}: the MLS boundary pressure is built for boundary particles with w = 1 "
                                      "(boundary_pressure = mls); leave it at its default")
+        if self.support_ratio != 2.0 and self.boundary_model == "volume_maps":
+            raise ValueError("support_ratio: volume maps are built for h = 2d (their grid and γ); with boundary_model = "
+                             "volume_maps leave support_ratio at 2")
         if self.phases:
             for field, on in (("surface_tension", self.surface_tension > 0.0),
                               ("boundary_pressure", self.boundary_pressure == "mls"),
@@ -274,8 +282,10 @@ class Backend(_Strict):
         "lists", description="stored interleaved neighbour lists, or none: every pass walks the 27 cells")
     boundary_storage: Literal["lists", "shared", "cells"] = Field(
         "shared", description="boundary neighbours: after the fluid ones (shared), a list of their own, or by walking cells")
-    max_fluid_neighbors: int = Field(64, ge=8, le=256, description="slots of each fluid particle's list (fluid + boundary when shared)")
-    max_boundary_neighbors: int = Field(48, ge=4, le=256, description="slots of each boundary list (boundary_storage=lists)")
+    max_fluid_neighbors: int = Field(64, ge=8, le=1024, description="slots of each fluid particle's list (fluid + boundary when "
+                                     "shared); unset: 64 at physics.support_ratio 2, scaled with (ratio/2)³")
+    max_boundary_neighbors: int = Field(48, ge=4, le=1024, description="slots of each boundary list (boundary_storage=lists); "
+                                        "unset: 48 at physics.support_ratio 2, scaled with (ratio/2)³")
     cuda_graph: bool = Field(True, description="on CUDA, replay each step as one captured graph (phase times then not split)")
     verify_at_cap: bool = Field(
         False, description="a solve stopped at its cap measures the error its last correction left (one more pass)")
@@ -470,6 +480,18 @@ class JobSpec(_Strict):
     def _length(self) -> JobSpec:
         if self.steps is None and self.time is None:
             self.steps = 100
+        return self
+
+    @model_validator(mode="after")
+    def _support_slots(self) -> JobSpec:
+        # a wider support holds more neighbours: the slots the job left unset scale with it (solver/support.py), kept out
+        # of `model_fields_set` as the scene's defaults below are
+        ratio, b = self.physics.support_ratio, self.backend
+        scaled = {k: neighbour_slots(Backend.model_fields[k].default, ratio)
+                  for k in ("max_fluid_neighbors", "max_boundary_neighbors") if k not in b.model_fields_set}
+        if any(getattr(b, k) != v for k, v in scaled.items()):
+            checked = Backend.model_validate(b.model_dump() | scaled)
+            self.backend = Backend.model_construct(_fields_set=b.model_fields_set, **dict(checked))
         return self
 
     @model_validator(mode="after")

@@ -92,12 +92,12 @@ class EmitterSpec(Strict):
             return 0
         return int(math.floor((stop - self.start) / self.layer_interval(spacing) + 1e-9)) + 1
 
-    def region(self, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    def region(self, spacing: float, h: float | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(centre, half sizes along the frame's columns: direction, height, width) of the space in front of the emitter whose
         particles are moved out at its speed: SPlisHSPlasH's animation box for Akinci boundaries (Emitter::getSize), from
-        half a support radius h = 2d behind the face to 1.5 h ahead, one spacing wider than the layer on each side. A
+        half a support radius h (2d unless given) behind the face to 1.5 h ahead, one spacing wider than the layer on each side. A
         circle's is a cylinder of radius ½·width·d + d (its height and width half sizes)."""
-        h = 2.0 * spacing
+        h = 2.0 * spacing if h is None else h
         centre = np.asarray(self.position, dtype=np.float64) + 0.5 * h * self.direction()
         if self.shape == "box":
             half = np.array([h, 0.5 * self.height * spacing + spacing, 0.5 * self.width * spacing + spacing])

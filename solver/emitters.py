@@ -209,7 +209,7 @@ class Emitters:
             R = e.frame()
             speed = e.speed if t >= e.start else CLEAR_SPEED_SPACINGS * self.d
             u = speed * R[:, 0]
-            centre, half = e.region(self.d)
+            centre, half = e.region(self.d, self.model.h)
             launch(self.k["clear_ahead"], n, dev, centre=V(*centre), ax0=V(*R[:, 0]), ax1=V(*R[:, 1]), ax2=V(*R[:, 2]),
                    half=V(*half), cylinder=int(e.shape == "circle"), velocity=V(*u), x=state.x, n_active=state.n_active, v=state.v)
             if t < self.next[k]:

@@ -1,7 +1,7 @@
 """`Model`: what a simulation builds once and never changes: constants, the grid, the boundary particles.
 
-Names follow docs/algorithm.md: spacing d, particle radius r = d/2, support radius h = 2d, fluid particle mass
-m = ρ0 d³; each boundary particle carries Ψ_b = ρ0 V_b (Akinci's boundary "mass").
+Names follow docs/algorithm.md: spacing d, particle radius r = d/2, support radius h = s·d (s = physics.support_ratio,
+2 by default), fluid particle mass m = ρ0 d³ (solver/support.py for other s); each boundary particle carries Ψ_b = ρ0 V_b (Akinci's boundary "mass").
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import numpy as np
 import warp as wp
 
 from .bodies import reference_point
-from .boundary import boundary_volumes
+from .boundary import boundary_volumes, wall_gamma
 from .config import JobSpec
 from .containment import Barriers
 from .errors import ConfigError
@@ -20,6 +20,7 @@ from .kernels import reference_tables
 from .neighbors import Grid, static_cells
 from .phases.basis import BoundaryPressure, Features
 from .scenes import Setup
+from .support import lattice_mass_factor
 from .volume_maps import build_face_maps, build_map, mappable
 
 
@@ -55,10 +56,12 @@ class Model:
         self.vec3 = wp.types.vector(3, self.dtype)
         d = self.spacing = setup.spacing
         self.radius = 0.5 * d  # particle radius r [m]
-        self.h = 2.0 * d  # support radius [m]
+        self.support_ratio = physics.support_ratio  # h/d
+        self.h = self.support_ratio * d  # support radius [m]
         self.rho0 = physics.rest_density  # [kg/m³]
-        # the regular lattice sums to 1/d³ (within 3e-5 for h = 2d), so m = ρ0 d³ starts it at rest
-        self.mass = self.rho0 * d**3  # [kg]
+        # the regular lattice sums to 1/d³ (within 3e-5 for h = 2d), so m = ρ0 d³ starts it at rest; at a support ratio
+        # whose lattice sum is further off, m = ρ0 / Σ_k W (solver/support.py)
+        self.mass = self.rho0 * d**3 * lattice_mass_factor(self.support_ratio)  # [kg]
         self.gravity = tuple(physics.gravity)  # [m/s²]
         self.viscosity = physics.viscosity  # XSPH coefficient (dimensionless)
         self.implicit_viscosity = physics.implicit_viscosity  # Weiler et al. 2018's settings (ν = ν_b = 0: none built)
@@ -137,7 +140,7 @@ class Model:
         self.has_boundary = sum(len(p) for p in pts) > 0  # an open domain's container has none
         if self.has_boundary:
             bpts = np.concatenate(pts)
-            bpsi = self.rho0 * boundary_volumes(kept, self.h, dev)
+            bpsi = self.rho0 * boundary_volumes(kept, self.h, dev, wall_gamma(self.support_ratio))
             bsid = np.concatenate(sid)
             # body order, kept for placing the moving solids' particles each step (the sort below is then only the first)
             self.body_order = {"ref": np.concatenate(refs), "body": np.concatenate(body), "psi": bpsi, "sid": bsid} if moving else None

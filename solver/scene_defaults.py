@@ -15,7 +15,7 @@ start) gets SPlisHSPlasH's clamps, and
 - in a tank at rest (a scene with a settling phase), the store applied to every particle at least
   SURFACE_DENSITY · ρ0 dense (all but those short of neighbours: at rest the compressed set changes from step
   to step, and masking the average with it rings), and
-- the minimum density iterations n = ⌈H / h⌉ (h = 2d, the support radius): a Jacobi-like iteration
+- the minimum density iterations n = ⌈H / h⌉ (h the support radius, 2d by default): a Jacobi-like iteration
   moves pressure information about one support radius, so n iterations reach the bottom from the free
   surface within one step, and the hydrostatic load is carried by each solve rather than by the store;
 - the blend b = 1 / (FILTER_PERIODS · 4H/(n·d)): the store's time constant 1/b steps spans
@@ -59,9 +59,9 @@ def settles(scene) -> bool:
     return float(getattr(scene, "settle_time", 0.0)) > 0.0
 
 
-def at_rest_iterations(depth: float, spacing: float, cap: int) -> int:
-    """n = ⌈H / h⌉, h = 2d, at most `cap` (the job's maximum: a tank too deep for it cannot ask more)."""
-    return max(1, min(cap, math.ceil(min(depth / (2.0 * spacing), cap) - 1e-9)))
+def at_rest_iterations(depth: float, spacing: float, cap: int, support_ratio: float = 2.0) -> int:
+    """n = ⌈H / h⌉, h = support_ratio·d, at most `cap` (the job's maximum: a tank too deep for it cannot ask more)."""
+    return max(1, min(cap, math.ceil(min(depth / (support_ratio * spacing), cap) - 1e-9)))
 
 
 def at_rest_blend(depth: float, spacing: float, iterations: int) -> float:
@@ -86,7 +86,7 @@ def derived_params(spec, unset: set[str]) -> dict:
         depth, d = fluid_depth(spec.scene), spec.scene.spacing
         n = p.min_density_iterations
         if "min_density_iterations" in unset:
-            n = at_rest_iterations(depth, d, p.max_density_iterations)
+            n = at_rest_iterations(depth, d, p.max_density_iterations, spec.physics.support_ratio)
             out["min_density_iterations"] = n
         if "filter_blend" in unset:
             out["filter_blend"] = at_rest_blend(depth, d, max(n, 1))

@@ -14,11 +14,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .boundary import WALL_GAMMA, box_cell_volume, kernel_sums, sample_box_container
+from .boundary import box_cell_volume, kernel_sums, sample_box_container, wall_gamma
 from .geometry import Box, GeometryError, Shape
 from .geometry.shapes import lattice_axes
 from .lattice import LatticeBlock
 from .scene_file import SceneDescription
+from .support import lattice_mass_factor
 
 
 @dataclass
@@ -56,13 +57,15 @@ class BuiltScene:
     phase: np.ndarray | None = None  # (n,) int32 each particle's phase (`fluid_phases`); None: every one of phase 0
 
 
-def build_container(shape: Shape, spacing: float, device: str, walls: bool = True, measured: bool = False) -> BuiltSolid:
+def build_container(shape: Shape, spacing: float, device: str, walls: bool = True, measured: bool = False,
+                    support_ratio: float = 2.0) -> BuiltSolid:
     if not walls:  # an open domain: its bounds only, no particle and nothing kept in (containment skips it)
         return BuiltSolid("container", "open", shape, np.zeros((0, 3)), False, np.zeros(0), shape.volume())
     if isinstance(shape, Box):
-        # the walls continue the fluid's lattice half a spacing outside the box; each particle one lattice cell
+        # the walls continue the fluid's lattice half a spacing outside the box; each particle one lattice cell, as the
+        # fluid's mass holds it (m/ρ0: the cell times the lattice's mass factor, 1 at h = 2d; solver/support.py)
         pts = sample_box_container(shape.lo, shape.hi, spacing)
-        vols = np.full(len(pts), box_cell_volume(shape.lo, shape.hi, spacing))
+        vols = np.full(len(pts), box_cell_volume(shape.lo, shape.hi, spacing) * lattice_mass_factor(support_ratio))
         return BuiltSolid("container", "box", shape, pts, measured, vols, shape.volume())
     pts = shape.sample_surface(spacing, 0.5 * spacing, device)
     return BuiltSolid("container", "mesh", shape, pts, measured, None, shape.volume())
@@ -111,14 +114,14 @@ def carve(fluid: np.ndarray, tank: Shape, solids: list[Shape], gap: float, devic
     return fluid if keep.all() else fluid[keep]
 
 
-def joint_volumes(still: list[BuiltSolid], spacing: float, device: str) -> None:
+def joint_volumes(still: list[BuiltSolid], spacing: float, device: str, support_ratio: float = 2.0) -> None:
     """Akinci's volumes of still solids that may overlap, each particle's kernel sum taken over all of their particles
     together (as SPlisHSPlasH's Akinci boundary sums over every body): where two boundaries overlap or touch, the
     particles of both share the boundary's volume instead of each solid counting its own in full."""
     if len(still) < 2:
         return
     pts = np.concatenate([s.points for s in still])
-    vols = WALL_GAMMA / kernel_sums(pts, 2.0 * spacing, device)
+    vols = wall_gamma(support_ratio) / kernel_sums(pts, support_ratio * spacing, device)
     k = 0
     for s in still:
         s.volumes, k = vols[k:k + len(s.points)], k + len(s.points)
@@ -158,17 +161,20 @@ def box_block_lattice(desc, tank: Shape, gap: float, counts: dict) -> LatticeBlo
     return LatticeBlock(axes, velocity)
 
 
-def build_scene(desc, device: str = "cpu", lattice_on_device: bool = False, phases: list[str] = ()) -> BuiltScene:
+def build_scene(desc, device: str = "cpu", lattice_on_device: bool = False, phases: list[str] = (),
+                support_ratio: float = 2.0) -> BuiltScene:
     """The scene's particles. With `lattice_on_device` a scene whose fluid is a `box_block_lattice` keeps it as a
     `LatticeBlock` (its axes; the device fills the particles: `State.initial`), else every fluid point is on the host.
-    `phases`: the names of physics.phases (each particle's phase: `BuiltScene.phase`)."""
+    `phases`: the names of physics.phases (each particle's phase: `BuiltScene.phase`); `support_ratio`: physics.support_ratio,
+    which the boundary volumes depend on."""
     d = desc.spacing
     tank = desc.container.shape()
     lo, hi = tank.bounds()
     counts: dict = {}
     lattice = box_block_lattice(desc, tank, desc.clearance * d, counts) if lattice_on_device and not phases else None
     if lattice is not None:
-        container = build_container(tank, d, device, walls=not desc.open_domain, measured=desc.measure_container)
+        container = build_container(tank, d, device, walls=not desc.open_domain, measured=desc.measure_container,
+                                    support_ratio=support_ratio)
         counts["warnings"] = scene_warnings(desc)
         return BuiltScene(lattice, container, [], tuple(float(v) for v in lo), tuple(float(v) for v in hi), counts)
     blocks = [f.shape.shape().fill(d, lo if f.origin is None else f.origin, device) for f in desc.fluids]
@@ -180,9 +186,10 @@ def build_scene(desc, device: str = "cpu", lattice_on_device: bool = False, phas
     counts["merged"] = counts["lattice"] - len(fluid)
     solids = [build_solid(s, d, device, f"scene.solids.{i}.shape") for i, s in enumerate(desc.solids)]
     if desc.overlapping_solids == "allow":
-        joint_volumes([s for s in solids if s.motion is None and s.body is None], d, device)
+        joint_volumes([s for s in solids if s.motion is None and s.body is None], d, device, support_ratio)
     fluid = carve(fluid, tank, [s.shape for s in solids], desc.clearance * d, device, counts)
-    container = build_container(tank, d, device, walls=not desc.open_domain, measured=desc.measure_container)
+    container = build_container(tank, d, device, walls=not desc.open_domain, measured=desc.measure_container,
+                                support_ratio=support_ratio)
     counts["warnings"] = scene_warnings(desc)
     return BuiltScene(fluid, container, solids, tuple(float(v) for v in lo), tuple(float(v) for v in hi), counts,
                       initial_velocity(desc, fluid, device), fluid_phases(desc, fluid, device, phases))

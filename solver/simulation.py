@@ -95,7 +95,7 @@ def estimate_memory(spec: JobSpec, device: str = "cpu") -> dict:
     bf, bb = bytes_per_particle(spec)
     b = spec.backend
     try:
-        grid = Grid.around(*scenes.domain(spec.scene), 2 * spec.scene.spacing, b.curve, table=b.curve_table)
+        grid = Grid.around(*scenes.domain(spec.scene), spec.physics.support_ratio * spec.scene.spacing, b.curve, table=b.curve_table)
     except ValueError as e:
         raise ConfigError(str(e)) from None
     # fluid and boundary cell ranges by key (4 arrays), and the key table
@@ -255,7 +255,7 @@ class Simulation:
         too_big = memory_exceeded(est, self.device, free_memory(self.device), free_host_memory() if cuda else None)
         if too_big:
             raise DeviceMemoryError(too_big)
-        self.setup = scenes.build(self.spec.scene, self.device, [p.name for p in self.spec.physics.phases])
+        self.setup = scenes.build(self.spec.scene, self.device, [p.name for p in self.spec.physics.phases], self.spec.physics.support_ratio)
         self._params = self.spec.params.model_copy()
         self._pending: dict = {}
         self.step_index = 0

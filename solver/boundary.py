@@ -27,8 +27,9 @@ from .kernels import reference_w
 
 
 @functools.cache
-def wall_gamma(ratio: float = 2.0) -> float:
-    """γ at support radius h = ratio·d (the lattice in units of d; `solver.support`)."""
+def wall_gamma(ratio: float = 2.0, layers: int = 1) -> float:
+    """γ at support radius h = ratio·d for a wall of `layers` layers a spacing apart (the lattice in units of d; each
+    layer's V_b from the kernel sum over all of them, as `boundary_volumes` takes it; `solver.support`)."""
     d, h = 1.0, float(ratio)
     r = np.arange(-max(3, math.ceil(h)), max(3, math.ceil(h)) + 1)
     X, Y, Z = np.meshgrid(r, r, r, indexing="ij")
@@ -37,8 +38,16 @@ def wall_gamma(ratio: float = 2.0) -> float:
     half = lattice[lattice[:, 1] >= 0]
     rho_fluid = mass * reference_w(np.linalg.norm(half, axis=1), h).sum()
     plane = lattice[lattice[:, 1] == 0]
-    volume = 1.0 / reference_w(np.linalg.norm(plane, axis=1), h).sum()
-    rho_wall = volume * reference_w(np.linalg.norm(plane - np.array([0.0, d, 0.0]), axis=1), h).sum()
+    if layers == 1:
+        volume = 1.0 / reference_w(np.linalg.norm(plane, axis=1), h).sum()
+        rho_wall = volume * reference_w(np.linalg.norm(plane - np.array([0.0, d, 0.0]), axis=1), h).sum()
+    else:  # layer k at y = −k (the fluid's first layer at y = 1)
+        wall = np.concatenate([plane - np.array([0.0, k * d, 0.0]) for k in range(layers)])
+        rho_wall = 0.0
+        for k in range(layers):
+            at = np.array([0.0, -k * d, 0.0])
+            volume = 1.0 / reference_w(np.linalg.norm(wall - at, axis=1), h).sum()
+            rho_wall += volume * reference_w(np.linalg.norm(plane - at - np.array([0.0, d, 0.0]), axis=1), h).sum()
     return float((1.0 - rho_fluid) / rho_wall)
 
 
@@ -58,7 +67,8 @@ class Solid:
     shape: object | None = None  # its `solver.geometry` shape (the viewer draws its mesh)
     motion: object | None = None  # its prescribed path (`body_spec.Motion`), if it moves on one
     body: object | None = None  # its `body_spec.BodySpec`, if the fluid moves it
-    depth: float | None = None  # how far its particles stand behind its surface [m]
+    depth: float | None = None  # how far its (first layer of) particles stand behind its surface [m]
+    layers: int = 1  # layers of particles a spacing apart (more than one where the support is wider than 2d: solver/support.py)
 
     def displaced_volume(self) -> float | None:
         if self.volume is not None:
@@ -146,7 +156,8 @@ def kernel_sums(points: np.ndarray, h: float, device) -> np.ndarray:
     return out.numpy()
 
 
-def boundary_volumes(solids: list[Solid], h: float, device, gamma: float = WALL_GAMMA) -> np.ndarray:
+def boundary_volumes(solids: list[Solid], h: float, device, ratio: float = 2.0) -> np.ndarray:
     """Per-point V_b, concatenated in the order of `solids`: the solid's own volumes where known,
-    else the γ-corrected Akinci volume (γ: `wall_gamma` of the run's h/d)."""
-    return np.concatenate([s.volumes if s.volumes is not None else gamma / kernel_sums(s.points, h, device) for s in solids])
+    else the γ-corrected Akinci volume (γ: `wall_gamma` of the run's h/d and the solid's layers)."""
+    return np.concatenate([s.volumes if s.volumes is not None else wall_gamma(ratio, s.layers) / kernel_sums(s.points, h, device)
+                           for s in solids])

@@ -12,7 +12,7 @@ import numpy as np
 import warp as wp
 
 from .bodies import reference_point
-from .boundary import boundary_volumes, wall_gamma
+from .boundary import boundary_volumes
 from .config import JobSpec
 from .containment import Barriers
 from .errors import ConfigError
@@ -43,6 +43,12 @@ class SolidInfo:
         if self.moves is not None:
             d.update(moves=self.moves, reference_point=self.reference_point)
         return d
+
+
+def sphere_shell(solid, d: float) -> float:
+    """The distance of a sphere's first (outermost) layer of particles from its centre [m]."""
+    r = np.linalg.norm(solid.points - np.asarray(solid.center), axis=1)
+    return float(r[r >= r.max() - 0.5 * d].mean())
 
 
 class Model:
@@ -130,8 +136,7 @@ class Model:
             elif by_map:
                 self.volume_maps.append(build_map(solid, at == 0, index, self.spacing, self.h, dev))
             vol = solid.displaced_volume()
-            shell = (float(np.linalg.norm(solid.points - np.asarray(solid.center), axis=1).mean())
-                     if solid.kind == "sphere" and len(solid.points) else None)
+            shell = sphere_shell(solid, self.spacing) if solid.kind == "sphere" and len(solid.points) else None
             how = None if k < 0 else ("body" if solid.body is not None else "motion")
             self.solids.append(SolidInfo(solid.name, solid.kind, index, solid.center, solid.radius,
                                          self.rho0 * g * vol if vol else None, shell, vol, how,
@@ -140,7 +145,7 @@ class Model:
         self.has_boundary = sum(len(p) for p in pts) > 0  # an open domain's container has none
         if self.has_boundary:
             bpts = np.concatenate(pts)
-            bpsi = self.rho0 * boundary_volumes(kept, self.h, dev, wall_gamma(self.support_ratio))
+            bpsi = self.rho0 * boundary_volumes(kept, self.h, dev, self.support_ratio)
             bsid = np.concatenate(sid)
             # body order, kept for placing the moving solids' particles each step (the sort below is then only the first)
             self.body_order = {"ref": np.concatenate(refs), "body": np.concatenate(body), "psi": bpsi, "sid": bsid} if moving else None

@@ -15,11 +15,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from .boundary import box_cell_volume, kernel_sums, sample_box_container, wall_gamma
-from .geometry import Box, GeometryError, Shape
+from .geometry import Box, Cylinder, GeometryError, Shape, Sphere
 from .geometry.shapes import lattice_axes
 from .lattice import LatticeBlock
 from .scene_file import SceneDescription
-from .support import lattice_mass_factor
+from .support import boundary_layers, lattice_mass_factor
 
 
 @dataclass
@@ -33,7 +33,8 @@ class BuiltSolid:
     volume: float  # the closed volume [m³]: its buoyancy when fully immersed is ρ0·g·volume
     motion: object | None = None  # its prescribed path, if any (body_spec.Motion)
     body: object | None = None  # its rigid body's settings, if the fluid moves it (body_spec.BodySpec)
-    depth: float | None = None  # how far its particles stand behind its surface [m]
+    depth: float | None = None  # how far its (first layer of) particles stand behind its surface [m]
+    layers: int = 1  # layers of particles a spacing apart (`support.boundary_layers`; a mesh solid keeps one)
 
     @property
     def center(self) -> tuple[float, float, float]:
@@ -62,16 +63,19 @@ def build_container(shape: Shape, spacing: float, device: str, walls: bool = Tru
     if not walls:  # an open domain: its bounds only, no particle and nothing kept in (containment skips it)
         return BuiltSolid("container", "open", shape, np.zeros((0, 3)), False, np.zeros(0), shape.volume())
     if isinstance(shape, Box):
-        # the walls continue the fluid's lattice half a spacing outside the box; each particle one lattice cell, as the
-        # fluid's mass holds it (m/ρ0: the cell times the lattice's mass factor, 1 at h = 2d; solver/support.py)
-        pts = sample_box_container(shape.lo, shape.hi, spacing)
-        vols = np.full(len(pts), box_cell_volume(shape.lo, shape.hi, spacing) * lattice_mass_factor(support_ratio))
-        return BuiltSolid("container", "box", shape, pts, measured, vols, shape.volume())
+        # the walls continue the fluid's lattice half a spacing outside the box, in as many layers as the support reaches;
+        # each particle one lattice cell, as the fluid's mass holds it (m/ρ0: the cell times the lattice's mass factor,
+        # 1 at h = 2d; solver/support.py)
+        grown = [(shape.lo - k * spacing, shape.hi + k * spacing) for k in range(boundary_layers(support_ratio))]
+        layers = [sample_box_container(lo, hi, spacing) for lo, hi in grown]
+        vols = [np.full(len(p), box_cell_volume(lo, hi, spacing) * lattice_mass_factor(support_ratio)) for p, (lo, hi) in zip(layers, grown)]
+        return BuiltSolid("container", "box", shape, np.concatenate(layers), measured, np.concatenate(vols), shape.volume(),
+                          layers=len(layers))
     pts = shape.sample_surface(spacing, 0.5 * spacing, device)
     return BuiltSolid("container", "mesh", shape, pts, measured, None, shape.volume())
 
 
-def build_solid(spec, spacing: float, device: str, field: str = "solid") -> BuiltSolid:
+def build_solid(spec, spacing: float, device: str, field: str = "solid", support_ratio: float = 2.0) -> BuiltSolid:
     """`field` names the solid's shape in the job (`scene.solids.0.shape`) for the message a refusal gives."""
     shape = spec.shape.shape()
     depth = 0.5 - spec.offset()  # [spacings] behind the surface
@@ -84,7 +88,25 @@ def build_solid(spec, spacing: float, device: str, field: str = "solid") -> Buil
             f"{field}: solid '{spec.name}' gets no boundary particles: they sit {depth:.3g} d = {depth * spacing:.3g} m "
             f"inside its surface, and it is nowhere thicker than twice that ({2 * depth * spacing:.3g} m); make it "
             f"thicker, use a smaller spacing, or a larger shell_offset (up to 0.5: the particles nearer the surface)")
-    return BuiltSolid(spec.name, spec.shape.type, shape, pts, spec.measure, None, shape.volume(), spec.motion, spec.body, depth * spacing)
+    inner = inner_layers(shape, spacing, depth, boundary_layers(support_ratio), device)
+    return BuiltSolid(spec.name, spec.shape.type, shape, np.concatenate([pts, *inner]), spec.measure, None, shape.volume(),
+                      spec.motion, spec.body, depth * spacing, 1 + len(inner))
+
+
+def inner_layers(shape: Shape, spacing: float, depth: float, layers: int, device: str) -> list[np.ndarray]:
+    """A primitive's layers behind its first, a spacing apart, as far as it is thick enough for them (a mesh keeps one:
+    its thin parts are sampled on their mid-surface)."""
+    out = []
+    for k in range(1, layers if isinstance(shape, (Box, Sphere, Cylinder)) else 1):
+        shift = -(depth + k) * spacing
+        if isinstance(shape, Box) and np.any(shape.hi - shape.lo + 2.0 * shift < spacing):
+            break
+        try:
+            pts = shape.sample_surface(spacing, shift, device)
+        except ValueError:  # thinner than the shift
+            break
+        out.append(pts)
+    return out
 
 
 def scene_warnings(desc) -> list[str]:
@@ -121,7 +143,8 @@ def joint_volumes(still: list[BuiltSolid], spacing: float, device: str, support_
     if len(still) < 2:
         return
     pts = np.concatenate([s.points for s in still])
-    vols = wall_gamma(support_ratio) / kernel_sums(pts, support_ratio * spacing, device)
+    # one γ for all: the solids' layers are the same where the support is the same (a mesh's aside, which keeps one)
+    vols = wall_gamma(support_ratio, max(s.layers for s in still)) / kernel_sums(pts, support_ratio * spacing, device)
     k = 0
     for s in still:
         s.volumes, k = vols[k:k + len(s.points)], k + len(s.points)
@@ -184,7 +207,7 @@ def build_scene(desc, device: str = "cpu", lattice_on_device: bool = False, phas
         # overlapping blocks share lattice points (the same integer indices give the same floats): fill once
         fluid = np.unique(fluid, axis=0)
     counts["merged"] = counts["lattice"] - len(fluid)
-    solids = [build_solid(s, d, device, f"scene.solids.{i}.shape") for i, s in enumerate(desc.solids)]
+    solids = [build_solid(s, d, device, f"scene.solids.{i}.shape", support_ratio) for i, s in enumerate(desc.solids)]
     if desc.overlapping_solids == "allow":
         joint_volumes([s for s in solids if s.motion is None and s.body is None], d, device, support_ratio)
     fluid = carve(fluid, tank, [s.shape for s in solids], desc.clearance * d, device, counts)

@@ -46,7 +46,7 @@ def _solid(b: BuiltSolid, desc_spacing: float) -> Solid:
     sphere = isinstance(b.shape, Sphere)
     return Solid(b.name, b.kind, b.points, probed=b.measured, center=b.center, radius=b.shape.radius if sphere else None,
                  volumes=b.volumes, volume=b.volume if b.name != "container" else None, shape=b.shape, motion=b.motion, body=b.body,
-                 depth=b.depth if b.depth is not None else 0.5 * desc_spacing)
+                 depth=b.depth if b.depth is not None else 0.5 * desc_spacing, layers=b.layers)
 
 
 def build(scene, device: str = "cpu", phases: list[str] = (), support_ratio: float = 2.0) -> Setup:

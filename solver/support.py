@@ -34,6 +34,19 @@ def lattice_mass_factor(ratio: float) -> float:
     return 1.0 if abs(s - 1.0) < LATTICE_SUM_TOLERANCE else 1.0 / s
 
 
+def boundary_layers(ratio: float) -> int:
+    """The boundary's layers of particles, a spacing apart behind the first (half a spacing behind the surface): a fluid
+    particle half a spacing in front of a flat wall sees layer k at (k + 1)·d, so L = ⌈s⌉ − 1 layers cover its support
+    (s = 2: one, as the lab has always had; 2.5 and 3: two; 4: three)."""
+    return max(1, math.ceil(ratio - 1e-9) - 1)
+
+
+def min_divergence_neighbors(ratio: float) -> int:
+    """SPlisHSPlasH's free-surface rule (a particle with fewer than 20 neighbours gets no divergence correction, at h = 2d)
+    scaled with the support's volume, so that it keeps telling the same fraction of a full neighbourhood (20 of ~33)."""
+    return 20 if ratio == DEFAULT_RATIO else int(round(20 * (ratio / DEFAULT_RATIO) ** 3))
+
+
 def neighbour_slots(slots_at_default: int, ratio: float) -> int:
     """A list's slots at support ratio s, from its default at s = 2: scaled with the support's volume (s/2)³, up to a
     multiple of 8 (s = 2.5: 64 → 128, s = 3: 64 → 216)."""

@@ -10,6 +10,7 @@ from ..config import CodeGen
 from ..kernels import make_kernel_eval
 from ..neighbors import make_layout_funcs, make_nb_funcs
 from ..storage import storage_for
+from ..support import min_divergence_neighbors
 
 # Sums and maxima over all particles go to PARTIALS slots (thread i → slot i % PARTIALS) instead of
 # one address: a million same-address atomics serialise (~1 ms a pass on an H100), spread ones don't.
@@ -71,6 +72,7 @@ class KernelSpec:
     flat_lists: bool = False  # the stored lists come as one row, indexed in 32 bits (`storage.NeighborStorage.flat`)
     n_maps: int = 0  # volume maps (solver/volume_maps.py): their virtual particles in the boundary arrays' tail
     phased: bool = False  # several fluid phases (solver/fluid_phases.py): the pressure apply divides by s_i
+    min_divergence_neighbors: int = 20  # the divergence solve's free-surface rule (phases/density.py), scaled with h/d
 
     @staticmethod
     def of(model, backend, capacity: int) -> "KernelSpec":
@@ -79,7 +81,8 @@ class KernelSpec:
         # with phases the XSPH term is each phase's own (`fluid_phases.Phases.viscosity`), not the one-fluid pass's
         return KernelSpec(model.dtype, model.features, backend.codegen, model.has_boundary, model.n_probed,
                           model.viscosity > 0.0 and not phased, model.boundary_pressure, model.n_moving > 0,
-                          storage_for(backend).flat(capacity), len(model.volume_maps), phased)
+                          storage_for(backend).flat(capacity), len(model.volume_maps), phased,
+                          min_divergence_neighbors(model.support_ratio))
 
     @property
     def probe(self) -> bool:

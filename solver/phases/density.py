@@ -10,7 +10,8 @@ import warp as wp
 from .basis import KernelSpec, basis
 from .neighbor_sum import boundary_sum, fluid_sum, map_sum
 
-# SPlisHSPlasH's free-surface rule for the divergence solver: fewer neighbours, no correction.
+# SPlisHSPlasH's free-surface rule for the divergence solver: fewer neighbours, no correction (at h = 2d; a wider support
+# scales it with the support's volume: `KernelSpec.min_divergence_neighbors`, solver/support.py)
 MIN_DIVERGENCE_NEIGHBORS = 20
 
 
@@ -119,6 +120,7 @@ def divergence_funcs(k: KernelSpec):
     zero = b.zero
     KernelCtx = kernel_ctx(T)
     has_boundary, moving, n_maps = k.has_boundary, k.moving, k.n_maps
+    min_neighbors = k.min_divergence_neighbors
 
     @wp.struct
     class DivergenceCtx:
@@ -178,7 +180,7 @@ def divergence_funcs(k: KernelSpec):
                         bv: wp.array(dtype=vec3)):
         s = zero
         div, n = velocity_divergence(i, kern, bx, x, v, nb, bv)
-        if n >= MIN_DIVERGENCE_NEIGHBORS:
+        if n >= wp.static(min_neighbors):
             s = div
         return s
 

@@ -161,9 +161,11 @@ class Physics(_Strict):
                 if bad:
                     raise ValueError(f"{field}: the MLS boundary pressure is built for boundary particles with w = 1 "
                                      "(boundary_pressure = mls); leave it at its default")
-        if self.support_ratio != 2.0 and self.boundary_model == "volume_maps":
-            raise ValueError("support_ratio: volume maps are built for h = 2d (their grid and γ); with boundary_model = "
-                             "volume_maps leave support_ratio at 2")
+        if self.support_ratio != 2.0:
+            for field, bad, why in (("boundary_model", self.boundary_model == "volume_maps", "volume maps (their grid and γ)"),
+                                    ("drag", self.drag.enabled, "the air drag's neighbour counts")):
+                if bad:
+                    raise ValueError(f"support_ratio: {why} are built for h = 2d; with {field} set, leave support_ratio at 2")
         if self.phases:
             for field, on in (("surface_tension", self.surface_tension > 0.0),
                               ("boundary_pressure", self.boundary_pressure == "mls"),

@@ -241,6 +241,9 @@ class CodeGen(_Strict):
         True, description="the splishsplash divergence warm start's mask computed in the density/α pass")
     list_unroll: Literal[1, 2] = Field(
         2, description="stored lists: the fluid-neighbour loops take this many neighbours at a time, their loads first")
+    list_stage_slots: int = Field(
+        0, ge=0, le=256, description="stored lists: the build keeps this many slots a particle in shared memory and writes "
+        "them out slot by slot (0: each entry stored as found)")
 
     def kernel(self, f):
         """`@wp.kernel` with these options, in a module of its own (module options need one)."""

@@ -266,6 +266,77 @@ def flat_entry(lists: wp.array2d(dtype=wp.int32), k: int) -> int: ...
 def set_entry(lists: wp.array2d(dtype=wp.int32), k: int, i: int, j: int): ...
 
 
+# the most shared memory a block may declare statically (CUDA's 48 KiB), in list entries
+STATIC_SHARED_ENTRIES = 48 * 1024 // 4
+
+_STAGERS: dict = {}
+
+
+def list_stager(slots: int, block_dim: int):
+    """`(stage, flush)`: the list build's stores, staged on the GPU in a block's shared memory for the first `slots`
+    slots and written out slot by slot once a thread's walk ends, so that a warp stores each slot of its 32
+    particles as one coalesced row instead of 32 scattered words (docs/solver.md, "The list build").
+
+    `stage(lists, k, i, j)` sets slot k of particle i; `flush(lists, n0, n, i)` writes the staged slots n0 … n − 1.
+    Each thread reads back only what it staged, so no barrier is needed. slots = 0, or the CPU: stored at once.
+    """
+    slots = min(slots, STATIC_SHARED_ENTRIES // block_dim)
+    key = (slots, block_dim)
+    if key in _STAGERS:
+        return _STAGERS[key]
+    if slots <= 0:
+        @wp.func
+        def stage(lists: wp.array2d(dtype=wp.int32), k: int, i: int, j: int):
+            set_entry(lists, k, i, j)
+
+        @wp.func
+        def flush(lists: wp.array2d(dtype=wp.int32), n0: int, n: int, i: int):
+            pass
+
+        _STAGERS[key] = (stage, flush)
+        return _STAGERS[key]
+
+    # op 0 stages j in slot k; op 1 writes slots k … j − 1. One native function, so one shared array for both.
+    # The write-out loop runs over the warp's whole range of slots, so that its lanes store the same slot together.
+    snippet = f"""
+    const int64_t row = lists.shape[1];
+#if defined(__CUDA_ARCH__)
+    __shared__ int staged[{slots * block_dim}];
+    if (op == 0) {{
+        if (k < {slots}) staged[k * {block_dim} + threadIdx.x] = j;
+        else lists.data[(int64_t)k * row + i] = j;
+    }} else {{
+        const int hi = j < {slots} ? j : {slots};
+#if __CUDA_ARCH__ >= 800
+        const unsigned lanes = __activemask();
+        const int first = __reduce_min_sync(lanes, k);
+        const int last = __reduce_max_sync(lanes, hi);
+#else
+        const int first = k, last = hi;
+#endif
+        for (int s = first; s < last; ++s)
+            if (s >= k && s < hi) lists.data[(int64_t)s * row + i] = staged[s * {block_dim} + threadIdx.x];
+    }}
+#else
+    if (op == 0) lists.data[(int64_t)k * row + i] = j;
+#endif
+    """
+
+    @wp.func_native(snippet)
+    def staged_entry(lists: wp.array2d(dtype=wp.int32), op: int, k: int, i: int, j: int): ...
+
+    @wp.func
+    def stage(lists: wp.array2d(dtype=wp.int32), k: int, i: int, j: int):
+        staged_entry(lists, 0, k, i, j)
+
+    @wp.func
+    def flush(lists: wp.array2d(dtype=wp.int32), n0: int, n: int, i: int):
+        staged_entry(lists, 1, n0, i, n)
+
+    _STAGERS[key] = (stage, flush)
+    return _STAGERS[key]
+
+
 _FUNCS: dict = {}
 
 
@@ -545,6 +616,8 @@ def make_neighbor_kernels(dtype, curve: str, table: bool = False, perm: bool = F
 
         return scatter_perm
 
+    stage, flush = list_stager(cg.list_stage_slots, cg.block_dim)
+
     def make_build(fluid: bool):
         src_t = xvec if fluid else vec3
         use_perm = perm and fluid
@@ -600,11 +673,12 @@ def make_neighbor_kernels(dtype, curve: str, table: bool = False, perm: bool = F
                             d = p - src_at(src, j)
                             if wp.dot(d, d) < nb.h2:
                                 if n < max_nbr:
-                                    set_entry(nbr, n, i, j)  # (nbr[n, i] = j: see raw_gathers)
+                                    stage(nbr, n, i, j)  # (nbr[n, i] = j, by pointer: see raw_gathers)
                                 n += 1
             if n > max_nbr:
                 wp.atomic_max(overflow, 0, n)
                 n = max_nbr
+            flush(nbr, n0, n, i)
             if wp.static(sorted_lists):
                 # insertion sort by neighbour index (lists are short: ~30–60 entries)
                 for a in range(n0 + 1, n):

@@ -339,18 +339,23 @@ def list_stager(slots: int, block_dim: int):
 
 _FUNCS: dict = {}
 
+# the culled rows' reach: h² (1 + CULL_MARGIN). q's rounding is ~1e-7 of the grid's extent in cells (below 1e-4 cells
+# for grids under 1 000 cells a side), which this margin covers with rx ~ 1: a few extra candidates, never a lost pair
+CULL_MARGIN = 1.0e-3
+
 
 def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool, rows: bool = True, bcells: bool = False,
-                  bshared: bool = False, flat: bool = False):
+                  bshared: bool = False, flat: bool = False, cull: bool = False):
     """Neighbour access functions for one configuration (see the module docstring).
 
     `cells`: no lists, fluid and boundary neighbours found by walking the cells; `bcells`: fluid
     neighbours from lists, boundary neighbours by walking the (static) boundary cells; `bshared`:
     boundary neighbours stored after the fluid ones in the fluid list (slots nf … nf + nb − 1); `flat`: the lists
-    hold fewer than 2^31 entries and come as one row (`storage.NeighborStorage.kernel_view`), read at [0, k·n + i].
+    hold fewer than 2^31 entries and come as one row (`storage.NeighborStorage.kernel_view`), read at [0, k·n + i];
+    `cull` (with `rows`): each row's cells trimmed to those within h of the particle (`CodeGen.row_culling`).
     """
     bcells = bcells or cells  # (walking the cells wins over `bshared`: Features.of never passes both)
-    key = (dtype, curve, table, perm, cells, rows, bcells, bshared, flat)
+    key = (dtype, curve, table, perm, cells, rows, bcells, bshared, flat, cull)
     if key in _FUNCS:
         return _FUNCS[key]
     vec3 = wp.types.vector(3, dtype)
@@ -396,19 +401,47 @@ def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool, rows:
             r = wp.vec2i(s, s + count[k])
         return r
 
+    reach_margin = dtype(1.0 + CULL_MARGIN)
+
+    @wp.func
+    def slab_gap(q: dtype, c: int, side: int):
+        # distance, in cells, from the coordinate q (in cell c) to the slab of cells c + side (side −1, 0, 1)
+        g = dtype(0.0)
+        if side < 0:
+            g = q - dtype(c)
+        elif side > 0:
+            g = dtype(c + 1) - q
+        return g
+
     if curve == "xyz" and rows:
         # keys run along x first, so the three cells (cx−1 … cx+1, cy, cz) hold one contiguous run
         # of slots: 9 row ranges instead of 27 cell ranges, in the same traversal order
         NC = 9
 
         @wp.func
-        def cell_span(r: int, ci: wp.vec3i, start: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), nb: S):
-            cy = ci[1] + r % 3 - 1
-            cz = ci[2] + r // 3 - 1
+        def cell_span(r: int, p: vec3, ci: wp.vec3i, start: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), nb: S):
+            sy = r % 3 - 1
+            sz = r // 3 - 1
+            cy = ci[1] + sy
+            cz = ci[2] + sz
             out = wp.vec2i(0, 0)
             if cy >= 0 and cy < nb.dims[1] and cz >= 0 and cz < nb.dims[2]:
                 x0 = wp.max(ci[0] - 1, 0)
                 x1 = wp.min(ci[0] + 1, nb.dims[0] - 1)
+                if wp.static(cull):
+                    # only the cells of the row that reach within h: the row's gap in y and z leaves a half-width
+                    # rx along x. CULL_MARGIN widens the reach beyond the rounding of q, so that no pair within h is
+                    # dropped: the lists are the unculled ones, entry for entry
+                    q = (p - nb.origin) * nb.inv_cell
+                    gy = slab_gap(q[1], ci[1], sy)
+                    gz = slab_gap(q[2], ci[2], sz)
+                    s2 = nb.h2 * nb.inv_cell * nb.inv_cell * reach_margin - gy * gy - gz * gz
+                    if s2 > dtype(0.0):
+                        rx = wp.sqrt(s2)
+                        x0 = wp.max(x0, int(wp.floor(q[0] - rx)))
+                        x1 = wp.min(x1, int(wp.floor(q[0] + rx)))
+                    else:
+                        x1 = x0 - 1
                 if x0 <= x1:
                     k1 = cell_key(wp.vec3i(x1, cy, cz), nb)
                     out = wp.vec2i(start[cell_key(wp.vec3i(x0, cy, cz), nb)], start[k1] + count[k1])
@@ -417,7 +450,7 @@ def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool, rows:
         NC = 27
 
         @wp.func
-        def cell_span(r: int, ci: wp.vec3i, start: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), nb: S):
+        def cell_span(r: int, p: vec3, ci: wp.vec3i, start: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), nb: S):
             return cell_range(r, ci, start, count, nb)
 
     @wp.func
@@ -442,10 +475,10 @@ def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool, rows:
         NR = NC
 
         @wp.func
-        def fluid_range(nb: S, i: int, ci: wp.vec3i, c: int):
+        def fluid_range(nb: S, i: int, p: vec3, ci: wp.vec3i, c: int):
             if lost(nb, i):
                 return wp.vec2i(0, 0)
-            return cell_span(c, ci, nb.cell_start, nb.cell_count, nb)
+            return cell_span(c, p, ci, nb.cell_start, nb.cell_count, nb)
 
         @wp.func
         def fluid_index(nb: S, i: int, k: int):
@@ -460,7 +493,7 @@ def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool, rows:
         NR = 1
 
         @wp.func
-        def fluid_range(nb: S, i: int, ci: wp.vec3i, c: int):
+        def fluid_range(nb: S, i: int, p: vec3, ci: wp.vec3i, c: int):
             return wp.vec2i(0, nb.nbr_count[i])
 
         @wp.func
@@ -475,10 +508,10 @@ def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool, rows:
         NRB = NC
 
         @wp.func
-        def boundary_range(nb: S, i: int, ci: wp.vec3i, c: int):
+        def boundary_range(nb: S, i: int, p: vec3, ci: wp.vec3i, c: int):
             if lost(nb, i):
                 return wp.vec2i(0, 0)
-            return cell_span(c, ci, nb.b_start, nb.b_count, nb)
+            return cell_span(c, p, ci, nb.b_start, nb.b_count, nb)
 
         @wp.func
         def boundary_index(nb: S, i: int, k: int):
@@ -491,7 +524,7 @@ def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool, rows:
         NRB = 1
 
         @wp.func
-        def boundary_range(nb: S, i: int, ci: wp.vec3i, c: int):
+        def boundary_range(nb: S, i: int, p: vec3, ci: wp.vec3i, c: int):
             nf = nb.nbr_count[i]
             return wp.vec2i(nf, nf + nb.bnbr_count[i])
 
@@ -506,7 +539,7 @@ def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool, rows:
         NRB = 1
 
         @wp.func
-        def boundary_range(nb: S, i: int, ci: wp.vec3i, c: int):
+        def boundary_range(nb: S, i: int, p: vec3, ci: wp.vec3i, c: int):
             return wp.vec2i(0, nb.bnbr_count[i])
 
         @wp.func
@@ -538,7 +571,7 @@ def make_neighbor_kernels(dtype, curve: str, table: bool = False, perm: bool = F
     vec3 = wp.types.vector(3, dtype)
     xvec, _, L = make_layout_funcs(dtype, layout)
     pos, load = L["pos"], L["load"]
-    F = make_nb_funcs(dtype, curve, table, perm, cells=True, rows=cg.row_ranges)  # the cell walk, whatever the storage
+    F = make_nb_funcs(dtype, curve, table, perm, cells=True, rows=cg.row_ranges, cull=cg.row_culling)  # the cell walk, whatever the storage
     S, cell_coords, in_grid, cell_key = F["S"], F["cell_coords"], F["in_grid"], F["cell_key"]
     lost, NC, cell_span = F["lost"], F["NC"], F["cell_span"]
     NONFINITE_X = Counters.NONFINITE_X
@@ -664,7 +697,7 @@ def make_neighbor_kernels(dtype, curve: str, table: bool = False, perm: bool = F
                 p = pos(x[i])
                 ci = cell_coords(p, nb)
                 for c in range(NC):
-                    r = cell_span(c, ci, cell_start, cell_count, nb)
+                    r = cell_span(c, p, ci, cell_start, cell_count, nb)
                     for k in range(r[0], r[1]):
                         j = k
                         if wp.static(use_perm):

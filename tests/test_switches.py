@@ -361,3 +361,20 @@ def test_staged_list_build_writes_the_same_lists(device, slots):
     assert nf[:n].max() > slots and nb[:n].max() > 0  # entries past the staged slots, and the walls' after the fluid's
     assert np.array_equal(nf, nf2) and np.array_equal(nb, nb2)
     assert np.array_equal(lists, staged)
+
+
+@pytest.mark.parametrize("storage", ["lists", "cells"])
+def test_culled_rows_find_the_same_neighbours(storage):
+    """CodeGen.row_culling skips only cells beyond h: the lists are the same entry for entry, and a run through the
+    cells (every pass walks them) is the same run."""
+    out = []
+    for cull in (False, True):
+        backend = {"neighbor_storage": storage, "boundary_storage": "shared", "codegen": {"row_culling": cull}}
+        sim = Simulation(JobSpec(scene=DAM, backend=backend), device="cpu")
+        recs = sim.advance(12)  # a splash: particles at every offset in their cells, walls near many
+        lists = (sim.data.nbr.numpy().copy(), sim.data.nbr_count.numpy().copy()) if storage == "lists" else None
+        out.append((sim.snapshot()["x"], [(r.density_iterations, r.divergence_iterations) for r in recs], lists))
+    assert out[0][1] == out[1][1]
+    assert np.array_equal(out[0][0], out[1][0])
+    if storage == "lists":
+        assert np.array_equal(out[0][2][0], out[1][2][0]) and np.array_equal(out[0][2][1], out[1][2][1])

@@ -283,7 +283,15 @@ class Backend(_Strict):
     cuda_graph: bool = Field(True, description="on CUDA, replay each step as one captured graph (phase times then not split)")
     verify_at_cap: bool = Field(
         False, description="a solve stopped at its cap measures the error its last correction left (one more pass)")
+    cells_per_support: Literal[1, 2] = Field(
+        1, description="grid cells per support radius h along each axis: 2 walks 25 rows of five h/2 cells (xyz curve only)")
     codegen: CodeGen = Field(default_factory=CodeGen, description="compile options of the kernels")
+
+    @model_validator(mode="after")
+    def _finer_grid_walks_rows(self) -> Backend:
+        if self.cells_per_support == 2 and (self.curve != "xyz" or not self.codegen.row_ranges):
+            raise ValueError("cells_per_support = 2 needs curve = xyz with codegen.row_ranges (the walk in rows)")
+        return self
 
 
 class FailurePolicy(_Strict):

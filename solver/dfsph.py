@@ -118,7 +118,7 @@ class DFSPHSolver:
         self.spec = KernelSpec.of(model, backend, capacity)  # for States of `capacity` slots
         self.kernels = Kernels(self.spec)
         self.nk = make_neighbor_kernels(model.dtype, backend.curve, backend.curve_table, model.features.perm, backend.layout,
-                                        backend.neighbor_order == "sorted", backend.codegen)
+                                        backend.neighbor_order == "sorted", backend.codegen, backend.cells_per_support)
         # volume maps (boundary_model = volume_maps): the boundary arrays the pressure kernels read gain their virtual particles
         self.maps = VolumeMaps(model, model.volume_maps, capacity, backend.layout) if model.volume_maps else None
         self.bx, self.bpsi, self.bsolid = ((self.maps.bx, self.maps.bpsi, self.maps.bsolid) if self.maps is not None

@@ -80,7 +80,8 @@ class Model:
         f = spec.failure
         # a particle faster than this is taken out (with no ejection allowed, the host check fails the run instead)
         self.eject_speed = f.max_speed if f.max_ejected > 0 else 1e30  # [m/s]
-        self.grid = Grid.around(setup.box_lo, setup.box_hi, self.h, backend.curve, table=backend.curve_table)
+        self.grid = Grid.around(setup.box_lo, setup.box_hi, self.h, backend.curve, table=backend.curve_table,
+                                per_h=backend.cells_per_support)
         self.features = Features.of(backend)
         self.key_table = wp.array(self.grid.key_table(), dtype=wp.int32, device=device)
         ktab = reference_tables() if backend.kernel_eval == "table" else np.zeros(1)

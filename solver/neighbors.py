@@ -47,13 +47,16 @@ class Grid:
     cp: tuple[int, int, int, int] = field(default=(0, 0, 0, 0))
 
     @staticmethod
-    def around(lo, hi, h: float, curve: str = "xyz", margin: float | None = None, table: bool = False) -> "Grid":
+    def around(lo, hi, h: float, curve: str = "xyz", margin: float | None = None, table: bool = False,
+               per_h: int = 1) -> "Grid":
+        """The grid over [lo, hi] grown by `margin` (default h), of cells h / per_h wide."""
         margin = h if margin is None else margin
+        cell = h / per_h
         origin = tuple(float(v) - margin for v in lo)
-        dims = tuple(int(math.ceil((float(b) - float(a) + 2 * margin) / h)) for a, b in zip(lo, hi))
+        dims = tuple(int(math.ceil((float(b) - float(a) + 2 * margin) / cell)) for a, b in zip(lo, hi))
         cp, raw = curve_params(curve, dims)
         n_keys = dims[0] * dims[1] * dims[2] if table else raw
-        return Grid(origin, float(h), dims, n_keys, curve, table, cp)
+        return Grid(origin, float(cell), dims, n_keys, curve, table, cp)
 
     def cell_of(self, x: np.ndarray) -> np.ndarray:
         c = np.floor((np.asarray(x, dtype=np.float64) - np.asarray(self.origin)) / self.cell).astype(np.int64)
@@ -345,17 +348,18 @@ CULL_MARGIN = 1.0e-3
 
 
 def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool, rows: bool = True, bcells: bool = False,
-                  bshared: bool = False, flat: bool = False, cull: bool = False):
+                  bshared: bool = False, flat: bool = False, cull: bool = False, per_h: int = 1):
     """Neighbour access functions for one configuration (see the module docstring).
 
     `cells`: no lists, fluid and boundary neighbours found by walking the cells; `bcells`: fluid
     neighbours from lists, boundary neighbours by walking the (static) boundary cells; `bshared`:
     boundary neighbours stored after the fluid ones in the fluid list (slots nf … nf + nb − 1); `flat`: the lists
     hold fewer than 2^31 entries and come as one row (`storage.NeighborStorage.kernel_view`), read at [0, k·n + i];
-    `cull` (with `rows`): each row's cells trimmed to those within h of the particle (`CodeGen.row_culling`).
+    `cull` (with `rows`): each row's cells trimmed to those within h of the particle (`CodeGen.row_culling`);
+    `per_h`: grid cells per h (`Backend.cells_per_support`; 2 only with the xyz curve's rows).
     """
     bcells = bcells or cells  # (walking the cells wins over `bshared`: Features.of never passes both)
-    key = (dtype, curve, table, perm, cells, rows, bcells, bshared, flat, cull)
+    key = (dtype, curve, table, perm, cells, rows, bcells, bshared, flat, cull, per_h)
     if key in _FUNCS:
         return _FUNCS[key]
     vec3 = wp.types.vector(3, dtype)
@@ -405,29 +409,34 @@ def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool, rows:
 
     @wp.func
     def slab_gap(q: dtype, c: int, side: int):
-        # distance, in cells, from the coordinate q (in cell c) to the slab of cells c + side (side −1, 0, 1)
+        # distance, in cells, from the coordinate q (in cell c) to the slab of cells c + side
         g = dtype(0.0)
         if side < 0:
-            g = q - dtype(c)
+            g = q - dtype(c + side + 1)
         elif side > 0:
-            g = dtype(c + 1) - q
+            g = dtype(c + side) - q
         return g
 
+    M = per_h  # cells per h: the walk reaches M cells each way
+    WIDE = 2 * M + 1
+    if (curve != "xyz" or not rows) and M != 1:
+        raise ValueError("cells_per_support = 2 walks the xyz curve's rows (curve xyz, row_ranges)")
+
     if curve == "xyz" and rows:
-        # keys run along x first, so the three cells (cx−1 … cx+1, cy, cz) hold one contiguous run
-        # of slots: 9 row ranges instead of 27 cell ranges, in the same traversal order
-        NC = 9
+        # keys run along x first, so the cells (cx−M … cx+M, cy, cz) hold one contiguous run of slots:
+        # (2M + 1)² row ranges instead of (2M + 1)³ cell ranges, in the same traversal order
+        NC = WIDE * WIDE
 
         @wp.func
         def cell_span(r: int, p: vec3, ci: wp.vec3i, start: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), nb: S):
-            sy = r % 3 - 1
-            sz = r // 3 - 1
+            sy = r % WIDE - M
+            sz = r // WIDE - M
             cy = ci[1] + sy
             cz = ci[2] + sz
             out = wp.vec2i(0, 0)
             if cy >= 0 and cy < nb.dims[1] and cz >= 0 and cz < nb.dims[2]:
-                x0 = wp.max(ci[0] - 1, 0)
-                x1 = wp.min(ci[0] + 1, nb.dims[0] - 1)
+                x0 = wp.max(ci[0] - M, 0)
+                x1 = wp.min(ci[0] + M, nb.dims[0] - 1)
                 if wp.static(cull):
                     # only the cells of the row that reach within h: the row's gap in y and z leaves a half-width
                     # rx along x. CULL_MARGIN widens the reach beyond the rounding of q, so that no pair within h is
@@ -562,16 +571,17 @@ _CACHE: dict = {}
 
 
 def make_neighbor_kernels(dtype, curve: str, table: bool = False, perm: bool = False, layout: str = "vec3",
-                          sorted_lists: bool = False, cg: CodeGen | None = None):
+                          sorted_lists: bool = False, cg: CodeGen | None = None, per_h: int = 1):
     """Kernels of the index pass, the step counter of the sort schedule, and the list builders."""
     cg = cg or CodeGen()
-    key = (dtype, curve, table, perm, layout, sorted_lists, cg)
+    key = (dtype, curve, table, perm, layout, sorted_lists, cg, per_h)
     if key in _CACHE:
         return _CACHE[key]
     vec3 = wp.types.vector(3, dtype)
     xvec, _, L = make_layout_funcs(dtype, layout)
     pos, load = L["pos"], L["load"]
-    F = make_nb_funcs(dtype, curve, table, perm, cells=True, rows=cg.row_ranges, cull=cg.row_culling)  # the cell walk, whatever the storage
+    # the cell walk, whatever the storage
+    F = make_nb_funcs(dtype, curve, table, perm, cells=True, rows=cg.row_ranges, cull=cg.row_culling, per_h=per_h)
     S, cell_coords, in_grid, cell_key = F["S"], F["cell_coords"], F["in_grid"], F["cell_key"]
     lost, NC, cell_span = F["lost"], F["NC"], F["cell_span"]
     NONFINITE_X = Counters.NONFINITE_X

@@ -95,7 +95,7 @@ def estimate_memory(spec: JobSpec, device: str = "cpu") -> dict:
     bf, bb = bytes_per_particle(spec)
     b = spec.backend
     try:
-        grid = Grid.around(*scenes.domain(spec.scene), 2 * spec.scene.spacing, b.curve, table=b.curve_table)
+        grid = Grid.around(*scenes.domain(spec.scene), 2 * spec.scene.spacing, b.curve, table=b.curve_table, per_h=b.cells_per_support)
     except ValueError as e:
         raise ConfigError(str(e)) from None
     # fluid and boundary cell ranges by key (4 arrays), and the key table

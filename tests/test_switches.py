@@ -63,6 +63,9 @@ COMBOS = [
     {"layout": "vec4_kappa", "precision": "fp64", "neighbor_storage": "cells", "curve": "hilbert"},
     {"boundary_storage": "lists"},
     {"boundary_storage": "shared", "neighbor_order": "sorted", "curve": "hilbert", "sort_every": 3, "layout": "vec4_kappa"},
+    {"cells_per_support": 2},
+    {"cells_per_support": 2, "neighbor_storage": "cells", "codegen": {"row_culling": True}},
+    {"cells_per_support": 2, "boundary_storage": "cells", "precision": "fp64", "sort_every": 3},
 ]
 SPHERE_COMBOS = [COMBOS[k] for k in (1, 4, 7, 9, 11, 16, 18, 21)]
 
@@ -363,13 +366,15 @@ def test_staged_list_build_writes_the_same_lists(device, slots):
     assert np.array_equal(lists, staged)
 
 
+@pytest.mark.parametrize("per_h", [1, 2])
 @pytest.mark.parametrize("storage", ["lists", "cells"])
-def test_culled_rows_find_the_same_neighbours(storage):
+def test_culled_rows_find_the_same_neighbours(storage, per_h):
     """CodeGen.row_culling skips only cells beyond h: the lists are the same entry for entry, and a run through the
-    cells (every pass walks them) is the same run."""
+    cells (every pass walks them) is the same run; with cells h wide and h/2 wide (Backend.cells_per_support)."""
     out = []
     for cull in (False, True):
-        backend = {"neighbor_storage": storage, "boundary_storage": "shared", "codegen": {"row_culling": cull}}
+        backend = {"neighbor_storage": storage, "boundary_storage": "shared", "cells_per_support": per_h,
+                   "codegen": {"row_culling": cull}}
         sim = Simulation(JobSpec(scene=DAM, backend=backend), device="cpu")
         recs = sim.advance(12)  # a splash: particles at every offset in their cells, walls near many
         lists = (sim.data.nbr.numpy().copy(), sim.data.nbr_count.numpy().copy()) if storage == "lists" else None

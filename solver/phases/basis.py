@@ -45,6 +45,7 @@ class Features:
     kernel_eval: str = "direct"
     bcells: bool = False  # boundary neighbours by walking the boundary cells (boundary_storage == "cells")
     bshared: bool = False  # boundary neighbours after the fluid ones in the fluid list (boundary_storage == "shared")
+    per_h: int = 1  # grid cells per support radius (cells_per_support)
 
     @staticmethod
     def of(backend) -> "Features":
@@ -53,7 +54,7 @@ class Features:
         # with stored lists only the DFSPH kernels never compute a cell key: one build serves every curve
         curve, table = (backend.curve, backend.curve_table) if bcells else ("xyz", False)
         return Features(curve, table, backend.curve == "random" or backend.sort_every > 1, cells, backend.layout,
-                        backend.kernel_eval, bcells, not bcells and backend.boundary_storage == "shared")
+                        backend.kernel_eval, bcells, not bcells and backend.boundary_storage == "shared", backend.cells_per_support)
 
 
 @dataclass(frozen=True)
@@ -119,7 +120,7 @@ class Basis:
         self.xvec, self.vvec, L = make_layout_funcs(dtype, f.layout)
         for name, fn in L.items():  # pos, mass_of, with_pos, vel, with_vel, density_of, with_density, load
             setattr(self, name, fn)
-        N = make_nb_funcs(dtype, f.curve, f.table, f.perm, f.cells, row_ranges, f.bcells, f.bshared, flat_lists, row_culling)
+        N = make_nb_funcs(dtype, f.curve, f.table, f.perm, f.cells, row_ranges, f.bcells, f.bshared, flat_lists, row_culling, f.per_h)
         for name, fn in N.items():  # S, NR, NRB, query_cell, lost, fluid_range/index/ok, boundary_range/index/ok
             setattr(self, name, fn)
 

@@ -47,7 +47,7 @@ def wall_gamma(ratio: float = 2.0, layers: int = 1) -> float:
         for k in range(layers):
             at = np.array([0.0, -k * d, 0.0])
             volume = 1.0 / reference_w(np.linalg.norm(wall - at, axis=1), h).sum()
-            rho_wall += volume * reference_w(np.linalg.norm(plane - at - np.array([0.0, d, 0.0]), axis=1), h).sum()
+            rho_wall += volume * reference_w(np.linalg.norm(plane - np.array([0.0, (k + 1) * d, 0.0]), axis=1), h).sum()
     return float((1.0 - rho_fluid) / rho_wall)
 
 

@@ -78,3 +78,26 @@ def test_a_column_at_rest_stays_at_rest_with_a_support_of_two_and_a_half_spacing
     away = (np.linalg.norm(x[:, None] - walls[None], axis=2).min(1) >= h) & (depth > 0.05)  # no boundary neighbour
     slope, _ = np.polyfit(depth[away], p[away], 1)
     assert abs(slope / (1000.0 * 9.81) - 1.0) < 0.03, slope
+
+
+@pytest.mark.parametrize("ratio", [2.0, 2.5, 3.0])
+def test_a_flat_wall_of_akinci_layers_holds_the_fluid_lattice_at_rest_density(ratio):
+    """γ (`wall_gamma`) for the layers the support needs: with V_b = γ / Σ_k W_bk over the wall's own particles, the fluid's
+    first layers in front of a flat wall sum to ρ0 (one layer at 2.5 would leave the second 8·10⁻⁵ over, at 3 2.4·10⁻³)."""
+    from solver.boundary import wall_gamma
+    from solver.support import boundary_layers, lattice_mass_factor
+
+    n = 8
+    r = np.arange(-n, n + 1, dtype=np.float64)
+    X, Z = np.meshgrid(r, r, indexing="ij")
+    plane = np.stack([X.ravel(), np.zeros(X.size), Z.ravel()], 1)
+    layers = boundary_layers(ratio)
+    wall = np.concatenate([plane - [0.0, 0.5 + k, 0.0] for k in range(layers)])  # d = 1, the surface at y = 0
+    fluid = np.concatenate([plane + [0.0, 0.5 + j, 0.0] for j in range(6)])
+    near = lambda p, q: reference_w(np.linalg.norm(p[:, None] - q[None], axis=2), ratio)  # noqa: E731
+    centre = np.abs(wall[:, 0]) + np.abs(wall[:, 2]) < 1e-9
+    vol = wall_gamma(ratio, layers) / near(wall[centre], wall).sum(1)  # each layer's V_b at the patch's centre
+    vol = np.repeat(vol, len(plane))
+    probe = np.array([[0.0, 0.5 + j, 0.0] for j in range(3)])
+    rho = lattice_mass_factor(ratio) * near(probe, fluid).sum(1) + (near(probe, wall) * vol).sum(1)
+    assert np.abs(rho - 1.0).max() < 1e-4, rho

@@ -23,31 +23,32 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from .kernels import reference_w
+from .kernels import CUBIC, WENDLAND, reference_w
 
 
 @functools.cache
-def wall_gamma(ratio: float = 2.0, layers: int = 1) -> float:
+def wall_gamma(ratio: float = 2.0, layers: int = 1, kernel: str = CUBIC) -> float:
     """γ at support radius h = ratio·d for a wall of `layers` layers a spacing apart (the lattice in units of d; each
     layer's V_b from the kernel sum over all of them, as `boundary_volumes` takes it; `solver.support`)."""
     d, h = 1.0, float(ratio)
     r = np.arange(-max(3, math.ceil(h)), max(3, math.ceil(h)) + 1)
     X, Y, Z = np.meshgrid(r, r, r, indexing="ij")
     lattice = np.stack([X, Y, Z], -1).reshape(-1, 3).astype(np.float64)
-    mass = 1.0 / reference_w(np.linalg.norm(lattice, axis=1), h).sum()  # unit density lattice
+    w = functools.partial(reference_w, h=h, kernel=kernel)
+    mass = 1.0 / w(np.linalg.norm(lattice, axis=1)).sum()  # unit density lattice
     half = lattice[lattice[:, 1] >= 0]
-    rho_fluid = mass * reference_w(np.linalg.norm(half, axis=1), h).sum()
+    rho_fluid = mass * w(np.linalg.norm(half, axis=1)).sum()
     plane = lattice[lattice[:, 1] == 0]
     if layers == 1:
-        volume = 1.0 / reference_w(np.linalg.norm(plane, axis=1), h).sum()
-        rho_wall = volume * reference_w(np.linalg.norm(plane - np.array([0.0, d, 0.0]), axis=1), h).sum()
+        volume = 1.0 / w(np.linalg.norm(plane, axis=1)).sum()
+        rho_wall = volume * w(np.linalg.norm(plane - np.array([0.0, d, 0.0]), axis=1)).sum()
     else:  # layer k at y = −k (the fluid's first layer at y = 1)
         wall = np.concatenate([plane - np.array([0.0, k * d, 0.0]) for k in range(layers)])
         rho_wall = 0.0
         for k in range(layers):
             at = np.array([0.0, -k * d, 0.0])
-            volume = 1.0 / reference_w(np.linalg.norm(wall - at, axis=1), h).sum()
-            rho_wall += volume * reference_w(np.linalg.norm(plane - np.array([0.0, (k + 1) * d, 0.0]), axis=1), h).sum()
+            volume = 1.0 / w(np.linalg.norm(wall - at, axis=1)).sum()
+            rho_wall += volume * w(np.linalg.norm(plane - np.array([0.0, (k + 1) * d, 0.0]), axis=1)).sum()
     return float((1.0 - rho_fluid) / rho_wall)
 
 
@@ -124,6 +125,7 @@ def _kernel_sum(
     x: wp.array(dtype=wp.vec3d),
     grid: wp.uint64,
     h: float,
+    wendland: int,
     # Out:
     out: wp.array(dtype=wp.float64),
 ):
@@ -133,9 +135,14 @@ def _kernel_sum(
     s = wp.float64(0.0)
     hd = wp.float64(h)
     sig = wp.float64(8.0) / (wp.float64(3.141592653589793) * hd * hd * hd)
+    sig_w = wp.float64(21.0) / (wp.float64(2.0 * 3.141592653589793) * hd * hd * hd)
     for j in wp.hash_grid_query(grid, pf, h):
         q = wp.length(p - x[j]) / hd
-        if q <= wp.float64(0.5):
+        if wendland != 0:
+            if q <= wp.float64(1.0):
+                f = wp.float64(1.0) - q
+                s += sig_w * f * f * f * f * (wp.float64(1.0) + wp.float64(4.0) * q)
+        elif q <= wp.float64(0.5):
             s += sig * (wp.float64(6.0) * q * q * q - wp.float64(6.0) * q * q + wp.float64(1.0))
         elif q <= wp.float64(1.0):
             f = wp.float64(1.0) - q
@@ -143,7 +150,7 @@ def _kernel_sum(
     out[i] = s
 
 
-def kernel_sums(points: np.ndarray, h: float, device) -> np.ndarray:
+def kernel_sums(points: np.ndarray, h: float, device, kernel: str = CUBIC) -> np.ndarray:
     """Σ_k W(x_i − x_k) over the same point set (self included), in float64."""
     n = len(points)
     x = wp.array(points, dtype=wp.vec3d, device=device)
@@ -152,12 +159,12 @@ def kernel_sums(points: np.ndarray, h: float, device) -> np.ndarray:
     grid = wp.HashGrid(int(dims[0]), int(dims[1]), int(dims[2]), device=device)
     grid.build(xf, h)
     out = wp.zeros(n, dtype=wp.float64, device=device)
-    wp.launch(_kernel_sum, n, inputs=[x, grid.id, float(h) * (1.0 + 1e-6), out], device=device)
+    wp.launch(_kernel_sum, n, inputs=[x, grid.id, float(h) * (1.0 + 1e-6), int(kernel == WENDLAND), out], device=device)
     return out.numpy()
 
 
-def boundary_volumes(solids: list[Solid], h: float, device, ratio: float = 2.0) -> np.ndarray:
+def boundary_volumes(solids: list[Solid], h: float, device, ratio: float = 2.0, kernel: str = CUBIC) -> np.ndarray:
     """Per-point V_b, concatenated in the order of `solids`: the solid's own volumes where known,
-    else the γ-corrected Akinci volume (γ: `wall_gamma` of the run's h/d and the solid's layers)."""
-    return np.concatenate([s.volumes if s.volumes is not None else wall_gamma(ratio, s.layers) / kernel_sums(s.points, h, device)
-                           for s in solids])
+    else the γ-corrected Akinci volume (γ: `wall_gamma` of the run's h/d, kernel and the solid's layers)."""
+    return np.concatenate([s.volumes if s.volumes is not None
+                           else wall_gamma(ratio, s.layers, kernel) / kernel_sums(s.points, h, device, kernel) for s in solids])

@@ -144,6 +144,9 @@ class Physics(_Strict):
         2.0, ge=1.5, le=4.0, description="h/d: the kernel's support radius h in particle spacings d (2: SPlisHSPlasH's h = 4r); "
         "the particle mass, the boundary volumes, the grid's cell and the neighbour slots follow it (docs/algorithm.md, "
         "'Kernel support'); the solids' default shell offsets were fitted at 2")
+    kernel: Literal["cubic_spline", "wendland_c2"] = Field(
+        "cubic_spline", description="the smoothing kernel W: the cubic spline (SPlisHSPlasH's), or Wendland's C2 (free of the "
+        "pairing the cubic spline shows at wider supports; docs/algorithm.md, 'Kernel support')")
     phases: list[FluidPhase] = Field(
         default_factory=list, max_length=15, description="further fluids with rest densities of their own, beside the one "
         "above (phase 0: rest_density, viscosity, vorticity*), named by fluid blocks and emitters (their `phase`); none: "
@@ -161,6 +164,9 @@ class Physics(_Strict):
                 if bad:
                     raise ValueError(f"{field}: the MLS boundary pressure is built for boundary particles with w = 1 "
                                      "(boundary_pressure = mls); leave it at its default")
+        if self.kernel != "cubic_spline" and self.boundary_model == "volume_maps":
+            raise ValueError("kernel: volume maps integrate the cubic spline; with boundary_model = volume_maps leave kernel at "
+                             "cubic_spline")
         if self.support_ratio != 2.0:
             for field, bad, why in (("boundary_model", self.boundary_model == "volume_maps", "volume maps (their grid and γ)"),
                                     ("drag", self.drag.enabled, "the air drag's neighbour counts")):
@@ -494,6 +500,13 @@ class JobSpec(_Strict):
     def _length(self) -> JobSpec:
         if self.steps is None and self.time is None:
             self.steps = 100
+        return self
+
+    @model_validator(mode="after")
+    def _kernel_evaluated(self) -> JobSpec:
+        if self.physics.kernel != "cubic_spline" and self.backend.kernel_eval != "direct":
+            raise ValueError("backend.kernel_eval: the tables hold the cubic spline; with physics.kernel = "
+                             f"{self.physics.kernel} use kernel_eval = direct")
         return self
 
     @model_validator(mode="after")

@@ -12,22 +12,29 @@ import math
 import numpy as np
 import warp as wp
 
-
-def sigma(h: float) -> float:
-    return 8.0 / (math.pi * h**3)
+CUBIC, WENDLAND = "cubic_spline", "wendland_c2"  # `physics.kernel`
 
 
-def reference_w(r: np.ndarray, h: float) -> np.ndarray:
+def sigma(h: float, kernel: str = CUBIC) -> float:
+    return 8.0 / (math.pi * h**3) if kernel == CUBIC else 21.0 / (2.0 * math.pi * h**3)
+
+
+def reference_w(r: np.ndarray, h: float, kernel: str = CUBIC) -> np.ndarray:
     q = np.asarray(r, dtype=np.float64) / h
+    if kernel == WENDLAND:  # Wendland's C2 in 3D: σ (1 − q)⁴ (1 + 4q), σ = 21/(2π h³)
+        f = np.clip(1.0 - q, 0.0, None)
+        return sigma(h, kernel) * f**4 * (1.0 + 4.0 * q)
     out = np.where(q <= 0.5, 6.0 * q**3 - 6.0 * q**2 + 1.0, 2.0 * np.clip(1.0 - q, 0.0, None) ** 3)
     return sigma(h) * np.where(q <= 1.0, out, 0.0)
 
 
-def reference_grad_w(x: np.ndarray, h: float) -> np.ndarray:
+def reference_grad_w(x: np.ndarray, h: float, kernel: str = CUBIC) -> np.ndarray:
     """∇W at offsets x (…, 3)."""
     x = np.asarray(x, dtype=np.float64)
     r = np.linalg.norm(x, axis=-1)
     q = r / h
+    if kernel == WENDLAND:  # ∇W = x σ/h² · (−20 (1 − q)³)
+        return (sigma(h, kernel) / h**2 * -20.0 * np.clip(1.0 - q, 0.0, None) ** 3)[..., None] * x
     dw_dq = np.where(q <= 0.5, 18.0 * q**2 - 12.0 * q, -6.0 * np.clip(1.0 - q, 0.0, None) ** 2)
     dw_dq = np.where((q <= 1.0) & (r > 1e-12), dw_dq, 0.0)
     safe_r = np.where(r > 1e-12, r, 1.0)
@@ -49,8 +56,10 @@ def reciprocal_sqrt(dtype):
     return inv_sqrt
 
 
-def make_kernel_funcs(dtype):
-    """Warp functions `W(r, h)` and `grad_W(x, r, h)` for one scalar type (float32 or float64)."""
+def make_kernel_funcs(dtype, kernel: str = CUBIC):
+    """Warp functions `W(r, h)` and `grad_W(x, r, h)` for one scalar type (float32 or float64) and `physics.kernel`."""
+    if kernel == WENDLAND:
+        return _wendland_funcs(dtype)
     if dtype in _CACHE:
         return _CACHE[dtype]
     vec3 = wp.types.vector(3, dtype)
@@ -87,6 +96,32 @@ def make_kernel_funcs(dtype):
 
     _CACHE[dtype] = (kernel_w, kernel_grad_w)
     return _CACHE[dtype]
+
+
+def _wendland_funcs(dtype):
+    """Wendland's C2 kernel (Wendland 1995; Dehnen & Aly 2012 for SPH: free of the pairing instability at any number
+    of neighbours): W = σ (1 − q)⁴ (1 + 4q), ∇W = x σ/h² · (−20 (1 − q)³), σ = 21/(2π h³), zero beyond q = 1."""
+    key = (dtype, WENDLAND)
+    if key in _CACHE:
+        return _CACHE[key]
+    vec3 = wp.types.vector(3, dtype)
+    c21 = dtype(21.0 / (2.0 * math.pi))
+
+    @wp.func
+    def kernel_w(r: dtype, h: dtype):
+        q = r / h
+        f = wp.max(dtype(1.0) - q, dtype(0.0))
+        return c21 / (h * h * h) * f * f * f * f * (dtype(1.0) + dtype(4.0) * q)
+
+    @wp.func
+    def kernel_grad_w(x: vec3, r: dtype, h: dtype):
+        inv_h = dtype(1.0) / h
+        q = wp.sqrt(wp.dot(x, x)) * inv_h
+        f = wp.max(dtype(1.0) - q, dtype(0.0))
+        return x * (c21 * inv_h * inv_h * inv_h * inv_h * inv_h * dtype(-20.0) * f * f * f)
+
+    _CACHE[key] = (kernel_w, kernel_grad_w)
+    return _CACHE[key]
 
 
 # ---------------------------------------------------------------- lookup tables (Numerics.kernel_eval)
@@ -166,17 +201,19 @@ def _const_table_funcs(dtype):
 _EVAL_CACHE: dict = {}
 
 
-def make_kernel_eval(dtype, mode: str = "direct"):
+def make_kernel_eval(dtype, mode: str = "direct", kernel: str = CUBIC):
     """`W(r, h, tab)` and `grad_W(x, r, h, tab)` for a Numerics.kernel_eval mode.
 
     ``tab`` is the global-memory table (`reference_tables` in the precision, a length-1 dummy unless
     mode is ``table``). ``table``/``table_const`` interpolate linearly between the 1000 samples.
     """
-    key = (dtype, mode)
+    key = (dtype, mode, kernel)
     if key in _EVAL_CACHE:
         return _EVAL_CACHE[key]
+    if kernel != CUBIC and mode != "direct":
+        raise ValueError(f"kernel_eval {mode!r} tabulates the cubic spline only")
     if mode == "direct":
-        W0, G0 = make_kernel_funcs(dtype)
+        W0, G0 = make_kernel_funcs(dtype, kernel)
         vec3 = wp.types.vector(3, dtype)
 
         @wp.func

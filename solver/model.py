@@ -67,7 +67,8 @@ class Model:
         self.rho0 = physics.rest_density  # [kg/m³]
         # the regular lattice sums to 1/d³ (within 3e-5 for h = 2d), so m = ρ0 d³ starts it at rest; at a support ratio
         # whose lattice sum is further off, m = ρ0 / Σ_k W (solver/support.py)
-        self.mass = self.rho0 * d**3 * lattice_mass_factor(self.support_ratio)  # [kg]
+        self.kernel = physics.kernel  # the kernel's shape (solver/kernels.py)
+        self.mass = self.rho0 * d**3 * lattice_mass_factor(self.support_ratio, self.kernel)  # [kg]
         self.gravity = tuple(physics.gravity)  # [m/s²]
         self.viscosity = physics.viscosity  # XSPH coefficient (dimensionless)
         self.implicit_viscosity = physics.implicit_viscosity  # Weiler et al. 2018's settings (ν = ν_b = 0: none built)
@@ -91,7 +92,7 @@ class Model:
         self.eject_speed = f.max_speed if f.max_ejected > 0 else 1e30  # [m/s]
         self.grid = Grid.around(setup.box_lo, setup.box_hi, self.h, backend.curve, table=backend.curve_table,
                                 per_h=backend.cells_per_support)
-        self.features = Features.of(backend)
+        self.features = replace(Features.of(backend), kernel=physics.kernel)
         self.key_table = wp.array(self.grid.key_table(), dtype=wp.int32, device=device)
         ktab = reference_tables() if backend.kernel_eval == "table" else np.zeros(1)
         self.ktab = wp.array(ktab, dtype=self.dtype, device=device)
@@ -146,7 +147,7 @@ class Model:
         self.has_boundary = sum(len(p) for p in pts) > 0  # an open domain's container has none
         if self.has_boundary:
             bpts = np.concatenate(pts)
-            bpsi = self.rho0 * boundary_volumes(kept, self.h, dev, self.support_ratio)
+            bpsi = self.rho0 * boundary_volumes(kept, self.h, dev, self.support_ratio, self.kernel)
             bsid = np.concatenate(sid)
             # body order, kept for placing the moving solids' particles each step (the sort below is then only the first)
             self.body_order = {"ref": np.concatenate(refs), "body": np.concatenate(body), "psi": bpsi, "sid": bsid} if moving else None

@@ -14,12 +14,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .boundary import box_cell_volume, kernel_sums, sample_box_container, wall_gamma
+from .boundary import box_cell_volume, kernel_sums, sample_box_container
 from .geometry import Box, Cylinder, GeometryError, Shape, Sphere
 from .geometry.shapes import lattice_axes
 from .lattice import LatticeBlock
 from .scene_file import SceneDescription
-from .support import boundary_layers, lattice_mass_factor
+from .support import Support
 
 
 @dataclass
@@ -34,7 +34,7 @@ class BuiltSolid:
     motion: object | None = None  # its prescribed path, if any (body_spec.Motion)
     body: object | None = None  # its rigid body's settings, if the fluid moves it (body_spec.BodySpec)
     depth: float | None = None  # how far its (first layer of) particles stand behind its surface [m]
-    layers: int = 1  # layers of particles a spacing apart (`support.boundary_layers`; a mesh solid keeps one)
+    layers: int = 1  # layers of particles a spacing apart (`support.Support.layers`; a mesh solid keeps one)
 
     @property
     def center(self) -> tuple[float, float, float]:
@@ -59,23 +59,23 @@ class BuiltScene:
 
 
 def build_container(shape: Shape, spacing: float, device: str, walls: bool = True, measured: bool = False,
-                    support_ratio: float = 2.0) -> BuiltSolid:
+                    support: Support = Support()) -> BuiltSolid:
     if not walls:  # an open domain: its bounds only, no particle and nothing kept in (containment skips it)
         return BuiltSolid("container", "open", shape, np.zeros((0, 3)), False, np.zeros(0), shape.volume())
     if isinstance(shape, Box):
         # the walls continue the fluid's lattice half a spacing outside the box, in as many layers as the support reaches;
         # each particle one lattice cell, as the fluid's mass holds it (m/ρ0: the cell times the lattice's mass factor,
         # 1 at h = 2d; solver/support.py)
-        grown = [(shape.lo - k * spacing, shape.hi + k * spacing) for k in range(boundary_layers(support_ratio))]
+        grown = [(shape.lo - k * spacing, shape.hi + k * spacing) for k in range(support.layers())]
         layers = [sample_box_container(lo, hi, spacing) for lo, hi in grown]
-        vols = [np.full(len(p), box_cell_volume(lo, hi, spacing) * lattice_mass_factor(support_ratio)) for p, (lo, hi) in zip(layers, grown)]
+        vols = [np.full(len(p), box_cell_volume(lo, hi, spacing) * support.mass_factor()) for p, (lo, hi) in zip(layers, grown)]
         return BuiltSolid("container", "box", shape, np.concatenate(layers), measured, np.concatenate(vols), shape.volume(),
                           layers=len(layers))
     pts = shape.sample_surface(spacing, 0.5 * spacing, device)
     return BuiltSolid("container", "mesh", shape, pts, measured, None, shape.volume())
 
 
-def build_solid(spec, spacing: float, device: str, field: str = "solid", support_ratio: float = 2.0) -> BuiltSolid:
+def build_solid(spec, spacing: float, device: str, field: str = "solid", support: Support = Support()) -> BuiltSolid:
     """`field` names the solid's shape in the job (`scene.solids.0.shape`) for the message a refusal gives."""
     shape = spec.shape.shape()
     depth = 0.5 - spec.offset()  # [spacings] behind the surface
@@ -88,7 +88,7 @@ def build_solid(spec, spacing: float, device: str, field: str = "solid", support
             f"{field}: solid '{spec.name}' gets no boundary particles: they sit {depth:.3g} d = {depth * spacing:.3g} m "
             f"inside its surface, and it is nowhere thicker than twice that ({2 * depth * spacing:.3g} m); make it "
             f"thicker, use a smaller spacing, or a larger shell_offset (up to 0.5: the particles nearer the surface)")
-    inner = inner_layers(shape, spacing, depth, boundary_layers(support_ratio), device)
+    inner = inner_layers(shape, spacing, depth, support.layers(), device)
     return BuiltSolid(spec.name, spec.shape.type, shape, np.concatenate([pts, *inner]), spec.measure, None, shape.volume(),
                       spec.motion, spec.body, depth * spacing, 1 + len(inner))
 
@@ -136,7 +136,7 @@ def carve(fluid: np.ndarray, tank: Shape, solids: list[Shape], gap: float, devic
     return fluid if keep.all() else fluid[keep]
 
 
-def joint_volumes(still: list[BuiltSolid], spacing: float, device: str, support_ratio: float = 2.0) -> None:
+def joint_volumes(still: list[BuiltSolid], spacing: float, device: str, support: Support = Support()) -> None:
     """Akinci's volumes of still solids that may overlap, each particle's kernel sum taken over all of their particles
     together (as SPlisHSPlasH's Akinci boundary sums over every body): where two boundaries overlap or touch, the
     particles of both share the boundary's volume instead of each solid counting its own in full."""
@@ -144,7 +144,7 @@ def joint_volumes(still: list[BuiltSolid], spacing: float, device: str, support_
         return
     pts = np.concatenate([s.points for s in still])
     # one γ for all: the solids' layers are the same where the support is the same (a mesh's aside, which keeps one)
-    vols = wall_gamma(support_ratio, max(s.layers for s in still)) / kernel_sums(pts, support_ratio * spacing, device)
+    vols = support.gamma(max(s.layers for s in still)) / kernel_sums(pts, support.ratio * spacing, device, support.kernel)
     k = 0
     for s in still:
         s.volumes, k = vols[k:k + len(s.points)], k + len(s.points)
@@ -185,11 +185,11 @@ def box_block_lattice(desc, tank: Shape, gap: float, counts: dict) -> LatticeBlo
 
 
 def build_scene(desc, device: str = "cpu", lattice_on_device: bool = False, phases: list[str] = (),
-                support_ratio: float = 2.0) -> BuiltScene:
+                support: Support = Support()) -> BuiltScene:
     """The scene's particles. With `lattice_on_device` a scene whose fluid is a `box_block_lattice` keeps it as a
     `LatticeBlock` (its axes; the device fills the particles: `State.initial`), else every fluid point is on the host.
-    `phases`: the names of physics.phases (each particle's phase: `BuiltScene.phase`); `support_ratio`: physics.support_ratio,
-    which the boundary volumes depend on."""
+    `phases`: the names of physics.phases (each particle's phase: `BuiltScene.phase`); `support`: the kernel's support and
+    shape (physics.support_ratio, physics.kernel), which the boundary's layers and volumes depend on."""
     d = desc.spacing
     tank = desc.container.shape()
     lo, hi = tank.bounds()
@@ -197,7 +197,7 @@ def build_scene(desc, device: str = "cpu", lattice_on_device: bool = False, phas
     lattice = box_block_lattice(desc, tank, desc.clearance * d, counts) if lattice_on_device and not phases else None
     if lattice is not None:
         container = build_container(tank, d, device, walls=not desc.open_domain, measured=desc.measure_container,
-                                    support_ratio=support_ratio)
+                                    support=support)
         counts["warnings"] = scene_warnings(desc)
         return BuiltScene(lattice, container, [], tuple(float(v) for v in lo), tuple(float(v) for v in hi), counts)
     blocks = [f.shape.shape().fill(d, lo if f.origin is None else f.origin, device) for f in desc.fluids]
@@ -207,12 +207,12 @@ def build_scene(desc, device: str = "cpu", lattice_on_device: bool = False, phas
         # overlapping blocks share lattice points (the same integer indices give the same floats): fill once
         fluid = np.unique(fluid, axis=0)
     counts["merged"] = counts["lattice"] - len(fluid)
-    solids = [build_solid(s, d, device, f"scene.solids.{i}.shape", support_ratio) for i, s in enumerate(desc.solids)]
+    solids = [build_solid(s, d, device, f"scene.solids.{i}.shape", support) for i, s in enumerate(desc.solids)]
     if desc.overlapping_solids == "allow":
-        joint_volumes([s for s in solids if s.motion is None and s.body is None], d, device, support_ratio)
+        joint_volumes([s for s in solids if s.motion is None and s.body is None], d, device, support)
     fluid = carve(fluid, tank, [s.shape for s in solids], desc.clearance * d, device, counts)
     container = build_container(tank, d, device, walls=not desc.open_domain, measured=desc.measure_container,
-                                support_ratio=support_ratio)
+                                support=support)
     counts["warnings"] = scene_warnings(desc)
     return BuiltScene(fluid, container, solids, tuple(float(v) for v in lo), tuple(float(v) for v in hi), counts,
                       initial_velocity(desc, fluid, device), fluid_phases(desc, fluid, device, phases))

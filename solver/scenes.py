@@ -20,6 +20,7 @@ from .geometry import MeshShape, Sphere
 from .lattice import LatticeBlock
 from .scene_file import SceneDescription
 from .scene_setup import BuiltSolid, build_scene
+from .support import Support
 
 
 @dataclass
@@ -49,11 +50,12 @@ def _solid(b: BuiltSolid, desc_spacing: float) -> Solid:
                  depth=b.depth if b.depth is not None else 0.5 * desc_spacing, layers=b.layers)
 
 
-def build(scene, device: str = "cpu", phases: list[str] = (), support_ratio: float = 2.0) -> Setup:
-    """`phases`: the names of physics.phases, which the blocks name (none: one fluid); `support_ratio`: physics.support_ratio."""
+def build(scene, device: str = "cpu", phases: list[str] = (), support: Support = Support()) -> Setup:
+    """`phases`: the names of physics.phases, which the blocks name (none: one fluid); `support`: physics.support_ratio and
+    physics.kernel (`Support.of(physics)`)."""
     desc = description_of(scene)
     # a box block in a box tank: no per-particle array on the host (one fluid only)
-    b = build_scene(desc, device, lattice_on_device=True, phases=list(phases), support_ratio=support_ratio)
+    b = build_scene(desc, device, lattice_on_device=True, phases=list(phases), support=support)
     return Setup(b.fluid, [_solid(b.container, desc.spacing)] + [_solid(s, desc.spacing) for s in b.solids], b.box_lo, b.box_hi, desc.spacing,
                  settle_time=desc.settle_time, settle_damping=desc.settle_damping, track_front=desc.track_front,
                  info={"setup": b.counts}, velocity=b.velocity, phase=b.phase)

@@ -26,6 +26,7 @@ from .scene_setup import fills_on_device
 from .state import State
 from .stats import Counters, HostStats
 from .storage import storage_for
+from .support import Support
 
 __all__ = ["Simulation", "SolidInfo", "estimate_memory", "list_index_limit", "resolve_device", "bytes_per_particle", "particle_cap"]
 
@@ -256,7 +257,7 @@ class Simulation:
         too_big = memory_exceeded(est, self.device, free_memory(self.device), free_host_memory() if cuda else None)
         if too_big:
             raise DeviceMemoryError(too_big)
-        self.setup = scenes.build(self.spec.scene, self.device, [p.name for p in self.spec.physics.phases], self.spec.physics.support_ratio)
+        self.setup = scenes.build(self.spec.scene, self.device, [p.name for p in self.spec.physics.phases], Support.of(self.spec.physics))
         self._params = self.spec.params.model_copy()
         self._pending: dict = {}
         self.step_index = 0

@@ -18,8 +18,8 @@ def _densities(sim) -> tuple[np.ndarray, np.ndarray]:
     rho = np.empty(len(x))
     for k in range(0, len(x), 200):
         xi = x[k:k + 200, None]
-        rho[k:k + 200] = (m.mass * reference_w(np.linalg.norm(xi - x[None], axis=2), m.h).sum(1)
-                          + (psi * reference_w(np.linalg.norm(xi - xb[None], axis=2), m.h)).sum(1))
+        rho[k:k + 200] = (m.mass * reference_w(np.linalg.norm(xi - x[None], axis=2), m.h, m.kernel).sum(1)
+                          + (psi * reference_w(np.linalg.norm(xi - xb[None], axis=2), m.h, m.kernel)).sum(1))
     return x, rho
 
 
@@ -41,13 +41,19 @@ def test_a_wider_support_gets_more_slots_unless_the_job_sets_them_and_refuses_vo
         JobSpec(scene=tiny_hydrostatic(), physics={"support_ratio": 2.5, "boundary_model": "volume_maps"})
     with pytest.raises(ValidationError, match="support_ratio"):
         JobSpec(scene=tiny_hydrostatic(), physics={"support_ratio": 5.0})
+    with pytest.raises(ValidationError, match="kernel_eval"):
+        JobSpec(scene=tiny_hydrostatic(), physics={"kernel": "wendland_c2"}, backend={"kernel_eval": "table"})
 
 
-@pytest.mark.parametrize("ratio", [2.0, 2.5, 3.0])
-def test_the_lattice_in_its_tank_starts_at_rest_density_at_every_support(ratio):
+SUPPORTS = pytest.mark.parametrize("ratio, kernel", [(2.0, "cubic_spline"), (2.5, "cubic_spline"), (3.0, "cubic_spline"),
+                                                     (3.0, "wendland_c2")])
+
+
+@SUPPORTS
+def test_the_lattice_in_its_tank_starts_at_rest_density_at_every_support(ratio, kernel):
     """Every particle whose support the free surface does not reach sums to ρ0, those against the walls and in the corners
     included: the mass and the walls' cells follow the lattice's kernel sum (at 2.5 ρ0 d³ alone would read 0.9985 ρ0)."""
-    sim = Simulation(JobSpec(scene=tiny_hydrostatic(), physics={"support_ratio": ratio}), device="cpu")
+    sim = Simulation(JobSpec(scene=tiny_hydrostatic(), physics={"support_ratio": ratio, "kernel": kernel}), device="cpu")
     x, rho = _densities(sim)
     below = x[:, 1] < x[:, 1].max() - sim.model.h
     assert below.sum() > 300
@@ -80,8 +86,8 @@ def test_a_column_at_rest_stays_at_rest_with_a_support_of_two_and_a_half_spacing
     assert abs(slope / (1000.0 * 9.81) - 1.0) < 0.03, slope
 
 
-@pytest.mark.parametrize("ratio", [2.0, 2.5, 3.0])
-def test_a_flat_wall_of_akinci_layers_holds_the_fluid_lattice_at_rest_density(ratio):
+@SUPPORTS
+def test_a_flat_wall_of_akinci_layers_holds_the_fluid_lattice_at_rest_density(ratio, kernel):
     """γ (`wall_gamma`) for the layers the support needs: with V_b = γ / Σ_k W_bk over the wall's own particles, the fluid's
     first layers in front of a flat wall sum to ρ0 (one layer at 2.5 would leave the second 8·10⁻⁵ over, at 3 2.4·10⁻³)."""
     from solver.boundary import wall_gamma
@@ -94,10 +100,10 @@ def test_a_flat_wall_of_akinci_layers_holds_the_fluid_lattice_at_rest_density(ra
     layers = boundary_layers(ratio)
     wall = np.concatenate([plane - [0.0, 0.5 + k, 0.0] for k in range(layers)])  # d = 1, the surface at y = 0
     fluid = np.concatenate([plane + [0.0, 0.5 + j, 0.0] for j in range(6)])
-    near = lambda p, q: reference_w(np.linalg.norm(p[:, None] - q[None], axis=2), ratio)  # noqa: E731
+    near = lambda p, q: reference_w(np.linalg.norm(p[:, None] - q[None], axis=2), ratio, kernel)  # noqa: E731
     centre = np.abs(wall[:, 0]) + np.abs(wall[:, 2]) < 1e-9
-    vol = wall_gamma(ratio, layers) / near(wall[centre], wall).sum(1)  # each layer's V_b at the patch's centre
+    vol = wall_gamma(ratio, layers, kernel) / near(wall[centre], wall).sum(1)  # each layer's V_b at the patch's centre
     vol = np.repeat(vol, len(plane))
     probe = np.array([[0.0, 0.5 + j, 0.0] for j in range(3)])
-    rho = lattice_mass_factor(ratio) * near(probe, fluid).sum(1) + (near(probe, wall) * vol).sum(1)
+    rho = lattice_mass_factor(ratio, kernel) * near(probe, fluid).sum(1) + (near(probe, wall) * vol).sum(1)
     assert np.abs(rho - 1.0).max() < 1e-4, rho

@@ -47,6 +47,7 @@ class Features:
     bcells: bool = False  # boundary neighbours by walking the boundary cells (boundary_storage == "cells")
     bshared: bool = False  # boundary neighbours after the fluid ones in the fluid list (boundary_storage == "shared")
     per_h: int = 1  # grid cells per support radius (cells_per_support)
+    kernel: str = "cubic_spline"  # physics.kernel (Model sets it: a physics field the kernels compile in)
 
     @staticmethod
     def of(backend) -> "Features":
@@ -119,7 +120,7 @@ class Basis:
         self.list_unroll = 1 if f.cells else list_unroll  # (the cell walk's candidates are tested before the term)
         self.vec3 = wp.types.vector(3, dtype)
         self.zero = dtype(0.0)
-        self.W, self.gradW = make_kernel_eval(dtype, f.kernel_eval)
+        self.W, self.gradW = make_kernel_eval(dtype, f.kernel_eval, f.kernel)
         self.xvec, self.vvec, L = make_layout_funcs(dtype, f.layout)
         for name, fn in L.items():  # pos, mass_of, with_pos, vel, with_vel, density_of, with_density, load
             setattr(self, name, fn)

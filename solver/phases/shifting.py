@@ -152,7 +152,7 @@ class ParticleShift:
     def __init__(self, model, spec: KernelSpec, settings, bx, bpsi, launch):
         self.model, self.settings, self.bx, self.bpsi, self.launch = model, settings, bx, bpsi, launch
         self.kernel = shift_kernel(spec)
-        self.inv_wd = 1.0 / float(reference_w(model.spacing, model.h))
+        self.inv_wd = 1.0 / float(reference_w(model.spacing, model.h, model.kernel))
 
     @staticmethod
     def of(model, spec: KernelSpec, bx, bpsi, launch) -> "ParticleShift | None":

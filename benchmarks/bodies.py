@@ -35,11 +35,33 @@ def _failed(e: SimulationFailed) -> list[Metric]:
 
 def floating_draft(spec: dict, s: dict, ctx: Context) -> list[Metric]:
     """A box floating level: its draft (the depth of its bottom below the free surface) over its height after its
-    heave decays, mean over the last `window` seconds, against ρ_b/ρ0. The free surface three ways: where the fluid's
-    pressure extrapolates to zero (y + p/(ρ0 g) over the particles 3 d or more from the box, the walls and the
-    surface, at the run's end: the surface the pressure on the box is hydrostatic from), from the fluid's volume
-    (N d³ spread over the tank's floor, less the box's submerged part), and from the top layer of particles."""
+    heave decays, mean over the last `window` seconds, against ρ_b/ρ0 (draft_figures)."""
     name = s["body"]
+    try:
+        sim, recs = _run(spec, ctx, s["t_end"])
+    except SimulationFailed as e:
+        return _failed(e)
+    window = [r for r in recs if r.time > s["t_end"] - s["window"]]
+    y = np.array([r.bodies[name]["x"][1] for r in window])
+    fluid = np.array([r.fluid for r in window])
+    snapshot = sim.snapshot()
+    out = draft_figures(spec, name, y, fluid, snapshot["x"], snapshot["p"], sim.rho0)
+    solid = _solid(spec, name)
+    H = solid["shape"]["hi"][1] - solid["shape"]["lo"][1]
+    area_box = (solid["shape"]["hi"][0] - solid["shape"]["lo"][0]) * (solid["shape"]["hi"][2] - solid["shape"]["lo"][2])
+    fy = np.array([r.forces[name][1] for r in window])
+    weight = solid["body"]["density"] * H * area_box * G
+    return out + [("fy_mean_over_weight", float(fy.mean() / weight), "", ""), ("failed", 0, "", "lower")]
+
+
+def draft_figures(spec: dict, name: str, y: np.ndarray, fluid: np.ndarray, snap: np.ndarray, pressure: np.ndarray,
+                  rho0: float) -> list[Metric]:
+    """The floating box `name`'s draft over its height from its centre heights `y` over the window, the fluid particle
+    counts there and the fluid's final positions and pressures (benchmarks/peer_bodies.py reads SPlisHSPlasH's the
+    same way). The free surface three ways: where the fluid's pressure extrapolates to zero (y + p/(ρ0 g) over the
+    particles 3 d or more from the box, the walls and the surface, at the run's end: the surface the pressure on the
+    box is hydrostatic from), from the fluid's volume (N d³ spread over the tank's floor, less the box's submerged
+    part), and from the top layer of particles."""
     solid = _solid(spec, name)
     lo, hi = np.asarray(solid["shape"]["lo"]), np.asarray(solid["shape"]["hi"])
     H = hi[1] - lo[1]
@@ -47,24 +69,15 @@ def floating_draft(spec: dict, s: dict, ctx: Context) -> list[Metric]:
     tank_lo, tank_hi = np.asarray(spec["scene"]["container"]["lo"]), np.asarray(spec["scene"]["container"]["hi"])
     area = (tank_hi[0] - tank_lo[0]) * (tank_hi[2] - tank_lo[2])
     d = spec["scene"]["spacing"]
-    try:
-        sim, recs = _run(spec, ctx, s["t_end"])
-    except SimulationFailed as e:
-        return _failed(e)
-    rho0 = sim.rho0
-    window = [r for r in recs if r.time > s["t_end"] - s["window"]]
-    y = np.array([r.bodies[name]["x"][1] for r in window])
     bottom = y - 0.5 * H
-    volume = np.array([r.fluid for r in window]) * d**3
+    volume = fluid * d**3
     draft_volume = (volume - (bottom - tank_lo[1]) * area) / (area - area_box)
-    snapshot = sim.snapshot()
-    snap = snapshot["x"]
     centre = y[-1]
     level = np.max(snap[:, 1])
     inner = ((np.abs(snap[:, 0] - 0.5 * (lo[0] + hi[0])) > 0.5 * (hi[0] - lo[0]) + 3 * d)
              & np.all(snap[:, [0, 2]] > tank_lo[[0, 2]] + 3 * d, axis=1) & np.all(snap[:, [0, 2]] < tank_hi[[0, 2]] - 3 * d, axis=1)
              & (snap[:, 1] > tank_lo[1] + 3 * d) & (snap[:, 1] < level - 3 * d))
-    surface_p = float(np.mean(snap[inner, 1] + snapshot["p"][inner] / (rho0 * G))) if inner.any() else None
+    surface_p = float(np.mean(snap[inner, 1] + pressure[inner] / (rho0 * G))) if inner.any() else None
     far = (np.abs(snap[:, 0] - 0.5 * (lo[0] + hi[0])) > 0.5 * (hi[0] - lo[0]) + 3 * d)
     cols = np.round((snap[far][:, [0, 2]] - tank_lo[[0, 2]]) / d).astype(int)
     tops = {}
@@ -72,11 +85,8 @@ def floating_draft(spec: dict, s: dict, ctx: Context) -> list[Metric]:
         tops[(i, k)] = max(tops.get((i, k), -1e9), h)
     draft_layer = float(np.mean(list(tops.values()))) + 0.5 * d - (centre - 0.5 * H) if tops else None
     expected = solid["body"]["density"] / rho0
-    fy = np.array([r.forces[name][1] for r in window])
-    weight = solid["body"]["density"] * H * area_box * G
     out = [("draft_over_height_expected", expected, "", ""), ("draft_over_height_from_volume", float(draft_volume.mean() / H), "", ""),
-           ("heave_std_over_height", float(y.std() / H), "", "lower"), ("fy_mean_over_weight", float(fy.mean() / weight), "", ""),
-           ("failed", 0, "", "lower")]
+           ("heave_std_over_height", float(y.std() / H), "", "lower")]
     if surface_p is not None:  # fluid 3 d or more from the box, the walls and the surface
         ratio = (surface_p - (centre - 0.5 * H)) / H
         out += [("draft_over_height", ratio, "", ""), ("draft_error", ratio / expected - 1.0, "", "lower")]
@@ -99,13 +109,18 @@ def released_sphere(spec: dict, s: dict, ctx: Context) -> list[Metric]:
         sim, recs = _run(spec, ctx, settle + s["span"] + 1e-9)
     except SimulationFailed as e:
         return _failed(e)
-    rho_s, rho0 = solid["body"]["density"], sim.rho0
     after = [r for r in recs if r.time > settle + 1e-9]
     t = np.array([r.time - r.dt for r in after])  # the pose is the step's start
     v = np.array([r.bodies[name]["v"][1] for r in after])
+    return release_figures(t, v, after[0].dt, solid["body"]["density"], sim.rho0, s.get("early", 0.02)) + [("failed", 0, "", "lower")]
+
+
+def release_figures(t: np.ndarray, v: np.ndarray, dt: float, rho_s: float, rho0: float, early_span: float) -> list[Metric]:
+    """The released sphere's figures from its vertical velocities `v` at the steps' start times `t` (the first at the
+    release, at rest), over the span they cover: released_sphere's (benchmarks/peer_bodies.py reads SPlisHSPlasH's the
+    same way)."""
     slope = float(np.polyfit(t, v, 1)[0])
-    dt = after[0].dt
-    early = (t > t[0] + 0.5 * dt) & (t < t[0] + s.get("early", 0.02) - 1e-9)
+    early = (t > t[0] + 0.5 * dt) & (t < t[0] + early_span - 1e-9)
     slope_early = float(np.polyfit(t[early], v[early], 1)[0])
     expected = (rho_s - rho0) * (-G) / (rho_s + 0.5 * rho0)
 
@@ -118,7 +133,7 @@ def released_sphere(spec: dict, s: dict, ctx: Context) -> list[Metric]:
             ("acceleration_error", slope / expected - 1.0, "", "lower"), ("added_mass_coefficient_implied", implied(slope), "", ""),
             ("acceleration_early", slope_early, "m/s²", ""), ("acceleration_early_error", slope_early / expected - 1.0, "", "lower"),
             ("added_mass_coefficient_early", c_early, "", ""), ("resistance_over_net_force", resistance, "", "lower"),
-            ("speed_at_span_end", float(abs(v[-1])), "m/s", ""), ("failed", 0, "", "lower")]
+            ("speed_at_span_end", float(abs(v[-1])), "m/s", "")]
 
 
 def towed_drag(spec: dict, s: dict, ctx: Context) -> list[Metric]:

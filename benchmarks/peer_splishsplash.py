@@ -51,10 +51,14 @@ def marks(steps: int, every: int) -> range:
     return range(every, steps + 1, every)
 
 
-def run_splishsplash(python: str, scene: Path | dict, steps: int, every: int, obstacle: int = -1) -> tuple[dict, dict]:
+def run_splishsplash(python: str, scene: Path | dict, steps: int, every: int, obstacle: int = -1, body: int = -1,
+                     hold: float = 0.0, threads: int = 2) -> tuple[dict, dict]:
     """SPlisHSPlasH's run of `scene` (a file, or a scene's JSON) for `steps` steps through the worker: its positions at
     every `every`-th step, by step, and each step's iterations (`density`, `divergence`) and active particles (`active`);
-    `obstacle`: the body whose force the worker rebuilds (-1: none)."""
+    `obstacle`: the body whose force the worker rebuilds (-1: none); `body`: a dynamic body whose pose is recorded each
+    step (`body_x`, `body_v`, `body_q`, `body_w`, its `body_mass`), held at rest until `hold` [s]; with it the final
+    positions, pressures and densities (`x_final`, `p_final`, `rho_final`), the times and the wall time; `threads`: its
+    OpenMP threads."""
     with tempfile.TemporaryDirectory() as tmp:
         if isinstance(scene, dict):
             path = Path(tmp) / "scene.json"
@@ -62,11 +66,16 @@ def run_splishsplash(python: str, scene: Path | dict, steps: int, every: int, ob
             scene = path
         out = os.path.join(tmp, "pss.npz")
         subprocess.run([python, str(WORKER), str(scene), out, "--obstacle", str(obstacle), "--steps", str(steps),
-                        "--snapshot-steps", ",".join(str(k) for k in marks(steps, every)), "--output-dir", os.path.join(tmp, "o")],
-                       check=True, env=worker_env(), capture_output=True, timeout=3000)
+                        "--snapshot-steps", ",".join(str(k) for k in marks(steps, every)), "--output-dir", os.path.join(tmp, "o"),
+                        "--body", str(body), "--hold", repr(hold)],
+                       check=True, env=worker_env(threads), capture_output=True, timeout=3000)
         z = np.load(out)
         snaps = {k: z[f"x_{k}"].astype(np.float64) for k in marks(steps, every) if f"x_{k}" in z}
-        return snaps, {"density": list(z["it_density"]), "divergence": list(z["it_divergence"]), "active": list(z["active"])}
+        its = {"density": list(z["it_density"]), "divergence": list(z["it_divergence"]), "active": list(z["active"])}
+        if body >= 0:
+            its.update({k: z[k] for k in ("body_x", "body_v", "body_q", "body_w", "body_mass", "x_final", "p_final", "rho_final",
+                                          "time", "wall_s", "dt")})
+        return snaps, its
 
 
 def run_lab(sim, steps: int, every: int, per_step: Callable | None = None) -> tuple[dict, dict]:

@@ -20,6 +20,12 @@ back. The kernel is the cubic spline with support 4r. The sum is the total of on
 solve together; the two parts are also written apart. `--momentum` also rebuilds the force on every boundary body
 and the fluid's momentum each step: Σ bodies F = m g N − ΔP/Δt (up to the viscosity's small boundary term) checks
 the reconstruction.
+
+`--body K` records the pose of dynamic body K (its centre of mass, velocity, rotation quaternion, as its bindings give it, and angular
+velocity) after every step; `--hold T` keeps it at its initial pose and at rest through the time T (a settling phase:
+after each step up to T its pose and velocity are put back and its boundary particles placed again), its velocity
+before the put-back recorded (m (v − 0)/Δt − m g is the fluid's force on it). The final pressure p = (p/ρ²) ρ² of the
+density solve and the densities are written with the final positions.
 """
 
 from __future__ import annotations
@@ -92,6 +98,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--snapshot-steps", default="", help="comma-separated steps after which the positions are saved")
     ap.add_argument("--momentum", action="store_true", help="also rebuild every body's force and the fluid's momentum")
     ap.add_argument("--output-dir", default=None)
+    ap.add_argument("--body", type=int, default=-1, help="index of a dynamic body among the RigidBodies whose pose is recorded")
+    ap.add_argument("--hold", type=float, default=0.0, help="the body held at rest at its initial pose until this time [s]")
     a = ap.parse_args(argv)
 
     import pysplishsplash as sph
@@ -102,7 +110,8 @@ def main(argv: list[str] | None = None) -> int:
     base.initSimulation()
     snap_steps = {int(s) for s in a.snapshot_steps.split(",") if s.strip()}
     rec = {k: [] for k in ("time", "front", "front_p99", "f_density", "f_divergence", "it_density", "it_divergence",
-                           "it_viscosity", "active", "f_all", "momentum", "ms")}
+                           "it_viscosity", "active", "f_all", "momentum", "ms",
+                           "body_x", "body_v", "body_q", "body_w")}
     snaps: dict[str, np.ndarray] = {}
     ctx: dict = {}
 
@@ -142,6 +151,29 @@ def main(argv: list[str] | None = None) -> int:
         g = grad_cubic(x[sel] - xj, support)
         return (mass * (kappa[sel] * vol[sel])[:, None] * g).sum(0)
 
+    def record_body() -> None:
+        """The body's pose after the step; while held, put back to its initial pose at rest (the pose before the first
+        step: x1 − Δt v1, as the step moved it by its new velocity; its rotation after the first step, turned by less
+        than ω Δt)."""
+        rbo = ctx["bodies"][a.body].getRigidBodyObject()
+        x, v = np.array(rbo.getPosition(), np.float64), np.array(rbo.getVelocity(), np.float64)
+        q = np.array(rbo.getRotation(), np.float64)  # as the bindings give it (an array of 4), set back the same way
+        rec["body_x"].append(x)
+        rec["body_v"].append(v)
+        rec["body_q"].append(q)
+        rec["body_w"].append(np.array(rbo.getAngularVelocity(), np.float64))
+        if "body_x0" not in ctx:
+            ctx["body_x0"], ctx["body_q0"] = x - ctx["dt"] * v, q
+        if rec["time"][-1] < a.hold + 1e-9:
+            rbo.setPosition(ctx["body_x0"])
+            rbo.setRotation(ctx["body_q0"])
+            rbo.setVelocity(np.zeros(3))
+            rbo.setAngularVelocity(np.zeros(3))
+            if ctx["method"] == 0:
+                base.updateBoundaryParticles(False)
+            else:
+                base.updateVMVelocity()
+
     def after_step() -> None:
         if not ctx:
             setup()
@@ -178,6 +210,8 @@ def main(argv: list[str] | None = None) -> int:
             kappa = prho2 + pvrho2
             rec["f_all"].append(sum(force_on(k, x_start, kappa) for k in range(len(ctx["bodies"]))))
             rec["momentum"].append(ctx["mass"] * (v - v_start).sum(0) / dt)
+        if a.body >= 0:
+            record_body()
         if len(rec["time"]) == 1:  # the densities the first step computed, from the initial positions
             ctx["rho_initial"] = field(fm, "density", n).astype(np.float32)
         if len(rec["time"]) in snap_steps:
@@ -208,7 +242,13 @@ def main(argv: list[str] | None = None) -> int:
     if a.obstacle >= 0 and ctx["bpos"][a.obstacle] is not None:
         out["obstacle_points"] = ctx["bpos"][a.obstacle].astype(np.float32)
         out["container_points"] = ctx["bpos"][0].astype(np.float32)
-    out["x_final"] = field(fm, "position", int(fm.numActiveParticles())).astype(np.float32)
+    n = int(fm.numActiveParticles())
+    out["x_final"] = field(fm, "position", n).astype(np.float32)
+    rho = field(fm, "density", n)
+    out["rho_final"] = rho.astype(np.float32)
+    out["p_final"] = (field(fm, "p / rho^2", n) / dt**2 * rho**2).astype(np.float32)
+    if a.body >= 0:
+        out["body_mass"] = float(ctx["bodies"][a.body].getRigidBodyObject().getMass())
     out["wall_s"] = time.perf_counter() - t0
     try:
         from importlib.metadata import version

@@ -31,7 +31,6 @@ SPlisHSPlasH's body series to …-<peer>.series.csv beside them.
 
 from __future__ import annotations
 
-import copy
 import math
 import tempfile
 import time
@@ -187,16 +186,35 @@ def splishsplash_figures(case: str, spec: dict, method: int, python: str) -> tup
 
 
 def lab_figures(case: str, spec: dict) -> list:
-    """The lab's run of the case through the suite's own measure."""
-    from .bodies import MEASURES
-    from .measures import Context
-    from .suites import BODIES
+    """The lab's run of the case, its figures as the suite's measure takes them (released_sphere, floating_draft) from
+    the same records, and the force on the held body as SPlisHSPlasH's is read."""
+    from .measures import run_until
 
-    measure = "released_sphere" if case.startswith(("release", "tiny")) else "floating_draft"
-    assert case == "tiny" or next(c for c in BODIES if c.name == SUITE_CASES[case]).measure == measure
+    settings, scene = spec["settings"], spec["scene"]
+    solid = the_body(spec)
+    name, hold = solid["name"], scene["settle_time"]
+    release = case.startswith(("release", "tiny"))
     t0 = time.perf_counter()
-    out = MEASURES[measure](copy.deepcopy(spec), spec["settings"], Context("cpu"))
-    return out + [("wall_s", time.perf_counter() - t0, "s", "lower")]
+    sim = lab_simulation(spec)
+    fluid = sim.snapshot()["x"].shape[0]
+    recs = run_until(sim, hold + settings["span"] + 1e-9 if release else settings["t_end"])
+    wall = time.perf_counter() - t0
+    held = [r for r in recs if hold - 0.1 + 1e-9 < r.time < hold + 1e-9]
+    volume = nominal_volume(solid["shape"])
+    out = [("fluid_particles", fluid, "", ""),
+           ("held_buoyancy_over_nominal", float(np.mean([r.forces[name][1] for r in held])) / (sim.rho0 * G * volume), "", ""),
+           ("density_iterations_mean", float(np.mean([r.density_iterations for r in recs if r.time > hold + 1e-9])), "", ""),
+           ("divergence_iterations_mean", float(np.mean([r.divergence_iterations for r in recs if r.time > hold + 1e-9])), "", ""),
+           ("wall_s", wall, "s", "lower")]
+    if release:
+        after = [r for r in recs if r.time > hold + 1e-9]
+        t = np.array([r.time - r.dt for r in after])  # the pose is the step's start
+        v = np.array([r.bodies[name]["v"][1] for r in after])
+        return out + release_figures(t, v, after[0].dt, solid["body"]["density"], sim.rho0, settings.get("early", 0.02))
+    window = [r for r in recs if r.time > settings["t_end"] - settings["window"]]
+    snapshot = sim.snapshot()
+    return out + draft_figures(spec, name, np.array([r.bodies[name]["x"][1] for r in window]), np.array([r.fluid for r in window]),
+                               snapshot["x"], snapshot["p"], sim.rho0)
 
 
 KEYS = {"release": ["acceleration", "acceleration_expected", "acceleration_error", "acceleration_early", "acceleration_early_error",

@@ -23,7 +23,7 @@ lab's ρs·V of the declared shape. Its fluid is the lab's initial particles exa
 `--body`, `--hold`) puts the body back at rest at its initial pose after every step of the first 0.3 s and places its
 boundary again. The figures are the suite's own (benchmarks/bodies.py release_figures, draft_figures) from the same
 series: the body's vertical velocity at each step's start from the release on, the box's centre height over the
-window, and the final fluid positions and pressures (SPlisHSPlasH's p = (p/ρ²) ρ² of its density solve). Beside them:
+window, and the final fluid positions and pressures (SPlisHSPlasH's: its density solve's, the worker's docstring says how). Beside them:
 the fluid's vertical force on the held body over the last 0.1 s of the hold, F_y = m (Δv/Δt + g), over ρ0 g V of the
 declared shape (the buoyancy the boundary reads). Rows go to benchmarks/results/peer/bodies-<case>-<commit>.jsonl,
 SPlisHSPlasH's body series to …-<peer>.series.csv beside them.
@@ -44,6 +44,7 @@ from .rows import RESULTS
 
 SPLISHSPLASH_PYTHON = "/work/pssvenv/bin/python"
 UNIT_BOX = "/work/pssvenv/bin/data/models/UnitBox.obj"
+ICOSPHERE_SUBDIVISIONS = 4  # 2562 vertices: SPlisHSPlasH's regular sampling keeps them all (0.25 d apart at R = 4 d)
 XSPH = 0.01  # the lab's default viscosity (its XSPH coefficient), given to both
 PEERS = {"lab": None, "particles": 0, "volume-maps": 2}  # SPlisHSPlasH's boundaryHandlingMethod
 TINY_HOLD, TINY_DENSITY, TINY_SPACING = 0.3, 500.0, 0.05  # [s], [kg/m³], [m]
@@ -100,14 +101,14 @@ def write_bgeo(x: np.ndarray, path: Path) -> Path:
     return path
 
 
-def body_mesh(solid: dict, d: float, work: Path) -> tuple[dict, float]:
-    """SPlisHSPlasH's rigid body for the lab's solid, shrunk by its shell depth (the geometry file, translation,
-    scale), and the mesh's volume."""
+def body_mesh(solid: dict, depth: float, work: Path) -> tuple[dict, float]:
+    """SPlisHSPlasH's rigid body for the lab's solid, its surface moved `depth` inwards (the geometry file,
+    translation, scale), and the mesh's volume."""
     import trimesh
 
-    shape, depth = solid["shape"], shell_depth(solid, d)
+    shape = solid["shape"]
     if shape["type"] == "sphere":
-        mesh = trimesh.creation.icosphere(subdivisions=4, radius=shape["radius"] - depth)
+        mesh = trimesh.creation.icosphere(subdivisions=ICOSPHERE_SUBDIVISIONS, radius=shape["radius"] - depth)
         path = work / "sphere.obj"
         mesh.export(str(path))
         return {"geometryFile": str(path), "translation": list(shape["center"]), "scale": [1.0, 1.0, 1.0]}, float(mesh.volume)
@@ -118,15 +119,18 @@ def body_mesh(solid: dict, d: float, work: Path) -> tuple[dict, float]:
 
 def splishsplash_scene(spec: dict, fluid_x: np.ndarray, method: int, work: Path) -> tuple[dict, float]:
     """SPlisHSPlasH's scene of the lab's `spec` (boundaryHandlingMethod `method`) with the fluid `fluid_x`, and the
-    density given to its body."""
+    density given to its body. Its boundary where the fluid meets the lab's: boundary particles (0) where the lab's
+    stand (the container grown by d/2, the body shrunk by its shell depth), a volume map (2) on the declared surfaces
+    (the fluid fills a volume map's body up to its surface, as it fills the lab's up to the declared one)."""
     scene, params = spec["scene"], spec["params"]
     d = scene["spacing"]
     tank_lo, tank_hi = np.asarray(scene["container"]["lo"], float), np.asarray(scene["container"]["hi"], float)
     solid = the_body(spec)
-    geometry, mesh_volume = body_mesh(solid, d, work)
+    particles = method == 0
+    geometry, mesh_volume = body_mesh(solid, shell_depth(solid, d) if particles else 0.0, work)
     density = solid["body"]["density"] * nominal_volume(solid["shape"]) / mesh_volume
     still = {"rotationAxis": [1, 0, 0], "rotationAngle": 0, "mapThickness": 0.0, "samplingMode": 1, "friction": 0.0, "restitution": 0.6}
-    container = dict(still, geometryFile=UNIT_BOX, translation=list(0.5 * (tank_lo + tank_hi)), scale=list(tank_hi - tank_lo + d),
+    container = dict(still, geometryFile=UNIT_BOX, translation=list(0.5 * (tank_lo + tank_hi)), scale=list(tank_hi - tank_lo + (d if particles else 0.0)),
                      isDynamic=False, isWall=True, mapInvert=True,
                      mapResolution=[int(min(40, max(10, round(s / (2 * d))))) for s in tank_hi - tank_lo])
     body = dict(still, **geometry, isDynamic=True, density=density, isWall=False, mapInvert=False, mapResolution=[24, 24, 24])
@@ -230,11 +234,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("case", choices=[*SUITE_CASES, "tiny"])
     ap.add_argument("--peer", choices=[*PEERS, "all"], default="all")
     ap.add_argument("--pss-python", default=SPLISHSPLASH_PYTHON, help="the Python that has pysplishsplash 2.19")
+    ap.add_argument("--settle", type=float, default=None, help="the settling phase (the body held) [s], both codes (default: the case's)")
     ap.add_argument("--no-write", action="store_true", help="print only")
     args = parse(ap, argv)
     spec = case_spec(args.case)
+    if args.settle is not None:
+        spec["scene"]["settle_time"] = args.settle
+        if "t_end" in spec["settings"]:  # the floating box: the same time after the settling
+            spec["settings"]["t_end"] += args.settle - case_spec(args.case)["scene"]["settle_time"]
     peers = list(PEERS) if args.peer == "all" else [args.peer]
-    rows = PeerRows("peer_bodies", f"bodies-{args.case}", f"d={spec['scene']['spacing']:g}")
+    name = f"bodies-{args.case}" + (f"-settle{args.settle:g}" if args.settle is not None else "")
+    rows = PeerRows("peer_bodies", name, f"d={spec['scene']['spacing']:g}")
     found = {}
     series = {}
     for peer in peers:

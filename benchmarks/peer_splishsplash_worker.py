@@ -24,8 +24,9 @@ the reconstruction.
 `--body K` records the pose of dynamic body K (its centre of mass, velocity, rotation quaternion, as its bindings give it, and angular
 velocity) after every step; `--hold T` keeps it at its initial pose and at rest through the time T (a settling phase:
 after each step up to T its pose and velocity are put back and its boundary particles placed again), its velocity
-before the put-back recorded (m (v − 0)/Δt − m g is the fluid's force on it). The final pressure p = (p/ρ²) ρ² of the
-density solve and the densities are written with the final positions.
+before the put-back recorded (m (v − 0)/Δt − m g is the fluid's force on it). The final pressure of the density solve
+and the densities are written with the final positions (p = field ρ²/(ρ0 Δt²): SPlisHSPlasH's pressure accelerations
+sum V_j ∇W, not m_j ∇W, times the field, so it holds ρ0 p/ρ², and Δt² times that after the step).
 """
 
 from __future__ import annotations
@@ -246,7 +247,8 @@ def main(argv: list[str] | None = None) -> int:
     out["x_final"] = field(fm, "position", n).astype(np.float32)
     rho = field(fm, "density", n)
     out["rho_final"] = rho.astype(np.float32)
-    out["p_final"] = (field(fm, "p / rho^2", n) / dt**2 * rho**2).astype(np.float32)
+    # its pressure accelerations sum V_j (not m_j) ∇W times the field: the field is ρ0 p/ρ² (times Δt²)
+    out["p_final"] = (field(fm, "p / rho^2", n) / dt**2 * rho**2 / float(fm.getDensity0())).astype(np.float32)
     if a.body >= 0:
         out["body_mass"] = float(ctx["bodies"][a.body].getRigidBodyObject().getMass())
     out["wall_s"] = time.perf_counter() - t0

@@ -119,18 +119,18 @@ def body_mesh(solid: dict, depth: float, work: Path) -> tuple[dict, float]:
 
 def splishsplash_scene(spec: dict, fluid_x: np.ndarray, method: int, work: Path) -> tuple[dict, float]:
     """SPlisHSPlasH's scene of the lab's `spec` (boundaryHandlingMethod `method`) with the fluid `fluid_x`, and the
-    density given to its body. Its boundary where the fluid meets the lab's: boundary particles (0) where the lab's
-    stand (the container grown by d/2, the body shrunk by its shell depth), a volume map (2) on the declared surfaces
-    (the fluid fills a volume map's body up to its surface, as it fills the lab's up to the declared one)."""
+    density given to its body. Its surfaces where the lab's boundary particles stand (the container grown by d/2, the
+    body shrunk by its shell depth) for either method: SPlisHSPlasH puts its fluid blocks' first particles one spacing
+    from its walls for volume maps too (given the declared surfaces, the lab's fluid, half a spacing from them, throws
+    a volume map's box out of the tank at 15 m/s in the first step)."""
     scene, params = spec["scene"], spec["params"]
     d = scene["spacing"]
     tank_lo, tank_hi = np.asarray(scene["container"]["lo"], float), np.asarray(scene["container"]["hi"], float)
     solid = the_body(spec)
-    particles = method == 0
-    geometry, mesh_volume = body_mesh(solid, shell_depth(solid, d) if particles else 0.0, work)
+    geometry, mesh_volume = body_mesh(solid, shell_depth(solid, d), work)
     density = solid["body"]["density"] * nominal_volume(solid["shape"]) / mesh_volume
     still = {"rotationAxis": [1, 0, 0], "rotationAngle": 0, "mapThickness": 0.0, "samplingMode": 1, "friction": 0.0, "restitution": 0.6}
-    container = dict(still, geometryFile=UNIT_BOX, translation=list(0.5 * (tank_lo + tank_hi)), scale=list(tank_hi - tank_lo + (d if particles else 0.0)),
+    container = dict(still, geometryFile=UNIT_BOX, translation=list(0.5 * (tank_lo + tank_hi)), scale=list(tank_hi - tank_lo + d),
                      isDynamic=False, isWall=True, mapInvert=True,
                      mapResolution=[int(min(40, max(10, round(s / (2 * d))))) for s in tank_hi - tank_lo])
     body = dict(still, **geometry, isDynamic=True, density=density, isWall=False, mapInvert=False, mapResolution=[24, 24, 24])
@@ -189,6 +189,21 @@ def splishsplash_figures(case: str, spec: dict, method: int, python: str) -> tup
                                np.asarray(z["p_final"], np.float64), 1000.0), series
 
 
+def against_held(case: str, spec: dict, figures: list) -> list:
+    """The figures against what the code's own boundary reads on the held body, k = F_held / (ρ0 g V) (its buoyancy's
+    share of the declared shape's; the box's at its declared draft): the released sphere's acceleration against
+    (ρs − k ρ0) g / (ρs + ½ ρ0), the box's draft against T0 / k (k ρ0 g V_sub = m g)."""
+    got = {name: value for name, value, *_ in figures}
+    rho_s = the_body(spec)["body"]["density"]
+    if case.startswith(("release", "tiny")):
+        k = got["held_buoyancy_over_nominal"]
+        expected = (rho_s - k * 1000.0) * (-G) / (rho_s + 500.0)
+        return [("acceleration_expected_with_held_buoyancy", expected, "m/s²", ""),
+                ("acceleration_error_against_held_buoyancy", got["acceleration"] / expected - 1.0, "", "lower")]
+    k = got["held_buoyancy_over_nominal"] / (rho_s / 1000.0)  # the held box is at its declared draft ρs/ρ0 · H
+    return [("held_buoyancy_over_submerged", k, "", ""), ("draft_over_height_expected_with_held_buoyancy", rho_s / 1000.0 / k, "", "")]
+
+
 def lab_figures(case: str, spec: dict) -> list:
     """The lab's run of the case, its figures as the suite's measure takes them (released_sphere, floating_draft) from
     the same records, and the force on the held body as SPlisHSPlasH's is read."""
@@ -222,9 +237,11 @@ def lab_figures(case: str, spec: dict) -> list:
 
 
 KEYS = {"release": ["acceleration", "acceleration_expected", "acceleration_error", "acceleration_early", "acceleration_early_error",
-                    "added_mass_coefficient_early", "added_mass_coefficient_implied", "speed_at_span_end", "held_buoyancy_over_nominal"],
+                    "added_mass_coefficient_early", "added_mass_coefficient_implied", "speed_at_span_end", "held_buoyancy_over_nominal",
+                    "acceleration_expected_with_held_buoyancy", "acceleration_error_against_held_buoyancy", "density_iterations_mean"],
         "float": ["draft_over_height", "draft_over_height_expected", "draft_error", "draft_over_height_from_volume",
-                  "draft_over_height_from_top_layer", "heave_std_over_height", "held_buoyancy_over_nominal"]}
+                  "draft_over_height_from_top_layer", "heave_std_over_height", "held_buoyancy_over_submerged",
+                  "draft_over_height_expected_with_held_buoyancy", "density_iterations_mean"]}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -243,7 +260,7 @@ def main(argv: list[str] | None = None) -> int:
         if "t_end" in spec["settings"]:  # the floating box: the same time after the settling
             spec["settings"]["t_end"] += args.settle - case_spec(args.case)["scene"]["settle_time"]
     peers = list(PEERS) if args.peer == "all" else [args.peer]
-    name = f"bodies-{args.case}" + (f"-settle{args.settle:g}" if args.settle is not None else "")
+    name = f"bodies-{args.case}" + (f"-settle{args.settle:g}" if args.settle is not None else "")  # one file per setting
     rows = PeerRows("peer_bodies", name, f"d={spec['scene']['spacing']:g}")
     found = {}
     series = {}
@@ -252,6 +269,7 @@ def main(argv: list[str] | None = None) -> int:
             figures = lab_figures(args.case, spec)
         else:
             figures, series[peer] = splishsplash_figures(args.case, spec, PEERS[peer], args.pss_python)
+        figures += against_held(args.case, spec, figures)
         found[peer] = {name: value for name, value, *_ in figures}
         for name, value, unit, _ in figures:
             rows.add(f"peer.bodies.{args.case}.{peer}.{name}", float(value), unit or "1")

@@ -16,17 +16,21 @@ its own.
 
 SPlisHSPlasH's scene is the lab's, with its boundary where the lab's is: the lab's boundary particles stand half a
 spacing behind its container's walls and (½ − shell_offset)·d inside a solid's surface (0.066 for a sphere, 0.025 for
-a box), and SPlisHSPlasH samples its boundary particles on the surfaces it is given, so it is given the container
-grown by d/2 and the body shrunk by (½ − shell_offset)·d (an icosphere, trimesh, 4 subdivisions; the unit box
-scaled). Its PBD body takes its mass from the mesh's volume and its `density`, which is scaled so that the mass is the
-lab's ρs·V of the declared shape. Its fluid is the lab's initial particles exactly (a particle file, write_bgeo). SPlisHSPlasH has no settling phase: the worker (benchmarks/peer_splishsplash_worker.py,
-`--body`, `--hold`) puts the body back at rest at its initial pose after every step of the first 0.3 s and places its
-boundary again. The figures are the suite's own (benchmarks/bodies.py release_figures, draft_figures) from the same
-series: the body's vertical velocity at each step's start from the release on, the box's centre height over the
-window, and the final fluid positions and pressures (SPlisHSPlasH's: its density solve's, the worker's docstring says how). Beside them:
-the fluid's vertical force on the held body over the last 0.1 s of the hold, F_y = m (Δv/Δt + g), over ρ0 g V of the
-declared shape (the buoyancy the boundary reads). Rows go to benchmarks/results/peer/bodies-<case>-<commit>.jsonl,
-SPlisHSPlasH's body series to …-<peer>.series.csv beside them.
+a box), and SPlisHSPlasH puts its boundary on the surfaces it is given, so it is given the container grown by d/2 and
+the body shrunk by (½ − shell_offset)·d (an icosphere, trimesh, 4 subdivisions; the unit box scaled), for boundary
+particles and volume maps alike (SPlisHSPlasH's own scenes put the fluid one spacing from a volume map's surface too).
+Its PBD body takes its mass from the mesh's volume and its `density`, which is scaled so that the mass is the lab's
+ρs·V of the declared shape. Its fluid is the lab's initial particles exactly (a particle file, write_bgeo).
+SPlisHSPlasH has no settling phase: the worker (benchmarks/peer_splishsplash_worker.py, `--body`, `--hold`) puts the
+body back at rest at its initial pose after every step of the settling phase (the case's, or `--settle` seconds for
+both codes) and places its boundary again. The figures are the suite's own (benchmarks/bodies.py release_figures,
+draft_figures) from the same series: the body's vertical velocity at each step's start from the release on, the box's
+centre height over the window, and the final fluid positions and pressures (SPlisHSPlasH's: its density solve's, the
+worker's docstring says how). Beside them: the fluid's mean vertical force on the held body over the last 0.1 s of
+the settling, F_y (SPlisHSPlasH's m (Δv/Δt + g), the velocity one step gave it from rest), over ρ0 g V of the declared
+shape, and the figures against that buoyancy (against_held). Rows go to
+benchmarks/results/peer/bodies-<case>[-settle<T>]-<commit>.jsonl, SPlisHSPlasH's body series to
+…-<peer>.series.csv beside them; what they found: docs/scenes.md, "The same cases in SPlisHSPlasH 2.19".
 """
 
 from __future__ import annotations

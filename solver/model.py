@@ -1,7 +1,7 @@
 """`Model`: what a simulation builds once and never changes: constants, the grid, the boundary particles.
 
-Names follow docs/algorithm.md: spacing d, particle radius r = d/2, support radius h = 2d, fluid particle mass
-m = ρ0 d³; each boundary particle carries Ψ_b = ρ0 V_b (Akinci's boundary "mass").
+Names follow docs/algorithm.md: spacing d, particle radius r = d/2, support radius h = s·d (s = physics.support_ratio,
+2 by default), fluid particle mass m = ρ0 d³ (solver/support.py for other s); each boundary particle carries Ψ_b = ρ0 V_b (Akinci's boundary "mass").
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from .kernels import reference_tables
 from .neighbors import Grid, static_cells
 from .phases.basis import BoundaryPressure, Features
 from .scenes import Setup
+from .support import lattice_mass_factor
 from .volume_maps import build_face_maps, build_map, mappable
 
 
@@ -44,6 +45,12 @@ class SolidInfo:
         return d
 
 
+def sphere_shell(solid, d: float) -> float:
+    """The distance of a sphere's first (outermost) layer of particles from its centre [m]."""
+    r = np.linalg.norm(solid.points - np.asarray(solid.center), axis=1)
+    return float(r[r >= r.max() - 0.5 * d].mean())
+
+
 class Model:
     """Constants, grid and boundary of one scene on one device, in the backend's precision (what the step reads and never writes)."""
 
@@ -55,10 +62,12 @@ class Model:
         self.vec3 = wp.types.vector(3, self.dtype)
         d = self.spacing = setup.spacing
         self.radius = 0.5 * d  # particle radius r [m]
-        self.h = 2.0 * d  # support radius [m]
+        self.support_ratio = physics.support_ratio  # h/d
+        self.h = self.support_ratio * d  # support radius [m]
         self.rho0 = physics.rest_density  # [kg/m³]
-        # the regular lattice sums to 1/d³ (within 3e-5 for h = 2d), so m = ρ0 d³ starts it at rest
-        self.mass = self.rho0 * d**3  # [kg]
+        # the regular lattice sums to 1/d³ (within 3e-5 for h = 2d), so m = ρ0 d³ starts it at rest; at a support ratio
+        # whose lattice sum is further off, m = ρ0 / Σ_k W (solver/support.py)
+        self.mass = self.rho0 * d**3 * lattice_mass_factor(self.support_ratio)  # [kg]
         self.gravity = tuple(physics.gravity)  # [m/s²]
         self.viscosity = physics.viscosity  # XSPH coefficient (dimensionless)
         self.implicit_viscosity = physics.implicit_viscosity  # Weiler et al. 2018's settings (ν = ν_b = 0: none built)
@@ -80,7 +89,8 @@ class Model:
         f = spec.failure
         # a particle faster than this is taken out (with no ejection allowed, the host check fails the run instead)
         self.eject_speed = f.max_speed if f.max_ejected > 0 else 1e30  # [m/s]
-        self.grid = Grid.around(setup.box_lo, setup.box_hi, self.h, backend.curve, table=backend.curve_table)
+        self.grid = Grid.around(setup.box_lo, setup.box_hi, self.h, backend.curve, table=backend.curve_table,
+                                per_h=backend.cells_per_support)
         self.features = Features.of(backend)
         self.key_table = wp.array(self.grid.key_table(), dtype=wp.int32, device=device)
         ktab = reference_tables() if backend.kernel_eval == "table" else np.zeros(1)
@@ -127,8 +137,7 @@ class Model:
             elif by_map:
                 self.volume_maps.append(build_map(solid, at == 0, index, self.spacing, self.h, dev))
             vol = solid.displaced_volume()
-            shell = (float(np.linalg.norm(solid.points - np.asarray(solid.center), axis=1).mean())
-                     if solid.kind == "sphere" and len(solid.points) else None)
+            shell = sphere_shell(solid, self.spacing) if solid.kind == "sphere" and len(solid.points) else None
             how = None if k < 0 else ("body" if solid.body is not None else "motion")
             self.solids.append(SolidInfo(solid.name, solid.kind, index, solid.center, solid.radius,
                                          self.rho0 * g * vol if vol else None, shell, vol, how,
@@ -137,7 +146,7 @@ class Model:
         self.has_boundary = sum(len(p) for p in pts) > 0  # an open domain's container has none
         if self.has_boundary:
             bpts = np.concatenate(pts)
-            bpsi = self.rho0 * boundary_volumes(kept, self.h, dev)
+            bpsi = self.rho0 * boundary_volumes(kept, self.h, dev, self.support_ratio)
             bsid = np.concatenate(sid)
             # body order, kept for placing the moving solids' particles each step (the sort below is then only the first)
             self.body_order = {"ref": np.concatenate(refs), "body": np.concatenate(body), "psi": bpsi, "sid": bsid} if moving else None

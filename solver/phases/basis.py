@@ -10,6 +10,7 @@ from ..config import CodeGen
 from ..kernels import make_kernel_eval
 from ..neighbors import make_layout_funcs, make_nb_funcs
 from ..storage import storage_for
+from ..support import min_divergence_neighbors
 
 # Sums and maxima over all particles go to PARTIALS slots (thread i → slot i % PARTIALS) instead of
 # one address: a million same-address atomics serialise (~1 ms a pass on an H100), spread ones don't.
@@ -45,6 +46,7 @@ class Features:
     kernel_eval: str = "direct"
     bcells: bool = False  # boundary neighbours by walking the boundary cells (boundary_storage == "cells")
     bshared: bool = False  # boundary neighbours after the fluid ones in the fluid list (boundary_storage == "shared")
+    per_h: int = 1  # grid cells per support radius (cells_per_support)
 
     @staticmethod
     def of(backend) -> "Features":
@@ -53,7 +55,7 @@ class Features:
         # with stored lists only the DFSPH kernels never compute a cell key: one build serves every curve
         curve, table = (backend.curve, backend.curve_table) if bcells else ("xyz", False)
         return Features(curve, table, backend.curve == "random" or backend.sort_every > 1, cells, backend.layout,
-                        backend.kernel_eval, bcells, not bcells and backend.boundary_storage == "shared")
+                        backend.kernel_eval, bcells, not bcells and backend.boundary_storage == "shared", backend.cells_per_support)
 
 
 @dataclass(frozen=True)
@@ -71,6 +73,7 @@ class KernelSpec:
     flat_lists: bool = False  # the stored lists come as one row, indexed in 32 bits (`storage.NeighborStorage.flat`)
     n_maps: int = 0  # volume maps (solver/volume_maps.py): their virtual particles in the boundary arrays' tail
     phased: bool = False  # several fluid phases (solver/fluid_phases.py): the pressure apply divides by s_i
+    min_divergence_neighbors: int = 20  # the divergence solve's free-surface rule (phases/density.py), scaled with h/d
 
     @staticmethod
     def of(model, backend, capacity: int) -> "KernelSpec":
@@ -79,7 +82,8 @@ class KernelSpec:
         # with phases the XSPH term is each phase's own (`fluid_phases.Phases.viscosity`), not the one-fluid pass's
         return KernelSpec(model.dtype, model.features, backend.codegen, model.has_boundary, model.n_probed,
                           model.viscosity > 0.0 and not phased, model.boundary_pressure, model.n_moving > 0,
-                          storage_for(backend).flat(capacity), len(model.volume_maps), phased)
+                          storage_for(backend).flat(capacity), len(model.volume_maps), phased,
+                          min_divergence_neighbors(model.support_ratio))
 
     @property
     def probe(self) -> bool:
@@ -110,7 +114,7 @@ class KernelSpec:
 class Basis:
     """The Warp types and functions of one precision, layout and neighbour access (attributes named as used)."""
 
-    def __init__(self, dtype, f: Features, row_ranges: bool, flat_lists: bool, list_unroll: int = 1):
+    def __init__(self, dtype, f: Features, row_ranges: bool, flat_lists: bool, list_unroll: int = 1, row_culling: bool = False):
         self.dtype = dtype
         self.list_unroll = 1 if f.cells else list_unroll  # (the cell walk's candidates are tested before the term)
         self.vec3 = wp.types.vector(3, dtype)
@@ -119,15 +123,15 @@ class Basis:
         self.xvec, self.vvec, L = make_layout_funcs(dtype, f.layout)
         for name, fn in L.items():  # pos, mass_of, with_pos, vel, with_vel, density_of, with_density, load
             setattr(self, name, fn)
-        N = make_nb_funcs(dtype, f.curve, f.table, f.perm, f.cells, row_ranges, f.bcells, f.bshared, flat_lists)
+        N = make_nb_funcs(dtype, f.curve, f.table, f.perm, f.cells, row_ranges, f.bcells, f.bshared, flat_lists, row_culling, f.per_h)
         for name, fn in N.items():  # S, NR, NRB, query_cell, lost, fluid_range/index/ok, boundary_range/index/ok
             setattr(self, name, fn)
 
 
 @cache
-def basis_of(dtype, features: Features, row_ranges: bool, flat_lists: bool, list_unroll: int = 1) -> Basis:
-    return Basis(dtype, features, row_ranges, flat_lists, list_unroll)
+def basis_of(dtype, features: Features, row_ranges: bool, flat_lists: bool, list_unroll: int = 1, row_culling: bool = False) -> Basis:
+    return Basis(dtype, features, row_ranges, flat_lists, list_unroll, row_culling)
 
 
 def basis(k: KernelSpec) -> Basis:
-    return basis_of(k.dtype, k.features, k.codegen.row_ranges, k.flat_lists, k.codegen.list_unroll)
+    return basis_of(k.dtype, k.features, k.codegen.row_ranges, k.flat_lists, k.codegen.list_unroll, k.codegen.row_culling)

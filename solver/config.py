@@ -247,14 +247,10 @@ class CodeGen(_Strict):
     block_dim: int = Field(128, ge=32, le=1024, description="threads per block of every particle launch")
     apply_skip_zero: bool = Field(False, description="pressure apply: skip pairs where both κ/ρ are zero")
     row_ranges: bool = Field(True, description="xyz curve: walk the 27 neighbour cells as 9 contiguous rows of three")
-    row_culling: bool = Field(False, description="with row_ranges: walk only the cells of each row that reach within h of the particle")
     fuse_divergence_mask: bool = Field(
         True, description="the splishsplash divergence warm start's mask computed in the density/α pass")
     list_unroll: Literal[1, 2] = Field(
         2, description="stored lists: the fluid-neighbour loops take this many neighbours at a time, their loads first")
-    list_stage_slots: int = Field(
-        0, ge=0, le=256, description="stored lists: the build keeps this many slots a particle in shared memory and writes "
-        "them out slot by slot (0: each entry stored as found)")
 
     def kernel(self, f):
         """`@wp.kernel` with these options, in a module of its own (module options need one)."""

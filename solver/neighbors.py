@@ -269,97 +269,21 @@ def flat_entry(lists: wp.array2d(dtype=wp.int32), k: int) -> int: ...
 def set_entry(lists: wp.array2d(dtype=wp.int32), k: int, i: int, j: int): ...
 
 
-# the most shared memory a block may declare statically (CUDA's 48 KiB), in list entries
-STATIC_SHARED_ENTRIES = 48 * 1024 // 4
-
-_STAGERS: dict = {}
-
-
-def list_stager(slots: int, block_dim: int):
-    """`(stage, flush)`: the list build's stores, staged on the GPU in a block's shared memory for the first `slots`
-    slots and written out slot by slot once a thread's walk ends, so that a warp stores each slot of its 32
-    particles as one coalesced row instead of 32 scattered words (docs/solver.md, "The list build").
-
-    `stage(lists, k, i, j)` sets slot k of particle i; `flush(lists, n0, n, i)` writes the staged slots n0 … n − 1.
-    Each thread reads back only what it staged, so no barrier is needed. slots = 0, or the CPU: stored at once.
-    """
-    slots = min(slots, STATIC_SHARED_ENTRIES // block_dim)
-    key = (slots, block_dim)
-    if key in _STAGERS:
-        return _STAGERS[key]
-    if slots <= 0:
-        @wp.func
-        def stage(lists: wp.array2d(dtype=wp.int32), k: int, i: int, j: int):
-            set_entry(lists, k, i, j)
-
-        @wp.func
-        def flush(lists: wp.array2d(dtype=wp.int32), n0: int, n: int, i: int):
-            pass
-
-        _STAGERS[key] = (stage, flush)
-        return _STAGERS[key]
-
-    # op 0 stages j in slot k; op 1 writes slots k … j − 1. One native function, so one shared array for both.
-    # The write-out loop runs over the warp's whole range of slots, so that its lanes store the same slot together.
-    snippet = f"""
-    const int64_t row = lists.shape[1];
-#if defined(__CUDA_ARCH__)
-    __shared__ int staged[{slots * block_dim}];
-    if (op == 0) {{
-        if (k < {slots}) staged[k * {block_dim} + threadIdx.x] = j;
-        else lists.data[(int64_t)k * row + i] = j;
-    }} else {{
-        const int hi = j < {slots} ? j : {slots};
-#if __CUDA_ARCH__ >= 800
-        const unsigned lanes = __activemask();
-        const int first = __reduce_min_sync(lanes, k);
-        const int last = __reduce_max_sync(lanes, hi);
-#else
-        const int first = k, last = hi;
-#endif
-        for (int s = first; s < last; ++s)
-            if (s >= k && s < hi) lists.data[(int64_t)s * row + i] = staged[s * {block_dim} + threadIdx.x];
-    }}
-#else
-    if (op == 0) lists.data[(int64_t)k * row + i] = j;
-#endif
-    """
-
-    @wp.func_native(snippet)
-    def staged_entry(lists: wp.array2d(dtype=wp.int32), op: int, k: int, i: int, j: int): ...
-
-    @wp.func
-    def stage(lists: wp.array2d(dtype=wp.int32), k: int, i: int, j: int):
-        staged_entry(lists, 0, k, i, j)
-
-    @wp.func
-    def flush(lists: wp.array2d(dtype=wp.int32), n0: int, n: int, i: int):
-        staged_entry(lists, 1, n0, i, n)
-
-    _STAGERS[key] = (stage, flush)
-    return _STAGERS[key]
-
-
 _FUNCS: dict = {}
-
-# the culled rows' reach: h² (1 + CULL_MARGIN). q's rounding is ~1e-7 of the grid's extent in cells (below 1e-4 cells
-# for grids under 1 000 cells a side), which this margin covers with rx ~ 1: a few extra candidates, never a lost pair
-CULL_MARGIN = 1.0e-3
 
 
 def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool, rows: bool = True, bcells: bool = False,
-                  bshared: bool = False, flat: bool = False, cull: bool = False, per_h: int = 1):
+                  bshared: bool = False, flat: bool = False, per_h: int = 1):
     """Neighbour access functions for one configuration (see the module docstring).
 
     `cells`: no lists, fluid and boundary neighbours found by walking the cells; `bcells`: fluid
     neighbours from lists, boundary neighbours by walking the (static) boundary cells; `bshared`:
     boundary neighbours stored after the fluid ones in the fluid list (slots nf … nf + nb − 1); `flat`: the lists
     hold fewer than 2^31 entries and come as one row (`storage.NeighborStorage.kernel_view`), read at [0, k·n + i];
-    `cull` (with `rows`): each row's cells trimmed to those within h of the particle (`CodeGen.row_culling`);
     `per_h`: grid cells per h (`Backend.cells_per_support`; 2 only with the xyz curve's rows).
     """
     bcells = bcells or cells  # (walking the cells wins over `bshared`: Features.of never passes both)
-    key = (dtype, curve, table, perm, cells, rows, bcells, bshared, flat, cull, per_h)
+    key = (dtype, curve, table, perm, cells, rows, bcells, bshared, flat, per_h)
     if key in _FUNCS:
         return _FUNCS[key]
     vec3 = wp.types.vector(3, dtype)
@@ -405,18 +329,6 @@ def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool, rows:
             r = wp.vec2i(s, s + count[k])
         return r
 
-    reach_margin = dtype(1.0 + CULL_MARGIN)
-
-    @wp.func
-    def slab_gap(q: dtype, c: int, side: int):
-        # distance, in cells, from the coordinate q (in cell c) to the slab of cells c + side
-        g = dtype(0.0)
-        if side < 0:
-            g = q - dtype(c + side + 1)
-        elif side > 0:
-            g = dtype(c + side) - q
-        return g
-
     M = per_h  # cells per h: the walk reaches M cells each way
     WIDE = 2 * M + 1
     if (curve != "xyz" or not rows) and M != 1:
@@ -428,29 +340,13 @@ def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool, rows:
         NC = WIDE * WIDE
 
         @wp.func
-        def cell_span(r: int, p: vec3, ci: wp.vec3i, start: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), nb: S):
-            sy = r % WIDE - M
-            sz = r // WIDE - M
-            cy = ci[1] + sy
-            cz = ci[2] + sz
+        def cell_span(r: int, ci: wp.vec3i, start: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), nb: S):
+            cy = ci[1] + r % WIDE - M
+            cz = ci[2] + r // WIDE - M
             out = wp.vec2i(0, 0)
             if cy >= 0 and cy < nb.dims[1] and cz >= 0 and cz < nb.dims[2]:
                 x0 = wp.max(ci[0] - M, 0)
                 x1 = wp.min(ci[0] + M, nb.dims[0] - 1)
-                if wp.static(cull):
-                    # only the cells of the row that reach within h: the row's gap in y and z leaves a half-width
-                    # rx along x. CULL_MARGIN widens the reach beyond the rounding of q, so that no pair within h is
-                    # dropped: the lists are the unculled ones, entry for entry
-                    q = (p - nb.origin) * nb.inv_cell
-                    gy = slab_gap(q[1], ci[1], sy)
-                    gz = slab_gap(q[2], ci[2], sz)
-                    s2 = nb.h2 * nb.inv_cell * nb.inv_cell * reach_margin - gy * gy - gz * gz
-                    if s2 > dtype(0.0):
-                        rx = wp.sqrt(s2)
-                        x0 = wp.max(x0, int(wp.floor(q[0] - rx)))
-                        x1 = wp.min(x1, int(wp.floor(q[0] + rx)))
-                    else:
-                        x1 = x0 - 1
                 if x0 <= x1:
                     k1 = cell_key(wp.vec3i(x1, cy, cz), nb)
                     out = wp.vec2i(start[cell_key(wp.vec3i(x0, cy, cz), nb)], start[k1] + count[k1])
@@ -459,7 +355,7 @@ def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool, rows:
         NC = 27
 
         @wp.func
-        def cell_span(r: int, p: vec3, ci: wp.vec3i, start: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), nb: S):
+        def cell_span(r: int, ci: wp.vec3i, start: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), nb: S):
             return cell_range(r, ci, start, count, nb)
 
     @wp.func
@@ -484,10 +380,10 @@ def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool, rows:
         NR = NC
 
         @wp.func
-        def fluid_range(nb: S, i: int, p: vec3, ci: wp.vec3i, c: int):
+        def fluid_range(nb: S, i: int, ci: wp.vec3i, c: int):
             if lost(nb, i):
                 return wp.vec2i(0, 0)
-            return cell_span(c, p, ci, nb.cell_start, nb.cell_count, nb)
+            return cell_span(c, ci, nb.cell_start, nb.cell_count, nb)
 
         @wp.func
         def fluid_index(nb: S, i: int, k: int):
@@ -502,7 +398,7 @@ def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool, rows:
         NR = 1
 
         @wp.func
-        def fluid_range(nb: S, i: int, p: vec3, ci: wp.vec3i, c: int):
+        def fluid_range(nb: S, i: int, ci: wp.vec3i, c: int):
             return wp.vec2i(0, nb.nbr_count[i])
 
         @wp.func
@@ -517,10 +413,10 @@ def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool, rows:
         NRB = NC
 
         @wp.func
-        def boundary_range(nb: S, i: int, p: vec3, ci: wp.vec3i, c: int):
+        def boundary_range(nb: S, i: int, ci: wp.vec3i, c: int):
             if lost(nb, i):
                 return wp.vec2i(0, 0)
-            return cell_span(c, p, ci, nb.b_start, nb.b_count, nb)
+            return cell_span(c, ci, nb.b_start, nb.b_count, nb)
 
         @wp.func
         def boundary_index(nb: S, i: int, k: int):
@@ -533,7 +429,7 @@ def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool, rows:
         NRB = 1
 
         @wp.func
-        def boundary_range(nb: S, i: int, p: vec3, ci: wp.vec3i, c: int):
+        def boundary_range(nb: S, i: int, ci: wp.vec3i, c: int):
             nf = nb.nbr_count[i]
             return wp.vec2i(nf, nf + nb.bnbr_count[i])
 
@@ -548,7 +444,7 @@ def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool, rows:
         NRB = 1
 
         @wp.func
-        def boundary_range(nb: S, i: int, p: vec3, ci: wp.vec3i, c: int):
+        def boundary_range(nb: S, i: int, ci: wp.vec3i, c: int):
             return wp.vec2i(0, nb.bnbr_count[i])
 
         @wp.func
@@ -581,7 +477,7 @@ def make_neighbor_kernels(dtype, curve: str, table: bool = False, perm: bool = F
     xvec, _, L = make_layout_funcs(dtype, layout)
     pos, load = L["pos"], L["load"]
     # the cell walk, whatever the storage
-    F = make_nb_funcs(dtype, curve, table, perm, cells=True, rows=cg.row_ranges, cull=cg.row_culling, per_h=per_h)
+    F = make_nb_funcs(dtype, curve, table, perm, cells=True, rows=cg.row_ranges, per_h=per_h)
     S, cell_coords, in_grid, cell_key = F["S"], F["cell_coords"], F["in_grid"], F["cell_key"]
     lost, NC, cell_span = F["lost"], F["NC"], F["cell_span"]
     NONFINITE_X = Counters.NONFINITE_X
@@ -659,8 +555,6 @@ def make_neighbor_kernels(dtype, curve: str, table: bool = False, perm: bool = F
 
         return scatter_perm
 
-    stage, flush = list_stager(cg.list_stage_slots, cg.block_dim)
-
     def make_build(fluid: bool):
         src_t = xvec if fluid else vec3
         use_perm = perm and fluid
@@ -707,7 +601,7 @@ def make_neighbor_kernels(dtype, curve: str, table: bool = False, perm: bool = F
                 p = pos(x[i])
                 ci = cell_coords(p, nb)
                 for c in range(NC):
-                    r = cell_span(c, p, ci, cell_start, cell_count, nb)
+                    r = cell_span(c, ci, cell_start, cell_count, nb)
                     for k in range(r[0], r[1]):
                         j = k
                         if wp.static(use_perm):
@@ -716,12 +610,11 @@ def make_neighbor_kernels(dtype, curve: str, table: bool = False, perm: bool = F
                             d = p - src_at(src, j)
                             if wp.dot(d, d) < nb.h2:
                                 if n < max_nbr:
-                                    stage(nbr, n, i, j)  # (nbr[n, i] = j, by pointer: see raw_gathers)
+                                    set_entry(nbr, n, i, j)  # (nbr[n, i] = j: see raw_gathers)
                                 n += 1
             if n > max_nbr:
                 wp.atomic_max(overflow, 0, n)
                 n = max_nbr
-            flush(nbr, n0, n, i)
             if wp.static(sorted_lists):
                 # insertion sort by neighbour index (lists are short: ~30–60 entries)
                 for a in range(n0 + 1, n):

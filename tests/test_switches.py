@@ -64,7 +64,7 @@ COMBOS = [
     {"boundary_storage": "lists"},
     {"boundary_storage": "shared", "neighbor_order": "sorted", "curve": "hilbert", "sort_every": 3, "layout": "vec4_kappa"},
     {"cells_per_support": 2},
-    {"cells_per_support": 2, "neighbor_storage": "cells", "codegen": {"row_culling": True}},
+    {"cells_per_support": 2, "neighbor_storage": "cells"},
     {"cells_per_support": 2, "boundary_storage": "cells", "precision": "fp64", "sort_every": 3},
 ]
 SPHERE_COMBOS = [COMBOS[k] for k in (1, 4, 7, 9, 11, 16, 18, 21)]
@@ -338,48 +338,3 @@ def test_unrolled_list_loops_are_the_plain_loop_bit_for_bit(unroll):
     assert out[0][2] == out[1][2]
     assert np.array_equal(out[0][0], out[1][0]) and np.array_equal(out[0][1], out[1][1])
 
-
-@pytest.mark.parametrize("device", ["cpu", pytest.param("cuda:0", marks=[pytest.mark.gpu, pytest.mark.skipif(
-    wp.get_cuda_device_count() == 0, reason="needs a CUDA device")])])
-@pytest.mark.parametrize("slots", [4, 20])
-def test_staged_list_build_writes_the_same_lists(device, slots):
-    """CodeGen.list_stage_slots only changes when the build's stores reach memory: the same entries in the same slots,
-    with fewer staged slots than a particle's fluid neighbours (the rest stored at once) and with the boundary's
-    entries after them (boundary_storage = shared: staged from the fluid count on)."""
-    from solver.config import CodeGen
-    from solver.neighbors import make_neighbor_kernels
-
-    sim = Simulation(JobSpec(scene=DAM, backend={"boundary_storage": "shared"}), device=device)
-    sim.advance(8)  # a splash: lists of every length, walls in many of them
-    solver, d, b = sim.solver, sim.data, sim.spec.backend
-    built = []
-    for cg in (CodeGen(), CodeGen(list_stage_slots=slots)):
-        nk = make_neighbor_kernels(sim.model.dtype, b.curve, b.curve_table, sim.model.features.perm, b.layout,
-                                   b.neighbor_order == "sorted", cg)
-        d.nbr.zero_()
-        solver.storage.build(nk, sim.model, sim.state, d, device, solver.block_dim)
-        built.append((d.nbr.numpy().copy(), d.nbr_count.numpy().copy(), d.bnbr_count.numpy().copy()))
-    (lists, nf, nb), (staged, nf2, nb2) = built
-    n = sim.state.n_active.numpy()[0]
-    assert nf[:n].max() > slots and nb[:n].max() > 0  # entries past the staged slots, and the walls' after the fluid's
-    assert np.array_equal(nf, nf2) and np.array_equal(nb, nb2)
-    assert np.array_equal(lists, staged)
-
-
-@pytest.mark.parametrize("per_h", [1, 2])
-@pytest.mark.parametrize("storage", ["lists", "cells"])
-def test_culled_rows_find_the_same_neighbours(storage, per_h):
-    """CodeGen.row_culling skips only cells beyond h: the lists are the same entry for entry, and a run through the
-    cells (every pass walks them) is the same run; with cells h wide and h/2 wide (Backend.cells_per_support)."""
-    out = []
-    for cull in (False, True):
-        backend = {"neighbor_storage": storage, "boundary_storage": "shared", "cells_per_support": per_h,
-                   "codegen": {"row_culling": cull}}
-        sim = Simulation(JobSpec(scene=DAM, backend=backend), device="cpu")
-        recs = sim.advance(12)  # a splash: particles at every offset in their cells, walls near many
-        lists = (sim.data.nbr.numpy().copy(), sim.data.nbr_count.numpy().copy()) if storage == "lists" else None
-        out.append((sim.snapshot()["x"], [(r.density_iterations, r.divergence_iterations) for r in recs], lists))
-    assert out[0][1] == out[1][1]
-    assert np.array_equal(out[0][0], out[1][0])
-    if storage == "lists":
-        assert np.array_equal(out[0][2][0], out[1][2][0]) and np.array_equal(out[0][2][1], out[1][2][1])

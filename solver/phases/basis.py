@@ -114,7 +114,7 @@ class KernelSpec:
 class Basis:
     """The Warp types and functions of one precision, layout and neighbour access (attributes named as used)."""
 
-    def __init__(self, dtype, f: Features, row_ranges: bool, flat_lists: bool, list_unroll: int = 1, row_culling: bool = False):
+    def __init__(self, dtype, f: Features, row_ranges: bool, flat_lists: bool, list_unroll: int = 1):
         self.dtype = dtype
         self.list_unroll = 1 if f.cells else list_unroll  # (the cell walk's candidates are tested before the term)
         self.vec3 = wp.types.vector(3, dtype)
@@ -123,15 +123,15 @@ class Basis:
         self.xvec, self.vvec, L = make_layout_funcs(dtype, f.layout)
         for name, fn in L.items():  # pos, mass_of, with_pos, vel, with_vel, density_of, with_density, load
             setattr(self, name, fn)
-        N = make_nb_funcs(dtype, f.curve, f.table, f.perm, f.cells, row_ranges, f.bcells, f.bshared, flat_lists, row_culling, f.per_h)
+        N = make_nb_funcs(dtype, f.curve, f.table, f.perm, f.cells, row_ranges, f.bcells, f.bshared, flat_lists, per_h=f.per_h)
         for name, fn in N.items():  # S, NR, NRB, query_cell, lost, fluid_range/index/ok, boundary_range/index/ok
             setattr(self, name, fn)
 
 
 @cache
-def basis_of(dtype, features: Features, row_ranges: bool, flat_lists: bool, list_unroll: int = 1, row_culling: bool = False) -> Basis:
-    return Basis(dtype, features, row_ranges, flat_lists, list_unroll, row_culling)
+def basis_of(dtype, features: Features, row_ranges: bool, flat_lists: bool, list_unroll: int = 1) -> Basis:
+    return Basis(dtype, features, row_ranges, flat_lists, list_unroll)
 
 
 def basis(k: KernelSpec) -> Basis:
-    return basis_of(k.dtype, k.features, k.codegen.row_ranges, k.flat_lists, k.codegen.list_unroll, k.codegen.row_culling)
+    return basis_of(k.dtype, k.features, k.codegen.row_ranges, k.flat_lists, k.codegen.list_unroll)

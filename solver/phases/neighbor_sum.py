@@ -36,7 +36,7 @@ def fluid_sum(b: Basis, term, skip=None):
     def over_fluid(i: int, p: Any, ci: wp.vec3i, nb: Any, x: Any, ctx: Any, acc0: Any):
         acc = acc0
         for c in range(NR):
-            rg = fluid_range(nb, i, p, ci, c)
+            rg = fluid_range(nb, i, ci, c)
             for k in range(rg[0], rg[1]):
                 j = fluid_index(nb, i, k)
                 if wp.static(dropping):
@@ -65,7 +65,7 @@ def _fluid_sum_by_two(b: Basis, term):
     @wp.func
     def over_fluid_by_two(i: int, p: Any, ci: wp.vec3i, nb: Any, x: Any, ctx: Any, acc0: Any):
         acc = acc0
-        rg = fluid_range(nb, i, p, ci, 0)
+        rg = fluid_range(nb, i, ci, 0)
         k = rg[0]
         while k + 1 < rg[1]:
             j0 = fluid_index(nb, i, k)
@@ -95,7 +95,7 @@ def boundary_sum(b: Basis, term):
     def over_boundary(i: int, p: Any, ci: wp.vec3i, nb: Any, bx: Any, ctx: Any, acc0: Any):
         acc = acc0
         for c in range(NRB):
-            rg = boundary_range(nb, i, p, ci, c)
+            rg = boundary_range(nb, i, ci, c)
             for k in range(rg[0], rg[1]):
                 bi = boundary_index(nb, i, k)
                 d = p - at_vec3(bx, bi)

@@ -67,13 +67,15 @@ def make_kernel_funcs(dtype, kernel: str = CUBIC):
 
     @wp.func
     def kernel_w(r: dtype, h: dtype):
-        # both halves computed and selected (no branch in the pair loops); f = 0 beyond the support, so the outer
-        # half is 0 there: the values of the branching form, bit for bit
         q = r / h
         s = inv_pi8 / (h * h * h)
-        f = wp.max(dtype(1.0) - q, dtype(0.0))
-        inner = s * (dtype(6.0) * q * q * q - dtype(6.0) * q * q + dtype(1.0))
-        return wp.where(q <= dtype(0.5), inner, s * dtype(2.0) * f * f * f)
+        w = dtype(0.0)
+        if q <= dtype(0.5):
+            w = s * (dtype(6.0) * q * q * q - dtype(6.0) * q * q + dtype(1.0))
+        elif q <= dtype(1.0):
+            f = dtype(1.0) - q
+            w = s * dtype(2.0) * f * f * f
+        return w
 
     inv_sqrt = reciprocal_sqrt(dtype)
 

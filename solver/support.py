@@ -46,14 +46,12 @@ def boundary_layers(ratio: float) -> int:
 def min_divergence_neighbors(ratio: float) -> int:
     """SPlisHSPlasH's free-surface rule (a particle with fewer than 20 neighbours gets no divergence correction, at h = 2d)
     scaled with the support's volume, so that it keeps telling the same fraction of a full neighbourhood (20 of ~33)."""
-    return 20 if ratio == DEFAULT_RATIO else int(round(20 * (ratio / DEFAULT_RATIO) ** 3))
+    return int(round(20 * (ratio / DEFAULT_RATIO) ** 3))
 
 
 def neighbour_slots(slots_at_default: int, ratio: float) -> int:
     """A list's slots at support ratio s, from its default at s = 2: scaled with the support's volume (s/2)³, up to a
-    multiple of 8 (s = 2.5: 64 → 128, s = 3: 64 → 216)."""
-    if ratio == DEFAULT_RATIO:
-        return slots_at_default
+    multiple of 8 (s = 2: the defaults 64 and 48 themselves; 2.5: 64 → 128; 3: 64 → 216)."""
     return int(8 * math.ceil(slots_at_default * (ratio / DEFAULT_RATIO) ** 3 / 8 - 1e-9))
 
 

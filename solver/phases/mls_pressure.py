@@ -234,7 +234,7 @@ def prior_push(k: KernelSpec):
     """v_i −= Δt Σ_b Ψ_b k⊥_b ∇W_ib: the hydrostatic part of the boundary pressure the fit cannot see, once a step."""
     b = basis(k)
     T, vec3, xvec, vvec, S = b.dtype, b.vec3, b.xvec, b.vvec, b.S
-    gradW, mass_of, pos, vel, with_vel = b.gradW, b.mass_of, b.pos, b.vel, b.with_vel
+    gradW, mass_of, pos, vel, with_vel, at = b.gradW, b.mass_of, b.pos, b.vel, b.with_vel, b.at
     SolidPush, start, push, flush = solid_push(k)
 
     @wp.struct
@@ -250,7 +250,7 @@ def prior_push(k: KernelSpec):
 
     @wp.func
     def prior_term(acc: SolidPush, ctx: PriorCtx, i: int, bi: int, d: vec3):
-        gb = gradW(d, wp.length(d), ctx.h, ctx.ktab) * (ctx.bpsi[bi] * ctx.prior[bi])
+        gb = gradW(d, wp.length(d), ctx.h, ctx.ktab) * (at(ctx.bpsi, bi) * at(ctx.prior, bi))
         return push(acc, gb, ctx.bsolid, bi, ctx.force, i, ctx.p, ctx.mi)
 
     over_boundary = boundary_sum(b, prior_term)

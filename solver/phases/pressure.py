@@ -162,7 +162,7 @@ def apply_pressure(k: KernelSpec):
         k = ctx.ki
         if wp.static(mls):
             # plus the boundary particle's own κ_b/ρ_b (its MLS fit), or κ_i/ρ_i mirrored where the fit fell back
-            k = k + ctx.bkr[bi] + ctx.bmirror[bi] * ctx.ki
+            k = k + at(ctx.bkr, bi) + at(ctx.bmirror, bi) * ctx.ki
         gb = gradW(d, wp.length(d), ctx.h, ctx.ktab) * (at(ctx.bpsi, bi) * k)
         if wp.static(mirrored):
             gb = gb * WB

@@ -27,7 +27,7 @@ from .neighbor_sum import boundary_sum, fluid_sum, map_sum
 def shift_kernel(k: KernelSpec):
     b = basis(k)
     T, vec3, xvec, vvec, S = b.dtype, b.vec3, b.xvec, b.vvec, b.S
-    W, gradW, mass_of, pos, vel, with_pos, lost = b.W, b.gradW, b.mass_of, b.pos, b.vel, b.with_pos, b.lost
+    W, gradW, mass_of, pos, vel, with_pos, lost, at = b.W, b.gradW, b.mass_of, b.pos, b.vel, b.with_pos, b.lost, b.at
     has_boundary, n_maps = k.has_boundary, k.n_maps
 
     @wp.struct
@@ -65,7 +65,7 @@ def shift_kernel(k: KernelSpec):
 
     @wp.func
     def boundary_term(acc: Concentration, ctx: Ctx, i: int, bi: int, d: vec3):
-        vol = ctx.bpsi[bi] * ctx.inv_rho0
+        vol = at(ctx.bpsi, bi) * ctx.inv_rho0
         out = add(acc, ctx, vol, d)
         out.gb = acc.gb + gradW(d, wp.length(d), ctx.h, ctx.ktab) * vol
         return out

@@ -25,7 +25,10 @@ the loop applies them, a resume applies them again from the sink.
 Durability: at a checkpoint of step s the checkpoint file is written (and flushed to disk) first,
 then the series rows through s, the job's step and `checkpoint_step = s` are committed in one
 transaction. A crash between the two leaves the store naming the previous checkpoint, whose file is
-kept until the new one is committed. A resume starts from the store's `checkpoint_step`, whose rows
+kept until the new one is committed. The checkpoint is built and its file written on the job's files
+thread while the next batch runs (the state is copied off the device at s, on the loop's thread); the commit is the first
+flush after the file is durable, whose rows reach past s (the next boundary, or at the latest the job's
+end, a pause or a stop, which wait for it). A resume starts from the store's `checkpoint_step`, whose rows
 are durable by construction, and drops the rows after it: checkpoint and series never disagree.
 """
 
@@ -34,6 +37,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Protocol
 
 from pydantic import ValidationError
@@ -130,6 +134,8 @@ class JobRun:
         self.checkpoint_step = 0
         self.params: dict = {}
         self.records: list[StepRecord] | None = None
+        self._files: ThreadPoolExecutor | None = None  # the checkpoint files' writes and prunes, in order
+        self._writing: tuple[int, Future] | None = None  # the checkpoint being written: its step, its write
 
     # ------------------------------------------------------------------ start
     def _resume_point(self) -> tuple[int, dict | None]:
@@ -147,6 +153,13 @@ class JobRun:
 
     def run(self) -> dict:
         """Run to the end (or to a command); returns the fields of the job's final record."""
+        self._files = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"job{self.job_id}-files")
+        try:
+            return self._run()
+        finally:
+            self._files.shutdown(wait=True)  # no write of this job's files outlives its run
+
+    def _run(self) -> dict:
         job_id = self.job_id
         start, ckpt = self._resume_point()
         self.sink.drop_series_after(job_id, start)
@@ -179,7 +192,7 @@ class JobRun:
                 s = sim.step_index + 1
                 command, live_changes = self.control.boundary(s)
                 if command == "stop":
-                    self._checkpoint(sim)
+                    self._checkpoint(sim, wait=True)
                     return {"status": "interrupted"}
                 if command == "cancel":
                     break
@@ -187,7 +200,7 @@ class JobRun:
                     raise SimulationFailed(f"reached this server's limit of {self.max_steps:,} steps before "
                                            f"the simulated time {spec.time:g} s", s)
                 if command == "pause":
-                    self._flush()
+                    self._flush(wait=True)
                     self.control.job_paused(sim)
                     self.control.wait_paused()
                     continue
@@ -212,10 +225,10 @@ class JobRun:
                     self.sink.save_snapshot(job_id, sim.step_index, sim.time, sim.snapshot())
                 if checkpoint_every and sim.step_index % checkpoint_every == 0:
                     self._checkpoint(sim)
-                elif time.monotonic() - self._last_flush > self.flush_interval:
+                elif self._written() or time.monotonic() - self._last_flush > self.flush_interval:
                     self._flush()
         except SimulationFailed as e:
-            self._flush()
+            self._flush(wait=True)
             return _failed(e.reason, e.step, self._summary(sim, "failed"))
         except StorageError as e:
             # a full disk is not the job's fault: its checkpoint and the rows up to it are intact, so it is left
@@ -227,15 +240,15 @@ class JobRun:
         except Exception as e:
             log.exception("job %s failed at step %s", job_id, sim.step_index + 1)
             try:
-                self._flush()
+                self._flush(wait=True)
             except StorageError:
                 pass
             return _failed(f"{type(e).__name__}: {e}", sim.step_index + 1, self._summary(sim, "failed", quiet=True))
         status = "cancelled" if command == "cancel" else "done"
         if status == "done":  # all of it, an early end (`sim.ended`) included
-            self._flush(progress=1.0)
+            self._flush(progress=1.0, wait=True)
         else:
-            self._flush()
+            self._flush(wait=True)
         if self.job["final_snapshot"] and sim.step_index > 0 and sim.step_index not in self.sink.snapshot_steps(job_id):
             self.sink.save_snapshot(job_id, sim.step_index, sim.time, sim.snapshot())  # the final state, for export
         return {"status": status, "ended": time.time(), "summary": self._summary(sim, status)}
@@ -270,22 +283,37 @@ class JobRun:
             self.control.step_done(sim, rec)
 
     # ------------------------------------------------------------------ durable writes
-    def _flush(self, progress: float | None = None, **fields) -> None:
+    def _written(self) -> bool:
+        """A checkpoint file is durable and waits for its commit."""
+        return self._writing is not None and self._writing[1].done()
+
+    def _flush(self, progress: float | None = None, wait: bool = False, **fields) -> None:
+        """Commit the buffered rows with the job's step; with them `checkpoint_step`, where a checkpoint file is
+        durable by now (`wait`: once the one being written is)."""
+        written = None
+        if self._writing is not None and (wait or self._writing[1].done()):
+            write = self._writing[1]
+            self._writing = None
+            written = fields["checkpoint_step"] = write.result()  # a failed write (a full disk) raises its StorageError here
         progress = self._progress_of(self.step) if progress is None else progress
         self.sink.add_series(self.job_id, self.buffer, step=self.step, progress=progress, params=self.params, **fields)
         self.buffer.clear()
         self._last_flush = time.monotonic()
+        if written is not None:
+            previous, self.checkpoint_step = self.checkpoint_step, written
+            self._files.submit(self.sink.prune_checkpoints, self.job_id, {written, previous})  # the older files go
 
-    def _checkpoint(self, sim: Simulation) -> None:
-        """File first, then rows + checkpoint_step in one transaction, then the older files go."""
-        if self.buffer or sim.step_index != self.checkpoint_step:
-            previous = self.checkpoint_step
-            step = self.sink.save_checkpoint(self.job_id, sim.checkpoint())
-            self._flush(checkpoint_step=step)
-            self.checkpoint_step = step
-            self.sink.prune_checkpoints(self.job_id, {step, previous})
-        else:
-            self._flush()
+    def _checkpoint(self, sim: Simulation, wait: bool = False) -> None:
+        """The state of this step copied off the device now; the checkpoint built from that copy and its file written on
+        the files thread; `_flush` commits it once the file is durable (`wait`: before returning)."""
+        latest = self._writing[0] if self._writing is not None else self.checkpoint_step
+        if sim.step_index != latest:
+            if self._writing is not None:
+                self._flush(wait=True)  # the one before first: the store names the checkpoints in their order
+            build = sim.checkpoint_copy()
+            self._writing = (sim.step_index, self._files.submit(lambda: self.sink.save_checkpoint(self.job_id, build())))
+        if wait or self._writing is None:
+            self._flush(wait=wait)
 
     def _summary(self, sim: Simulation, status: str, quiet: bool = False) -> dict | None:
         try:

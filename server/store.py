@@ -103,12 +103,15 @@ class StorageError(Exception):
     """The store could not write (or read) its files: disk full, I/O error, read-only. HTTP 503."""
 
 
+_PLAIN = frozenset((int, str, bool, type(None)))
+
+
 def finite(value):
     """NaN and ±inf become None, recursively: strict JSON (browsers' JSON.parse) has no NaN."""
     if isinstance(value, float):
         return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: finite(v) for k, v in value.items()}
+    if isinstance(value, dict):  # the plain scalars inline: a series row is ~50 of them, every step
+        return {k: v if type(v) in _PLAIN or (type(v) is float and math.isfinite(v)) else finite(v) for k, v in value.items()}
     if isinstance(value, list | tuple):
         return [finite(v) for v in value]
     return value

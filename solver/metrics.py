@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -41,13 +41,25 @@ class StepRecord:
     viscosity_error: float | None = None
 
     def to_row(self) -> dict:
-        """Flat dict of scalars (one CSV row / one series entry)."""
-        row = {k: v for k, v in asdict(self).items() if k not in ("ms_phase", "forces", "torques", "bodies")}
-        for k in ("viscosity_iterations", "viscosity_error"):
-            if row[k] is None:  # a scene without the implicit viscosity keeps its columns
-                del row[k]
+        """Flat dict of scalars (one CSV row / one series entry), in the fields' order, then the timings, forces,
+        torques and bodies. Read field by field: `dataclasses.asdict` deep-copies and took ~10x as long, once per
+        step on the server's thread (docs/server.md, "Host time of a job")."""
+        row = {
+            "step": self.step, "time": self.time, "dt": self.dt, "ms_total": self.ms_total,
+            "density_iterations": self.density_iterations, "divergence_iterations": self.divergence_iterations,
+            "density_error": self.density_error, "divergence_error": self.divergence_error,
+            "fluid": self.fluid, "lost": self.lost, "max_speed": self.max_speed,
+            "front_x": math.nan if self.front_x is None else self.front_x,
+            "settling": int(self.settling), "ejected": self.ejected, "emitted": self.emitted, "returned": self.returned,
+            "past_walls": self.past_walls, "inside_solids": self.inside_solids, "penetration": self.penetration,
+        }
+        if self.viscosity_iterations is not None:  # a scene without the implicit viscosity has no such columns
+            row["viscosity_iterations"] = self.viscosity_iterations
+        if self.viscosity_error is not None:
+            row["viscosity_error"] = self.viscosity_error
+        phases = self.ms_phase
         for k in PHASES:
-            row[f"ms_{k}"] = self.ms_phase.get(k, 0.0)
+            row[f"ms_{k}"] = phases.get(k, 0.0)
         for name, f in self.forces.items():
             for axis, value in zip("xyz", f):
                 row[f"force_{name}_{axis}"] = value
@@ -55,11 +67,7 @@ class StepRecord:
             for axis, value in zip("xyz", t):
                 row[f"torque_{name}_{axis}"] = value
         for name, b in self.bodies.items():
-            for key, value in body_columns(name, b).items():
-                row[key] = value
-        row["settling"] = int(self.settling)
-        if row["front_x"] is None:
-            row["front_x"] = math.nan
+            row.update(body_columns(name, b))
         return row
 
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 import os
 import time as _time
+from collections.abc import Callable
 
 import numpy as np
 import warp as wp
@@ -569,21 +570,40 @@ class Simulation:
 
     def checkpoint(self) -> dict:
         """Everything needed to continue the run exactly: pass it back as `checkpoint=`."""
-        x, v, keep = self._slots()
-        n, s = len(keep), self.state
+        return self.checkpoint_copy()()
+
+    def checkpoint_copy(self) -> Callable[[], dict]:
+        """The state copied off the device now; the function returned builds `checkpoint()`'s dict from that copy, on
+        any thread, while later steps run (the server writes its checkpoint files so, server/run_loop.py)."""
+        s = self.state
+        n = int(s.n_active.numpy()[0])
+        # on the CPU `numpy()` is a view of the state's own array, which the next step moves: copied here
+        own = (lambda a: a[:n].copy()) if self.device == "cpu" else (lambda a: a[:n])
+        x, v = own(s.x.numpy())[:, :3], own(s.v.numpy())[:, :3]
+        slots = {"ks": own(s.ks.numpy()), "kvs": own(s.kvs.numpy()), "pid": own(s.pid.numpy())}
+        if s.phase is not None:
+            slots["phase"] = own(s.phase.numpy())
+        if self.solver.viscosity is not None:
+            slots["viscosity_warm_start"] = own(self.solver.viscosity.warm_start())
         counters = s.counters()
-        return {
-            "x": x[keep].astype(np.float64), "v": v[keep].astype(np.float64),
-            "ks": s.ks.numpy()[:n][keep], "kvs": s.kvs.numpy()[:n][keep], "pid": s.pid.numpy()[:n][keep],
+        scalars = {
             "step": self.step_index, "time": self.time, "params": self.params.model_dump(),
             "initial_fluid": self.initial_fluid, "ejected": int(counters[Counters.EJECTED]),
             "returned": int(counters[Counters.RETURNED]),
             "bodies": self.bodies.state() if self.bodies is not None else {},
             "emitters": self.emitters.state() if self.emitters is not None else {},
             "animation_fields": self.fields.state() if self.fields is not None else {},
-            **({"phase": s.phase.numpy()[:n][keep]} if s.phase is not None else {}),
-            **({"viscosity_warm_start": self.solver.viscosity.warm_start()[:n][keep]} if self.solver.viscosity is not None else {}),
         }
+        inside = self.model.inside
+
+        def build() -> dict:
+            keep = inside(x)
+            arrays = {k: a[keep] for k, a in slots.items()}
+            ckpt = {"x": x[keep].astype(np.float64), "v": v[keep].astype(np.float64),
+                    "ks": arrays.pop("ks"), "kvs": arrays.pop("kvs"), "pid": arrays.pop("pid")}
+            return ckpt | scalars | arrays  # the keys in checkpoint()'s order: arrays, scalars, the optional arrays
+
+        return build
 
     def pressure_field(self):
         """p [Pa] of every slot after the last step, on the device (`DFSPHSolver.pressure_field`)."""

@@ -48,14 +48,32 @@ def test_captured_graph_with_conditional_nodes_steps_like_launch_by_launch():
     g, rg = _run(_spec(DAM, {"cuda_graph": True}), "cuda:0", n)
     f, rf = _run(_spec(DAM, {"cuda_graph": False}), "cuda:0", n)
     assert all(r.ms_phase == {} for r in rg) and all(r.ms_phase for r in rf)  # the graph is timed whole: it did run as one
-    # the solver loops' conditional nodes stop where the host loop stops. Two runs of the splashing dam break drift apart
-    # by the atomics' summation order (H100: 25 of 30 steps with equal counts), so: the first steps equal, the rest close
+    # two runs of the splashing dam break drift apart by the atomics' summation order (H100 25, H200 19 of 30 steps with
+    # equal counts), so over the whole run: the first steps equal, the mean close
     assert [r.density_iterations for r in rg[:3]] == [r.density_iterations for r in rf[:3]]
-    same = sum(a.density_iterations == b.density_iterations and a.divergence_iterations == b.divergence_iterations for a, b in zip(rg, rf))
-    assert same >= 0.7 * n
     assert abs(np.mean([r.density_iterations for r in rg]) / np.mean([r.density_iterations for r in rf]) - 1.0) < 0.1
     assert all(r.density_iterations >= 2 for r in rg)  # the minimum iterations are honoured inside the graph
     assert _max_dx(g, f) < 0.2 * DAM["spacing"]  # H100: 2.0 mm of 40 after 30 steps
+
+
+def test_graph_stops_its_solver_loops_where_the_host_loop_stops_from_the_same_state():
+    # one step each way from the same checkpoint, at six points of the dam break: the conditional nodes' stop test and
+    # the host's must agree on the counts; only an error that sits at the threshold may tip by one iteration
+    spec = _spec(DAM)
+    f = Simulation(spec, device="cuda:0")
+    pairs = []
+    for _ in range(6):
+        ckpt = f.checkpoint()
+        g = Simulation(spec, device="cuda:0", checkpoint=ckpt)
+        h = Simulation(JobSpec.model_validate(spec.model_dump() | {"backend": spec.backend.model_dump() | {"cuda_graph": False}}),
+                       device="cuda:0", checkpoint=ckpt)
+        rg, rh = g.step(), h.step()
+        assert rg.ms_phase == {} and rh.ms_phase  # the first ran as one graph, the second launch by launch
+        pairs.append(((rg.density_iterations, rg.divergence_iterations), (rh.density_iterations, rh.divergence_iterations)))
+        for _ in range(5):
+            f.step()
+    assert sum(a == b for a, b in pairs) >= 5, pairs
+    assert all(abs(a[0] - b[0]) <= 1 and abs(a[1] - b[1]) <= 1 for a, b in pairs), pairs
 
 
 def test_graph_runs_exactly_the_pinned_iterations():

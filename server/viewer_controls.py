@@ -28,6 +28,8 @@ LABELS = {
     "max_density_iterations": "density iterations, max",
     "min_divergence_iterations": "divergence iterations, min",
     "max_divergence_iterations": "divergence iterations, max",
+    "density_relaxation": "density solver: relaxation ω",
+    "divergence_relaxation": "divergence solver: relaxation ω",
     "warm_start": "warm start",
     "settle_warm_start": "warm start while settling",
     "warm_start_where": "warm-started particles",
@@ -45,7 +47,8 @@ LABELS = {
 }
 
 # Fine-tuning of the warm start and of the adaptive modes: folded, so the everyday knobs stand out.
-EXPERT = frozenset({"settle_warm_start", "warm_start_where", "warm_start_min_density", "filter_blend", "filter_scale",
+EXPERT = frozenset({"density_relaxation", "divergence_relaxation",
+                    "settle_warm_start", "warm_start_where", "warm_start_min_density", "filter_blend", "filter_scale",
                     "warm_start_clamp", "adaptive_thresholds", "adaptive_speed", "adaptive_range", "cfl", "dt_min"})
 EXPERT_FOLDER = "expert"
 

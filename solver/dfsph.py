@@ -53,11 +53,13 @@ class SolveSpec:
     threshold: str  # the SolverParams fields of its stop test
     min_iterations: str
     max_iterations: str
+    relaxation: str
 
 
-DENSITY = SolveSpec("density", "ks", "kappa", WARM_CLAMP_DENSITY, "density_threshold", "min_density_iterations", "max_density_iterations")
+DENSITY = SolveSpec("density", "ks", "kappa", WARM_CLAMP_DENSITY, "density_threshold", "min_density_iterations", "max_density_iterations",
+                    "density_relaxation")
 DIVERGENCE = SolveSpec("divergence", "kvs", "kappa_divergence", WARM_CLAMP_DIVERGENCE, "divergence_threshold", "min_divergence_iterations",
-                       "max_divergence_iterations")
+                       "max_divergence_iterations", "divergence_relaxation")
 
 
 class Timer:
@@ -328,7 +330,8 @@ class DFSPHSolver:
         stale_at_cap = 0 if self.backend.verify_at_cap else 1
         src_kernel = k.density_source if is_density else k.divergence_source
         src_args = dict(mass=T(m.mass), h=T(m.h), rho0=T(rho0), bx=self.bx, bpsi=self.bpsi, bv=m.bv, v=s.v, n_active=s.n_active, rho=d.rho, a=d.a,
-                        nb=d.nb, kappa=kappa, it=it, dt=T(dt), two_sided=int(ws.two_sided), x=s.x, src=d.src, kr=d.kr,
+                        nb=d.nb, kappa=kappa, it=it, dt=T(dt), two_sided=int(ws.two_sided),
+                        relax=T(getattr(p, which.relaxation)), x=s.x, src=d.src, kr=d.kr,
                         err_sum=d.err_sum)
 
         def source(skip_from: int = SKIP_NEVER):

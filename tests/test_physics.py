@@ -262,3 +262,21 @@ def test_pressure_before_the_first_step_is_zero_not_nan_and_a_resume_reads_it_ag
     assert not resumed.pressure()["p"].any()
     resumed.step()
     assert np.isfinite(resumed.pressure()["p"]).all()
+
+
+def test_an_over_relaxed_density_solve_needs_fewer_iterations_and_meets_the_same_threshold():
+    # ω > 1 scales each Jacobi update of κ (params.density_relaxation): in a splashing dam break the one-sided solve
+    # reaches the threshold in fewer iterations; ω = 1 is DFSPH's update, bit for bit the run without the setting
+    base = {"scene": {"kind": "dam_break", "box": [1.6, 0.8, 0.4], "fluid": [0.6, 0.6, 0.4], "spacing": 0.04}}
+    runs = {}
+    for omega in (None, 1.0, 1.5):
+        params = {} if omega is None else {"density_relaxation": omega}
+        spec = JobSpec.model_validate(base | {"params": params})
+        sim, recs = _run(spec, 120)
+        runs[omega] = (sim.snapshot(), recs)
+        eta = spec.params.density_threshold
+        assert all(r.density_error <= eta for r in recs if r.density_iterations < spec.params.max_density_iterations)
+    assert np.array_equal(runs[None][0]["x"], runs[1.0][0]["x"])
+    above_min = {om: np.mean([r.density_iterations - 2 for r in recs]) for om, (_, recs) in runs.items()}
+    assert above_min[1.5] < 0.8 * above_min[1.0], above_min
+    assert runs[1.5][1][-1].lost == 0

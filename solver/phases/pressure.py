@@ -80,6 +80,7 @@ def source(k: KernelSpec, density: bool):
         # In:
         dt: T,
         two_sided: int,
+        relax: T,  # ω: the Jacobi update of kr scaled by it (1: DFSPH's)
         skip_from: int,  # it[0] ≥ skip_from: this is the capped last iteration, whose error nobody reads
         # Out:
         x: wp.array(dtype=xvec),  # layout vec4_kappa: kr goes to x.w (other threads read only the position here)
@@ -98,11 +99,11 @@ def source(k: KernelSpec, density: bool):
         if wp.static(density):
             div, n = velocity_divergence(i, kern, bx, x, v, nb, bv)
             rs = rho[i] + dt * div  # predicted density
-            kk, e = correct(rs - rho0, a[i] / (dt * dt), kappa[i], two_sided)
+            kk, e = correct(rs - rho0, relax * a[i] / (dt * dt), kappa[i], two_sided)
             src[i] = wp.max(rs - rho0, zero)
         else:
             s = divergence_rate(i, kern, bx, x, v, nb, bv)
-            kk, e = correct(s, a[i] / dt, kappa[i], two_sided)
+            kk, e = correct(s, relax * a[i] / dt, kappa[i], two_sided)
             src[i] = wp.max(s, zero)
         kr[i] = kk
         if wp.static(kr_in_x):

@@ -6,9 +6,11 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 from dataclasses import asdict
 
 import numpy as np
+import pytest
 from test_run_loop import Script, assert_same_series, direct_rows, new_job, run_job
 
 from server import results
@@ -93,6 +95,7 @@ class Recording(Store):
         self.events: list[tuple] = []
         self.past: dict[int, threading.Event] = {}
         self.fail_at: int | None = None
+        self.slow = 0.0
 
     def save_checkpoint(self, job_id, ckpt):
         step = int(ckpt["step"])
@@ -100,6 +103,7 @@ class Recording(Store):
             raise StorageError("no space left on device (test)")
         if not self.events:  # the loop must go on stepping while this file is written
             assert self.past.setdefault(step, threading.Event()).wait(30), "the loop waited for the checkpoint file"
+            time.sleep(self.slow)  # still being written when the loop reaches the next checkpoint's step
         out = super().save_checkpoint(job_id, ckpt)
         self.events.append(("file", step, threading.current_thread().name))
         return out
@@ -109,8 +113,8 @@ class Recording(Store):
             s = fields["checkpoint_step"]
             ckpt = self.load_checkpoint(job_id, s)
             assert ckpt is not None and int(ckpt["step"]) == s and len(ckpt["x"]) > 0
-            assert rows or self.last_series_step(job_id) >= s
-            assert max([r["step"] for r in rows], default=0) >= s  # its rows reach its step
+            # its rows reach its step: in this transaction, or committed before (the flush that waited for the one before)
+            assert max([r["step"] for r in rows], default=self.last_series_step(job_id)) >= s
             self.events.append(("commit", s))
         super().add_series(job_id, rows, **fields)
 
@@ -132,9 +136,11 @@ class Watch(Script):
                 ev.set()
 
 
-def test_checkpoint_files_are_written_beside_the_next_batch_and_committed_once_durable_in_order(tmp_path):
+@pytest.mark.parametrize("slow", [0.0, 1.0])
+def test_checkpoint_files_are_written_beside_the_next_batch_and_committed_once_durable_in_order(tmp_path, slow):
     spec = TINY | {"steps": 60}
     store = recording(tmp_path, spec)
+    store.slow = slow  # 1 s: the first file is not durable yet when the loop reaches the second's step, which waits for it
     out = run_job(store, Watch())
     assert out["status"] == "done"
     ev = store.events

@@ -16,13 +16,14 @@ from fastapi import Depends, FastAPI, Query, Request
 from fastapi import Path as PathParam
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, PlainTextResponse, Response
+from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.requests import ClientDisconnect
 
 from solver.errors import SolverError
 from solver.simulation import DEFAULT_MAX_BOUNDARY_PARTICLES, DEFAULT_MAX_PARTICLES
 
-from . import __version__, experiments, export
+from . import __version__, experiments, export, inline_meshes
 from .api_models import ExperimentRequest, JobCreated, JobRequest, ParamsAccepted, ParamsPatch
 from .docs_pages import mount_docs
 from .experiment_plots import add_plot_route
@@ -199,8 +200,16 @@ def create_app(data_dir: str | Path = "data", device: str | None = None, token: 
         return [_job_view(manager, j) for j in store.list_jobs(status, limit, offset, meshes=inline_meshes)]
 
     @app.get("/jobs/{job_id}", summary="status, progress, ETA, step, parameters in effect, summary")
-    def get_job(job_id: JobId):
-        return _job_view(manager, job_or_404(job_id))
+    async def get_job(job_id: JobId):
+        # a client polls this while a job runs: answered on the event loop, the hand-off to a worker thread and
+        # FastAPI's encoding cost more than the answer and hold the interpreter lock the job's thread waits for
+        # (docs/server.md, "Host time of a job"); a spec with inline meshes, whose size is theirs, is read off it
+        job = store.get_job(job_id, meshes=False)
+        if job is not None and inline_meshes.names_meshes(job["spec"]):
+            return await run_in_threadpool(lambda: JSONResponse(_job_view(manager, job_or_404(job_id))))
+        if job is None:
+            raise StarletteHTTPException(404, f"no job {job_id}")
+        return JSONResponse(_job_view(manager, job))
 
     @app.delete("/jobs/{job_id}", dependencies=mutating, summary="cancel (a running job stops within one step)")
     def cancel_job(job_id: JobId):

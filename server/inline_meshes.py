@@ -48,4 +48,9 @@ def unpack(db: sqlite3.Connection, spec: dict) -> dict:
         vertices, faces = cache[digest]
         return {k: v for k, v in mesh.items() if k != REF} | {"vertices": vertices, "faces": faces}
 
-    return _walk(spec, visit) if REF in json.dumps(spec) else spec
+    return _walk(spec, visit) if names_meshes(spec) else spec
+
+
+def names_meshes(spec: dict) -> bool:
+    """The stored spec refers to an inline mesh (whose vertices and faces `unpack` reads back)."""
+    return REF in json.dumps(spec)

@@ -391,10 +391,10 @@ class Store:
                 job["spec"] = inline_meshes.unpack(db, job["spec"])
         return job
 
-    def get_job(self, job_id: int) -> dict | None:
-        """The job, its spec whole (each inline mesh's vertices and faces in place)."""
+    def get_job(self, job_id: int, meshes: bool = True) -> dict | None:
+        """The job, its spec whole (each inline mesh's vertices and faces in place; with `meshes` False a reference)."""
         rows = self._read("SELECT * FROM jobs WHERE id=?", (job_id,))
-        return self._job_from_row(rows[0]) if rows else None
+        return self._job_from_row(rows[0], meshes) if rows else None
 
     def list_jobs(self, status: str | None = None, limit: int = 100, offset: int = 0, meshes: bool = True) -> list[dict]:
         """Jobs in id order; with `meshes` False an inline mesh stays a reference (`inline_mesh`: its content hash)."""

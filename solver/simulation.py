@@ -534,15 +534,15 @@ class Simulation:
         id, x [m], v [m/s], rho [kg/m³], p [Pa] (`pressure`)."""
         x, v, keep = self._slots()
         s, n = self.state, len(keep)
-        pid = s.pid.numpy()[:n][keep]
-        order = id_order(pid)
-        return {
-            "id": pid[order],
-            "x": x[keep][order].astype(np.float32),
-            "v": v[keep][order].astype(np.float32),
-            "rho": self.data.rho.numpy()[:n][keep][order].astype(np.float32),
-            "p": self.pressure_field().numpy()[:n][keep][order].astype(np.float32),
-        }
+        slots = np.flatnonzero(keep)
+        pid = s.pid.numpy()[:n][slots]
+        at = slots[id_order(pid)]  # the slots in id order: each array gathered once (not masked, then ordered)
+
+        def gather(a):
+            return a[at].astype(np.float32, copy=False)
+
+        return {"id": s.pid.numpy()[:n][at], "x": gather(x), "v": gather(v), "rho": gather(self.data.rho.numpy()[:n]),
+                "p": gather(self.pressure_field().numpy()[:n])}
 
     def frames(self, max_points: int):
         """A `frames.FrameSource` of at most `max_points` particles (chosen once, gathered by id on the device)."""
@@ -578,7 +578,7 @@ class Simulation:
         s = self.state
         n = int(s.n_active.numpy()[0])
         # on the CPU `numpy()` is a view of the state's own array, which the next step moves: copied here
-        own = (lambda a: a[:n].copy()) if self.device == "cpu" else (lambda a: a[:n])
+        own = (lambda a: a[:n].copy()) if s.x.device.is_cpu else (lambda a: a[:n])
         x, v = own(s.x.numpy())[:, :3], own(s.v.numpy())[:, :3]
         slots = {"ks": own(s.ks.numpy()), "kvs": own(s.kvs.numpy()), "pid": own(s.pid.numpy())}
         if s.phase is not None:

@@ -164,3 +164,49 @@ def test_a_checkpoint_file_that_cannot_be_written_leaves_the_job_interrupted_at_
     assert job["checkpoint_step"] == 20 and results.checkpoint_steps(store.job_dir(1)) == [20]
     assert store.last_series_step(1) >= 20
     assert ("commit", 40) not in store.events
+
+
+def test_a_jobs_poll_is_answered_on_the_event_loop_and_one_with_an_inline_mesh_off_it(tmp_path, monkeypatch):
+    # a poll of a running job costs the job's thread less there: no hand-off to a worker thread, no second encoding
+    from fastapi.testclient import TestClient
+
+    import server.app as app_module
+    from tests import mesh_files
+
+    threads, view = [], app_module._job_view
+    monkeypatch.setattr(app_module, "_job_view", lambda m, job: threads.append(threading.current_thread()) or view(m, job))
+    ball = mesh_files.icosphere(0.2, center=(0.5, 0.45, 0.5), subdivisions=1)
+    mesh = {"type": "mesh", "vertices": ball.vertices.tolist(), "faces": ball.faces.tolist()}
+    meshed = {"scene": {"kind": "custom", "spacing": 0.1, "container": {"type": "box", "lo": [0, 0, 0], "hi": [1, 1, 1]},
+                        "fluids": [{"shape": {"type": "box", "lo": [0, 0, 0], "hi": [1, 0.8, 1]}}],
+                        "solids": [{"name": "ball", "shape": mesh}]}, "steps": 5}
+    with TestClient(app_module.create_app(tmp_path / "data", device="cpu", start_worker=False)) as c:
+        plain_id = c.post("/jobs", json=TINY | {"steps": 5}).json()["id"]
+        mesh_id = c.post("/jobs", json=meshed).json()["id"]
+        plain, with_mesh = c.get(f"/jobs/{plain_id}").json(), c.get(f"/jobs/{mesh_id}").json()
+        loop_thread = c.portal.call(threading.current_thread)  # the thread the app's event loop runs on
+        assert c.get("/jobs/999").status_code == 404
+    assert threads[0] is loop_thread and threads[1] is not loop_thread
+    assert plain["status"] == "queued" and plain["spec"]["steps"] == 5 and plain["progress"] == 0
+    assert with_mesh["spec"]["scene"]["solids"][0]["shape"]["vertices"] == mesh["vertices"]
+
+
+def test_a_snapshot_is_the_particles_inside_the_domain_in_id_order_each_gathered_once():
+    from test_open_domain import falling_blob
+
+    sim = Simulation(falling_blob(60), device="cpu")
+    while sim.ended is None and sim.step_index < 60:
+        sim.advance(1)
+        x, v, n = sim.state.slots()
+        keep = sim.model.inside(x)
+        if 0 < keep.sum() < n:  # some of the blob has left the domain, some has not
+            break
+    assert 0 < keep.sum() < n
+    snap = sim.snapshot()
+    pid = sim.state.pid.numpy()[:n][keep]
+    order = np.argsort(pid)
+    assert np.array_equal(snap["id"], pid[order]) and np.all(np.diff(snap["id"]) > 0)
+    assert np.array_equal(snap["x"], x[keep][order].astype(np.float32)) and snap["x"].dtype == np.float32
+    assert np.array_equal(snap["v"], v[keep][order].astype(np.float32))
+    assert np.array_equal(snap["rho"], sim.data.rho.numpy()[:n][keep][order].astype(np.float32))
+    assert np.array_equal(snap["p"], sim.pressure_field().numpy()[:n][keep][order].astype(np.float32))

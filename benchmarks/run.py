@@ -10,12 +10,12 @@ import time
 import traceback
 from pathlib import Path
 
-from . import bodies, lab, measures, size, start
+from . import bodies, lab, loop_host, measures, size, start
 from .cases import Case
 from .harness import Machine, Measured, commit, now, resolve_device
 from .rows import RESULTS, Row, write
 
-MEASURES = measures.MEASURES | lab.MEASURES | bodies.MEASURES | start.MEASURES | size.MEASURES
+MEASURES = measures.MEASURES | lab.MEASURES | bodies.MEASURES | start.MEASURES | size.MEASURES | loop_host.MEASURES
 
 
 def run_name(size: str, machine: Machine) -> str:

@@ -487,6 +487,9 @@ START = [
     Case("server_job_5s_288k", "server_job", DAM_288K, settings={"time": 5.0, "jobs": 4},
          small={"scene": DAM_SMALL, "settings": {"time": 0.012, "jobs": 2}}, estimate_s=45.0,
          about="the 288 k dam break's 5 s as a job on a running dfsph serve: POST to done (issue 29: ≤ 2.0 s)"),
+    Case("loop_host_5s_288k", "loop_host", DAM_288K, settings={"time": 5.0, "repeats": 3},
+         small={"scene": DAM_SMALL, "settings": {"time": 0.03, "repeats": 1, "real_steps": 1}}, estimate_s=30.0,
+         about="the server's run loop's own host time for that job, its steps replayed (benchmarks/loop_host.py)"),
 ]
 
 # ---------------------------------------------------------------- size: the largest run the card holds, as a user starts it

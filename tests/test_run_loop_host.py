@@ -4,6 +4,7 @@ copy taken at its step, the series rows and the domain mask as before (CPU, tiny
 
 from __future__ import annotations
 
+import json
 import math
 import threading
 import time
@@ -210,3 +211,14 @@ def test_a_snapshot_is_the_particles_inside_the_domain_in_id_order_each_gathered
     assert np.array_equal(snap["v"], v[keep][order].astype(np.float32))
     assert np.array_equal(snap["rho"], sim.data.rho.numpy()[:n][keep][order].astype(np.float32))
     assert np.array_equal(snap["p"], sim.pressure_field().numpy()[:n][keep][order].astype(np.float32))
+
+
+def test_the_loop_host_case_times_a_whole_job_of_replayed_steps(tmp_path):
+    from benchmarks import cli
+
+    out = tmp_path / "loop.jsonl"
+    assert cli.main(["start", "--size", "small", "--device", "cpu", "--case", "loop_host_5s_288k", "--out", str(out)]) == 0
+    rows = {r["metric"].split(".")[-1]: r["value"] for r in map(json.loads, out.read_text().splitlines())}
+    assert rows["steps"] == 10  # 0.03 s at 3 ms: the job ran to its end, its steps replayed after the first
+    assert rows["host_ms"] > 0 and rows["series_ms"] > 0 and rows["snapshot_ms"] > 0  # the final flush and snapshot
+    assert rows["rows_ms"] + rows["series_ms"] + rows["snapshot_ms"] + rows["summary_ms"] < rows["host_ms"] + 1e-6

@@ -106,6 +106,11 @@ PARETO = (
             settings={"t_end": 0.4}, small={"scene": DAM_SMALL, "settings": {"t_end": 0.009}}, estimate_s=4.0,
             about="the 288 k dam break's first 0.4 s: density error and surge front against ms/step")
        for m in MODES for eta in ETAS]
+    + [Case(f"dam_filtered_relax{om:g}_eta0.0001", "dam_error", DAM_288K, params={"warm_start": "filtered", "density_relaxation": om},
+            settings={"t_end": 0.4}, small={"scene": DAM_SMALL, "settings": {"t_end": 0.009}}, estimate_s=4.0,
+            about="the 288 k dam break's first 0.4 s with the density solve relaxed by ω (1.5: a moving scene's default): "
+                  "density error and surge front against ms/step")
+       for om in (1.0, 1.3, 1.5, 1.7)]
 )
 
 # ---------------------------------------------------------------- stress

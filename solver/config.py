@@ -209,7 +209,8 @@ class SolverParams(_Strict):
     min_divergence_iterations: int = Field(1, ge=0, le=10000, description="divergence solver: minimum iterations")
     max_divergence_iterations: int = Field(100, ge=1, le=10000, description="divergence solver: maximum iterations")
     density_relaxation: float = Field(
-        1.0, gt=0.0, le=2.0, description="ω: the density solver's Jacobi update of κ scaled by ω (1: DFSPH's plain Jacobi)")
+        1.0, gt=0.0, le=2.0, description="ω: the density solver's Jacobi update of κ scaled by ω (1: DFSPH's plain Jacobi; "
+        "filtered warm start in a moving scene: 1.5 when unset)")
     divergence_relaxation: float = Field(
         1.0, gt=0.0, le=2.0, description="ω of the divergence solver's Jacobi update (1: DFSPH's plain Jacobi)")
     warm_start: Literal["off", "splishsplash", "paper", "projected", "filtered"] = Field(

@@ -11,7 +11,8 @@ d the spacing), does not carry from step to step. A job that asks for it (every 
 start) gets SPlisHSPlasH's clamps, and
 
 - in a moving scene, the store applied only where the solve itself would press (compressed particles in the
-  density solve, particles whose density grows in the divergence solve);
+  density solve, particles whose density grows in the divergence solve), and the density solve over-relaxed
+  (MOVING_RELAXATION);
 - in a tank at rest (a scene with a settling phase), the store applied to every particle at least
   SURFACE_DENSITY · ρ0 dense (all but those short of neighbours: at rest the compressed set changes from step
   to step, and masking the average with it rings), and
@@ -44,6 +45,10 @@ FILTERED_WHERE = "compressed"
 # and 0.99 only the last two hold the three-solid test tank within 2 % (docs/solver.md, "The at-rest warm start")
 AT_REST_WHERE = "everywhere"
 SURFACE_DENSITY = 0.99
+# a moving scene's density solve over-relaxed by ω (params.density_relaxation): the one-sided Jacobi update cancels a
+# lone compressed particle's compression at ω = 1 and reflects it at ω = 2, the edge of stability (the 288 k dam break
+# explodes at 2); 1.3–1.7 take the same iterations (docs/algorithm.md, "Over-relaxation"), 1.5 is that plateau's middle
+MOVING_RELAXATION = 1.5
 
 
 def fluid_depth(scene) -> float:
@@ -80,6 +85,8 @@ def derived_params(spec, unset: set[str]) -> dict:
     at_rest = settles(spec.scene)
     if "warm_start_where" in unset:
         out["warm_start_where"] = AT_REST_WHERE if at_rest else FILTERED_WHERE
+    if not at_rest and "density_relaxation" in unset:
+        out["density_relaxation"] = MOVING_RELAXATION
     if at_rest:
         if "warm_start_min_density" in unset:
             out["warm_start_min_density"] = SURFACE_DENSITY

@@ -61,8 +61,9 @@ def test_a_plate_one_spacing_thick_holds_a_dam_break_back(solid):
 
 
 def test_a_particle_fired_through_a_thin_mesh_stops_at_its_face():
-    # two spacings a step against a plate a fifth of a spacing thick: only the traced segment can catch it
-    sim = Simulation(JobSpec(scene=_plate_scene(D, "mesh"), params={"dt": 0.004}), device="cpu")
+    # two spacings a step against a plate a fifth of a spacing thick: only the traced segment can catch it. With plain
+    # Jacobi (ω = 1): the over-relaxed density solve (a moving scene's default) turns the particle back before the face
+    sim = Simulation(JobSpec(scene=_plate_scene(D, "mesh"), params={"dt": 0.004, "density_relaxation": 1.0}), device="cpu")
     x, v = sim.state.x.numpy(), sim.state.v.numpy()
     x[0, :3] = (0.5 - 0.2 * D, 0.2, 0.15)
     v[0, :3] = (2 * D / 0.004, 0.0, 0.0)

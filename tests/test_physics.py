@@ -125,7 +125,8 @@ def test_a_warm_start_masked_everywhere_is_no_warm_start_bit_for_bit():
     """warm_start_min_density above every density: filtered starts each solve from zero, exactly like off."""
     scene = {"kind": "dam_break", "box": [1.2, 0.8, 0.4], "fluid": [0.4, 0.4, 0.4], "spacing": 0.05}
     out = {}
-    for name, params in (("off", {"warm_start": "off"}), ("masked", {"warm_start": "filtered", "warm_start_min_density": 2.0})):
+    masked = {"warm_start": "filtered", "warm_start_min_density": 2.0, "density_relaxation": 1.0}
+    for name, params in (("off", {"warm_start": "off"}), ("masked", masked)):
         sim, recs = _run(JobSpec(scene=scene, params=params), 10)
         out[name] = (sim.snapshot()["x"], [(r.density_iterations, r.divergence_iterations) for r in recs], sim)
     assert out["off"][1] == out["masked"][1]
@@ -164,7 +165,8 @@ def test_filtered_with_no_average_and_no_deficit_is_the_papers_warm_start_bit_fo
     scene = {"kind": "dam_break", "box": [1.2, 0.8, 0.4], "fluid": [0.4, 0.4, 0.4], "spacing": 0.05}
     runs = {}
     for name, params in (("paper", {"warm_start": "paper"}), ("unfiltered", {"warm_start": "filtered", "filter_blend": 1.0, "filter_scale": 1.0,
-                                                                            "warm_start_clamp": 0.0, "warm_start_where": "everywhere"}),
+                                                                            "warm_start_clamp": 0.0, "warm_start_where": "everywhere",
+                                                                            "density_relaxation": 1.0}),
                          ("filtered", {"warm_start": "filtered"})):
         sim, recs = _run(JobSpec(scene=scene, params=params), 12)
         runs[name] = (sim.snapshot()["x"], [r.density_iterations for r in recs])
@@ -266,9 +268,11 @@ def test_pressure_before_the_first_step_is_zero_not_nan_and_a_resume_reads_it_ag
 
 def test_an_over_relaxed_density_solve_needs_fewer_iterations_and_meets_the_same_threshold():
     # ω > 1 scales each Jacobi update of κ (params.density_relaxation): in a splashing dam break the one-sided solve
-    # reaches the threshold in fewer iterations; ω = 1 is DFSPH's update, bit for bit the run without the setting
+    # reaches the threshold in fewer iterations; a moving scene takes ω = 1.5 when the job leaves it unset
     base = {"scene": {"kind": "dam_break", "box": [1.6, 0.8, 0.4], "fluid": [0.6, 0.6, 0.4], "spacing": 0.04}}
     runs = {}
+    assert JobSpec.model_validate(base).params.density_relaxation == 1.5
+    assert JobSpec.model_validate({"scene": tiny_hydrostatic(settle_time=0.06)}).params.density_relaxation == 1.0  # at rest
     for omega in (None, 1.0, 1.5):
         params = {} if omega is None else {"density_relaxation": omega}
         spec = JobSpec.model_validate(base | {"params": params})
@@ -276,7 +280,7 @@ def test_an_over_relaxed_density_solve_needs_fewer_iterations_and_meets_the_same
         runs[omega] = (sim.snapshot(), recs)
         eta = spec.params.density_threshold
         assert all(r.density_error <= eta for r in recs if r.density_iterations < spec.params.max_density_iterations)
-    assert np.array_equal(runs[None][0]["x"], runs[1.0][0]["x"])
+    assert np.array_equal(runs[None][0]["x"], runs[1.5][0]["x"])
     above_min = {om: np.mean([r.density_iterations - 2 for r in recs]) for om, (_, recs) in runs.items()}
     assert above_min[1.5] < 0.8 * above_min[1.0], above_min
     assert runs[1.5][1][-1].lost == 0

@@ -71,7 +71,9 @@ SPHERE_COMBOS = [COMBOS[k] for k in (1, 4, 7, 9, 11, 16, 18, 21)]
 
 
 def _run(scene, backend, steps=STEPS):
-    sim = Simulation(JobSpec(scene=scene, backend=backend, steps=steps), device="cpu")
+    # plain Jacobi (ω = 1): the over-relaxed solve (a moving scene's default) amplifies the summation order's rounding
+    # by about ω (max |Δρ|/ρ0 2.5–3.1·10⁻⁵ against the bound of 2·10⁻⁵); the switches are backends, ω a parameter
+    sim = Simulation(JobSpec(scene=scene, backend=backend, steps=steps, params={"density_relaxation": 1.0}), device="cpu")
     recs = [sim.step() for _ in range(steps)]
     return sim, recs
 

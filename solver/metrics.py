@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -42,21 +42,15 @@ class StepRecord:
 
     def to_row(self) -> dict:
         """Flat dict of scalars (one CSV row / one series entry), in the fields' order, then the timings, forces,
-        torques and bodies. Read field by field: `dataclasses.asdict` deep-copies and took ~10x as long, once per
-        step on the server's thread (docs/server.md, "Host time of a job")."""
-        row = {
-            "step": self.step, "time": self.time, "dt": self.dt, "ms_total": self.ms_total,
-            "density_iterations": self.density_iterations, "divergence_iterations": self.divergence_iterations,
-            "density_error": self.density_error, "divergence_error": self.divergence_error,
-            "fluid": self.fluid, "lost": self.lost, "max_speed": self.max_speed,
-            "front_x": math.nan if self.front_x is None else self.front_x,
-            "settling": int(self.settling), "ejected": self.ejected, "emitted": self.emitted, "returned": self.returned,
-            "past_walls": self.past_walls, "inside_solids": self.inside_solids, "penetration": self.penetration,
-        }
-        if self.viscosity_iterations is not None:  # a scene without the implicit viscosity has no such columns
-            row["viscosity_iterations"] = self.viscosity_iterations
-        if self.viscosity_error is not None:
-            row["viscosity_error"] = self.viscosity_error
+        torques and bodies. Read field by field (`ROW_FIELDS`), not through `dataclasses.asdict`, which deep-copies:
+        this runs once per step on the server's thread (docs/server.md, "Host time of a job")."""
+        row = {k: getattr(self, k) for k in ROW_FIELDS}
+        if self.front_x is None:
+            row["front_x"] = math.nan
+        row["settling"] = int(self.settling)
+        for k in ("viscosity_iterations", "viscosity_error"):
+            if row[k] is None:  # a scene without the implicit viscosity has no such columns
+                del row[k]
         phases = self.ms_phase
         for k in PHASES:
             row[f"ms_{k}"] = phases.get(k, 0.0)
@@ -70,6 +64,9 @@ class StepRecord:
             row.update(body_columns(name, b))
         return row
 
+
+# the scalar fields, a row's first columns (the dict-valued ones become their own columns)
+ROW_FIELDS = tuple(f.name for f in fields(StepRecord) if f.name not in ("ms_phase", "forces", "torques", "bodies"))
 
 # a moving solid's pose in a series row: body_<name>_<column>, the state's components in this order
 BODY_COLUMNS = {"x": ("x", "y", "z"), "v": ("vx", "vy", "vz"), "q": ("qw", "qx", "qy", "qz"), "omega": ("wx", "wy", "wz")}

@@ -176,7 +176,7 @@ class Model:
         q -= np.asarray(g.origin, dtype=T)
         q *= T(1.0 / g.cell)
         np.floor(q, out=q)
-        # an axis at a time, in place: a quarter of np.all(axis=1)'s time (every checkpoint and snapshot pays it);
+        # an axis at a time, in place, without np.all(axis=1)'s temporaries (every checkpoint and snapshot pays it);
         # NaN and ±inf fail a bound, so no separate finiteness test is needed
         ok = np.ones(len(q), dtype=bool)
         for a, n in enumerate(g.dims):

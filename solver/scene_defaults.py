@@ -47,7 +47,7 @@ AT_REST_WHERE = "everywhere"
 SURFACE_DENSITY = 0.99
 # a moving scene's density solve over-relaxed by ω (params.density_relaxation): the one-sided Jacobi update cancels a
 # lone compressed particle's compression at ω = 1 and reflects it at ω = 2, the edge of stability (the 288 k dam break
-# explodes at 2); 1.3–1.7 take the same iterations (docs/algorithm.md, "Over-relaxation"), 1.5 is that plateau's middle
+# explodes at 2); 1.3–1.7 run its 5 s alike (docs/algorithm.md, "Over-relaxation"), 1.5 is that plateau's middle
 MOVING_RELAXATION = 1.5
 
 

@@ -535,13 +535,13 @@ class Simulation:
         x, v, keep = self._slots()
         s, n = self.state, len(keep)
         slots = np.flatnonzero(keep)
-        pid = s.pid.numpy()[:n][slots]
-        at = slots[id_order(pid)]  # the slots in id order: each array gathered once (not masked, then ordered)
+        pids = s.pid.numpy()[:n]  # one copy off the device
+        at = slots[id_order(pids[slots])]  # the slots in id order: each array gathered once (not masked, then ordered)
 
         def gather(a):
             return a[at].astype(np.float32, copy=False)
 
-        return {"id": s.pid.numpy()[:n][at], "x": gather(x), "v": gather(v), "rho": gather(self.data.rho.numpy()[:n]),
+        return {"id": pids[at], "x": gather(x), "v": gather(v), "rho": gather(self.data.rho.numpy()[:n]),
                 "p": gather(self.pressure_field().numpy()[:n])}
 
     def frames(self, max_points: int):

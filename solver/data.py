@@ -11,6 +11,7 @@ import warp as wp
 from .mls_pressure import MLSArrays
 from .neighbors import make_nb_struct
 from .phases.basis import FORCE_SLOTS, PARTIALS
+from .phases.report import FRONT_START
 from .stats import make_stats_struct
 from .storage import storage_for
 
@@ -48,7 +49,7 @@ class Data:
             setattr(self, name, a)
         # the solvers' partial sums and maxima, per-solve counters, the measured forces and the step's stats
         self.speed_front = wp.zeros(2 * PARTIALS, dtype=wp.float32, device=dev)  # [slot]: |v|, [PARTIALS + slot]: x
-        self.front_partials = self.speed_front[PARTIALS:]  # start below any coordinate (a scene may lie at negative x)
+        self.speed_front[PARTIALS:].fill_(FRONT_START)  # the front starts below any coordinate (a scene may lie at negative x)
         self.err_sum = wp.zeros(PARTIALS, dtype=wp.float64, device=dev)
         # "viscosity": the implicit viscosity's CG (solver/viscosity_implicit.py), zero where the scene has none
         self.iterations = {k: wp.zeros(1, dtype=wp.int32, device=dev) for k in SOLVES}

@@ -38,8 +38,6 @@ from .warm_start import WARM_CLAMP_DENSITY, WARM_CLAMP_DIVERGENCE, WarmStart, wa
 
 # threads of the one-block reductions (the solver's stop test, the step's stats)
 REDUCE_BLOCK = 256
-# the start of the front's maximum: below every coordinate (float32's lowest); a step with no fluid reports it as none
-FRONT_START = -3.0e38
 
 
 @dataclass(frozen=True)
@@ -164,12 +162,7 @@ class DFSPHSolver:
         if settling and p.settle_warm_start == "off":
             p = p.model_copy(update={"warm_start": "off"})
         ws = warm_start_for(p)
-        data.stepped = True
-        data.force.zero_()
-        data.speed_front.zero_()
-        data.front_partials.fill_(FRONT_START)
-        data.contained.zero_()
-        data.penetration.zero_()
+        data.stepped = True  # (the step's partial sums and maxima start cleared: Data, then each step's gather_stats)
         timer.start()
         if self.moving is not None:
             self.moving.place(data)
@@ -353,8 +346,9 @@ class DFSPHSolver:
                          adapt_lo=float(p.adaptive_range[0]), adapt_hi=float(p.adaptive_range[1]), stale_at_cap=stale_at_cap,
                          err_sum=d.err_sum, it=it, cond=cond, err=err)
 
-        d.err_sum.zero_()
-        if not ws.enabled or (ws.only_compressed and not (not is_density and self.fused_divergence_mask(p))):
+        # err_sum is all zeros between passes (Data starts it so, and every stop test clears what it read)
+        mask_pass = not ws.enabled or (ws.only_compressed and not (not is_density and self.fused_divergence_mask(p)))
+        if mask_pass:
             # a pass that a warm start applied everywhere does not need: its source is recomputed after the warm
             # start, and only the compressed-only mask reads this one (which density_alpha_mask has already written
             # for the divergence solve when fused)
@@ -364,12 +358,12 @@ class DFSPHSolver:
                          scale=T(1.0 / scale), factor=T(ws.factor), only_compressed=int(ws.only_compressed),
                          rho_min=T(p.warm_start_min_density * rho0), kr=d.kr, kappa=kappa, x=s.x)
             apply()
-            d.err_sum.zero_()
+            if mask_pass:
+                d.err_sum.zero_()  # the mask pass's sums: the error is the one after the warm start
             source()
         else:
             self._launch(k.zero_kappa, s, n_active=s.n_active, kappa=kappa)
-        it.zero_()
-        condition(0)
+        condition(0)  # also starts the iteration count from 0
 
         def body():
             apply()

@@ -345,7 +345,7 @@ def solver_condition(k: KernelSpec):
         threshold: wp.float64,
         min_iter: int,
         max_iter: int,
-        advance: int,
+        advance: int,  # 0: the loop's start (the count starts from 0), 1: one more iteration done
         adapt_speed: wp.float64,  # > 0: adaptive threshold, η · clip(v_max / adapt_speed, lo, hi)
         adapt_lo: wp.float64,
         adapt_hi: wp.float64,
@@ -366,7 +366,9 @@ def solver_condition(k: KernelSpec):
         for s in range(lane, PARTIALS, wp.block_dim()):
             err_sum[s] = wp.float64(0.0)
         if lane == 0:
-            n = it[0] + advance
+            n = int(0)
+            if advance != 0:
+                n = it[0] + advance
             it[0] = n
             e = wp.float64(0.0)
             if n_active[1] > 0:

@@ -9,6 +9,9 @@ from ..stats import Counters, make_stats_struct
 from .basis import FORCE_SLOTS, PARTIALS, KernelSpec, basis
 from .neighbor_sum import fluid_sum
 
+# the start of the front's partial maxima: below every coordinate (float32's lowest); a step with no fluid reports it as none
+FRONT_START = -3.0e38
+
 NONFINITE_X, NONFINITE_V, EJECTED, RETURNED = Counters.NONFINITE_X, Counters.NONFINITE_V, Counters.EJECTED, Counters.RETURNED
 
 
@@ -23,26 +26,32 @@ def gather_stats(k: KernelSpec):
         flags: wp.array(dtype=wp.int32),
         # Data in:
         overflow: wp.array(dtype=wp.int32),
-        speed_front: wp.array(dtype=wp.float32),
         it_density: wp.array(dtype=wp.int32),
         it_divergence: wp.array(dtype=wp.int32),
         err_density: wp.array(dtype=wp.float64),
         err_divergence: wp.array(dtype=wp.float64),
         it_viscosity: wp.array(dtype=wp.int32),
         err_viscosity: wp.array(dtype=wp.float64),
-        force: wp.array(dtype=wp.vec3d),  # per probed solid: partial forces and torques about the origin (apply_pressure)
-        contained: wp.array(dtype=wp.int32),  # the put-backs of this step (containment.PAST_WALLS, INSIDE_SOLIDS)
-        penetration: wp.array(dtype=wp.float32),  # their partial maximum depths [m] (PARTIALS slots)
         # In:
         n_force: int,
         # Out:
         stats: wp.array(dtype=Stats),  # the step's one host read
+        # the step's partial sums and maxima, read and cleared for the next step (every step starts with them cleared):
+        speed_front: wp.array(dtype=wp.float32),  # [slot]: |v|, [PARTIALS + slot]: x (cleared to FRONT_START)
+        force: wp.array(dtype=wp.vec3d),  # per probed solid: partial forces and torques about the origin (apply_pressure)
+        contained: wp.array(dtype=wp.int32),  # the put-backs of this step (containment.PAST_WALLS, INSIDE_SOLIDS)
+        penetration: wp.array(dtype=wp.float32),  # their partial maximum depths [m] (PARTIALS slots)
     ):
         # one block (`wp.launch_tiled`, dim 1), the maxima reduced by the block
         _blk, lane = wp.tid()
         vmax = wp.tile_max(wp.tile_load(speed_front, shape=PARTIALS))[0]
         front = wp.tile_max(wp.tile_load(speed_front, shape=PARTIALS, offset=PARTIALS))[0]
         deepest = wp.tile_max(wp.tile_load(penetration, shape=PARTIALS))[0]
+        # every load is done once the maxima are known: the slots start the next step here (no memsets in the step)
+        for slot in range(lane, PARTIALS, wp.block_dim()):
+            speed_front[slot] = wp.float32(0.0)
+            speed_front[PARTIALS + slot] = wp.float32(FRONT_START)
+            penetration[slot] = wp.float32(0.0)
         if lane == 0:
             s = Stats()
             s.inside = n_active[1]
@@ -61,6 +70,8 @@ def gather_stats(k: KernelSpec):
             s.returned = flags[RETURNED]
             s.past_walls = contained[0]
             s.inside_solids = contained[1]
+            contained[0] = 0
+            contained[1] = 0
             s.penetration = wp.float64(deepest)
             f = s.forces
             t = s.torques
@@ -70,6 +81,8 @@ def gather_stats(k: KernelSpec):
                 for slot in range(FORCE_SLOTS):
                     fk += force[2 * q * FORCE_SLOTS + slot]
                     tk += force[(2 * q + 1) * FORCE_SLOTS + slot]
+                    force[2 * q * FORCE_SLOTS + slot] = wp.vec3d()
+                    force[(2 * q + 1) * FORCE_SLOTS + slot] = wp.vec3d()
                 for c in range(3):
                     f[q, c] = fk[c]
                     t[q, c] = tk[c]

@@ -262,6 +262,9 @@ class CodeGen(_Strict):
         True, description="the splishsplash divergence warm start's mask computed in the density/α pass")
     list_unroll: Literal[1, 2] = Field(
         2, description="stored lists: the fluid-neighbour loops take this many neighbours at a time, their loads first")
+    streaming_list_loads: bool = Field(False, description="stored lists: load the entries evict-first (CUDA's ld.global.cs)")
+    masked_cell_walk: bool = Field(
+        False, description="neighbor_storage = cells: test a run of candidates into a bit mask first, then sum over its set bits")
 
     def kernel(self, f):
         """`@wp.kernel` with these options, in a module of its own (module options need one)."""

@@ -265,6 +265,12 @@ def raw_gathers(dtype):
 def flat_entry(lists: wp.array2d(dtype=wp.int32), k: int) -> int: ...
 
 
+# the same entry loaded evict-first (CUDA's ld.global.cs): the lists stream through the caches once a pass, and so
+# leave the positions and velocities the pass gathers in L2 (`CodeGen.streaming_list_loads`)
+@wp.func_native("#if defined(__CUDA_ARCH__)\nreturn __ldcs(lists.data + k);\n#else\nreturn lists.data[k];\n#endif\n")
+def flat_entry_streaming(lists: wp.array2d(dtype=wp.int32), k: int) -> int: ...
+
+
 @wp.func_native("lists.data[(int64_t)k * lists.shape[1] + i] = j;")
 def set_entry(lists: wp.array2d(dtype=wp.int32), k: int, i: int, j: int): ...
 
@@ -273,17 +279,18 @@ _FUNCS: dict = {}
 
 
 def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool, rows: bool = True, bcells: bool = False,
-                  bshared: bool = False, flat: bool = False, per_h: int = 1):
+                  bshared: bool = False, flat: bool = False, per_h: int = 1, streaming: bool = False):
     """Neighbour access functions for one configuration (see the module docstring).
 
     `cells`: no lists, fluid and boundary neighbours found by walking the cells; `bcells`: fluid
     neighbours from lists, boundary neighbours by walking the (static) boundary cells; `bshared`:
     boundary neighbours stored after the fluid ones in the fluid list (slots nf … nf + nb − 1); `flat`: the lists
     hold fewer than 2^31 entries and come as one row (`storage.NeighborStorage.kernel_view`), read at [0, k·n + i];
-    `per_h`: grid cells per h (`Backend.cells_per_support`; 2 only with the xyz curve's rows).
+    `per_h`: grid cells per h (`Backend.cells_per_support`; 2 only with the xyz curve's rows); `streaming`: a flat
+    list's entries loaded evict-first.
     """
     bcells = bcells or cells  # (walking the cells wins over `bshared`: Features.of never passes both)
-    key = (dtype, curve, table, perm, cells, rows, bcells, bshared, flat, per_h)
+    key = (dtype, curve, table, perm, cells, rows, bcells, bshared, flat, per_h, streaming)
     if key in _FUNCS:
         return _FUNCS[key]
     vec3 = wp.types.vector(3, dtype)
@@ -294,6 +301,8 @@ def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool, rows:
     def list_entry(lists: wp.array2d(dtype=wp.int32), nb: S, i: int, k: int):
         # slot k of particle i; one row and a 32-bit index where the lists fit one (`flat`): with the 2-D [k, i]
         # offset nvcc issues a neighbour's gather late in the pressure loops (docs/solver.md, "Stored lists")
+        if wp.static(flat and streaming):
+            return flat_entry_streaming(lists, k * nb.capacity + i)
         if wp.static(flat):
             return flat_entry(lists, k * nb.capacity + i)
         return lists[k, i]

@@ -340,3 +340,19 @@ def test_unrolled_list_loops_are_the_plain_loop_bit_for_bit(unroll):
     assert out[0][2] == out[1][2]
     assert np.array_equal(out[0][0], out[1][0]) and np.array_equal(out[0][1], out[1][1])
 
+
+
+@pytest.mark.parametrize("storage", [{"neighbor_storage": "cells"}, {"boundary_storage": "cells"}])
+def test_masked_cell_walk_is_the_one_phase_walk_bit_for_bit(storage):
+    """CodeGen.masked_cell_walk tests the candidates first and sums over the set bits after: the same neighbours in the
+    same order, so the same sums (the fluid's walk with neighbor_storage = cells, the boundary's with either)."""
+    out = []
+    for masked in (False, True):
+        backend = storage | {"codegen": {"masked_cell_walk": masked}}
+        sim = Simulation(JobSpec(scene=SPHERE, params={"warm_start": "splishsplash"}, backend=backend), device="cpu")
+        assert sim.solver.kernels.spec.codegen.masked_cell_walk == masked
+        recs = [sim.step() for _ in range(10)]
+        out.append((sim.snapshot()["x"], sim.snapshot()["v"],
+                    [(r.density_iterations, r.divergence_iterations, r.forces) for r in recs]))
+    assert out[0][2] == out[1][2]
+    assert np.array_equal(out[0][0], out[1][0]) and np.array_equal(out[0][1], out[1][1])

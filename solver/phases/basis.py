@@ -115,24 +115,31 @@ class KernelSpec:
 class Basis:
     """The Warp types and functions of one precision, layout and neighbour access (attributes named as used)."""
 
-    def __init__(self, dtype, f: Features, row_ranges: bool, flat_lists: bool, list_unroll: int = 1):
+    def __init__(self, dtype, f: Features, row_ranges: bool, flat_lists: bool, list_unroll: int = 1, masked_walk: bool = False,
+                 streaming_lists: bool = False):
         self.dtype = dtype
         self.list_unroll = 1 if f.cells else list_unroll  # (the cell walk's candidates are tested before the term)
+        # the cell walks in two phases (neighbor_sum.py): the fluid's where it has no permutation, the static boundary's
+        self.masked_walk = f.cells and not f.perm and masked_walk
+        self.masked_boundary_walk = f.bcells and masked_walk
         self.vec3 = wp.types.vector(3, dtype)
         self.zero = dtype(0.0)
         self.W, self.gradW = make_kernel_eval(dtype, f.kernel_eval, f.kernel)
         self.xvec, self.vvec, L = make_layout_funcs(dtype, f.layout)
         for name, fn in L.items():  # pos, mass_of, with_pos, vel, with_vel, density_of, with_density, load
             setattr(self, name, fn)
-        N = make_nb_funcs(dtype, f.curve, f.table, f.perm, f.cells, row_ranges, f.bcells, f.bshared, flat_lists, per_h=f.per_h)
+        N = make_nb_funcs(dtype, f.curve, f.table, f.perm, f.cells, row_ranges, f.bcells, f.bshared, flat_lists, per_h=f.per_h,
+                          streaming=streaming_lists)
         for name, fn in N.items():  # S, NR, NRB, query_cell, lost, fluid_range/index/ok, boundary_range/index/ok
             setattr(self, name, fn)
 
 
 @cache
-def basis_of(dtype, features: Features, row_ranges: bool, flat_lists: bool, list_unroll: int = 1) -> Basis:
-    return Basis(dtype, features, row_ranges, flat_lists, list_unroll)
+def basis_of(dtype, features: Features, row_ranges: bool, flat_lists: bool, list_unroll: int = 1, masked_walk: bool = False,
+             streaming_lists: bool = False) -> Basis:
+    return Basis(dtype, features, row_ranges, flat_lists, list_unroll, masked_walk, streaming_lists)
 
 
 def basis(k: KernelSpec) -> Basis:
-    return basis_of(k.dtype, k.features, k.codegen.row_ranges, k.flat_lists, k.codegen.list_unroll)
+    return basis_of(k.dtype, k.features, k.codegen.row_ranges, k.flat_lists, k.codegen.list_unroll, k.codegen.masked_cell_walk,
+                    k.codegen.streaming_list_loads)

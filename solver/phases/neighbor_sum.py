@@ -51,6 +51,8 @@ def fluid_sum(b: Basis, term, skip=None):
     unroll = b.list_unroll if (skip is None and NR == 1) else 1
     if unroll == 2:
         over_fluid = _fluid_sum_by_two(b, term)
+    if b.masked_walk:
+        over_fluid = _fluid_sum_masked(b, term, skip)
     _FLUID[key] = over_fluid
     return over_fluid
 
@@ -84,6 +86,46 @@ def _fluid_sum_by_two(b: Basis, term):
     return over_fluid_by_two
 
 
+# The cell walk (`neighbor_storage = cells`, no permutation) in two phases per run of at most MASK_BITS candidates: the
+# candidates' distance tests set bits of a 64-bit mask, then the term runs once per set bit. The pair term, the costly
+# part, then runs about as often as a list's entries, instead of at every candidate where any thread of the warp has a
+# neighbour; the candidates come in the same order, so the sums are the one-phase walk's bit for bit.
+MASK_BITS = 64
+
+
+def _fluid_sum_masked(b: Basis, term, skip):
+    NR, fluid_range, load, pos = b.NR, b.fluid_range, b.load, b.pos
+    keep = keep_every_pair if skip is None else skip
+    dropping = skip is not None
+    one = wp.uint64(1)
+
+    @wp.func
+    def over_fluid_masked(i: int, p: Any, ci: wp.vec3i, nb: Any, x: Any, ctx: Any, acc0: Any):
+        acc = acc0
+        for c in range(NR):
+            rg = fluid_range(nb, i, ci, c)
+            k0 = rg[0]
+            while k0 < rg[1]:
+                k1 = wp.min(k0 + MASK_BITS, rg[1])
+                m = wp.uint64(0)
+                for k in range(k0, k1):
+                    d = p - pos(load(x, k))
+                    if wp.dot(d, d) < nb.h2 and k != i:
+                        m = m | (one << wp.uint64(k - k0))
+                while m != wp.uint64(0):
+                    j = k0 + wp.bit_count((m & (~m + one)) - one)  # the lowest set bit's index
+                    m = m & (m - one)
+                    if wp.static(dropping):
+                        if not keep(ctx, i, j):
+                            continue
+                    xj = load(x, j)
+                    acc = term(acc, ctx, i, j, xj, p - pos(xj))
+                k0 = k1
+        return acc
+
+    return over_fluid_masked
+
+
 def boundary_sum(b: Basis, term):
     """The sum of `term` over i's boundary neighbours: ``acc = sum(i, p_i, cell_i, nb, bx, ctx, acc)``."""
     key = (id(b), term)
@@ -103,8 +145,37 @@ def boundary_sum(b: Basis, term):
                     acc = term(acc, ctx, i, bi, d)
         return acc
 
+    if b.masked_boundary_walk:
+        over_boundary = _boundary_sum_masked(b, term)
     _BOUNDARY[key] = over_boundary
     return over_boundary
+
+
+def _boundary_sum_masked(b: Basis, term):
+    NRB, boundary_range, at_vec3 = b.NRB, b.boundary_range, b.at_vec3
+    one = wp.uint64(1)
+
+    @wp.func
+    def over_boundary_masked(i: int, p: Any, ci: wp.vec3i, nb: Any, bx: Any, ctx: Any, acc0: Any):
+        acc = acc0
+        for c in range(NRB):
+            rg = boundary_range(nb, i, ci, c)
+            k0 = rg[0]
+            while k0 < rg[1]:
+                k1 = wp.min(k0 + MASK_BITS, rg[1])
+                m = wp.uint64(0)
+                for k in range(k0, k1):
+                    d = p - at_vec3(bx, k)
+                    if wp.dot(d, d) < nb.h2:
+                        m = m | (one << wp.uint64(k - k0))
+                while m != wp.uint64(0):
+                    bi = k0 + wp.bit_count((m & (~m + one)) - one)
+                    m = m & (m - one)
+                    acc = term(acc, ctx, i, bi, p - at_vec3(bx, bi))
+                k0 = k1
+        return acc
+
+    return over_boundary_masked
 
 
 _MAPS: dict = {}

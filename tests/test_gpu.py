@@ -188,3 +188,16 @@ def test_the_implicit_viscosity_in_the_graph_steps_like_the_cpu_run():
     assert g.solver.viscosity is not None and all(r.viscosity_iterations is not None for r in rg)
     assert sum(a.viscosity_iterations == b.viscosity_iterations for a, b in zip(rg, rc)) >= 140
     assert _max_dx(g, c) < 1e-3 * spec.scene.spacing
+
+
+@pytest.mark.parametrize("backend", [{"codegen": {"streaming_list_loads": True}},
+                                     {"neighbor_storage": "cells", "codegen": {"masked_cell_walk": True}}])
+def test_streaming_list_loads_and_the_masked_cell_walk_give_the_plain_results_on_cuda(backend):
+    # the evict-first loads read the same entries, the masked walk sums the same neighbours in the same order (on the
+    # CPU bit for bit: tests/test_switches.py); two steps here, apart only by the atomics' order
+    plain = {"neighbor_storage": backend.get("neighbor_storage", "lists")}
+    a, ra = _run(JobSpec.model_validate({"scene": DAM, "backend": plain}), "cuda:0", 2)
+    b, rb = _run(JobSpec.model_validate({"scene": DAM, "backend": backend}), "cuda:0", 2)
+    assert [r.density_iterations for r in rb] == [r.density_iterations for r in ra]
+    assert _max_dx(a, b) < 1e-4 * DAM["spacing"]
+    np.testing.assert_allclose(b.snapshot()["rho"], a.snapshot()["rho"], rtol=1e-5)

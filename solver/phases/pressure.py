@@ -361,10 +361,13 @@ def solver_condition(k: KernelSpec):
         # conditional node). The block sums the partial slots together: one thread summing 2048
         # doubles took 94 µs, 1.5 ms of an 11.9 ms step (H100, benchmarks/NOTES.md).
         _blk, lane = wp.tid()
-        total = wp.tile_sum(wp.tile_load(err_sum, shape=PARTIALS))[0]
-        # every load is done once the sum is known: the slots can be cleared for the next pass
+        # each thread sums its slots (strided: a warp's loads coalesce) and clears them for the next pass, then one
+        # block sum of the threads' values
+        part = wp.float64(0.0)
         for s in range(lane, PARTIALS, wp.block_dim()):
+            part += err_sum[s]
             err_sum[s] = wp.float64(0.0)
+        total = wp.tile_sum(wp.tile(part))[0]
         if lane == 0:
             n = int(0)
             if advance != 0:

@@ -77,7 +77,7 @@ class Data:
         nb.nbr, nb.bnbr = lists.kernel_view(d.nbr, state.capacity), lists.kernel_view(d.bnbr, state.capacity)
         nb.nbr_count, nb.bnbr_count = d.nbr_count, d.bnbr_count
         nb.cell_start, nb.cell_count, nb.perm, nb.keys = d.cell_start, d.cell_count, d.perm, d.keys
-        nb.b_start, nb.b_count, nb.key_table, nb.ktab = model.b_start, model.b_count, model.key_table, model.ktab
+        nb.b_start, nb.b_count, nb.b_near, nb.key_table, nb.ktab = model.b_start, model.b_count, model.b_near, model.key_table, model.ktab
         nb.origin = model.vec3(*g.origin)
         nb.inv_cell = model.dtype(1.0 / g.cell)
         nb.dims = wp.vec3i(*g.dims)

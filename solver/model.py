@@ -17,7 +17,7 @@ from .config import JobSpec
 from .containment import Barriers
 from .errors import ConfigError
 from .kernels import reference_tables
-from .neighbors import Grid, static_cells
+from .neighbors import Grid, boundary_reach, static_cells
 from .phases.basis import BoundaryPressure, Features
 from .scenes import Setup
 from .support import lattice_mass_factor
@@ -166,6 +166,14 @@ class Model:
         self.bsolid = wp.array(bsid, dtype=wp.int32, device=dev)  # (n_boundary,) force slot of its solid, -1: not probed
         self.b_start = wp.array(start, dtype=wp.int32, device=dev)  # (n_keys,) boundary cell ranges by key
         self.b_count = wp.array(count, dtype=wp.int32, device=dev)
+        # where a walk of the boundary cells can find anything (only the walk reads it; moving solids' cells change: all)
+        if not self.features.bcells:
+            near = np.ones(1, dtype=np.uint8)
+        elif moving or not self.has_boundary:
+            near = np.full(self.grid.n_keys, 1 if self.has_boundary else 0, dtype=np.uint8)
+        else:
+            near = boundary_reach(self.grid, bpts, self.features.per_h)
+        self.b_near = wp.array(near, dtype=wp.uint8, device=dev)
         # (n_boundary,) velocity [m/s] of each sorted boundary particle, with moving solids; else a placeholder no kernel reads
         self.bv = wp.zeros(self.n_boundary if self.n_moving else 1, dtype=self.vec3, device=dev)
 

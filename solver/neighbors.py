@@ -94,6 +94,22 @@ def static_cells(grid: Grid, x: np.ndarray):
     return order, start, count
 
 
+def boundary_reach(grid: Grid, x: np.ndarray, per_h: int = 1) -> np.ndarray:
+    """By key, 1 where a cell within `per_h` cells along each axis (the walk's reach) holds a point of `x`, else 0: a
+    particle whose cell reads 0 has no boundary neighbour, and its boundary walk is skipped (static points only)."""
+    near = np.zeros(grid.n_keys, dtype=np.uint8)
+    if len(x) == 0:
+        return near
+    occupied = np.unique(grid.cell_of(x), axis=0)
+    dims = np.array(grid.dims)
+    r = range(-per_h, per_h + 1)
+    for off in np.array([(a, b, c) for a in r for b in r for c in r]):
+        c = occupied + off
+        c = c[np.all((c >= 0) & (c < dims), axis=1)]
+        near[grid.cell_keys(c)] = 1
+    return near
+
+
 _STRUCTS: dict = {}
 
 
@@ -116,6 +132,7 @@ def make_nb_struct(dtype):
         keys: wp.array(dtype=wp.int32)  # this step's key of each slot (n_keys: outside the domain)
         b_start: wp.array(dtype=wp.int32)  # static boundary grid
         b_count: wp.array(dtype=wp.int32)
+        b_near: wp.array(dtype=wp.uint8)  # by key: 1 where a boundary cell lies within the walk's reach (`boundary_reach`)
         key_table: wp.array(dtype=wp.int32)  # curve_table: key of each cell (xyz cell index)
         origin: vec3
         inv_cell: dtype
@@ -464,7 +481,22 @@ def make_nb_funcs(dtype, curve: str, table: bool, perm: bool, cells: bool, rows:
         def boundary_ok(nb: S, l2: dtype):
             return True
 
-    funcs = dict(S=S, NR=NR, NRB=NRB, NC=NC, cell_span=cell_span, cell_coords=cell_coords, in_grid=in_grid, cell_key=cell_key, cell_range=cell_range,
+    if bcells:
+
+        @wp.func
+        def boundary_near(nb: S, ci: wp.vec3i):
+            near = False
+            if in_grid(ci, nb):
+                near = nb.b_near[cell_key(ci, nb)] != wp.uint8(0)
+            return near
+    else:
+
+        @wp.func
+        def boundary_near(nb: S, ci: wp.vec3i):
+            return True
+
+    funcs = dict(S=S, NR=NR, NRB=NRB, boundary_near=boundary_near, NC=NC, cell_span=cell_span, cell_coords=cell_coords, in_grid=in_grid,
+                 cell_key=cell_key, cell_range=cell_range,
                  lost=lost,
                  query_cell=query_cell, fluid_range=fluid_range, fluid_index=fluid_index, fluid_ok=fluid_ok,
                  boundary_range=boundary_range, boundary_index=boundary_index, boundary_ok=boundary_ok)

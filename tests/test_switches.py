@@ -356,3 +356,18 @@ def test_masked_cell_walk_is_the_one_phase_walk_bit_for_bit(storage):
                     [(r.density_iterations, r.divergence_iterations, r.forces) for r in recs]))
     assert out[0][2] == out[1][2]
     assert np.array_equal(out[0][0], out[1][0]) and np.array_equal(out[0][1], out[1][1])
+
+
+def test_boundary_reach_marks_the_cells_within_the_walk_of_a_boundary_point():
+    """A walk of the boundary cells is skipped where `boundary_reach` reads 0: it must read 1 wherever a boundary
+    particle lies within the walk's reach (±per_h cells on each axis), and 0 beyond it."""
+    from solver.neighbors import Grid, boundary_reach
+
+    for per_h in (1, 2):
+        g = Grid.around((0.0, 0.0, 0.0), (1.0, 1.0, 1.0), 0.1, per_h=per_h)
+        point = np.array([[0.52, 0.47, 0.33]])
+        near = boundary_reach(g, point, per_h)
+        home = g.cell_of(point)[0]
+        cells = np.stack(np.meshgrid(*[np.arange(n) for n in g.dims], indexing="ij"), axis=-1).reshape(-1, 3)
+        reach = np.all(np.abs(cells - home) <= per_h, axis=1)
+        assert np.array_equal(near[g.cell_keys(cells)], reach.astype(np.uint8))

@@ -132,10 +132,13 @@ def boundary_sum(b: Basis, term):
     if key in _BOUNDARY:
         return _BOUNDARY[key]
     NRB, boundary_range, boundary_index, boundary_ok, at_vec3 = b.NRB, b.boundary_range, b.boundary_index, b.boundary_ok, b.at_vec3
+    boundary_near = b.boundary_near
 
     @wp.func
     def over_boundary(i: int, p: Any, ci: wp.vec3i, nb: Any, bx: Any, ctx: Any, acc0: Any):
         acc = acc0
+        if not boundary_near(nb, ci):  # (walking the boundary cells: none within reach)
+            return acc
         for c in range(NRB):
             rg = boundary_range(nb, i, ci, c)
             for k in range(rg[0], rg[1]):
@@ -152,12 +155,14 @@ def boundary_sum(b: Basis, term):
 
 
 def _boundary_sum_masked(b: Basis, term):
-    NRB, boundary_range, at_vec3 = b.NRB, b.boundary_range, b.at_vec3
+    NRB, boundary_range, at_vec3, boundary_near = b.NRB, b.boundary_range, b.at_vec3, b.boundary_near
     one = wp.uint64(1)
 
     @wp.func
     def over_boundary_masked(i: int, p: Any, ci: wp.vec3i, nb: Any, bx: Any, ctx: Any, acc0: Any):
         acc = acc0
+        if not boundary_near(nb, ci):
+            return acc
         for c in range(NRB):
             rg = boundary_range(nb, i, ci, c)
             k0 = rg[0]

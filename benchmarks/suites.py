@@ -28,9 +28,9 @@ SMALL_DAM = {"scene": DAM_SMALL} | QUICK
 TIMING = {"steps": 20, "warmup": 5, "repeats": 3}
 
 
-def timing(name, scene, numerics=None, params=None, estimate_s=8.0, paper=None, about="", **settings):
-    return Case(name, "step_time", scene, params=PINNED | (params or {}), numerics=numerics or {}, settings=TIMING | settings,
-                small=SMALL_DAM, estimate_s=estimate_s, paper=paper or {}, about=about)
+def timing(name, scene, numerics=None, params=None, estimate_s=8.0, paper=None, about="", backend=None, **settings):
+    return Case(name, "step_time", scene, params=PINNED | (params or {}), numerics=numerics or {}, groups={"backend": backend} if backend else {},
+                settings=TIMING | settings, small=SMALL_DAM, estimate_s=estimate_s, paper=paper or {}, about=about)
 
 
 # ---------------------------------------------------------------- paper: the seed paper's Tables 1–7 and Fig. 3
@@ -143,6 +143,13 @@ SCALE = (
     + [timing(f"dam_x{f:g}", {"kind": "dam_break", "spacing": 0.05 * f}, memory=True, per_particle=True, estimate_s=12.0 if f >= 1 else 30.0,
             steps=10 if f < 1 else 20, about="the dam break at spacing 0.05 × f: ms/step, ns per particle, device bytes per particle")
      for f in (2.2, 1.5, 1.0, 0.7, 0.48)]
+    + [timing(f"storage_{name}", DAM_1M, backend=b, estimate_s=15.0,
+              about="the pinned 1.1 M step by neighbour storage and how it is read (lists, evict-first list loads, the cell walks "
+                    "one-phase and masked): run the cases in one call, side by side")
+       for name, b in (("lists", {"neighbor_storage": "lists"}), ("lists_streaming", {"codegen": {"streaming_list_loads": True}}),
+                       ("cells", {"neighbor_storage": "cells"}), ("cells_masked", {"neighbor_storage": "cells", "codegen": {"masked_cell_walk": True}}),
+                       ("boundary_cells", {"boundary_storage": "cells"}),
+                       ("boundary_cells_masked", {"boundary_storage": "cells", "codegen": {"masked_cell_walk": True}}))]
     + [Case("largest", "largest_fit", DAM_1M, params=PINNED, settings={"factors": [0.44, 0.4, 0.37, 0.34, 0.32, 0.3]},
             small={"scene": DAM_SMALL, "settings": {"factors": [1.0, 0.9], "steps": 1, "warmup": 1}}, estimate_s=180.0,
             about="the finest dam break that builds on the card")]

@@ -327,8 +327,8 @@ class DFSPHSolver:
                         relax=T(getattr(p, which.relaxation)), x=s.x, src=d.src, kr=d.kr,
                         err_sum=d.err_sum)
 
-        def source(skip_from: int = SKIP_NEVER):
-            self._launch(src_kernel, s, skip_from=skip_from, **src_args)
+        def source(skip_from: int = SKIP_NEVER, summed: int = 1):
+            self._launch(src_kernel, s, skip_from=skip_from, summed=summed, **src_args)
 
         bkr, bmirror = (d.mls.bkr, d.mls.mirror) if self.mls is not None else (self._no_bkr, self._no_bkr)
 
@@ -347,19 +347,16 @@ class DFSPHSolver:
                          err_sum=d.err_sum, it=it, cond=cond, err=err)
 
         # err_sum is all zeros between passes (Data starts it so, and every stop test clears what it read)
-        mask_pass = not ws.enabled or (ws.only_compressed and not (not is_density and self.fused_divergence_mask(p)))
-        if mask_pass:
+        if not ws.enabled or (ws.only_compressed and not (not is_density and self.fused_divergence_mask(p))):
             # a pass that a warm start applied everywhere does not need: its source is recomputed after the warm
             # start, and only the compressed-only mask reads this one (which density_alpha_mask has already written
-            # for the divergence solve when fused)
-            source()
+            # for the divergence solve when fused); before a warm start its error is nobody's, so it is not summed
+            source(summed=0 if ws.enabled else 1)
         if ws.enabled:
             self._launch(k.warm_start_kr, s, store=store, n_active=s.n_active, src=d.src, rho=d.rho, clamp=T(ws.cap(which.clamp)),
                          scale=T(1.0 / scale), factor=T(ws.factor), only_compressed=int(ws.only_compressed),
                          rho_min=T(p.warm_start_min_density * rho0), kr=d.kr, kappa=kappa, x=s.x)
             apply()
-            if mask_pass:
-                d.err_sum.zero_()  # the mask pass's sums: the error is the one after the warm start
             source()
         else:
             self._launch(k.zero_kappa, s, n_active=s.n_active, kappa=kappa)

@@ -82,6 +82,7 @@ def source(k: KernelSpec, density: bool):
         two_sided: int,
         relax: T,  # ω: the Jacobi update of kr scaled by it (1: DFSPH's)
         skip_from: int,  # it[0] ≥ skip_from: this is the capped last iteration, whose error nobody reads
+        summed: int,  # 0: the warm start's mask pass, whose error nobody reads (its sums stay out of err_sum)
         # Out:
         x: wp.array(dtype=xvec),  # layout vec4_kappa: kr goes to x.w (other threads read only the position here)
         src: wp.array(dtype=T),
@@ -110,7 +111,7 @@ def source(k: KernelSpec, density: bool):
             # other threads read x[i] whole (16 bytes) in this pass but use only its position, never w
             xo = x[i]
             x[i] = xvec(xo[0], xo[1], xo[2], kk)
-        if e > zero:
+        if e > zero and summed != 0:
             wp.atomic_add(err_sum, i % PARTIALS, wp.float64(e))
 
     return source_pass

@@ -107,3 +107,26 @@ def test_the_halves_are_cut_so_that_both_calls_carry_about_the_same(scratch):
     first = (one / "part00").stat().st_size
     second = (two / "part01").stat().st_size + sum(w.stat().st_size for w in (two / "wheels").iterdir())
     assert first > (two / "part01").stat().st_size and abs(first - second) <= 1
+
+
+def test_a_package_too_big_for_two_calls_travels_in_more_stashed_parts(scratch):
+    """Where half of the package and the wheels exceed what one call may carry, the parts before the last are stashed
+    one call each (P1, P1b, …); the install refuses an incomplete stash, naming the calls in order."""
+    repo, env = scratch
+    r = sh("bash benchmarks/device-wheels.sh --package ray fastapi", repo, env, FAKE_BIG_BYTES=str(5 * 1024 * 1024), HALF_MAX_MIB="2")
+    assert r.returncode == 0, r.stderr
+    dev = repo / ".device"
+    stashes = sorted(p.name for p in dev.iterdir() if p.name.startswith("ray1"))
+    assert stashes == ["ray1", "ray1b"]  # 5 MiB in three calls of at most 2 MiB each
+    for name in stashes:
+        assert (dev / name / "part00").stat().st_size <= 2 * 1024 * 1024
+    last = (dev / "ray2" / "part01").stat().st_size + sum(w.stat().st_size for w in (dev / "ray2" / "wheels").iterdir())
+    assert last <= 2 * 1024 * 1024
+    assert sh("bash .device/ray1/stash.sh", repo, env).returncode == 0
+    r = sh("bash .device/ray2/install.sh", repo, env)
+    assert r.returncode == 3 and ".device/ray1b/stash.sh" in r.stderr  # one part stashed of several: refused, with the order
+    for name in stashes[1:]:
+        assert sh(f"bash .device/{name}/stash.sh", repo, env).returncode == 0
+    r = sh("bash .device/ray2/install.sh", repo, env)
+    assert r.returncode == 0, r.stderr
+    assert "ray 2.60.0 ready" in r.stdout

@@ -91,6 +91,13 @@ def _fluid_sum_by_two(b: Basis, term):
 # part, then runs about as often as a list's entries, instead of at every candidate where any thread of the warp has a
 # neighbour; the candidates come in the same order, so the sums are the one-phase walk's bit for bit.
 MASK_BITS = 64
+ONE_BIT = wp.uint64(1)
+
+
+@wp.func
+def lowest_bit(m: wp.uint64):
+    """The index of the lowest set bit of a non-zero mask."""
+    return wp.bit_count((m & (~m + ONE_BIT)) - ONE_BIT)
 
 
 def _fluid_sum_masked(b: Basis, term, skip):
@@ -113,8 +120,8 @@ def _fluid_sum_masked(b: Basis, term, skip):
                     if wp.dot(d, d) < nb.h2 and k != i:
                         m = m | (one << wp.uint64(k - k0))
                 while m != wp.uint64(0):
-                    j = k0 + wp.bit_count((m & (~m + one)) - one)  # the lowest set bit's index
-                    m = m & (m - one)
+                    j = k0 + lowest_bit(m)
+                    m = m & (m - one)  # that bit cleared
                     if wp.static(dropping):
                         if not keep(ctx, i, j):
                             continue
@@ -174,7 +181,7 @@ def _boundary_sum_masked(b: Basis, term):
                     if wp.dot(d, d) < nb.h2:
                         m = m | (one << wp.uint64(k - k0))
                 while m != wp.uint64(0):
-                    bi = k0 + wp.bit_count((m & (~m + one)) - one)
+                    bi = k0 + lowest_bit(m)
                     m = m & (m - one)
                     acc = term(acc, ctx, i, bi, p - at_vec3(bx, bi))
                 k0 = k1
